@@ -1,0 +1,33 @@
+"""pfnn-jax: Phase-Functioned Neural Networks and interaction rigs in JAX.
+
+Array convention (the one stated for the whole package):
+
+* leading batch dimensions first; joints on axis -2; components last;
+* quaternions are (w, x, y, z), unit length, acting on column vectors;
+* Y is up; the rest pose faces +Z with the character's left at +X (Holden's data);
+* lengths are in the units of the data: Holden's features are in centimetres
+  (CMU units times 5.6444), and his per-frame quantities are per 1/60 s frame;
+* phases are radians in [0, 2 pi) in the API (Holden's database stores cycles [0, 1));
+* names carry space and kind: ``lrot``/``lpos`` local, ``grot``/``gpos`` global,
+  ``_ws``/``_cs`` world / character space.
+
+Layers (each imports only from those above it):
+
+1. math: :mod:`pfnn_jax.quat`, :mod:`pfnn_jax.skeleton`, :mod:`pfnn_jax.phase`;
+2. models and solvers: :mod:`pfnn_jax.network`, :mod:`pfnn_jax.ik`;
+3. I/O corner: :mod:`pfnn_jax.io` (Holden's weight format).
+"""
+
+from pfnn_jax import ik, network, phase, quat, skeleton
+from pfnn_jax.ik import fabrik, two_bone_ik, two_bone_ik_rotations, two_bone_local_corrections
+from pfnn_jax.network import PFNN, init_pfnn, pfnn_forward
+from pfnn_jax.phase import catmull_rom_weights, phase_function
+from pfnn_jax.skeleton import Skeleton, fk, global_to_local, mirror_map
+
+__all__ = [
+    "PFNN", "Skeleton", "catmull_rom_weights", "fabrik", "fk", "global_to_local", "ik",
+    "init_pfnn", "mirror_map", "network", "pfnn_forward", "phase", "phase_function", "quat",
+    "skeleton", "two_bone_ik", "two_bone_ik_rotations", "two_bone_local_corrections",
+]
+
+__version__ = "0.1.0"

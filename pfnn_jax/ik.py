@@ -1,0 +1,327 @@
+"""Inverse kinematics on joint positions: analytic two-bone IK and FABRIK.
+
+All functions broadcast over leading batch dimensions (one chain or 100,000), contain
+no data-dependent Python control flow, and are jit/vmap friendly. Positions are
+(..., 3) in any consistent unit; the ``eps`` guards are absolute (in those units).
+
+Two-bone IK (ozz-animation's ``IKTwoBoneJob`` shape): the mid joint bends about its
+current hinge axis (the normal of the a-b-c plane), then the whole chain is rotated so
+the end reaches the target and the mid joint lies in the plane of the pole. The result
+is returned as positions and as world-space delta rotations (``qa`` about ``a``, ``qb``
+about ``b``) with :func:`two_bone_local_corrections` turning them into corrections to
+right-multiply onto the local rotations of a skeleton's joints a and b.
+
+FABRIK (Aristidou and Lasenby 2011, "FABRIK: a fast, iterative solver for the inverse
+kinematics problem"): alternating backward (end to root) and forward (root to end)
+passes of bone-length re-projection, a fixed iteration budget in a ``lax.while_loop``
+that also stops when every chain in the batch is within ``tolerance`` (chains already
+converged are masked), optional per-joint hinge/cone constraints and a pole.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+
+from pfnn_jax import quat
+
+EPS = 1e-6
+
+
+def _norm(v, keepdims=False):
+    return quat._safe_norm(v, keepdims=keepdims, eps=1e-12)
+
+
+def _normalize(v, fallback, eps=EPS):
+    """v / |v|, or ``fallback`` (assumed unit) where |v| < eps."""
+    n = _norm(v, keepdims=True)
+    return jnp.where(n > eps, v / jnp.where(n > eps, n, 1.0), fallback)
+
+
+def _any_perpendicular(u):
+    """A unit vector perpendicular to the unit vector u."""
+    ax = jnp.where(jnp.abs(u[..., :1]) < 0.9, jnp.array([1.0, 0.0, 0.0]), jnp.array([0.0, 1.0, 0.0]))
+    p = jnp.cross(u, ax)
+    return p / jnp.maximum(_norm(p, keepdims=True), 1e-12)
+
+
+def _reject(v, u):
+    """Component of v perpendicular to the unit vector u."""
+    return v - jnp.sum(v * u, axis=-1, keepdims=True) * u
+
+
+def _twist(u, p_from, p_to):
+    """Rotation about unit axis u taking the direction of p_from's projection to p_to's."""
+    a = _reject(p_from, u)
+    b = _reject(p_to, u)
+    ang = jnp.arctan2(jnp.sum(u * jnp.cross(a, b), axis=-1), jnp.sum(a * b, axis=-1))
+    ok = (_norm(a) > EPS) & (_norm(b) > EPS)
+    return quat.quat_from_axis_angle(u, jnp.where(ok, ang, 0.0))
+
+
+def soften_distance(dist, chain_length, soften):
+    """ozz/Holden-style soft IK: distances past ``soften * chain_length`` are compressed
+    exponentially so the chain approaches straight smoothly instead of snapping.
+    ``soften`` in (0, 1]; 1 disables softening."""
+    da = soften * chain_length
+    ds = jnp.maximum(chain_length - da, 1e-12)
+    soft = da + ds * (1.0 - jnp.exp(-(dist - da) / ds))
+    return jnp.where((dist > da) & (soften < 1.0), soft, dist)
+
+
+def two_bone_ik_rotations(a, b, c, target, pole, *, weight=1.0, soften=1.0, eps=EPS):
+    """Analytic two-bone IK as world-space delta rotations.
+
+    Args:
+      a, b, c: (..., 3) root (hip/shoulder), mid (knee/elbow) and end (ankle/wrist).
+      target: (..., 3) where c should go; pole: (..., 3) a point the mid joint bends
+        towards (the bend plane is the one through a, target and pole).
+      weight: (...) in [0, 1], blends the corrections from identity (slerp).
+      soften: (...) in (0, 1], see :func:`soften_distance`.
+    Returns:
+      qa (..., 4): rotation about a applied to the whole chain;
+      qb (..., 4): rotation about b applied to the lower bone, *before* qa, so that
+        ``b' = a + qa (b - a)`` and ``c' = b' + qa qb (c - b)``;
+      reached (...): bool, the target lies within the chain's reach (and weight = 1
+        would put c on it).
+    Bone lengths are kept exactly; an unreachable target gives a straight chain pointing
+    at it; a target at the root, a pole on the a-target line or zero-length bones give
+    finite results.
+    """
+    l1 = _norm(b - a)
+    l2 = _norm(c - b)
+    length = l1 + l2
+    d = target - a
+    dist = _norm(d)
+    # Direction to the target, with fallbacks for a target at the root.
+    cur = _normalize(c - a, _normalize(b - a, jnp.broadcast_to(jnp.array([0.0, 1.0, 0.0]), a.shape)))
+    u = _normalize(d, cur, eps)
+    dist_s = soften_distance(dist, length, soften)
+    reach = jnp.clip(dist_s, jnp.abs(l1 - l2), length)
+    reached = (dist <= length + eps) & (dist >= jnp.abs(l1 - l2) - eps)
+
+    # Bend direction: pole, else the current bend, else any perpendicular.
+    v = _normalize(_reject(pole - a, u), _normalize(_reject(b - a, u), _any_perpendicular(u)))
+
+    # Desired mid joint and end (law of cosines at a).
+    den = 2.0 * l1 * reach
+    cos_a = jnp.where(den > eps * eps, (l1 * l1 + reach * reach - l2 * l2) / jnp.where(den > eps * eps, den, 1.0), 0.0)
+    cos_a = jnp.clip(cos_a, -1.0, 1.0)
+    sin_a = jnp.sqrt(jnp.maximum(1.0 - cos_a * cos_a, 0.0))
+    b_goal = a + l1[..., None] * (cos_a[..., None] * u + sin_a[..., None] * v)
+    c_goal = a + reach[..., None] * u
+
+    # 1. Bend the mid joint about its hinge axis to the desired interior angle.
+    ba = a - b
+    bc = c - b
+    den_b = jnp.maximum(l1 * l2, 1e-12)
+    cos_cur = jnp.clip(jnp.sum(ba * bc, -1) / den_b, -1.0, 1.0)
+    cos_new = jnp.clip((l1 * l1 + l2 * l2 - reach * reach) / den_b / 2.0, -1.0, 1.0)
+    hinge = jnp.cross(b - a, c - b)
+    hinge_fallback = _normalize(jnp.cross(b - a, v), _any_perpendicular(_normalize(b - a, u)))
+    hinge = _normalize(hinge, hinge_fallback)
+    bend = jnp.arccos(cos_cur) - jnp.arccos(cos_new)
+    degenerate = (l1 < eps) | (l2 < eps)
+    qb = quat.quat_from_axis_angle(hinge, jnp.where(degenerate, 0.0, bend))
+    c_bent = b + quat.quat_mul_vec(qb, bc)
+
+    # 2. Swing the chain so the end points at the target, 3. twist it into the pole plane.
+    qa1 = quat.quat_between(c_bent - a, c_goal - a)
+    b_swung = quat.quat_mul_vec(qa1, b - a)
+    qa2 = _twist(u, b_swung, b_goal - a)
+    qa = quat.quat_mul(qa2, qa1)
+    # If the end coincides with a (folded chain) swing the upper bone directly.
+    qa_fold = quat.quat_between(b - a, b_goal - a)
+    qa = jnp.where((_norm(c_bent - a) < eps)[..., None], qa_fold, qa)
+
+    w = jnp.asarray(weight, qa.dtype)
+    ident = quat.identity(qa.shape[:-1], qa.dtype)
+    qa = quat.quat_slerp(ident, qa, w)
+    qb = quat.quat_slerp(ident, qb, w)
+    return qa, qb, reached
+
+
+def two_bone_ik(a, b, c, target, pole, *, weight=1.0, soften=1.0, eps=EPS):
+    """Two-bone IK on positions: returns the new mid and end positions ``(b_new, c_new)``.
+
+    See :func:`two_bone_ik_rotations` for the arguments; ``a`` never moves.
+    """
+    qa, qb, _ = two_bone_ik_rotations(a, b, c, target, pole, weight=weight, soften=soften,
+                                      eps=eps)
+    b_new = a + quat.quat_mul_vec(qa, b - a)
+    c_new = b_new + quat.quat_mul_vec(quat.quat_mul(qa, qb), c - b)
+    return b_new, c_new
+
+
+def two_bone_local_corrections(grot_a, grot_b, qa, qb):
+    """Turn world deltas (qa, qb) into corrections for local rotations.
+
+    With ``lrot[a] <- lrot[a] * ca`` and ``lrot[b] <- lrot[b] * cb`` the new global
+    rotations are ``qa grot_a`` and ``qa qb grot_b``, i.e. FK of the corrected pose
+    moves b and c exactly as :func:`two_bone_ik` does.
+    """
+    ca = quat.quat_mul(quat.quat_inv(grot_a), quat.quat_mul(qa, grot_a))
+    cb = quat.quat_mul(quat.quat_inv(grot_b), quat.quat_mul(qb, grot_b))
+    return ca, cb
+
+
+# --- FABRIK ------------------------------------------------------------------------------
+
+NO_CONSTRAINT, HINGE, CONE = 0, 1, 2
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class JointConstraints:
+    """Per-joint constraints of a FABRIK chain of N joints (arrays, broadcastable).
+
+    The constraint of joint i (1 <= i <= N - 2) limits the direction of bone i -> i+1
+    relative to the parent bone i-1 -> i; entries for joints 0 and N-1 are ignored.
+
+    Attributes:
+      kind: (..., N) int, NO_CONSTRAINT (0), HINGE (1) or CONE (2).
+      axis: (..., N, 3) hinge axis in world space (unit); bone i stays in the plane
+        normal to it, at a signed angle from the parent bone in [min_angle, max_angle]
+        (right-hand rule about the axis).
+      min_angle, max_angle: (..., N) hinge limits in radians.
+      cone_angle: (..., N) maximum angle in radians between bone i and its parent bone.
+    """
+
+    kind: jax.Array
+    axis: jax.Array
+    min_angle: jax.Array
+    max_angle: jax.Array
+    cone_angle: jax.Array
+
+    @staticmethod
+    def none(n):
+        return JointConstraints(
+            kind=jnp.zeros((n,), jnp.int32), axis=jnp.tile(jnp.array([1.0, 0.0, 0.0]), (n, 1)),
+            min_angle=jnp.full((n,), -jnp.pi), max_angle=jnp.full((n,), jnp.pi),
+            cone_angle=jnp.full((n,), jnp.pi))
+
+    def with_hinge(self, i, axis, min_angle, max_angle):
+        axis = jnp.asarray(axis, jnp.float32)
+        axis = axis / jnp.linalg.norm(axis)
+        return dataclasses.replace(
+            self, kind=self.kind.at[..., i].set(HINGE), axis=self.axis.at[..., i, :].set(axis),
+            min_angle=self.min_angle.at[..., i].set(min_angle),
+            max_angle=self.max_angle.at[..., i].set(max_angle))
+
+    def with_cone(self, i, angle):
+        return dataclasses.replace(self, kind=self.kind.at[..., i].set(CONE),
+                                   cone_angle=self.cone_angle.at[..., i].set(angle))
+
+
+def _constrain(d, pd, kind, axis, lo, hi, cone):
+    """Apply joint constraints to the unit bone direction d given unit parent dir pd."""
+    # Cone: rotate d towards pd until the angle is at most ``cone``.
+    cosang = jnp.sum(d * pd, -1, keepdims=True)
+    perp = _normalize(_reject(d, pd), _any_perpendicular(pd))
+    c = cone[..., None]
+    d_cone = jnp.where(cosang < jnp.cos(c), jnp.cos(c) * pd + jnp.sin(c) * perp, d)
+    # Hinge: project into the plane normal to the axis, clamp the signed angle.
+    pd_p = _normalize(_reject(pd, axis), _any_perpendicular(axis))
+    d_p = _normalize(_reject(d, axis), pd_p)
+    ang = jnp.arctan2(jnp.sum(axis * jnp.cross(pd_p, d_p), -1), jnp.sum(pd_p * d_p, -1))
+    ang = jnp.clip(ang, lo, hi)
+    d_hinge = quat.quat_mul_vec(quat.quat_from_axis_angle(axis, ang), pd_p)
+    k = kind[..., None]
+    return jnp.where(k == HINGE, d_hinge, jnp.where(k == CONE, d_cone, d))
+
+
+def _rotate_towards_pole(prev, cur, nxt, pole):
+    """Rotate joint ``cur`` about the line prev -> nxt so it lies on the pole's side."""
+    axis = _normalize(nxt - prev, jnp.zeros_like(prev))
+    rel = cur - prev
+    q = _twist(axis, rel, pole - prev)
+    ok = _norm(nxt - prev) > EPS
+    return jnp.where(ok[..., None], prev + quat.quat_mul_vec(q, rel), cur)
+
+
+def fabrik(chain, target, *, iterations: int = 20, tolerance: float = 1e-3, pole=None,
+           constraints: JointConstraints | None = None):
+    """FABRIK on a chain of N >= 2 joint positions, root fixed, bone lengths kept.
+
+    Args:
+      chain: (..., N, 3) joint positions, root first.
+      target: (..., 3) target of the last joint.
+      iterations: maximum number of backward+forward passes (static).
+      tolerance: absolute distance at which a chain counts as converged; converged
+        chains stop changing (masked) and the loop ends when all have converged.
+      pole: optional (..., 3) point that interior joints bend towards (chains of 3+).
+        Meant for unconstrained chains: a hinge already fixes the bend plane.
+      constraints: optional :class:`JointConstraints`.
+    Returns:
+      (chain_new (..., N, 3), residual (...)) with residual = |chain_new[-1] - target|.
+      Unreachable targets (farther than the chain length) give a straight chain pointing
+      at the target; a target at the root keeps a valid chain with finite values.
+    """
+    chain = jnp.asarray(chain)
+    n = chain.shape[-2]
+    if n < 2:
+        raise ValueError(f"fabrik needs a chain of at least 2 joints, got {n}")
+    if chain.shape[-1] != 3 or jnp.shape(target)[-1] != 3:
+        raise ValueError(f"chain must be (..., N, 3) and target (..., 3); got {chain.shape}, "
+                         f"{jnp.shape(target)}")
+    batch = jnp.broadcast_shapes(chain.shape[:-2], jnp.shape(target)[:-1])
+    chain = jnp.broadcast_to(chain, (*batch, n, 3))
+    target = jnp.broadcast_to(jnp.asarray(target, chain.dtype), (*batch, 3))
+    if pole is not None:
+        pole = jnp.broadcast_to(jnp.asarray(pole, chain.dtype), (*batch, 3))
+
+    root = chain[..., 0, :]
+    bones = chain[..., 1:, :] - chain[..., :-1, :]
+    lengths = _norm(bones)  # (..., N-1)
+    # Fallback directions for coincident joints: the original bone directions, or up.
+    up = jnp.broadcast_to(jnp.array([0.0, 1.0, 0.0], chain.dtype), bones.shape)
+    rest_dirs = _normalize(bones, up)
+
+    def solve_once(p):
+        # Backward pass: end to root.
+        q = [None] * n
+        q[n - 1] = target
+        for i in range(n - 2, -1, -1):
+            q[i] = q[i + 1] + lengths[..., i, None] * _normalize(p[..., i, :] - q[i + 1],
+                                                                -rest_dirs[..., i, :])
+        # Forward pass: root to end, with constraints.
+        r = [root]
+        for i in range(n - 1):
+            d = _normalize(q[i + 1] - r[i], rest_dirs[..., i, :])
+            if constraints is not None and 1 <= i <= n - 2:
+                pd = _normalize(r[i] - r[i - 1], rest_dirs[..., i - 1, :])
+                d = _constrain(d, pd, constraints.kind[..., i], constraints.axis[..., i, :],
+                               constraints.min_angle[..., i], constraints.max_angle[..., i],
+                               constraints.cone_angle[..., i])
+            r.append(r[i] + lengths[..., i, None] * d)
+        if pole is not None and n >= 3:
+            for i in range(1, n - 1):
+                r[i] = _rotate_towards_pole(r[i - 1], r[i], r[i + 1], pole)
+        return jnp.stack(r, axis=-2)
+
+    def residual_of(p):
+        return _norm(p[..., -1, :] - target)
+
+    def cond(state):
+        it, _, done = state
+        return (it < iterations) & ~jnp.all(done)
+
+    def body(state):
+        it, p, done = state
+        p_new = solve_once(p)
+        p = jnp.where(done[..., None, None], p, p_new)
+        return it + 1, p, residual_of(p) <= tolerance
+
+    done0 = residual_of(chain) <= tolerance
+    _, p, _ = jax.lax.while_loop(cond, body, (jnp.int32(0), chain, done0))
+
+    # Unreachable: a straight chain from the root towards the target.
+    dist = _norm(target - root)
+    total = jnp.sum(lengths, axis=-1)
+    u = _normalize(target - root, rest_dirs[..., 0, :])
+    cum = jnp.concatenate([jnp.zeros_like(lengths[..., :1]), jnp.cumsum(lengths, -1)], -1)
+    straight = root[..., None, :] + cum[..., None] * u[..., None, :]
+    p = jnp.where((dist >= total)[..., None, None], straight, p)
+    return p, residual_of(p)

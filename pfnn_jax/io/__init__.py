@@ -1,0 +1,1 @@
+"""I/O corner: weight export/import (the math layers never import this)."""

@@ -1,0 +1,161 @@
+"""Holden's runtime weight format (``demo/network/pfnn`` of the PFNN release).
+
+Files are raw little-endian float32, C (row-major) order, no header:
+``W{l}_{i:03d}.bin`` (out, in) and ``b{l}_{i:03d}.bin`` (out,) for the network evaluated
+at phase p = i/50 cycles, plus ``Xmean.bin``, ``Xstd.bin``, ``Ymean.bin``, ``Ystd.bin``.
+This module reads such a folder (complete or partial), recovers the cubic's control
+points from whatever phase files are present by least squares, and writes a folder in
+exactly this format (atomically: a temporary folder, then a rename).
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import shutil
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from pfnn_jax import phase as phase_lib
+
+HOLDEN_SHAPES = {"W0": (512, 342), "b0": (512,), "W1": (512, 512), "b1": (512,),
+                 "W2": (311, 512), "b2": (311,)}
+NORM_SIZES = {"Xmean": 342, "Xstd": 342, "Ymean": 311, "Ystd": 311}
+_FILE_RE = re.compile(r"^([Wb])(\d+)_(\d{3})\.bin$")
+
+
+def _read_bin(path: Path, shape) -> np.ndarray:
+    expected = int(np.prod(shape)) * 4
+    size = path.stat().st_size
+    if size != expected:
+        raise ValueError(f"{path}: {size} bytes, expected {expected} for float32 {shape}")
+    a = np.fromfile(path, dtype="<f4").reshape(shape)
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"{path}: contains NaN or inf")
+    return a
+
+
+def list_phase_files(folder) -> dict[int, set[str]]:
+    """{phase index i: {"W0", "b0", ...}} of the phase files present in ``folder``."""
+    found: dict[int, set[str]] = {}
+    for name in os.listdir(folder):
+        m = _FILE_RE.match(name)
+        if m:
+            found.setdefault(int(m.group(3)), set()).add(f"{m.group(1)}{m.group(2)}")
+    return found
+
+
+def load_phase_files(folder, indices=None, shapes=None) -> dict[int, dict[str, np.ndarray]]:
+    """Read the phase files of ``folder``: {i: {"W0": (out, in), ...}}.
+
+    ``indices`` restricts which phase indices are read (default: every complete set).
+    ``shapes`` maps tensor names to shapes (default: Holden's 342/512/512/311).
+    """
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise FileNotFoundError(f"no weight folder at {folder}")
+    shapes = shapes or HOLDEN_SHAPES
+    found = list_phase_files(folder)
+    names = set(shapes)
+    complete = sorted(i for i, s in found.items() if names <= s)
+    if indices is None:
+        indices = complete
+    missing = [i for i in indices if i not in complete]
+    if missing:
+        raise FileNotFoundError(f"{folder}: incomplete phase files for indices {missing}")
+    if not indices:
+        raise FileNotFoundError(f"{folder}: no complete set of phase files {sorted(names)}")
+    return {i: {n: _read_bin(folder / f"{n}_{i:03d}.bin", shapes[n]) for n in shapes}
+            for i in indices}
+
+
+def load_normalisation(folder) -> dict[str, np.ndarray]:
+    """Xmean, Xstd (342,), Ymean, Ystd (311,) from ``folder``."""
+    folder = Path(folder)
+    return {k: _read_bin(folder / f"{k}.bin", (n,)) for k, n in NORM_SIZES.items()}
+
+
+def _catmull_rom_matrix(phases, n_control):
+    """(n, K) float64 Catmull-Rom coefficients (same formula as pfnn_jax.phase)."""
+    s = np.mod(phases / (2 * np.pi), 1.0) * n_control
+    k1 = np.floor(s).astype(int) % n_control
+    mu = s - np.floor(s)
+    basis = np.stack([-0.5 * mu + mu**2 - 0.5 * mu**3, 1 - 2.5 * mu**2 + 1.5 * mu**3,
+                      0.5 * mu + 2 * mu**2 - 1.5 * mu**3, -0.5 * mu**2 + 0.5 * mu**3], -1)
+    A = np.zeros((len(phases), n_control))
+    for j, d in enumerate((-1, 0, 1, 2)):
+        np.add.at(A, (np.arange(len(phases)), (k1 + d) % n_control), basis[:, j])
+    return A
+
+
+def recover_control_points(phase_sets: dict[int, dict[str, np.ndarray]], n_control: int = 4,
+                           n_table: int = phase_lib.HOLDEN_TABLE_SIZE, max_cond: float = 1e3):
+    """Least-squares control points from tensors evaluated at phases i / n_table.
+
+    With Holden's files 000, 012, 025, 037 the system is square and well conditioned
+    (000 and 025 are control points 0 and 2; 012 and 037 give a 2x2 system for 1 and
+    3); with all 50 it is overdetermined. Raises if the phases present do not determine
+    the control points (condition number above ``max_cond``).
+
+    Returns ({"W0": (K, out, in), ...}, residual_max) where residual_max is the largest
+    absolute misfit over the files used (float32 rounding for a faithful export).
+    """
+    idx = sorted(phase_sets)
+    phases = np.array(idx, np.float64) * (2 * np.pi / n_table)
+    A = _catmull_rom_matrix(phases, n_control)
+    if len(idx) < n_control or np.linalg.cond(A) > max_cond:
+        raise ValueError(f"phase files {idx} do not determine {n_control} control points "
+                         f"(condition number {np.linalg.cond(A) if len(idx) >= n_control else 'inf'})")
+    out, resid = {}, 0.0
+    for name in phase_sets[idx[0]]:
+        F = np.stack([phase_sets[i][name].astype(np.float64) for i in idx])  # (n, *s)
+        flat = F.reshape(len(idx), -1)
+        cp = np.linalg.lstsq(A, flat, rcond=None)[0]
+        resid = max(resid, float(np.max(np.abs(A @ cp - flat))))
+        out[name] = cp.reshape((n_control,) + F.shape[1:]).astype(np.float32)
+    return out, resid
+
+
+def load_holden_network(folder, n_control: int = 4):
+    """Control points and normalisation from a Holden-format folder (full or partial).
+
+    Returns (params, norm, info) where params is the PFNN dict of
+    :mod:`pfnn_jax.network`, norm the four normalisation vectors, and info
+    {"indices": phase files used, "residual": max misfit}.
+    """
+    sets = load_phase_files(folder)
+    params, resid = recover_control_points(sets, n_control)
+    return params, load_normalisation(folder), {"indices": sorted(sets), "residual": resid}
+
+
+def write_holden_network(folder, table: dict[str, np.ndarray], norm: dict[str, np.ndarray]):
+    """Write a table {"W0": (n_table, out, in), ...} and normalisation in Holden's format.
+
+    Written into a temporary sibling folder and renamed into place, so an interrupted
+    export never leaves a half-written folder; an existing folder is replaced.
+    """
+    folder = Path(folder)
+    folder.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{folder.name}.", dir=folder.parent))
+    try:
+        for name, a in table.items():
+            a = np.asarray(a, "<f4")
+            for i in range(a.shape[0]):
+                np.ascontiguousarray(a[i]).tofile(tmp / f"{name}_{i:03d}.bin")
+        for name, v in norm.items():
+            np.ascontiguousarray(np.asarray(v, "<f4")).tofile(tmp / f"{name}.bin")
+        if folder.exists():
+            old = folder.with_name(folder.name + ".old")
+            if old.exists():
+                shutil.rmtree(old)
+            folder.rename(old)
+            tmp.rename(folder)
+            shutil.rmtree(old)
+        else:
+            tmp.rename(folder)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return folder

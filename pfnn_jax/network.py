@@ -1,0 +1,226 @@
+"""The phase-functioned neural network (Holden et al. 2017, section 4).
+
+Parameters are a dict pytree of control points in Holden's (out, in) layout::
+
+    {"W0": (K, 512, 342), "b0": (K, 512),
+     "W1": (K, 512, 512), "b1": (K, 512),
+     "W2": (K, 311, 512), "b2": (K, 311)}
+
+The network at phase p (radians) has weights ``W_l(p) = sum_k c_k(p) W_l[k]`` with the
+Catmull-Rom coefficients c of :func:`pfnn_jax.phase.catmull_rom_weights` (paper eq. 1),
+and computes (paper eq. 2-3, ELU hidden units, dropout before every layer)::
+
+    h1 = ELU(W0(p) drop(x) + b0(p)),  h2 = ELU(W1(p) drop(h1) + b1(p)),
+    y  = W2(p) drop(h2) + b2(p).
+
+Because the blend is linear, ``W_l(p) h = sum_k c_k (W_l[k] h)``: :func:`pfnn_forward`
+evaluates each layer as ONE wide GEMM of the batch against all K control points stacked
+as a (K*out, in) matrix (a free reshape of the stored layout, no transpose), then a
+small (B, K) x (B, K, out) contraction. It never builds a per-sample weight matrix.
+The other formulations are kept for the benchmark and as references.
+"""
+
+from __future__ import annotations
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import nnx
+
+from pfnn_jax import phase as phase_lib
+
+HOLDEN_LAYER_SIZES = (342, 512, 512, 311)
+HOLDEN_KEEP_PROB = 0.7
+
+
+def _layer_names(n_layers):
+    return [(f"W{i}", f"b{i}") for i in range(n_layers)]
+
+
+def num_layers(params) -> int:
+    n = sum(1 for k in params if k.startswith("W"))
+    if n == 0 or any(f"b{i}" not in params or f"W{i}" not in params for i in range(n)):
+        raise ValueError(f"PFNN params need keys W0..W{n - 1}, b0..b{n - 1}; got {sorted(params)}")
+    return n
+
+
+def init_pfnn(key, layer_sizes=HOLDEN_LAYER_SIZES, n_control: int = 4, dtype=jnp.float32):
+    """Holden's initialisation: W uniform in +-sqrt(6 / (in * out)) (a product, not
+    Glorot's sum), each control point drawn independently; biases zero.
+
+    Returns the parameter dict described in the module docstring.
+    """
+    if len(layer_sizes) < 2:
+        raise ValueError(f"layer_sizes needs at least input and output sizes, got {layer_sizes}")
+    params = {}
+    keys = jax.random.split(key, len(layer_sizes) - 1)
+    for i, (n_in, n_out) in enumerate(zip(layer_sizes[:-1], layer_sizes[1:], strict=True)):
+        bound = math.sqrt(6.0 / (n_in * n_out))
+        params[f"W{i}"] = jax.random.uniform(keys[i], (n_control, n_out, n_in), dtype,
+                                             -bound, bound)
+        params[f"b{i}"] = jnp.zeros((n_control, n_out), dtype)
+    return params
+
+
+def elu(x):
+    """ELU(x) = max(x, 0) + exp(min(x, 0)) - 1 (Holden's form)."""
+    return jnp.maximum(x, 0.0) + jnp.expm1(jnp.minimum(x, 0.0))
+
+
+def _dropout(key, h, keep_prob):
+    mask = jax.random.bernoulli(key, keep_prob, h.shape)
+    return jnp.where(mask, h / keep_prob, 0.0)
+
+
+def _check_inputs(params, x, phase):
+    n = num_layers(params)
+    w0 = params["W0"]
+    if x.shape[-1] != w0.shape[-1]:
+        raise ValueError(f"x has {x.shape[-1]} features but W0 expects {w0.shape[-1]} (W0 {w0.shape})")
+    if jnp.shape(phase) != x.shape[:-1]:
+        raise ValueError(f"phase shape {jnp.shape(phase)} must equal x's batch shape {x.shape[:-1]}")
+    return n
+
+
+def _layer_wide(W, b, h, c):
+    """One layer as a single GEMM over stacked control points. h (B, in), c (B, K)."""
+    k, n_out, n_in = W.shape
+    z = jax.lax.dot_general(h, W.reshape(k * n_out, n_in), (((1,), (1,)), ((), ())))
+    z = z.reshape(h.shape[0], k, n_out)
+    return jnp.einsum("bk,bko->bo", c, z) + c @ b
+
+
+def _layer_per_control(W, b, h, c):
+    """K separate GEMMs, outputs blended afterwards."""
+    out = c @ b
+    for k in range(W.shape[0]):
+        out = out + c[:, k : k + 1] * (h @ W[k].T)
+    return out
+
+
+def _layer_blend_weights(W, b, h, c):
+    """Per-sample blended weights (B, out, in): what Holden's Theano graph computes."""
+    Wb = jnp.einsum("bk,koi->boi", c, W)
+    return jnp.einsum("boi,bi->bo", Wb, h) + c @ b
+
+
+FORMULATIONS = {
+    "wide": _layer_wide,
+    "per_control": _layer_per_control,
+    "blend_weights": _layer_blend_weights,
+}
+
+
+def pfnn_forward(params, x, phase, *, dropout_key=None, keep_prob: float = HOLDEN_KEEP_PROB,
+                 interpolation: str = "cubic", formulation: str = "wide"):
+    """PFNN forward pass.
+
+    Args:
+      params: control-point dict (see module docstring), leaves (K, out, in) / (K, out).
+      x: (..., n_in) normalised inputs (342 for Holden's layout).
+      phase: (...) phase in radians (any real; taken modulo 2 pi).
+      dropout_key: PRNG key; when given, dropout with ``keep_prob`` (the KEEP
+        probability, 0.7 in the paper) is applied before each layer (inverted scaling).
+      interpolation: ``cubic`` (paper), or ``linear``/``constant`` for ablations.
+      formulation: ``wide`` (fastest, default) or the references ``per_control`` and
+        ``blend_weights``.
+    Returns:
+      (..., n_out) normalised outputs (311 for Holden's layout).
+    """
+    n = _check_inputs(params, x, phase)
+    layer = FORMULATIONS[formulation]
+    batch = x.shape[:-1]
+    h = x.reshape(-1, x.shape[-1])
+    k = params["W0"].shape[0]
+    c = phase_lib.phase_weights(jnp.reshape(phase, (-1,)), k, interpolation).astype(h.dtype)
+    keys = jax.random.split(dropout_key, n) if dropout_key is not None else None
+    for i, (wn, bn) in enumerate(_layer_names(n)):
+        if keys is not None:
+            h = _dropout(keys[i], h, keep_prob)
+        h = layer(params[wn], params[bn], h, c)
+        if i < n - 1:
+            h = elu(h)
+    return h.reshape(*batch, h.shape[-1])
+
+
+def pfnn_forward_at(params_at_phase, x):
+    """Forward pass with parameters already evaluated at one phase (leaves (out, in)/(out,)).
+
+    Useful with :func:`pfnn_jax.phase.table_lookup` (Holden's runtime modes).
+    x (..., n_in) -> (..., n_out); if the leaves have extra leading dims they must match
+    x's batch dims (one parameter set per sample).
+    """
+    n = num_layers(params_at_phase)
+    h = x
+    for i, (wn, bn) in enumerate(_layer_names(n)):
+        h = jnp.einsum("...oi,...i->...o", params_at_phase[wn], h) + params_at_phase[bn]
+        if i < n - 1:
+            h = elu(h)
+    return h
+
+
+def l1_regulariser(params, gamma: float = 0.01):
+    """Holden's L1 term: gamma * sum_l mean|W_l| / (2 * n_layers) (weights only; the
+    division by 6 for 3 layers comes from his sum over six parameter layers)."""
+    n = num_layers(params)
+    return gamma * sum(jnp.mean(jnp.abs(params[f"W{i}"])) for i in range(n)) / (2 * n)
+
+
+def pfnn_forward_reference(params, x, phase):
+    """Slow, obvious numpy reference: per sample, Holden's cubic formula on the four
+    selected control points (y1 + mu(...) form), full weight matrices, ELU.
+
+    params: numpy-convertible dict; x (B, n_in); phase (B,) radians -> (B, n_out) float64.
+    """
+    p = {k: np.asarray(v, np.float64) for k, v in params.items()}
+    n = num_layers(p)
+    k_ctrl = p["W0"].shape[0]
+    x = np.asarray(x, np.float64)
+    phase = np.asarray(phase, np.float64)
+    out = []
+    for xi, ph in zip(x, phase, strict=True):
+        s = (ph % (2 * np.pi)) / (2 * np.pi) * k_ctrl
+        mu = s - np.floor(s)
+        k1 = int(np.floor(s)) % k_ctrl
+        k0, k2, k3 = (k1 - 1) % k_ctrl, (k1 + 1) % k_ctrl, (k1 + 2) % k_ctrl
+
+        def cubic(a, k0=k0, k1=k1, k2=k2, k3=k3, mu=mu):
+            y0, y1, y2, y3 = a[k0], a[k1], a[k2], a[k3]
+            return (y1 + mu * (0.5 * y2 - 0.5 * y0)
+                    + mu**2 * (y0 - 2.5 * y1 + 2.0 * y2 - 0.5 * y3)
+                    + mu**3 * (1.5 * y1 - 1.5 * y2 + 0.5 * y3 - 0.5 * y0))
+
+        h = xi
+        for i in range(n):
+            h = cubic(p[f"W{i}"]) @ h + cubic(p[f"b{i}"])
+            if i < n - 1:
+                h = np.maximum(h, 0) + np.exp(np.minimum(h, 0)) - 1
+        out.append(h)
+    return np.stack(out)
+
+
+class PFNN(nnx.Module):
+    """flax.nnx wrapper around :func:`pfnn_forward` for users who prefer modules.
+
+    The parameters are ``nnx.Param`` leaves named W0, b0, ... with the layout above;
+    ``nnx.to_pure_dict(nnx.state(model, nnx.Param))`` gives the functional dict.
+    """
+
+    def __init__(self, layer_sizes=HOLDEN_LAYER_SIZES, n_control: int = 4, *,
+                 keep_prob: float = HOLDEN_KEEP_PROB, rngs: nnx.Rngs):
+        params = init_pfnn(rngs.params(), layer_sizes, n_control)
+        self.n_layers = len(layer_sizes) - 1
+        self.keep_prob = keep_prob
+        for name, value in params.items():
+            setattr(self, name, nnx.Param(value))
+
+    def params(self):
+        return {name: getattr(self, name)[...] for pair in _layer_names(self.n_layers)
+                for name in pair}
+
+    def __call__(self, x, phase, *, rngs: nnx.Rngs | None = None):
+        """x (..., n_in), phase (...) radians; dropout only when ``rngs`` is given."""
+        key = rngs.dropout() if rngs is not None else None
+        return pfnn_forward(self.params(), x, phase, dropout_key=key, keep_prob=self.keep_prob)

@@ -1,0 +1,24 @@
+"""Shared test fixtures: the path to ../shared and a skip marker for tests that need it."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+from hypothesis import settings
+
+REPO = Path(__file__).resolve().parents[1]
+SHARED = Path(os.environ.get("PFNN_SHARED", REPO.parent / "shared"))
+RELEASE = SHARED / "pfnn-release"
+NETWORK = RELEASE / "network"
+
+settings.register_profile("ci", max_examples=40, deadline=None, derandomize=True)
+settings.load_profile("ci")
+
+
+def require_shared(path: Path):
+    """Skip (with the reason) when a file or folder of ../shared is absent."""
+    if not path.exists():
+        pytest.skip(f"needs {path} (Holden's release / mocap in ../shared; set PFNN_SHARED)")
+    return path
