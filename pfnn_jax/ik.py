@@ -66,9 +66,12 @@ def soften_distance(dist, chain_length, soften):
     exponentially so the chain approaches straight smoothly instead of snapping.
     ``soften`` in (0, 1]; 1 disables softening."""
     da = soften * chain_length
-    ds = jnp.maximum(chain_length - da, 1e-12)
-    soft = da + ds * (1.0 - jnp.exp(-(dist - da) / ds))
-    return jnp.where((dist > da) & (soften < 1.0), soft, dist)
+    ds = chain_length - da
+    active = (dist > da) & (ds > 1e-12)
+    ds_safe = jnp.where(active, ds, 1.0)  # double-where: finite gradients when inactive
+    excess = jnp.where(active, dist - da, 0.0)
+    soft = da + ds_safe * (1.0 - jnp.exp(-excess / ds_safe))
+    return jnp.where(active, soft, dist)
 
 
 def two_bone_ik_rotations(a, b, c, target, pole, *, weight=1.0, soften=1.0, eps=EPS):
@@ -105,24 +108,29 @@ def two_bone_ik_rotations(a, b, c, target, pole, *, weight=1.0, soften=1.0, eps=
     # Bend direction: pole, else the current bend, else any perpendicular.
     v = _normalize(_reject(pole - a, u), _normalize(_reject(b - a, u), _any_perpendicular(u)))
 
-    # Desired mid joint and end (law of cosines at a).
-    den = 2.0 * l1 * reach
-    cos_a = jnp.where(den > eps * eps, (l1 * l1 + reach * reach - l2 * l2) / jnp.where(den > eps * eps, den, 1.0), 0.0)
-    cos_a = jnp.clip(cos_a, -1.0, 1.0)
-    sin_a = jnp.sqrt(jnp.maximum(1.0 - cos_a * cos_a, 0.0))
+    # Desired mid joint and end: law of cosines at a, in the factored form
+    # 1 -+ cos = (..)(..) / (2 l1 reach) that stays exact for a straight or folded chain.
+    inv_a = 1.0 / jnp.maximum(2.0 * l1 * reach, 1e-12)
+    omc_a = jnp.maximum((l2 - l1 + reach) * (l1 + l2 - reach), 0.0) * inv_a
+    opc_a = jnp.maximum((l1 + reach - l2) * (l1 + reach + l2), 0.0) * inv_a
+    cos_a = jnp.clip(0.5 * (opc_a - omc_a), -1.0, 1.0)
+    sin_a = jnp.sqrt(jnp.minimum(omc_a * opc_a, 1.0))
     b_goal = a + l1[..., None] * (cos_a[..., None] * u + sin_a[..., None] * v)
     c_goal = a + reach[..., None] * u
 
-    # 1. Bend the mid joint about its hinge axis to the desired interior angle.
+    # 1. Bend the mid joint about its hinge axis to the desired interior angle
+    #    (angles from atan2, precise near 0 and pi where arccos is not).
     ba = a - b
     bc = c - b
-    den_b = jnp.maximum(l1 * l2, 1e-12)
-    cos_cur = jnp.clip(jnp.sum(ba * bc, -1) / den_b, -1.0, 1.0)
-    cos_new = jnp.clip((l1 * l1 + l2 * l2 - reach * reach) / den_b / 2.0, -1.0, 1.0)
+    ang_cur = jnp.arctan2(_norm(jnp.cross(ba, bc)), jnp.sum(ba * bc, -1))
+    inv_b = 1.0 / jnp.maximum(2.0 * l1 * l2, 1e-12)
+    omc_b = jnp.maximum((reach - l1 + l2) * (reach + l1 - l2), 0.0) * inv_b
+    opc_b = jnp.maximum((l1 + l2 - reach) * (l1 + l2 + reach), 0.0) * inv_b
+    ang_new = jnp.arctan2(jnp.sqrt(omc_b * opc_b), 0.5 * (opc_b - omc_b))
     hinge = jnp.cross(b - a, c - b)
     hinge_fallback = _normalize(jnp.cross(b - a, v), _any_perpendicular(_normalize(b - a, u)))
     hinge = _normalize(hinge, hinge_fallback)
-    bend = jnp.arccos(cos_cur) - jnp.arccos(cos_new)
+    bend = ang_cur - ang_new
     degenerate = (l1 < eps) | (l2 < eps)
     qb = quat.quat_from_axis_angle(hinge, jnp.where(degenerate, 0.0, bend))
     c_bent = b + quat.quat_mul_vec(qb, bc)
@@ -241,14 +249,44 @@ def _rotate_towards_pole(prev, cur, nxt, pole):
     return jnp.where(ok[..., None], prev + quat.quat_mul_vec(q, rel), cur)
 
 
-def fabrik(chain, target, *, iterations: int = 20, tolerance: float = 1e-3, pole=None,
+def _unbend(chain, lengths, dirs, pole):
+    """Bend an exactly straight chain slightly (towards the pole, else any side).
+
+    FABRIK keeps a collinear chain collinear forever, so it could never fold to reach a
+    target on its own line (e.g. at the root); a small bend breaks the symmetry. Chains
+    that are not straight are returned unchanged.
+    """
+    n = chain.shape[-2]
+    if n < 3:
+        return chain
+    d0 = dirs[..., :1, :]
+    off_line = _norm(jnp.cross(dirs, d0))  # (..., N-1)
+    straight = jnp.all(off_line < 1e-4, axis=-1)
+    side = _any_perpendicular(dirs[..., 0, :])
+    if pole is not None:
+        side = _normalize(_reject(pole - chain[..., 0, :], dirs[..., 0, :]), side)
+    eps_len = 0.05 * jnp.min(jnp.where(lengths > 0, lengths, jnp.inf), axis=-1)
+    eps_len = jnp.where(jnp.isfinite(eps_len), eps_len, 0.0)
+    pts = [chain[..., 0, :]]
+    for i in range(n - 1):
+        nxt = chain[..., i + 1, :]
+        if 1 <= i + 1 <= n - 2:
+            nxt = nxt + eps_len[..., None] * side
+        pts.append(pts[i] + lengths[..., i, None] * _normalize(nxt - pts[i], dirs[..., i, :]))
+    bent = jnp.stack(pts, axis=-2)
+    return jnp.where(straight[..., None, None], bent, chain)
+
+
+def fabrik(chain, target, *, iterations: int = 32, tolerance: float = 1e-3, pole=None,
            constraints: JointConstraints | None = None):
     """FABRIK on a chain of N >= 2 joint positions, root fixed, bone lengths kept.
 
     Args:
       chain: (..., N, 3) joint positions, root first.
       target: (..., 3) target of the last joint.
-      iterations: maximum number of backward+forward passes (static).
+      iterations: maximum number of backward+forward passes (static). Most reachable
+        targets converge in under 20; a target close to the root of a chain whose last
+        bone is long can take a few hundred (FABRIK's known slow case).
       tolerance: absolute distance at which a chain counts as converged; converged
         chains stop changing (masked) and the loop ends when all have converged.
       pole: optional (..., 3) point that interior joints bend towards (chains of 3+).
@@ -315,7 +353,9 @@ def fabrik(chain, target, *, iterations: int = 20, tolerance: float = 1e-3, pole
         return it + 1, p, residual_of(p) <= tolerance
 
     done0 = residual_of(chain) <= tolerance
-    _, p, _ = jax.lax.while_loop(cond, body, (jnp.int32(0), chain, done0))
+    start = _unbend(chain, lengths, rest_dirs, pole)
+    start = jnp.where(done0[..., None, None], chain, start)
+    _, p, _ = jax.lax.while_loop(cond, body, (jnp.int32(0), start, done0))
 
     # Unreachable: a straight chain from the root towards the target.
     dist = _norm(target - root)
