@@ -257,7 +257,11 @@ def test_fabrik_pole():
         assert float(res) < 1e-3
         check_lengths(out, lengths)
         u = (out[2] - out[0]) / np.linalg.norm(out[2] - out[0])
-        rej = lambda v: np.asarray(v) - np.dot(np.asarray(v), np.asarray(u)) * np.asarray(u)
+        u = np.asarray(u)
+
+        def rej(v, u=u):
+            return np.asarray(v) - np.dot(np.asarray(v), u) * u
+
         mid = rej(out[1] - out[0])
         pv = rej(pole - out[0])
         assert np.dot(mid, pv) > 0  # the middle joint bends towards the pole
@@ -285,3 +289,49 @@ def test_fabrik_hinge_and_cone_constraints():
         cosang = np.dot(d, pd) / np.linalg.norm(d) / np.linalg.norm(pd)
         assert np.arccos(np.clip(cosang, -1, 1)) <= 0.3 + 1e-3
     check_lengths(out, np.ones(3), rtol=1e-4)
+
+
+def test_two_bone_matches_numpy_reference():
+    from pfnn_jax.reference import two_bone_ik_numpy
+
+    for seed in range(30):
+        for reachable in (True, False):
+            a, b, c, t, pole, l1, l2 = two_bone_case(seed, reachable)
+            b2, c2 = ik.two_bone_ik(a, b, c, t, pole)
+            rb, rc = two_bone_ik_numpy(a, b, c, t, pole)
+            np.testing.assert_allclose(b2, rb, atol=2e-4 * (l1 + l2))
+            np.testing.assert_allclose(c2, rc, atol=2e-4 * (l1 + l2))
+
+
+def test_fabrik_matches_numpy_reference_iterate_for_iterate():
+    from pfnn_jax.reference import fabrik_numpy
+
+    rng = np.random.default_rng(11)
+    solve = jax.jit(ik.fabrik, static_argnames=("iterations", "tolerance"))
+    for n in (2, 3, 5, 8):
+        cases = [random_chain(rng, n) for _ in range(5)]
+        chains = np.stack([c for c, _ in cases])
+        targets = np.stack([reachable_target(rng, c, l) for c, l in cases])
+        for iters in (1, 3, 32):
+            out, res = solve(jnp.asarray(chains), jnp.asarray(targets), iterations=iters,
+                             tolerance=1e-3)
+            for k, (chain, lengths) in enumerate(cases):
+                ref, rres = fabrik_numpy(chain, targets[k], iterations=iters, tolerance=1e-3)
+                np.testing.assert_allclose(out[k], ref, atol=1e-3 * lengths.sum())
+                np.testing.assert_allclose(float(res[k]), rres, atol=1e-3 * lengths.sum())
+
+
+def test_batches_of_100k_chains():
+    rng = np.random.default_rng(2)
+    n = 100_000
+    a = np.zeros((n, 3), np.float32)
+    b = a + np.array([0.0, -40.0, 0.0], np.float32) + rng.normal(size=(n, 3)).astype(np.float32)
+    c = b + np.array([0.0, -40.0, 5.0], np.float32)
+    t = a + np.array([0.0, -60.0, 15.0], np.float32) + rng.normal(size=(n, 3)).astype(np.float32)
+    pole = b + np.array([0.0, 0.0, 50.0], np.float32)
+    b2, c2 = jax.jit(ik.two_bone_ik)(*(jnp.asarray(v) for v in (a, b, c, t, pole)))
+    assert float(jnp.max(jnp.linalg.norm(c2 - t, axis=-1))) < 1e-3
+    chain = np.stack([a, b, c], axis=1)
+    out, res = jax.jit(lambda ch, tg: ik.fabrik(ch, tg, iterations=64, tolerance=1e-3))(
+        jnp.asarray(chain), jnp.asarray(t))
+    assert out.shape == (n, 3, 3) and float(jnp.max(res)) <= 1e-3

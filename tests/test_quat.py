@@ -179,3 +179,12 @@ def test_unroll():
 
 def test_normalize_zero():
     np.testing.assert_allclose(quat.quat_normalize(jnp.zeros(4)), [1, 0, 0, 0])
+
+
+@given(st.sampled_from(ORDERS), arrays(np.float32, (3,), elements=st.floats(-3.0, 3.0, width=32)))
+def test_euler_round_trip_property(order, ang):
+    ang = ang.copy()
+    ang[1] *= 0.49
+    q = quat.quat_from_euler(jnp.asarray(ang), order)
+    same_rotation(quat.quat_from_euler(quat.quat_to_euler(q, order), order), q, atol=1e-5)
+    np.testing.assert_allclose(np.linalg.norm(q), 1.0, atol=1e-6)

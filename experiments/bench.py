@@ -1,0 +1,224 @@
+"""Benchmarks, measured side by side in one run: ``python -m experiments.bench --suite kernels``.
+
+Every figure of a suite is measured in the same process, interleaved where it is
+compared (these 2-core machines are noisy: ratios are the figures to trust). Results
+are printed as a table and saved as JSON (with machine, versions and git hash) under
+``--out`` (default ``bench_results/``).
+
+Suite ``kernels`` (issue 2):
+  * float32 GEMM rate, numpy and XLA, for the network's wide-GEMM shapes;
+  * PFNN forward samples/s at batch 1, 32, 1024 for each formulation, the kept one's
+    ratio over the per-sample blended-weights reference and its share of the GEMM rate;
+  * two-bone and 5-joint FABRIK solves/s for 1, 1,024 and 65,536 chains and the ratio
+    over a plain numpy loop (pfnn_jax.reference).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from experiments import runinfo
+from pfnn_jax import ik, network
+from pfnn_jax.reference import fabrik_numpy, two_bone_ik_numpy
+
+LAYERS = network.HOLDEN_LAYER_SIZES
+
+
+def timeit(fn, *, min_time=0.3, min_reps=3, max_reps=1000):
+    """Median seconds per call of ``fn()`` (which must block), after one warm-up call."""
+    fn()
+    times = []
+    start = time.perf_counter()
+    while len(times) < min_reps or (time.perf_counter() - start < min_time and len(times) < max_reps):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return float(np.median(times))
+
+
+def pfnn_flops(batch, n_control=4, sizes=LAYERS):
+    """Multiply-add FLOPs of the wide formulation (all K control points) per batch."""
+    return 2 * batch * n_control * sum(i * o for i, o in zip(sizes[:-1], sizes[1:], strict=True))
+
+
+def bench_gemm(batches, quick):
+    """GEMM GFLOP/s of the three wide-GEMM shapes (B, in) x (in, K*out), numpy and XLA."""
+    rows = []
+    rng = np.random.default_rng(0)
+    shapes = [(i, 4 * o) for i, o in zip(LAYERS[:-1], LAYERS[1:], strict=True)]
+    mats = [rng.standard_normal(s, dtype=np.float32) for s in shapes]
+    mats_j = [jnp.asarray(m) for m in mats]
+    for b in batches:
+        xs = [rng.standard_normal((b, s[0]), dtype=np.float32) for s in shapes]
+        xs_j = [jnp.asarray(x) for x in xs]
+        flops = 2 * b * sum(s[0] * s[1] for s in shapes)
+
+        def np_fn(xs=xs):
+            for x, m in zip(xs, mats, strict=True):
+                x @ m
+
+        jfn = jax.jit(lambda xs, ms: [x @ m for x, m in zip(xs, ms, strict=True)])
+
+        def jax_fn(xs_j=xs_j, jfn=jfn):
+            jax.block_until_ready(jfn(xs_j, mats_j))
+
+        t_np = timeit(np_fn, min_time=0.1 if quick else 0.4)
+        t_jax = timeit(jax_fn, min_time=0.1 if quick else 0.4)
+        rows.append({"batch": b, "numpy_gflops": flops / t_np / 1e9,
+                     "jax_gflops": flops / t_jax / 1e9})
+    return rows
+
+
+def bench_forward(batches, quick):
+    params = network.init_pfnn(jax.random.PRNGKey(0))
+    fwd = {name: jax.jit(lambda p, x, ph, name=name: network.pfnn_forward(p, x, ph, formulation=name))
+           for name in network.FORMULATIONS}
+    rows = []
+    for b in batches:
+        x = jax.random.normal(jax.random.PRNGKey(1), (b, LAYERS[0]))
+        ph = jax.random.uniform(jax.random.PRNGKey(2), (b,), maxval=2 * np.pi)
+        row = {"batch": b}
+        for name, f in fwd.items():
+            if name == "blend_weights" and b > 256 and quick:
+                continue
+            t = timeit(lambda f=f, x=x, ph=ph: jax.block_until_ready(f(params, x, ph)),
+                       min_time=0.1 if quick else 0.5)
+            row[f"{name}_samples_s"] = b / t
+            row[f"{name}_gflops"] = pfnn_flops(b) / t / 1e9
+        if b <= 32:
+            n_ref = min(b, 4)
+            t = timeit(lambda x=x[:n_ref], ph=ph[:n_ref]: network.pfnn_forward_reference(params, x, ph),
+                       min_reps=1, min_time=0.0)
+            row["numpy_reference_samples_s"] = n_ref / t
+        rows.append(row)
+    return rows
+
+
+def _two_bone_inputs(n, rng):
+    a = rng.normal(size=(n, 3)).astype(np.float32)
+    b = a + rng.normal(size=(n, 3)).astype(np.float32) * 20
+    c = b + rng.normal(size=(n, 3)).astype(np.float32) * 20
+    t = a + rng.normal(size=(n, 3)).astype(np.float32) * 15
+    pole = b + rng.normal(size=(n, 3)).astype(np.float32) * 30
+    return a, b, c, t, pole
+
+
+def _chain_inputs(n, rng, joints=5):
+    lengths = rng.uniform(1, 10, size=(n, joints - 1, 1))
+    dirs = rng.normal(size=(n, joints - 1, 3))
+    dirs /= np.linalg.norm(dirs, axis=-1, keepdims=True)
+    root = rng.normal(size=(n, 1, 3))
+    chain = np.concatenate([root, root + np.cumsum(lengths * dirs, axis=1)], axis=1)
+    u = rng.normal(size=(n, 3))
+    u /= np.linalg.norm(u, axis=-1, keepdims=True)
+    target = root[:, 0] + u * lengths.sum(axis=(1, 2))[:, None] * rng.uniform(0.3, 0.9, (n, 1))
+    return chain.astype(np.float32), target.astype(np.float32)
+
+
+def bench_ik(sizes, quick):
+    rng = np.random.default_rng(0)
+    two_bone = jax.jit(ik.two_bone_ik)
+    fab = jax.jit(lambda c, t: ik.fabrik(c, t, iterations=20, tolerance=1e-3))
+    rows = []
+    # numpy loop references, timed on a few chains (per-solve cost does not depend on n)
+    a, b, c, t, pole = _two_bone_inputs(200, rng)
+    t_np2 = timeit(lambda: [two_bone_ik_numpy(a[i], b[i], c[i], t[i], pole[i]) for i in range(200)],
+                   min_reps=1, min_time=0.0) / 200
+    chain, target = _chain_inputs(50, rng)
+    t_npf = timeit(lambda: [fabrik_numpy(chain[i], target[i], 20, 1e-3) for i in range(50)],
+                   min_reps=1, min_time=0.0) / 50
+    for n in sizes:
+        args = [jnp.asarray(v) for v in _two_bone_inputs(n, rng)]
+        tt = timeit(lambda args=args: jax.block_until_ready(two_bone(*args)),
+                    min_time=0.1 if quick else 0.5)
+        ch, tg = (jnp.asarray(v) for v in _chain_inputs(n, rng))
+        tf = timeit(lambda ch=ch, tg=tg: jax.block_until_ready(fab(ch, tg)),
+                    min_time=0.1 if quick else 0.5)
+        rows.append({"chains": n, "two_bone_solves_s": n / tt,
+                     "two_bone_vs_numpy_loop": (n / tt) * t_np2,
+                     "fabrik5_solves_s": n / tf, "fabrik5_vs_numpy_loop": (n / tf) * t_npf})
+    return rows, {"two_bone_numpy_loop_solves_s": 1 / t_np2, "fabrik5_numpy_loop_solves_s": 1 / t_npf}
+
+
+def suite_kernels(quick=False):
+    batches = (1, 32, 1024)
+    gemm = bench_gemm(batches, quick)
+    fwd = bench_forward(batches, quick)
+    ik_rows, ik_ref = bench_ik((1, 1024, 65536) if not quick else (1, 1024), quick)
+    summary = {}
+    for g, f in zip(gemm, fwd, strict=True):
+        b = g["batch"]
+        bound = max(g["jax_gflops"], g["numpy_gflops"])
+        summary[f"wide_share_of_gemm_rate_b{b}"] = f["wide_gflops"] / bound
+        if "blend_weights_samples_s" in f:
+            summary[f"wide_over_blend_weights_b{b}"] = f["wide_samples_s"] / f["blend_weights_samples_s"]
+    last = ik_rows[-1]
+    summary["two_bone_solves_s_max_chains"] = last["two_bone_solves_s"]
+    summary["fabrik5_solves_s_max_chains"] = last["fabrik5_solves_s"]
+    return {"gemm": gemm, "forward": fwd, "ik": ik_rows, "ik_numpy_reference": ik_ref,
+            "summary": summary,
+            "targets": {"wide_share_of_gemm_rate_b1024": ">= 0.5",
+                        "two_bone_solves_s_max_chains": ">= 1e6 at 65,536 chains",
+                        "fabrik5_solves_s_max_chains": ">= 1e5 at 65,536 chains"}}
+
+
+def _fmt(v):
+    if isinstance(v, float):
+        return f"{v:,.3g}" if abs(v) < 1000 else f"{v:,.0f}"
+    return str(v)
+
+
+def print_table(title, rows):
+    if not rows:
+        return
+    keys = list(dict.fromkeys(k for r in rows for k in r))
+    widths = [max(len(k), *(len(_fmt(r.get(k, ""))) for r in rows)) for k in keys]
+    print(f"\n{title}")
+    print("  ".join(k.rjust(w) for k, w in zip(keys, widths, strict=True)))
+    for r in rows:
+        print("  ".join(_fmt(r.get(k, "-")).rjust(w) for k, w in zip(keys, widths, strict=True)))
+
+
+SUITES = {"kernels": suite_kernels}
+LATER = {"data": 3, "train": 4, "controller": 5, "scene": 6}
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--suite", default="kernels", choices=sorted([*SUITES, *LATER]))
+    ap.add_argument("--out", default="bench_results", help="folder for the JSON results")
+    ap.add_argument("--quick", action="store_true", help="short timings, small sizes (for tests)")
+    args = ap.parse_args(argv)
+    if args.suite in LATER:
+        ap.error(f"suite {args.suite!r} arrives with issue #{LATER[args.suite]}; available: {sorted(SUITES)}")
+    info = runinfo.collect()
+    print(f"pfnn-jax bench --suite {args.suite}: {info['devices']} | jax {info['versions']['jax']} | "
+          f"git {info['git']['hash'][:10]}{' (dirty)' if info['git']['dirty'] else ''}")
+    result = SUITES[args.suite](quick=args.quick)
+    for name, rows in result.items():
+        if isinstance(rows, list):
+            print_table(name, rows)
+    print_table("summary", [result["summary"]])
+    if "targets" in result:
+        print("\ntargets:", json.dumps(result["targets"]))
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / f"{args.suite}-{time.strftime('%Y%m%d-%H%M%S')}.json"
+    tmp = path.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps({"suite": args.suite, "quick": args.quick, "run": info, **result},
+                              indent=1))
+    os.replace(tmp, path)
+    print(f"\nsaved {path}")
+    return result
+
+
+if __name__ == "__main__":
+    main()
