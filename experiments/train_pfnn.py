@@ -26,7 +26,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from experiments import runinfo
+from pfnn_jax.io import runinfo
 from pfnn_jax import network
 
 

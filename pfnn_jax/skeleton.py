@@ -94,6 +94,18 @@ class Skeleton:
         return mirror_map(self.names)
 
 
+def _depth_levels(parents):
+    """Joints grouped by depth: [(indices (n,), their parents (n,)), ...] from depth 1."""
+    depth = [0] * len(parents)
+    for j in range(1, len(parents)):
+        depth[j] = depth[parents[j]] + 1
+    levels = []
+    for d in range(1, max(depth, default=0) + 1):
+        idx = np.array([j for j in range(len(parents)) if depth[j] == d])
+        levels.append((idx, np.array([parents[j] for j in idx])))
+    return levels
+
+
 def fk(lrot, lpos, parents):
     """Forward kinematics: local to global rotations and positions.
 
@@ -104,15 +116,16 @@ def fk(lrot, lpos, parents):
     Returns:
       grot (..., J, 4), gpos (..., J, 3):
       ``grot[j] = grot[p] * lrot[j]``, ``gpos[j] = gpos[p] + grot[p] * lpos[j]``.
+    Joints of equal depth are processed together (one gather and scatter per level),
+    which keeps the traced graph small for deep skeletons.
     """
     parents = tuple(int(p) for p in parents)
-    grot = [lrot[..., 0, :]]
-    gpos = [lpos[..., 0, :]]
-    for j in range(1, len(parents)):
-        p = parents[j]
-        gpos.append(quat.quat_mul_vec(grot[p], lpos[..., j, :]) + gpos[p])
-        grot.append(quat.quat_mul(grot[p], lrot[..., j, :]))
-    return jnp.stack(grot, axis=-2), jnp.stack(gpos, axis=-2)
+    grot, gpos = lrot, lpos
+    for idx, par in _depth_levels(parents):
+        prot = grot[..., par, :]
+        gpos = gpos.at[..., idx, :].set(quat.quat_mul_vec(prot, lpos[..., idx, :]) + gpos[..., par, :])
+        grot = grot.at[..., idx, :].set(quat.quat_mul(prot, lrot[..., idx, :]))
+    return grot, gpos
 
 
 def fk_positions(lrot, lpos, parents):

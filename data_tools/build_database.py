@@ -1,0 +1,202 @@
+"""Build a PFNN training database from BVH clips.
+
+    python -m data_tools.build_database --bvh PATH [PATH ...] --out DIR
+        [--profile FILE] [--mirror] [--terrain flat] [--workers N] [--skip-bad]
+
+PATH may be a BVH file or a folder (every ``*.bvh`` inside, sorted; Holden's shipped
+``*_mirror.bvh`` files are clips like any other). Writes into DIR, atomically (a
+temporary folder renamed into place, so an interrupted or failed build leaves any
+previous DIR untouched):
+
+* ``X.npy`` (N, 120 + 6J + 36) float32, ``Y.npy`` (N, 32 + 9J), ``P.npy`` (N,) phase in
+  cycles [0, 1) (Holden's database convention; the library's API uses radians);
+* ``database.npz`` with ``Xun``, ``Yun``, ``Pun`` as Holden's ``generate_database.py``;
+* ``Xmean.bin``, ``Xstd.bin``, ``Ymean.bin``, ``Ystd.bin``: Holden's block-wise
+  normalisation with joint weighting (raw float32);
+* ``manifest.json``: clips, frame ranges, fps, scale, profile, labels, rows per clip,
+  trimmed frames, skipped clips, git hash.
+
+Memory stays bounded by a few clips: each clip's rows go to a temporary part file, and
+the final arrays are assembled into memory-mapped ``.npy`` files.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import multiprocessing as mp
+import os
+import shutil
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from data_tools import bvh, database
+from data_tools.profile import detect_profile, load_profile
+from pfnn_jax.io import runinfo
+
+
+def expand_inputs(paths):
+    out = []
+    for p in paths:
+        p = Path(p)
+        if p.is_dir():
+            out += sorted(p.glob("*.bvh"))
+        elif p.exists():
+            out.append(p)
+        else:
+            raise FileNotFoundError(f"--bvh: no such file or folder: {p}")
+    if not out:
+        raise FileNotFoundError(f"--bvh: no .bvh files found in {paths}")
+    return out
+
+
+def _job(args):
+    path, mirror, profile, terrain, part_dir, k = args
+    try:
+        r = database.build_clip(path, profile, mirror=mirror, terrain=terrain)
+        database.check_finite(r)
+    except (database.ClipError, ValueError, OSError) as e:
+        return k, None, str(e)
+    stem = Path(part_dir) / f"part{k:05d}"
+    np.save(f"{stem}_X.npy", r.X)
+    np.save(f"{stem}_Y.npy", r.Y)
+    np.save(f"{stem}_P.npy", r.P)
+    return k, r.report, None
+
+
+def build(bvh_paths, out, *, profile=None, mirror=False, terrain="flat", workers=1,
+          skip_bad=False, progress=True):
+    """Build the database into ``out``; returns the manifest dict. See the module docstring."""
+    clips = expand_inputs(bvh_paths)
+    jobs_in = [(str(c), False) for c in clips]
+    if mirror:
+        jobs_in += [(str(c), True) for c in clips]
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp", dir=out.parent))
+    try:
+        parts = tmp / "parts"
+        parts.mkdir()
+        jobs = [(p, m, profile, terrain, str(parts), k) for k, (p, m) in enumerate(jobs_in)]
+        results = {}
+        bar = tqdm(total=len(jobs), desc="clips", unit="clip", disable=not progress,
+                   file=sys.stderr)
+        if workers > 1:
+            ctx = mp.get_context("spawn")  # JAX is not fork-safe
+            with ctx.Pool(workers) as pool:
+                for k, rep, err in pool.imap_unordered(_job, jobs):
+                    results[k] = (rep, err)
+                    bar.update()
+        else:
+            for job in jobs:
+                k, rep, err = _job(job)
+                results[k] = (rep, err)
+                bar.update()
+        bar.close()
+        bad = [(jobs_in[k], err) for k, (rep, err) in sorted(results.items()) if err]
+        if bad and not skip_bad:
+            msg = "\n".join(f"  {p}{' (mirror)' if m else ''}: {e}" for (p, m), e in bad)
+            raise database.ClipError(f"{len(bad)} clip(s) failed (use --skip-bad to skip them):\n{msg}")
+        good = [k for k, (rep, err) in sorted(results.items()) if not err]
+        if not good:
+            raise database.ClipError("no clip produced any rows")
+        n = sum(results[k][0]["rows"] for k in good)
+        first = np.load(parts / f"part{good[0]:05d}_X.npy", mmap_mode="r")
+        nx = first.shape[1]
+        ny = np.load(parts / f"part{good[0]:05d}_Y.npy", mmap_mode="r").shape[1]
+        X = np.lib.format.open_memmap(tmp / "X.npy", "w+", np.float32, (n, nx))
+        Y = np.lib.format.open_memmap(tmp / "Y.npy", "w+", np.float32, (n, ny))
+        P = np.lib.format.open_memmap(tmp / "P.npy", "w+", np.float32, (n,))
+        row = 0
+        clips_manifest = []
+        for k in good:
+            rep = results[k][0]
+            px = np.load(parts / f"part{k:05d}_X.npy")
+            if px.shape[1] != nx:
+                raise database.ClipError(f"{rep['path']}: {px.shape[1]} input features, other clips "
+                                         f"have {nx} (mixed skeletons in one database)")
+            m = len(px)
+            X[row:row + m] = px
+            Y[row:row + m] = np.load(parts / f"part{k:05d}_Y.npy")
+            P[row:row + m] = np.load(parts / f"part{k:05d}_P.npy")
+            clips_manifest.append({**rep, "row_range": [row, row + m]})
+            row += m
+        X.flush()
+        Y.flush()
+        P.flush()
+        shutil.rmtree(parts)
+        n_joints = (nx - 156) // 6
+        names = bvh.read_bvh(clips_manifest[0]["path"]).names
+        prof = profile or detect_profile(names)
+        norm = database.normalisation(X, Y, prof.weights_for(names), n_joints)
+        for k2, v in norm.items():
+            v.astype("<f4").tofile(tmp / f"{k2}.bin")
+        np.savez(tmp / "database.npz", Xun=np.asarray(X), Yun=np.asarray(Y), Pun=np.asarray(P))
+        info = runinfo.collect()
+        manifest = {
+            "format": "pfnn-jax database v1", "created": time.strftime("%Y-%m-%dT%H:%M:%S"),
+            "rows": int(n), "x_dim": int(nx), "y_dim": int(ny), "n_joints": int(n_joints),
+            "joint_names": list(names), "profile": prof.to_json(), "terrain": terrain,
+            "mirror": mirror, "fps": 60.0, "phase_units": "cycles [0, 1)",
+            "clips": clips_manifest,
+            "skipped": [{"path": p, "mirror": m, "error": e} for (p, m), e in bad],
+            "git": info["git"], "versions": info["versions"],
+        }
+        (tmp / "manifest.json").write_text(json.dumps(manifest, indent=1))
+        os.chmod(tmp, 0o755)
+        del X, Y, P
+        if out.exists():
+            old = out.with_name(out.name + ".old")
+            shutil.rmtree(old, ignore_errors=True)
+            out.rename(old)
+            tmp.rename(out)
+            shutil.rmtree(old)
+        else:
+            tmp.rename(out)
+        return manifest
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--bvh", nargs="+", required=True, help="BVH files or folders")
+    ap.add_argument("--out", required=True, help="output folder (replaced atomically)")
+    ap.add_argument("--profile", help="skeleton profile JSON (default: detect from joint names)")
+    ap.add_argument("--mirror", action="store_true", help="also add each clip mirrored left/right")
+    ap.add_argument("--terrain", default="flat", choices=["flat"],
+                    help="terrain heights (flat: the ground under the feet)")
+    ap.add_argument("--workers", type=int, default=1, help="parallel processes")
+    ap.add_argument("--skip-bad", action="store_true", help="skip clips that fail, list them")
+    args = ap.parse_args(argv)
+    try:
+        profile = load_profile(args.profile) if args.profile else None
+        t0 = time.perf_counter()
+        man = build(args.bvh, args.out, profile=profile, mirror=args.mirror,
+                    terrain=args.terrain, workers=max(1, args.workers), skip_bad=args.skip_bad,
+                    progress=sys.stderr.isatty())
+    except (database.ClipError, FileNotFoundError, ValueError) as e:
+        print(f"build_database: error: {e}", file=sys.stderr)
+        return 2
+    dt = time.perf_counter() - t0
+    print(f"{len(man['clips'])} clips -> {man['rows']:,} rows (X {man['x_dim']}, Y {man['y_dim']}) "
+          f"in {dt:.1f} s; wrote {args.out}")
+    for c in man["clips"]:
+        notes = "; ".join(c["notes"])
+        print(f"  {Path(c['path']).name}{' (mirror)' if c['mirror'] else ''}: {c['rows']} rows, "
+              f"{c['cycles']} cycles{', ' + notes if notes else ''}")
+    for s in man["skipped"]:
+        print(f"  skipped{' (mirror)' if s['mirror'] else ''}: {s['error']}")
+    return 0
+
+
+if __name__ == "__main__":
+    os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")
+    raise SystemExit(main())

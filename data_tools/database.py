@@ -1,0 +1,261 @@
+"""Clips to a PFNN database in Holden's layout (``generate_database.py``).
+
+Per clip: read the BVH (scale and up axis from the profile), resample to 60 fps, trim
+teleports and frozen head/tail frames, read Holden's labels (or fail clearly), compute
+the per-frame features, then for every retained locomotion cycle (footstep line to the
+next) align heights and append its rows, with the cycle's phase forced to run exactly
+from 0.0 to 1.0. The normalisation follows Holden's ``train_pfnn.py`` (block means of the
+per-dimension std, joint weights / 0.1 on the input joint blocks).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+
+from data_tools import bvh, features, labels
+from data_tools.profile import Profile, detect_profile
+from pfnn_jax import quat
+from pfnn_jax.skeleton import mirror_map, mirror_pose
+
+TELEPORT_CM = 30.0  # hips displacement per 60 fps frame (18 m/s) that counts as a teleport
+FROZEN_CM = 1e-3  # max joint motion per frame of a frozen (placeholder) frame
+FROZEN_MIN = 10  # frozen runs at least this long at the head or tail are trimmed
+HIP_HEIGHT_RANGE = (40.0, 200.0)  # cm: plausible mean hips height after scaling
+
+
+class ClipError(ValueError):
+    """A clip that cannot be built; the message names the file."""
+
+
+@dataclasses.dataclass
+class ClipResult:
+    path: str
+    X: np.ndarray
+    Y: np.ndarray
+    P: np.ndarray
+    report: dict
+
+
+def _up_axis_fix(clip: bvh.BvhClip, up_axis: str) -> bvh.BvhClip:
+    if up_axis == "y":
+        return clip
+    # z-up -> y-up: rotate by -90 degrees about x, (x, y, z) -> (x, z, -y)
+    q = np.asarray(quat.quat_from_axis_angle(np.array([1.0, 0.0, 0.0], np.float32), -np.pi / 2))
+    lrot = clip.lrot.copy()
+    lpos = clip.lpos.copy()
+    lrot[:, 0] = np.asarray(quat.quat_mul(q, lrot[:, 0]))
+    lpos[:, 0] = np.asarray(quat.quat_mul_vec(q, lpos[:, 0]))
+    return clip.replace(lrot=lrot, lpos=lpos)
+
+
+def find_valid_range(gpos, hips):
+    """(start, stop, notes): the longest run of frames without teleports, with frozen head
+    and tail frames removed."""
+    t = gpos.shape[0]
+    notes = []
+    step = np.linalg.norm(gpos[1:, hips] - gpos[:-1, hips], axis=-1)
+    cuts = np.nonzero(step > TELEPORT_CM)[0]
+    bounds = [0, *(cuts + 1).tolist(), t]
+    segs = [(bounds[k], bounds[k + 1]) for k in range(len(bounds) - 1)]
+    start, stop = max(segs, key=lambda s: s[1] - s[0])
+    for c in cuts:
+        notes.append(f"teleport of {step[c]:.0f} cm between frames {c} and {c + 1} (60 fps)")
+    motion = np.max(np.linalg.norm(gpos[1:] - gpos[:-1], axis=-1), axis=-1)  # (T-1,)
+    frozen = motion < FROZEN_CM
+    tail = 0
+    while stop - 1 - tail - 1 >= start and frozen[stop - 2 - tail]:
+        tail += 1
+    if tail + 1 >= FROZEN_MIN:
+        notes.append(f"frozen tail of {tail + 1} frames trimmed")
+        stop -= tail + 1
+    head = 0
+    while start + head < stop - 1 and frozen[start + head]:
+        head += 1
+    if head + 1 >= FROZEN_MIN:
+        notes.append(f"frozen head of {head + 1} frames trimmed")
+        start += head + 1
+    return start, stop, notes
+
+
+def load_clip(path, profile: Profile | None = None, mirror: bool = False):
+    """Read, rescale, fix the up axis, mirror if asked, resample to 60 fps.
+
+    Returns (clip at 60 fps, profile, stride, native frame count) where stride is the
+    native-to-60 fps frame ratio used for the label files (2 for Holden's 120 fps clips).
+    """
+    head = bvh.read_bvh(path, scale=1.0)
+    if profile is None:
+        try:
+            profile = detect_profile(head.names)
+        except KeyError as e:
+            raise ClipError(f"{path}: {e.args[0]}") from None
+    clip = bvh.read_bvh(path, scale=profile.scale) if profile.scale != 1.0 else head
+    clip = _up_axis_fix(clip, profile.up_axis)
+    if mirror:
+        m = mirror_map(clip.names)
+        lrot, lpos = mirror_pose(clip.lrot, clip.lpos, m)
+        clip = clip.replace(lrot=np.asarray(lrot), lpos=np.asarray(lpos))
+    ratio = clip.fps / 60.0
+    stride = round(ratio) if abs(ratio - round(ratio)) < 1e-3 * ratio else None
+    return bvh.resample(clip, 60.0), profile, stride, clip.num_frames
+
+
+def _cycles_from_footsteps(steps, stride, mirror):
+    """[(start, end)] 60 fps frames of retained cycles, Holden's rules: a cycle runs from
+    a line's first frame to the next line's; it is skipped when either line is marked
+    ``*`` or the next line has one number only; frames are ``int(a) // stride``.
+    A mirrored clip swaps the feet, so its cycles run from each line's second frame to
+    the next line's first (exactly Holden's ``_mirror_footsteps.txt``)."""
+    if mirror:
+        steps = [(b, steps[k + 1][0] if k + 1 < len(steps) else None, ex)
+                 for k, (a, b, ex) in enumerate(steps) if b is not None]
+    out = []
+    for (a, _, ex), (na, nb, nex) in zip(steps[:-1], steps[1:], strict=True):
+        if ex or nex or nb is None:
+            continue
+        out.append((a // stride, na // stride))
+    return out
+
+
+def flat_heights(cf: features.ClipFrames, lo, hi, feet):
+    """Holden's flat-terrain height: mean foot-down height (heel - 5, toe - 4) in frames
+    [lo, hi) of the padded cycle window; falls back to the lowest toe if no contact."""
+    c = cf.contacts[lo:min(hi, len(cf.contacts))]
+    g = cf.gpos[lo:lo + len(c)]
+    off = np.array([features.HEEL_HEIGHT, features.TOE_HEIGHT] * 2)
+    ys = [g[c[:, k] > 0, feet[k], 1] - off[k] for k in range(4)]
+    ys = np.concatenate(ys)
+    if len(ys) == 0:
+        return float(np.min(g[:, feet[1::2], 1]) - features.TOE_HEIGHT)
+    return float(ys.mean())
+
+
+def build_clip(path, profile: Profile | None = None, *, mirror: bool = False,
+               terrain: str = "flat") -> ClipResult:
+    """Rows X, Y, P of one clip (see the module docstring). Raises ClipError."""
+    path = Path(path)
+    if terrain != "flat":
+        raise ClipError(f"{path}: terrain {terrain!r} is not available yet (only 'flat')")
+    try:
+        clip, profile, stride, n_native = load_clip(path, profile, mirror)
+    except bvh.BvhError as e:
+        raise ClipError(str(e)) from None
+    try:
+        idx = profile.indices(clip.names)
+    except KeyError as e:
+        raise ClipError(f"{path}: {e.args[0]}") from None
+    _, gpos = features.global_pose(clip.lrot, clip.lpos, clip.parents)
+    hip_h = float(gpos[:, idx["hips"], 1].mean())
+    if not (HIP_HEIGHT_RANGE[0] <= hip_h <= HIP_HEIGHT_RANGE[1]):
+        raise ClipError(f"{path}: mean hips height {hip_h:.2f} cm with scale {profile.scale} and "
+                        f"up axis {profile.up_axis!r} is implausible; give a profile with the "
+                        "right 'scale'/'up_axis'")
+    start, stop, notes = find_valid_range(gpos, idx["hips"])
+    report = {"path": str(path), "mirror": mirror, "profile": profile.name, "scale": profile.scale,
+              "up_axis": profile.up_axis, "fps_in": round(clip.fps * stride, 4) if stride else None,
+              "frames_60fps": clip.num_frames, "valid_range": [start, stop], "notes": notes}
+    lp = labels.label_paths(path)
+    if not (lp["phase"].exists() and lp["gait"].exists() and lp["footsteps"].exists()):
+        raise ClipError(f"{path}: no Holden label files (.phase, .gait, _footsteps.txt) beside "
+                        "it; automatic labelling is not available yet")
+    if stride is None:
+        raise ClipError(f"{path}: label files need an integer ratio of the clip's "
+                        f"{clip.fps:.3f} fps to 60 fps")
+    phase = labels.read_phase(lp["phase"], n_native)[::stride]
+    gait = labels.merge_gait(labels.read_gait8(lp["gait"], n_native))[::stride]
+    steps = labels.read_footsteps(lp["footsteps"])
+    if mirror:  # swapped feet: half a cycle later, inside the labelled footstep range
+        lo, hi = (steps[0][0] - 1) // stride, (steps[-1][0] - 1) // stride
+        inside = (np.arange(len(phase)) >= lo) & (np.arange(len(phase)) <= hi)
+        phase = np.where(inside, np.mod(phase + 0.5, 1.0), phase)
+    report["labels"] = {k: str(v) for k, v in lp.items() if v.exists()}
+    clip_type = labels.holden_clip_type(path.name)
+    report["holden_type"] = clip_type
+
+    # Restrict to the valid range; label frame indices shift with it.
+    sl = slice(start, stop)
+    clip = clip.frames(sl)
+    phase, gait = phase[sl].copy(), gait[sl].copy()
+    cf = features.clip_frames(clip.lrot, clip.lpos, clip.parents, idx)
+    if clip_type == "flat":  # Holden's crouch override from the head height
+        head_y = cf.gpos[:, idx["head"], 1]
+        gait[:-1, 3] = 1 - np.clip((head_y[:-1] - 80.0) / (130.0 - 80.0), 0, 1)
+        gait[-1, 3] = gait[-2, 3]
+    frames, _, X, Y = features.windows(cf, phase, gait, idx["hips"])
+    if X is None:
+        raise ClipError(f"{path}: {clip.num_frames} valid frames at 60 fps; a PFNN window needs "
+                        f"at least {2 * features.WINDOW + 2}")
+    W = features.WINDOW
+    j = len(clip.names)
+    xs, ys, ps, cycles = [], [], [], []
+    n_rows = len(X)
+    for a, b in _cycles_from_footsteps(steps, stride, mirror):
+        a -= start
+        b -= start
+        if a - W < 0 or b - W >= n_rows:
+            continue
+        rows = slice(a - W, b - W + 1)
+        h = flat_heights(cf, a - W, b + W + 2, idx["feet"])
+        n = rows.stop - rows.start
+        hmean = np.full(n, h)
+        xh, yh = features.apply_heights(X[rows], Y[rows], np.full((n, 36), h), hmean, j)
+        pc = phase[frames[rows]]
+        ps.append(np.concatenate([[0.0], pc[1:-1], [1.0]]))
+        xs.append(xh)
+        ys.append(yh)
+        cycles.append([int(a + start), int(b + start)])
+    if not xs:
+        raise ClipError(f"{path}: no complete labelled locomotion cycle inside the valid frames")
+    report["cycles"] = len(cycles)
+    report["rows"] = int(sum(len(p) for p in ps))
+    return ClipResult(str(path), np.concatenate(xs).astype(np.float32),
+                      np.concatenate(ys).astype(np.float32),
+                      np.concatenate(ps).astype(np.float32), report)
+
+
+def normalisation(X, Y, joint_weights, n_joints):
+    """Holden's Xmean/Xstd/Ymean/Ystd (train_pfnn.py).
+
+    Means are per dimension. Stds are per dimension, then replaced by block means; the X
+    joint position and velocity blocks are further divided by (joint weight * 0.1).
+    Works on memory-mapped arrays in chunks (float64 accumulation).
+    """
+    xm, xs = _mean_std(X)
+    ym, ys = _mean_std(Y)
+    xb, yb = features.x_blocks(n_joints), features.y_blocks(n_joints)
+    w = np.repeat(np.asarray(joint_weights, np.float64), 3)
+    for name, (a, b) in xb.items():
+        if name in ("traj_pos_x", "traj_pos_z", "traj_dir_x", "traj_dir_z", "gaits", "terrain"):
+            xs[a:b] = xs[a:b].mean()
+        else:
+            xs[a:b] = xs[a:b].mean() / (w * 0.1)
+    for _name, (a, b) in yb.items():
+        ys[a:b] = ys[a:b].mean()
+    return {"Xmean": xm.astype(np.float32), "Xstd": xs.astype(np.float32),
+            "Ymean": ym.astype(np.float32), "Ystd": ys.astype(np.float32)}
+
+
+def _mean_std(A, chunk=65536):
+    n = A.shape[0]
+    s = np.zeros(A.shape[1])
+    s2 = np.zeros(A.shape[1])
+    for i in range(0, n, chunk):
+        a = np.asarray(A[i:i + chunk], np.float64)
+        s += a.sum(0)
+    mean = s / n
+    for i in range(0, n, chunk):
+        a = np.asarray(A[i:i + chunk], np.float64) - mean
+        s2 += (a * a).sum(0)
+    std = np.sqrt(s2 / n)
+    return mean, std
+
+
+def check_finite(result: ClipResult):
+    for name in ("X", "Y", "P"):
+        a = getattr(result, name)
+        if not np.all(np.isfinite(a)):
+            bad = int(np.argwhere(~np.isfinite(a))[0][0])
+            raise ClipError(f"{result.path}: non-finite {name} in row {bad}")

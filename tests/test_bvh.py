@@ -1,0 +1,205 @@
+import glob
+
+import numpy as np
+import pytest
+
+from data_tools.bvh import BvhError, read_bvh, resample, write_bvh
+from data_tools.features import global_pose
+from pfnn_jax.skeleton import mirror_map, mirror_pose
+from tests.conftest import SHARED, require_shared
+
+MOCAP = SHARED / "mocap"
+
+SIMPLE = """HIERARCHY
+ROOT Hips
+{
+\tOFFSET 0 0 0
+\tCHANNELS 6 Xposition Yposition Zposition Zrotation Yrotation Xrotation
+\tJOINT Leg
+\t{
+\t\tOFFSET 0 -10 0
+\t\tCHANNELS 3 Xrotation Yrotation Zrotation
+\t\tEnd Site
+\t\t{
+\t\t\tOFFSET 0 -10 0
+\t\t}
+\t}
+}
+MOTION
+Frames: 2
+Frame Time: .0333333
+1 90 2 0 0 0 90 0 0
+1 91 3 0 90 0 0 0 45
+"""
+
+
+def write(tmp_path, text, name="clip.bvh", crlf=False):
+    p = tmp_path / name
+    p.write_bytes((text.replace("\n", "\r\n") if crlf else text).encode())
+    return p
+
+
+def gpos_of(clip):
+    return global_pose(clip.lrot, clip.lpos, clip.parents)[1]
+
+
+@pytest.mark.parametrize("crlf", [False, True])
+def test_parse_simple(tmp_path, crlf):
+    c = read_bvh(write(tmp_path, SIMPLE, crlf=crlf), scale=2.0)
+    assert c.names == ("Hips", "Leg") and c.parents == (-1, 0)
+    assert c.num_frames == 2 and abs(c.fps - 30.0) < 1e-3
+    np.testing.assert_allclose(c.lpos[0, 0], [2, 180, 4])
+    np.testing.assert_allclose(c.lpos[:, 1], [[0, -20, 0]] * 2)  # offset, scaled
+    g = gpos_of(c)
+    np.testing.assert_allclose(g[0, 1], [2, 160, 4], atol=1e-4)
+    h = np.sqrt(0.5)
+    np.testing.assert_allclose(c.lrot[0, 1], [h, h, 0, 0], atol=1e-6)  # Xrotation 90
+    np.testing.assert_allclose(c.lrot[1, 0], [h, 0, h, 0], atol=1e-6)  # Yrotation 90
+    np.testing.assert_allclose(c.end_sites[1], [0, -20, 0])
+
+
+def test_mixed_orders_and_rotation_first_root(tmp_path):
+    text = SIMPLE.replace("CHANNELS 6 Xposition Yposition Zposition Zrotation Yrotation Xrotation",
+                          "CHANNELS 6 Zrotation Xrotation Yrotation Xposition Yposition Zposition")
+    text = text.replace("1 90 2 0 0 0 90 0 0", "0 0 0 1 90 2 90 0 0")
+    text = text.replace("1 91 3 0 90 0 0 0 45", "0 0 90 1 91 3 0 0 45")
+    c = read_bvh(write(tmp_path, text))
+    np.testing.assert_allclose(c.lpos[:, 0], [[1, 90, 2], [1, 91, 3]])
+    ref = read_bvh(write(tmp_path, SIMPLE, "ref.bvh"))
+    # the same single-axis rotations in another channel order give the same pose
+    np.testing.assert_allclose(c.lrot, ref.lrot, atol=1e-6)
+    # a genuine order difference: R = Rz(30) Rx(40) Ry(50) for "ZXY"
+    from scipy.spatial.transform import Rotation
+    t2 = text.replace("0 0 90 1 91 3", "30 40 50 1 91 3")
+    c2 = read_bvh(write(tmp_path, t2, "ord.bvh"))
+    want = Rotation.from_euler("ZXY", [30, 40, 50], degrees=True).as_quat()[[3, 0, 1, 2]]
+    assert abs(abs(np.dot(c2.lrot[1, 0], want)) - 1) < 1e-6
+
+
+def test_position_channels_replace_offsets(tmp_path):
+    """Bandai: every joint has 6 channels repeating its OFFSET; bones must not double."""
+    text = SIMPLE.replace("CHANNELS 3 Xrotation Yrotation Zrotation",
+                          "CHANNELS 6 Xposition Yposition Zposition Xrotation Yrotation Zrotation")
+    text = text.replace("1 90 2 0 0 0 90 0 0", "1 90 2 0 0 0 0 -10 0 90 0 0")
+    text = text.replace("1 91 3 0 90 0 0 0 45", "1 91 3 0 90 0 0 -10 0 0 0 45")
+    c = read_bvh(write(tmp_path, text))
+    g = gpos_of(c)
+    np.testing.assert_allclose(np.linalg.norm(g[:, 1] - g[:, 0], axis=-1), 10.0, atol=1e-4)
+
+
+def test_nine_channel_joint_scale_ignored(tmp_path):
+    text = SIMPLE.replace("CHANNELS 3 Xrotation Yrotation Zrotation",
+                          "CHANNELS 9 Xposition Yposition Zposition Xrotation Yrotation Zrotation "
+                          "Xscale Yscale Zscale")
+    text = text.replace("1 90 2 0 0 0 90 0 0", "1 90 2 0 0 0 0 -10 0 90 0 0 1 1 1")
+    text = text.replace("1 91 3 0 90 0 0 0 45", "1 91 3 0 90 0 0 -10 0 0 0 45 1 1 1")
+    c = read_bvh(write(tmp_path, text))
+    ref = read_bvh(write(tmp_path, SIMPLE, "ref.bvh"))
+    np.testing.assert_allclose(gpos_of(c), gpos_of(ref), atol=1e-4)
+
+
+BAD = {
+    "truncated": (SIMPLE.rsplit("1 91", 1)[0], "truncated"),
+    "short row": (SIMPLE.replace("1 91 3 0 90 0 0 0 45", "1 91 3 0 90 0 0 0"), "has 8 values"),
+    "non-numeric": (SIMPLE.replace("1 91 3 0 90", "1 91 x 0 90"), "non-numeric value 'x'"),
+    "nan": (SIMPLE.replace("1 91 3 0 90", "1 91 nan 0 90"), "NaN"),
+    "zero frames": (SIMPLE.split("Frames:")[0] + "Frames: 0\nFrame Time: 0.01\n", "zero frames"),
+    "no motion": (SIMPLE.split("MOTION")[0], "MOTION"),
+    "no hierarchy": ("MOTION\nFrames: 1\n", "HIERARCHY"),
+    "bad channel": (SIMPLE.replace("Xrotation Yrotation Zrotation", "Xrotation Yrotation Wrotation"),
+                    "unknown channel"),
+    "unbalanced": (SIMPLE.replace("\t}\n}\nMOTION", "\t}\nMOTION"), "MOTION"),
+    "bad frame time": (SIMPLE.replace("Frame Time: .0333333", "Frame Time: -1"), "positive"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(BAD))
+def test_errors_name_file_and_line(tmp_path, case):
+    text, needle = BAD[case]
+    p = write(tmp_path, text, f"{case.replace(' ', '_')}.bvh")
+    with pytest.raises(BvhError) as e:
+        read_bvh(p)
+    msg = str(e.value)
+    assert str(p) in msg and needle in msg, msg
+    assert e.value.line >= 1
+
+
+def test_error_line_number_points_at_row(tmp_path):
+    p = write(tmp_path, SIMPLE.replace("1 91 3 0 90", "1 91 x 0 90"))
+    with pytest.raises(BvhError, match=r"clip.bvh:20: non-numeric"):
+        read_bvh(p)
+
+
+def test_write_read_round_trip(tmp_path):
+    rng = np.random.default_rng(0)
+    c = read_bvh(write(tmp_path, SIMPLE))
+    q = rng.normal(size=(50, 2, 4)).astype(np.float32)
+    q /= np.linalg.norm(q, axis=-1, keepdims=True)
+    lpos = np.broadcast_to(c.lpos[:1], (50, 2, 3)).copy()
+    lpos[:, 0] = rng.normal(size=(50, 3)) * 30
+    c = c.replace(lrot=q, lpos=lpos)
+    p = write_bvh(tmp_path / "out.bvh", c, scale=0.5)
+    back = read_bvh(p, scale=0.5)
+    np.testing.assert_allclose(gpos_of(back), gpos_of(c), atol=1e-4)
+    np.testing.assert_allclose(np.abs(np.sum(back.lrot * c.lrot, -1)), 1.0, atol=1e-5)
+    assert back.channels == c.channels and not list(tmp_path.glob(".out.bvh.*"))
+
+
+def shared_bvh_files():
+    return sorted(glob.glob(str(MOCAP / "*" / "*.bvh")))
+
+
+def test_every_shared_file_parses_and_round_trips(tmp_path):
+    files = shared_bvh_files()
+    if not files:
+        require_shared(MOCAP)
+    for f in files:
+        c = read_bvh(f)
+        assert c.num_frames >= 1 and np.all(np.isfinite(c.lrot)), f
+        g = gpos_of(c)
+        # FK reproduces the bone lengths of the offsets (or of the position channels)
+        p = np.array(c.parents)
+        bl = np.linalg.norm(g[:, 1:] - g[:, p[1:]], axis=-1)
+        np.testing.assert_allclose(bl, np.linalg.norm(c.lpos[:, 1:], axis=-1), rtol=1e-4, atol=1e-4)
+        short = c.frames(slice(0, 40))
+        back = read_bvh(write_bvh(tmp_path / "rt.bvh", short))
+        np.testing.assert_allclose(gpos_of(back), gpos_of(short), atol=1e-3 * max(1.0, np.abs(g).max() / 100))
+
+
+def test_shared_conventions():
+    require_shared(MOCAP / "pfnn")
+    c = read_bvh(MOCAP / "cmu_bvh11" / "131_01.bvh")
+    assert abs(c.fps - 120.0) < 1e-3  # 'Frame Time: .0083333'
+    orders = {ch[-3:] for ch in c.channels}
+    assert len(orders) == 2  # mixed ZYX and ZXY
+    b = read_bvh(MOCAP / "bandai" / "dataset-2_walk_normal_001.bvh")
+    gb = gpos_of(b)
+    assert 80 < gb[:, 1, 1].mean() < 110  # Hips about 93 cm: offsets were not doubled
+    r = read_bvh(MOCAP / "odd_pybvh" / "rotation_first_root.bvh")
+    assert r.channels[0][:3] == ("Zrotation", "Xrotation", "Yrotation")
+    pf = read_bvh(MOCAP / "pfnn" / "LocomotionFlat04_000.bvh", scale=5.6444)
+    assert 85 < gpos_of(pf)[:, 0, 1].mean() < 100  # hips in cm
+
+
+def test_resample():
+    c = read_bvh(MOCAP / "pfnn" / "LocomotionFlat09_000.bvh") if MOCAP.exists() else None
+    if c is None:
+        pytest.skip(f"needs {MOCAP}")
+    r = resample(c, 60.0)
+    np.testing.assert_array_equal(r.lrot, c.lrot[::2])
+    assert abs(r.fps - 60.0) < 0.01
+    slow = c.replace(lrot=c.lrot[::4], lpos=c.lpos[::4], frame_time=1 / 30)
+    up = resample(slow, 60.0)
+    assert abs(up.fps - 60) < 1e-6 and up.num_frames == 2 * slow.num_frames - 1
+    np.testing.assert_allclose(up.lpos[::2], slow.lpos, atol=1e-5)
+    np.testing.assert_allclose(up.lpos[1::2], 0.5 * (slow.lpos[:-1] + slow.lpos[1:]), atol=1e-4)
+
+
+def test_mirror_twice_is_identity_on_real_clip():
+    require_shared(MOCAP / "pfnn")
+    c = read_bvh(MOCAP / "pfnn" / "NewCaptures10_000.bvh").frames(slice(0, 200))
+    m = mirror_map(c.names)
+    r1, p1 = mirror_pose(c.lrot, c.lpos, m)
+    r2, p2 = mirror_pose(r1, p1, m)
+    np.testing.assert_array_equal(np.asarray(r2), c.lrot)
+    np.testing.assert_array_equal(np.asarray(p2), c.lpos)
