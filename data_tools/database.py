@@ -158,43 +158,58 @@ def build_clip(path, profile: Profile | None = None, *, mirror: bool = False,
               "up_axis": profile.up_axis, "fps_in": round(clip.fps * stride, 4) if stride else None,
               "frames_60fps": clip.num_frames, "valid_range": [start, stop], "notes": notes}
     lp = labels.label_paths(path)
-    if not (lp["phase"].exists() and lp["gait"].exists() and lp["footsteps"].exists()):
-        raise ClipError(f"{path}: no Holden label files (.phase, .gait, _footsteps.txt) beside "
-                        "it; automatic labelling is not available yet")
-    if stride is None:
-        raise ClipError(f"{path}: label files need an integer ratio of the clip's "
-                        f"{clip.fps:.3f} fps to 60 fps")
-    phase = labels.read_phase(lp["phase"], n_native)[::stride]
-    gait = labels.merge_gait(labels.read_gait8(lp["gait"], n_native))[::stride]
-    steps = labels.read_footsteps(lp["footsteps"])
-    if mirror:  # swapped feet: half a cycle later, inside the labelled footstep range
-        lo, hi = (steps[0][0] - 1) // stride, (steps[-1][0] - 1) // stride
-        inside = (np.arange(len(phase)) >= lo) & (np.arange(len(phase)) <= hi)
-        phase = np.where(inside, np.mod(phase + 0.5, 1.0), phase)
-    report["labels"] = {k: str(v) for k, v in lp.items() if v.exists()}
+    have_holden = lp["phase"].exists() and lp["gait"].exists() and lp["footsteps"].exists()
     clip_type = labels.holden_clip_type(path.name)
-    report["holden_type"] = clip_type
-
-    # Restrict to the valid range; label frame indices shift with it.
     sl = slice(start, stop)
+    if have_holden:
+        if stride is None:
+            raise ClipError(f"{path}: label files need an integer ratio of the clip's "
+                            f"{clip.fps:.3f} fps to 60 fps")
+        phase = labels.read_phase(lp["phase"], n_native)[::stride]
+        gait = labels.merge_gait(labels.read_gait8(lp["gait"], n_native))[::stride]
+        steps = labels.read_footsteps(lp["footsteps"])
+        if mirror:  # swapped feet: half a cycle later, inside the labelled footstep range
+            lo, hi = (steps[0][0] - 1) // stride, (steps[-1][0] - 1) // stride
+            inside = (np.arange(len(phase)) >= lo) & (np.arange(len(phase)) <= hi)
+            phase = np.where(inside, np.mod(phase + 0.5, 1.0), phase)
+        cycles = [(a - start, b - start) for a, b in _cycles_from_footsteps(steps, stride, mirror)]
+        phase, gait = phase[sl].copy(), gait[sl].copy()
+        report["labels"] = {"source": "holden", **{k: str(v) for k, v in lp.items() if v.exists()}}
+        report["holden_type"] = clip_type
     clip = clip.frames(sl)
-    phase, gait = phase[sl].copy(), gait[sl].copy()
     cf = features.clip_frames(clip.lrot, clip.lpos, clip.parents, idx)
-    if clip_type == "flat":  # Holden's crouch override from the head height
+    if have_holden and clip_type == "flat":  # Holden's crouch override from the head height
         head_y = cf.gpos[:, idx["head"], 1]
         gait[:-1, 3] = 1 - np.clip((head_y[:-1] - 80.0) / (130.0 - 80.0), 0, 1)
         gait[-1, 3] = gait[-2, 3]
+    if not have_holden:
+        contacts = np.concatenate([cf.contacts, cf.contacts[-1:]])
+        steps = labels.auto_footsteps(contacts)
+        phase = labels.phase_from_footsteps(steps, clip.num_frames)
+        cycles = [(a, na) for (a, b), (na, _) in zip(steps[:-1], steps[1:], strict=True)
+                  if b is not None and a < b < na]
+        phase = np.nan_to_num(phase, nan=0.0)
+        if lp["gait_keys"].exists() and stride is not None:
+            keys = labels.read_gait_keys(lp["gait_keys"])
+            gait = labels.merge_gait(labels.gait_from_keys(keys, n_native))[::stride][sl]
+            src = "auto phase, gait keyframes"
+        else:
+            speed = np.linalg.norm(cf.root_vel[:, [0, 2]], axis=-1)
+            speed = np.concatenate([speed, speed[-1:]])
+            lowest = np.min(cf.gpos[:, idx["feet"], 1], axis=1)
+            head = cf.gpos[:, idx["head"], 1] - np.percentile(lowest, 5)
+            gait = labels.auto_gait(speed, head, lowest)
+            src = "auto"
+        report["labels"] = {"source": src, "footsteps": len(steps)}
     frames, _, X, Y = features.windows(cf, phase, gait, idx["hips"])
     if X is None:
         raise ClipError(f"{path}: {clip.num_frames} valid frames at 60 fps; a PFNN window needs "
                         f"at least {2 * features.WINDOW + 2}")
     W = features.WINDOW
     j = len(clip.names)
-    xs, ys, ps, cycles = [], [], [], []
+    xs, ys, ps, used = [], [], [], []
     n_rows = len(X)
-    for a, b in _cycles_from_footsteps(steps, stride, mirror):
-        a -= start
-        b -= start
+    for a, b in cycles:
         if a - W < 0 or b - W >= n_rows:
             continue
         rows = slice(a - W, b - W + 1)
@@ -206,10 +221,13 @@ def build_clip(path, profile: Profile | None = None, *, mirror: bool = False,
         ps.append(np.concatenate([[0.0], pc[1:-1], [1.0]]))
         xs.append(xh)
         ys.append(yh)
-        cycles.append([int(a + start), int(b + start)])
+        used.append([int(a + start), int(b + start)])
     if not xs:
-        raise ClipError(f"{path}: no complete labelled locomotion cycle inside the valid frames")
-    report["cycles"] = len(cycles)
+        raise ClipError(f"{path}: no complete locomotion cycle ({len(cycles)} found) lies inside "
+                        f"frames [{W}, {clip.num_frames - W - 1}) of the {clip.num_frames} valid "
+                        f"frames (60 fps): PFNN windows need {W} frames either side")
+    report["cycles"] = len(used)
+    report["cycle_frames"] = used
     report["rows"] = int(sum(len(p) for p in ps))
     return ClipResult(str(path), np.concatenate(xs).astype(np.float32),
                       np.concatenate(ys).astype(np.float32),

@@ -148,3 +148,130 @@ def holden_clip_type(name: str) -> str:
     if "Flat" in n:
         return "flat"
     return "rocky"
+
+
+# --- automatic labels (no label files beside the BVH) -------------------------------
+
+MIN_CONTACT = 3  # frames (60 fps): shorter contacts or gaps are flicker
+STANDING_CYCLE = 60  # frames: virtual footstep spacing through standing (Holden: about 1 s)
+MAX_GAP = 90  # frames without a footstep before virtual ones are inserted
+STAND_SPEED, JOG_SPEED = 0.6, 3.0  # cm per 60 fps frame (0.36 and 1.8 m/s)
+JUMP_MIN_FLIGHT = 12  # frames with both feet off the ground
+JUMP_CLEARANCE = 10.0  # cm above the clip's usual foot height
+
+
+def _clean(mask, n=MIN_CONTACT):
+    """Close short gaps then open short blips of a boolean series (1-D morphology)."""
+    from scipy.ndimage import binary_closing, binary_opening
+
+    st = np.ones(n, bool)
+    return binary_opening(binary_closing(mask, st), st)
+
+
+def foot_down_events(contacts):
+    """[(frame, foot)] touch-down events, foot 'R' or 'L', from (T, 4) heel/toe contacts
+    (left heel, left toe, right heel, right toe), sorted by frame."""
+    events = []
+    for foot, cols in (("L", (0, 1)), ("R", (2, 3))):
+        down = _clean(np.max(contacts[:, cols], axis=1) > 0)
+        rise = np.nonzero(down[1:] & ~down[:-1])[0] + 1
+        if down[0]:
+            rise = np.concatenate([[0], rise])
+        events += [(int(f), foot) for f in rise]
+    return sorted(events)
+
+
+def auto_footsteps(contacts):
+    """Holden-style footstep lines [(a, b)] in 60 fps frames from foot contacts.
+
+    ``a`` is a right-foot touch-down (phase 0, as in Holden's ``_footsteps.txt`` files,
+    checked on his clips) and ``b`` the next left-foot touch-down (phase 0.5). Repeated
+    touch-downs of one foot keep the first; gaps longer than 1.5 s (standing) get
+    alternating virtual footsteps about 1 s apart, so the phase keeps cycling slowly as
+    in Holden's labels. The last line has ``b = None`` (it only closes the last cycle).
+    """
+    ev = []
+    for f, foot in foot_down_events(contacts):
+        if ev and ev[-1][1] == foot:
+            continue
+        ev.append((f, foot))
+    filled = []
+    for (f1, s1), (f2, _) in zip(ev[:-1], ev[1:], strict=True):
+        filled.append((f1, s1))
+        gap = f2 - f1
+        if gap > MAX_GAP:
+            m = max(1, round(gap / STANDING_CYCLE))
+            m += (m % 2 == 0)  # alternation between two different feet needs an odd count
+            other = {"L": "R", "R": "L"}
+            side = s1
+            for k in range(1, m):
+                side = other[side]
+                filled.append((f1 + round(k * gap / m), side))
+    if ev:
+        filled.append(ev[-1])
+    while filled and filled[0][1] != "R":
+        filled.pop(0)
+    steps = []
+    for k in range(0, len(filled), 2):
+        a = filled[k][0]
+        b = filled[k + 1][0] if k + 1 < len(filled) else None
+        steps.append((a, b))
+    return steps
+
+
+def phase_from_footsteps(steps, n_frames):
+    """Phase in cycles: 0 at each ``a``, 0.5 at its ``b``, 1 at the next ``a``, linear
+    between; the last cycle's rate continues for one cycle after the last ``a`` (so the
+    phase change of the last labelled frame is defined); NaN elsewhere.
+    steps [(a, b)] with 0-based frames."""
+    phase = np.full(n_frames, np.nan)
+    last = None
+    for (a, b), (na, _) in zip(steps[:-1], steps[1:], strict=True):
+        if b is None or not (a < b < na):
+            continue
+        t = np.arange(a, min(na, n_frames))
+        phase[t] = np.where(t < b, 0.5 * (t - a) / (b - a), 0.5 + 0.5 * (t - b) / (na - b))
+        last = (na, na - a)
+    if last is not None:
+        na, length = last
+        t = np.arange(na, min(na + length, n_frames))
+        phase[t] = (t - na) / length
+    return phase
+
+
+def auto_gait(speed, head_height, foot_height, smooth=15):
+    """Six soft gait weights (T, 6) from root speed (cm/frame), head height and lowest
+    foot joint height above the ground (cm), with crossfades of ``smooth`` frames.
+
+    stand/walk/jog by speed thresholds (0.6 and 3.0 cm/frame), crouch from the head
+    height relative to the clip's standing head height (Holden's 80..130 cm ramp scaled
+    to a 160 cm head height), jump where both feet stay more than 10 cm above their
+    usual ground level for 12+ frames.
+    """
+    from scipy.ndimage import uniform_filter1d
+
+    t = len(speed)
+    s = uniform_filter1d(speed, 31, mode="nearest")
+    g = np.zeros((t, 6))
+    g[s < STAND_SPEED, 0] = 1.0
+    g[(s >= STAND_SPEED) & (s < JOG_SPEED), 1] = 1.0
+    g[s >= JOG_SPEED, 2] = 1.0
+    standing_head = np.percentile(head_height, 95)
+    ratio = head_height / max(standing_head, 1e-6)
+    crouch = 1.0 - np.clip((ratio - 0.5) / (0.81 - 0.5), 0.0, 1.0)
+    g = g * (1.0 - crouch[:, None])
+    g[:, 3] += crouch
+    air = _clean(foot_height - np.percentile(foot_height, 5) > JUMP_CLEARANCE, 2)
+    jump = np.zeros(t, bool)
+    start = None
+    for i, a in enumerate(np.append(air, False)):
+        if a and start is None:
+            start = i
+        elif not a and start is not None:
+            if i - start >= JUMP_MIN_FLIGHT:
+                jump[max(0, start - 5):min(t, i + 5)] = True
+            start = None
+    g[jump] = 0.0
+    g[jump, 4] = 1.0
+    g = uniform_filter1d(g, smooth, axis=0, mode="nearest")
+    return g / np.maximum(g.sum(1, keepdims=True), 1e-8)
