@@ -326,7 +326,7 @@ def write_bvh(path, clip: BvhClip, *, scale: float = 1.0, precision: int = 6):
     """
     path = Path(path)
     layout, n_ch = _layout(clip.channels)
-    for j, (_, rot_cols, order) in enumerate(layout):
+    for j, (_, _cols, order) in enumerate(layout):
         if len(order) not in (0, 3) or (len(order) == 3 and sorted(order) != ["x", "y", "z"]):
             raise ValueError(f"joint {clip.names[j]!r}: can only write 0 or 3 distinct rotation "
                              f"channels, has {clip.channels[j]}")
@@ -363,7 +363,7 @@ def write_bvh(path, clip: BvhClip, *, scale: float = 1.0, precision: int = 6):
     padded[..., 0] = 1.0
     padded[:t] = clip.lrot
     euler = np.asarray(_euler_degrees(jnp.asarray(padded), orders), np.float64)[:t]
-    for j, (pos, rot_cols, order) in enumerate(layout):
+    for j, (pos, rot_cols, _order) in enumerate(layout):
         for k, c in enumerate(rot_cols):
             values[:, c] = euler[:, j, k]
         for k, c in enumerate(pos):

@@ -25,8 +25,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from pfnn_jax.io import runinfo
 from pfnn_jax import ik, network
+from pfnn_jax.io import runinfo
 from pfnn_jax.reference import fabrik_numpy, two_bone_ik_numpy
 
 LAYERS = network.HOLDEN_LAYER_SIZES

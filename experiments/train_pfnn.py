@@ -26,8 +26,8 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from pfnn_jax.io import runinfo
 from pfnn_jax import network
+from pfnn_jax.io import runinfo
 
 
 @dataclasses.dataclass(frozen=True)

@@ -3,7 +3,7 @@ import glob
 import numpy as np
 import pytest
 
-from data_tools import bvh, build_database, database, features, labels
+from data_tools import build_database, bvh, database, features, labels
 from tests.conftest import SHARED, require_shared
 
 MOCAP = SHARED / "mocap"
