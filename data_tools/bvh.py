@@ -376,6 +376,7 @@ def write_bvh(path, clip: BvhClip, *, scale: float = 1.0, precision: int = 6):
     try:
         with os.fdopen(fd, "w") as f:
             f.write(text)
+        os.chmod(tmp, 0o644)
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
