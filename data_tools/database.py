@@ -252,6 +252,10 @@ def normalisation(X, Y, joint_weights, n_joints):
             xs[a:b] = xs[a:b].mean() / (w * 0.1)
     for _name, (a, b) in yb.items():
         ys[a:b] = ys[a:b].mean()
+    # A block with no variation (e.g. terrain heights of flat-only data) would divide by
+    # zero: such stds become 1, as AI4Animation does (Holden's data never has this case).
+    xs[~(xs > 1e-8)] = 1.0
+    ys[~(ys > 1e-8)] = 1.0
     return {"Xmean": xm.astype(np.float32), "Xstd": xs.astype(np.float32),
             "Ymean": ym.astype(np.float32), "Ystd": ys.astype(np.float32)}
 

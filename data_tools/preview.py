@@ -45,7 +45,8 @@ def render(path, out, start=0, every=10, count=12, scale=None):
                         else "k", lw=2)
         ax.text(off, -10, str(f), ha="center")
     ax.set_aspect("equal")
-    ax.set_title(f"{Path(path).name}: side view in the character frame (forward right, cm), every {every} frames")
+    ax.set_title(f"{Path(path).name}: side view in the character frame (forward right, cm), "
+                 f"every {every} frames")
     ax2 = fig.add_subplot(2, 2, 3)
     ax2.plot(g[:, idx["hips"], 0], g[:, idx["hips"], 2])
     ax2.set_aspect("equal")

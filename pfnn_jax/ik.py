@@ -127,9 +127,13 @@ def two_bone_ik_rotations(a, b, c, target, pole, *, weight=1.0, soften=1.0, eps=
     omc_b = jnp.maximum((reach - l1 + l2) * (reach + l1 - l2), 0.0) * inv_b
     opc_b = jnp.maximum((l1 + l2 - reach) * (l1 + l2 + reach), 0.0) * inv_b
     ang_new = jnp.arctan2(jnp.sqrt(omc_b * opc_b), 0.5 * (opc_b - omc_b))
-    hinge = jnp.cross(b - a, c - b)
-    hinge_fallback = _normalize(jnp.cross(b - a, v), _any_perpendicular(_normalize(b - a, u)))
-    hinge = _normalize(hinge, hinge_fallback)
+    # current hinge: the a-b-c plane normal, when the chain is bent by more than ~0.01 deg
+    # (relative test: a float-noise cross product of a straight chain has no direction)
+    hinge = jnp.cross(b - a, c - b) / jnp.maximum(l1 * l2, 1e-12)[..., None]
+    # A straight chain has no hinge: bend so the mid joint goes to the pole side (the end
+    # swings to -v), which needs no 180-degree twist of the chain afterwards.
+    hinge_fallback = _normalize(jnp.cross(v, b - a), _any_perpendicular(_normalize(b - a, u)))
+    hinge = _normalize(hinge, hinge_fallback, 2e-4)
     bend = ang_cur - ang_new
     degenerate = (l1 < eps) | (l2 < eps)
     qb = quat.quat_from_axis_angle(hinge, jnp.where(degenerate, 0.0, bend))

@@ -104,10 +104,14 @@ def test_two_bone_degenerate_cases_finite():
         l2 = np.linalg.norm(args[2] - args[1])
         np.testing.assert_allclose(np.linalg.norm(b2 - a), l1, atol=1e-3, err_msg=name)
         np.testing.assert_allclose(np.linalg.norm(c2 - b2), l2, atol=1e-3, err_msg=name)
-    # straight chain, reachable target: bends towards the pole (+z)
+    # straight chain, reachable target: bends towards the pole (+z) with a minimal rotation
+    # (no 180-degree twist of the leg about its own axis)
     b2, c2 = ik.two_bone_ik(*cases["straight chain"])
     np.testing.assert_allclose(c2, [0.0, -60.0, 10.0], atol=1e-3)
     assert float(b2[2]) > 0
+    qa, qb, _ = ik.two_bone_ik_rotations(*cases["straight chain"])
+    assert float(quat.quat_angle_between(qa, quat.identity())) < np.pi / 2
+    assert float(quat.quat_angle_between(qb, quat.identity())) < np.pi / 2
     g = jax.grad(lambda t: jnp.sum(ik.two_bone_ik(a, b, c, t, pole)[1]))(jnp.array([0.0, -60.0, 10.0]))
     assert np.all(np.isfinite(g))
 
