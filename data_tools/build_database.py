@@ -1,7 +1,8 @@
 """Build a PFNN training database from BVH clips.
 
     python -m data_tools.build_database --bvh PATH [PATH ...] --out DIR
-        [--profile FILE] [--mirror] [--terrain flat] [--workers N] [--skip-bad]
+        [--profile FILE] [--mirror] [--terrain flat|fit] [--heightmaps DIR] [--patches N]
+        [--workers N] [--skip-bad]
 
 PATH may be a BVH file or a folder (every ``*.bvh`` inside, sorted; Holden's shipped
 ``*_mirror.bvh`` files are clips like any other). Writes into DIR, atomically (a
@@ -57,8 +58,10 @@ def expand_inputs(paths):
 
 def _job(args):
     path, mirror, profile, terrain, part_dir, k = args
+    kind, heightmaps, n_patches = terrain
     try:
-        r = database.build_clip(path, profile, mirror=mirror, terrain=terrain)
+        r = database.build_clip(path, profile, mirror=mirror, terrain=kind,
+                                heightmaps=heightmaps, n_patches=n_patches)
         database.check_finite(r)
     except (database.ClipError, ValueError, OSError) as e:
         return k, None, str(e)
@@ -70,9 +73,11 @@ def _job(args):
 
 
 def build(bvh_paths, out, *, profile=None, mirror=False, terrain="flat", workers=1,
-          skip_bad=False, progress=True):
+          skip_bad=False, progress=True, heightmaps=None, n_patches=400):
     """Build the database into ``out``; returns the manifest dict. See the module docstring."""
     clips = expand_inputs(bvh_paths)
+    if terrain == "fit" and heightmaps is not None and not sorted(Path(heightmaps).glob("*.txt")):
+        raise FileNotFoundError(f"--heightmaps {heightmaps}: no *.txt heightmaps")
     jobs_in = [(str(c), False) for c in clips]
     if mirror:
         jobs_in += [(str(c), True) for c in clips]
@@ -82,7 +87,8 @@ def build(bvh_paths, out, *, profile=None, mirror=False, terrain="flat", workers
     try:
         parts = tmp / "parts"
         parts.mkdir()
-        jobs = [(p, m, profile, terrain, str(parts), k) for k, (p, m) in enumerate(jobs_in)]
+        spec = (terrain, None if heightmaps is None else str(heightmaps), n_patches)
+        jobs = [(p, m, profile, spec, str(parts), k) for k, (p, m) in enumerate(jobs_in)]
         results = {}
         bar = tqdm(total=len(jobs), desc="clips", unit="clip", disable=not progress,
                    file=sys.stderr)
@@ -142,6 +148,7 @@ def build(bvh_paths, out, *, profile=None, mirror=False, terrain="flat", workers
             "format": "pfnn-jax database v1", "created": time.strftime("%Y-%m-%dT%H:%M:%S"),
             "rows": int(n), "x_dim": int(nx), "y_dim": int(ny), "n_joints": int(n_joints),
             "joint_names": list(names), "profile": prof.to_json(), "terrain": terrain,
+            "heightmaps": (str(heightmaps) if heightmaps else "procedural") if terrain == "fit" else None,
             "mirror": mirror, "fps": 60.0, "phase_units": "cycles [0, 1)",
             "clips": clips_manifest,
             "skipped": [{"path": p, "mirror": m, "error": e} for (p, m), e in bad],
@@ -171,8 +178,12 @@ def main(argv=None):
     ap.add_argument("--out", required=True, help="output folder (replaced atomically)")
     ap.add_argument("--profile", help="skeleton profile JSON (default: detect from joint names)")
     ap.add_argument("--mirror", action="store_true", help="also add each clip mirrored left/right")
-    ap.add_argument("--terrain", default="flat", choices=["flat"],
-                    help="terrain heights (flat: the ground under the feet)")
+    ap.add_argument("--terrain", default="flat", choices=["flat", "fit"],
+                    help="flat: the ground under the feet; fit: Holden's patch fitting "
+                         "(10 terrain variants per cycle)")
+    ap.add_argument("--heightmaps", help="folder of Holden-format *.txt heightmaps for --terrain fit "
+                                         "(default: procedural heightmaps)")
+    ap.add_argument("--patches", type=int, default=400, help="patches cut for --terrain fit")
     ap.add_argument("--workers", type=int, default=1, help="parallel processes")
     ap.add_argument("--skip-bad", action="store_true", help="skip clips that fail, list them")
     args = ap.parse_args(argv)
@@ -181,7 +192,7 @@ def main(argv=None):
         t0 = time.perf_counter()
         man = build(args.bvh, args.out, profile=profile, mirror=args.mirror,
                     terrain=args.terrain, workers=max(1, args.workers), skip_bad=args.skip_bad,
-                    progress=sys.stderr.isatty())
+                    progress=sys.stderr.isatty(), heightmaps=args.heightmaps, n_patches=args.patches)
     except (database.ClipError, FileNotFoundError, ValueError) as e:
         print(f"build_database: error: {e}", file=sys.stderr)
         return 2

@@ -133,12 +133,32 @@ def flat_heights(cf: features.ClipFrames, lo, hi, feet):
     return float(ys.mean())
 
 
+def foot_points(cf: features.ClipFrames, lo, hi, feet):
+    """Foot-down and foot-up points (heel - 5 cm, toe - 4 cm) in frames [lo, hi)."""
+    c = cf.contacts[lo:min(hi, len(cf.contacts))]
+    g = cf.gpos[lo:lo + len(c)]
+    off = np.array([features.HEEL_HEIGHT, features.TOE_HEIGHT] * 2)
+    down, up = [], []
+    for k in range(4):
+        p = g[:, feet[k]] - np.array([0.0, off[k], 0.0])
+        down.append(p[c[:, k] > 0])
+        up.append(p[c[:, k] == 0])
+    return np.concatenate(down), np.concatenate(up)
+
+
 def build_clip(path, profile: Profile | None = None, *, mirror: bool = False,
-               terrain: str = "flat") -> ClipResult:
-    """Rows X, Y, P of one clip (see the module docstring). Raises ClipError."""
+               terrain: str = "flat", heightmaps=None, n_patches: int = 400,
+               patch_seed: int = 2) -> ClipResult:
+    """Rows X, Y, P of one clip (see the module docstring). Raises ClipError.
+
+    ``terrain``: ``flat`` (the ground under the feet: one copy of each cycle at the mean
+    foot-down height) or ``fit`` (Holden's patch fitting: 10 copies of each cycle on the
+    best of ``n_patches`` patches cut from the ``*.txt`` maps in ``heightmaps``, or from
+    procedural maps when it is None; see :mod:`data_tools.terrain_fit`).
+    """
     path = Path(path)
-    if terrain != "flat":
-        raise ClipError(f"{path}: terrain {terrain!r} is not available yet (only 'flat')")
+    if terrain not in ("flat", "fit"):
+        raise ClipError(f"{path}: unknown terrain {terrain!r} (flat or fit)")
     try:
         clip, profile, stride, n_native = load_clip(path, profile, mirror)
     except bvh.BvhError as e:
@@ -213,20 +233,37 @@ def build_clip(path, profile: Profile | None = None, *, mirror: bool = False,
         if a - W < 0 or b - W >= n_rows:
             continue
         rows = slice(a - W, b - W + 1)
-        h = flat_heights(cf, a - W, b + W + 2, idx["feet"])
         n = rows.stop - rows.start
-        hmean = np.full(n, h)
-        xh, yh = features.apply_heights(X[rows], Y[rows], np.full((n, 36), h), hmean, j)
         pc = phase[frames[rows]]
-        ps.append(np.concatenate([[0.0], pc[1:-1], [1.0]]))
-        xs.append(xh)
-        ys.append(yh)
+        pcycle = np.concatenate([[0.0], pc[1:-1], [1.0]])
+        holden_flat = have_holden and clip_type == "flat"
+        if terrain == "flat" or holden_flat:
+            # Holden fits no terrain to his flat clips: in fit mode they get the same 10
+            # copies (at the mean foot-down height) as every fitted cycle
+            h = flat_heights(cf, a - W, b + W + 2, idx["feet"])
+            variants = [np.full((n, 36), h)] * (1 if terrain == "flat" else 10)
+        else:
+            from data_tools import terrain_fit
+
+            patches = terrain_fit.patches_for(heightmaps, n_patches, patch_seed)
+            down, up = foot_points(cf, a - W, b + W + 2, idx["feet"])
+            probes = features.probe_points(cf, frames[rows], idx["hips"])  # (n, 3, 12, 2)
+            hs, _ = terrain_fit.fit_cycle(patches, down, up, probes.reshape(n, 36, 2),
+                                          jumpy=clip_type == "jumpy" and have_holden)
+            variants = list(hs)
+        for hgt in variants:
+            hmean = hgt[:, 12:24].mean(1)
+            xh, yh = features.apply_heights(X[rows], Y[rows], hgt, hmean, j)
+            ps.append(pcycle)
+            xs.append(xh)
+            ys.append(yh)
         used.append([int(a + start), int(b + start)])
     if not xs:
         raise ClipError(f"{path}: no complete locomotion cycle ({len(cycles)} found) lies inside "
                         f"frames [{W}, {clip.num_frames - W - 1}) of the {clip.num_frames} valid "
                         f"frames (60 fps): PFNN windows need {W} frames either side")
     report["cycles"] = len(used)
+    report["terrain"] = terrain
     report["cycle_frames"] = used
     report["rows"] = int(sum(len(p) for p in ps))
     return ClipResult(str(path), np.concatenate(xs).astype(np.float32),

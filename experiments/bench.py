@@ -220,13 +220,17 @@ def suite_data(quick=False):
     t0 = time.perf_counter()
     man = build_database.build(clips, tmpdir / "db", progress=False)
     t_build = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    man_fit = build_database.build(clips, tmpdir / "fit", terrain="fit", progress=False)
+    t_fit = time.perf_counter() - t0
     before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
     subprocess.run([sys.executable, "-m", "data_tools.build_database", "--bvh", *clips, "--out",
                     str(tmpdir / "db2")], check=True, capture_output=True, cwd=repo)
     peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
     rows = [{"clips": len(clips), "frames": frames, "parse_frames_s": frames / t_parse,
              "db_rows": man["rows"], "build_flat_rows_s": man["rows"] / t_build,
-             "build_fit_rows_s": "n/a (--terrain fit not implemented yet)",
+             "build_fit_rows_s": man_fit["rows"] / t_fit, "build_fit_cycles_s":
+                 sum(c["cycles"] for c in man_fit["clips"]) / t_fit,
              "build_peak_rss_mb": max(peak, before) / 1024.0}]
     import shutil
 

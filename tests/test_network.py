@@ -129,9 +129,12 @@ def test_pfnn_forward_at_table():
     x, ph = inputs(5, seed=6)
     table = phase.precompute_table(small)
     for mode in ("constant", "linear", "cubic"):
-        at = phase.table_lookup(table, ph, mode)
-        y = network.pfnn_forward_at(at, x)
+        y = jax.jit(lambda t, x, p, mode=mode: network.pfnn_forward_at(
+            phase.table_lookup(t, p, mode), x))(table, x, ph)
         assert y.shape == (5, 311) and np.all(np.isfinite(y))
+        # each sample's gathered network equals the forward with that sample's own table set
+        at0 = phase.table_lookup(table, ph[0], mode)
+        np.testing.assert_allclose(y[0], network.pfnn_forward_at(at0, x[0]), atol=1e-4)
     # at a table phase, constant mode equals the exact forward
     at = phase.table_lookup(table, jnp.float32(TWO_PI * 13 / 50), "constant")
     np.testing.assert_allclose(network.pfnn_forward_at(at, x[0]),
