@@ -56,6 +56,21 @@ def expand_inputs(paths):
     return out
 
 
+def write_npz_streaming(path, arrays, chunk=65536):
+    """``np.savez``-compatible file written chunk by chunk from (memory-mapped) arrays, so
+    Holden's ``database.npz`` can be made for a database larger than RAM."""
+    import zipfile
+
+    with zipfile.ZipFile(path, "w", zipfile.ZIP_STORED, allowZip64=True) as zf:
+        for name, a in arrays.items():
+            with zf.open(f"{name}.npy", "w", force_zip64=True) as f:
+                header = {"descr": np.lib.format.dtype_to_descr(a.dtype), "fortran_order": False,
+                          "shape": a.shape}
+                np.lib.format.write_array_header_2_0(f, header)
+                for i in range(0, a.shape[0], chunk):
+                    f.write(np.ascontiguousarray(a[i:i + chunk]).tobytes())
+
+
 def _job(args):
     path, mirror, profile, terrain, part_dir, k = args
     kind, heightmaps, n_patches = terrain
@@ -142,7 +157,7 @@ def build(bvh_paths, out, *, profile=None, mirror=False, terrain="flat", workers
         norm = database.normalisation(X, Y, prof.weights_for(names), n_joints)
         for k2, v in norm.items():
             v.astype("<f4").tofile(tmp / f"{k2}.bin")
-        np.savez(tmp / "database.npz", Xun=np.asarray(X), Yun=np.asarray(Y), Pun=np.asarray(P))
+        write_npz_streaming(tmp / "database.npz", {"Xun": X, "Yun": Y, "Pun": P})
         info = runinfo.collect()
         manifest = {
             "format": "pfnn-jax database v1", "created": time.strftime("%Y-%m-%dT%H:%M:%S"),

@@ -196,3 +196,42 @@ def test_profiles(tmp_path):
         load_profile(p)
     with pytest.raises(KeyError, match="no built-in profile"):
         detect_profile(["a", "b"])
+
+
+def test_profile_detection_for_common_conventions():
+    from data_tools.profile import BUILTIN
+
+    for prof in BUILTIN:
+        names = ["Root", *prof.required_joints(), "Extra"]
+        assert detect_profile(names).name == prof.name
+    lafan = ["Hips", "LeftUpLeg", "LeftLeg", "LeftFoot", "LeftToe", "RightUpLeg", "RightLeg",
+             "RightFoot", "RightToe", "Spine", "Spine1", "Spine2", "Neck", "Head", "LeftShoulder",
+             "LeftArm", "LeftForeArm", "LeftHand", "RightShoulder", "RightArm", "RightForeArm",
+             "RightHand"]
+    assert detect_profile(lafan).name == "lafan1"
+
+
+def test_z_up_file_with_profile(tmp_path):
+    f = require_shared(SHARED / "mocap" / "odd_pybvh" / "bvh_test1.bvh")
+    p = tmp_path / "zup.json"
+    p.write_text(json.dumps({"hips": "Hips", "shoulders": ["LeftArm", "RightArm"],
+                             "up_legs": ["LeftUpLeg", "RightUpLeg"],
+                             "feet": {"left": ["LeftFoot", "LeftToeBase"],
+                                      "right": ["RightFoot", "RightToeBase"]},
+                             "head": "Head", "scale": 2.54, "up_axis": "z"}))
+    clip, prof, _, _ = database.load_clip(f, load_profile(p))
+    _, g = features.global_pose(clip.lrot, clip.lpos, clip.parents)
+    hips, head = g[:, 0, 1].mean(), g[:, clip.names.index("Head"), 1].mean()
+    assert 70 < hips < 110 and head > hips + 40  # y is up after the conversion
+    # without the profile the scale/up-axis guard refuses the clip instead of guessing
+    with pytest.raises(database.ClipError, match="implausible"):
+        database.build_clip(f)
+
+
+def test_npz_streaming_matches_savez(tmp_path):
+    a = {"Xun": np.random.default_rng(0).normal(size=(1000, 7)).astype(np.float32),
+         "Pun": np.arange(1000, dtype=np.float32)}
+    build_database.write_npz_streaming(tmp_path / "s.npz", a, chunk=128)
+    d = np.load(tmp_path / "s.npz")
+    for k, v in a.items():
+        np.testing.assert_array_equal(d[k], v)
