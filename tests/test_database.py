@@ -76,7 +76,7 @@ def test_x_next_equals_y_where_same_quantity(holden_db):
     np.testing.assert_allclose(Y[:, 14], 0.0, atol=1e-4)
 
 
-def test_statistics_match_holden_release(holden_db):
+def test_statistics_match_holden_release(holden_db, capsys):
     """Block-by-block comparison with Holden's released Ymean/Ystd (printed as a table)."""
     out, _ = holden_db
     require_shared(NETWORK)
@@ -95,7 +95,8 @@ def test_statistics_match_holden_release(holden_db):
     rows.append(f"| joint pos mean abs diff (cm) | {jp:.2f} | | | | |")
     rows.append(f"| hips height (cm) | {ym[33]:.2f} | {hm[33]:.2f} | | | |")
     rows.append(f"| dphase (cycles/frame) | {ym[3]:.4f} | {hm[3]:.4f} | | | |")
-    print("\n" + "\n".join(rows))
+    with capsys.disabled():  # the table is part of the test output, pass or fail
+        print("\n" + "\n".join(rows))
     assert jp < 6.0
     assert abs(ym[33] - hm[33]) < 5.0
     assert abs(ym[3] - 0.0167) < 0.25 * 0.0167

@@ -113,7 +113,7 @@ def test_table_modes_match_holden_cpp():
     assert phase.table_lookup(table, jnp.zeros((7,)), "cubic")["W"].shape == (7, 5, 3)
 
 
-def test_reproduces_holden_release():
+def test_reproduces_holden_release(capsys):
     """Recover the 4 control points from files 000/012/025/037 and check 013 and 049."""
     folder = require_shared(NETWORK)
     sets = holden_format.load_phase_files(folder, indices=[0, 12, 25, 37])
@@ -130,7 +130,8 @@ def test_reproduces_holden_release():
             err = float(np.max(np.abs(np.asarray(ev[name]) - check[i][name])))
             worst[(i, name)] = err
             assert err < 1e-5, (i, name, err)
-    print("max |cubic - released file|:", {f"{i:03d}/{n}": f"{e:.1e}" for (i, n), e in worst.items()})
+    with capsys.disabled():
+        print("\nmax |cubic - released file|:", {f"{i:03d}/{n}": f"{e:.1e}" for (i, n), e in worst.items()})
 
 
 def test_recover_rejects_ill_conditioned():
