@@ -84,7 +84,7 @@ def _check_inputs(params, x, phase):
     return n
 
 
-def _layer_wide(W, b, h, c):
+def _layer_wide(W, b, h, c, seg=None):
     """One layer as a single GEMM over stacked control points. h (B, in), c (B, K)."""
     k, n_out, n_in = W.shape
     z = jax.lax.dot_general(h, W.reshape(k * n_out, n_in), (((1,), (1,)), ((), ())))
@@ -92,7 +92,7 @@ def _layer_wide(W, b, h, c):
     return jnp.einsum("bk,bko->bo", c, z) + c @ b
 
 
-def _layer_per_control(W, b, h, c):
+def _layer_per_control(W, b, h, c, seg=None):
     """K separate GEMMs, outputs blended afterwards."""
     out = c @ b
     for k in range(W.shape[0]):
@@ -100,16 +100,32 @@ def _layer_per_control(W, b, h, c):
     return out
 
 
-def _layer_blend_weights(W, b, h, c):
+def _layer_blend_weights(W, b, h, c, seg=None):
     """Per-sample blended weights (B, out, in): what Holden's Theano graph computes."""
     Wb = jnp.einsum("bk,koi->boi", c, W)
     return jnp.einsum("boi,bi->bo", Wb, h) + c @ b
+
+
+def _layer_holden_theano(W, b, h, c, seg):
+    """Holden's Theano graph literally: per sample, gather the 4 control points the cubic
+    uses and evaluate ``y1 + mu (...) + mu^2 (...) + mu^3 (...)`` on full weight tensors
+    (``seg`` = (indices (B, 4), mu (B,)) from the phase)."""
+    idx, mu = seg
+
+    def cubic(a):
+        y0, y1, y2, y3 = (a[idx[:, d]] for d in range(4))
+        m = mu.reshape((-1,) + (1,) * (a.ndim - 1))
+        return (y1 + m * (0.5 * y2 - 0.5 * y0) + m**2 * (y0 - 2.5 * y1 + 2.0 * y2 - 0.5 * y3)
+                + m**3 * (1.5 * y1 - 1.5 * y2 + 0.5 * y3 - 0.5 * y0))
+
+    return jnp.einsum("boi,bi->bo", cubic(W), h) + cubic(b)
 
 
 FORMULATIONS = {
     "wide": _layer_wide,
     "per_control": _layer_per_control,
     "blend_weights": _layer_blend_weights,
+    "holden_theano": _layer_holden_theano,
 }
 
 
@@ -124,8 +140,9 @@ def pfnn_forward(params, x, phase, *, dropout_key=None, keep_prob: float = HOLDE
       dropout_key: PRNG key; when given, dropout with ``keep_prob`` (the KEEP
         probability, 0.7 in the paper) is applied before each layer (inverted scaling).
       interpolation: ``cubic`` (paper), or ``linear``/``constant`` for ablations.
-      formulation: ``wide`` (fastest, default) or the references ``per_control`` and
-        ``blend_weights``.
+      formulation: ``wide`` (fastest, default) or the references ``per_control``,
+        ``blend_weights`` (per-sample weights from one einsum) and ``holden_theano``
+        (per-sample weights built with Holden's gather-and-cubic graph).
     Returns:
       (..., n_out) normalised outputs (311 for Holden's layout).
     """
@@ -134,12 +151,20 @@ def pfnn_forward(params, x, phase, *, dropout_key=None, keep_prob: float = HOLDE
     batch = x.shape[:-1]
     h = x.reshape(-1, x.shape[-1])
     k = params["W0"].shape[0]
-    c = phase_lib.phase_weights(jnp.reshape(phase, (-1,)), k, interpolation).astype(h.dtype)
+    flat_phase = jnp.reshape(phase, (-1,))
+    c = phase_lib.phase_weights(flat_phase, k, interpolation).astype(h.dtype)
+    seg = None
+    if formulation == "holden_theano":
+        if interpolation != "cubic":
+            raise ValueError("the holden_theano formulation is the cubic only")
+        idx, _ = phase_lib.catmull_rom_indices(flat_phase, k)
+        s_ = flat_phase * (k / phase_lib.TWO_PI)
+        seg = (idx, (s_ - jnp.floor(s_)).astype(h.dtype))
     keys = jax.random.split(dropout_key, n) if dropout_key is not None else None
     for i, (wn, bn) in enumerate(_layer_names(n)):
         if keys is not None:
             h = _dropout(keys[i], h, keep_prob)
-        h = layer(params[wn], params[bn], h, c)
+        h = layer(params[wn], params[bn], h, c, seg)
         if i < n - 1:
             h = elu(h)
     return h.reshape(*batch, h.shape[-1])

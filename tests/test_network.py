@@ -55,7 +55,7 @@ def test_forward_matches_numpy_reference(full_params, batch):
     np.testing.assert_allclose(got_jit, ref, atol=2e-5 * scale + 1e-6)
 
 
-@pytest.mark.parametrize("formulation", ["per_control", "blend_weights"])
+@pytest.mark.parametrize("formulation", ["per_control", "blend_weights", "holden_theano"])
 def test_formulations_agree(full_params, formulation):
     x, ph = inputs(16, seed=3)
     a = network.pfnn_forward(full_params, x, ph)

@@ -1,0 +1,87 @@
+"""Typed training configuration shared by every preset (``experiments/configs/*.py``).
+
+Every field can be overridden on the command line as ``--section.field VALUE`` (for
+example ``--optim.learning_rate 1e-4``); ``python -m experiments.train_pfnn --help``
+lists them all with their types and defaults.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+
+@dataclasses.dataclass(frozen=True)
+class DataConfig:
+    path: str = ""  # build_database folder or Holden's database.npz; "" = embedded default dataset
+    synth_minutes: float = 10.0  # size of the embedded default dataset
+    synth_seed: int = 0
+    valid_fraction: float = 0.1  # share of clips held out for validation
+
+
+@dataclasses.dataclass(frozen=True)
+class ModelConfig:
+    hidden: int = 512
+    n_control: int = 4
+    interpolation: str = "cubic"  # cubic (paper), linear or constant (ablations)
+    keep_prob: float = 0.7  # dropout KEEP probability before each layer
+    formulation: str = "wide"  # forward formulation (pfnn_jax.network.FORMULATIONS); wide is fastest
+
+
+@dataclasses.dataclass(frozen=True)
+class OptimConfig:
+    name: str = "adam"  # adam, or adamw_restarts (AI4Animation's AdamWR)
+    learning_rate: float = 1e-4
+    b1: float = 0.9
+    b2: float = 0.999
+    eps: float = 1e-8
+    weight_decay: float = 0.0025  # adamw_restarts only
+    restart_period: int = 10  # epochs, adamw_restarts only (Te)
+    restart_mult: int = 2  # adamw_restarts only (Tmult)
+
+
+@dataclasses.dataclass(frozen=True)
+class LossConfig:
+    l1_gamma: float = 0.01  # Holden: 0.01 * sum_l mean|W_l| / 6
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainConfig:
+    seed: int = 0
+    batch_size: int = 32
+    epochs: float = 20.0
+    max_steps: int = 0  # > 0 caps the number of steps
+    steps_per_call: int = 50  # train steps fused into one jitted lax.scan
+    log_every: int = 500
+    eval_every: int = 2000
+    checkpoint_every: int = 2000
+    keep_checkpoints: int = 3
+
+
+@dataclasses.dataclass(frozen=True)
+class Config:
+    preset: str = "default"
+    data: DataConfig = DataConfig()
+    model: ModelConfig = ModelConfig()
+    optim: OptimConfig = OptimConfig()
+    loss: LossConfig = LossConfig()
+    train: TrainConfig = TrainConfig()
+
+
+def to_dict(cfg) -> dict:
+    return dataclasses.asdict(cfg)
+
+
+def from_dict(d: dict, cls=Config):
+    """Rebuild a config from ``to_dict`` output; unknown keys are errors naming the key."""
+    kwargs = {}
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    for k, v in d.items():
+        if k not in fields:
+            raise KeyError(f"unknown config key {k!r} for {cls.__name__}; known: {sorted(fields)}")
+        sub = _SECTIONS.get(k) if cls is Config else None
+        kwargs[k] = from_dict(v, sub) if sub is not None else v
+    return cls(**kwargs)
+
+
+_SECTIONS = {"data": DataConfig, "model": ModelConfig, "optim": OptimConfig, "loss": LossConfig,
+             "train": TrainConfig}

@@ -1,0 +1,374 @@
+"""``train_and_evaluate(cfg, out)``: the PFNN training loop behind ``experiments.train_pfnn``.
+
+* Data: a ``build_database`` folder (memory-mapped ``X.npy``/``Y.npy``) or Holden's
+  ``database.npz``; whole clips are held out for validation. Each epoch is a seeded
+  permutation of the training rows (``default_rng([seed, epoch])``) cut into fixed-size
+  batches (the partial last batch is dropped, as Holden did); the batches of a step are a
+  pure function of (seed, step), and so are the dropout keys (``fold_in(key, step)``), so
+  a resumed run repeats an uninterrupted one bit for bit.
+* Step: one jitted ``lax.scan`` over ``steps_per_call`` train steps (forward with the wide
+  GEMM, Holden's loss, Adam), parameters and optimiser state donated; batches are gathered
+  on the host from the memory-mapped arrays, normalised on the device, and sharded over a
+  ``("data",)`` mesh of all devices (parameters replicated).
+* Checkpoints every ``checkpoint_every`` steps (atomic, verified); a rerun of the same
+  command resumes from the newest valid one. A non-finite loss stops the run naming the
+  step, the batch rows and the last good checkpoint, leaving everything written intact.
+* Outputs in ``out``: config.json, run.json, metrics.jsonl, loss.png, checkpoints/,
+  export/ (Holden's 50-phase format + control_points.npz + manifest.json).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import math
+import os
+import sys
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+from jax.sharding import NamedSharding
+from jax.sharding import PartitionSpec as P
+
+from experiments.configs.base import Config, to_dict
+from pfnn_jax import network
+from pfnn_jax.io import checkpoint, export, runinfo
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _write_json(path: Path, obj):
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(obj, indent=1))
+    os.replace(tmp, path)
+
+
+# --- data ---------------------------------------------------------------------------
+
+def default_database(cache: Path, minutes: float, seed: int = 0) -> Path:
+    """The embedded default dataset's database, generated and built on first use."""
+    from data_tools import build_database, synth
+
+    tag = f"synth-m{minutes:g}-s{seed}"
+    db = cache / f"{tag}-db"
+    if (db / "manifest.json").exists():
+        return db
+    clips = cache / tag
+    if not (clips / "synth.json").exists():
+        print(f"generating the default dataset ({minutes:g} min) into {clips} ...", flush=True)
+        synth.write_dataset(clips, minutes=minutes, seed=seed)
+    print(f"building its database into {db} ...", flush=True)
+    build_database.build([str(clips)], db, progress=sys.stderr.isatty())
+    return db
+
+
+def load_database(path: Path):
+    """(X, Y, P radians, norm, clip row ranges, data hash) from a database folder or
+    Holden's ``database.npz``; X and Y are memory-mapped where possible."""
+    path = Path(path)
+    if path.is_dir():
+        man_path = path / "manifest.json"
+        if not man_path.exists():
+            raise FileNotFoundError(f"--data {path}: no manifest.json (not a build_database folder)")
+        man = json.loads(man_path.read_text())
+        X = np.load(path / "X.npy", mmap_mode="r")
+        Y = np.load(path / "Y.npy", mmap_mode="r")
+        Pc = np.load(path / "P.npy")
+        norm = {k: np.fromfile(path / f"{k}.bin", "<f4") for k in ("Xmean", "Xstd", "Ymean", "Ystd")}
+        ranges = [tuple(c["row_range"]) for c in man["clips"]]
+        digest = hashlib.sha256(man_path.read_bytes()).hexdigest()
+    elif path.suffix == ".npz":
+        d = np.load(path, mmap_mode="r")
+        for k in ("Xun", "Yun", "Pun"):
+            if k not in d.files:
+                raise KeyError(f"--data {path}: missing array {k!r} "
+                               "(Holden's database.npz has Xun, Yun, Pun)")
+        X, Y, Pc = d["Xun"], d["Yun"], d["Pun"]
+        side = {k: path.with_name(f"{k}.bin") for k in ("Xmean", "Xstd", "Ymean", "Ystd")}
+        if all(p.exists() for p in side.values()):
+            norm = {k: np.fromfile(p, "<f4") for k, p in side.items()}
+        else:
+            from data_tools.database import normalisation
+            from data_tools.profile import CMU_HOLDEN
+            from pfnn_jax.skeleton import CMU31_NAMES
+
+            norm = normalisation(X, Y, CMU_HOLDEN.weights_for(CMU31_NAMES), 31)
+        n = len(X)  # no clip boundaries in Holden's file: 10 contiguous blocks stand in
+        ranges = [(i * n // 10, (i + 1) * n // 10) for i in range(10)]
+        digest = hashlib.sha256(f"{path.resolve()}:{path.stat().st_size}".encode()).hexdigest()
+    else:
+        raise FileNotFoundError(f"--data {path}: expected a build_database folder or database.npz")
+    if not (X.shape[0] == Y.shape[0] == Pc.shape[0]):
+        raise ValueError(f"--data {path}: X {X.shape}, Y {Y.shape}, P {Pc.shape} row counts differ")
+    return X, Y, np.asarray(Pc, np.float32) * np.float32(2 * np.pi), norm, ranges, digest
+
+
+def split_by_clip(ranges, fraction, seed):
+    """Row indices (train, valid), whole clips held out for validation."""
+    rng = np.random.default_rng(seed)
+    order = rng.permutation(len(ranges))
+    n_valid = max(1, round(fraction * len(ranges))) if len(ranges) > 1 else 0
+    valid = set(order[:n_valid].tolist())
+    tr = [np.arange(a, b) for k, (a, b) in enumerate(ranges) if k not in valid]
+    va = [np.arange(a, b) for k, (a, b) in enumerate(ranges) if k in valid]
+    tr = np.concatenate(tr) if tr else np.zeros(0, np.int64)
+    va = np.concatenate(va) if va else tr[-max(1, len(tr) // 10):]
+    return tr, va
+
+
+def batch_rows(train_idx, batch_size, seed, steps):
+    """(len(steps), batch) row indices of the given global steps (pure in seed, step)."""
+    n_batches = len(train_idx) // batch_size
+    out = np.empty((len(steps), batch_size), np.int64)
+    cache = {}
+    for k, s in enumerate(steps):
+        epoch, b = divmod(int(s), n_batches)
+        if epoch not in cache:
+            cache = {epoch: np.random.default_rng([seed, epoch]).permutation(train_idx)}
+        out[k] = np.sort(cache[epoch][b * batch_size:(b + 1) * batch_size])
+    return out
+
+
+# --- model and optimiser ------------------------------------------------------------
+
+def make_optimizer(cfg: Config, steps_per_epoch: int):
+    o = cfg.optim
+    if o.name == "adam":
+        return optax.adam(o.learning_rate, b1=o.b1, b2=o.b2, eps=o.eps)
+    if o.name == "adamw_restarts":
+        # AI4Animation's AdamWR: cosine warm restarts every Te epochs (x Tmult), weight decay
+        # normalised by sqrt(batches * Te)
+        periods, t, te = [], 0, o.restart_period
+        while t < 10_000:
+            periods.append(te * steps_per_epoch)
+            t += te
+            te *= o.restart_mult
+        sched = optax.join_schedules(
+            [optax.cosine_decay_schedule(o.learning_rate, p, alpha=0.024) for p in periods],
+            list(np.cumsum(periods)[:-1]))
+        wd = o.weight_decay / math.sqrt(steps_per_epoch * o.restart_period)
+        return optax.adamw(sched, b1=o.b1, b2=o.b2, eps=o.eps, weight_decay=wd)
+    raise ValueError(f"optim.name: unknown optimiser {o.name!r} (adam or adamw_restarts)")
+
+
+def make_functions(cfg: Config, optimizer, norm, mesh):
+    xm, xs, ym, ys = (jnp.asarray(norm[k]) for k in ("Xmean", "Xstd", "Ymean", "Ystd"))
+    m = cfg.model
+
+    def loss_fn(params, x, ph, y, key):
+        pred = network.pfnn_forward(params, x, ph, dropout_key=key, keep_prob=m.keep_prob,
+                                    interpolation=m.interpolation, formulation=m.formulation)
+        mse = jnp.mean((pred - y) ** 2)
+        return mse + network.l1_regulariser(params, cfg.loss.l1_gamma), mse
+
+    def chunk(params, opt_state, xs_, ys_, ps_, steps, base_key):
+        def body(carry, inp):
+            params, opt_state = carry
+            x, y, ph, step = inp
+            x = (x - xm) / xs
+            y = (y - ym) / ys
+            key = jax.random.fold_in(base_key, step)
+            (loss, mse), grads = jax.value_and_grad(loss_fn, has_aux=True)(params, x, ph, y, key)
+            updates, opt_state = optimizer.update(grads, opt_state, params)
+            return (optax.apply_updates(params, updates), opt_state), (loss, mse)
+
+        (params, opt_state), (loss, mse) = jax.lax.scan(body, (params, opt_state),
+                                                        (xs_, ys_, ps_, steps))
+        return params, opt_state, loss, mse
+
+    chunk_fn = jax.jit(chunk, donate_argnums=(0, 1))
+
+    @jax.jit
+    def eval_fn(params, x, ph, y):
+        pred = network.pfnn_forward(params, (x - xm) / xs, ph, interpolation=m.interpolation)
+        return jnp.sum(jnp.mean(((pred - (y - ym) / ys)) ** 2, axis=-1))
+
+    return chunk_fn, eval_fn
+
+
+def evaluate(eval_fn, params, X, Y, Pr, idx, batch=4096):
+    total = 0.0
+    for i in range(0, len(idx), batch):
+        j = idx[i:i + batch]
+        total += float(eval_fn(params, jnp.asarray(X[j]), jnp.asarray(Pr[j]), jnp.asarray(Y[j])))
+    return total / max(len(idx), 1)
+
+
+def plot_loss(metrics, path):
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        return None
+    tr = [(m["step"], m["train_mse"]) for m in metrics if "train_mse" in m]
+    va = [(m["step"], m["valid_mse"]) for m in metrics if "valid_mse" in m]
+    fig, ax = plt.subplots(figsize=(7, 4))
+    if tr:
+        ax.plot(*zip(*tr, strict=True), label="train MSE (with dropout)", alpha=0.7)
+    if va:
+        ax.plot(*zip(*va, strict=True), "o-", label="validation MSE")
+    ax.set_yscale("log")
+    ax.set_xlabel("step")
+    ax.set_ylabel("MSE on normalised outputs")
+    ax.legend()
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    tmp = path.with_name(".loss.tmp.png")
+    fig.savefig(tmp, dpi=90)
+    plt.close(fig)
+    os.replace(tmp, path)
+    return path
+
+
+# --- the loop -------------------------------------------------------------------------
+
+def train_and_evaluate(cfg: Config, out, *, cache=None, progress=None):
+    """Train (or resume) into ``out``; returns a summary dict."""
+    out = Path(out)
+    t_start = time.perf_counter()
+    cache = Path(cache) if cache else REPO / ".cache"
+    db = Path(cfg.data.path) if cfg.data.path else default_database(
+        cache, cfg.data.synth_minutes, cfg.data.synth_seed)
+    X, Y, Pr, norm, ranges, digest = load_database(db)
+    tcfg = cfg.train
+    train_idx, valid_idx = split_by_clip(ranges, cfg.data.valid_fraction, tcfg.seed)
+    n_batches = len(train_idx) // tcfg.batch_size
+    if n_batches == 0:
+        raise ValueError(f"{len(train_idx)} training rows: fewer than one batch of {tcfg.batch_size}")
+    total_steps = int(tcfg.epochs * n_batches)
+    if tcfg.max_steps > 0:
+        total_steps = min(total_steps, tcfg.max_steps)
+    devices = jax.devices()
+    n_dev = len(devices)
+    if tcfg.batch_size % n_dev:
+        raise ValueError(f"train.batch_size {tcfg.batch_size} must divide over {n_dev} devices")
+    mesh = jax.make_mesh((n_dev,), ("data",), axis_types=(jax.sharding.AxisType.Auto,))
+    rep = NamedSharding(mesh, P())
+    shard = NamedSharding(mesh, P(None, "data"))
+
+    out.mkdir(parents=True, exist_ok=True)
+    ckdir = out / "checkpoints"
+    config_path = out / "config.json"
+    cfg_dict = {**to_dict(cfg), "resolved_data": str(db)}
+    if config_path.exists() and checkpoint.list_steps(ckdir):
+        old = json.loads(config_path.read_text())
+        if old != cfg_dict:
+            raise ValueError(f"{out} holds a run with a different config; use another --out "
+                             f"(or delete it) to start a new run")
+    _write_json(config_path, cfg_dict)
+
+    sizes = (X.shape[1], cfg.model.hidden, cfg.model.hidden, Y.shape[1])
+    params = network.init_pfnn(jax.random.PRNGKey(tcfg.seed), sizes, cfg.model.n_control)
+    optimizer = make_optimizer(cfg, n_batches)
+    opt_state = optimizer.init(params)
+    step = 0
+    metrics = []
+    restored_step, state = checkpoint.restore_latest(ckdir, (params, opt_state))
+    if restored_step is not None:
+        params, opt_state = state
+        step = restored_step
+        mpath = out / "metrics.jsonl"
+        if mpath.exists():
+            metrics = [json.loads(x) for x in mpath.read_text().splitlines() if x.strip()]
+            metrics = [m for m in metrics if m["step"] <= step]
+        print(f"resuming from checkpoint at step {step}", flush=True)
+    params = jax.device_put(params, rep)
+    opt_state = jax.device_put(opt_state, rep)
+    chunk_fn, eval_fn = make_functions(cfg, optimizer, norm, mesh)
+    base_key = jax.random.PRNGKey(tcfg.seed + 1)
+    info = runinfo.collect()
+    _write_json(out / "run.json", {**info, "seed": tcfg.seed, "data": str(db),
+                                   "data_sha256": digest, "rows": int(len(X)),
+                                   "train_rows": int(len(train_idx)),
+                                   "valid_rows": int(len(valid_idx)), "total_steps": total_steps,
+                                   "steps_per_epoch": n_batches, "devices_used": n_dev})
+
+    def write_metrics():
+        mpath = out / "metrics.jsonl"
+        tmp = mpath.with_name(mpath.name + ".tmp")
+        tmp.write_text("".join(json.dumps(m) + "\n" for m in metrics))
+        os.replace(tmp, mpath)
+
+    if not metrics:
+        metrics.append({"step": 0, "epoch": 0.0,
+                        "valid_mse": evaluate(eval_fn, params, X, Y, Pr, valid_idx)})
+        write_metrics()
+    v_first = metrics[0]["valid_mse"]
+    tty = sys.stderr.isatty() if progress is None else progress
+    bar = None
+    if tty:
+        from tqdm import tqdm
+
+        bar = tqdm(total=total_steps, initial=step, unit="step", file=sys.stderr)
+    print(f"{cfg.preset}: {len(train_idx):,} train / {len(valid_idx):,} valid rows, "
+          f"{total_steps:,} steps of batch {tcfg.batch_size} on {n_dev} device(s)", flush=True)
+    t_loop, steps_done, last_ckpt = time.perf_counter(), 0, restored_step
+    S = tcfg.steps_per_call
+    while step < total_steps:
+        n = min(S, total_steps - step)
+        steps = np.arange(step, step + n)
+        rows = batch_rows(train_idx, tcfg.batch_size, tcfg.seed, steps)
+        flat = rows.reshape(-1)
+        xb = jax.device_put(np.asarray(X[flat]).reshape(n, tcfg.batch_size, -1), shard)
+        yb = jax.device_put(np.asarray(Y[flat]).reshape(n, tcfg.batch_size, -1), shard)
+        pb = jax.device_put(Pr[flat].reshape(n, tcfg.batch_size), shard)
+        params, opt_state, loss, mse = chunk_fn(params, opt_state, xb, yb, pb,
+                                                jnp.asarray(steps, jnp.uint32), base_key)
+        loss = np.asarray(loss)
+        if not np.all(np.isfinite(loss)):
+            bad = int(np.argmax(~np.isfinite(loss)))
+            where = f"checkpoint at step {last_ckpt}" if last_ckpt is not None else "no checkpoint yet"
+            raise FloatingPointError(
+                f"non-finite loss {loss[bad]} at step {step + bad} (batch rows "
+                f"{rows[bad][:8].tolist()}...); last good: {where} in {ckdir}")
+        mse = np.asarray(mse)
+        step += n
+        steps_done += n
+        if bar is not None:
+            bar.update(n)
+            bar.set_postfix(loss=f"{loss[-1]:.4f}")
+        log_now = step % tcfg.log_every < n or step == total_steps
+        eval_now = step % tcfg.eval_every < n or step == total_steps
+        if log_now or eval_now:
+            sps = steps_done * tcfg.batch_size / (time.perf_counter() - t_loop)
+            rec = {"step": step, "epoch": step / n_batches, "train_loss": float(loss.mean()),
+                   "train_mse": float(mse.mean()), "samples_s": sps}
+            if eval_now:
+                rec["valid_mse"] = evaluate(eval_fn, params, X, Y, Pr, valid_idx)
+            metrics.append(rec)
+            write_metrics()
+            if bar is None:
+                eta = (total_steps - step) * tcfg.batch_size / max(sps, 1e-9)
+                print(f"step {step:8,d}  loss {rec['train_loss']:.4f}"
+                      + (f"  valid {rec['valid_mse']:.4f}" if "valid_mse" in rec else "")
+                      + f"  {sps:,.0f} samples/s  eta {eta:,.0f} s", flush=True)
+        if step % tcfg.checkpoint_every < n or step == total_steps:
+            checkpoint.save(ckdir, step, jax.device_get((params, opt_state)),
+                            keep=tcfg.keep_checkpoints)
+            last_ckpt = step
+    if bar is not None:
+        bar.close()
+    params_np = {k: np.asarray(v) for k, v in jax.device_get(params).items()}
+    export.export_network(out / "export", params_np, norm,
+                          extra={"config": to_dict(cfg), "git": info["git"]["hash"], "step": step})
+    plot_loss(metrics, out / "loss.png")
+    v_last = next((m["valid_mse"] for m in reversed(metrics) if "valid_mse" in m), v_first)
+    total = time.perf_counter() - t_start
+    print(f"done: valid MSE {v_first:.4f} -> {v_last:.4f} after {step:,} steps; {total:.0f} s; "
+          f"wrote {out}/ (config.json, run.json, metrics.jsonl, loss.png, checkpoints/, export/)",
+          flush=True)
+    return {"valid_start": v_first, "valid_end": v_last, "steps": step, "seconds": total,
+            "params": params_np}
+
+
+def replace(cfg, **sections):
+    """``dataclasses.replace`` on nested sections: replace(cfg, train={"max_steps": 10})."""
+    kw = {k: dataclasses.replace(getattr(cfg, k), **v) for k, v in sections.items()}
+    return dataclasses.replace(cfg, **kw)

@@ -1,0 +1,77 @@
+"""Export a trained PFNN for engines, and load an export or Holden's release.
+
+``export_network(folder, params, norm)`` writes:
+
+* Holden's runtime format exactly: ``W0_000.bin`` ... ``b2_049.bin`` (the cubic phase
+  function evaluated at p = i/50, raw little-endian float32, row-major (out, in)) and
+  ``Xmean.bin``, ``Xstd.bin``, ``Ymean.bin``, ``Ystd.bin`` - the byte sizes of
+  ../shared/pfnn-release/network, so existing engine runtimes (Holden's demo, the
+  AI4Animation/Neuranimation Unity code, fairmotion) load it;
+* ``control_points.npz``: the trained control points (K, out, in) / (K, out);
+* ``manifest.json``: shapes, dtype, layout and phase convention.
+
+``load_network(folder)`` reads either such an export (exact control points) or a Holden
+folder of phase files (control points recovered by least squares from whatever phase
+files are present, see :mod:`pfnn_jax.io.holden_format`).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+
+from pfnn_jax.io import holden_format
+
+N_TABLE = 50
+
+
+def _table(params, n_table):
+    """Cubic phase function at p = i / n_table for every tensor (numpy, float64 math)."""
+    k = params["W0"].shape[0]
+    phases = np.arange(n_table) * (2 * np.pi / n_table)
+    A = holden_format._catmull_rom_matrix(phases, k)  # (n_table, K)
+    return {name: np.tensordot(A, np.asarray(v, np.float64), axes=(1, 0)).astype("<f4")
+            for name, v in params.items()}
+
+
+def export_network(folder, params, norm, *, n_table: int = N_TABLE, extra: dict | None = None):
+    """Write the export folder (atomically: a temporary folder renamed into place)."""
+    params = {k: np.asarray(v, np.float32) for k, v in params.items()}
+    table = _table(params, n_table)
+    folder = holden_format.write_holden_network(folder, table, norm)
+    tmp = folder / "control_points.tmp.npz"
+    np.savez(tmp, **params)
+    os.replace(tmp, folder / "control_points.npz")
+    manifest = {
+        "format": "pfnn-jax export v1",
+        "layout": "W{l}_{i:03d}.bin = W_l(phase i/50): raw little-endian float32, row-major (out, in); "
+                  "b{l}_{i:03d}.bin (out,)",
+        "phase_convention": "file i holds the network at phase i/50 cycles = 2 pi i/50 radians; "
+                            "control point k sits at phase k/K cycles (cyclic Catmull-Rom)",
+        "n_table": n_table, "n_control": int(params["W0"].shape[0]), "dtype": "float32",
+        "shapes": {k: list(v.shape) for k, v in params.items()},
+        "normalisation": "x_hat = (x - Xmean) / Xstd, y = y_hat * Ystd + Ymean",
+        **(extra or {}),
+    }
+    (folder / "manifest.json").write_text(json.dumps(manifest, indent=1))
+    return folder
+
+
+def load_network(folder):
+    """(params, norm, info) from an export folder or a Holden-format folder."""
+    folder = Path(folder)
+    cp = folder / "control_points.npz"
+    norm = holden_format.load_normalisation(folder)
+    if cp.exists():
+        try:
+            with np.load(cp) as d:
+                params = {k: d[k] for k in d.files}
+        except (OSError, ValueError) as e:
+            raise ValueError(f"{cp}: unreadable control points: {e}") from None
+        return params, norm, {"source": "control_points.npz"}
+    sets = holden_format.load_phase_files(folder)
+    params, resid = holden_format.recover_control_points(sets)
+    return params, norm, {"source": "phase files", "indices": sorted(sets), "residual": resid}

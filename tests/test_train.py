@@ -1,0 +1,214 @@
+"""Training: presets, export format, resume after kill -9, corrupted checkpoints, NaN stop,
+reproducibility and data-parallel equivalence (small sizes; speed is in the bench)."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+import warnings
+from pathlib import Path
+
+import jax
+import numpy as np
+import pytest
+
+from experiments import train_pfnn, trainer
+from pfnn_jax import network
+from pfnn_jax.io import checkpoint, export, holden_format
+from tests.conftest import NETWORK, REPO, require_shared
+
+SMALL = ["--preset", "smoke", "--model.hidden", "32", "--train.steps_per_call", "25",
+         "--train.checkpoint_every", "50", "--train.eval_every", "50", "--train.log_every", "50"]
+
+
+@pytest.fixture(scope="module")
+def cache(tmp_path_factory):
+    c = tmp_path_factory.mktemp("cache")
+    trainer.default_database(c, 3.0, 0)
+    return c
+
+
+def run(cache, out, *extra):
+    return train_pfnn.main([*SMALL, "--cache", str(cache), "--out", str(out), *extra])
+
+
+def metrics_without_timing(out):
+    rows = [json.loads(x) for x in (Path(out) / "metrics.jsonl").read_text().splitlines()]
+    return [{k: v for k, v in r.items() if k != "samples_s"} for r in rows]
+
+
+def test_smoke_outputs(cache, tmp_path):
+    res = run(cache, tmp_path / "r", "--max-steps", "150")
+    out = tmp_path / "r"
+    assert res["steps"] == 150 and res["valid_end"] < 0.7 * res["valid_start"]
+    for f in ("config.json", "run.json", "metrics.jsonl", "loss.png", "export/manifest.json",
+              "export/control_points.npz", "export/W2_049.bin", "export/Ystd.bin"):
+        assert (out / f).exists(), f
+    run_json = json.loads((out / "run.json").read_text())
+    assert {"versions", "devices", "git", "seed", "data_sha256"} <= set(run_json)
+    assert checkpoint.list_steps(out / "checkpoints") == [50, 100, 150]
+    p, norm, info = export.load_network(out / "export")
+    assert info["source"] == "control_points.npz" and p["W0"].shape == (4, 32, 342)
+
+
+def test_same_seed_same_metrics_and_different_seed_differs(cache, tmp_path):
+    run(cache, tmp_path / "a", "--max-steps", "100")
+    run(cache, tmp_path / "b", "--max-steps", "100")
+    run(cache, tmp_path / "c", "--max-steps", "100", "--seed", "1")
+    assert metrics_without_timing(tmp_path / "a") == metrics_without_timing(tmp_path / "b")
+    assert metrics_without_timing(tmp_path / "a") != metrics_without_timing(tmp_path / "c")
+
+
+def test_resume_after_kill_is_bitwise_identical(cache, tmp_path):
+    full = tmp_path / "full"
+    run(cache, full, "--max-steps", "300")
+    out = tmp_path / "killed"
+    cmd = [sys.executable, "-m", "experiments.train_pfnn", *SMALL, "--cache", str(cache),
+           "--out", str(out), "--max-steps", "300"]
+    proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 120
+    while time.time() < deadline and not checkpoint.list_steps(out / "checkpoints"):
+        time.sleep(0.05)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    saved = checkpoint.list_steps(out / "checkpoints")
+    assert saved and saved[-1] < 300, f"kill -9 did not land mid-run: checkpoints {saved}"
+    res = run(cache, out, "--max-steps", "300")
+    assert res["steps"] == 300
+    a = np.load(full / "export" / "control_points.npz")
+    b = np.load(out / "export" / "control_points.npz")
+    for k in a.files:
+        np.testing.assert_array_equal(a[k], b[k])
+    assert metrics_without_timing(full) == metrics_without_timing(out)
+
+
+def test_corrupted_checkpoint_falls_back_with_warning(cache, tmp_path):
+    out = tmp_path / "r"
+    run(cache, out, "--max-steps", "100")
+    latest = out / "checkpoints" / "ckpt_000000100.npz"
+    latest.write_bytes(latest.read_bytes()[:1000])  # truncated
+    params = network.init_pfnn(jax.random.PRNGKey(0), (342, 32, 32, 311))
+    import optax
+
+    tmpl = (params, optax.adam(1e-3).init(params))
+    with warnings.catch_warnings(record=True) as w:
+        warnings.simplefilter("always")
+        step, _ = checkpoint.restore_latest(out / "checkpoints", tmpl)
+    assert step == 50 and any("unusable" in str(x.message) for x in w)
+
+
+def test_changed_config_in_same_out_is_refused(cache, tmp_path):
+    out = tmp_path / "r"
+    run(cache, out, "--max-steps", "50")
+    with pytest.raises(ValueError, match="different config"):
+        run(cache, out, "--max-steps", "50", "--optim.learning_rate", "0.5")
+
+
+def fake_database(folder, n=800, nan_row=None):
+    rng = np.random.default_rng(0)
+    folder.mkdir()
+    X = rng.normal(size=(n, 342)).astype(np.float32)
+    Y = rng.normal(size=(n, 311)).astype(np.float32)
+    if nan_row is not None:
+        Y[nan_row] = np.nan
+    np.save(folder / "X.npy", X)
+    np.save(folder / "Y.npy", Y)
+    np.save(folder / "P.npy", rng.random(n).astype(np.float32))
+    for k, m in (("Xmean", 342), ("Xstd", 342), ("Ymean", 311), ("Ystd", 311)):
+        (np.zeros(m) if "mean" in k else np.ones(m)).astype("<f4").tofile(folder / f"{k}.bin")
+    clips = [{"row_range": [i * n // 4, (i + 1) * n // 4]} for i in range(4)]
+    (folder / "manifest.json").write_text(json.dumps({"clips": clips}))
+    return folder
+
+
+def test_nan_stops_with_step_rows_and_checkpoint(tmp_path):
+    db = fake_database(tmp_path / "db", nan_row=None)
+    Y = np.load(db / "Y.npy")
+    Y[:] = np.where(np.arange(len(Y))[:, None] % 7 == 3, np.inf, Y)
+    np.save(db / "Y.npy", Y)
+    out = tmp_path / "r"
+    with pytest.raises(FloatingPointError, match=r"non-finite loss .* at step 0 \(batch rows"):
+        train_pfnn.main([*SMALL, "--data", str(db), "--out", str(out), "--max-steps", "100"])
+    assert not (out / "export").exists()  # nothing half-written
+
+
+def test_cli_rejects_bad_config(tmp_path, capsys):
+    for argv, needle in ((["--no-such", "1"], "unrecognized"),
+                         (["--model.keep_prob", "1.5"], "keep_prob"),
+                         (["--train.batch_size", "many"], "expected int"),
+                         (["--optim.name", "sgd"], "optim.name"),
+                         (["--preset", "nope"], "invalid choice")):
+        with pytest.raises(SystemExit):
+            train_pfnn.main([*argv, "--out", str(tmp_path)])
+        assert needle in capsys.readouterr().err, argv
+    help_text = train_pfnn.build_parser().format_help()
+    assert "--optim.learning_rate" in help_text and "--train.steps_per_call" in help_text
+
+
+def test_presets_match_their_recipes():
+    paper = train_pfnn.load_preset("paper")
+    assert (paper.optim.learning_rate, paper.train.batch_size, paper.model.keep_prob,
+            paper.loss.l1_gamma, paper.train.epochs) == (1e-4, 32, 0.7, 0.01, 20.0)
+    neur = train_pfnn.load_preset("neuranimation")
+    assert (neur.optim.learning_rate, neur.loss.l1_gamma, neur.train.epochs) == (1e-3, 0.0, 10.0)
+    for name in train_pfnn.PRESETS:
+        doc = __import__(f"experiments.configs.{name}", fromlist=["x"]).__doc__
+        assert "Reproduce:" in doc and "Expected:" in doc
+
+
+def test_export_matches_holden_layout_and_round_trips(tmp_path):
+    params = {k: np.asarray(v) for k, v in network.init_pfnn(jax.random.PRNGKey(0)).items()}
+    params["b1"] = params["b1"] + 0.1
+    norm = {"Xmean": np.zeros(342), "Xstd": np.ones(342), "Ymean": np.zeros(311),
+            "Ystd": np.ones(311)}
+    folder = export.export_network(tmp_path / "exp", params, norm)
+    names = sorted(p.name for p in folder.iterdir())
+    assert len([n for n in names if n.endswith(".bin")]) == 6 * 50 + 4
+    rel = NETWORK if NETWORK.exists() else None
+    if rel is not None:
+        for f in rel.iterdir():
+            assert (folder / f.name).stat().st_size == f.stat().st_size, f.name
+    # file i is the cubic at phase i/50
+    import jax.numpy as jnp
+
+    from pfnn_jax import phase
+
+    w13 = np.fromfile(folder / "W0_013.bin", "<f4").reshape(512, 342)
+    np.testing.assert_allclose(w13, phase.phase_function(jnp.asarray(params["W0"]),
+                                                         jnp.float32(2 * np.pi * 13 / 50)), atol=1e-6)
+    (folder / "control_points.npz").unlink()
+    p2, _, info = export.load_network(folder)
+    assert info["source"] == "phase files" and len(info["indices"]) == 50
+    for k in params:
+        np.testing.assert_allclose(p2[k], params[k], atol=1e-6)
+
+
+def test_load_holden_release():
+    require_shared(NETWORK)
+    p, norm, info = export.load_network(NETWORK)
+    assert info["indices"] == [0, 12, 13, 25, 37, 49] and info["residual"] < 1e-4
+    sets = holden_format.load_phase_files(NETWORK, indices=[0])
+    np.testing.assert_allclose(p["W0"][0], sets[0]["W0"], atol=1e-6)
+
+
+def test_two_devices_match_one(cache, tmp_path):
+    """Data parallel over 2 host devices gives the 1-device loss curve (float32 tolerance)."""
+    env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=2"}
+    argv = [*SMALL, "--cache", str(cache), "--out", str(tmp_path / "two"), "--max-steps", "100"]
+    code = ("import jax, json; from experiments import train_pfnn; "
+            f"train_pfnn.main({argv!r}); print('DEVICES', jax.device_count())")
+    r = subprocess.run([sys.executable, "-c", code], cwd=REPO, env=env, capture_output=True,
+                       text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "DEVICES 2" in r.stdout
+    run(cache, tmp_path / "one", "--max-steps", "100")
+    one = metrics_without_timing(tmp_path / "one")
+    two = metrics_without_timing(tmp_path / "two")
+    assert [m["step"] for m in one] == [m["step"] for m in two]
+    for a, b in zip(one, two, strict=True):
+        for k in ("train_loss", "valid_mse"):
+            if k in a:
+                np.testing.assert_allclose(a[k], b[k], rtol=2e-3)
+    assert json.loads((tmp_path / "two" / "run.json").read_text())["devices_used"] == 2
