@@ -124,6 +124,10 @@ def validate(cfg: base.Config) -> list[str]:
 
     if m.formulation not in FORMULATIONS:
         p.append(f"model.formulation {m.formulation!r} must be one of {sorted(FORMULATIONS)}")
+    if m.kind not in ("pfnn", "mlp", "mlp_phase", "mann"):
+        p.append(f"model.kind {m.kind!r} must be pfnn, mlp, mlp_phase or mann")
+    if d.normalisation not in ("holden", "plain"):
+        p.append(f"data.normalisation {d.normalisation!r} must be holden or plain")
     if m.hidden < 1:
         p.append(f"model.hidden {m.hidden} must be >= 1")
     if o.name not in ("adam", "adamw_restarts"):

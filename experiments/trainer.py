@@ -36,7 +36,7 @@ from jax.sharding import NamedSharding
 from jax.sharding import PartitionSpec as P
 
 from experiments.configs.base import Config, to_dict
-from pfnn_jax import network
+from pfnn_jax import baselines, network
 from pfnn_jax.io import checkpoint, export, runinfo
 
 REPO = Path(__file__).resolve().parents[1]
@@ -161,8 +161,8 @@ def make_functions(cfg: Config, optimizer, norm, mesh):
     m = cfg.model
 
     def loss_fn(params, x, ph, y, key):
-        pred = network.pfnn_forward(params, x, ph, dropout_key=key, keep_prob=m.keep_prob,
-                                    interpolation=m.interpolation, formulation=m.formulation)
+        pred = baselines.forward(m.kind, params, x, ph, dropout_key=key, keep_prob=m.keep_prob,
+                                 interpolation=m.interpolation, formulation=m.formulation)
         mse = jnp.mean((pred - y) ** 2)
         return mse + network.l1_regulariser(params, cfg.loss.l1_gamma), mse
 
@@ -185,7 +185,7 @@ def make_functions(cfg: Config, optimizer, norm, mesh):
 
     @jax.jit
     def eval_fn(params, x, ph, y):
-        pred = network.pfnn_forward(params, (x - xm) / xs, ph, interpolation=m.interpolation)
+        pred = baselines.forward(m.kind, params, (x - xm) / xs, ph, interpolation=m.interpolation)
         return jnp.sum(jnp.mean(((pred - (y - ym) / ys)) ** 2, axis=-1))
 
     return chunk_fn, eval_fn
@@ -196,6 +196,25 @@ def evaluate(eval_fn, params, X, Y, Pr, idx, batch=4096):
     for i in range(0, len(idx), batch):
         j = idx[i:i + batch]
         total += float(eval_fn(params, jnp.asarray(X[j]), jnp.asarray(Pr[j]), jnp.asarray(Y[j])))
+    return total / max(len(idx), 1)
+
+
+def valid_mse_in(ref, cfg, params, norm, X, Y, Pr, idx, batch=4096):
+    """Validation MSE measured with the normalisation ``ref`` (so runs trained with
+    different normalisations compare on one scale)."""
+    xm, xs, ym, ys = (jnp.asarray(norm[k]) for k in ("Xmean", "Xstd", "Ymean", "Ystd"))
+    rm, rs = jnp.asarray(ref["Ymean"]), jnp.asarray(ref["Ystd"])
+    m = cfg.model
+
+    @jax.jit
+    def f(params, x, ph, y):
+        pred = baselines.forward(m.kind, params, (x - xm) / xs, ph, interpolation=m.interpolation)
+        return jnp.sum(jnp.mean(((pred * ys + ym - rm) / rs - (y - rm) / rs) ** 2, -1))
+
+    total = 0.0
+    for i in range(0, len(idx), batch):
+        j = idx[i:i + batch]
+        total += float(f(params, jnp.asarray(X[j]), jnp.asarray(Pr[j]), jnp.asarray(Y[j])))
     return total / max(len(idx), 1)
 
 
@@ -237,8 +256,20 @@ def train_and_evaluate(cfg: Config, out, *, cache=None, progress=None):
     db = Path(cfg.data.path) if cfg.data.path else default_database(
         cache, cfg.data.synth_minutes, cfg.data.synth_seed)
     X, Y, Pr, norm, ranges, digest = load_database(db)
+    norm_db = dict(norm)  # the database's own (Holden) normalisation: the common yardstick
     tcfg = cfg.train
     train_idx, valid_idx = split_by_clip(ranges, cfg.data.valid_fraction, tcfg.seed)
+    if cfg.data.normalisation == "plain":  # AI4Animation: per-dimension mean/std, 0 -> 1
+        from data_tools.database import _mean_std
+
+        xm_, xs_ = _mean_std(X)
+        ym_, ys_ = _mean_std(Y)
+        xs_[~(xs_ > 1e-8)] = 1.0
+        ys_[~(ys_ > 1e-8)] = 1.0
+        norm = {"Xmean": xm_.astype(np.float32), "Xstd": xs_.astype(np.float32),
+                "Ymean": ym_.astype(np.float32), "Ystd": ys_.astype(np.float32)}
+    elif cfg.data.normalisation != "holden":
+        raise ValueError(f"data.normalisation {cfg.data.normalisation!r}: holden or plain")
     n_batches = len(train_idx) // tcfg.batch_size
     if n_batches == 0:
         raise ValueError(f"{len(train_idx)} training rows: fewer than one batch of {tcfg.batch_size}")
@@ -265,7 +296,8 @@ def train_and_evaluate(cfg: Config, out, *, cache=None, progress=None):
     _write_json(config_path, cfg_dict)
 
     sizes = (X.shape[1], cfg.model.hidden, cfg.model.hidden, Y.shape[1])
-    params = network.init_pfnn(jax.random.PRNGKey(tcfg.seed), sizes, cfg.model.n_control)
+    params = baselines.init(cfg.model.kind, jax.random.PRNGKey(tcfg.seed), sizes,
+                            cfg.model.n_control, cfg.model.n_experts)
     optimizer = make_optimizer(cfg, n_batches)
     opt_state = optimizer.init(params)
     step = 0
@@ -356,16 +388,26 @@ def train_and_evaluate(cfg: Config, out, *, cache=None, progress=None):
     if bar is not None:
         bar.close()
     params_np = {k: np.asarray(v) for k, v in jax.device_get(params).items()}
-    export.export_network(out / "export", params_np, norm,
-                          extra={"config": to_dict(cfg), "git": info["git"]["hash"], "step": step})
+    if cfg.model.kind == "pfnn":
+        export.export_network(out / "export", params_np, norm,
+                              extra={"config": to_dict(cfg), "git": info["git"]["hash"], "step": step})
+    else:  # baselines: their parameters and normalisation, no phase table
+        (out / "export").mkdir(exist_ok=True)
+        tmp = out / "export" / "params.tmp.npz"
+        np.savez(tmp, **params_np, **{f"norm_{k}": v for k, v in norm.items()})
+        os.replace(tmp, out / "export" / "params.npz")
     plot_loss(metrics, out / "loss.png")
     v_last = next((m["valid_mse"] for m in reversed(metrics) if "valid_mse" in m), v_first)
     total = time.perf_counter() - t_start
     print(f"done: valid MSE {v_first:.4f} -> {v_last:.4f} after {step:,} steps; {total:.0f} s; "
           f"wrote {out}/ (config.json, run.json, metrics.jsonl, loss.png, checkpoints/, export/)",
           flush=True)
+    samples_s = next((m["samples_s"] for m in reversed(metrics) if "samples_s" in m), None)
+    v_ref = valid_mse_in(norm_db, cfg, params, norm, X, Y, Pr, valid_idx)
     return {"valid_start": v_first, "valid_end": v_last, "steps": step, "seconds": total,
-            "params": params_np}
+            "params": params_np, "n_params": baselines.count(params_np), "samples_s": samples_s,
+            "valid_mse_holden_norm": v_ref,
+            "export_bytes": sum(f.stat().st_size for f in (out / "export").iterdir())}
 
 
 def replace(cfg, **sections):

@@ -146,8 +146,7 @@ def pfnn_forward(params, x, phase, *, dropout_key=None, keep_prob: float = HOLDE
     Returns:
       (..., n_out) normalised outputs (311 for Holden's layout).
     """
-    n = _check_inputs(params, x, phase)
-    layer = FORMULATIONS[formulation]
+    _check_inputs(params, x, phase)
     batch = x.shape[:-1]
     h = x.reshape(-1, x.shape[-1])
     k = params["W0"].shape[0]
@@ -160,14 +159,29 @@ def pfnn_forward(params, x, phase, *, dropout_key=None, keep_prob: float = HOLDE
         idx, _ = phase_lib.catmull_rom_indices(flat_phase, k)
         s_ = flat_phase * (k / phase_lib.TWO_PI)
         seg = (idx, (s_ - jnp.floor(s_)).astype(h.dtype))
+    y = blend_forward(params, h, c, dropout_key=dropout_key, keep_prob=keep_prob,
+                      formulation=formulation, seg=seg)
+    return y.reshape(*batch, y.shape[-1])
+
+
+def blend_forward(params, x, c, *, dropout_key=None, keep_prob: float = HOLDEN_KEEP_PROB,
+                  formulation: str = "wide", seg=None):
+    """The network whose weights are ``sum_k c[:, k] W[k]`` per sample (c (B, K)).
+
+    The PFNN passes Catmull-Rom coefficients; a mixture of experts (MANN) passes its
+    gating weights. x (B, n_in) -> (B, n_out); dropout as in :func:`pfnn_forward`.
+    """
+    n = num_layers(params)
+    layer = FORMULATIONS[formulation]
     keys = jax.random.split(dropout_key, n) if dropout_key is not None else None
+    h = x
     for i, (wn, bn) in enumerate(_layer_names(n)):
         if keys is not None:
             h = _dropout(keys[i], h, keep_prob)
         h = layer(params[wn], params[bn], h, c, seg)
         if i < n - 1:
             h = elu(h)
-    return h.reshape(*batch, h.shape[-1])
+    return h
 
 
 def pfnn_forward_at(params_at_phase, x):

@@ -22,3 +22,13 @@ def require_shared(path: Path):
     if not path.exists():
         pytest.skip(f"needs {path} (Holden's release / mocap in ../shared; set PFNN_SHARED)")
     return path
+
+
+@pytest.fixture(scope="session")
+def smoke_cache(tmp_path_factory):
+    """The smoke preset's embedded dataset (3 minutes), generated once per test session."""
+    from experiments import trainer
+
+    c = tmp_path_factory.mktemp("cache")
+    trainer.default_database(c, 3.0, 0)
+    return c

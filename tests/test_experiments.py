@@ -28,3 +28,17 @@ def test_bench_train_quick(tmp_path):
     rows = {r["batch"]: r for r in res["train"]}
     assert set(rows) == {32, 1024} and rows[32]["wide_samples_s"] > 0
     assert 0 < res["summary"]["share_of_gemm_bound_b32"]
+
+
+def test_sweep_smoke_writes_tables(tmp_path, smoke_cache):
+    from experiments import sweep
+
+    rows = sweep.main(["--sweep", "normalisation", "--out", str(tmp_path / "sw"), "--seeds", "2",
+                       "--max-steps", "50", "--cache", str(smoke_cache)])
+    assert len(rows) == 4 and {r["seed"] for r in rows} == {0, 1}
+    md = (tmp_path / "sw" / "results.md").read_text()
+    assert "plain per-dimension std" in md and "python -m experiments.train_pfnn" in md
+    assert (tmp_path / "sw" / "results.csv").read_text().count("\n") == 5
+    assert (tmp_path / "sw" / "results.png").exists()
+    # rows with the same variant and seed reproduce: seeds differ, variants differ
+    assert rows[0]["valid_mse"] != rows[1]["valid_mse"]

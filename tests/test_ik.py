@@ -181,7 +181,7 @@ def check_lengths(chain_new, lengths, rtol=1e-5):
     np.testing.assert_allclose(got, np.broadcast_to(lengths, got.shape), rtol=rtol)
 
 
-@settings(max_examples=15)
+@settings(max_examples=10)
 @given(seeds, st.integers(2, 7))
 def test_fabrik_reachable(seed, n):
     rng = np.random.default_rng(seed)

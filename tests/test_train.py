@@ -14,7 +14,7 @@ import jax
 import numpy as np
 import pytest
 
-from experiments import train_pfnn, trainer
+from experiments import train_pfnn
 from pfnn_jax import network
 from pfnn_jax.io import checkpoint, export, holden_format
 from tests.conftest import NETWORK, REPO, require_shared
@@ -23,11 +23,9 @@ SMALL = ["--preset", "smoke", "--model.hidden", "32", "--train.steps_per_call", 
          "--train.checkpoint_every", "50", "--train.eval_every", "50", "--train.log_every", "50"]
 
 
-@pytest.fixture(scope="module")
-def cache(tmp_path_factory):
-    c = tmp_path_factory.mktemp("cache")
-    trainer.default_database(c, 3.0, 0)
-    return c
+@pytest.fixture
+def cache(smoke_cache):
+    return smoke_cache
 
 
 def run(cache, out, *extra):

@@ -16,10 +16,13 @@ class DataConfig:
     synth_minutes: float = 10.0  # size of the embedded default dataset
     synth_seed: int = 0
     valid_fraction: float = 0.1  # share of clips held out for validation
+    normalisation: str = "holden"  # holden (block-wise weighted std, from the database) or plain
 
 
 @dataclasses.dataclass(frozen=True)
 class ModelConfig:
+    kind: str = "pfnn"  # pfnn, or the baselines mlp, mlp_phase, mann (pfnn_jax.baselines)
+    n_experts: int = 4  # mann only
     hidden: int = 512
     n_control: int = 4
     interpolation: str = "cubic"  # cubic (paper), linear or constant (ablations)

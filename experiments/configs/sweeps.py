@@ -1,0 +1,39 @@
+"""Ablation sweeps for ``python -m experiments.sweep --sweep NAME``.
+
+Each sweep is a list of (label, overrides) where overrides are ``--section.field VALUE``
+pairs applied on top of the chosen preset (``--preset smoke|default|paper``).
+"""
+
+SWEEPS = {
+    # the phase function: how the control points are interpolated, and how many there are
+    # (the cubic needs 4 or more points, so 2 points are interpolated linearly)
+    "phase_function": [
+        ("cubic, 4 points (paper)", {}),
+        ("linear, 4 points", {"model.interpolation": "linear"}),
+        ("constant, 4 points", {"model.interpolation": "constant"}),
+        ("linear, 2 points", {"model.interpolation": "linear", "model.n_control": "2"}),
+        ("cubic, 8 points", {"model.n_control": "8"}),
+    ],
+    # training recipes
+    "recipe": [
+        ("paper: Adam 1e-4 + L1", {"optim.learning_rate": "1e-4", "loss.l1_gamma": "0.01"}),
+        ("neuranimation: Adam 1e-3, no L1", {"optim.learning_rate": "1e-3", "optim.eps": "1e-7",
+                                             "loss.l1_gamma": "0"}),
+        ("AI4Animation: AdamWR 1e-4, wd 0.0025", {"optim.name": "adamw_restarts",
+                                                  "optim.learning_rate": "1e-4",
+                                                  "loss.l1_gamma": "0"}),
+    ],
+    # input/output normalisation
+    "normalisation": [
+        ("Holden block-wise weighted std", {"data.normalisation": "holden"}),
+        ("plain per-dimension std", {"data.normalisation": "plain"}),
+    ],
+    # the networks the PFNN is compared with, at the same hidden size
+    "baselines": [
+        ("PFNN (cubic, 4 points)", {}),
+        ("MLP, no phase", {"model.kind": "mlp"}),
+        ("MLP, phase as input", {"model.kind": "mlp_phase"}),
+        ("MANN, 4 experts", {"model.kind": "mann", "model.n_experts": "4"}),
+        ("MANN, 8 experts", {"model.kind": "mann", "model.n_experts": "8"}),
+    ],
+}
