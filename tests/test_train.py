@@ -85,8 +85,9 @@ def test_resume_after_kill_is_bitwise_identical(cache, tmp_path):
 def test_corrupted_checkpoint_falls_back_with_warning(cache, tmp_path):
     out = tmp_path / "r"
     run(cache, out, "--max-steps", "100")
-    latest = out / "checkpoints" / "ckpt_000000100.npz"
-    latest.write_bytes(latest.read_bytes()[:1000])  # truncated
+    files = [f for f in (out / "checkpoints" / "100").rglob("*") if f.is_file()]
+    biggest = max(files, key=lambda f: f.stat().st_size)
+    biggest.write_bytes(biggest.read_bytes()[:100])  # truncated data file
     params = network.init_pfnn(jax.random.PRNGKey(0), (342, 32, 32, 311))
     import optax
 

@@ -1,10 +1,12 @@
-"""Atomic, verified training checkpoints (one small module, plain ``.npz``).
+"""Training checkpoints: orbax-checkpoint's ``CheckpointManager`` behind one small module.
 
-``save(dir, step, tree)`` writes ``ckpt_{step:09d}.npz`` (every leaf of the pytree, in
-flatten order) and a ``.json`` sidecar with the step and the file's SHA-256, each through
-a temporary file and a rename, so a kill at any moment leaves either the previous set or
-the new one. ``restore_latest(dir, template)`` returns the newest checkpoint whose hash and
-leaf shapes verify, warning about (and skipping) corrupted or partial ones.
+``save(dir, step, tree)`` writes step ``step`` with orbax (atomically: orbax writes a
+temporary directory and commits it by renaming, so a ``kill -9`` leaves either the
+previous set or the new one) and then a SHA-256 of every file of that step into
+``dir/sha256_{step}.json``. ``restore_latest(dir, template)`` returns the newest step whose
+files still match their hashes and whose leaves match the template's shapes, warning about
+(and skipping) corrupted or partial ones. Saving is synchronous (no background threads),
+so what ``save`` returns is on disk.
 """
 
 from __future__ import annotations
@@ -12,70 +14,91 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import re
 import warnings
 from pathlib import Path
 
 import jax
 import numpy as np
 
-_NAME = re.compile(r"^ckpt_(\d{9})\.npz$")
+
+def _manager(directory, keep):
+    import orbax.checkpoint as ocp
+
+    opts = ocp.CheckpointManagerOptions(max_to_keep=keep if keep > 0 else None,
+                                        enable_async_checkpointing=False, create=True)
+    return ocp.CheckpointManager(Path(directory).resolve(), options=opts)
 
 
-def _sha256(path):
+def _digest(step_dir: Path) -> str:
     h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
+    for p in sorted(step_dir.rglob("*")):
+        if p.is_file():
+            h.update(str(p.relative_to(step_dir)).encode())
+            with open(p, "rb") as f:
+                for block in iter(lambda f=f: f.read(1 << 20), b""):
+                    h.update(block)
     return h.hexdigest()
 
 
 def save(directory, step: int, tree, keep: int = 3, extra: dict | None = None):
+    import orbax.checkpoint as ocp
+
     d = Path(directory)
     d.mkdir(parents=True, exist_ok=True)
-    leaves = jax.tree_util.tree_leaves(tree)
-    path = d / f"ckpt_{step:09d}.npz"
-    tmp = d / f".ckpt_{step:09d}.tmp.npz"
-    np.savez(tmp, **{f"leaf{i:05d}": np.asarray(x) for i, x in enumerate(leaves)})
-    digest = _sha256(tmp)
-    os.replace(tmp, path)
-    meta = {"step": step, "sha256": digest, "leaves": len(leaves), **(extra or {})}
-    side = d / f"ckpt_{step:09d}.json"
-    tmpj = d / f".ckpt_{step:09d}.tmp.json"
-    tmpj.write_text(json.dumps(meta))
-    os.replace(tmpj, side)
-    for old in list_steps(d)[:-keep] if keep > 0 else []:
-        for suffix in (".npz", ".json"):
-            (d / f"ckpt_{old:09d}{suffix}").unlink(missing_ok=True)
-    return path
+    mgr = _manager(d, keep)
+    tree = jax.tree_util.tree_map(np.asarray, tree)
+    mgr.save(step, args=ocp.args.StandardSave(tree), force=True)
+    mgr.wait_until_finished()
+    meta = {"step": step, "sha256": _digest(d / str(step)), **(extra or {})}
+    tmp = d / f".sha256_{step}.tmp"
+    tmp.write_text(json.dumps(meta))
+    os.replace(tmp, d / f"sha256_{step}.json")
+    kept = set(mgr.all_steps())
+    mgr.close()
+    for side in d.glob("sha256_*.json"):  # drop hashes of steps orbax removed
+        if int(side.stem.split("_")[1]) not in kept:
+            side.unlink(missing_ok=True)
+    return d / str(step)
 
 
 def list_steps(directory):
     d = Path(directory)
     if not d.exists():
         return []
-    return sorted(int(m.group(1)) for p in d.iterdir() if (m := _NAME.match(p.name)))
+    return sorted(int(p.name) for p in d.iterdir()
+                  if p.is_dir() and p.name.isdigit() and (p / "_CHECKPOINT_METADATA").exists())
 
 
 def restore_latest(directory, template):
     """(step, tree) of the newest valid checkpoint, or (None, None) when there is none."""
+    import orbax.checkpoint as ocp
+
     d = Path(directory)
-    treedef = jax.tree_util.tree_structure(template)
-    shapes = [np.shape(x) for x in jax.tree_util.tree_leaves(template)]
-    for step in reversed(list_steps(d)):
-        path, side = d / f"ckpt_{step:09d}.npz", d / f"ckpt_{step:09d}.json"
-        try:
-            meta = json.loads(side.read_text())
-            if meta.get("sha256") != _sha256(path):
-                raise ValueError("checksum mismatch (corrupted or partial file)")
-            with np.load(path) as z:
-                leaves = [z[f"leaf{i:05d}"] for i in range(len(shapes))]
-            bad = [i for i, (a, s) in enumerate(zip(leaves, shapes, strict=True)) if a.shape != s]
-            if bad:
-                raise ValueError(f"leaf shapes differ from the model at {bad[:5]}")
-        except (OSError, ValueError, KeyError, json.JSONDecodeError) as e:
-            warnings.warn(f"checkpoint {path} is unusable ({e}); trying the previous one",
-                          stacklevel=2)
-            continue
-        return step, jax.tree_util.tree_unflatten(treedef, leaves)
+    steps = list_steps(d)
+    if not steps:
+        return None, None
+    mgr = _manager(d, 0)
+    template = jax.tree_util.tree_map(np.asarray, template)
+    try:
+        for step in reversed(steps):
+            try:
+                side = d / f"sha256_{step}.json"
+                if not side.exists():
+                    raise ValueError("no hash file (the save did not finish)")
+                if json.loads(side.read_text()).get("sha256") != _digest(d / str(step)):
+                    raise ValueError("files changed since they were written (corrupted or partial)")
+                tree = mgr.restore(step, args=ocp.args.StandardRestore(template))
+                got = [np.shape(x) for x in jax.tree_util.tree_leaves(tree)]
+                want = [np.shape(x) for x in jax.tree_util.tree_leaves(template)]
+                if got != want:
+                    raise ValueError("leaf shapes differ from the model")
+            except Exception as e:  # noqa: BLE001 - any failure means: try the previous one
+                warnings.warn(f"checkpoint {d / str(step)} is unusable ({e}); trying the previous one",
+                              stacklevel=2)
+                continue
+            tree = jax.tree_util.tree_unflatten(jax.tree_util.tree_structure(template),
+                                                [np.asarray(x) for x in jax.tree_util.tree_leaves(tree)])
+            return step, tree
+    finally:
+        mgr.close()
     return None, None
