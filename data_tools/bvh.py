@@ -371,6 +371,13 @@ def write_bvh(path, clip: BvhClip, *, scale: float = 1.0, precision: int = 6):
                 values[:, c] = clip.lpos[:, j, k] / scale
     body = "\n".join(" ".join(fmt.format(v) for v in row) for row in values)
     text = "\n".join(out) + "\n" + body + "\n"
+    return write_text_atomic(path, text)
+
+
+def write_text_atomic(path, text: str):
+    """Write ``text`` to a temporary file beside ``path`` and rename it into place, so a
+    failed or interrupted write never leaves a partial file (mode 0644)."""
+    path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
     try:

@@ -13,10 +13,8 @@ relate to the originals. The mirrored skeleton keeps the file's joint order and 
 from __future__ import annotations
 
 import argparse
-import os
 import shutil
 import sys
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -35,14 +33,6 @@ def asymmetry(clip: bvh.BvhClip) -> float:
     """Largest difference (file units) between a joint's offset and its mirrored twin's."""
     m = mirror_map(clip.names)
     return float(np.max(np.abs(clip.offsets[m] * np.array([-1, 1, 1]) - clip.offsets)))
-
-
-def _write(path: Path, text: str):
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    with os.fdopen(fd, "w") as f:
-        f.write(text)
-    os.chmod(tmp, 0o644)
-    os.replace(tmp, path)
 
 
 def mirror_files(src, dst):
@@ -66,7 +56,7 @@ def mirror_files(src, dst):
                 continue
             if k + 1 < len(steps):  # (b, next a): a cycle of the mirrored clip
                 out.append(f"{b} {steps[k + 1][0]}{' *' if ex else ''}")
-        _write(lp_out["footsteps"], "\n".join(out) + "\n")
+        bvh.write_text_atomic(lp_out["footsteps"], "\n".join(out) + "\n")
         written.append(lp_out["footsteps"])
         if lp_in["phase"].exists():
             phase = labels.read_phase(lp_in["phase"], clip.num_frames)
@@ -76,7 +66,7 @@ def mirror_files(src, dst):
             first_b = steps[0][1] - 1 if steps[0][1] is not None else lo
             new = np.where(inside, np.mod(phase + 0.5, 1.0), 0.0)
             new[t < first_b] = 0.0  # the mirrored labels start at the first mid event
-            _write(lp_out["phase"], "".join(f"{v:.5f}\n" for v in new))
+            bvh.write_text_atomic(lp_out["phase"], "".join(f"{v:.5f}\n" for v in new))
             written.append(lp_out["phase"])
     return written
 

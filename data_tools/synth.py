@@ -31,8 +31,6 @@ import dataclasses
 import functools
 import json
 import math
-import os
-import tempfile
 from pathlib import Path
 
 import jax
@@ -330,14 +328,6 @@ def generate_clip(rng, n_frames, terrain_kind):
     return lrot_ik, lpos.astype(np.float32), phase, gait8, steps, contact, hmap
 
 
-def _write_text(path: Path, text: str):
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    with os.fdopen(fd, "w") as f:
-        f.write(text)
-    os.chmod(tmp, 0o644)
-    os.replace(tmp, path)
-
-
 def write_dataset(out, minutes=10.0, seed=0, clip_seconds=60.0):
     """Generate the dataset into ``out`` (see the module docstring). Returns the summary."""
     out = Path(out)
@@ -364,18 +354,18 @@ def write_dataset(out, minutes=10.0, seed=0, clip_seconds=60.0):
         if steps:
             labelled[steps[0][0]:steps[-1][0] + 1] = True
         ph = np.where(labelled, phase, 0.0)
-        _write_text(out / f"{name}.phase", "".join(f"{v:.5f}\n" for v in ph))
-        _write_text(out / f"{name}.gait", "".join(" ".join(f"{v:.5f}" for v in row) + "\n"
+        bvh.write_text_atomic(out / f"{name}.phase", "".join(f"{v:.5f}\n" for v in ph))
+        bvh.write_text_atomic(out / f"{name}.gait", "".join(" ".join(f"{v:.5f}" for v in row) + "\n"
                                                   for row in gait8))
-        _write_text(out / f"{name}_footsteps.txt",
+        bvh.write_text_atomic(out / f"{name}_footsteps.txt",
                     "".join(f"{a} {b}\n" if b is not None else f"{a}\n" for a, b in steps))
-        _write_text(out / f"{name}_terrain.txt", "\n".join(" ".join(f"{v:.3f}" for v in row)
+        bvh.write_text_atomic(out / f"{name}_terrain.txt", "\n".join(" ".join(f"{v:.3f}" for v in row)
                                                              for row in hmap) + "\n")
         summary["clips"].append({"name": name, "frames": n, "terrain": kind,
                                  "footsteps": len(steps),
                                  "gait_fractions": dict(zip(GAITS, np.round(
                                      gait8[:, [0, 1, 2, 4]].mean(0), 3).tolist(), strict=True))})
-    _write_text(out / "synth.json", json.dumps(summary, indent=1))
+    bvh.write_text_atomic(out / "synth.json", json.dumps(summary, indent=1))
     return summary
 
 
