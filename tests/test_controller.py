@@ -1,0 +1,88 @@
+"""Holden's demo loop with his released weights (skipped without ../shared)."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from pfnn_jax import controller
+from pfnn_jax.io import export
+from pfnn_jax.terrain import Heightmap
+from tests.conftest import NETWORK, require_shared
+
+
+@pytest.fixture(scope="module")
+def released():
+    require_shared(NETWORK)
+    params, norm, _ = export.load_network(NETWORK)
+    return params, norm
+
+
+def run(spec, controls, terrain=None, state=None):
+    terrain = terrain or Heightmap.flat()
+    state = state or controller.initial_state(spec)
+    return jax.jit(controller.rollout)(spec, state, controls, terrain)
+
+
+def constant(ctrl, t):
+    return jax.tree_util.tree_map(lambda a: jnp.broadcast_to(a, (t,) + a.shape), ctrl)
+
+
+def test_walk_forward_speed_cadence_contacts_finite(released):
+    spec = controller.make_spec(*released)
+    _, poses = run(spec, constant(controller.Control.make(move=(0.0, 1.0)), 3000))
+    g = np.asarray(poses["gpos"])
+    assert np.all(np.isfinite(g))
+    root = np.asarray(poses["root_pos"])
+    speed = np.linalg.norm(np.diff(root[:, [0, 2]], axis=0), axis=-1)[60:].mean()
+    assert abs(speed - 2.5) < 0.3 * 2.5, speed  # target speed 2.5 cm/frame after settling
+    assert np.all(np.diff(root[60:, 2]) > 0)  # forwards (+Z)
+    ph = np.unwrap(np.asarray(poses["phase"]))
+    hz = (ph[-1] - ph[60]) / (2 * np.pi) / ((len(ph) - 61) / 60)
+    assert 0.6 < hz < 1.6, hz
+    c = np.asarray(poses["contacts"])[60:]
+    left, right = c[:, 1] > 0.5, c[:, 3] > 0.5  # toe contacts alternate
+    assert 0.2 < left.mean() < 0.8 and 0.2 < right.mean() < 0.8
+    assert np.corrcoef(c[:, 1], c[:, 3])[0, 1] < 0
+    assert 80 < g[-1, 0, 1] < 110  # hips at standing height
+
+
+def test_stop_and_go(released):
+    spec = controller.make_spec(*released)
+    move = np.zeros((900, 2), np.float32)
+    move[:300, 1] = 1.0
+    move[600:, 1] = 1.0
+    ctrl = controller.Control.make()
+    controls = constant(ctrl, 900)
+    controls = controller.Control(jnp.asarray(move), controls.camera_dir, controls.run,
+                                  controls.strafe, controls.crouch, controls.responsive)
+    _, poses = run(spec, controls)
+    root = np.asarray(poses["root_pos"])
+    speed = np.linalg.norm(np.diff(root[:, [0, 2]], axis=0), axis=-1)
+    assert speed[200:300].mean() > 1.5 and speed[500:600].mean() < 0.2 and speed[800:].mean() > 1.5
+
+
+@pytest.mark.slow
+def test_modes_agree(released):
+    """Holden's table modes (50 precomputed phases) agree with the exact cubic (slow: the
+    120 MB table is gathered every frame)."""
+    ctrl = constant(controller.Control.make(move=(0.0, 1.0)), 600)
+    speeds = {}
+    for mode in ("cubic", "holden_cubic", "linear", "constant"):
+        _, poses = run(controller.make_spec(*released, mode=mode), ctrl)
+        root = np.asarray(poses["root_pos"])
+        speeds[mode] = np.linalg.norm(np.diff(root[:, [0, 2]], axis=0), axis=-1)[120:].mean()
+    for v in speeds.values():
+        assert abs(v - speeds["cubic"]) < 0.1 * speeds["cubic"], speeds
+
+
+def test_vmap_over_characters(released):
+    spec = controller.make_spec(*released)
+    states = jax.vmap(lambda p: controller.initial_state(spec, p))(
+        jnp.array([[0.0, 0, 0], [500.0, 0, 0], [0, 0, 500.0]]))
+    moves = jnp.array([[0.0, 1.0], [1.0, 0.0], [0.0, 0.0]])
+    ctrls = jax.vmap(lambda m: constant(controller.Control.make(move=m), 300))(moves)
+    f = jax.jit(jax.vmap(controller.rollout, in_axes=(None, 0, 0, None)))
+    _, poses = f(spec, states, ctrls, Heightmap.flat())
+    root = np.asarray(poses["root_pos"])  # (3, T, 3)
+    assert root[0, -1, 2] > 200 and root[1, -1, 0] > 600 and np.abs(root[2, -1] - [0, 0, 500]).max() < 30
