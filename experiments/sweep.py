@@ -26,14 +26,14 @@ from experiments import train_pfnn
 from experiments.configs.sweeps import SWEEPS
 
 
-def inference_ms(kind, params, n_in, reps=200):
+def inference_ms(kind, params, n_in, interpolation="cubic", reps=200):
     """ms per frame of one character's forward pass (batch 1, jitted)."""
     import jax
     import jax.numpy as jnp
 
     from pfnn_jax import baselines
 
-    f = jax.jit(lambda p, x, ph: baselines.forward(kind, p, x, ph))
+    f = jax.jit(lambda p, x, ph: baselines.forward(kind, p, x, ph, interpolation=interpolation))
     p = jax.tree_util.tree_map(jnp.asarray, params)
     x = jnp.zeros((1, n_in))
     ph = jnp.zeros((1,))
@@ -67,7 +67,8 @@ def run_sweep(name, out, seeds=1, preset="smoke", cache=None, extra=()):
                 "valid_mse": res["valid_end"], "valid_mse_holden_norm": res["valid_mse_holden_norm"],
                 "params": res["n_params"], "export_mb": res["export_bytes"] / 1e6,
                 "train_samples_s": res["samples_s"],
-                "inference_ms": inference_ms(cfg["model"]["kind"], res["params"], n_in),
+                "inference_ms": inference_ms(cfg["model"]["kind"], res["params"], n_in,
+                                             cfg["model"]["interpolation"]),
                 "command": "python -m experiments.train_pfnn " + " ".join(
                     shlex.quote(a) for a in argv if a not in ("--out", str(run_dir))),
             })

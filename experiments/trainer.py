@@ -389,7 +389,7 @@ def train_and_evaluate(cfg: Config, out, *, cache=None, progress=None):
         bar.close()
     params_np = {k: np.asarray(v) for k, v in jax.device_get(params).items()}
     if cfg.model.kind == "pfnn":
-        export.export_network(out / "export", params_np, norm,
+        export.export_network(out / "export", params_np, norm, interpolation=cfg.model.interpolation,
                               extra={"config": to_dict(cfg), "git": info["git"]["hash"], "step": step})
     else:  # baselines: their parameters and normalisation, no phase table
         (out / "export").mkdir(exist_ok=True)

@@ -211,3 +211,14 @@ def test_two_devices_match_one(cache, tmp_path):
             if k in a:
                 np.testing.assert_allclose(a[k], b[k], rtol=2e-3)
     assert json.loads((tmp_path / "two" / "run.json").read_text())["devices_used"] == 2
+
+
+def test_export_of_an_ablation_uses_its_own_interpolation(tmp_path):
+    params = {k: np.asarray(v) for k, v in network.init_pfnn(jax.random.PRNGKey(1), (6, 5, 4),
+                                                               n_control=2).items()}
+    norm = {"Xmean": np.zeros(6), "Xstd": np.ones(6), "Ymean": np.zeros(4), "Ystd": np.ones(4)}
+    f = export.export_network(tmp_path / "e", params, norm, interpolation="linear")
+    w = lambda i: np.fromfile(f / f"W0_{i:03d}.bin", "<f4").reshape(5, 6)
+    np.testing.assert_allclose(w(25), params["W0"][1], atol=1e-6)  # phase 0.5 = point 1 of 2
+    np.testing.assert_allclose(w(10), 0.6 * params["W0"][0] + 0.4 * params["W0"][1], atol=1e-6)
+    assert json.loads((f / "manifest.json").read_text())["interpolation"] == "linear"

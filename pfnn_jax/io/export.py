@@ -28,19 +28,29 @@ from pfnn_jax.io import holden_format
 N_TABLE = 50
 
 
-def _table(params, n_table):
-    """Cubic phase function at p = i / n_table for every tensor (numpy, float64 math)."""
+def _table(params, n_table, interpolation="cubic"):
+    """The phase function at p = i / n_table for every tensor (numpy, float64 math)."""
     k = params["W0"].shape[0]
     phases = np.arange(n_table) * (2 * np.pi / n_table)
-    A = holden_format._catmull_rom_matrix(phases, k)  # (n_table, K)
+    if interpolation == "cubic":
+        A = holden_format._catmull_rom_matrix(phases, k)  # (n_table, K)
+    else:  # the ablations' linear / constant interpolation of the control points
+        from pfnn_jax import phase as phase_lib
+
+        A = np.asarray(phase_lib.phase_weights(phases.astype(np.float32), k, interpolation),
+                       np.float64)
     return {name: np.tensordot(A, np.asarray(v, np.float64), axes=(1, 0)).astype("<f4")
             for name, v in params.items()}
 
 
-def export_network(folder, params, norm, *, n_table: int = N_TABLE, extra: dict | None = None):
-    """Write the export folder (atomically: a temporary folder renamed into place)."""
+def export_network(folder, params, norm, *, n_table: int = N_TABLE, extra: dict | None = None,
+                   interpolation: str = "cubic"):
+    """Write the export folder (atomically: a temporary folder renamed into place).
+
+    ``interpolation`` is the phase function the model was trained with (cubic for the
+    PFNN; the table of an ablation model uses its own interpolation)."""
     params = {k: np.asarray(v, np.float32) for k, v in params.items()}
-    table = _table(params, n_table)
+    table = _table(params, n_table, interpolation)
     folder = holden_format.write_holden_network(folder, table, norm)
     tmp = folder / "control_points.tmp.npz"
     np.savez(tmp, **params)
@@ -52,6 +62,7 @@ def export_network(folder, params, norm, *, n_table: int = N_TABLE, extra: dict 
         "phase_convention": "file i holds the network at phase i/50 cycles = 2 pi i/50 radians; "
                             "control point k sits at phase k/K cycles (cyclic Catmull-Rom)",
         "n_table": n_table, "n_control": int(params["W0"].shape[0]), "dtype": "float32",
+        "interpolation": interpolation,
         "shapes": {k: list(v.shape) for k, v in params.items()},
         "normalisation": "x_hat = (x - Xmean) / Xstd, y = y_hat * Ystd + Ymean",
         **(extra or {}),
