@@ -120,19 +120,6 @@ def _cycles_from_footsteps(steps, stride, mirror):
     return out
 
 
-def flat_heights(cf: features.ClipFrames, lo, hi, feet):
-    """Holden's flat-terrain height: mean foot-down height (heel - 5, toe - 4) in frames
-    [lo, hi) of the padded cycle window; falls back to the lowest toe if no contact."""
-    c = cf.contacts[lo:min(hi, len(cf.contacts))]
-    g = cf.gpos[lo:lo + len(c)]
-    off = np.array([features.HEEL_HEIGHT, features.TOE_HEIGHT] * 2)
-    ys = [g[c[:, k] > 0, feet[k], 1] - off[k] for k in range(4)]
-    ys = np.concatenate(ys)
-    if len(ys) == 0:
-        return float(np.min(g[:, feet[1::2], 1]) - features.TOE_HEIGHT)
-    return float(ys.mean())
-
-
 def foot_points(cf: features.ClipFrames, lo, hi, feet):
     """Foot-down and foot-up points (heel - 5 cm, toe - 4 cm) in frames [lo, hi)."""
     c = cf.contacts[lo:min(hi, len(cf.contacts))]
@@ -144,6 +131,16 @@ def foot_points(cf: features.ClipFrames, lo, hi, feet):
         down.append(p[c[:, k] > 0])
         up.append(p[c[:, k] == 0])
     return np.concatenate(down), np.concatenate(up)
+
+
+def flat_heights(cf: features.ClipFrames, lo, hi, feet):
+    """Holden's flat-terrain height: mean foot-down height (heel - 5, toe - 4) in frames
+    [lo, hi) of the padded cycle window; falls back to the lowest toe if no contact."""
+    down, _ = foot_points(cf, lo, hi, feet)
+    if len(down) == 0:
+        g = cf.gpos[lo:min(hi, len(cf.contacts))]
+        return float(np.min(g[:, feet[1::2], 1]) - features.TOE_HEIGHT)
+    return float(down[:, 1].mean())
 
 
 def build_clip(path, profile: Profile | None = None, *, mirror: bool = False,
