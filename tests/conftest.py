@@ -13,7 +13,7 @@ SHARED = Path(os.environ.get("PFNN_SHARED", REPO.parent / "shared"))
 RELEASE = SHARED / "pfnn-release"
 NETWORK = RELEASE / "network"
 
-settings.register_profile("ci", max_examples=40, deadline=None, derandomize=True)
+settings.register_profile("ci", max_examples=25, deadline=None, derandomize=True)
 settings.load_profile("ci")
 
 

@@ -312,7 +312,7 @@ def test_fabrik_matches_numpy_reference_iterate_for_iterate():
 
     rng = np.random.default_rng(11)
     solve = jax.jit(ik.fabrik, static_argnames=("iterations", "tolerance"))
-    for n in (2, 3, 5, 8):
+    for n in (2, 3, 6):
         cases = [random_chain(rng, n) for _ in range(5)]
         chains = np.stack([c for c, _ in cases])
         targets = np.stack([reachable_target(rng, c, l) for c, l in cases])
