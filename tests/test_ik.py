@@ -9,6 +9,8 @@ from pfnn_jax import ik, quat
 from pfnn_jax.skeleton import fk
 
 seeds = st.integers(0, 2**31 - 1)
+two_bone = jax.jit(ik.two_bone_ik)  # compiled once: eager op-by-op dispatch is slow
+fabrik = jax.jit(ik.fabrik, static_argnames=("iterations", "tolerance"))
 
 
 def two_bone_case(seed, reachable=True):
@@ -34,7 +36,7 @@ def two_bone_case(seed, reachable=True):
 @given(seeds)
 def test_two_bone_reachable(seed):
     a, b, c, t, pole, l1, l2 = two_bone_case(seed)
-    b2, c2 = ik.two_bone_ik(a, b, c, t, pole)
+    b2, c2 = two_bone(a, b, c, t, pole)
     L = l1 + l2
     np.testing.assert_allclose(np.linalg.norm(c2 - t), 0.0, atol=1e-5 * L * 10)
     np.testing.assert_allclose(np.linalg.norm(b2 - a), l1, rtol=1e-5)
@@ -53,7 +55,7 @@ def test_two_bone_reaches_to_1e5_of_chain_length():
     errs = []
     for seed in range(200):
         a, b, c, t, pole, l1, l2 = two_bone_case(seed)
-        _, c2 = ik.two_bone_ik(a, b, c, t, pole)
+        _, c2 = two_bone(a, b, c, t, pole)
         errs.append(float(np.linalg.norm(c2 - t)) / (l1 + l2))
     assert max(errs) < 1e-5, max(errs)
 
@@ -61,7 +63,7 @@ def test_two_bone_reaches_to_1e5_of_chain_length():
 @given(seeds)
 def test_two_bone_unreachable_straight(seed):
     a, b, c, t, pole, l1, l2 = two_bone_case(seed, reachable=False)
-    b2, c2 = ik.two_bone_ik(a, b, c, t, pole)
+    b2, c2 = two_bone(a, b, c, t, pole)
     u = (t - a) / np.linalg.norm(t - a)
     np.testing.assert_allclose(b2, a + l1 * u, atol=1e-4 * (l1 + l2))
     np.testing.assert_allclose(c2, a + (l1 + l2) * u, atol=1e-4 * (l1 + l2))
@@ -188,7 +190,7 @@ def test_fabrik_reachable(seed, n):
     chain, lengths = random_chain(rng, n)
     target = reachable_target(rng, chain, lengths)
     tol = 1e-3 * lengths.sum()
-    out, res = ik.fabrik(jnp.asarray(chain), jnp.asarray(target), iterations=300, tolerance=tol)
+    out, res = fabrik(jnp.asarray(chain), jnp.asarray(target), iterations=300, tolerance=tol)
     assert float(res) <= tol, (float(res), tol)
     np.testing.assert_allclose(np.linalg.norm(out[-1] - target), float(res), atol=1e-5)
     np.testing.assert_allclose(out[0], chain[0], atol=1e-6)  # root fixed
@@ -203,7 +205,7 @@ def test_fabrik_unreachable_straight(seed, n):
     u = rng.normal(size=3)
     u /= np.linalg.norm(u)
     target = chain[0] + u * lengths.sum() * rng.uniform(1.01, 4)
-    out, res = ik.fabrik(jnp.asarray(chain), jnp.asarray(target, jnp.float32))
+    out, res = fabrik(jnp.asarray(chain), jnp.asarray(target, jnp.float32))
     cum = np.concatenate([[0], np.cumsum(lengths)])
     np.testing.assert_allclose(out, chain[0] + cum[:, None] * u, atol=1e-4 * lengths.sum())
     np.testing.assert_allclose(float(res), np.linalg.norm(target - chain[0]) - lengths.sum(),
@@ -256,7 +258,7 @@ def test_fabrik_pole():
         chain, lengths = random_chain(rng, 3)
         target = reachable_target(rng, chain, lengths, margin=0.1)
         pole = rng.normal(size=3).astype(np.float32) * 20
-        out, res = ik.fabrik(jnp.asarray(chain), jnp.asarray(target), pole=jnp.asarray(pole),
+        out, res = fabrik(jnp.asarray(chain), jnp.asarray(target), pole=jnp.asarray(pole),
                              iterations=100, tolerance=1e-4)
         assert float(res) < 1e-3
         check_lengths(out, lengths)
@@ -301,7 +303,7 @@ def test_two_bone_matches_numpy_reference():
     for seed in range(30):
         for reachable in (True, False):
             a, b, c, t, pole, l1, l2 = two_bone_case(seed, reachable)
-            b2, c2 = ik.two_bone_ik(a, b, c, t, pole)
+            b2, c2 = two_bone(a, b, c, t, pole)
             rb, rc = two_bone_ik_numpy(a, b, c, t, pole)
             np.testing.assert_allclose(b2, rb, atol=2e-4 * (l1 + l2))
             np.testing.assert_allclose(c2, rc, atol=2e-4 * (l1 + l2))

@@ -133,8 +133,9 @@ def test_pfnn_forward_at_table():
             phase.table_lookup(t, p, mode), x))(table, x, ph)
         assert y.shape == (5, 311) and np.all(np.isfinite(y))
         # each sample's gathered network equals the forward with that sample's own table set
-        at0 = phase.table_lookup(table, ph[0], mode)
-        np.testing.assert_allclose(y[0], network.pfnn_forward_at(at0, x[0]), atol=1e-4)
+        y0 = jax.jit(lambda t, x0, p0, mode=mode: network.pfnn_forward_at(
+            phase.table_lookup(t, p0, mode), x0))(table, x[0], ph[0])
+        np.testing.assert_allclose(y[0], y0, atol=1e-4)
     # at a table phase, constant mode equals the exact forward
     at = phase.table_lookup(table, jnp.float32(TWO_PI * 13 / 50), "constant")
     np.testing.assert_allclose(network.pfnn_forward_at(at, x[0]),
