@@ -266,7 +266,7 @@ def suite_train(quick=False):
                 continue
             opt = optax.adam(1e-4)
             fn, _ = trainer.make_functions(trainer.replace(cfg, model={"formulation": name}),
-                                           opt, norm, None)
+                                           opt, norm)
             params = network.init_pfnn(jax.random.PRNGKey(0))
             state = [params, opt.init(params)]
 

@@ -156,7 +156,7 @@ def make_optimizer(cfg: Config, steps_per_epoch: int):
     raise ValueError(f"optim.name: unknown optimiser {o.name!r} (adam or adamw_restarts)")
 
 
-def make_functions(cfg: Config, optimizer, norm, mesh):
+def make_functions(cfg: Config, optimizer, norm):
     xm, xs, ym, ys = (jnp.asarray(norm[k]) for k in ("Xmean", "Xstd", "Ymean", "Ystd"))
     m = cfg.model
 
@@ -313,7 +313,7 @@ def train_and_evaluate(cfg: Config, out, *, cache=None, progress=None):
         print(f"resuming from checkpoint at step {step}", flush=True)
     params = jax.device_put(params, rep)
     opt_state = jax.device_put(opt_state, rep)
-    chunk_fn, eval_fn = make_functions(cfg, optimizer, norm, mesh)
+    chunk_fn, eval_fn = make_functions(cfg, optimizer, norm)
     base_key = jax.random.PRNGKey(tcfg.seed + 1)
     info = runinfo.collect()
     _write_json(out / "run.json", {**info, "seed": tcfg.seed, "data": str(db),
