@@ -75,13 +75,13 @@ def _dropout(key, h, keep_prob):
 
 
 def _check_inputs(params, x, phase):
-    n = num_layers(params)
+    """Clear errors for missing keys and mismatched shapes (before any tracing work)."""
+    num_layers(params)  # validates the W{l}/b{l} keys
     w0 = params["W0"]
     if x.shape[-1] != w0.shape[-1]:
         raise ValueError(f"x has {x.shape[-1]} features but W0 expects {w0.shape[-1]} (W0 {w0.shape})")
     if jnp.shape(phase) != x.shape[:-1]:
         raise ValueError(f"phase shape {jnp.shape(phase)} must equal x's batch shape {x.shape[:-1]}")
-    return n
 
 
 def _layer_wide(W, b, h, c, seg=None):
