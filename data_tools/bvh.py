@@ -31,7 +31,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from pfnn_jax import quat
-from pfnn_jax.skeleton import Skeleton
+from pfnn_jax.skeleton import Skeleton, global_to_local
 
 _POS = {"Xposition": 0, "Yposition": 1, "Zposition": 2}
 _ROT = {"Xrotation": "x", "Yrotation": "y", "Zrotation": "z"}
@@ -410,3 +410,38 @@ def resample(clip: BvhClip, fps: float = 60.0) -> BvhClip:
     lrot = np.asarray(quat.quat_slerp(jnp.asarray(clip.lrot[i0]), jnp.asarray(clip.lrot[i1]),
                                       jnp.asarray(w)[:, None]))
     return clip.replace(lrot=lrot, lpos=lpos.astype(np.float32), frame_time=1.0 / fps)
+
+
+def clip_from_global(names, parents, gpos, grot, *, fps: float = 60.0, order: str = "zyx") -> BvhClip:
+    """A BVH clip of a global pose sequence (``gpos`` (T, J, 3), ``grot`` (T, J, 4)).
+
+    Rest offsets are the median over frames of each joint's position in its parent's
+    frame (a network's poses stretch bones a little; the BVH keeps one skeleton), local
+    rotations are ``inv(grot[parent]) grot[joint]``; the root carries the translation.
+    Leaf joints get an End Site continuing their bone (for importers' display). Channel
+    order is CMU's (``Zrotation Yrotation Xrotation``) by default.
+    """
+    gpos = np.asarray(gpos, np.float32)
+    grot = np.asarray(grot, np.float32)
+    if gpos.ndim != 3 or gpos.shape[-1] != 3 or grot.shape != gpos.shape[:2] + (4,):
+        raise ValueError(f"gpos (T, J, 3) and grot (T, J, 4) expected, got {gpos.shape}, {grot.shape}")
+    if not (np.isfinite(gpos).all() and np.isfinite(grot).all()):
+        raise ValueError("pose has non-finite values; refusing to write a BVH of it")
+    t = gpos.shape[0]
+    pad = _bucket(t)
+    gp = np.zeros((pad,) + gpos.shape[1:], np.float32)
+    gr = np.zeros((pad,) + grot.shape[1:], np.float32)
+    gr[..., 0] = 1.0
+    gp[:t], gr[:t] = gpos, grot
+    lrot, lpos = (np.asarray(a)[:t] for a in global_to_local(jnp.asarray(gr), jnp.asarray(gp), parents))
+    offsets = np.median(lpos, axis=0)
+    offsets[0] = 0.0
+    rot_ch = tuple(f"{a.upper()}rotation" for a in order)
+    channels = tuple((("Xposition", "Yposition", "Zposition") + rot_ch) if p < 0 else rot_ch
+                     for p in parents)
+    has_child = {p for p in parents if p >= 0}
+    end_sites = {j: 0.5 * offsets[j] for j in range(len(parents)) if j not in has_child}
+    lpos = np.broadcast_to(offsets, lpos.shape).copy()
+    lpos[:, 0] = gpos[:, 0]
+    return BvhClip(tuple(names), tuple(int(p) for p in parents), offsets, channels, end_sites,
+                   1.0 / fps, lrot.astype(np.float32), lpos.astype(np.float32))

@@ -5,6 +5,8 @@ compared (these 2-core machines are noisy: ratios are the figures to trust). Res
 are printed as a table and saved as JSON (with machine, versions and git hash) under
 ``--out`` (default ``bench_results/``).
 
+Suite ``controller`` (issue 5): see :func:`suite_controller`.
+
 Suite ``kernels`` (issue 2):
   * float32 GEMM rate, numpy and XLA, for the network's wide-GEMM shapes;
   * PFNN forward samples/s at batch 1, 32, 1024 for each formulation, the kept one's
@@ -18,6 +20,9 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import subprocess
+import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -191,9 +196,6 @@ def suite_data(quick=False):
     """BVH parse frames/s, database build rows/s (flat terrain) and the build's peak RSS,
     on Holden's clips in ../shared/mocap/pfnn (or, without them, the synthetic dataset)."""
     import resource
-    import subprocess
-    import sys
-    import tempfile
 
     from data_tools import build_database, bvh, synth
 
@@ -302,8 +304,123 @@ def suite_train(quick=False):
                         "reference": "fastest public PyTorch port: 11 ms per batch-32 step here"}}
 
 
-SUITES = {"kernels": suite_kernels, "data": suite_data, "train": suite_train}
-LATER = {"controller": 5, "scene": 6}
+def _controller_network():
+    """Holden's released weights when ../shared is there, else a freshly initialised
+    network (the timings do not depend on the weights' values)."""
+    from pfnn_jax.io import export
+
+    rel = Path(__file__).resolve().parents[2] / "shared" / "pfnn-release" / "network"
+    if rel.exists():
+        params, norm, _ = export.load_network(rel)
+        return params, norm, str(rel)
+    params = jax.tree_util.tree_map(np.asarray, network.init_pfnn(jax.random.PRNGKey(0)))
+    norm = {"Xmean": np.zeros(342, np.float32), "Xstd": np.ones(342, np.float32),
+            "Ymean": np.zeros(311, np.float32), "Ystd": np.ones(311, np.float32)}
+    norm["Ymean"][32 + 1:32 + 93:3] = 90.0  # a standing height, so the pose is plausible
+    return params, norm, "init_pfnn (../shared absent)"
+
+
+def suite_controller(quick=False):
+    """One character's full ``controller.step`` (jitted; cubic, Holden's table modes, with
+    and without foot IK), called once per frame from Python and inside a jitted scan;
+    Holden's demo step in numpy (``reference.controller_step_numpy``: per-frame weight
+    blending as in his C++ cubic mode, float32) in the same run; characters x frames per
+    second vmapped over 1, 64, 1,024 and 16,384 characters; and the peak RSS of
+    ``experiments.play``."""
+    from pfnn_jax import controller, reference
+    from pfnn_jax.terrain import Heightmap
+
+    params, norm, source = _controller_network()
+    terr = Heightmap.flat()
+    ctrl = controller.Control.make(move=(0.0, 1.0))
+    rows, t_frames = [], 60 if quick else 240
+    modes = [("cubic", True), ("cubic", False), ("constant", True)]
+    if not quick:
+        modes += [("holden_cubic", True), ("linear", True)]
+    per_call = {}
+    for mode, use_ik in modes:
+        spec = controller.make_spec(params, norm, mode=mode, use_foot_ik=use_ik)
+        st = [controller.initial_state(spec)]
+        step = jax.jit(controller.step)
+        for _ in range(30):  # settle into walking
+            st[0], _ = step(spec, st[0], ctrl, terr)
+
+        def call(step=step, spec=spec, st=st):
+            st[0], pose = step(spec, st[0], ctrl, terr)
+            jax.block_until_ready(pose["gpos"])
+
+        t_call = timeit(call, min_time=0.3 if quick else 1.5)
+        controls = jax.tree_util.tree_map(lambda a: jnp.broadcast_to(a, (t_frames,) + a.shape), ctrl)
+        roll = jax.jit(controller.rollout)
+        t_scan = timeit(lambda roll=roll, spec=spec, st=st, controls=controls: jax.block_until_ready(
+            roll(spec, st[0], controls, terr)[1]["gpos"]), min_reps=2, min_time=0.3 if quick else 1.0)
+        per_call[(mode, use_ik)] = t_call
+        rows.append({"mode": mode, "foot_ik": use_ik, "ms_per_frame_call": t_call * 1e3,
+                     "ms_per_frame_scan": t_scan / t_frames * 1e3})
+    net = {**{k: np.asarray(v, np.float32) for k, v in params.items()},
+           **{k: np.asarray(v, np.float32) for k, v in norm.items()}}
+    spec = controller.make_spec(params, norm, use_foot_ik=False)
+    ns = reference.controller_state_numpy(controller.initial_state(spec))
+    t_np = timeit(lambda: reference.controller_step_numpy(net, ns, (0.0, 1.0)), min_reps=5,
+                  min_time=0.3 if quick else 1.5)
+    rows.append({"mode": "numpy reference (Holden's cubic mode, weights built per frame)",
+                 "foot_ik": False, "ms_per_frame_call": t_np * 1e3, "ms_per_frame_scan": float("nan")})
+
+    # many characters, vmapped, each with its own position and stick
+    scale = []
+    counts = (1, 64, 1024) if quick else (1, 64, 1024, 16384)
+    spec = controller.make_spec(params, norm)
+    roll = jax.jit(jax.vmap(controller.rollout, in_axes=(None, 0, 0, None)))
+    for n in counts:
+        frames = 30 if n <= 1024 else 8
+        rng = np.random.default_rng(n)
+        starts = jnp.asarray(np.c_[rng.uniform(-500, 500, n), np.zeros(n), rng.uniform(-500, 500, n)],
+                             jnp.float32)
+        states = jax.vmap(lambda p: controller.initial_state(spec, p))(starts)
+        ang = jnp.asarray(rng.uniform(0, 2 * np.pi, n), jnp.float32)
+        moves = jnp.stack([jnp.sin(ang), jnp.cos(ang)], -1)
+        def script(m, frames=frames):
+            return jax.tree_util.tree_map(lambda a: jnp.broadcast_to(a, (frames,) + a.shape),
+                                          controller.Control.make(move=m))
+
+        cs = jax.vmap(script)(moves)
+        t = timeit(lambda states=states, cs=cs: jax.block_until_ready(
+            roll(spec, states, cs, terr)[1]["gpos"]), min_reps=2, min_time=0.2 if quick else 1.0)
+        scale.append({"characters": n, "frames": frames, "char_frames_s": n * frames / t,
+                      "ms_per_frame": t / frames * 1e3})
+
+    # peak memory of the play command (a separate process, as a user runs it)
+    with tempfile.TemporaryDirectory() as tmp:
+        weights = source if Path(source).exists() else None
+        if weights is None:
+            from pfnn_jax.io import export
+
+            export.export_network(Path(tmp) / "net", params, norm)
+            weights = str(Path(tmp) / "net")
+        frames = 300 if quick else 1200
+        subprocess.run([sys.executable, "-m", "experiments.play", "--weights", weights, "--control",
+                        "circle", "--frames", str(frames), "--out", str(Path(tmp) / "play"), "--quiet"],
+                       check=True, capture_output=True, cwd=Path(__file__).resolve().parents[1])
+        play = json.loads((Path(tmp) / "play" / "metrics.json").read_text())
+    ref = per_call[("cubic", False)]
+    summary = {"network": source,
+               "cubic_ms_per_frame_call": per_call[("cubic", True)] * 1e3,
+               "cubic_ms_per_frame_scan": rows[0]["ms_per_frame_scan"],
+               "constant_ms_per_frame_call": per_call[("constant", True)] * 1e3,
+               "numpy_reference_ms_per_frame": t_np * 1e3,
+               "cubic_no_ik_over_numpy_reference": t_np / ref,
+               "cubic_with_ik_over_numpy_reference": t_np / per_call[("cubic", True)],
+               "char_frames_s_1024": next(r["char_frames_s"] for r in scale if r["characters"] == 1024),
+               "play_peak_rss_mb": play["peak_rss_mb"], "play_frames": frames,
+               "seed_paper_unity_rss_mb": 1237}
+    return {"controller": rows, "characters": scale, "summary": summary,
+            "targets": {"cubic_ms_per_frame_call": "<= 0.3", "cubic_over_numpy_reference": ">= 5",
+                        "char_frames_s_1024": ">= 30000", "play_peak_rss_mb": "vs 1,237 MB (Unity runtime)"}}
+
+
+SUITES = {"kernels": suite_kernels, "data": suite_data, "train": suite_train,
+          "controller": suite_controller}
+LATER = {"scene": 6}
 
 
 def main(argv=None):

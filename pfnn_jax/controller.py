@@ -5,9 +5,11 @@
 centimetres, per frame, radians; Y up; a trajectory of 120 points (0-59 past, 60 now,
 61-119 future) of which every 10th enters the network (pfnn-reference.md section 1.9).
 
-This module covers the network side of the demo (control -> trajectory -> inputs ->
-network -> pose -> trajectory/phase update). Foot IK and contact locking, the scripted
-controls, BVH/HTML output and metrics are the rest of issue #5.
+After the network the displayed pose goes through Holden's foot IK and contact locking
+(:mod:`pfnn_jax.foot_ik`); as in the demo that changes the output pose only, never the
+joint positions fed back to the network. Scripted stick input is in
+:mod:`pfnn_jax.stick`, the output metrics in :mod:`pfnn_jax.metrics`; the command
+``python -m experiments.play`` writes BVH, a trace, an HTML viewer and the metrics.
 """
 
 from __future__ import annotations
@@ -16,8 +18,9 @@ import dataclasses
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
-from pfnn_jax import network, quat
+from pfnn_jax import foot_ik, network, quat
 from pfnn_jax import phase as phase_lib
 from pfnn_jax.terrain import Heightmap
 
@@ -46,10 +49,18 @@ class ControllerSpec:
     crouch_smooth: float = dataclasses.field(default=0.9, metadata={"static": True})
     gait_smooth: float = dataclasses.field(default=0.1, metadata={"static": True})
     joint_smooth: float = dataclasses.field(default=0.5, metadata={"static": True})
+    use_foot_ik: bool = dataclasses.field(default=True, metadata={"static": True})
+    ik: foot_ik.FootIKConfig = dataclasses.field(default=foot_ik.FootIKConfig(),
+                                                 metadata={"static": True})
 
 
-def make_spec(params, norm, mode="cubic"):
-    """A spec from control points and Holden's four normalisation vectors."""
+def make_spec(params, norm, mode="cubic", *, use_foot_ik=True):
+    """A spec from control points and Holden's four normalisation vectors.
+
+    ``mode``: ``cubic`` (exact Catmull-Rom over the 4 control points, the training
+    function), ``holden_cubic`` (his cubic mode: cubic over the table entries 0/12/25/37),
+    ``linear`` (10 table entries) or ``constant`` (50). ``use_foot_ik`` toggles the demo's
+    foot IK (its Start button; on by default, as in the demo)."""
     p = {k: jnp.asarray(v, jnp.float32) for k, v in params.items()}
     table = phase_lib.precompute_table(p) if mode in ("linear", "constant") else None
     if mode == "holden_cubic":  # Holden's cubic mode: files 0, 12, 25, 37 as control points
@@ -57,7 +68,8 @@ def make_spec(params, norm, mode="cubic"):
     if mode not in ("cubic", "linear", "constant", "holden_cubic"):
         raise ValueError(f"unknown phase mode {mode!r}: cubic, holden_cubic, linear or constant")
     f = lambda k: jnp.asarray(norm[k], jnp.float32)
-    return ControllerSpec(p, f("Xmean"), f("Xstd"), f("Ymean"), f("Ystd"), table, mode)
+    return ControllerSpec(p, f("Xmean"), f("Xstd"), f("Ymean"), f("Ystd"), table, mode,
+                          use_foot_ik=use_foot_ik)
 
 
 @jax.tree_util.register_dataclass
@@ -68,7 +80,7 @@ class ControllerState:
     traj_pos (120, 3), traj_dir (120, 3) unit horizontal, traj_gait (120, 6) (stand, walk,
     jog, crouch, jump, bump), traj_height (120,), target_vel (3,), target_dir (3,),
     strafe (), crouch (), phase () radians, joint_pos (J, 3), joint_vel (J, 3) world,
-    joint_rot (J, 4) global rotations.
+    joint_rot (J, 4) global rotations, foot: the foot-lock state (:class:`FootIKState`).
     """
 
     traj_pos: jax.Array
@@ -83,6 +95,7 @@ class ControllerState:
     joint_pos: jax.Array
     joint_vel: jax.Array
     joint_rot: jax.Array
+    foot: foot_ik.FootIKState
 
 
 @jax.tree_util.register_dataclass
@@ -119,10 +132,13 @@ def _rot_y(yaw, v):
 
 
 def mix_directions(x, y, a):
-    """Holden's mix_directions: slerp between the yaws of two horizontal directions."""
-    qx = quat.quat_from_axis_angle(jnp.array([0.0, 1.0, 0.0]), _yaw_of(x))
-    qy = quat.quat_from_axis_angle(jnp.array([0.0, 1.0, 0.0]), _yaw_of(y))
-    return quat.quat_mul_vec(quat.quat_slerp(qx, qy, a), jnp.array([0.0, 0.0, 1.0]))
+    """Holden's mix_directions: slerp between the yaw rotations of two horizontal
+    directions (applied to +Z). A slerp of two rotations about one axis moves the angle
+    linearly along the shorter arc, which is what this computes (no quaternions)."""
+    ax = _yaw_of(x)
+    d = jnp.mod(_yaw_of(y) - ax + jnp.pi, 2 * jnp.pi) - jnp.pi
+    yaw = ax + a * d
+    return jnp.stack([jnp.sin(yaw), jnp.zeros_like(yaw), jnp.cos(yaw)], -1)
 
 
 def initial_state(spec: ControllerSpec, position=(0.0, 0.0, 0.0), terrain: Heightmap | None = None):
@@ -140,7 +156,8 @@ def initial_state(spec: ControllerSpec, position=(0.0, 0.0, 0.0), terrain: Heigh
         traj_height=jnp.full((LENGTH,), pos[1]), target_vel=jnp.zeros(3),
         target_dir=jnp.array([0.0, 0.0, 1.0]), strafe=jnp.float32(0.0),
         crouch=jnp.float32(0.0), phase=jnp.float32(0.0), joint_pos=jp,
-        joint_vel=jnp.zeros((N_JOINTS, 3)), joint_rot=quat.identity((N_JOINTS,)))
+        joint_vel=jnp.zeros((N_JOINTS, 3)), joint_rot=quat.identity((N_JOINTS,)),
+        foot=foot_ik.initial_state(spec.ik, jp))
 
 
 def _network(spec: ControllerSpec, x, ph):
@@ -154,8 +171,11 @@ def _network(spec: ControllerSpec, x, ph):
 
 
 def step(spec: ControllerSpec, state: ControllerState, control: Control, terrain: Heightmap):
-    """One frame of Holden's demo loop. Returns (new state, pose dict with ``gpos`` (J, 3),
-    ``grot`` (J, 4), ``contacts`` (4,), ``root_pos`` (3,), ``root_dir`` (3,))."""
+    """One frame of Holden's demo loop. Returns (new state, pose dict): ``gpos`` (J, 3) and
+    ``grot`` (J, 4) the displayed pose (after foot IK), ``gpos_raw``/``grot_raw`` the
+    network's pose before it, ``contacts`` (4,) Y[4:8] (l heel, l toe, r heel, r toe),
+    ``lock`` (2,) foot locks, ``root_pos`` (3,), ``root_dir`` (3,), ``phase`` () the
+    phase the network was evaluated at, ``target_vel`` (3,)."""
     s = state
     # --- targets from the stick (camera frame) ---------------------------------------
     cam = control.camera_dir * jnp.array([1.0, 0.0, 1.0])
@@ -182,7 +202,7 @@ def step(spec: ControllerSpec, state: ControllerState, control: Control, terrain
     gait = s.traj_gait.at[NOW].set(g_now)
 
     # --- future trajectory blend ------------------------------------------------------------
-    t = (jnp.arange(NOW + 1, LENGTH) - NOW) / (LENGTH / 2)
+    t = (np.arange(NOW + 1, LENGTH, dtype=np.float32) - NOW) / (LENGTH / 2)
     resp = control.responsive > 0.5
     bias_pos = jnp.where(resp, 2.0, 0.5 + 0.5 * strafe)
     bias_dir = jnp.where(resp, 5.0 + (3.0 - 5.0) * strafe, 2.0 + (0.5 - 2.0) * strafe)
@@ -191,23 +211,26 @@ def step(spec: ControllerSpec, state: ControllerState, control: Control, terrain
     deltas = s.traj_pos[NOW + 1:] - s.traj_pos[NOW:-1]
     blended = deltas + scale_pos[:, None] * (target_vel - deltas)
     fut_pos = s.traj_pos[NOW] + jnp.cumsum(blended, axis=0)
-    fut_dir = jax.vmap(mix_directions, in_axes=(0, None, 0))(s.traj_dir[NOW + 1:], target_dir,
-                                                             scale_dir)
+    fut_dir = mix_directions(s.traj_dir[NOW + 1:], target_dir, scale_dir)
     traj_pos = s.traj_pos.at[NOW + 1:].set(fut_pos)
     traj_dir = s.traj_dir.at[NOW + 1:].set(fut_dir)
     gait = gait.at[NOW + 1:].set(jnp.broadcast_to(g_now, (LENGTH - NOW - 1, 6)))
 
-    # --- heights ----------------------------------------------------------------------------
-    fut_h = terrain.sample(traj_pos[NOW:, 0], traj_pos[NOW:, 2])
-    traj_pos = traj_pos.at[NOW:, 1].set(fut_h)
+    # --- heights (one batched terrain query: future points, then side probes) -------------------
+    yaw = _yaw_of(traj_dir)
+    idx = np.arange(0, LENGTH, 10)
+    side = _rot_y(yaw[idx], jnp.array([WIDTH, 0.0, 0.0]))
+    qx = jnp.concatenate([traj_pos[NOW:, 0], traj_pos[idx, 0] + side[:, 0], traj_pos[idx, 0] - side[:, 0]])
+    qz = jnp.concatenate([traj_pos[NOW:, 2], traj_pos[idx, 2] + side[:, 2], traj_pos[idx, 2] - side[:, 2]])
+    hq = terrain.sample(qx, qz)
+    n_fut = LENGTH - NOW
+    traj_pos = traj_pos.at[NOW:, 1].set(hq[:n_fut])
     root_h = jnp.mean(traj_pos[::10, 1])
     heights = s.traj_height.at[NOW].set(root_h)
-    yaw = _yaw_of(traj_dir)
     root_pos = jnp.array([traj_pos[NOW, 0], root_h, traj_pos[NOW, 2]])
     root_yaw = yaw[NOW]
 
     # --- network input ------------------------------------------------------------------------
-    idx = jnp.arange(0, LENGTH, 10)
     lpos = _rot_y(-root_yaw, traj_pos[idx] - root_pos)
     ldir = _rot_y(-root_yaw, traj_dir[idx])
     g = gait[idx].at[:, 5].set(0.0)  # the demo feeds the bump gait as 0
@@ -215,10 +238,9 @@ def step(spec: ControllerSpec, state: ControllerState, control: Control, terrain
     prev_yaw = yaw[NOW - 1]
     jpos = _rot_y(-prev_yaw, s.joint_pos - prev_pos)
     jvel = _rot_y(-prev_yaw, s.joint_vel)
-    side = _rot_y(yaw[idx], jnp.array([WIDTH, 0.0, 0.0]))
-    h_r = terrain.sample(traj_pos[idx, 0] + side[:, 0], traj_pos[idx, 2] + side[:, 2]) - root_h
+    h_r = hq[n_fut:n_fut + len(idx)] - root_h
     h_c = traj_pos[idx, 1] - root_h
-    h_l = terrain.sample(traj_pos[idx, 0] - side[:, 0], traj_pos[idx, 2] - side[:, 2]) - root_h
+    h_l = hq[n_fut + len(idx):] - root_h
     x = jnp.concatenate([lpos[:, 0], lpos[:, 2], ldir[:, 0], ldir[:, 2], g.T.reshape(-1),
                          jpos.reshape(-1), jvel.reshape(-1), h_r, h_c, h_l])
     y = _network(spec, x, s.phase)
@@ -233,6 +255,11 @@ def step(spec: ControllerSpec, state: ControllerState, control: Control, terrain
     root_q = quat.quat_from_axis_angle(jnp.array([0.0, 1.0, 0.0]), root_yaw)
     rot = quat.quat_mul(root_q, quat.quat_exp(yrot))
     joint_pos = (s.joint_pos + vel) + spec.joint_smooth * (pos - (s.joint_pos + vel))
+    out_pos, out_rot, foot = joint_pos, rot, s.foot
+    if spec.use_foot_ik:
+        facing = _rot_y(root_yaw, jnp.array([0.0, 0.0, 1.0]))
+        foot, out_pos, out_rot = foot_ik.solve(spec.ik, s.foot, joint_pos, rot, y[4:8], terrain,
+                                               facing)
 
     # --- post_render: trajectory and phase update ----------------------------------------------
     traj_pos = jnp.concatenate([traj_pos[1:NOW + 1], traj_pos[NOW:]], 0)
@@ -245,8 +272,8 @@ def step(spec: ControllerSpec, state: ControllerState, control: Control, terrain
     new_dir = _rot_y(stand_amount * -y[2], traj_dir[NOW])
     new_yaw = _yaw_of(new_dir)
     w = NOW // 10
-    i = jnp.arange(NOW + 1, LENGTH)
-    m = jnp.mod((i - NOW) / 10.0, 1.0)
+    i = np.arange(NOW + 1, LENGTH)  # static indices: constant slices and gathers
+    m = np.mod((i - NOW) / 10.0, 1.0).astype(np.float32)
     k = i // 10 - w
     yx, yz, dx, dz = (y[8 + w * b:] for b in range(4))  # Holden reads one past each block
     fx = (1 - m) * yx[k] + m * yx[k + 1]
@@ -264,8 +291,9 @@ def step(spec: ControllerSpec, state: ControllerState, control: Control, terrain
     new_state = ControllerState(
         traj_pos=traj_pos, traj_dir=traj_dir, traj_gait=gait, traj_height=heights,
         target_vel=target_vel, target_dir=target_dir, strafe=strafe, crouch=crouch,
-        phase=new_phase, joint_pos=joint_pos, joint_vel=vel, joint_rot=rot)
-    pose = {"gpos": joint_pos, "grot": rot, "contacts": y[4:8], "root_pos": root_pos,
+        phase=new_phase, joint_pos=joint_pos, joint_vel=vel, joint_rot=rot, foot=foot)
+    pose = {"gpos": out_pos, "grot": out_rot, "gpos_raw": joint_pos, "grot_raw": rot,
+            "contacts": y[4:8], "lock": foot.lock, "root_pos": root_pos,
             "root_dir": traj_dir[NOW - 1], "phase": s.phase, "target_vel": target_vel}
     return new_state, pose
 
@@ -278,3 +306,43 @@ def rollout(spec, state, controls: Control, terrain):
         return st, pose
 
     return jax.lax.scan(body, state, controls)
+
+
+class Stepper:
+    """One character stepped one frame per call, for an interactive loop.
+
+    Equivalent to calling the jitted :func:`step` each frame, but the state and the pose
+    cross the jit boundary as ONE packed float32 array each: every output array of a jitted
+    call costs several microseconds on a CPU, and ``step`` returns 29 of them, which
+    would double the frame time. ``stepper(control)`` returns the pose as a dict of
+    numpy arrays (views of one host array); ``stepper.state`` unpacks the state.
+    """
+
+    def __init__(self, spec: ControllerSpec, state: ControllerState, terrain: Heightmap):
+        from jax.flatten_util import ravel_pytree
+
+        self.spec, self.terrain = spec, terrain
+        self._flat, self._unravel = ravel_pytree(state)
+        shapes = jax.eval_shape(step, spec, state, Control.make(), terrain)[1]
+        self._pose_layout = [(k, v.shape, int(np.prod(v.shape))) for k, v in sorted(shapes.items())]
+        unravel = self._unravel
+
+        def packed(spec, flat, control, terrain):
+            st, pose = step(spec, unravel(flat), control, terrain)
+            flat_pose = [jnp.ravel(pose[k]).astype(jnp.float32) for k, _, _ in self._pose_layout]
+            return ravel_pytree(st)[0], jnp.concatenate(flat_pose)
+
+        self._fn = jax.jit(packed)
+
+    def __call__(self, control: Control) -> dict:
+        self._flat, pose = self._fn(self.spec, self._flat, control, self.terrain)
+        pose = np.asarray(pose)
+        out, o = {}, 0
+        for k, shape, n in self._pose_layout:
+            out[k] = pose[o:o + n].reshape(shape)
+            o += n
+        return out
+
+    @property
+    def state(self) -> ControllerState:
+        return self._unravel(self._flat)

@@ -167,6 +167,43 @@ def two_bone_ik(a, b, c, target, pole, *, weight=1.0, soften=1.0, eps=EPS):
     return b_new, c_new
 
 
+def two_joint_holden(a, b, c, target, fallback_axis, eps=1.0):
+    """Holden's demo ``IK::two_joint`` (pfnn.cpp) as world-space deltas, batched.
+
+    The chain bends in its current a-b-c plane (the network's knee direction); with a
+    straight chain the bend axis is ``cross(fallback_axis, c - a)`` (pass the facing
+    direction for a knee that bends forwards). The reach is clamped to
+    [eps, l1 + l2 - eps] as in the demo (eps = 1 cm: never fully straight). Far fewer
+    operations than :func:`two_bone_ik_rotations` (which takes a pole and handles every
+    degenerate case), which matters per frame on a CPU.
+
+    Returns (qa, qb) with the convention of :func:`two_bone_ik_rotations`.
+    """
+    def unit(v):
+        return v / jnp.maximum(jnp.linalg.norm(v, axis=-1, keepdims=True), 1e-8)
+
+    def angle(u, v):
+        return jnp.arccos(jnp.clip(jnp.sum(unit(u) * unit(v), -1), -1.0, 1.0))
+
+    lc = jnp.linalg.norm(b - a, axis=-1)
+    la = jnp.linalg.norm(b - c, axis=-1)
+    lt = jnp.clip(jnp.linalg.norm(target - a, axis=-1), eps, jnp.maximum(lc + la - eps, eps))
+    ac_ab_0 = angle(c - a, b - a)
+    ba_bc_0 = angle(a - b, c - b)
+    ac_at_0 = angle(c - a, target - a)
+    ac_ab_1 = jnp.arccos(jnp.clip((la * la - lc * lc - lt * lt) / jnp.minimum(-2.0 * lc * lt, -1e-8), -1, 1))
+    ba_bc_1 = jnp.arccos(jnp.clip((lt * lt - lc * lc - la * la) / jnp.minimum(-2.0 * lc * la, -1e-8), -1, 1))
+    n0 = jnp.cross(b - a, c - a)
+    straight = jnp.linalg.norm(n0, axis=-1, keepdims=True) < 1e-3 * (lc * la)[..., None]
+    a0 = unit(jnp.where(straight, jnp.cross(fallback_axis, c - a), n0))
+    n1 = jnp.cross(target - a, c - a)
+    a1 = unit(jnp.where(jnp.linalg.norm(n1, axis=-1, keepdims=True) < 1e-6, a0, n1))
+    r0 = quat.quat_from_axis_angle(-a0, ac_ab_1 - ac_ab_0)
+    r1 = quat.quat_from_axis_angle(-a0, ba_bc_1 - ba_bc_0)
+    r2 = quat.quat_from_axis_angle(-a1, ac_at_0)
+    return quat.quat_mul(r2, r0), r1
+
+
 def two_bone_local_corrections(grot_a, grot_b, qa, qb):
     """Turn world deltas (qa, qb) into corrections for local rotations.
 

@@ -174,6 +174,11 @@ def table_lookup(table, phase, mode: str = "constant"):
     idx, w = table_interpolation(phase, mode, n_table)
 
     def one(a):
+        if idx.ndim == 1:  # one phase: m dynamic slices (XLA's CPU gather is ~10x slower)
+            out = w[0] * jax.lax.dynamic_index_in_dim(a, idx[0], keepdims=False)
+            for i in range(1, idx.shape[0]):
+                out = out + w[i] * jax.lax.dynamic_index_in_dim(a, idx[i], keepdims=False)
+            return out
         g = a[idx]  # (..., m, *s)
         wb = w.reshape(w.shape + (1,) * (a.ndim - 1))
         return jnp.sum(wb * g, axis=w.ndim - 1)

@@ -3,6 +3,11 @@
 ``Heightmap.heights`` (H, W) in cm on a grid of ``hscale`` cm per sample, centred on the
 world origin (x along columns, z along rows), as Holden's demo samples his maps
 (``hscale = 3.937007874``, heights multiplied by ``vscale`` and mean-subtracted).
+Queries outside the grid take the nearest edge value.
+
+Terrains: :meth:`Heightmap.flat`, :meth:`Heightmap.from_holden_text` (his text maps),
+:func:`procedural` (``flat``, ``slope``, ``steps``, ``noise``) and :func:`load` (a name
+or a file); :func:`to_trimesh` gives the mesh for viewing and for scenes.
 """
 
 from __future__ import annotations
@@ -12,6 +17,8 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 import numpy as np
+
+PROCEDURAL = ("flat", "slope", "steps", "noise")
 
 
 @jax.tree_util.register_dataclass
@@ -41,3 +48,88 @@ class Heightmap:
         H = self.heights
         return ((1 - fv) * ((1 - fu) * H[i0, j0] + fu * H[i0, j0 + 1])
                 + fv * ((1 - fu) * H[i0 + 1, j0] + fu * H[i0 + 1, j0 + 1]))
+
+
+def procedural(name: str, size: int = 1024, hscale: float = 3.937007874, seed: int = 0) -> Heightmap:
+    """A procedural terrain of ``size`` x ``size`` samples (about 40 m square by default):
+
+    * ``flat``: height 0;
+    * ``slope``: a 10% incline up along +Z;
+    * ``steps``: 15 cm steps up along +Z every 60 cm (each edge spread over ~8 cm), a
+      landing of 2 m every 6 steps;
+    * ``noise``: smooth random bumps (sum of random sinusoids, wavelengths 1.5-8 m,
+      about +-30 cm), reproducible from ``seed``.
+    """
+    z = (np.arange(size) - size / 2 + 0.5) * hscale
+    zz, xx = np.meshgrid(z, z, indexing="ij")  # rows z, columns x
+    if name == "flat":
+        h = np.zeros_like(zz)
+    elif name == "slope":
+        h = 0.1 * zz
+    elif name == "steps":
+        run, rise = 60.0, 15.0
+        cycle = 6 * run + 200.0  # six steps then a landing
+        k, r = np.floor_divide(zz, cycle), np.mod(zz, cycle)
+        within = np.clip(r / run, 0, 6)
+        frac = within - np.floor(within)
+        edge = np.clip((frac - 0.5) * run / 8.0 + 0.5, 0.0, 1.0)  # ~8 cm ramp per edge
+        h = rise * (6 * k + np.floor(within) + np.where(within < 6, edge, 0.0))
+    elif name == "noise":
+        rng = np.random.default_rng(seed)
+        h = np.zeros_like(zz)
+        for _ in range(12):
+            lam = rng.uniform(150.0, 800.0)
+            ang = rng.uniform(0, 2 * np.pi)
+            ph = rng.uniform(0, 2 * np.pi)
+            h += (lam / 800.0) * np.sin(2 * np.pi * (np.cos(ang) * xx + np.sin(ang) * zz) / lam + ph)
+        h *= 10.0 / h.std()  # std 10 cm
+    else:
+        raise ValueError(f"unknown procedural terrain {name!r}: one of {', '.join(PROCEDURAL)}")
+    return Heightmap(jnp.asarray(h, jnp.float32), hscale)
+
+
+def load(name_or_path) -> Heightmap:
+    """A procedural terrain by name, or Holden's text heightmap file."""
+    if str(name_or_path) in PROCEDURAL:
+        return procedural(str(name_or_path))
+    from pathlib import Path
+
+    path = Path(name_or_path)
+    if not path.is_file():
+        raise FileNotFoundError(f"terrain {str(name_or_path)!r}: not one of {', '.join(PROCEDURAL)} "
+                                f"and no such file")
+    try:
+        return Heightmap.from_holden_text(path)
+    except ValueError as e:
+        raise ValueError(f"{path}: not a text heightmap (rows of numbers): {e}") from None
+
+
+def grid_xz(hm: Heightmap):
+    """World x (W,) and z (H,) of the sample centres."""
+    h, w = hm.heights.shape
+    return ((np.arange(w) - w / 2 + 0.5) * hm.hscale, (np.arange(h) - h / 2 + 0.5) * hm.hscale)
+
+
+def to_trimesh(hm: Heightmap, step: int = 1, region=None):
+    """The terrain as a ``trimesh.Trimesh`` (cm, Y up), every ``step``-th sample;
+    ``region`` = (xmin, xmax, zmin, zmax) in cm crops it."""
+    import trimesh
+
+    x, z = grid_xz(hm)
+    hts = np.asarray(hm.heights)
+    ci, ri = np.arange(0, len(x), step), np.arange(0, len(z), step)
+    if region is not None:
+        x0, x1, z0, z1 = region
+        ci = ci[(x[ci] >= x0) & (x[ci] <= x1)]
+        ri = ri[(z[ri] >= z0) & (z[ri] <= z1)]
+    if len(ci) < 2 or len(ri) < 2:
+        raise ValueError(f"terrain region {region} holds fewer than 2x2 samples")
+    zz, xx = np.meshgrid(z[ri], x[ci], indexing="ij")
+    verts = np.stack([xx, hts[np.ix_(ri, ci)], zz], -1).reshape(-1, 3)
+    nr, nc = len(ri), len(ci)
+    idx = np.arange(nr * nc).reshape(nr, nc)
+    a, b, c, d = idx[:-1, :-1], idx[:-1, 1:], idx[1:, :-1], idx[1:, 1:]
+    # counter-clockwise seen from above (+Y), so normals point up
+    faces = np.concatenate([np.stack([a, c, b], -1).reshape(-1, 3),
+                            np.stack([b, c, d], -1).reshape(-1, 3)])
+    return trimesh.Trimesh(vertices=verts, faces=faces, process=False)

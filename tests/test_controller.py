@@ -5,10 +5,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from pfnn_jax import controller
+from pfnn_jax import controller, metrics, stick
 from pfnn_jax.io import export
 from pfnn_jax.terrain import Heightmap
-from tests.conftest import NETWORK, require_shared
+from tests.conftest import NETWORK, RELEASE, require_shared
 
 
 @pytest.fixture(scope="module")
@@ -49,17 +49,50 @@ def test_walk_forward_speed_cadence_contacts_finite(released):
 
 def test_stop_and_go(released):
     spec = controller.make_spec(*released)
-    move = np.zeros((900, 2), np.float32)
-    move[:300, 1] = 1.0
-    move[600:, 1] = 1.0
-    ctrl = controller.Control.make()
-    controls = constant(ctrl, 900)
-    controls = controller.Control(jnp.asarray(move), controls.camera_dir, controls.run,
-                                  controls.strafe, controls.crouch, controls.responsive)
-    _, poses = run(spec, controls)
+    _, poses = run(spec, stick.stop_and_go(1200))  # walk 5 s, stand 5 s, walk, stand
     root = np.asarray(poses["root_pos"])
     speed = np.linalg.norm(np.diff(root[:, [0, 2]], axis=0), axis=-1)
-    assert speed[200:300].mean() > 1.5 and speed[500:600].mean() < 0.2 and speed[800:].mean() > 1.5
+    assert speed[200:300].mean() > 1.5 and speed[500:600].mean() < 0.2
+    assert speed[800:900].mean() > 1.5 and speed[1100:].mean() < 0.2
+    ph = np.unwrap(np.asarray(poses["phase"]))
+    standing = (ph[599] - ph[450]) / (2 * np.pi) / (149 / 60)
+    walking = (ph[299] - ph[150]) / (2 * np.pi) / (149 / 60)
+    assert standing < 0.5 * walking  # the phase slows to ~10% while standing
+
+
+def test_gaits_jog_crouch_strafe(released):
+    spec = controller.make_spec(*released)
+    out = {}
+    for name in ("walk_forward", "jog_forward", "crouch_walk", "strafe"):
+        _, p = run(spec, stick.get(name, 600))
+        out[name] = jax.tree_util.tree_map(np.asarray, p)
+    speed = {k: np.linalg.norm(np.diff(v["root_pos"][:, [0, 2]], axis=0), axis=-1)[120:].mean()
+             for k, v in out.items()}
+    assert speed["jog_forward"] > 1.4 * speed["walk_forward"], speed
+    hips = {k: v["gpos"][120:, 0, 1].mean() for k, v in out.items()}
+    assert hips["crouch_walk"] < hips["walk_forward"] - 10, hips
+    face = out["strafe"]["root_dir"][120:]
+    assert np.all(face[:, 2] > 0.8)  # keeps facing the camera (+Z) ...
+    x = out["strafe"]["root_pos"][:, 0]
+    assert abs(x[179] - x[120]) > 30  # ... while moving sideways
+
+
+def test_feet_stay_on_holdens_terrain(released):
+    """hmap_001_smooth: heels/toes in contact stay within 2 cm of the surface (their stance
+    height above it), with the foot IK; the network's own feet do not."""
+    path = require_shared(RELEASE / "heightmaps" / "hmap_001_smooth.txt")
+    terr = Heightmap.from_holden_text(path)
+    spec = controller.make_spec(*released)
+    _, poses = run(spec, stick.circle(1200, period_s=20.0), terr,
+                   controller.initial_state(spec, terrain=terr))
+    p = jax.tree_util.tree_map(np.asarray, poses)
+    assert np.all(np.isfinite(p["gpos"]))
+    err = metrics.contact_heights(p["gpos"], p["contacts"], terr)
+    raw = metrics.contact_heights(p["gpos_raw"], p["contacts"], terr)
+    assert (err <= 2.0).mean() >= 0.97 and np.median(err) < 0.5, (np.percentile(err, [50, 95, 99]))
+    assert (raw <= 2.0).mean() < 0.8  # the IK is what keeps them there
+    pen = metrics.penetration(p["gpos"], terr)
+    assert (pen > 2.0).mean() < 0.01
 
 
 @pytest.mark.slow

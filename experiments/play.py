@@ -1,0 +1,149 @@
+"""Run the PFNN character controller on a scripted stick input and write what it did.
+
+    python -m experiments.play --weights ../shared/pfnn-release/network --control circle \\
+        --frames 1200 --out runs/play-circle [--terrain flat|slope|steps|noise|FILE.txt] \\
+        [--mode cubic|holden_cubic|linear|constant] [--no-ik]
+
+``--weights`` is an export folder of ``experiments.train_pfnn`` (``<out>/export``) or a
+folder of Holden's binaries (``W0_000.bin``..., ``Xmean.bin``...). ``--control`` is one
+of walk_forward, jog_forward, circle, zigzag, stop_and_go, crouch_walk, strafe, or a
+JSON file of timed stick values (format: ``pfnn_jax/stick.py``).
+
+Writes into ``--out``:
+
+* ``motion.bvh``: the displayed pose at 60 fps on the CMU 31-joint skeleton, Y up,
+  centimetres (Blender: File > Import > Motion Capture (.bvh), Scale 0.01 for metres,
+  Forward -Z, Up Y, the defaults);
+* ``trace.npz``: per frame ``root_pos`` (T, 3), ``facing`` (T, 3), ``phase`` (T,),
+  ``contacts`` (T, 4), ``lock`` (T, 2), ``gpos`` (T, J, 3) after foot IK and
+  ``gpos_raw`` before it, ``target_vel`` (T, 3);
+* ``viewer.html``: a self-contained page that plays the run (open it in a browser);
+* ``metrics.json``: foot skating, contact height error, penetration, speed tracking,
+  bone-length error, non-finite frames, cadence, timing and peak memory (RSS), plus
+  the run's config, versions and git hash.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import resource
+import sys
+import time
+from pathlib import Path
+
+import jax
+import numpy as np
+from tqdm import tqdm
+
+from data_tools import bvh
+from experiments.viewer import write_viewer
+from pfnn_jax import controller, metrics, stick
+from pfnn_jax import terrain as terrain_lib
+from pfnn_jax.io import export, runinfo
+from pfnn_jax.skeleton import CMU31_NAMES, CMU31_PARENTS
+
+CHUNK = 300  # frames per jitted scan (progress bar granularity)
+
+
+def parse_args(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--weights", required=True, help="export folder or Holden-format folder")
+    ap.add_argument("--control", default="walk_forward",
+                    help=f"{', '.join(stick.SCRIPTS)} or a .json file")
+    ap.add_argument("--frames", type=int, default=1200, help="frames at 60 fps (default 1200)")
+    ap.add_argument("--out", default=None, help="output folder (default runs/play-<control>)")
+    ap.add_argument("--terrain", default="flat",
+                    help=f"{', '.join(terrain_lib.PROCEDURAL)} or Holden's text heightmap file")
+    ap.add_argument("--mode", default="cubic", choices=("cubic", "holden_cubic", "linear", "constant"))
+    ap.add_argument("--no-ik", action="store_true", help="show the network's pose without foot IK")
+    ap.add_argument("--quiet", action="store_true", help="no progress bar")
+    args = ap.parse_args(argv)
+    if args.frames < 2:
+        ap.error(f"--frames must be at least 2, got {args.frames}")
+    return args
+
+
+def peak_rss_mb() -> float:
+    """This process's peak resident memory (MB): Linux's VmHWM (which, unlike ru_maxrss,
+    does not inherit the peak of the process that started this one), else ru_maxrss."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return float(line.split()[1]) / 1024.0
+    except OSError:
+        pass
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def simulate(spec, state, controls, terr, *, progress=True):
+    """Roll the controller over all frames in jitted chunks; returns the stacked poses."""
+    t = controls.move.shape[0]
+    run = jax.jit(controller.rollout)
+    parts = []
+    with tqdm(total=t, unit="frame", disable=not progress, desc="play") as bar:
+        for s in range(0, t, CHUNK):
+            c = jax.tree_util.tree_map(lambda a, s=s: a[s:s + CHUNK], controls)
+            state, poses = run(spec, state, c, terr)
+            parts.append(jax.device_get(poses))
+            bar.update(c.move.shape[0])
+    return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+
+
+def main(argv=None):
+    args = parse_args(argv)
+    out = Path(args.out or f"runs/play-{Path(args.control).stem}")
+    try:
+        params, norm, info = export.load_network(args.weights)
+        controls = stick.get(args.control, args.frames)
+        terr = terrain_lib.load(args.terrain)
+    except (OSError, ValueError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    spec = controller.make_spec(params, norm, mode=args.mode, use_foot_ik=not args.no_ik)
+    state = controller.initial_state(spec, terrain=terr)
+    t0 = time.perf_counter()
+    poses = simulate(spec, state, controls, terr, progress=not args.quiet)
+    seconds = time.perf_counter() - t0
+
+    out.mkdir(parents=True, exist_ok=True)
+    trace = {"root_pos": poses["root_pos"], "facing": poses["root_dir"], "phase": poses["phase"],
+             "contacts": poses["contacts"], "lock": poses["lock"], "gpos": poses["gpos"],
+             "gpos_raw": poses["gpos_raw"], "target_vel": poses["target_vel"]}
+    tmp = out / "trace.tmp.npz"
+    np.savez_compressed(tmp, **trace)
+    tmp.replace(out / "trace.npz")
+    m = metrics.summarize(trace, terr, CMU31_PARENTS)
+    finite = np.isfinite(poses["gpos"]).all(axis=(1, 2)) & np.isfinite(poses["grot"]).all(axis=(1, 2))
+    first_bad = int(np.argmin(finite)) if not finite.all() else None
+    n_ok = first_bad if first_bad is not None else len(finite)
+    if n_ok >= 1:
+        clip = bvh.clip_from_global(CMU31_NAMES, CMU31_PARENTS, poses["gpos"][:n_ok],
+                                    poses["grot"][:n_ok])
+        bvh.write_bvh(out / "motion.bvh", clip)
+    write_viewer(out / "viewer.html", gpos=poses["gpos"][:max(n_ok, 1)],
+                 parents=CMU31_PARENTS, root_pos=poses["root_pos"][:max(n_ok, 1)],
+                 contacts=poses["contacts"], lock=poses["lock"], phase=poses["phase"], terrain=terr,
+                 title=f"{args.control} on {Path(args.terrain).name} ({args.mode})")
+    m["timing"] = {"seconds_incl_compile": seconds, "frames_per_second": args.frames / seconds}
+    m["peak_rss_mb"] = peak_rss_mb()
+    m["run"] = {"argv": sys.argv if argv is None else list(argv), "weights": str(args.weights),
+                "weights_source": {k: v for k, v in info.items() if k != "residual"},
+                "control": args.control, "frames": args.frames, "terrain": args.terrain,
+                "mode": args.mode, "foot_ik": not args.no_ik, **runinfo.collect()}
+    if first_bad is not None:
+        m["first_non_finite_frame"] = first_bad
+    bvh.write_text_atomic(out / "metrics.json", json.dumps(m, indent=2, default=float) + "\n")
+    st = m["speed_tracking"]
+    print(f"{args.control}: {args.frames} frames in {seconds:.1f} s; speed "
+          f"{st['achieved_cm_per_frame']:.2f} / target {st['target_cm_per_frame']:.2f} cm/frame; "
+          f"cadence {m['cadence_hz']:.2f} Hz; skating {m['foot_skating_cm_per_frame']['mean']:.3f} "
+          f"cm/frame (before IK {m['foot_skating_before_ik_cm_per_frame']:.3f}); "
+          f"non-finite frames {m['non_finite_frames']}; peak RSS {m['peak_rss_mb']:.0f} MB")
+    print(f"wrote {out}/motion.bvh, trace.npz, viewer.html, metrics.json")
+    return 0 if first_bad is None else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

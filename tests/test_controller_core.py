@@ -1,0 +1,140 @@
+"""The controller step against the independent numpy version of Holden's demo loop, with
+a freshly initialised network (no ../shared needed), the per-frame Stepper, and the play
+command's outputs (BVH, trace, metrics, HTML viewer in headless Chromium)."""
+
+import json
+import shutil
+import subprocess
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from data_tools import bvh
+from experiments import play
+from pfnn_jax import controller, network, reference, skeleton, stick
+from pfnn_jax.io import export
+from pfnn_jax.terrain import Heightmap, procedural
+
+
+@pytest.fixture(scope="module")
+def random_net():
+    params = jax.tree_util.tree_map(np.asarray, network.init_pfnn(jax.random.PRNGKey(3)))
+    norm = {"Xmean": np.zeros(342, np.float32), "Xstd": np.full(342, 20.0, np.float32),
+            "Ymean": np.zeros(311, np.float32), "Ystd": np.ones(311, np.float32)}
+    norm["Ymean"][1] = 2.0  # walks forwards ~2 cm/frame
+    norm["Ymean"][3] = 1.0 / 60  # one cycle per second
+    pose = np.zeros((31, 3), np.float32)
+    pose[:, 1] = np.linspace(95, 5, 31)
+    norm["Ymean"][32:32 + 93] = pose.ravel()
+    return params, norm
+
+
+def test_step_matches_numpy_reference(random_net):
+    params, norm = random_net
+    spec = controller.make_spec(params, norm, use_foot_ik=False)
+    st = controller.initial_state(spec)
+    ns = reference.controller_state_numpy(st)
+    net = {**{k: np.asarray(v, np.float64) for k, v in params.items()},
+           **{k: np.asarray(v, np.float64) for k, v in norm.items()}}
+    terr = procedural("slope", size=256)
+    step = jax.jit(controller.step)
+    for t in range(40):
+        move = (0.0, 1.0) if t < 20 else (0.7, -0.7)
+        run = 1.0 if t >= 30 else 0.0
+        st, pose = step(spec, st, controller.Control.make(move=move, run=run), terr)
+        gp, _ = reference.controller_step_numpy(net, ns, move, run=run,
+                                                heights=lambda x, z: 0.1 * z)
+        np.testing.assert_allclose(np.asarray(pose["gpos"]), gp, atol=2e-3, err_msg=f"frame {t}")
+    np.testing.assert_allclose(np.asarray(st.traj_pos), ns["pos"], atol=2e-3)
+    assert float(st.phase) == pytest.approx(ns["phase"], abs=1e-4)
+
+
+def test_stepper_equals_step(random_net):
+    spec = controller.make_spec(*random_net)
+    st = controller.initial_state(spec)
+    s = controller.Stepper(spec, st, Heightmap.flat())
+    step = jax.jit(controller.step)
+    c = controller.Control.make(move=(0.3, 1.0))
+    for _ in range(5):
+        p1 = s(c)
+        st, p2 = step(spec, st, c, Heightmap.flat())
+    for k in p2:
+        np.testing.assert_allclose(p1[k], np.asarray(p2[k]), atol=1e-5, err_msg=k)
+    np.testing.assert_allclose(np.asarray(s.state.traj_pos), np.asarray(st.traj_pos), atol=1e-5)
+
+
+def test_rollout_vmaps_over_characters_with_own_controls(random_net):
+    spec = controller.make_spec(*random_net)
+    starts = jnp.array([[0.0, 0, 0], [300.0, 0, 0]])
+    states = jax.vmap(lambda p: controller.initial_state(spec, p))(starts)
+    ctrls = jax.tree_util.tree_map(lambda a, b: jnp.stack([a, b]), stick.walk_forward(20), stick.strafe(20))
+    f = jax.jit(jax.vmap(controller.rollout, in_axes=(None, 0, 0, None)))
+    _, poses = f(spec, states, ctrls, Heightmap.flat())
+    one = jax.jit(controller.rollout)(spec, controller.initial_state(spec, starts[1]),
+                                      stick.strafe(20), Heightmap.flat())[1]
+    np.testing.assert_allclose(np.asarray(poses["gpos"][1]), np.asarray(one["gpos"]), atol=1e-3)
+
+
+def chromium():
+    exe = shutil.which("chromium") or shutil.which("chromium-browser")
+    if exe is None:
+        pytest.skip("needs Chromium for the viewer test (Debian: apt-get install chromium)")
+    return exe
+
+
+def test_play_writes_bvh_trace_metrics_viewer(random_net, tmp_path):
+    export.export_network(tmp_path / "net", *random_net)
+    out = tmp_path / "play"
+    rc = play.main(["--weights", str(tmp_path / "net"), "--control", "zigzag", "--frames", "150",
+                    "--out", str(out), "--terrain", "noise", "--quiet"])
+    assert rc == 0
+    tr = np.load(out / "trace.npz")
+    assert tr["gpos"].shape == (150, 31, 3) and tr["root_pos"].shape == (150, 3)
+    assert tr["contacts"].shape == (150, 4) and tr["phase"].shape == (150,)
+    m = json.loads((out / "metrics.json").read_text())
+    for k in ("foot_skating_cm_per_frame", "penetration_cm", "speed_tracking", "bone_length_error_cm",
+              "non_finite_frames", "peak_rss_mb", "run"):
+        assert k in m, k
+    assert m["non_finite_frames"] == 0 and m["run"]["git"]["hash"]
+    clip = bvh.read_bvh(out / "motion.bvh")
+    assert clip.num_frames == 150 and clip.names == skeleton.CMU31_NAMES
+    _, gp = skeleton.fk(jnp.asarray(clip.lrot), jnp.asarray(clip.lpos), clip.parents)
+    err = np.linalg.norm(np.asarray(gp) - tr["gpos"], axis=-1)
+    assert np.median(err) < 2.0  # one rest skeleton for poses whose bones stretch a little
+    html = (out / "viewer.html").read_text()
+    assert "<canvas" in html and "http" not in html.split("<script>")[1]  # self-contained
+
+
+def test_play_errors_are_clear(tmp_path, capsys):
+    assert play.main(["--weights", str(tmp_path / "none"), "--frames", "10", "--out", str(tmp_path)]) == 2
+    assert "none" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        play.main(["--weights", "x", "--frames", "1"])
+
+
+def test_viewer_draws_in_headless_chromium(random_net, tmp_path):
+    exe = chromium()
+    export.export_network(tmp_path / "net", *random_net)
+    out = tmp_path / "play"
+    assert play.main(["--weights", str(tmp_path / "net"), "--control", "circle", "--frames", "60",
+                      "--out", str(out), "--quiet"]) == 0
+    flags = [exe, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+             "--disable-background-networking", "--disable-component-update", "--disable-sync",
+             f"--user-data-dir={tmp_path / 'profile'}", "--virtual-time-budget=1500"]
+    page = (out / "viewer.html").as_uri()
+    dom = subprocess.run(flags + ["--dump-dom", page], capture_output=True, text=True, timeout=120).stdout
+    import re
+
+    drawn = re.search(r'data-frames-drawn="(\d+)"', dom)
+    assert drawn and int(drawn.group(1)) >= 1, dom[:300]
+    shot = tmp_path / "shot.png"
+    subprocess.run(flags + ["--window-size=800,600", f"--screenshot={shot}", page], capture_output=True,
+                   timeout=120)
+    from PIL import Image
+
+    img = np.asarray(Image.open(shot).convert("RGB")).astype(int)
+    # background, terrain grid, path and skeleton: many distinct colours, bright bones
+    assert len(np.unique(img.reshape(-1, 3), axis=0)) > 50
+    assert (img.sum(-1) > 600).sum() > 200

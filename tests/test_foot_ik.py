@@ -1,0 +1,143 @@
+"""Foot IK and contact locking (pfnn_jax.foot_ik) on synthetic legs, and Holden's
+two-joint solver against the numpy two-bone reference."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from pfnn_jax import foot_ik, ik, quat
+from pfnn_jax.reference import two_bone_ik_numpy
+from pfnn_jax.terrain import Heightmap, procedural
+
+CFG = foot_ik.FootIKConfig()
+FACING = jnp.array([0.0, 0.0, 1.0])
+
+
+def leg_pose(hip_y=90.0, knee_fwd=20.0, heel_y=12.0, dz=0.0):
+    """A 31-joint pose with only the legs meaningful: hips at hip_y, knees forward."""
+    g = np.zeros((31, 3), np.float32)
+    g[:, 1] = hip_y + 10.0
+    for side, x in ((0, 10.0), (1, -10.0)):
+        hip, knee, heel, toe = CFG.hips[side], CFG.knees[side], CFG.heels[side], CFG.toes[side]
+        g[hip] = (x, hip_y, dz)
+        g[knee] = (x, (hip_y + heel_y) / 2, dz + knee_fwd)
+        g[heel] = (x, heel_y, dz)
+        g[toe] = (x, heel_y - 4.0, dz + 14.0)
+    return jnp.asarray(g), quat.identity((31,))
+
+
+def lengths(g):
+    out = []
+    for s in range(2):
+        ch = [CFG.hips[s], CFG.knees[s], CFG.heels[s], CFG.toes[s]]
+        out += [np.linalg.norm(g[ch[i + 1]] - g[ch[i]]) for i in range(3)]
+    return np.array(out)
+
+
+solve = jax.jit(foot_ik.solve, static_argnums=0)
+
+
+def test_pinned_feet_reach_the_ground_and_keep_bone_lengths():
+    g, r = leg_pose(heel_y=12.0)  # feet 4 cm above their stance height
+    st = foot_ik.initial_state(CFG, g)
+    terr = procedural("flat", size=64)
+    st2, g2, r2 = solve(CFG, st, g, r, jnp.ones(4), terr, FACING)
+    g2 = np.asarray(g2)
+    for s in range(2):
+        assert g2[CFG.heels[s], 1] == pytest.approx(CFG.heel_stance, abs=1e-3)
+        assert g2[CFG.toes[s], 1] == pytest.approx(CFG.toe_stance, abs=0.05)
+        assert g2[CFG.knees[s], 2] > g2[CFG.hips[s], 2]  # knee still forwards
+    np.testing.assert_allclose(lengths(g2), lengths(np.asarray(g)), atol=1e-3)
+    assert np.all(np.asarray(st2.lock) == 1.0)  # toe contact 1 >= 0.8 locks both feet
+    # the rotations moved with the positions: each joint's rotation maps its rest offset
+    q = np.asarray(r2)
+    for s in range(2):
+        hip, knee = CFG.hips[s], CFG.knees[s]
+        rest = np.asarray(g[knee] - g[hip])
+        now = np.asarray(quat.quat_mul_vec(q[hip], rest))
+        np.testing.assert_allclose(now, g2[knee] - g2[hip], atol=1e-3)
+
+
+def test_lock_holds_then_fades_at_holdens_rate():
+    g, r = leg_pose()
+    st = foot_ik.initial_state(CFG, g)
+    terr = procedural("flat", size=64)
+    st, g1, _ = solve(CFG, st, g, r, jnp.ones(4), terr, FACING)
+    locked = np.asarray(g1)[CFG.heels[0]]
+    # the network's foot slides forwards 3 cm per frame while in contact: the lock holds it
+    for k in range(1, 6):
+        gk, rk = leg_pose(dz=3.0 * k)
+        st, gk2, _ = solve(CFG, st, gk, rk, jnp.ones(4), terr, FACING)
+        np.testing.assert_allclose(np.asarray(gk2)[CFG.heels[0]], locked, atol=1e-3)
+    # contact drops below the threshold: the lock fades by 0.075 per frame
+    locks = []
+    for k in range(6, 12):
+        gk, rk = leg_pose(dz=3.0 * k)
+        st, _, _ = solve(CFG, st, gk, rk, jnp.full(4, 0.3), terr, FACING)
+        locks.append(float(st.lock[0]))
+    np.testing.assert_allclose(locks, 1.0 - 0.075 * np.arange(1, 7), atol=1e-5)
+
+
+def test_demo_mode_only_lifts_feet_and_never_below_ground():
+    cfg = foot_ik.FootIKConfig(pin_to_ground=False)
+    g, r = leg_pose(heel_y=2.0)  # heel below the 5 cm minimum
+    st = foot_ik.initial_state(cfg, g)
+    _, g2, _ = jax.jit(foot_ik.solve, static_argnums=0)(cfg, st, g, r, jnp.zeros(4),
+                                                        procedural("flat", size=64), FACING)
+    g2 = np.asarray(g2)
+    for s in range(2):
+        assert g2[cfg.heels[s], 1] >= cfg.heel_height - 1e-3
+        assert g2[cfg.toes[s], 1] >= cfg.toe_height - 1e-3
+    g, r = leg_pose(heel_y=30.0)  # a raised foot with no contact stays where it is
+    _, g3, _ = jax.jit(foot_ik.solve, static_argnums=0)(cfg, st, g, r, jnp.zeros(4),
+                                                        procedural("flat", size=64), FACING)
+    np.testing.assert_allclose(np.asarray(g3)[cfg.heels[0]], np.asarray(g)[cfg.heels[0]], atol=1e-3)
+
+
+def test_slope_foot_follows_the_surface():
+    terr = procedural("slope", size=256)  # 10% incline along +Z
+    g, r = leg_pose(heel_y=15.0)
+    st = foot_ik.initial_state(CFG, g)
+    _, g2, _ = solve(CFG, st, g, r, jnp.ones(4), terr, FACING)
+    g2 = np.asarray(g2)
+    for j, h in ((CFG.heels[0], CFG.heel_stance), (CFG.toes[0], CFG.toe_stance)):
+        assert g2[j, 1] - float(terr.sample(g2[j, 0], g2[j, 2])) == pytest.approx(h, abs=0.1)
+
+
+def test_unreachable_and_degenerate_legs_stay_finite():
+    g, r = leg_pose(hip_y=80.0)
+    g = g + jnp.array([0.0, 100.0, 0.0])  # pinned feet 1 m below the legs. reach: the body drops
+    st = foot_ik.initial_state(CFG, g)
+    st2, g2, r2 = solve(CFG, st, g, r, jnp.ones(4), Heightmap.flat(), FACING)
+    assert np.all(np.isfinite(np.asarray(g2))) and np.all(np.isfinite(np.asarray(r2)))
+    assert 40.0 < float(st2.hip_drop) < 50.0  # half the ~95 cm needed (smoothing 0.5)
+    for _ in range(15):
+        st2, g2, _ = solve(CFG, st2, g, r, jnp.ones(4), Heightmap.flat(), FACING)
+    assert float(np.asarray(g2)[CFG.heels[0], 1]) == pytest.approx(CFG.heel_stance, abs=0.5)
+    g, r = leg_pose(knee_fwd=0.0)  # exactly straight legs
+    g = g.at[CFG.knees[0]].set(g[CFG.hips[0]])  # and a zero-length thigh
+    _, g3, r3 = solve(CFG, foot_ik.initial_state(CFG, g), g, r, jnp.ones(4), Heightmap.flat(), FACING)
+    assert np.all(np.isfinite(np.asarray(g3))) and np.all(np.isfinite(np.asarray(r3)))
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_two_joint_holden_matches_two_bone_reference(seed):
+    """Reachable targets: Holden's solver puts the end on the target (as the numpy
+    reference does), keeping both bone lengths."""
+    rng = np.random.default_rng(seed)
+    a = rng.normal(size=3)
+    b = a + rng.normal(size=3) * 20 + [0, -40, 0]
+    c = b + rng.normal(size=3) * 20 + [0, -40, 0]
+    length = np.linalg.norm(b - a) + np.linalg.norm(c - b)
+    d = rng.normal(size=3)
+    t = a + d / np.linalg.norm(d) * rng.uniform(0.3, 0.9) * length
+    qa, qb = jax.jit(ik.two_joint_holden)(*(jnp.asarray(v, jnp.float32) for v in (a, b, c, t)),
+                                          jnp.array([0.0, 0.0, 1.0]))
+    b2 = a + np.asarray(quat.quat_mul_vec(qa, jnp.asarray(b - a, jnp.float32)))
+    c2 = b2 + np.asarray(quat.quat_mul_vec(quat.quat_mul(qa, qb), jnp.asarray(c - b, jnp.float32)))
+    _, rc = two_bone_ik_numpy(a, b, c, t, b)
+    np.testing.assert_allclose(rc, t, atol=1e-6 * length)
+    np.testing.assert_allclose(c2, t, atol=2e-3 * length)
+    assert np.linalg.norm(b2 - a) == pytest.approx(np.linalg.norm(b - a), rel=1e-4)
+    assert np.linalg.norm(c2 - b2) == pytest.approx(np.linalg.norm(c - b), rel=1e-4)
