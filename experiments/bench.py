@@ -322,7 +322,9 @@ def _controller_network():
 
 def suite_controller(quick=False):
     """One character's full ``controller.step`` (jitted; cubic, Holden's table modes, with
-    and without foot IK), called once per frame from Python and inside a jitted scan;
+    and without foot IK), called once per frame from Python (``controller.Stepper``, and
+    the plain jitted ``step`` with its 29 output arrays) and inside a jitted scan
+    (``rollout``, the per-frame cost without Python in the loop);
     Holden's demo step in numpy (``reference.controller_step_numpy``: per-frame weight
     blending as in his C++ cubic mode, float32) in the same run; characters x frames per
     second vmapped over 1, 64, 1,024 and 16,384 characters; and the peak RSS of
@@ -349,13 +351,16 @@ def suite_controller(quick=False):
             st[0], pose = step(spec, st[0], ctrl, terr)
             jax.block_until_ready(pose["gpos"])
 
-        t_call = timeit(call, min_time=0.3 if quick else 1.5)
+        stepper = controller.Stepper(spec, st[0], terr)
+        t_plain = timeit(call, min_time=0.3 if quick else 1.5)
+        t_call = timeit(lambda stepper=stepper: stepper(ctrl), min_time=0.3 if quick else 1.5)
         controls = jax.tree_util.tree_map(lambda a: jnp.broadcast_to(a, (t_frames,) + a.shape), ctrl)
         roll = jax.jit(controller.rollout)
         t_scan = timeit(lambda roll=roll, spec=spec, st=st, controls=controls: jax.block_until_ready(
             roll(spec, st[0], controls, terr)[1]["gpos"]), min_reps=2, min_time=0.3 if quick else 1.0)
         per_call[(mode, use_ik)] = t_call
         rows.append({"mode": mode, "foot_ik": use_ik, "ms_per_frame_call": t_call * 1e3,
+                     "ms_per_frame_jit_step_call": t_plain * 1e3,
                      "ms_per_frame_scan": t_scan / t_frames * 1e3})
     net = {**{k: np.asarray(v, np.float32) for k, v in params.items()},
            **{k: np.asarray(v, np.float32) for k, v in norm.items()}}
@@ -364,7 +369,8 @@ def suite_controller(quick=False):
     t_np = timeit(lambda: reference.controller_step_numpy(net, ns, (0.0, 1.0)), min_reps=5,
                   min_time=0.3 if quick else 1.5)
     rows.append({"mode": "numpy reference (Holden's cubic mode, weights built per frame)",
-                 "foot_ik": False, "ms_per_frame_call": t_np * 1e3, "ms_per_frame_scan": float("nan")})
+                 "foot_ik": False, "ms_per_frame_call": t_np * 1e3,
+                 "ms_per_frame_jit_step_call": float("nan"), "ms_per_frame_scan": float("nan")})
 
     # many characters, vmapped, each with its own position and stick
     scale = []
@@ -409,6 +415,7 @@ def suite_controller(quick=False):
                "constant_ms_per_frame_call": per_call[("constant", True)] * 1e3,
                "numpy_reference_ms_per_frame": t_np * 1e3,
                "cubic_no_ik_over_numpy_reference": t_np / ref,
+               "cubic_no_ik_scan_over_numpy_reference": t_np / (rows[1]["ms_per_frame_scan"] / 1e3),
                "cubic_with_ik_over_numpy_reference": t_np / per_call[("cubic", True)],
                "char_frames_s_1024": next(r["char_frames_s"] for r in scale if r["characters"] == 1024),
                "play_peak_rss_mb": play["peak_rss_mb"], "play_frames": frames,

@@ -131,6 +131,12 @@ def _rot_y(yaw, v):
     return jnp.stack([c * vx + s * vz, vy, -s * vx + c * vz], -1)
 
 
+def _with_y(v, y):
+    """v (..., 3) with its y component replaced (a concatenate, not a scatter: scatters are
+    slow loops on a CPU, above all under vmap)."""
+    return jnp.stack([v[..., 0], jnp.broadcast_to(y, v.shape[:-1]), v[..., 2]], -1)
+
+
 def mix_directions(x, y, a):
     """Holden's mix_directions: slerp between the yaw rotations of two horizontal
     directions (applied to +Z). A slerp of two rotations about one axis moves the angle
@@ -199,7 +205,6 @@ def step(spec: ControllerSpec, state: ControllerState, control: Control, terrain
     g_target = jnp.where(vnorm < 0.1, g_stand,
                          jnp.where(crouch > 0.1, g_crouch, jnp.where(control.run > 0, g_jog, g_walk)))
     g_now = s.traj_gait[NOW] + spec.gait_smooth * (g_target - s.traj_gait[NOW])
-    gait = s.traj_gait.at[NOW].set(g_now)
 
     # --- future trajectory blend ------------------------------------------------------------
     t = (np.arange(NOW + 1, LENGTH, dtype=np.float32) - NOW) / (LENGTH / 2)
@@ -212,9 +217,9 @@ def step(spec: ControllerSpec, state: ControllerState, control: Control, terrain
     blended = deltas + scale_pos[:, None] * (target_vel - deltas)
     fut_pos = s.traj_pos[NOW] + jnp.cumsum(blended, axis=0)
     fut_dir = mix_directions(s.traj_dir[NOW + 1:], target_dir, scale_dir)
-    traj_pos = s.traj_pos.at[NOW + 1:].set(fut_pos)
-    traj_dir = s.traj_dir.at[NOW + 1:].set(fut_dir)
-    gait = gait.at[NOW + 1:].set(jnp.broadcast_to(g_now, (LENGTH - NOW - 1, 6)))
+    traj_pos = jnp.concatenate([s.traj_pos[:NOW + 1], fut_pos])
+    traj_dir = jnp.concatenate([s.traj_dir[:NOW + 1], fut_dir])
+    gait = jnp.concatenate([s.traj_gait[:NOW], jnp.broadcast_to(g_now, (LENGTH - NOW, 6))])
 
     # --- heights (one batched terrain query: future points, then side probes) -------------------
     yaw = _yaw_of(traj_dir)
@@ -224,16 +229,16 @@ def step(spec: ControllerSpec, state: ControllerState, control: Control, terrain
     qz = jnp.concatenate([traj_pos[NOW:, 2], traj_pos[idx, 2] + side[:, 2], traj_pos[idx, 2] - side[:, 2]])
     hq = terrain.sample(qx, qz)
     n_fut = LENGTH - NOW
-    traj_pos = traj_pos.at[NOW:, 1].set(hq[:n_fut])
+    traj_pos = jnp.concatenate([traj_pos[:NOW], _with_y(traj_pos[NOW:], hq[:n_fut])])
     root_h = jnp.mean(traj_pos[::10, 1])
-    heights = s.traj_height.at[NOW].set(root_h)
+    heights = jnp.concatenate([s.traj_height[:NOW], root_h[None], s.traj_height[NOW + 1:]])
     root_pos = jnp.array([traj_pos[NOW, 0], root_h, traj_pos[NOW, 2]])
     root_yaw = yaw[NOW]
 
     # --- network input ------------------------------------------------------------------------
     lpos = _rot_y(-root_yaw, traj_pos[idx] - root_pos)
     ldir = _rot_y(-root_yaw, traj_dir[idx])
-    g = gait[idx].at[:, 5].set(0.0)  # the demo feeds the bump gait as 0
+    g = gait[idx] * np.array([1, 1, 1, 1, 1, 0], np.float32)  # the demo feeds the bump gait as 0
     prev_pos = jnp.array([traj_pos[NOW - 1, 0], heights[NOW - 1], traj_pos[NOW - 1, 2]])
     prev_yaw = yaw[NOW - 1]
     jpos = _rot_y(-prev_yaw, s.joint_pos - prev_pos)
@@ -284,8 +289,8 @@ def step(spec: ControllerSpec, state: ControllerState, control: Control, terrain
     fpos = _rot_y(new_yaw, jnp.stack([fx, zeros, fz], -1)) + new_now
     fdir = _rot_y(new_yaw, jnp.stack([fdx, zeros, fdz], -1))
     fdir = fdir / jnp.maximum(jnp.linalg.norm(fdir, axis=-1, keepdims=True), 1e-8)
-    traj_pos = traj_pos.at[NOW].set(new_now).at[NOW + 1:].set(fpos)
-    traj_dir = traj_dir.at[NOW].set(new_dir).at[NOW + 1:].set(fdir)
+    traj_pos = jnp.concatenate([traj_pos[:NOW], new_now[None], fpos])
+    traj_dir = jnp.concatenate([traj_dir[:NOW], new_dir[None], fdir])
     new_phase = jnp.mod(s.phase + (stand_amount * 0.9 + 0.1) * 2 * jnp.pi * y[3], 2 * jnp.pi)
 
     new_state = ControllerState(

@@ -101,6 +101,16 @@ def initial_state(cfg: FootIKConfig, gpos) -> FootIKState:
                        jnp.zeros((), gpos.dtype))
 
 
+def _with_y(v, y):
+    """v (..., 3) with its y component replaced (no scatter; see controller._with_y)."""
+    return jnp.stack([v[..., 0], jnp.broadcast_to(y, v.shape[:-1]), v[..., 2]], -1)
+
+
+def _replace_rows(a, rows: dict):
+    """a (J, C) with the rows {index: (C,)} replaced, as one concatenate of slices."""
+    return jnp.stack([rows[j] if j in rows else a[j] for j in range(a.shape[0])])
+
+
 def _unit(v):
     return v / jnp.maximum(jnp.linalg.norm(v, axis=-1, keepdims=True), 1e-8)
 
@@ -151,8 +161,8 @@ def solve(cfg: FootIKConfig, st: FootIKState, gpos, grot, contacts, terrain: Hei
     if cfg.pin_to_ground:  # unsmoothed ground: no lag while pinned
         kh = kh + wh * (ground[0] + cfg.heel_stance - kh)
         kt = kt + wt * (ground[1] + cfg.toe_stance - kt)
-    key_h = key_h.at[:, 1].set(kh)
-    key_t = key_t.at[:, 1].set(kt)
+    key_h = _with_y(key_h, kh)
+    key_t = _with_y(key_t, kt)
     blend = jnp.clip(toe_c * cfg.blend_scale, 0.0, 1.0)
 
     hip_drop = st.hip_drop
@@ -180,19 +190,19 @@ def solve(cfg: FootIKConfig, st: FootIKState, gpos, grot, contacts, terrain: Hei
     side = _unit(jnp.cross(jnp.broadcast_to(UP, fwd.shape), fwd))
     if cfg.pin_to_ground:  # pitch so the toe lands at its key's height (foot length kept)
         length = jnp.linalg.norm(fwd, axis=-1)
-        hdir = _unit((key_t - E2).at[:, 1].set(0.0))
+        hdir = _unit(_with_y(key_t - E2, 0.0))
         lim = cfg.pin_max_bend / 15.0
         ty = key_t[:, 1]
         for _ in range(3):  # fixed point: the height target where the toe lands
             floor = _pitch_to(E2, length, hdir, ty, -lim, lim)
             ty = ty + wt * (terrain.sample(floor[:, 0], floor[:, 2]) + cfg.toe_stance - ty)
     else:
-        floor = key_t.at[:, 1].set(jnp.clip(key_t[:, 1], E2[:, 1] - cfg.heel_max_bend,
-                                            E2[:, 1] + cfg.heel_max_bend))
+        floor = _with_y(key_t, jnp.clip(key_t[:, 1], E2[:, 1] - cfg.heel_max_bend,
+                                        E2[:, 1] + cfg.heel_max_bend))
     sides = jnp.stack([E2 + cfg.side_probe * side, E2 - cfg.side_probe * side])  # (2, 2, 3)
     sy = jnp.clip(terrain.sample(sides[..., 0], sides[..., 2]) + cfg.toe_height,
                   E2[:, 1] - cfg.heel_max_bend, E2[:, 1] + cfg.heel_max_bend)
-    sides = sides.at[..., 1].set(sy)
+    sides = _with_y(sides, sy)
     target = _frame(floor - E2, sides[0] - sides[1])
     current = _frame(fwd, side)
     q = _blend(quat.quat_from_matrix(target @ jnp.swapaxes(current, -1, -2)), blend)
@@ -200,14 +210,19 @@ def solve(cfg: FootIKConfig, st: FootIKState, gpos, grot, contacts, terrain: Hei
     # 3b. no toe below the ground: pitch the foot up just enough (identity otherwise)
     d = T3 - E2
     floor_y = terrain.sample(T3[:, 0], T3[:, 2]) + cfg.toe_height
-    up = _pitch_to(E2, jnp.linalg.norm(d, axis=-1), _unit(d.at[:, 1].set(0.0)), floor_y, -1.0, 0.95)
+    up = _pitch_to(E2, jnp.linalg.norm(d, axis=-1), _unit(_with_y(d, 0.0)), floor_y, -1.0, 0.95)
     q2 = _blend(quat.quat_between(d, up - E2), jnp.where(T3[:, 1] < floor_y, 1.0, 0.0))
     T4 = E2 + quat.quat_mul_vec(q2, d)
     qf = quat.quat_mul(q2, q)
     rE, rT = quat.quat_mul(qf, rE), quat.quat_mul(qf, rT)
 
-    gpos = gpos.at[jnp.concatenate([knees, heels, toes])].set(jnp.concatenate([K2, E2, T4]))
-    grot = grot.at[jnp.concatenate([hips, knees, heels, toes])].set(jnp.concatenate([rH, rK, rE, rT]))
+    rows_p, rows_r = {}, {}
+    for s in range(2):
+        rows_p.update({cfg.knees[s]: K2[s], cfg.heels[s]: E2[s], cfg.toes[s]: T4[s]})
+        rows_r.update({cfg.hips[s]: rH[s], cfg.knees[s]: rK[s], cfg.heels[s]: rE[s],
+                       cfg.toes[s]: rT[s]})
+    gpos = _replace_rows(gpos, rows_p)
+    grot = _replace_rows(grot, rows_r)
 
     # 4. locks (from the solved pose, as the demo does after its IK)
     start = (st.lock == 0.0) & (toe_c >= cfg.threshold)
