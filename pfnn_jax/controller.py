@@ -22,6 +22,7 @@ import numpy as np
 
 from pfnn_jax import foot_ik, network, quat
 from pfnn_jax import phase as phase_lib
+from pfnn_jax.skeleton import CMU31_PARENTS
 from pfnn_jax.terrain import Heightmap
 
 LENGTH = 120
@@ -178,7 +179,8 @@ def _network(spec: ControllerSpec, x, ph):
 
 def step(spec: ControllerSpec, state: ControllerState, control: Control, terrain: Heightmap):
     """One frame of Holden's demo loop. Returns (new state, pose dict): ``gpos`` (J, 3) and
-    ``grot`` (J, 4) the displayed pose (after foot IK), ``gpos_raw``/``grot_raw`` the
+    ``grot`` (J, 4) the displayed pose (after foot IK), ``lrot`` (J, 4) its local joint
+    rotations on Holden's CMU 31-joint hierarchy, ``gpos_raw``/``grot_raw`` the
     network's pose before it, ``contacts`` (4,) Y[4:8] (l heel, l toe, r heel, r toe),
     ``lock`` (2,) foot locks, ``root_pos`` (3,), ``root_dir`` (3,), ``phase`` () the
     phase the network was evaluated at, ``target_vel`` (3,)."""
@@ -297,7 +299,9 @@ def step(spec: ControllerSpec, state: ControllerState, control: Control, terrain
         traj_pos=traj_pos, traj_dir=traj_dir, traj_gait=gait, traj_height=heights,
         target_vel=target_vel, target_dir=target_dir, strafe=strafe, crouch=crouch,
         phase=new_phase, joint_pos=joint_pos, joint_vel=vel, joint_rot=rot, foot=foot)
-    pose = {"gpos": out_pos, "grot": out_rot, "gpos_raw": joint_pos, "grot_raw": rot,
+    parents = np.maximum(np.asarray(CMU31_PARENTS), 0)
+    lrot = jnp.concatenate([out_rot[:1], quat.quat_inv_mul(out_rot[parents[1:]], out_rot[1:])])
+    pose = {"gpos": out_pos, "grot": out_rot, "lrot": lrot, "gpos_raw": joint_pos, "grot_raw": rot,
             "contacts": y[4:8], "lock": foot.lock, "root_pos": root_pos,
             "root_dir": traj_dir[NOW - 1], "phase": s.phase, "target_vel": target_vel}
     return new_state, pose

@@ -62,6 +62,9 @@ def test_stepper_equals_step(random_net):
         st, p2 = step(spec, st, c, Heightmap.flat())
     for k in p2:
         np.testing.assert_allclose(p1[k], np.asarray(p2[k]), atol=1e-5, err_msg=k)
+    # local rotations: FK of lrot on the CMU hierarchy gives back the global rotations
+    grot, _ = skeleton.fk(jnp.asarray(p1["lrot"]), jnp.zeros((31, 3)), skeleton.CMU31_PARENTS)
+    np.testing.assert_allclose(np.abs(np.sum(np.asarray(grot) * p1["grot"], -1)), 1.0, atol=1e-5)
     np.testing.assert_allclose(np.asarray(s.state.traj_pos), np.asarray(st.traj_pos), atol=1e-5)
 
 
