@@ -1,0 +1,154 @@
+"""Pairwise contact queries between spheres, capsules, oriented boxes and the terrain.
+
+Every function returns a :class:`Contact` with ONE sign convention:
+
+* ``distance`` (...): signed separation, > 0 apart, < 0 overlapping (minus the depth);
+* ``normal`` (..., 3): unit vector pointing from shape B towards shape A, i.e. the
+  direction to move A (by ``-distance``) to separate the two;
+* ``point`` (..., 3): the closest point on B's surface (the contact point).
+
+Shapes: a sphere is (centre (..., 3), radius (...)); a capsule is a segment (p0, p1) and a
+radius; a box is (centre (..., 3), rotation quaternion (..., 4) (w, x, y, z), half
+extents (..., 3)). Centimetres, Y up. All functions broadcast, jit, vmap and return
+finite values in degenerate cases (coincident centres, zero-length capsules, a point
+exactly on a box face).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+
+from pfnn_jax import quat
+
+UP = jnp.array([0.0, 1.0, 0.0])
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class Contact:
+    distance: jax.Array
+    point: jax.Array
+    normal: jax.Array
+
+
+def _norm(v):
+    return jnp.sqrt(jnp.maximum(jnp.sum(v * v, -1), 1e-24))
+
+
+def _unit(v, fallback):
+    n = _norm(v)[..., None]
+    return jnp.where(n > 1e-9, v / n, fallback)
+
+
+def sphere_sphere(ca, ra, cb, rb) -> Contact:
+    """Sphere A (ca, ra) against sphere B (cb, rb). Coincident centres separate along +Y."""
+    d = ca - cb
+    n = _unit(d, jnp.broadcast_to(UP, d.shape))
+    rb = jnp.asarray(rb)
+    return Contact(_norm(d) - ra - rb, cb + rb[..., None] * n, n)
+
+
+def closest_point_segment(p0, p1, x):
+    """Closest point to x on the segment p0-p1 (a zero-length segment is its point)."""
+    d = p1 - p0
+    t = jnp.clip(jnp.sum((x - p0) * d, -1) / jnp.maximum(jnp.sum(d * d, -1), 1e-12), 0.0, 1.0)
+    return p0 + t[..., None] * d
+
+
+def capsule_sphere(p0, p1, rc, cs, rs) -> Contact:
+    """Capsule A (segment p0-p1, radius rc) against sphere B (cs, rs)."""
+    return sphere_sphere(closest_point_segment(p0, p1, cs), rc, cs, rs)
+
+
+def point_box(x, centre, rot, half) -> Contact:
+    """A point (radius 0) against box B: signed distance to its surface, the closest
+    surface point and the outward normal there (for a point inside: the nearest face)."""
+    local = quat.quat_inv_mul_vec(rot, x - centre)
+    clamped = jnp.clip(local, -half, half)
+    outside = jnp.any(jnp.abs(local) > half, axis=-1)
+    d_out = local - clamped
+    # inside: the face of least penetration
+    gap = half - jnp.abs(local)  # (..., 3) >= 0 inside
+    axis = jnp.argmin(gap, axis=-1)
+    onehot = jax.nn.one_hot(axis, 3, dtype=local.dtype)
+    sign = jnp.where(local >= 0, 1.0, -1.0)
+    n_in = onehot * sign
+    surf_in = jnp.where(onehot > 0, sign * half, local)
+    n_local = jnp.where(outside[..., None], _unit(d_out, n_in), n_in)
+    p_local = jnp.where(outside[..., None], clamped, surf_in)
+    dist = jnp.where(outside, _norm(d_out), -jnp.min(gap, axis=-1))
+    return Contact(dist, centre + quat.quat_mul_vec(rot, p_local), quat.quat_mul_vec(rot, n_local))
+
+
+def sphere_box(c, r, centre, rot, half) -> Contact:
+    """Sphere A (c, r) against oriented box B (centre, rot, half extents)."""
+    pc = point_box(c, centre, rot, half)
+    return Contact(pc.distance - r, pc.point, pc.normal)
+
+
+def capsule_box(p0, p1, r, centre, rot, half, iters: int = 24) -> Contact:
+    """Capsule A (p0-p1, r) against oriented box B. The distance from a point of the
+    segment to the (convex) box is convex along the segment, so a golden-section search
+    finds the closest segment point (``iters`` steps: 0.618^24 ~ 1e-5 of the length)."""
+    g = 0.6180339887498949
+
+    def f(t):
+        return point_box(p0 + t[..., None] * (p1 - p0), centre, rot, half).distance
+
+    lo = jnp.zeros(p0.shape[:-1])
+    hi = jnp.ones(p0.shape[:-1])
+
+    def body(_, lh):
+        lo, hi = lh
+        a = hi - g * (hi - lo)
+        b = lo + g * (hi - lo)
+        left = f(a) < f(b)
+        return jnp.where(left, lo, a), jnp.where(left, b, hi)
+
+    lo, hi = jax.lax.fori_loop(0, iters, body, (lo, hi))
+    t = 0.5 * (lo + hi)
+    return sphere_box(p0 + t[..., None] * (p1 - p0), r, centre, rot, half)
+
+
+def terrain_normal(terrain, x, z, eps=None):
+    """Unit normal of the heightfield at (x, z) from central differences."""
+    e = terrain.hscale if eps is None else eps
+    dhdx = (terrain.sample(x + e, z) - terrain.sample(x - e, z)) / (2 * e)
+    dhdz = (terrain.sample(x, z + e) - terrain.sample(x, z - e)) / (2 * e)
+    n = jnp.stack([-dhdx, jnp.ones_like(dhdx), -dhdz], -1)
+    return n / _norm(n)[..., None]
+
+
+def sphere_terrain(c, r, terrain) -> Contact:
+    """Sphere A against the terrain (B), as a heightfield: the vertical gap between the
+    sphere's lowest point and the surface below its centre, projected on the surface
+    normal (exact on a plane, first order on gentle curvature)."""
+    x, z = c[..., 0], c[..., 2]
+    h = terrain.sample(x, z)
+    n = terrain_normal(terrain, x, z)
+    dist = (c[..., 1] - h) * n[..., 1] - r
+    return Contact(dist, jnp.stack([x, h, z], -1), n)
+
+
+def box_corners(centre, rot, half):
+    """The 8 corners (..., 8, 3) of an oriented box."""
+    s = jnp.array([[i, j, k] for i in (-1.0, 1.0) for j in (-1.0, 1.0) for k in (-1.0, 1.0)])
+    local = s * half[..., None, :]
+    return centre[..., None, :] + quat.quat_mul_vec(rot[..., None, :], local)
+
+
+def box_terrain(centre, rot, half, terrain) -> Contact:
+    """Box A against the terrain: the deepest (or closest) of its 8 corners."""
+    corners = box_corners(centre, rot, half)
+    x, z = corners[..., 0], corners[..., 2]
+    h = terrain.sample(x, z)
+    n = terrain_normal(terrain, x, z)
+    d = (corners[..., 1] - h) * n[..., 1]
+    k = jnp.argmin(d, axis=-1)
+    dist = jnp.take_along_axis(d, k[..., None], axis=-1)[..., 0]
+    point = jnp.take_along_axis(jnp.stack([x, h, z], -1), k[..., None, None], axis=-2)[..., 0, :]
+    normal = jnp.take_along_axis(n, k[..., None, None], axis=-2)[..., 0, :]
+    return Contact(dist, point, normal)

@@ -1,0 +1,115 @@
+"""Pairwise contacts against brute-force numpy references and analytic cases."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from pfnn_jax import contacts, quat
+from pfnn_jax.terrain import procedural
+
+
+def rand_rot(rng):
+    q = rng.normal(size=4)
+    return q / np.linalg.norm(q)
+
+
+def box_surface_samples(centre, rot, half, n=40):
+    """Dense points on the box surface (numpy), for brute-force distances."""
+    g = np.linspace(-1, 1, n)
+    pts = []
+    for ax in range(3):
+        for s in (-1.0, 1.0):
+            a, b = np.meshgrid(g, g)
+            p = np.zeros((n * n, 3))
+            o = [i for i in range(3) if i != ax]
+            p[:, ax] = s
+            p[:, o[0]], p[:, o[1]] = a.ravel(), b.ravel()
+            pts.append(p * half)
+    pts = np.concatenate(pts)
+    f32 = lambda a: jnp.asarray(a, jnp.float32)
+    return centre + np.asarray(quat.quat_mul_vec(f32(rot), f32(pts)))
+
+
+def inside_box(x, centre, rot, half):
+    f32 = lambda a: jnp.asarray(a, jnp.float32)
+    local = np.asarray(quat.quat_inv_mul_vec(f32(rot), f32(x - centre)))
+    return np.all(np.abs(local) <= half, axis=-1)
+
+
+f_sphere_box = jax.jit(contacts.sphere_box)
+f_capsule_box = jax.jit(contacts.capsule_box)
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_sphere_box_against_brute_force(seed):
+    rng = np.random.default_rng(seed)
+    centre, rot, half = (a.astype(np.float32) for a in (rng.normal(size=3) * 10, rand_rot(rng),
+                                                        rng.uniform(5, 30, 3)))
+    c = centre + rng.normal(size=3) * 30
+    r = rng.uniform(1, 10)
+    ct = f_sphere_box(*(jnp.asarray(v, jnp.float32) for v in (c, r, centre, rot, half)))
+    surf = box_surface_samples(centre, rot, half)
+    dsurf = np.linalg.norm(surf - c, axis=-1).min()
+    sign = -1.0 if inside_box(c[None], centre, rot, half)[0] else 1.0
+    assert float(ct.distance) == pytest.approx(sign * dsurf - r, abs=float(0.02 * half.max()) + 1e-3)
+    # the point is on the surface, and moving A along the normal by -distance separates it
+    assert abs(float(contacts.point_box(ct.point, centre, rot, half).distance)) < 1e-3
+    moved = c + np.asarray(ct.normal) * (-float(ct.distance) + 1e-3)
+    after = f_sphere_box(jnp.asarray(moved, jnp.float32), r, centre, rot, half)
+    assert float(after.distance) >= -1e-3
+    assert float(jnp.linalg.norm(ct.normal)) == pytest.approx(1.0, abs=1e-5)
+
+
+def test_sphere_box_analytic_and_degenerate():
+    I = quat.identity(())
+    half = jnp.array([10.0, 20.0, 30.0])
+    ct = contacts.sphere_box(jnp.array([15.0, 0, 0]), 2.0, jnp.zeros(3), I, half)
+    assert float(ct.distance) == pytest.approx(3.0) and np.allclose(ct.normal, [1, 0, 0])
+    ct = contacts.sphere_box(jnp.array([9.0, 0, 0]), 2.0, jnp.zeros(3), I, half)  # 1 cm inside
+    assert float(ct.distance) == pytest.approx(-3.0) and np.allclose(ct.normal, [1, 0, 0])
+    ct = contacts.sphere_box(jnp.zeros(3), 1.0, jnp.zeros(3), I, half)  # centre at the centre
+    assert np.all(np.isfinite(np.asarray(ct.normal))) and float(ct.distance) == pytest.approx(-11.0)
+    ct = contacts.sphere_box(jnp.array([10.0, 0, 0]), 0.0, jnp.zeros(3), I, half)  # on the face
+    assert float(ct.distance) == pytest.approx(0.0, abs=1e-6) and np.all(np.isfinite(np.asarray(ct.normal)))
+
+
+def test_sphere_sphere_and_capsule_sphere():
+    ct = contacts.sphere_sphere(jnp.array([3.0, 0, 0]), 1.0, jnp.zeros(3), 1.0)
+    assert float(ct.distance) == pytest.approx(1.0) and np.allclose(ct.point, [1, 0, 0])
+    ct = contacts.sphere_sphere(jnp.zeros(3), 1.0, jnp.zeros(3), 1.0)  # coincident
+    assert float(ct.distance) == pytest.approx(-2.0) and np.allclose(ct.normal, [0, 1, 0])
+    ct = contacts.capsule_sphere(jnp.array([-5.0, 2, 0]), jnp.array([5.0, 2, 0]), 0.5,
+                                 jnp.array([1.0, 0, 0]), 1.0)
+    assert float(ct.distance) == pytest.approx(0.5) and np.allclose(ct.normal, [0, 1, 0], atol=1e-6)
+    ct = contacts.capsule_sphere(jnp.ones(3), jnp.ones(3), 1.0, jnp.zeros(3), 1.0)  # zero length
+    assert float(ct.distance) == pytest.approx(np.sqrt(3) - 2, abs=1e-6)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_capsule_box_against_brute_force(seed):
+    rng = np.random.default_rng(100 + seed)
+    centre, rot, half = (a.astype(np.float32) for a in (np.zeros(3), rand_rot(rng), rng.uniform(5, 20, 3)))
+    p0, p1 = rng.normal(size=3) * 30, rng.normal(size=3) * 30
+    r = rng.uniform(1, 5)
+    ct = f_capsule_box(*(jnp.asarray(v, jnp.float32) for v in (p0, p1, r, centre, rot, half)))
+    ts = np.linspace(0, 1, 801)[:, None]
+    seg = p0 + ts * (p1 - p0)
+    d = np.asarray(jax.vmap(lambda x: contacts.point_box(x, centre, rot, half).distance)(
+        jnp.asarray(seg, jnp.float32)))
+    assert float(ct.distance) == pytest.approx(d.min() - r, abs=0.02)
+
+
+def test_terrain_contacts():
+    terr = procedural("slope", size=256)  # h = 0.1 z
+    ct = contacts.sphere_terrain(jnp.array([0.0, 20.0, 100.0]), 5.0, terr)
+    n = np.array([0.0, 1.0, -0.1]) / np.linalg.norm([0.0, 1.0, -0.1])
+    assert np.allclose(ct.normal, n, atol=1e-4)
+    assert float(ct.distance) == pytest.approx((20 - 10) * n[1] - 5.0, abs=1e-3)  # exact on a plane
+    flat = procedural("flat", size=64)
+    ct = contacts.box_terrain(jnp.array([0.0, 9.0, 0.0]), quat.identity(()), jnp.array([5.0, 10.0, 5.0]),
+                              flat)
+    assert float(ct.distance) == pytest.approx(-1.0) and np.allclose(ct.normal, [0, 1, 0])
+    tilt = quat.quat_from_axis_angle(jnp.array([0.0, 0.0, 1.0]), jnp.pi / 4)
+    ct = contacts.box_terrain(jnp.array([0.0, 10.0, 0.0]), tilt, jnp.array([5.0, 5.0, 5.0]), flat)
+    assert float(ct.distance) == pytest.approx(10 - 5 * np.sqrt(2), abs=1e-4)
