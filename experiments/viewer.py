@@ -2,8 +2,10 @@
 
 One file, no network access: the data is embedded as JSON and drawn on a 2D canvas with
 a small perspective camera that follows the character (drag to orbit, wheel to zoom).
-Play/pause, a frame slider and a speed menu; feet turn orange while locked. After its
-first draw the page sets ``<body data-frames-drawn="N">`` (tests read it back).
+Play/pause, a frame slider and a speed menu; feet turn orange while locked; objects as
+wireframe boxes and IK targets as red crosses when given. ``viewer.html#f=120`` opens
+paused at frame 120. After its first draw the page sets ``<body data-frames-drawn="N">``
+(tests read it back).
 """
 
 from __future__ import annotations
@@ -36,7 +38,9 @@ const slider = document.getElementById('slider'), btn = document.getElementById(
 const info = document.getElementById('info'), fno = document.getElementById('fno');
 const T = D.frames, J = D.parents.length;
 slider.max = T - 1;
-let frame = 0, playing = true, yaw = 0.6, pitch = 0.35, dist = 450, drawn = 0, last = null, acc = 0;
+const H = new URLSearchParams(location.hash.slice(1));  // e.g. viewer.html#f=120 (paused there)
+let frame = Math.min(parseInt(H.get('f') || '0') || 0, T - 1), playing = !H.has('f');
+let yaw = 0.6, pitch = 0.35, dist = 450, drawn = 0, last = null, acc = 0;
 function resize(){ cv.width = innerWidth; cv.height = innerHeight; }
 addEventListener('resize', resize); resize();
 function P(f, j){ const k = (f*J + j)*3; return [D.pos[k], D.pos[k+1], D.pos[k+2]]; }
@@ -83,6 +87,30 @@ function draw(){
     const b = [D.root[k*3], D.root[k*3+1] + 1, D.root[k*3+2]];
     line(c, a, b);
   }
+  if (D.boxes) {  // objects: wireframe boxes (yaw about +Y)
+    const B = D.boxes.half.length;
+    cx.lineWidth = 2; cx.strokeStyle = '#e0b050';
+    for (let b = 0; b < B; b++) {
+      const k = (f*B + b)*3, c0 = [D.boxes.centre[k], D.boxes.centre[k+1], D.boxes.centre[k+2]];
+      const y = D.boxes.yaw[f*B + b], h = D.boxes.half[b], cs = Math.cos(y), sn = Math.sin(y);
+      const V = [];
+      for (const sx of [-1, 1]) for (const sy of [-1, 1]) for (const sz of [-1, 1]) {
+        const lx = sx*h[0], lz = sz*h[2];
+        V.push([c0[0] + cs*lx + sn*lz, c0[1] + sy*h[1], c0[2] - sn*lx + cs*lz]);
+      }
+      for (const [a, b2] of [[0,1],[2,3],[4,5],[6,7],[0,2],[1,3],[4,6],[5,7],[0,4],[1,5],[2,6],[3,7]])
+        line(c, V[a], V[b2]);
+    }
+  }
+  if (D.targets) {  // IK targets while active
+    cx.strokeStyle = '#ff5050'; cx.lineWidth = 2;
+    for (let e = 0; e < D.targets.n; e++) {
+      if (D.targets.w[f*D.targets.n + e] <= 0) continue;
+      const k = (f*D.targets.n + e)*3, p = [D.targets.pos[k], D.targets.pos[k+1], D.targets.pos[k+2]];
+      line(c, [p[0]-6, p[1], p[2]], [p[0]+6, p[1], p[2]]);
+      line(c, [p[0], p[1]-6, p[2]], [p[0], p[1]+6, p[2]]);
+    }
+  }
   cx.lineWidth = 4; cx.strokeStyle = '#f2f2f2';
   for (let j = 1; j < J; j++) line(c, P(f, D.parents[j]), P(f, j));
   for (let s = 0; s < 2; s++) {  // feet: orange while locked
@@ -105,6 +133,7 @@ function tick(ts){
   }
   last = ts; draw(); requestAnimationFrame(tick);
 }
+btn.textContent = playing ? 'Pause' : 'Play';
 btn.onclick = () => { playing = !playing; btn.textContent = playing ? 'Pause' : 'Play'; };
 slider.oninput = () => { frame = parseInt(slider.value); playing = false; btn.textContent = 'Play'; draw(); };
 let drag = null;
@@ -137,8 +166,12 @@ def terrain_patch(terrain, root_pos, margin=300.0, max_lines=60):
 
 
 def write_viewer(path, *, gpos, parents, root_pos, contacts, lock, phase, terrain, title="pfnn-jax",
-                 fps=60.0, feet=((4, 5), (9, 10))):
-    """Write the viewer page for a run (arrays as in ``trace.npz``); atomic."""
+                 fps=60.0, feet=((4, 5), (9, 10)), boxes=None, targets=None):
+    """Write the viewer page for a run (arrays as in ``trace.npz``); atomic.
+
+    ``boxes``: optional {"centre": (T, B, 3), "yaw": (T, B), "half": (B, 3)} drawn as
+    moving wireframe boxes; ``targets``: optional {"pos": (T, E, 3), "w": (T, E)} IK
+    targets drawn as crosses while their weight is > 0."""
     gpos = np.asarray(gpos, np.float64)
     root_pos = np.asarray(root_pos, np.float64)
     data = {
@@ -149,6 +182,14 @@ def write_viewer(path, *, gpos, parents, root_pos, contacts, lock, phase, terrai
         "lock": np.round(np.asarray(lock, np.float64), 2).ravel().tolist(),
         "phase": np.round(np.asarray(phase, np.float64), 3).tolist(),
         "terrain": terrain_patch(terrain, root_pos),
+        "boxes": None if boxes is None else {
+            "centre": np.round(np.asarray(boxes["centre"], np.float64), 1).ravel().tolist(),
+            "yaw": np.round(np.asarray(boxes["yaw"], np.float64), 3).ravel().tolist(),
+            "half": np.asarray(boxes["half"], np.float64).tolist()},
+        "targets": None if targets is None else {
+            "pos": np.round(np.asarray(targets["pos"], np.float64), 1).ravel().tolist(),
+            "w": np.round(np.asarray(targets["w"], np.float64), 2).ravel().tolist(),
+            "n": int(np.asarray(targets["w"]).shape[-1])},
     }
     html = PAGE.replace("__TITLE__", title.replace("<", "&lt;")).replace(
         "__DATA__", json.dumps(data, separators=(",", ":")).replace("</", "<\\/"))

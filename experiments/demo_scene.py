@@ -1,0 +1,283 @@
+"""The seed paper's playground: a PFNN character opens a door, sits on two chairs, pushes a
+box and walks over rough ground, with no retraining (IK rigs and keyframe clips).
+
+    python -m experiments.demo_scene --out runs/demo_scene [--weights DIR] [--frames N]
+
+``--weights``: an export folder of ``experiments.train_pfnn`` (default ``runs/default/export``
+when present) or Holden's ``../shared/pfnn-release/network``. Writes into ``--out``:
+``motion.bvh`` (the character, 60 fps, cm), ``scene.glb`` (terrain and objects at the
+start, trimesh), ``viewer.html`` (self-contained: the character and the moving objects),
+``events.json`` (each interaction's start/end frame, object and result) and
+``metrics.json`` (penetrations, IK target errors, foot skating, non-finite frames,
+interactions completed vs scripted, the box's displacement, timing, peak RSS, run info).
+
+The walk is scripted as waypoints; a pure function turns the character's state into the
+stick input every frame (inside the jitted scan).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from data_tools import bvh
+from experiments.play import peak_rss_mb
+from experiments.viewer import write_viewer
+from pfnn_jax import contacts, controller, metrics, scene
+from pfnn_jax.interactions import EFFECTORS, Interaction, Target, load_clip
+from pfnn_jax.io import export, runinfo
+from pfnn_jax.skeleton import CMU31_NAMES, CMU31_PARENTS
+from pfnn_jax.terrain import Heightmap, procedural
+
+CLIPS = Path(__file__).resolve().parent / "clips"
+REPO = Path(__file__).resolve().parents[1]
+
+
+def rugged_terrain(size=512, hscale=3.937007874):
+    """Mildly uneven ground (std 2 cm) with a rough patch (std 7 cm) around (300, 1100)."""
+    base = np.asarray(procedural("noise", size, hscale, seed=1).heights) * 0.2
+    rough = np.asarray(procedural("noise", size, hscale, seed=2).heights) * 0.7
+    x = (np.arange(size) - size / 2 + 0.5) * hscale
+    zz, xx = np.meshgrid(x, x, indexing="ij")
+    w = np.exp(-(((xx - 300.0) / 150.0) ** 2 + ((zz - 1100.0) / 150.0) ** 2))
+    return Heightmap(jnp.asarray(base + w * rough, jnp.float32), hscale)
+
+
+def playground(terrain):
+    """Objects, interactions and the waypoint script of the demo."""
+    h = lambda x, z: float(terrain.sample(jnp.float32(x), jnp.float32(z)))
+    sit = load_clip(CLIPS / "sit.json")
+    door_clip = load_clip(CLIPS / "open_door.json")
+    push_clip = load_clip(CLIPS / "push.json")
+    objects = [
+        scene.Box("wall_left", (-160, h(-160, 300) + 110, 300), (110, 110, 8)),
+        scene.Box("wall_right", (160, h(160, 300) + 110, 300), (110, 110, 8)),
+        scene.Box("door", (0, h(0, 300) + 100, 300), (48, 100, 3), hinge=(-50.0, 300.0),
+                  limits=(-1.6, 0.0)),
+    ]
+    chairs = [("chair_a", 160.0, 600.0), ("chair_b", -160.0, 600.0)]
+    for name, x, z in chairs:
+        g = max(h(x + dx, z + dz) for dx in (-25, 25) for dz in (-25, 25))
+        objects.append(scene.Box(name, (x, g + 22.0, z), (24, 22, 24)))
+        objects.append(scene.Box(name + "_back", (x, g + 70.0, z + 22.0), (24, 26, 3)))
+    objects.append(scene.Box("box", (0, h(0, 900) + 50, 900), (30, 50, 30), mass=25.0, friction=0.6))
+    interactions = [
+        Interaction("open_door", "door", zone=(45.0, -70.0), radius=45.0, facing=(0.0, 1.0),
+                    max_angle=60.0, clip=door_clip, hold=True, anchor=(40.0, -32.0, 0.0),
+                    targets=(Target("RightHand", (40.0, 10.0, -5.0),
+                                    ((0.0, 0.0), (0.15, 1.0), (0.42, 1.0), (0.52, 0.0), (1.0, 0.0))),),
+                    drive=((0.0, 0.0), (0.2, 0.0), (0.45, -0.22), (0.8, -1.5), (1.0, -1.5))),
+    ]
+    for name, _, _ in chairs:
+        interactions.append(Interaction(
+            "sit_" + name, name, zone=(0.0, -50.0), radius=40.0, clip=sit, hold=True,
+            anchor=(0.0, -8.0, np.pi), fade=0.6,
+            targets=(Target("Hips", (0.0, 38.0, 2.0), ((0.0, 0.0), (0.25, 1.0), (0.75, 1.0), (1.0, 0.0))),)))
+    interactions.append(Interaction(
+        "push_box", "box", zone=(0.0, -75.0), radius=45.0, facing=(0.0, 1.0), max_angle=50.0,
+        clip=push_clip,
+        targets=(Target("LeftHand", (-14.0, 42.0, -31.0), ((0.0, 0.0), (0.1, 1.0), (0.9, 1.0), (1.0, 0.0))),
+                 Target("RightHand", (14.0, 42.0, -31.0), ((0.0, 0.0), (0.1, 1.0), (0.9, 1.0), (1.0, 0.0))))))
+    # (x, z, wait seconds after arriving)
+    waypoints = [(45, 225, 3.5), (0, 330, 0), (0, 420, 0), (160, 545, 6.0), (-160, 545, 6.0), (0, 800, 0),
+                 (0, 1060, 0), (300, 1100, 0), (380, 1300, 0)]
+    return objects, interactions, waypoints
+
+
+def follow(state: scene.SceneState, leg, wait, waypoints, arrive=25.0):
+    """Stick input towards the current waypoint; on arriving, stand for the waypoint's
+    wait (``wait`` < 0 while walking, else the seconds left; the interaction there
+    triggers by itself), then go on to the next. Pure (jit-friendly)."""
+    wp = jnp.asarray(np.asarray(waypoints, np.float32))
+    n = wp.shape[0]
+    i = jnp.minimum(leg, n - 1)
+    root = state.chars.traj_pos[:, controller.NOW]  # (C, 3)
+    d = (wp[i, jnp.array([0, 1])] - root[0, jnp.array([0, 2])])
+    dist = jnp.linalg.norm(d)
+    walking = wait < 0
+    arrive_now = walking & (dist < arrive) & (leg < n)
+    zero = wp[i, 2] <= 0
+    leg = jnp.where(arrive_now & zero, leg + 1, leg)  # a pass-through waypoint
+    wait = jnp.where(arrive_now & ~zero, wp[i, 2], wait)  # arrived: stand for its wait
+    wait = jnp.where(~walking, wait - scene.DT, wait)
+    finished = ~walking & (wait <= 0)
+    leg = jnp.where(finished, leg + 1, leg)
+    wait = jnp.where(finished, -1.0, wait)
+    speed = jnp.clip(dist / 60.0, 0.3, 1.0)
+    move = jnp.where((wait >= 0) | (leg >= n), 0.0, speed * d / jnp.maximum(dist, 1e-6))
+    ctrl = controller.Control.make(move=jnp.stack([move[0], move[1]]))
+    return jax.tree_util.tree_map(lambda a: a[None], ctrl), leg, wait
+
+
+def run_demo(spec, state, waypoints, frames):
+    def body(carry, _):
+        st, leg, wait = carry
+        ctrl, leg, wait = follow(st, leg, wait, waypoints)
+        st, out = scene.step(spec, st, ctrl)
+        return (st, leg, wait), out
+
+    (st, leg, _), outs = jax.lax.scan(body, (state, jnp.int32(0), jnp.float32(-1.0)), None, length=frames)
+    return st, leg, outs
+
+
+def scene_glb(path, terrain, spec, state, root_pos):
+    import trimesh
+
+    lo, hi = root_pos.min(0) - 300, root_pos.max(0) + 300
+    parts = [terrain_mesh(terrain, (lo[0], hi[0], lo[2], hi[2]))]
+    for b in range(spec.n_boxes):
+        m = trimesh.creation.box(extents=2 * np.asarray(spec.box_half[b]))
+        t = np.eye(4)
+        yaw = float(state.box_yaw[b])
+        t[:3, :3] = [[np.cos(yaw), 0, np.sin(yaw)], [0, 1, 0], [-np.sin(yaw), 0, np.cos(yaw)]]
+        t[:3, 3] = np.asarray(state.box_pos[b])
+        m.apply_transform(t)
+        parts.append(m)
+    sc = trimesh.Scene(parts)
+    tmp = Path(str(path) + ".tmp")
+    tmp.write_bytes(sc.export(file_type="glb"))
+    tmp.replace(path)
+
+
+def terrain_mesh(terrain, region):
+    from pfnn_jax.terrain import to_trimesh
+
+    return to_trimesh(terrain, step=2, region=region)
+
+
+def events_of(active, names, done, interactions):
+    ev = []
+    for i, it in enumerate(interactions):
+        on = np.nonzero(active == i)[0]
+        ev.append({"interaction": it.name, "object": it.obj,
+                   "start_frame": int(on[0]) if on.size else None,
+                   "end_frame": int(on[-1]) if on.size else None,
+                   "result": "completed" if bool(done[i]) else ("started" if on.size else "not reached")})
+    return ev
+
+
+def demo_metrics(spec, outs, interactions, box0, box1, terrain):
+    g = np.asarray(outs["gpos"][:, 0])
+    finite = np.isfinite(g).all(axis=(1, 2))
+    m = {"frames": int(g.shape[0]), "non_finite_frames": int((~finite).sum()),
+         "deepest_character_object_penetration_cm": float(np.max(outs["penetration"]))}
+    # object-terrain: each movable box's bottom against the terrain under its corners
+    worst = 0.0
+    for b in range(spec.n_boxes):
+        if float(spec.box_mass[b]) <= 0:
+            continue
+        pos, yaw = np.asarray(outs["box_pos"][:, b]), np.asarray(outs["box_yaw"][:, b])
+        q = np.stack([np.cos(yaw / 2), np.zeros_like(yaw), np.sin(yaw / 2), np.zeros_like(yaw)], -1)
+        corners = np.asarray(contacts.box_corners(jnp.asarray(pos), jnp.asarray(q), spec.box_half[b]))
+        bottom = corners[..., 1].min(-1)
+        ground = np.asarray(terrain.sample(corners[..., 0], corners[..., 2])).max(-1)
+        worst = max(worst, float(np.max(ground - bottom)))
+    m["deepest_object_terrain_penetration_cm"] = max(worst, 0.0)
+    # IK target errors while a target's weight is (nearly) 1
+    tw = np.asarray(outs["ik_weights"][:, 0])
+    tg = np.asarray(outs["ik_targets"][:, 0])
+    joint = {"LeftHand": 20, "RightHand": 27, "LeftFoot": 4, "RightFoot": 9, "Hips": 0}
+    chains = {**scene.CHAINS, "Hips": None}
+    errs = {}
+    for e, name in enumerate(EFFECTORS):
+        on = tw[:, e] > 0.99
+        if not on.any():
+            continue
+        d = np.linalg.norm(g[on, joint[name]] - tg[on, e], axis=-1)
+        row = {"frames": int(on.sum()), "mean": float(d.mean()), "max": float(d.max())}
+        ch = chains[name]
+        if ch is not None:  # reachable: within the limb's length (less 1 cm) of its root joint
+            a, b, c = ch
+            reach = (np.linalg.norm(g[on, b] - g[on, a], axis=-1)
+                     + np.linalg.norm(g[on, c] - g[on, b], axis=-1))
+            ok = np.linalg.norm(tg[on, e] - g[on, a], axis=-1) <= reach - 1.0
+            row["reachable_frames"] = int(ok.sum())
+            row["max_reachable"] = float(d[ok].max()) if ok.any() else None
+        errs[name] = row
+    m["ik_target_error_cm"] = errs
+    c = np.asarray(outs["contacts"][:, 0])
+    m["foot_skating_cm_per_frame"] = metrics.foot_skating(g[finite], c[finite])[1]
+    m["box_displacement_cm"] = float(np.linalg.norm((box1 - box0)[[0, 2]]))
+    return m
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--out", default="runs/demo_scene")
+    ap.add_argument("--weights", default=None, help="export folder or Holden-format folder")
+    ap.add_argument("--frames", type=int, default=3600)
+    args = ap.parse_args(argv)
+    weights = args.weights
+    if weights is None:
+        defaults = (REPO / "runs" / "default" / "export", REPO.parent / "shared" / "pfnn-release" / "network")
+        for cand in defaults:
+            if cand.exists():
+                weights = str(cand)
+                break
+        else:
+            print("error: no --weights given and neither runs/default/export (run "
+                  "`python -m experiments.train_pfnn`) nor ../shared/pfnn-release/network exists",
+                  file=sys.stderr)
+            return 2
+    try:
+        params, norm, _ = export.load_network(weights)
+    except (OSError, ValueError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    terrain = rugged_terrain()
+    objects, interactions, waypoints = playground(terrain)
+    cspec = controller.make_spec(params, norm)
+    spec, ost = scene.make_scene(cspec, terrain, objects, interactions)
+    state = scene.initial_state(spec, ost, [[45.0, 0.0, 0.0]])
+    box_i = spec.names.index("box")
+    box0 = np.asarray(state.box_pos[box_i])
+    t0 = time.perf_counter()
+    final, legs, outs = jax.jit(run_demo, static_argnums=(2, 3))(spec, state, tuple(waypoints), args.frames)
+    legs = int(legs)
+    outs = jax.device_get(outs)
+    seconds = time.perf_counter() - t0
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    g, r = outs["gpos"][:, 0], outs["grot"][:, 0]
+    finite = np.isfinite(g).all(axis=(1, 2)) & np.isfinite(r).all(axis=(1, 2))
+    n_ok = int(np.argmin(finite)) if not finite.all() else len(finite)
+    if n_ok:
+        clip = bvh.clip_from_global(CMU31_NAMES, CMU31_PARENTS, g[:n_ok], r[:n_ok])
+        bvh.write_bvh(out / "motion.bvh", clip)
+    scene_glb(out / "scene.glb", terrain, spec, state, outs["root_pos"][:, 0])
+    done = np.asarray(final.done[0])
+    events = events_of(np.asarray(outs["active"][:, 0]), spec.names, done, interactions)
+    bvh.write_text_atomic(out / "events.json", json.dumps(events, indent=2) + "\n")
+    m = demo_metrics(spec, outs, interactions, box0, np.asarray(final.box_pos[box_i]), terrain)
+    m["interactions_completed"] = int(done.sum())
+    m["interactions_scripted"] = len(interactions)
+    m["waypoints_reached"] = f"{legs}/{len(waypoints)}"
+    m["timing"] = {"seconds_incl_compile": seconds, "frames_per_second": args.frames / seconds}
+    m["peak_rss_mb"] = peak_rss_mb()
+    m["run"] = {"weights": weights, "frames": args.frames, **runinfo.collect()}
+    bvh.write_text_atomic(out / "metrics.json", json.dumps(m, indent=2, default=float) + "\n")
+    boxes = {"centre": outs["box_pos"], "yaw": outs["box_yaw"], "half": np.asarray(spec.box_half)}
+    write_viewer(out / "viewer.html", gpos=g[:max(n_ok, 1)], parents=CMU31_PARENTS,
+                 root_pos=outs["root_pos"][:max(n_ok, 1), 0], contacts=outs["contacts"][:, 0],
+                 lock=np.zeros((len(g), 2)), phase=outs["phase"][:, 0], terrain=terrain,
+                 title="demo scene: door, two chairs, box, rough ground", boxes=boxes,
+                 targets={"pos": outs["ik_targets"][:, 0], "w": outs["ik_weights"][:, 0]})
+    print(f"demo_scene: {args.frames} frames in {seconds:.1f} s; interactions {m['interactions_completed']}"
+          f"/{m['interactions_scripted']}; waypoints {m['waypoints_reached']}; penetration "
+          f"{m['deepest_character_object_penetration_cm']:.2f} cm; "
+          f"box moved {m['box_displacement_cm']:.0f} cm;"
+          f" peak RSS {m['peak_rss_mb']:.0f} MB")
+    print(json.dumps(events))
+    print(f"wrote {out}/motion.bvh, scene.glb, viewer.html, events.json, metrics.json")
+    return 0 if n_ok == len(finite) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

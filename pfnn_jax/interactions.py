@@ -1,0 +1,209 @@
+"""Interaction declarations and keyframe clips (the Neuranimation layer's data).
+
+An interaction is data, not training: a trigger (a zone in the object's frame and the
+facing it needs), optionally a clip, named contact targets in the object's frame with
+weight curves over the interaction, an optional drive of a hinged object (a door's
+angle over time) and an optional anchor that places the character's pose relative to
+the object (a seat). Adding one never touches the network (its input stays 342 wide).
+
+Keyframe clip files (JSON; ``load_clip``), additive layers on the running locomotion
+pose, in the character's frame (x left, y up, z forward), degrees and centimetres::
+
+    {"name": "sit", "duration": 4.0, "interpolation": "cubic",
+     "mask": ["LeftUpLeg", "LeftLeg", ...],      # optional: joints the layer may move
+     "keys": [{"t": 0.0},
+              {"t": 0.3, "root": [0, -42, -18], "rotations": {"LeftUpLeg": [-85, 0, 0]}},
+              {"t": 1.0}]}
+
+``t`` is normalised time (first 0, last 1, increasing); ``root`` offsets the hips,
+``rotations`` are per-joint XYZ Euler angles (extrinsic X then Y then Z) applied after
+the joint's own rotation; a key's missing joints are at zero. ``interpolation`` is
+``linear`` or ``cubic`` (Catmull-Rom through the keys, as keyframe animation tools do).
+Any BVH clip can be used too (``clip_from_bvh``: its rotations relative to its first
+frame become the layer).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+import jax.numpy as jnp
+import numpy as np
+
+from pfnn_jax import quat
+from pfnn_jax.skeleton import CMU31_NAMES
+
+EFFECTORS = ("LeftHand", "RightHand", "LeftFoot", "RightFoot", "Hips")
+
+
+@dataclasses.dataclass(frozen=True)
+class Clip:
+    """A sampled additive layer: ``rot`` (F, J, 4) local rotation offsets, ``root``
+    (F, 3) hips offset in the character frame (cm), ``mask`` (J,) in [0, 1], over
+    ``duration`` seconds (F frames evenly spaced in normalised time)."""
+
+    name: str
+    duration: float
+    rot: np.ndarray
+    root: np.ndarray
+    mask: np.ndarray
+
+    def __hash__(self):
+        return hash((self.name, self.duration, self.rot.shape))
+
+    def __eq__(self, other):
+        return self is other
+
+
+def _catmull(keys_t, keys_v, t):
+    """Catmull-Rom through (keys_t, keys_v (K, D)) at times t (N,), ends clamped."""
+    k = len(keys_t)
+    i = np.clip(np.searchsorted(keys_t, t, side="right") - 1, 0, k - 2)
+    t0, t1 = keys_t[i], keys_t[i + 1]
+    u = ((t - t0) / np.maximum(t1 - t0, 1e-9))[:, None]
+    p0, p1 = keys_v[np.maximum(i - 1, 0)], keys_v[i]
+    p2, p3 = keys_v[i + 1], keys_v[np.minimum(i + 2, k - 1)]
+    return 0.5 * (2 * p1 + (p2 - p0) * u + (2 * p0 - 5 * p1 + 4 * p2 - p3) * u ** 2
+                  + (3 * p1 - p0 - 3 * p2 + p3) * u ** 3)
+
+
+def clip_from_keys(spec: dict, *, names=CMU31_NAMES, frames: int = 121, where: str = "clip") -> Clip:
+    """Build a :class:`Clip` from a keyframe dict (the JSON format above)."""
+    unknown = set(spec) - {"name", "duration", "interpolation", "mask", "keys"}
+    if unknown:
+        raise ValueError(f"{where}: unknown field(s) {sorted(unknown)}")
+    keys = spec.get("keys")
+    if not isinstance(keys, list) or len(keys) < 2:
+        raise ValueError(f"{where}: 'keys' must list at least 2 keys (an empty clip has no motion)")
+    duration = float(spec.get("duration", 0))
+    if not duration > 0:
+        raise ValueError(f"{where}: 'duration' must be > 0 seconds, got {spec.get('duration')!r}")
+    interp = spec.get("interpolation", "cubic")
+    if interp not in ("linear", "cubic"):
+        raise ValueError(f"{where}: 'interpolation' must be 'linear' or 'cubic', got {interp!r}")
+    index = {n: i for i, n in enumerate(names)}
+    j = len(names)
+    times, vals = [], []
+    for i, key in enumerate(keys):
+        kw = f"{where}: keys[{i}]"
+        bad = set(key) - {"t", "root", "rotations"}
+        if bad:
+            raise ValueError(f"{kw}: unknown field(s) {sorted(bad)}")
+        t = float(key.get("t", -1))
+        if (i == 0 and t != 0.0) or (i == len(keys) - 1 and t != 1.0) or (times and t <= times[-1]):
+            raise ValueError(f"{kw}: normalised times must run 0 .. 1, increasing (t={t})")
+        v = np.zeros(3 + 3 * j)
+        root = key.get("root", [0, 0, 0])
+        if np.shape(root) != (3,):
+            raise ValueError(f"{kw}: 'root' must be [x, y, z] cm")
+        v[:3] = root
+        for name, eul in key.get("rotations", {}).items():
+            if name not in index:
+                raise ValueError(f"{kw}: unknown joint {name!r}")
+            if np.shape(eul) != (3,) or not np.all(np.isfinite(eul)):
+                raise ValueError(f"{kw}: rotation of {name!r} must be [x, y, z] degrees")
+            v[3 + 3 * index[name]:6 + 3 * index[name]] = eul
+        times.append(t)
+        vals.append(v)
+    times, vals = np.asarray(times), np.asarray(vals)
+    ft = np.linspace(0.0, 1.0, frames)
+    if interp == "linear":
+        dense = np.stack([np.interp(ft, times, vals[:, d]) for d in range(vals.shape[1])], -1)
+    else:
+        dense = _catmull(times, vals, ft)
+    eul = np.deg2rad(dense[:, 3:].reshape(frames, j, 3))
+    x = quat.quat_from_axis_angle(jnp.array([1.0, 0, 0]), jnp.asarray(eul[..., 0], jnp.float32))
+    y = quat.quat_from_axis_angle(jnp.array([0.0, 1, 0]), jnp.asarray(eul[..., 1], jnp.float32))
+    z = quat.quat_from_axis_angle(jnp.array([0.0, 0, 1]), jnp.asarray(eul[..., 2], jnp.float32))
+    rot = np.asarray(quat.quat_mul(z, quat.quat_mul(y, x)))
+    mask = np.ones(j, np.float32)
+    if "mask" in spec:
+        missing = [n for n in spec["mask"] if n not in index]
+        if missing:
+            raise ValueError(f"{where}: mask has unknown joint(s) {missing}")
+        mask = np.zeros(j, np.float32)
+        mask[[index[n] for n in spec["mask"]]] = 1.0
+    return Clip(str(spec.get("name", where)), duration, rot.astype(np.float32),
+                dense[:, :3].astype(np.float32), mask)
+
+
+def load_clip(path, **kw) -> Clip:
+    """A keyframe clip file (JSON, format in the module docstring)."""
+    path = Path(path)
+    try:
+        spec = json.loads(path.read_text())
+    except json.JSONDecodeError as e:
+        raise ValueError(f"{path}:{e.lineno}: not valid JSON: {e.msg}") from None
+    return clip_from_keys(spec, where=str(path), **kw)
+
+
+def clip_from_bvh(path, names=CMU31_NAMES, frames: int = 121) -> Clip:
+    """A BVH clip as an additive layer: each joint's rotation relative to its first frame
+    (joints matched by name; the others stay still), root motion in its first frame's
+    heading frame."""
+    from data_tools import bvh
+
+    c = bvh.read_bvh(path)
+    if c.num_frames < 2:
+        raise ValueError(f"{path}: a clip needs at least 2 frames, has {c.num_frames}")
+    src = {n: i for i, n in enumerate(c.names)}
+    idx = np.linspace(0, c.num_frames - 1, frames).round().astype(int)
+    rot = np.tile(np.array([1.0, 0, 0, 0], np.float32), (frames, len(names), 1))
+    for j, n in enumerate(names):
+        if n in src:
+            q = jnp.asarray(c.lrot[idx, src[n]])
+            rot[:, j] = np.asarray(quat.quat_inv_mul(jnp.broadcast_to(q[:1], q.shape), q))
+    root = (c.lpos[idx, 0] - c.lpos[0, 0]).astype(np.float32)
+    duration = (c.num_frames - 1) * c.frame_time
+    return Clip(Path(path).stem, duration, rot, root, np.ones(len(names), np.float32))
+
+
+@dataclasses.dataclass(frozen=True)
+class Target:
+    """An effector (one of ``EFFECTORS``) pulled to ``position`` (object frame, cm) with a
+    weight curve ((normalised time, weight), ...) interpolated linearly."""
+
+    effector: str
+    position: tuple[float, float, float]
+    curve: tuple[tuple[float, float], ...] = ((0.0, 1.0), (1.0, 1.0))
+
+    def __post_init__(self):
+        if self.effector not in EFFECTORS:
+            raise ValueError(f"target effector {self.effector!r}: one of {EFFECTORS}")
+
+
+@dataclasses.dataclass(frozen=True)
+class Interaction:
+    """One interaction with one object (see the module docstring).
+
+    ``zone`` (x, z) and ``radius`` (cm) in the object's frame; ``facing`` (x, z) the
+    direction (object frame) the character must face within ``max_angle`` degrees;
+    ``duration`` seconds (a clip's own duration when a clip is given and this is 0);
+    ``hold``: the character's stick is released while it runs (it stands); ``drive``:
+    ((normalised time, hinge angle radians), ...) for a hinged object; ``anchor``:
+    (x, z, yaw) in the object's frame where the pose is placed (blended in and out).
+    """
+
+    name: str
+    obj: str
+    zone: tuple[float, float]
+    radius: float
+    facing: tuple[float, float] = (0.0, 1.0)
+    max_angle: float = 180.0
+    duration: float = 0.0
+    clip: Clip | None = None
+    targets: tuple[Target, ...] = ()
+    hold: bool = False
+    drive: tuple[tuple[float, float], ...] | None = None
+    anchor: tuple[float, float, float] | None = None
+    fade: float = 0.4
+
+    @property
+    def length(self) -> float:
+        if self.duration > 0:
+            return self.duration
+        if self.clip is not None:
+            return self.clip.duration
+        raise ValueError(f"interaction {self.name!r}: needs a duration or a clip")
