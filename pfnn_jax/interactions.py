@@ -18,7 +18,8 @@ pose, in the character's frame (x left, y up, z forward), degrees and centimetre
 ``t`` is normalised time (first 0, last 1, increasing); ``root`` offsets the hips,
 ``rotations`` are per-joint XYZ Euler angles (extrinsic X then Y then Z) applied after
 the joint's own rotation; a key's missing joints are at zero. ``interpolation`` is
-``linear`` or ``cubic`` (Catmull-Rom through the keys, as keyframe animation tools do).
+``linear`` or ``cubic`` (a monotone cubic through the keys, PCHIP: smooth, and like an
+animation tool's clamped tangents it never overshoots a held pose between equal keys).
 Any BVH clip can be used too (``clip_from_bvh``: its rotations relative to its first
 frame become the layer).
 """
@@ -55,18 +56,6 @@ class Clip:
 
     def __eq__(self, other):
         return self is other
-
-
-def _catmull(keys_t, keys_v, t):
-    """Catmull-Rom through (keys_t, keys_v (K, D)) at times t (N,), ends clamped."""
-    k = len(keys_t)
-    i = np.clip(np.searchsorted(keys_t, t, side="right") - 1, 0, k - 2)
-    t0, t1 = keys_t[i], keys_t[i + 1]
-    u = ((t - t0) / np.maximum(t1 - t0, 1e-9))[:, None]
-    p0, p1 = keys_v[np.maximum(i - 1, 0)], keys_v[i]
-    p2, p3 = keys_v[i + 1], keys_v[np.minimum(i + 2, k - 1)]
-    return 0.5 * (2 * p1 + (p2 - p0) * u + (2 * p0 - 5 * p1 + 4 * p2 - p3) * u ** 2
-                  + (3 * p1 - p0 - 3 * p2 + p3) * u ** 3)
 
 
 def clip_from_keys(spec: dict, *, names=CMU31_NAMES, frames: int = 121, where: str = "clip") -> Clip:
@@ -112,7 +101,9 @@ def clip_from_keys(spec: dict, *, names=CMU31_NAMES, frames: int = 121, where: s
     if interp == "linear":
         dense = np.stack([np.interp(ft, times, vals[:, d]) for d in range(vals.shape[1])], -1)
     else:
-        dense = _catmull(times, vals, ft)
+        from scipy.interpolate import PchipInterpolator
+
+        dense = PchipInterpolator(times, vals, axis=0)(ft)
     eul = np.deg2rad(dense[:, 3:].reshape(frames, j, 3))
     x = quat.quat_from_axis_angle(jnp.array([1.0, 0, 0]), jnp.asarray(eul[..., 0], jnp.float32))
     y = quat.quat_from_axis_angle(jnp.array([0.0, 1, 0]), jnp.asarray(eul[..., 1], jnp.float32))

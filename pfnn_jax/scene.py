@@ -428,8 +428,12 @@ def _body_box_contacts(spec, state, centres):
 
 def _largest_push(depth, normal):
     """Per object (leading axis): the largest horizontal push each way over its spheres,
-    summed (so two spheres in one wall push once, not twice). depth (B, N), normal (B, N, 3)."""
-    v = depth[..., None] * normal * jnp.array([1.0, 0.0, 1.0])
+    summed (so two spheres in one wall push once, not twice). depth (B, N), normal (B, N, 3).
+    Pushes are horizontal: characters and boxes move on the ground, never up or down."""
+    n = normal * jnp.array([1.0, 0.0, 1.0])
+    # a horizontal move of depth / |n_h|^2 along n_h separates the pair along n (capped
+    # for steep normals: a sphere on top of a box is not pushed sideways far)
+    v = depth[..., None] * n / jnp.maximum(jnp.sum(n * n, -1, keepdims=True), 0.25)
     return jnp.max(v, axis=-2) + jnp.min(v, axis=-2)
 
 

@@ -1,0 +1,209 @@
+"""The scene stepper: contact resolution, movable objects, doors, interactions (triggers,
+stages, clips, anchors, IK targets), extensibility, blending helpers and clip files. Core
+tests use a freshly initialised network standing in a T-pose (no ../shared); the demo
+scene with Holden's weights is tested at the end (skipped without ../shared)."""
+
+import json
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from data_tools import synth
+from pfnn_jax import blend, controller, network, quat, scene
+from pfnn_jax.interactions import EFFECTORS, Interaction, Target, clip_from_keys, load_clip
+from pfnn_jax.skeleton import CMU31_PARENTS, fk
+from pfnn_jax.terrain import procedural
+from tests.conftest import NETWORK, require_shared
+
+
+@pytest.fixture(scope="module")
+def standing():
+    """A controller spec whose network outputs ~Ymean: a T-pose standing still."""
+    params = jax.tree_util.tree_map(lambda a: np.asarray(a) * 1e-3, network.init_pfnn(jax.random.PRNGKey(0)))
+    off = synth.rest_offsets()
+    _, gpos = fk(quat.identity((31,)), jnp.asarray(off), CMU31_PARENTS)
+    norm = {"Xmean": np.zeros(342, np.float32), "Xstd": np.full(342, 100.0, np.float32),
+            "Ymean": np.zeros(311, np.float32), "Ystd": np.ones(311, np.float32)}
+    norm["Ymean"][32:32 + 93] = np.asarray(gpos).ravel()
+    return controller.make_spec(params, norm, use_foot_ik=False)
+
+
+def still(c=1):
+    return jax.tree_util.tree_map(lambda a: jnp.broadcast_to(a, (c,) + a.shape), controller.Control.make())
+
+
+def run(spec, st, frames, c=1):
+    ctrl = jax.tree_util.tree_map(lambda a: jnp.broadcast_to(a, (frames,) + a.shape), still(c))
+    return jax.jit(scene.rollout)(spec, st, ctrl)
+
+
+def test_objects_walls_crates_stacks_doors(standing):
+    """One scene (one compile), four setups far apart on a 10% slope: a character inside a
+    wall, one inside a movable crate, one against a door, and two stacked boxes."""
+    terr = procedural("slope", size=512)
+    objs = [scene.Box("wall", (0, 100, 20), (100, 100, 10)),
+            scene.Box("crate", (400, 0, 25), (20, 60, 20), mass=10.0),
+            scene.Box("door", (-400, 100, 12), (45, 100, 3), hinge=(-445.0, 12.0), limits=(-1.5, 0.0)),
+            scene.Box("a", (0, 0, -400), (20, 10, 20), mass=5.0),
+            scene.Box("b", (5, 80, -400), (10, 10, 10), mass=1.0)]
+    spec, ost = scene.make_scene(standing, terr, objs)
+    st = scene.initial_state(spec, ost, [[0.0, 0.0, 0.0], [400.0, 0.0, 0.0], [-380.0, 0.0, 0.0]])
+    h = lambda z: 0.1 * z  # the slope's height
+    # no sinking: movable boxes rest on the highest terrain under their corners, b on a
+    assert float(st.box_pos[1, 1]) == pytest.approx(60.0 + h(45.0), abs=1e-3)
+    assert float(st.box_pos[3, 1]) == pytest.approx(10.0 + h(-380.0), abs=1e-3)
+    assert float(st.box_pos[4, 1]) == pytest.approx(float(st.box_pos[3, 1]) + 20.0, abs=1e-3)
+    st2, out = run(spec, st, 120, c=3)
+    # the wall pushed character 0 straight back (-Z) and did not move
+    root = np.asarray(st2.chars.traj_pos[0, controller.NOW])
+    assert root[2] < -4.0 and abs(root[0]) < 1e-3
+    assert np.abs(np.asarray(out["box_pos"][:, 0]) - np.asarray(st.box_pos[0])).max() < 1e-5
+    # the crate was pushed away, slid (friction) and came to rest, riding the slope
+    z = np.asarray(out["box_pos"][:, 1, 2])
+    assert z[-1] > 30.0 and np.all(np.diff(z[60:]) >= -1e-4) and abs(z[-1] - z[-20]) < 1e-3
+    np.testing.assert_allclose(np.asarray(out["box_pos"][:, 1, 1]), 60.0 + h(z + 20.0), atol=1e-3)
+    # the stack stays put, no sinking, no jitter
+    np.testing.assert_allclose(np.asarray(out["box_pos"][:, 4, 1]), float(st.box_pos[4, 1]), atol=1e-4)
+    # the door swung away from character 2, within its limits
+    yaw = np.asarray(out["box_yaw"][:, 2])
+    assert yaw[-1] < -0.05 and np.all(yaw >= -1.5 - 1e-6)
+    assert float(jnp.max(out["penetration"][5:])) < 1.0
+
+
+def sit_like(obj="seat", **kw):
+    clip = clip_from_keys({"name": "dip", "duration": 2.0, "keys": [
+        {"t": 0}, {"t": 0.5, "root": [0, -20, 0], "rotations": {"LeftLeg": [60, 0, 0]}}, {"t": 1}]})
+    return Interaction("use_" + obj, obj, zone=(0.0, -60.0), radius=30.0, clip=clip, hold=True, **kw)
+
+
+def test_interaction_triggers_runs_and_completes(standing):
+    terr = procedural("flat", size=128)
+    it = sit_like(targets=(Target("RightHand", (-25.0, 95.0, -30.0),
+                                  ((0, 0), (0.2, 1), (0.8, 1), (1, 0))),))
+    spec, ost = scene.make_scene(standing, terr, [scene.Box("seat", (0, 20, 60), (20, 20, 20))], [it])
+    st = scene.initial_state(spec, ost, [[0.0, 0.0, 0.0]])  # inside the zone (60 cm in front)
+    st2, out = run(spec, st, 150)
+    active = np.asarray(out["active"][:, 0])
+    assert active[0] == 0 and np.all(active[:110] == 0) and np.all(active[130:] == -1)
+    assert bool(st2.done[0, 0])
+    hips = np.asarray(out["gpos"][:, 0, 0, 1])
+    assert hips[60] < hips[0] - 15 and abs(hips[-1] - hips[0]) < 1.0  # dips with the clip, returns
+    # the hand reaches its target while the weight is 1 (the target is within reach)
+    w = np.asarray(out["ik_weights"][:, 0, EFFECTORS.index("RightHand")])
+    on = w > 0.99
+    assert on.sum() > 30
+    err = np.linalg.norm(np.asarray(out["gpos"][on, 0, 27]) - np.asarray(out["ik_targets"][on, 0, 1]), axis=-1)
+    assert err.max() < 1.0
+    # a completed interaction does not trigger again
+    _, out2 = run(spec, st2, 30)
+    assert np.all(np.asarray(out2["active"]) == -1)
+
+
+def test_trigger_needs_the_facing(standing):
+    terr = procedural("flat", size=128)
+    it = sit_like(facing=(0.0, -1.0), max_angle=45.0)  # must face away from the seat
+    spec, ost = scene.make_scene(standing, terr, [scene.Box("seat", (0, 20, 60), (20, 20, 20))], [it])
+    st = scene.initial_state(spec, ost, [[0.0, 0.0, 0.0]])  # faces +Z, towards the seat
+    _, out = run(spec, st, 20)
+    assert np.all(np.asarray(out["active"]) == -1)
+
+
+def test_anchor_places_the_pose_at_the_object(standing):
+    terr = procedural("flat", size=128)
+    it = sit_like(anchor=(0.0, -30.0, np.pi))
+    spec, ost = scene.make_scene(standing, terr, [scene.Box("seat", (0, 20, 60), (20, 20, 20))], [it])
+    st = scene.initial_state(spec, ost, [[10.0, 0.0, 5.0]])
+    _, out = run(spec, st, 70)
+    hips = np.asarray(out["gpos"][60, 0, 0])
+    np.testing.assert_allclose(hips[[0, 2]], [0.0, 30.0], atol=1.0)  # at the anchor...
+    left = np.asarray(out["gpos"][60, 0, 2] - out["gpos"][60, 0, 0])
+    assert left[0] < 0  # ...turned to face -Z (its left is now -X)
+
+
+def test_a_new_interaction_is_one_declaration(standing):
+    """Leaning on a wall: a box, a hand target, no clip, no retraining; input still 342."""
+    lean = Interaction("lean", "wall", zone=(0.0, -40.0), radius=30.0, duration=1.5, hold=True,
+                       targets=(Target("LeftHand", (15.0, 20.0, -10.0)),))
+    terr = procedural("flat", size=128)
+    spec, ost = scene.make_scene(standing, terr, [scene.Box("wall", (0, 100, 50), (100, 100, 10))], [lean])
+    st = scene.initial_state(spec, ost, [[0.0, 0.0, 0.0]])
+    st2, out = run(spec, st, 100)
+    assert bool(st2.done[0, 0]) and spec.ctrl.xmean.shape == (342,)
+    w = np.asarray(out["ik_weights"][:, 0, 0])
+    err = np.linalg.norm(np.asarray(out["gpos"][:, 0, 20] - out["ik_targets"][:, 0, 0]), axis=-1)
+    assert w.max() > 0.99 and err[w > 0.99].max() < 1.0
+
+
+def test_scene_validation_errors(standing):
+    terr = procedural("flat", size=64)
+    with pytest.raises(ValueError, match="no box named 'sofa'"):
+        scene.make_scene(standing, terr, [scene.Box("a", (0, 0, 0), (1, 1, 1))], [sit_like("sofa")])
+    with pytest.raises(ValueError, match="unique"):
+        scene.make_scene(standing, terr, [scene.Box("a", (0, 0, 0), (1, 1, 1)), scene.Box("a", (0, 0, 0), (1, 1, 1))])
+    with pytest.raises(ValueError, match="needs a duration or a clip"):
+        scene.make_scene(standing, terr, [scene.Box("a", (0, 0, 0), (1, 1, 1))],
+                         [Interaction("x", "a", zone=(0, 0), radius=1.0)])
+    with pytest.raises(ValueError, match="target effector 'Nose'"):
+        Target("Nose", (0, 0, 0))
+
+
+def test_blend_helpers():
+    a = quat.identity((3,))
+    b = -quat.quat_from_axis_angle(jnp.array([0.0, 1.0, 0.0]), jnp.full(3, 0.5))  # other hemisphere
+    r, _ = blend.blend_poses(a, jnp.zeros((3, 3)), b, jnp.ones((3, 3)), jnp.array([0.0, 0.5, 1.0]))
+    ang = 2 * np.arccos(np.clip(np.abs(np.asarray(r[:, 0])), 0, 1))
+    np.testing.assert_allclose(ang, [0.0, 0.25, 0.5], atol=1e-5)  # shortest arc, not the long way
+    frames = jnp.arange(5.0)[:, None]
+    assert float(blend.sample(frames, 0.5)[0]) == 2.0 and float(blend.sample(frames, 7.0)[0]) == 4.0
+    assert float(blend.sample(frames, -1.0)[0]) == 0.0 and float(blend.sample(frames[:1], 0.3)[0]) == 0.0
+    w = blend.crossfade(jnp.array([0.0, 0.2, 1.0, 1.9, 2.0]), 0.0, 2.0, 0.4)
+    np.testing.assert_allclose(np.asarray(w), [0.0, 0.5, 1.0, 0.156, 0.0], atol=1e-3)
+    assert float(blend.ramp(0.0, 1.0, 2.5, 0.1)) == pytest.approx(0.25)
+    np.testing.assert_allclose(np.asarray(blend.additive(a, b, 0.0)), np.asarray(a), atol=1e-6)
+
+
+def test_clip_files(tmp_path):
+    root = __import__("pathlib").Path(__file__).resolve().parents[1] / "experiments" / "clips"
+    for name in ("sit", "open_door", "push"):
+        c = load_clip(root / f"{name}.json")
+        assert c.rot.shape == (121, 31, 4) and np.all(np.isfinite(c.rot)) and c.duration > 0
+        np.testing.assert_allclose(np.abs(c.rot[0, :, 0]), 1.0, atol=1e-6)  # starts and ends at rest
+        np.testing.assert_allclose(np.abs(c.rot[-1, :, 0]), 1.0, atol=1e-6)
+    sit = load_clip(root / "sit.json")
+    assert sit.root[60, 1] == pytest.approx(-36.0, abs=0.5)
+    bad = [({"duration": 1, "keys": [{"t": 0}]}, "at least 2 keys"),
+           ({"duration": 0, "keys": [{"t": 0}, {"t": 1}]}, "'duration' must be > 0"),
+           ({"duration": 1, "keys": [{"t": 0}, {"t": 0.5}]}, "keys[1]: normalised times must run 0 .. 1"),
+           ({"duration": 1, "keys": [{"t": 0, "rotations": {"Tail": [0, 0, 0]}}, {"t": 1}]}, "unknown joint 'Tail'"),
+           ({"duration": 1, "speed": 2, "keys": [{"t": 0}, {"t": 1}]}, "unknown field(s) ['speed']")]
+    for spec, msg in bad:
+        p = tmp_path / "c.json"
+        p.write_text(json.dumps(spec))
+        with pytest.raises(ValueError) as e:
+            load_clip(p)
+        assert msg in str(e.value) and "c.json" in str(e.value)
+
+
+def test_demo_scene_with_holdens_weights(tmp_path):
+    require_shared(NETWORK)
+    from experiments import demo_scene
+
+    out = tmp_path / "demo"
+    assert demo_scene.main(["--weights", str(NETWORK), "--out", str(out), "--frames", "3000"]) == 0
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["interactions_completed"] == m["interactions_scripted"] == 4
+    assert m["non_finite_frames"] == 0 and m["deepest_character_object_penetration_cm"] < 1.0
+    assert m["deepest_object_terrain_penetration_cm"] < 1.0 and m["box_displacement_cm"] > 50
+    for name in ("LeftHand", "RightHand"):
+        assert m["ik_target_error_cm"][name]["max_reachable"] < 1.0
+    assert m["ik_target_error_cm"]["Hips"]["max"] < 1.0
+    ev = json.loads((out / "events.json").read_text())
+    assert [e["result"] for e in ev] == ["completed"] * 4
+    for f in ("motion.bvh", "scene.glb", "viewer.html"):
+        assert (out / f).stat().st_size > 1000
+    import trimesh
+
+    sc = trimesh.load(out / "scene.glb")
+    assert len(sc.geometry) >= 9  # terrain + 8 boxes
