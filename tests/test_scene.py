@@ -94,7 +94,8 @@ def test_interaction_triggers_runs_and_completes(standing):
     w = np.asarray(out["ik_weights"][:, 0, EFFECTORS.index("RightHand")])
     on = w > 0.99
     assert on.sum() > 30
-    err = np.linalg.norm(np.asarray(out["gpos"][on, 0, 27]) - np.asarray(out["ik_targets"][on, 0, 1]), axis=-1)
+    hand, target = np.asarray(out["gpos"][on, 0, 27]), np.asarray(out["ik_targets"][on, 0, 1])
+    err = np.linalg.norm(hand - target, axis=-1)
     assert err.max() < 1.0
     # a completed interaction does not trigger again
     _, out2 = run(spec, st2, 30)
@@ -141,7 +142,8 @@ def test_scene_validation_errors(standing):
     with pytest.raises(ValueError, match="no box named 'sofa'"):
         scene.make_scene(standing, terr, [scene.Box("a", (0, 0, 0), (1, 1, 1))], [sit_like("sofa")])
     with pytest.raises(ValueError, match="unique"):
-        scene.make_scene(standing, terr, [scene.Box("a", (0, 0, 0), (1, 1, 1)), scene.Box("a", (0, 0, 0), (1, 1, 1))])
+        box = scene.Box("a", (0, 0, 0), (1, 1, 1))
+        scene.make_scene(standing, terr, [box, box])
     with pytest.raises(ValueError, match="needs a duration or a clip"):
         scene.make_scene(standing, terr, [scene.Box("a", (0, 0, 0), (1, 1, 1))],
                          [Interaction("x", "a", zone=(0, 0), radius=1.0)])
@@ -176,7 +178,8 @@ def test_clip_files(tmp_path):
     bad = [({"duration": 1, "keys": [{"t": 0}]}, "at least 2 keys"),
            ({"duration": 0, "keys": [{"t": 0}, {"t": 1}]}, "'duration' must be > 0"),
            ({"duration": 1, "keys": [{"t": 0}, {"t": 0.5}]}, "keys[1]: normalised times must run 0 .. 1"),
-           ({"duration": 1, "keys": [{"t": 0, "rotations": {"Tail": [0, 0, 0]}}, {"t": 1}]}, "unknown joint 'Tail'"),
+           ({"duration": 1, "keys": [{"t": 0, "rotations": {"Tail": [0, 0, 0]}}, {"t": 1}]},
+            "unknown joint 'Tail'"),
            ({"duration": 1, "speed": 2, "keys": [{"t": 0}, {"t": 1}]}, "unknown field(s) ['speed']")]
     for spec, msg in bad:
         p = tmp_path / "c.json"
