@@ -174,7 +174,10 @@ class Interaction:
     ``duration`` seconds (a clip's own duration when a clip is given and this is 0);
     ``hold``: the character's stick is released while it runs (it stands); ``drive``:
     ((normalised time, hinge angle radians), ...) for a hinged object; ``anchor``:
-    (x, z, yaw) in the object's frame where the pose is placed (blended in and out).
+    (x, z, yaw) in the object's frame where the pose is placed (blended in and out);
+    ``collide=False`` exempts the object from the character's collision spheres while the
+    interaction runs (a seat under a sitting character's knees: its contact is the clip
+    and the targets).
     """
 
     name: str
@@ -190,6 +193,7 @@ class Interaction:
     drive: tuple[tuple[float, float], ...] | None = None
     anchor: tuple[float, float, float] | None = None
     fade: float = 0.4
+    collide: bool = True
 
     @property
     def length(self) -> float:

@@ -144,6 +144,7 @@ def _tables(interactions, box_names):
          "radius": np.zeros(n, np.float32),
          "facing": np.tile(np.float32([0, 1]), (n, 1)), "cos_max": np.full(n, -1.0, np.float32),
          "length": np.ones(n, np.float32), "fade": np.full(n, 0.4, np.float32), "hold": np.zeros(n, bool),
+         "collide": np.ones(n, bool),
          "clip_rot": np.tile(np.float32([1, 0, 0, 0]), (n, frames, j, 1)),
          "clip_root": np.zeros((n, frames, 3), np.float32), "clip_mask": np.zeros((n, j), np.float32),
          "anchor": np.zeros((n, 3), np.float32), "has_anchor": np.zeros(n, bool),
@@ -154,6 +155,7 @@ def _tables(interactions, box_names):
         t["zone"][i], t["radius"][i], t["facing"][i] = it.zone, it.radius, it.facing
         t["cos_max"][i] = np.cos(np.deg2rad(it.max_angle))
         t["length"][i], t["fade"][i], t["hold"][i] = it.length, it.fade, it.hold
+        t["collide"][i] = it.collide
         if it.clip is not None:
             src = np.linspace(0, 1, it.clip.rot.shape[0])
             idx = np.clip(np.searchsorted(src, np.linspace(0, 1, frames)), 0, len(src) - 1)
@@ -355,6 +357,38 @@ def _box_frame(spec, state, b, closed):
             jnp.where(use_closed, yaw0, state.box_yaw[b]))
 
 
+def _layers(spec, state, gpos, grot, a, u, fadew, ik_w, running, facing, root):
+    """The active interaction's clip layer, anchor and IK rigs on one character's pose."""
+    tb = spec.table
+    # 3. the active interaction's clip layer (additive) and anchor
+    lrot, bones = _local(grot, gpos)
+    delta = blend.sample_rotations(tb["clip_rot"][a], u)
+    lrot = blend.additive(lrot, delta, fadew * tb["clip_mask"][a])
+    cur_yaw = jnp.arctan2(facing[0], facing[2])
+    off = blend.sample(tb["clip_root"][a], u)
+    bones = bones.at[0].add(fadew * quat.quat_mul_vec(_yaw_quat(cur_yaw), off))
+    b = tb["obj"][a]
+    f_pos, f_yaw = _box_frame(spec, state, b, closed=jnp.bool_(True))
+    an = tb["anchor"][a]
+    a_pos = f_pos + quat.quat_mul_vec(_yaw_quat(f_yaw), jnp.array([an[0], 0.0, an[1]]))
+    dyaw = jnp.mod(f_yaw + an[2] - cur_yaw + jnp.pi, 2 * jnp.pi) - jnp.pi
+    wa = fadew * tb["has_anchor"][a]
+    lrot = lrot.at[0].set(quat.quat_mul(_yaw_quat(wa * dyaw), lrot[0]))
+    bones = bones.at[0].add((a_pos - root) * jnp.array([1.0, 0.0, 1.0]) * wa)
+    grot, gpos = _pose_fk(lrot, bones, bones[0])
+
+    # 4. IK rigs: targets in the object's current frame; hips first, then the limbs
+    o_pos, o_yaw = state.box_pos[b], state.box_yaw[b]
+    targets = o_pos + quat.quat_mul_vec(_yaw_quat(o_yaw), tb["target"][a])  # (E, 3)
+    k = jnp.clip(jnp.round(u * (CURVE_SAMPLES - 1)).astype(jnp.int32), 0, CURVE_SAMPLES - 1)
+    tw = jnp.where(running, tb["curve"][a, :, k], 0.0)
+    w = tw * ik_w
+    hip_e = EFFECTORS.index("Hips")
+    gpos = gpos + w[hip_e] * (targets[hip_e] - gpos[0])
+    gpos, grot = _limb_ik(gpos, grot, targets, w, facing)
+    return gpos, grot, targets, w
+
+
 def _character_layers(spec, state, c, pose):
     """Interaction trigger/stage, clip layer, anchor and IK for character ``c``.
     Returns (active, t, ik_w, done_row, gpos, grot, targets (E, 3), target weights (E,))."""
@@ -389,32 +423,12 @@ def _character_layers(spec, state, c, pose):
     ik_w = blend.ramp(ik_w, jnp.where(running & (t < length - 1.0 / IK_RATE), 1.0, 0.0), IK_RATE, DT)
     fadew = blend.crossfade(t, 0.0, length, fade) * running
 
-    # 3. the active interaction's clip layer (additive) and anchor
-    lrot, bones = _local(grot, gpos)
-    delta = blend.sample_rotations(tb["clip_rot"][a], u)
-    lrot = blend.additive(lrot, delta, fadew * tb["clip_mask"][a])
-    cur_yaw = jnp.arctan2(facing[0], facing[2])
-    off = blend.sample(tb["clip_root"][a], u)
-    bones = bones.at[0].add(fadew * quat.quat_mul_vec(_yaw_quat(cur_yaw), off))
-    b = tb["obj"][a]
-    f_pos, f_yaw = _box_frame(spec, state, b, closed=jnp.bool_(True))
-    an = tb["anchor"][a]
-    a_pos = f_pos + quat.quat_mul_vec(_yaw_quat(f_yaw), jnp.array([an[0], 0.0, an[1]]))
-    dyaw = jnp.mod(f_yaw + an[2] - cur_yaw + jnp.pi, 2 * jnp.pi) - jnp.pi
-    wa = fadew * tb["has_anchor"][a]
-    lrot = lrot.at[0].set(quat.quat_mul(_yaw_quat(wa * dyaw), lrot[0]))
-    bones = bones.at[0].add((a_pos - root) * jnp.array([1.0, 0.0, 1.0]) * wa)
-    grot, gpos = _pose_fk(lrot, bones, bones[0])
-
-    # 4. IK rigs: targets in the object's current frame; hips first, then the limbs
-    o_pos, o_yaw = state.box_pos[b], state.box_yaw[b]
-    targets = o_pos + quat.quat_mul_vec(_yaw_quat(o_yaw), tb["target"][a])  # (E, 3)
-    k = jnp.clip(jnp.round(u * (CURVE_SAMPLES - 1)).astype(jnp.int32), 0, CURVE_SAMPLES - 1)
-    tw = jnp.where(running, tb["curve"][a, :, k], 0.0)
-    w = tw * ik_w
-    hip_e = EFFECTORS.index("Hips")
-    gpos = gpos + w[hip_e] * (targets[hip_e] - gpos[0])
-    gpos, grot = _limb_ik(gpos, grot, targets, w, facing)
+    layer_args = (gpos, grot, a, u, fadew, ik_w, running, facing, root)
+    # skipped (lax.cond) while no interaction runs and the IK weights are zero: on one
+    # scene most frames pay nothing for the layer (under vmap both branches run)
+    gpos, grot, targets, w = jax.lax.cond(running | (ik_w > 0), lambda x: _layers(spec, state, *x),
+                                          lambda x: (x[0], x[1], jnp.zeros((len(EFFECTORS), 3)),
+                                                     jnp.zeros(len(EFFECTORS))), layer_args)
     active = jnp.where(finished, -1, active)
     return active, t, ik_w, done, gpos, grot, targets, w
 
@@ -432,14 +446,16 @@ def _largest_push(depth, normal):
     Pushes are horizontal: characters and boxes move on the ground, never up or down."""
     n = normal * jnp.array([1.0, 0.0, 1.0])
     # a horizontal move of depth / |n_h|^2 along n_h separates the pair along n (capped
-    # for steep normals: a sphere on top of a box is not pushed sideways far)
-    v = depth[..., None] * n / jnp.maximum(jnp.sum(n * n, -1, keepdims=True), 0.25)
+    # at 10x the depth for steep normals: a knee on a seat top is not thrown sideways)
+    v = depth[..., None] * n / jnp.maximum(jnp.sum(n * n, -1, keepdims=True), 0.1)
     return jnp.max(v, axis=-2) + jnp.min(v, axis=-2)
 
 
-def _resolve(spec, state, gpos_all):
+def _resolve(spec, state, gpos_all, exempt):
     """Character spheres vs objects. Returns (root corrections (C, 3), box pushes (B, 3),
-    door angular pushes (B,), sphere pushes (S, 3))."""
+    door angular pushes (B,), sphere pushes (S, 3)). ``exempt`` (C,): a box each
+    character is interacting with without collisions (``Interaction.collide=False``), or
+    -1: its contact is the clip and the IK targets, so it is not resolved."""
     idx = np.array([CMU31_NAMES.index(n) for n, _ in BODY])
     rad = jnp.array([r for _, r in BODY])
     flat = jnp.array([1.0, 0.0, 1.0])
@@ -455,6 +471,7 @@ def _resolve(spec, state, gpos_all):
         if spec.n_boxes:
             ct = _body_box_contacts(spec, state, centres)
             depth = jnp.maximum(-ct.distance, 0.0)  # (B, N)
+            depth = jnp.where((jnp.arange(spec.n_boxes) == exempt[c])[:, None], 0.0, depth)
             push = _largest_push(depth, ct.normal)  # (B, 3)
             # doors: half the overlap turns the door (an angular impulse about the hinge), half
             # pushes the character (all of it once the door is at a limit)
@@ -480,15 +497,17 @@ def _resolve(spec, state, gpos_all):
     return jnp.stack(root_fix), box_push, door_push, sph_push
 
 
-def penetration(spec, state, gpos_all):
-    """Deepest character-object overlap (cm, >= 0) of the collision spheres."""
+def penetration(spec, state, gpos_all, exempt):
+    """Deepest character-object overlap (cm, >= 0) of the collision spheres, but for the
+    object each character is interacting with (``exempt``, see :func:`_resolve`)."""
     idx = np.array([CMU31_NAMES.index(n) for n, _ in BODY])
     rad = jnp.array([r for _, r in BODY])
     deepest = jnp.zeros(())
     for c in range(gpos_all.shape[0]):
         if spec.n_boxes:
             ct = _body_box_contacts(spec, state, gpos_all[c, idx])
-            deepest = jnp.maximum(deepest, jnp.max(-ct.distance))
+            d = jnp.where((jnp.arange(spec.n_boxes) == exempt[c])[:, None], -jnp.inf, -ct.distance)
+            deepest = jnp.maximum(deepest, jnp.max(d))
         for s in range(spec.n_spheres):
             ct = contacts.sphere_sphere(gpos_all[c, idx], rad, state.sph_pos[s], spec.sph_radius[s])
             deepest = jnp.maximum(deepest, jnp.max(-ct.distance))
@@ -530,7 +549,9 @@ def step(spec: SceneSpec, state: SceneState, controls: controller.Control):
             for c in range(poses["gpos"].shape[0])]
     active, t, ik_w, done, gpos, grot, targets, tws = (jnp.stack(z) for z in zip(*outs, strict=True))
     # 5. contacts: push roots and objects, then integrate
-    root_fix, box_push, door_push, sph_push = _resolve(spec, state, gpos)
+    a_new = jnp.maximum(active, 0)
+    exempt = jnp.where((active >= 0) & ~spec.table["collide"][a_new], spec.table["obj"][a_new], -1)
+    root_fix, box_push, door_push, sph_push = _resolve(spec, state, gpos, exempt)
     chars = jax.vmap(_shift_character)(chars, root_fix)
     gpos = gpos + root_fix[:, None, :]
     box_vel = state.box_vel + box_push / DT * (spec.box_mass[:, None] > 0)
@@ -543,7 +564,8 @@ def step(spec: SceneSpec, state: SceneState, controls: controller.Control):
                               frame=state.frame + 1)
     new = _settle_objects(spec, new)
     out = {"gpos": gpos, "grot": grot, "ik_targets": targets, "ik_weights": tws,
-           "contacts": poses["contacts"], "penetration": penetration(spec, new, gpos), "active": active,
+           "contacts": poses["contacts"], "penetration": penetration(spec, new, gpos, exempt),
+           "active": active,
            "root_pos": poses["root_pos"] + root_fix, "box_pos": new.box_pos, "box_yaw": new.box_yaw,
            "sph_pos": new.sph_pos, "phase": poses["phase"]}
     return new, out
