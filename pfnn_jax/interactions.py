@@ -36,7 +36,7 @@ import numpy as np
 from pfnn_jax import quat
 from pfnn_jax.skeleton import CMU31_NAMES
 
-EFFECTORS = ("LeftHand", "RightHand", "LeftFoot", "RightFoot", "Hips")
+EFFECTORS = ("LeftHand", "RightHand", "LeftFoot", "RightFoot", "Hips", "Head")
 
 
 @dataclasses.dataclass(frozen=True)

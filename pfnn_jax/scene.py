@@ -38,6 +38,7 @@ IK_RATE = 2.5  # per second (the seed paper's target weight rate)
 BODY = (("Hips", 16.0), ("Spine1", 16.0), ("Head", 11.0), ("LeftLeg", 7.0), ("RightLeg", 7.0))
 CHAINS = {"LeftHand": (18, 19, 20), "RightHand": (25, 26, 27),
           "LeftFoot": (2, 3, 4), "RightFoot": (7, 8, 9)}
+SPINE = (11, 12, 13, 14, 15, 16)  # LowerBack .. Head: the FABRIK chain of a "Head" target
 CHARACTER_MASS = 70.0  # kg
 
 
@@ -322,6 +323,36 @@ def _local(grot, gpos):
     return lrot, bones
 
 
+def _spine_ik(gpos, grot, target, w):
+    """FABRIK on the spine (LowerBack .. Head, its root fixed) pulling the head to
+    ``target`` with weight ``w``; every chain joint turns by the swing of its bone and
+    carries the joints hanging off it (the arms on Spine1) rigidly."""
+    chain = gpos[np.array(SPINE)]
+    goal = chain[-1] + w * (target - chain[-1])
+    new, _ = ik.fabrik(chain, goal, iterations=16)
+    old_dir = chain[1:] - chain[:-1]
+    new_dir = new[1:] - new[:-1]
+    d = quat.quat_between(old_dir, new_dir)  # (5, 4) world swing of each bone
+    for k, j in enumerate(SPINE[:-1]):  # joint j owns bone k (j -> next joint)
+        hang = np.array([x for x in range(len(CMU31_PARENTS)) if x not in SPINE and _owner(x) == j],
+                        np.int32)
+        if hang.size:
+            gpos = gpos.at[hang].set(new[k] + quat.quat_mul_vec(d[k], gpos[hang] - chain[k]))
+            grot = grot.at[hang].set(quat.quat_mul(d[k], grot[hang]))
+        grot = grot.at[j].set(quat.quat_mul(d[k], grot[j]))
+    grot = grot.at[SPINE[-1]].set(quat.quat_mul(d[-1], grot[SPINE[-1]]))  # the head turns with the neck
+    gpos = gpos.at[np.array(SPINE)].set(new)
+    return gpos, grot
+
+
+def _owner(x):
+    """The spine joint a non-spine joint hangs from (its nearest spine ancestor), or -1."""
+    p = CMU31_PARENTS[x]
+    while p >= 0 and p not in SPINE:
+        p = CMU31_PARENTS[p]
+    return p
+
+
 def _limb_ik(gpos, grot, targets, w, facing):
     """Two-bone IK of the four limbs at once (one batched solve): hands bend their
     elbows down and back, feet their knees forwards. ``targets`` (E, 3), ``w`` (E,)."""
@@ -385,6 +416,7 @@ def _layers(spec, state, gpos, grot, a, u, fadew, ik_w, running, facing, root):
     w = tw * ik_w
     hip_e = EFFECTORS.index("Hips")
     gpos = gpos + w[hip_e] * (targets[hip_e] - gpos[0])
+    gpos, grot = _spine_ik(gpos, grot, targets[EFFECTORS.index("Head")], w[EFFECTORS.index("Head")])
     gpos, grot = _limb_ik(gpos, grot, targets, w, facing)
     return gpos, grot, targets, w
 
@@ -426,9 +458,14 @@ def _character_layers(spec, state, c, pose):
     layer_args = (gpos, grot, a, u, fadew, ik_w, running, facing, root)
     # skipped (lax.cond) while no interaction runs and the IK weights are zero: on one
     # scene most frames pay nothing for the layer (under vmap both branches run)
-    gpos, grot, targets, w = jax.lax.cond(running | (ik_w > 0), lambda x: _layers(spec, state, *x),
-                                          lambda x: (x[0], x[1], jnp.zeros((len(EFFECTORS), 3)),
-                                                     jnp.zeros(len(EFFECTORS))), layer_args)
+    def idle(x):
+        return x[0], x[1], jnp.zeros((len(EFFECTORS), 3)), jnp.zeros(len(EFFECTORS))
+
+    if n_int:
+        gpos, grot, targets, w = jax.lax.cond(running | (ik_w > 0), lambda x: _layers(spec, state, *x),
+                                              idle, layer_args)
+    else:  # no interactions declared: nothing to layer
+        gpos, grot, targets, w = idle(layer_args)
     active = jnp.where(finished, -1, active)
     return active, t, ik_w, done, gpos, grot, targets, w
 

@@ -210,3 +210,80 @@ def test_demo_scene_with_holdens_weights(tmp_path):
 
     sc = trimesh.load(out / "scene.glb")
     assert len(sc.geometry) >= 9  # terrain + 8 boxes
+    # the viewer plays the scene (objects drawn) in headless Chromium
+    from tests.test_controller_core import chromium
+
+    exe = chromium()
+    import subprocess
+
+    flags = [exe, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+             "--disable-background-networking", "--disable-component-update", "--disable-sync",
+             f"--user-data-dir={tmp_path / 'profile'}", "--virtual-time-budget=1500", "--dump-dom",
+             (out / "viewer.html").as_uri() + "#f=700"]
+    dom = subprocess.run(flags, capture_output=True, text=True, timeout=120).stdout
+    assert 'data-frames-drawn="' in dom and 'data-frames-drawn="0"' not in dom
+
+
+def test_head_target_bends_the_spine_with_fabrik(standing):
+    """A "Head" target (FABRIK on LowerBack .. Head): the head reaches it, the spine's bone
+    lengths are kept and the arms move with the chest."""
+    look = Interaction("look", "shelf", zone=(0.0, -50.0), radius=30.0, duration=1.5, hold=True,
+                       targets=(Target("Head", (0.0, 20.0, -25.0)),))  # lower and forwards
+    terr = procedural("flat", size=128)
+    spec, ost = scene.make_scene(standing, terr, [scene.Box("shelf", (0, 120, 50), (30, 10, 10))], [look])
+    st = scene.initial_state(spec, ost, [[0.0, 0.0, 0.0]])
+    _, out = run(spec, st, 80)
+    e = EFFECTORS.index("Head")
+    w = np.asarray(out["ik_weights"][:, 0, e])
+    g = np.asarray(out["gpos"][:, 0])
+    on = w > 0.999
+    assert on.sum() > 10
+    err = np.linalg.norm(g[on, 16] - np.asarray(out["ik_targets"][on, 0, e]), axis=-1)
+    assert err.max() < 1.0
+    spine = np.array(scene.SPINE)
+    lengths = np.linalg.norm(np.diff(g[:, spine], axis=1), axis=-1)
+    np.testing.assert_allclose(lengths, np.broadcast_to(lengths[0], lengths.shape), atol=1e-3)
+    # the shoulders stay attached to the chest (Spine1), whatever the bend
+    d = np.linalg.norm(g[:, 17] - g[:, 13], axis=-1)
+    np.testing.assert_allclose(d, d[0], atol=1e-3)
+    assert g[on, 16, 2].mean() > g[0, 16, 2] + 10  # the head went forwards
+
+
+def test_movable_sphere_is_pushed_and_rolls_to_rest_on_the_ground(standing):
+    terr = procedural("slope", size=512)
+    ball = scene.Sphere("ball", (0.0, 0.0, 35.0), 40.0, mass=5.0)  # the knees overlap it
+    spec, ost = scene.make_scene(standing, terr, [ball])
+    st = scene.initial_state(spec, ost, [[0.0, 0.0, 0.0]])
+    assert float(st.sph_pos[0, 1]) == pytest.approx(40.0 + 0.1 * 35.0, abs=1e-3)  # on the ground
+    _, out = run(spec, st, 180)  # a 9 cm shove sends it ~5 m (friction 0.3): it stops in ~2 s
+    p = np.asarray(out["sph_pos"][:, 0])
+    assert p[-1, 2] > 40.0 and abs(p[-1, 2] - p[-10, 2]) < 1e-3  # pushed, then at rest
+    np.testing.assert_allclose(p[:, 1], 40.0 + 0.1 * p[:, 2], atol=1e-3)
+    assert float(jnp.max(out["penetration"][5:])) < 1.0
+
+
+def test_clip_from_bvh(tmp_path):
+    from data_tools import bvh
+    from pfnn_jax.interactions import clip_from_bvh
+    from pfnn_jax.skeleton import CMU31_NAMES
+
+    t = 31
+    lrot = np.tile(np.float32([1, 0, 0, 0]), (t, 31, 1))
+    ang = np.linspace(0, 1.0, t)
+    lrot[:, 3] = np.stack([np.cos(ang / 2), np.sin(ang / 2), np.zeros(t), np.zeros(t)], -1)  # a knee bends
+    lpos = np.tile(synth.rest_offsets(), (t, 1, 1))
+    lpos[:, 0, 2] = np.linspace(0, 30, t)
+    clip = bvh.BvhClip(CMU31_NAMES, CMU31_PARENTS, synth.rest_offsets(),
+                       tuple(("Xposition", "Yposition", "Zposition", "Zrotation", "Yrotation", "Xrotation")
+                             if p < 0 else ("Zrotation", "Yrotation", "Xrotation") for p in CMU31_PARENTS),
+                       {}, 1 / 30, lrot, lpos)
+    bvh.write_bvh(tmp_path / "bend.bvh", clip)
+    c = clip_from_bvh(tmp_path / "bend.bvh")
+    assert c.duration == pytest.approx(1.0) and c.rot.shape == (121, 31, 4)
+    np.testing.assert_allclose(np.abs(c.rot[0, :, 0]), 1.0, atol=1e-5)  # relative to its first frame
+    assert 2 * np.arccos(abs(c.rot[-1, 3, 0])) == pytest.approx(1.0, abs=1e-3)
+    assert c.root[-1, 2] == pytest.approx(30.0, abs=1e-3)
+    with pytest.raises(ValueError, match="at least 2 frames"):
+        clip1 = clip.replace(lrot=lrot[:1], lpos=lpos[:1])
+        bvh.write_bvh(tmp_path / "one.bvh", clip1)
+        clip_from_bvh(tmp_path / "one.bvh")
