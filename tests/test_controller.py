@@ -60,6 +60,7 @@ def test_stop_and_go(released):
     assert standing < 0.5 * walking  # the phase slows to ~10% while standing
 
 
+@pytest.mark.slow
 def test_gaits_jog_crouch_strafe(released):
     spec = controller.make_spec(*released)
     out = {}
@@ -109,6 +110,7 @@ def test_modes_agree(released):
         assert abs(v - speeds["cubic"]) < 0.1 * speeds["cubic"], speeds
 
 
+@pytest.mark.slow
 def test_vmap_over_characters(released):
     spec = controller.make_spec(*released)
     states = jax.vmap(lambda p: controller.initial_state(spec, p))(

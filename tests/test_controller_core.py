@@ -87,11 +87,19 @@ def chromium():
     return exe
 
 
-def test_play_writes_bvh_trace_metrics_viewer(random_net, tmp_path):
-    export.export_network(tmp_path / "net", *random_net)
-    out = tmp_path / "play"
-    rc = play.main(["--weights", str(tmp_path / "net"), "--control", "zigzag", "--frames", "150",
+@pytest.fixture(scope="module")
+def played(random_net, tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("play")
+    export.export_network(tmp / "net", *random_net)
+    out = tmp / "play"
+    rc = play.main(["--weights", str(tmp / "net"), "--control", "zigzag", "--frames", "150",
                     "--out", str(out), "--terrain", "noise", "--quiet"])
+    return rc, out
+
+
+def test_play_writes_bvh_trace_metrics_viewer(played):
+    """The play command's four outputs."""
+    rc, out = played
     assert rc == 0
     tr = np.load(out / "trace.npz")
     assert tr["gpos"].shape == (150, 31, 3) and tr["root_pos"].shape == (150, 3)
@@ -110,23 +118,18 @@ def test_play_writes_bvh_trace_metrics_viewer(random_net, tmp_path):
     assert "<canvas" in html and "http" not in html.split("<script>")[1]  # self-contained
 
 
-def test_play_errors_are_clear(tmp_path, capsys):
-    assert play.main(["--weights", str(tmp_path / "none"), "--frames", "10", "--out", str(tmp_path)]) == 2
-    assert "none" in capsys.readouterr().err
-    with pytest.raises(SystemExit):
-        play.main(["--weights", "x", "--frames", "1"])
+def test_play_viewer_draws_in_headless_chromium(played, tmp_path):
+    viewer_draws_in_chromium(played[1] / "viewer.html", tmp_path)
 
 
-def test_viewer_draws_in_headless_chromium(random_net, tmp_path):
+def viewer_draws_in_chromium(page_path, tmp_path):
+    """Load the page in headless Chromium: its script draws (the page says how many
+    frames it drew) and the screenshot shows the scene (many colours, bright bones)."""
     exe = chromium()
-    export.export_network(tmp_path / "net", *random_net)
-    out = tmp_path / "play"
-    assert play.main(["--weights", str(tmp_path / "net"), "--control", "circle", "--frames", "60",
-                      "--out", str(out), "--quiet"]) == 0
     flags = [exe, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
              "--disable-background-networking", "--disable-component-update", "--disable-sync",
              f"--user-data-dir={tmp_path / 'profile'}", "--virtual-time-budget=1500"]
-    page = (out / "viewer.html").as_uri()
+    page = page_path.as_uri()
     dom = subprocess.run(flags + ["--dump-dom", page], capture_output=True, text=True, timeout=120).stdout
     import re
 
@@ -138,6 +141,12 @@ def test_viewer_draws_in_headless_chromium(random_net, tmp_path):
     from PIL import Image
 
     img = np.asarray(Image.open(shot).convert("RGB")).astype(int)
-    # background, terrain grid, path and skeleton: many distinct colours, bright bones
     assert len(np.unique(img.reshape(-1, 3), axis=0)) > 50
     assert (img.sum(-1) > 600).sum() > 200
+
+
+def test_play_errors_are_clear(tmp_path, capsys):
+    assert play.main(["--weights", str(tmp_path / "none"), "--frames", "10", "--out", str(tmp_path)]) == 2
+    assert "none" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        play.main(["--weights", "x", "--frames", "1"])

@@ -98,7 +98,7 @@ def test_interaction_triggers_runs_and_completes(standing):
     err = np.linalg.norm(hand - target, axis=-1)
     assert err.max() < 1.0
     # a completed interaction does not trigger again
-    _, out2 = run(spec, st2, 30)
+    _, out2 = run(spec, st2, 150)  # same length: the compiled rollout is reused
     assert np.all(np.asarray(out2["active"]) == -1)
 
 
