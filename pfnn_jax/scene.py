@@ -416,7 +416,9 @@ def _layers(spec, state, gpos, grot, a, u, fadew, ik_w, running, facing, root):
     w = tw * ik_w
     hip_e = EFFECTORS.index("Hips")
     gpos = gpos + w[hip_e] * (targets[hip_e] - gpos[0])
-    gpos, grot = _spine_ik(gpos, grot, targets[EFFECTORS.index("Head")], w[EFFECTORS.index("Head")])
+    head = EFFECTORS.index("Head")
+    gpos, grot = jax.lax.cond(w[head] > 0, lambda g, r: _spine_ik(g, r, targets[head], w[head]),
+                              lambda g, r: (g, r), gpos, grot)
     gpos, grot = _limb_ik(gpos, grot, targets, w, facing)
     return gpos, grot, targets, w
 
