@@ -321,6 +321,23 @@ def _controller_network():
     return params, norm, "init_pfnn (../shared absent)"
 
 
+def _run_command(module, args, params, norm, source, out_name):
+    """Run ``python -m module --weights W args --out TMP/out_name`` as a user would (a
+    separate process) and return its metrics.json; W is Holden's folder when ``source``
+    is one, else the network exported to a temporary folder."""
+    with tempfile.TemporaryDirectory() as tmp:
+        weights = source
+        if not Path(source).exists():
+            from pfnn_jax.io import export
+
+            export.export_network(Path(tmp) / "net", params, norm)
+            weights = str(Path(tmp) / "net")
+        subprocess.run([sys.executable, "-m", module, "--weights", weights, *args, "--out",
+                        str(Path(tmp) / out_name)], check=True, capture_output=True,
+                       cwd=Path(__file__).resolve().parents[1])
+        return json.loads((Path(tmp) / out_name / "metrics.json").read_text())
+
+
 def suite_controller(quick=False):
     """One character's full ``controller.step`` (jitted; cubic, Holden's table modes, with
     and without foot IK), called once per frame from Python (``controller.Stepper``, and
@@ -397,18 +414,9 @@ def suite_controller(quick=False):
                       "ms_per_frame": t / frames * 1e3})
 
     # peak memory of the play command (a separate process, as a user runs it)
-    with tempfile.TemporaryDirectory() as tmp:
-        weights = source if Path(source).exists() else None
-        if weights is None:
-            from pfnn_jax.io import export
-
-            export.export_network(Path(tmp) / "net", params, norm)
-            weights = str(Path(tmp) / "net")
-        frames = 300 if quick else 1200
-        subprocess.run([sys.executable, "-m", "experiments.play", "--weights", weights, "--control",
-                        "circle", "--frames", str(frames), "--out", str(Path(tmp) / "play"), "--quiet"],
-                       check=True, capture_output=True, cwd=Path(__file__).resolve().parents[1])
-        play = json.loads((Path(tmp) / "play" / "metrics.json").read_text())
+    frames = 300 if quick else 1200
+    play = _run_command("experiments.play", ["--control", "circle", "--frames", str(frames), "--quiet"],
+                        params, norm, source, "play")
     ref = per_call[("cubic", False)]
     summary = {"network": source,
                "cubic_ms_per_frame_call": per_call[("cubic", True)] * 1e3,
@@ -464,18 +472,8 @@ def suite_scene(quick=False):
                      "controller_ms_per_step": t_c / frames * 1e3,
                      "scene_steps_s": n * frames / t_s, "controller_steps_s": n * frames / t_c,
                      "interaction_layer_extra": t_s / t_c - 1.0})
-    with tempfile.TemporaryDirectory() as tmp:
-        weights = source if Path(source).exists() else None
-        if weights is None:
-            from pfnn_jax.io import export
-
-            export.export_network(Path(tmp) / "net", params, norm)
-            weights = str(Path(tmp) / "net")
-        n_frames = 600 if quick else 3600
-        subprocess.run([sys.executable, "-m", "experiments.demo_scene", "--weights", weights, "--frames",
-                        str(n_frames), "--out", str(Path(tmp) / "demo")], check=True, capture_output=True,
-                       cwd=Path(__file__).resolve().parents[1])
-        demo = json.loads((Path(tmp) / "demo" / "metrics.json").read_text())
+    n_frames = 600 if quick else 3600
+    demo = _run_command("experiments.demo_scene", ["--frames", str(n_frames)], params, norm, source, "demo")
     summary = {"network": source, "one_scene_ms_per_step": rows[0]["scene_ms_per_step"],
                "one_controller_ms_per_step": rows[0]["controller_ms_per_step"],
                "interaction_layer_extra_1": rows[0]["interaction_layer_extra"],

@@ -22,6 +22,7 @@ import numpy as np
 
 from pfnn_jax import foot_ik, network, quat
 from pfnn_jax import phase as phase_lib
+from pfnn_jax.foot_ik import with_y as _with_y
 from pfnn_jax.skeleton import CMU31_PARENTS
 from pfnn_jax.terrain import Heightmap
 
@@ -130,12 +131,6 @@ def _rot_y(yaw, v):
     vx, vy, vz = (jnp.broadcast_to(v[..., i], jnp.broadcast_shapes(v.shape[:-1], jnp.shape(yaw)))
                   for i in range(3))
     return jnp.stack([c * vx + s * vz, vy, -s * vx + c * vz], -1)
-
-
-def _with_y(v, y):
-    """v (..., 3) with its y component replaced (a concatenate, not a scatter: scatters are
-    slow loops on a CPU, above all under vmap)."""
-    return jnp.stack([v[..., 0], jnp.broadcast_to(y, v.shape[:-1]), v[..., 2]], -1)
 
 
 def mix_directions(x, y, a):

@@ -101,9 +101,13 @@ def initial_state(cfg: FootIKConfig, gpos) -> FootIKState:
                        jnp.zeros((), gpos.dtype))
 
 
-def _with_y(v, y):
-    """v (..., 3) with its y component replaced (no scatter; see controller._with_y)."""
+def with_y(v, y):
+    """v (..., 3) with its y component replaced (a concatenate, not a scatter: scatters are
+    slow loops on a CPU, above all under vmap)."""
     return jnp.stack([v[..., 0], jnp.broadcast_to(y, v.shape[:-1]), v[..., 2]], -1)
+
+
+_with_y = with_y
 
 
 def _replace_rows(a, rows: dict):
