@@ -34,7 +34,7 @@ from pfnn_jax import contacts, controller, metrics, scene
 from pfnn_jax.interactions import EFFECTORS, Interaction, Target, load_clip
 from pfnn_jax.io import export, runinfo
 from pfnn_jax.skeleton import CMU31_NAMES, CMU31_PARENTS
-from pfnn_jax.terrain import Heightmap, procedural
+from pfnn_jax.terrain import Heightmap, procedural, to_trimesh
 
 CLIPS = Path(__file__).resolve().parent / "clips"
 REPO = Path(__file__).resolve().parents[1]
@@ -131,7 +131,7 @@ def scene_glb(path, terrain, spec, state, root_pos):
     import trimesh
 
     lo, hi = root_pos.min(0) - 300, root_pos.max(0) + 300
-    parts = [terrain_mesh(terrain, (lo[0], hi[0], lo[2], hi[2]))]
+    parts = [to_trimesh(terrain, step=2, region=(lo[0], hi[0], lo[2], hi[2]))]
     for b in range(spec.n_boxes):
         m = trimesh.creation.box(extents=2 * np.asarray(spec.box_half[b]))
         t = np.eye(4)
@@ -144,12 +144,6 @@ def scene_glb(path, terrain, spec, state, root_pos):
     tmp = Path(str(path) + ".tmp")
     tmp.write_bytes(sc.export(file_type="glb"))
     tmp.replace(path)
-
-
-def terrain_mesh(terrain, region):
-    from pfnn_jax.terrain import to_trimesh
-
-    return to_trimesh(terrain, step=2, region=region)
 
 
 def events_of(active, names, done, interactions):

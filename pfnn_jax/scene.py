@@ -228,10 +228,6 @@ def _yaw_quat(yaw):
     return quat.quat_from_axis_angle(jnp.array([0.0, 1.0, 0.0]), yaw)
 
 
-def box_rotations(state: SceneState):
-    return _yaw_quat(state.box_yaw)
-
-
 # --- objects ---------------------------------------------------------------------------
 
 
