@@ -222,3 +222,21 @@ def test_export_of_an_ablation_uses_its_own_interpolation(tmp_path):
     np.testing.assert_allclose(w(25), params["W0"][1], atol=1e-6)  # phase 0.5 = point 1 of 2
     np.testing.assert_allclose(w(10), 0.6 * params["W0"][0] + 0.4 * params["W0"][1], atol=1e-6)
     assert json.loads((f / "manifest.json").read_text())["interpolation"] == "linear"
+
+
+def test_a_step_left_without_its_hash_is_rewritten(tmp_path):
+    """A run killed between orbax's commit of step 50 and the hash file: resuming falls
+    back to step 0 (step 50 is unusable) and later saves step 50 again, over the leftover
+    (orbax alone refuses to save over an existing step). Seen as a flaky resume test."""
+    d = tmp_path / "ck"
+    tree = {"w": np.arange(4.0, dtype=np.float32)}
+    checkpoint.save(d, 0, tree)
+    checkpoint.save(d, 50, {"w": np.zeros(4, np.float32)})
+    (d / "sha256_50.json").unlink()  # the kill
+    with warnings.catch_warnings(record=True) as w:
+        warnings.simplefilter("always")
+        step, _ = checkpoint.restore_latest(d, tree)
+    assert step == 0 and any("no hash file" in str(x.message) for x in w)
+    checkpoint.save(d, 50, {"w": np.full(4, 7.0, np.float32)})
+    step, got = checkpoint.restore_latest(d, tree)
+    assert step == 50 and np.all(got["w"] == 7.0)

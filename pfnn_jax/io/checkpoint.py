@@ -47,6 +47,18 @@ def save(directory, step: int, tree, keep: int = 3, extra: dict | None = None):
     d.mkdir(parents=True, exist_ok=True)
     mgr = _manager(d, keep)
     tree = jax.tree_util.tree_map(np.asarray, tree)
+    if step in mgr.all_steps() or (d / str(step)).exists():
+        # a leftover of a run killed between orbax's commit and the hash file: the resumed
+        # run restarted from an earlier step and now rewrites this one (orbax refuses to
+        # save over an existing step, so remove it first)
+        (d / f"sha256_{step}.json").unlink(missing_ok=True)
+        if step in mgr.all_steps():
+            mgr.delete(step)
+        else:
+            import shutil
+
+            shutil.rmtree(d / str(step), ignore_errors=True)
+        mgr.reload()
     mgr.save(step, args=ocp.args.StandardSave(tree), force=True)
     mgr.wait_until_finished()
     meta = {"step": step, "sha256": _digest(d / str(step)), **(extra or {})}
