@@ -22,7 +22,7 @@ import numpy as np
 
 from pfnn_jax import foot_ik, network, quat
 from pfnn_jax import phase as phase_lib
-from pfnn_jax.foot_ik import with_y as _with_y
+from pfnn_jax.foot_ik import with_y
 from pfnn_jax.skeleton import CMU31_PARENTS
 from pfnn_jax.terrain import Heightmap
 
@@ -226,7 +226,7 @@ def step(spec: ControllerSpec, state: ControllerState, control: Control, terrain
     qz = jnp.concatenate([traj_pos[NOW:, 2], traj_pos[idx, 2] + side[:, 2], traj_pos[idx, 2] - side[:, 2]])
     hq = terrain.sample(qx, qz)
     n_fut = LENGTH - NOW
-    traj_pos = jnp.concatenate([traj_pos[:NOW], _with_y(traj_pos[NOW:], hq[:n_fut])])
+    traj_pos = jnp.concatenate([traj_pos[:NOW], with_y(traj_pos[NOW:], hq[:n_fut])])
     root_h = jnp.mean(traj_pos[::10, 1])
     heights = jnp.concatenate([s.traj_height[:NOW], root_h[None], s.traj_height[NOW + 1:]])
     root_pos = jnp.array([traj_pos[NOW, 0], root_h, traj_pos[NOW, 2]])

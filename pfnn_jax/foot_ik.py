@@ -107,8 +107,6 @@ def with_y(v, y):
     return jnp.stack([v[..., 0], jnp.broadcast_to(y, v.shape[:-1]), v[..., 2]], -1)
 
 
-_with_y = with_y
-
 
 def _replace_rows(a, rows: dict):
     """a (J, C) with the rows {index: (C,)} replaced, as one concatenate of slices."""
@@ -165,8 +163,8 @@ def solve(cfg: FootIKConfig, st: FootIKState, gpos, grot, contacts, terrain: Hei
     if cfg.pin_to_ground:  # unsmoothed ground: no lag while pinned
         kh = kh + wh * (ground[0] + cfg.heel_stance - kh)
         kt = kt + wt * (ground[1] + cfg.toe_stance - kt)
-    key_h = _with_y(key_h, kh)
-    key_t = _with_y(key_t, kt)
+    key_h = with_y(key_h, kh)
+    key_t = with_y(key_t, kt)
     blend = jnp.clip(toe_c * cfg.blend_scale, 0.0, 1.0)
 
     hip_drop = st.hip_drop
@@ -194,19 +192,19 @@ def solve(cfg: FootIKConfig, st: FootIKState, gpos, grot, contacts, terrain: Hei
     side = _unit(jnp.cross(jnp.broadcast_to(UP, fwd.shape), fwd))
     if cfg.pin_to_ground:  # pitch so the toe lands at its key's height (foot length kept)
         length = jnp.linalg.norm(fwd, axis=-1)
-        hdir = _unit(_with_y(key_t - E2, 0.0))
+        hdir = _unit(with_y(key_t - E2, 0.0))
         lim = cfg.pin_max_bend / 15.0
         ty = key_t[:, 1]
         for _ in range(3):  # fixed point: the height target where the toe lands
             floor = _pitch_to(E2, length, hdir, ty, -lim, lim)
             ty = ty + wt * (terrain.sample(floor[:, 0], floor[:, 2]) + cfg.toe_stance - ty)
     else:
-        floor = _with_y(key_t, jnp.clip(key_t[:, 1], E2[:, 1] - cfg.heel_max_bend,
+        floor = with_y(key_t, jnp.clip(key_t[:, 1], E2[:, 1] - cfg.heel_max_bend,
                                         E2[:, 1] + cfg.heel_max_bend))
     sides = jnp.stack([E2 + cfg.side_probe * side, E2 - cfg.side_probe * side])  # (2, 2, 3)
     sy = jnp.clip(terrain.sample(sides[..., 0], sides[..., 2]) + cfg.toe_height,
                   E2[:, 1] - cfg.heel_max_bend, E2[:, 1] + cfg.heel_max_bend)
-    sides = _with_y(sides, sy)
+    sides = with_y(sides, sy)
     target = _frame(floor - E2, sides[0] - sides[1])
     current = _frame(fwd, side)
     q = _blend(quat.quat_from_matrix(target @ jnp.swapaxes(current, -1, -2)), blend)
@@ -214,7 +212,7 @@ def solve(cfg: FootIKConfig, st: FootIKState, gpos, grot, contacts, terrain: Hei
     # 3b. no toe below the ground: pitch the foot up just enough (identity otherwise)
     d = T3 - E2
     floor_y = terrain.sample(T3[:, 0], T3[:, 2]) + cfg.toe_height
-    up = _pitch_to(E2, jnp.linalg.norm(d, axis=-1), _unit(_with_y(d, 0.0)), floor_y, -1.0, 0.95)
+    up = _pitch_to(E2, jnp.linalg.norm(d, axis=-1), _unit(with_y(d, 0.0)), floor_y, -1.0, 0.95)
     q2 = _blend(quat.quat_between(d, up - E2), jnp.where(T3[:, 1] < floor_y, 1.0, 0.0))
     T4 = E2 + quat.quat_mul_vec(q2, d)
     qf = quat.quat_mul(q2, q)

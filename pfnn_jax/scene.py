@@ -27,6 +27,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from pfnn_jax import blend, contacts, controller, ik, quat
+from pfnn_jax.foot_ik import with_y
 from pfnn_jax.interactions import EFFECTORS
 from pfnn_jax.skeleton import CMU31_NAMES, CMU31_PARENTS
 from pfnn_jax.terrain import Heightmap
@@ -377,8 +378,7 @@ def _box_frame(spec, state, b, closed):
     """World position and yaw of box b's frame (a door's closed frame if ``closed``)."""
     door = jnp.array(spec.box_is_door or (False,))[b]
     yaw0 = spec.box_yaw0[b]
-    closed_pos = jnp.concatenate([_door_pose(spec, b, yaw0)[np.array([0])], state.box_pos[b, 1:2],
-                                  _door_pose(spec, b, yaw0)[np.array([2])]])
+    closed_pos = with_y(_door_pose(spec, b, yaw0), state.box_pos[b, 1])
     use_closed = closed & door
     return (jnp.where(use_closed, closed_pos, state.box_pos[b]),
             jnp.where(use_closed, yaw0, state.box_yaw[b]))

@@ -122,13 +122,17 @@ def test_play_viewer_draws_in_headless_chromium(played, tmp_path):
     viewer_draws_in_chromium(played[1] / "viewer.html", tmp_path)
 
 
+def chromium_flags(tmp_path):
+    """Headless Chromium on this closed network (no background connections), fresh profile."""
+    return [chromium(), "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+            "--disable-background-networking", "--disable-component-update", "--disable-sync",
+            f"--user-data-dir={tmp_path / 'profile'}", "--virtual-time-budget=1500"]
+
+
 def viewer_draws_in_chromium(page_path, tmp_path):
     """Load the page in headless Chromium: its script draws (the page says how many
     frames it drew) and the screenshot shows the scene (many colours, bright bones)."""
-    exe = chromium()
-    flags = [exe, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-             "--disable-background-networking", "--disable-component-update", "--disable-sync",
-             f"--user-data-dir={tmp_path / 'profile'}", "--virtual-time-budget=1500"]
+    flags = chromium_flags(tmp_path)
     page = page_path.as_uri()
     dom = subprocess.run(flags + ["--dump-dom", page], capture_output=True, text=True, timeout=120).stdout
     import re

@@ -211,15 +211,11 @@ def test_demo_scene_with_holdens_weights(tmp_path):
     sc = trimesh.load(out / "scene.glb")
     assert len(sc.geometry) >= 9  # terrain + 8 boxes
     # the viewer plays the scene (objects drawn) in headless Chromium
-    from tests.test_controller_core import chromium
-
-    exe = chromium()
     import subprocess
 
-    flags = [exe, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-             "--disable-background-networking", "--disable-component-update", "--disable-sync",
-             f"--user-data-dir={tmp_path / 'profile'}", "--virtual-time-budget=1500", "--dump-dom",
-             (out / "viewer.html").as_uri() + "#f=700"]
+    from tests.test_controller_core import chromium_flags
+
+    flags = chromium_flags(tmp_path) + ["--dump-dom", (out / "viewer.html").as_uri() + "#f=700"]
     dom = subprocess.run(flags, capture_output=True, text=True, timeout=120).stdout
     assert 'data-frames-drawn="' in dom and 'data-frames-drawn="0"' not in dom
 
