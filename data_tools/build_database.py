@@ -2,7 +2,7 @@
 
     python -m data_tools.build_database --bvh PATH [PATH ...] --out DIR
         [--profile FILE] [--mirror] [--terrain flat|fit] [--heightmaps DIR] [--patches N]
-        [--workers N] [--skip-bad]
+        [--workers N] [--skip-bad] [--extend off|short|all]
 
 PATH may be a BVH file or a folder (every ``*.bvh`` inside, sorted; Holden's shipped
 ``*_mirror.bvh`` files are clips like any other). Writes into DIR, atomically (a
@@ -14,8 +14,18 @@ previous DIR untouched):
 * ``database.npz`` with ``Xun``, ``Yun``, ``Pun`` as Holden's ``generate_database.py``;
 * ``Xmean.bin``, ``Xstd.bin``, ``Ymean.bin``, ``Ystd.bin``: Holden's block-wise
   normalisation with joint weighting (raw float32);
-* ``manifest.json``: clips, frame ranges, fps, scale, profile, labels, rows per clip,
-  trimmed frames, skipped clips, git hash.
+* ``rig.json``: the :class:`pfnn_jax.rig.Rig` (skeleton, roles, proportions and speeds
+  measured from the rows); the export of a network trained on DIR carries it;
+* ``manifest.json``: clips, frame ranges, fps, scale, profile, labels, rows per clip
+  (and how many came from extended windows), trimmed frames, skipped clips, the rig,
+  git hash.
+
+``--extend`` (default ``short``): ``off`` is Holden's rule (a cycle needs 60 frames of
+clip on both sides of it); ``short`` lets the trajectory windows of a clip that would
+otherwise give no row reach past its ends (the root trajectory extended at the clip's
+end velocity, the facing held; see :mod:`data_tools.features`); ``all`` does so for every
+clip, so every complete cycle gives rows. Rows whose windows fit are the same in every
+mode.
 
 Memory stays bounded by a few clips: each clip's rows go to a temporary part file, and
 the final arrays are assembled into memory-mapped ``.npy`` files.
@@ -38,6 +48,7 @@ from tqdm import tqdm
 
 from data_tools import bvh, database
 from data_tools.profile import detect_profile, load_profile
+from pfnn_jax import rig as rig_lib
 from pfnn_jax.io import runinfo
 
 
@@ -73,10 +84,10 @@ def write_npz_streaming(path, arrays, chunk=65536):
 
 def _job(args):
     path, mirror, profile, terrain, part_dir, k = args
-    kind, heightmaps, n_patches = terrain
+    kind, heightmaps, n_patches, extend = terrain
     try:
         r = database.build_clip(path, profile, mirror=mirror, terrain=kind,
-                                heightmaps=heightmaps, n_patches=n_patches)
+                                heightmaps=heightmaps, n_patches=n_patches, extend=extend)
         database.check_finite(r)
     except (database.ClipError, ValueError, OSError) as e:
         return k, None, str(e)
@@ -88,7 +99,7 @@ def _job(args):
 
 
 def build(bvh_paths, out, *, profile=None, mirror=False, terrain="flat", workers=1,
-          skip_bad=False, progress=True, heightmaps=None, n_patches=400):
+          skip_bad=False, progress=True, heightmaps=None, n_patches=400, extend="short"):
     """Build the database into ``out``; returns the manifest dict. See the module docstring."""
     clips = expand_inputs(bvh_paths)
     if terrain == "fit" and heightmaps is not None and not sorted(Path(heightmaps).glob("*.txt")):
@@ -102,7 +113,9 @@ def build(bvh_paths, out, *, profile=None, mirror=False, terrain="flat", workers
     try:
         parts = tmp / "parts"
         parts.mkdir()
-        spec = (terrain, None if heightmaps is None else str(heightmaps), n_patches)
+        if extend not in database.EXTEND_MODES:
+            raise ValueError(f"--extend: one of {database.EXTEND_MODES}, got {extend!r}")
+        spec = (terrain, None if heightmaps is None else str(heightmaps), n_patches, extend)
         jobs = [(p, m, profile, spec, str(parts), k) for k, (p, m) in enumerate(jobs_in)]
         results = {}
         bar = tqdm(total=len(jobs), desc="clips", unit="clip", disable=not progress,
@@ -151,20 +164,28 @@ def build(bvh_paths, out, *, profile=None, mirror=False, terrain="flat", workers
         Y.flush()
         P.flush()
         shutil.rmtree(parts)
-        n_joints = (nx - 156) // 6
-        names = bvh.read_bvh(clips_manifest[0]["path"]).names
+        first_clip, _, _, _ = database.load_clip(clips_manifest[0]["path"], profile)
+        names, parents = first_clip.names, first_clip.parents
         prof = profile or detect_profile(names)
-        norm = database.normalisation(X, Y, prof.weights_for(names), n_joints)
+        rig = prof.to_rig(names, parents, source_fps=round(bvh.read_bvh(clips_manifest[0]["path"]).fps, 3))
+        rig.check_dims(nx, ny, f"database {out}")
+        norm = database.normalisation(X, Y, rig.joint_weights, rig.layout)
+        rig = rig_lib.measure(rig, X, Y)
+        rig.save(tmp / "rig.json")
         for k2, v in norm.items():
             v.astype("<f4").tofile(tmp / f"{k2}.bin")
         write_npz_streaming(tmp / "database.npz", {"Xun": X, "Yun": Y, "Pun": P})
         info = runinfo.collect()
+        n_ext = sum(c.get("rows_extended", 0) for c in clips_manifest)
         manifest = {
             "format": "pfnn-jax database v1", "created": time.strftime("%Y-%m-%dT%H:%M:%S"),
-            "rows": int(n), "x_dim": int(nx), "y_dim": int(ny), "n_joints": int(n_joints),
-            "joint_names": list(names), "profile": prof.to_json(), "terrain": terrain,
+            "rows": int(n), "x_dim": int(nx), "y_dim": int(ny), "n_joints": rig.n_joints,
+            "joint_names": list(names), "profile": prof.to_json(), "rig": rig.to_json(),
+            "terrain": terrain,
             "heightmaps": (str(heightmaps) if heightmaps else "procedural") if terrain == "fit" else None,
             "mirror": mirror, "fps": 60.0, "phase_units": "cycles [0, 1)",
+            "extend": extend, "rows_extended": int(n_ext),
+            "clips_extended": sum(bool(c.get("extended_windows")) for c in clips_manifest),
             "clips": clips_manifest,
             "skipped": [{"path": p, "mirror": m, "error": e} for (p, m), e in bad],
             "git": info["git"], "versions": info["versions"],
@@ -201,19 +222,23 @@ def main(argv=None):
     ap.add_argument("--patches", type=int, default=400, help="patches cut for --terrain fit")
     ap.add_argument("--workers", type=int, default=1, help="parallel processes")
     ap.add_argument("--skip-bad", action="store_true", help="skip clips that fail, list them")
+    ap.add_argument("--extend", default="short", choices=list(database.EXTEND_MODES),
+                    help="trajectory windows past the clip ends: off (Holden), short (default: "
+                         "clips that would give no row), all (every complete cycle)")
     args = ap.parse_args(argv)
     try:
         profile = load_profile(args.profile) if args.profile else None
         t0 = time.perf_counter()
         man = build(args.bvh, args.out, profile=profile, mirror=args.mirror,
                     terrain=args.terrain, workers=max(1, args.workers), skip_bad=args.skip_bad,
-                    progress=sys.stderr.isatty(), heightmaps=args.heightmaps, n_patches=args.patches)
+                    progress=sys.stderr.isatty(), heightmaps=args.heightmaps, n_patches=args.patches,
+                    extend=args.extend)
     except (database.ClipError, FileNotFoundError, ValueError) as e:
         print(f"build_database: error: {e}", file=sys.stderr)
         return 2
     dt = time.perf_counter() - t0
-    print(f"{len(man['clips'])} clips -> {man['rows']:,} rows (X {man['x_dim']}, Y {man['y_dim']}) "
-          f"in {dt:.1f} s; wrote {args.out}")
+    print(f"{len(man['clips'])} clips -> {man['rows']:,} rows (X {man['x_dim']}, Y {man['y_dim']}; "
+          f"{man['rows_extended']:,} from extended windows) in {dt:.1f} s; wrote {args.out}")
     for c in man["clips"]:
         notes = "; ".join(c["notes"])
         print(f"  {Path(c['path']).name}{' (mirror)' if c['mirror'] else ''}: {c['rows']} rows, "

@@ -18,12 +18,14 @@ import numpy as np
 from data_tools import bvh, features, labels
 from data_tools.profile import Profile, detect_profile
 from pfnn_jax import quat
+from pfnn_jax.layout import Layout
 from pfnn_jax.skeleton import mirror_map, mirror_pose
 
 TELEPORT_CM = 30.0  # hips displacement per 60 fps frame (18 m/s) that counts as a teleport
 FROZEN_CM = 1e-3  # max joint motion per frame of a frozen (placeholder) frame
 FROZEN_MIN = 10  # frozen runs at least this long at the head or tail are trimmed
 HIP_HEIGHT_RANGE = (40.0, 200.0)  # cm: plausible mean hips height after scaling
+EXTEND_MODES = ("off", "short", "all")
 
 
 class ClipError(ValueError):
@@ -80,6 +82,47 @@ def find_valid_range(gpos, hips):
     return start, stop, notes
 
 
+def reroot(clip: bvh.BvhClip, hips: str) -> bvh.BvhClip:
+    """The clip with the joints above ``hips`` folded away: the hips' global transform
+    becomes its local one (Bandai's static ``joint_Root`` at the world origin would
+    otherwise enter Holden's root-relative features as a joint metres away, its
+    position growing with the distance walked). ClipError if a joint is neither above
+    nor below the hips."""
+    names = list(clip.names)
+    h = names.index(hips)
+    if h == 0:
+        return clip
+    parents = clip.parents
+    above, j = set(), parents[h]
+    while j >= 0:
+        above.add(j)
+        j = parents[j]
+    below = [h] + [k for k in range(h + 1, len(names)) if _is_below(parents, k, h)]
+    stray = sorted(set(range(len(names))) - above - set(below))
+    if stray:
+        raise ClipError(f"{clip.path}: joints {[names[k] for k in stray]} hang neither above nor below "
+                        f"the hips {hips!r}; the PFNN needs the hips as the root")
+    grot, gpos = features.global_pose(clip.lrot, clip.lpos, clip.parents)
+    remap = {old: new for new, old in enumerate(below)}
+    lrot = clip.lrot[:, below].copy()
+    lpos = clip.lpos[:, below].copy()
+    lrot[:, 0] = grot[:, h]
+    lpos[:, 0] = gpos[:, h]
+    offsets = np.asarray(clip.offsets)[below].copy()
+    offsets[0] = gpos[0, h]
+    return clip.replace(names=tuple(names[k] for k in below),
+                        parents=tuple(-1 if k == h else remap[parents[k]] for k in below),
+                        offsets=offsets, channels=tuple(clip.channels[k] for k in below),
+                        end_sites={remap[k]: v for k, v in clip.end_sites.items() if k in remap},
+                        lrot=lrot, lpos=lpos)
+
+
+def _is_below(parents, k, h):
+    while k > h:
+        k = parents[k]
+    return k == h
+
+
 def load_clip(path, profile: Profile | None = None, mirror: bool = False):
     """Read, rescale, fix the up axis, mirror if asked, resample to 60 fps.
 
@@ -93,6 +136,8 @@ def load_clip(path, profile: Profile | None = None, mirror: bool = False):
         except KeyError as e:
             raise ClipError(f"{path}: {e.args[0]}") from None
     clip = bvh.read_bvh(path, scale=profile.scale) if profile.scale != 1.0 else head
+    if profile.hips in clip.names:
+        clip = reroot(clip, profile.hips)
     clip = _up_axis_fix(clip, profile.up_axis)
     if mirror:
         m = mirror_map(clip.names)
@@ -121,7 +166,9 @@ def _cycles_from_footsteps(steps, stride, mirror):
 
 
 def foot_points(cf: features.ClipFrames, lo, hi, feet):
-    """Foot-down and foot-up points (heel - 5 cm, toe - 4 cm) in frames [lo, hi)."""
+    """Foot-down and foot-up points (heel - 5 cm, toe - 4 cm) in frames [lo, hi) (clipped
+    to the clip)."""
+    lo = max(lo, 0)
     c = cf.contacts[lo:min(hi, len(cf.contacts))]
     g = cf.gpos[lo:lo + len(c)]
     off = np.array([features.HEEL_HEIGHT, features.TOE_HEIGHT] * 2)
@@ -138,22 +185,29 @@ def flat_heights(cf: features.ClipFrames, lo, hi, feet):
     [lo, hi) of the padded cycle window; falls back to the lowest toe if no contact."""
     down, _ = foot_points(cf, lo, hi, feet)
     if len(down) == 0:
-        g = cf.gpos[lo:min(hi, len(cf.contacts))]
+        g = cf.gpos[max(lo, 0):min(hi, len(cf.contacts))]
         return float(np.min(g[:, feet[1::2], 1]) - features.TOE_HEIGHT)
     return float(down[:, 1].mean())
 
 
 def build_clip(path, profile: Profile | None = None, *, mirror: bool = False,
                terrain: str = "flat", heightmaps=None, n_patches: int = 400,
-               patch_seed: int = 2) -> ClipResult:
+               patch_seed: int = 2, extend: str = "short") -> ClipResult:
     """Rows X, Y, P of one clip (see the module docstring). Raises ClipError.
 
     ``terrain``: ``flat`` (the ground under the feet: one copy of each cycle at the mean
     foot-down height) or ``fit`` (Holden's patch fitting: 10 copies of each cycle on the
     best of ``n_patches`` patches cut from the ``*.txt`` maps in ``heightmaps``, or from
     procedural maps when it is None; see :mod:`data_tools.terrain_fit`).
+
+    ``extend`` (see :mod:`data_tools.features`): ``off`` is Holden exactly (a cycle needs
+    60 frames of clip on both sides); ``short`` (default) extends the windows of a clip
+    that would otherwise give no row at all; ``all`` gives every complete cycle of every
+    clip its rows. Rows whose windows fit inside the clip are Holden's in every mode.
     """
     path = Path(path)
+    if extend not in EXTEND_MODES:
+        raise ClipError(f"{path}: unknown extend mode {extend!r} ({', '.join(EXTEND_MODES)})")
     if terrain not in ("flat", "fit"):
         raise ClipError(f"{path}: unknown terrain {terrain!r} (flat or fit)")
     try:
@@ -194,7 +248,7 @@ def build_clip(path, profile: Profile | None = None, *, mirror: bool = False,
         report["labels"] = {"source": "holden", **{k: str(v) for k, v in lp.items() if v.exists()}}
         report["holden_type"] = clip_type
     clip = clip.frames(sl)
-    cf = features.clip_frames(clip.lrot, clip.lpos, clip.parents, idx)
+    cf = features.clip_frames(clip.lrot, clip.lpos, clip.parents, idx, profile.contact_speed)
     if have_holden and clip_type == "flat":  # Holden's crouch override from the head height
         head_y = cf.gpos[:, idx["head"], 1]
         gait[:-1, 3] = 1 - np.clip((head_y[:-1] - 80.0) / (130.0 - 80.0), 0, 1)
@@ -218,18 +272,22 @@ def build_clip(path, profile: Profile | None = None, *, mirror: bool = False,
             gait = labels.auto_gait(speed, head, lowest)
             src = "auto"
         report["labels"] = {"source": src, "footsteps": len(steps)}
-    frames, _, X, Y = features.windows(cf, phase, gait, idx["hips"])
-    if X is None:
-        raise ClipError(f"{path}: {clip.num_frames} valid frames at 60 fps; a PFNN window needs "
-                        f"at least {2 * features.WINDOW + 2}")
     W = features.WINDOW
-    j = len(clip.names)
+    T = clip.num_frames
+    inside = [(a, b) for a, b in cycles if a - W >= 0 and b + W + 1 <= T - 1]
+    use_ext = extend == "all" or (extend == "short" and not inside)
+    frames, _, X, Y, ext = features.windows(cf, phase, gait, idx["hips"], extend=use_ext)
+    if X is None:
+        raise ClipError(f"{path}: {T} valid frames at 60 fps; a PFNN window needs "
+                        f"at least {2 * W + 2}" + ("" if extend != "off" else " (extend is off)"))
+    lay = Layout(len(clip.names))
     xs, ys, ps, used = [], [], [], []
-    n_rows = len(X)
+    n_ext = 0
+    f0, f1 = int(frames[0]), int(frames[-1])
     for a, b in cycles:
-        if a - W < 0 or b - W >= n_rows:
+        if a < f0 or b > f1:
             continue
-        rows = slice(a - W, b - W + 1)
+        rows = slice(a - f0, b - f0 + 1)
         n = rows.stop - rows.start
         pc = phase[frames[rows]]
         pcycle = np.concatenate([[0.0], pc[1:-1], [1.0]])
@@ -250,15 +308,19 @@ def build_clip(path, profile: Profile | None = None, *, mirror: bool = False,
             variants = list(hs)
         for hgt in variants:
             hmean = hgt[:, 12:24].mean(1)
-            xh, yh = features.apply_heights(X[rows], Y[rows], hgt, hmean, j)
+            xh, yh = features.apply_heights(X[rows], Y[rows], hgt, hmean, lay)
             ps.append(pcycle)
             xs.append(xh)
             ys.append(yh)
+            n_ext += int(ext[rows].sum())
         used.append([int(a + start), int(b + start)])
     if not xs:
         raise ClipError(f"{path}: no complete locomotion cycle ({len(cycles)} found) lies inside "
-                        f"frames [{W}, {clip.num_frames - W - 1}) of the {clip.num_frames} valid "
-                        f"frames (60 fps): PFNN windows need {W} frames either side")
+                        f"frames [{f0}, {f1}] of the {T} valid frames (60 fps)"
+                        + (": PFNN windows need 60 frames either side (extend is off)"
+                           if not use_ext else ""))
+    report["extended_windows"] = bool(use_ext)
+    report["rows_extended"] = n_ext
     report["cycles"] = len(used)
     report["terrain"] = terrain
     report["cycle_frames"] = used
@@ -268,7 +330,7 @@ def build_clip(path, profile: Profile | None = None, *, mirror: bool = False,
                       np.concatenate(ps).astype(np.float32), report)
 
 
-def normalisation(X, Y, joint_weights, n_joints):
+def normalisation(X, Y, joint_weights, layout: Layout):
     """Holden's Xmean/Xstd/Ymean/Ystd (train_pfnn.py).
 
     Means are per dimension. Stds are per dimension, then replaced by block means; the X
@@ -277,7 +339,7 @@ def normalisation(X, Y, joint_weights, n_joints):
     """
     xm, xs = _mean_std(X)
     ym, ys = _mean_std(Y)
-    xb, yb = features.x_blocks(n_joints), features.y_blocks(n_joints)
+    xb, yb = layout.x_blocks(), layout.y_blocks()
     w = np.repeat(np.asarray(joint_weights, np.float64), 3)
     for name, (a, b) in xb.items():
         if name in ("traj_pos_x", "traj_pos_z", "traj_dir_x", "traj_dir_z", "gaits", "terrain"):

@@ -1,19 +1,18 @@
 """Holden's PFNN features: a 60 fps clip to per-frame inputs X and outputs Y.
 
 Reproduces ``process_data`` of Holden's ``generate_database.py`` (see
-../shared/docs/pfnn-reference.md sections 1.2 to 1.5) for any skeleton of J joints:
-
-X (120 + 6 J + 36):  trajectory positions x (12), z (12), directions x (12), z (12) at
-  frames i-60, i-50, ..., i+50 in the root frame of i; 6 gaits x 12; joint positions
-  (3 J) and velocities (3 J) of frame i-1 in the root frame of i-1; terrain heights at
-  the 3 probes (r, centre, l) x 12.
-Y (32 + 9 J):  root velocity x, z and angular velocity (frame i -> i+1), phase change,
-  4 foot contacts (left heel, left toe, right heel, right toe), future trajectory
-  positions x (6), z (6), directions x (6), z (6) at i+1, i+11, ..., i+51 in the root
-  frame of i+1; joint positions, velocities (frame i) and root-space rotation logs.
+../shared/docs/pfnn-reference.md sections 1.2 to 1.5) for any skeleton of J joints; the
+X / Y layout is :class:`pfnn_jax.layout.Layout` (the one definition).
 
 Joint heights (y) and terrain heights are made relative to ``hmean`` per cycle by
 :func:`apply_heights`. Units: centimetres, per 60 fps frame, radians.
+
+Extended windows (an option of the database builder; Holden has none): a frame whose
+trajectory window (60 frames either side) reaches past an end of the clip gets its
+window from the root trajectory extended at the clip's end velocity (the mean hips
+velocity over the last ``EXTEND_FIT`` frames), the facing and the gait held; such rows
+are marked (:func:`windows` returns the mask). Short takes (most of Bandai's and
+100STYLE's clips) then give rows for every complete cycle.
 """
 
 from __future__ import annotations
@@ -28,42 +27,14 @@ from scipy.ndimage import gaussian_filter1d
 
 from data_tools.bvh import _bucket as bvh_bucket
 from pfnn_jax import quat
+from pfnn_jax.layout import N_GAITS, STEP, WINDOW, Layout
 from pfnn_jax.skeleton import fk
 
-WINDOW = 60  # frames either side (60 fps)
-STEP = 10  # trajectory sample spacing
-N_TRAJ = 2 * WINDOW // STEP  # 12
-N_FUT = WINDOW // STEP  # 6
-N_GAITS = 6
 TERRAIN_WIDTH = 25.0  # cm, the side probes
 VELFACTOR = 0.02  # squared cm/frame: contact threshold (Holden's velfactor)
 FACING_SIGMA = 20.0  # frames: Gaussian filter of the forward direction
-HEEL_HEIGHT, TOE_HEIGHT = 5.0, 4.0
-
-
-def x_dim(n_joints):
-    return N_TRAJ * 10 + 6 * n_joints + 3 * N_TRAJ
-
-
-def y_dim(n_joints):
-    return 32 + 9 * n_joints
-
-
-def x_blocks(n_joints):
-    """Named (start, stop) slices of X."""
-    j3 = 3 * n_joints
-    o = N_TRAJ * 10
-    return {"traj_pos_x": (0, 12), "traj_pos_z": (12, 24), "traj_dir_x": (24, 36),
-            "traj_dir_z": (36, 48), "gaits": (48, 120), "joint_pos": (o, o + j3),
-            "joint_vel": (o + j3, o + 2 * j3), "terrain": (o + 2 * j3, o + 2 * j3 + 36)}
-
-
-def y_blocks(n_joints):
-    """Named (start, stop) slices of Y."""
-    j3 = 3 * n_joints
-    return {"root_vel": (0, 2), "root_angvel": (2, 3), "dphase": (3, 4), "contacts": (4, 8),
-            "future_pos": (8, 20), "future_dir": (20, 32), "joint_pos": (32, 32 + j3),
-            "joint_vel": (32 + j3, 32 + 2 * j3), "joint_rot": (32 + 2 * j3, 32 + 3 * j3)}
+HEEL_HEIGHT, TOE_HEIGHT = 5.0, 4.0  # Holden's foot-down offsets of the flat terrain fit
+EXTEND_FIT = 10  # frames at each end whose mean velocity extends the root trajectory
 
 
 @functools.partial(jax.jit, static_argnums=(2,))
@@ -113,7 +84,7 @@ class ClipFrames:
     contacts: np.ndarray  # (T-1, 4) left heel, left toe, right heel, right toe
 
 
-def clip_frames(lrot, lpos, parents, idx) -> ClipFrames:
+def clip_frames(lrot, lpos, parents, idx, contact_speed: float = VELFACTOR ** 0.5) -> ClipFrames:
     """Holden's ``process_data`` up to the windows, for any skeleton (``idx`` from
     :meth:`data_tools.profile.Profile.indices`)."""
     grot, gpos = global_pose(lrot, lpos, parents)
@@ -141,35 +112,66 @@ def clip_frames(lrot, lpos, parents, idx) -> ClipFrames:
     root_rvel = np.arctan2(np.sin(d), np.cos(d))
     feet = idx["feet"]
     sq = np.sum((gpos[1:, feet] - gpos[:-1, feet]) ** 2, axis=-1)
-    contacts = (sq < VELFACTOR).astype(np.float64)
+    threshold = VELFACTOR if contact_speed == VELFACTOR ** 0.5 else contact_speed ** 2
+    contacts = (sq < threshold).astype(np.float64)
     return ClipFrames(gpos=gpos, forward=forward, yaw=yaw, local_pos=local_pos,
                       local_vel=local_vel, local_rot=local_rot, root_vel=root_vel,
                       root_rvel=root_rvel, contacts=contacts)
 
 
-def windows(cf: ClipFrames, phase, gait, hips: int):
-    """X (without terrain) and Y rows for frames i in [60, T - 61), Holden's loop.
+def extended_trajectory(cf: ClipFrames, hips: int, pad: int):
+    """Hips positions (T + 2 pad, 3), facing directions and yaws of the clip with ``pad``
+    frames added at each end: the hips move on at the mean velocity of the clip's first /
+    last ``EXTEND_FIT`` frames (horizontally; the height held), the facing is held."""
+    hp, t = cf.gpos[:, hips], cf.gpos.shape[0]
+    k = min(EXTEND_FIT, t - 1)
+    flat = np.array([1.0, 0.0, 1.0])
+    v0 = (hp[k] - hp[0]) / max(k, 1) * flat
+    v1 = (hp[-1] - hp[-1 - k]) / max(k, 1) * flat
+    steps = np.arange(1, pad + 1)[:, None]
+    head = hp[0] - steps[::-1] * v0
+    tail = hp[-1] + steps * v1
+    fwd = np.concatenate([np.repeat(cf.forward[:1], pad, 0), cf.forward,
+                          np.repeat(cf.forward[-1:], pad, 0)])
+    yaw = np.concatenate([np.full(pad, cf.yaw[0]), cf.yaw, np.full(pad, cf.yaw[-1])])
+    return np.concatenate([head, hp, tail]), fwd, yaw
+
+
+def window_frames(t: int, extend: bool):
+    """Frames that get a row: Holden's [60, T - 61), or every frame with a previous and a
+    next one, [1, T - 1), with extended windows."""
+    return np.arange(1, t - 1) if extend else np.arange(WINDOW, t - WINDOW - 1)
+
+
+def windows(cf: ClipFrames, phase, gait, hips: int, extend: bool = False):
+    """X (without terrain) and Y rows, Holden's loop (see :class:`pfnn_jax.layout.Layout`).
 
     phase (T,) in cycles [0, 1); gait (T, 6). Returns (frames (N,), P (N,), X (N, 120 +
-    6 J), Y (N, 32 + 9 J)); joint heights are absolute (see :func:`apply_heights`).
+    6 J), Y (N, 32 + 9 J), extended (N,) bool: the window reaches past an end of the
+    clip); joint heights are absolute (see :func:`apply_heights`). Without ``extend`` the
+    frames are Holden's and no row is extended.
     """
     t = cf.gpos.shape[0]
     dphase = phase[1:] - phase[:-1]
     wrap = dphase < 0
     dphase[wrap] = (1.0 - phase[:-1] + phase[1:])[wrap]
-    frames = np.arange(WINDOW, t - WINDOW - 1)
+    frames = window_frames(t, extend)
     if len(frames) == 0:
-        return frames, np.zeros(0), None, None
-    past = frames[:, None] + np.arange(-WINDOW, WINDOW, STEP)[None]  # (N, 12)
-    fut = frames[:, None] + 1 + np.arange(0, WINDOW, STEP)[None]  # (N, 6)
-    hp = cf.gpos[:, hips]
-    yaw_i = cf.yaw[frames][:, None]
-    yaw_n = cf.yaw[frames + 1][:, None]
-    rootposs = rotate_yaw(hp[past] - hp[frames][:, None], yaw_i)
-    rootdirs = rotate_yaw(cf.forward[past], yaw_i)
-    rootgait = gait[past]  # (N, 12, 6)
-    posn = rotate_yaw(hp[fut] - hp[frames + 1][:, None], yaw_n)
-    dirn = rotate_yaw(cf.forward[fut], yaw_n)
+        return frames, np.zeros(0), None, None, np.zeros(0, bool)
+    pad = WINDOW + 1
+    hp, fwd, yaw = extended_trajectory(cf, hips, pad)
+    gx = np.concatenate([np.repeat(gait[:1], pad, 0), gait, np.repeat(gait[-1:], pad, 0)])
+    e = frames + pad  # indices into the extended arrays
+    past = e[:, None] + np.arange(-WINDOW, WINDOW, STEP)[None]  # (N, 12)
+    fut = e[:, None] + 1 + np.arange(0, WINDOW, STEP)[None]  # (N, 6)
+    extended = (frames - WINDOW < 0) | (frames + WINDOW + 1 > t - 1)
+    yaw_i = yaw[e][:, None]
+    yaw_n = yaw[e + 1][:, None]
+    rootposs = rotate_yaw(hp[past] - hp[e][:, None], yaw_i)
+    rootdirs = rotate_yaw(fwd[past], yaw_i)
+    rootgait = gx[past]  # (N, 12, 6)
+    posn = rotate_yaw(hp[fut] - hp[e + 1][:, None], yaw_n)
+    dirn = rotate_yaw(fwd[fut], yaw_n)
     n = len(frames)
     X = np.concatenate([
         rootposs[..., 0], rootposs[..., 2], rootdirs[..., 0], rootdirs[..., 2],
@@ -183,10 +185,10 @@ def windows(cf: ClipFrames, phase, gait, hips: int):
         cf.local_pos[frames].reshape(n, -1), cf.local_vel[frames].reshape(n, -1),
         cf.local_rot[frames].reshape(n, -1),
     ], axis=1)
-    return frames, phase[frames], X, Y
+    return frames, phase[frames], X, Y, extended
 
 
-def apply_heights(X, Y, heights, hmean, n_joints):
+def apply_heights(X, Y, heights, hmean, layout: Layout):
     """Holden's per-cycle height alignment: joint y in X and Y minus ``hmean`` and the 36
     terrain heights (r, centre, l; 12 each) minus ``hmean`` appended to X.
 
@@ -194,20 +196,23 @@ def apply_heights(X, Y, heights, hmean, n_joints):
     """
     X = X.copy()
     Y = Y.copy()
-    xo = N_TRAJ * 10
-    X[:, xo + 1 : xo + 3 * n_joints : 3] -= hmean[:, None]
-    Y[:, 33 : 32 + 3 * n_joints : 3] -= hmean[:, None]
+    xo, yo, j3 = layout.x_joint_pos, layout.y_joint_pos, 3 * layout.n_joints
+    X[:, xo + 1 : xo + j3 : 3] -= hmean[:, None]
+    Y[:, yo + 1 : yo + j3 : 3] -= hmean[:, None]
     return np.concatenate([X, heights - hmean[:, None]], axis=1), Y
 
 
 def probe_points(cf: ClipFrames, frames, hips: int):
-    """World x,z of the 3 terrain probes (r, centre, l) at the 12 trajectory samples.
+    """World x,z of the 3 terrain probes (r, centre, l) at the 12 trajectory samples
+    (of the extended trajectory where a window reaches past the clip).
 
     The side probes sit at +-25 cm along the root frame's x axis of each sample
     (Holden's "r" is local +x). Returns (N, 3, 12, 2).
     """
-    past = frames[:, None] + np.arange(-WINDOW, WINDOW, STEP)[None]
-    centre = cf.gpos[past, hips][..., [0, 2]]
+    pad = WINDOW + 1
+    hp, _, yaw = extended_trajectory(cf, hips, pad)
+    past = frames[:, None] + pad + np.arange(-WINDOW, WINDOW, STEP)[None]
+    centre = hp[past][..., [0, 2]]
     side = rotate_yaw(np.broadcast_to(np.array([TERRAIN_WIDTH, 0.0, 0.0]), past.shape + (3,)),
-                      -cf.yaw[past])[..., [0, 2]]
+                      -yaw[past])[..., [0, 2]]
     return np.stack([centre + side, centre, centre - side], axis=1)

@@ -16,7 +16,8 @@ Profile file format (JSON; every key optional except the joint names)::
       "head": "Head",
       "scale": 5.6444,                           # file units -> centimetres
       "up_axis": "y",                            # y or z (z-up files are rotated to y-up)
-      "joint_weights": {"LHipJoint": 1e-10}      # default 1 for joints not listed
+      "joint_weights": {"LHipJoint": 1e-10},     # default 1 for joints not listed
+      "contact_speed": 0.1414                    # cm per 60 fps frame (Holden: sqrt(0.02))
     }
 
 Built-in profiles are detected from joint names (:func:`detect_profile`); a profile
@@ -29,9 +30,7 @@ import dataclasses
 import json
 from pathlib import Path
 
-HOLDEN_MASKED = ("LHipJoint", "RHipJoint", "LowerBack", "Neck", "LeftShoulder",
-                 "LeftFingerBase", "LeftHandIndex1", "LThumb", "RightShoulder",
-                 "RightFingerBase", "RightHandIndex1", "RThumb")
+from pfnn_jax.rig import HOLDEN_MASKED
 
 
 @dataclasses.dataclass(frozen=True)
@@ -46,6 +45,7 @@ class Profile:
     scale: float = 1.0
     up_axis: str = "y"
     joint_weights: tuple[tuple[str, float], ...] = ()
+    contact_speed: float = 0.02 ** 0.5  # cm per 60 fps frame: a slower heel/toe is in contact
 
     def weights_for(self, names) -> list[float]:
         w = dict(self.joint_weights)
@@ -69,12 +69,20 @@ class Profile:
                          ix(self.feet_right[1])],
                 "head": ix(self.head)}
 
+    def to_rig(self, names, parents, **proportions):
+        """The :class:`pfnn_jax.rig.Rig` of this profile on a (rerooted) skeleton."""
+        from pfnn_jax import rig
+
+        return rig.from_roles(self.name, names, parents, hips=self.hips, shoulders=self.shoulders,
+                              up_legs=self.up_legs, feet=(self.feet_left, self.feet_right),
+                              head=self.head, joint_weights=dict(self.joint_weights), **proportions)
+
     def to_json(self) -> dict:
         return {"name": self.name, "hips": self.hips, "shoulders": list(self.shoulders),
                 "up_legs": list(self.up_legs),
                 "feet": {"left": list(self.feet_left), "right": list(self.feet_right)},
                 "head": self.head, "scale": self.scale, "up_axis": self.up_axis,
-                "joint_weights": dict(self.joint_weights)}
+                "joint_weights": dict(self.joint_weights), "contact_speed": self.contact_speed}
 
 
 CMU_HOLDEN = Profile(
@@ -98,7 +106,10 @@ MIXAMO = Profile(
 BANDAI = Profile(
     name="bandai", hips="Hips", shoulders=("UpperArm_L", "UpperArm_R"),
     up_legs=("UpperLeg_L", "UpperLeg_R"), feet_left=("Foot_L", "Toes_L"),
-    feet_right=("Foot_R", "Toes_R"), head="Head", scale=1.0)
+    feet_right=("Foot_R", "Toes_R"), head="Head", scale=1.0, contact_speed=0.4)
+# Bandai's contact speed: its running feet never slow below 0.15 cm/frame (30 fps capture
+# upsampled to 60), so Holden's 0.14 finds no running stance at all; at 0.4 the run clips
+# get 5-13% stance frames per joint and walks 40-48% (Holden's 0.14: 26-43%).
 
 LAFAN1 = Profile(
     name="lafan1", hips="Hips", shoulders=("LeftArm", "RightArm"),
@@ -119,7 +130,7 @@ def detect_profile(names) -> Profile:
 
 
 _KEYS = {"name", "hips", "shoulders", "up_legs", "feet", "head", "scale", "up_axis",
-         "joint_weights"}
+         "joint_weights", "contact_speed"}
 
 
 def load_profile(path) -> Profile:
@@ -156,6 +167,10 @@ def load_profile(path) -> Profile:
     jw = d.get("joint_weights", {})
     if not isinstance(jw, dict) or not all(isinstance(v, (int, float)) and v >= 0 for v in jw.values()):
         raise ValueError(f"{path}: 'joint_weights' must map joint names to non-negative numbers")
+    cs = d.get("contact_speed", 0.02 ** 0.5)
+    if not (isinstance(cs, (int, float)) and 0 < cs < 1e3):
+        raise ValueError(f"{path}: 'contact_speed' must be a positive number of cm per 60 fps frame, "
+                         f"got {cs!r}")
     d2 = {"feet": {"left": feet["left"], "right": feet["right"]}}
     for side in ("left", "right"):
         v = d2["feet"][side]
@@ -164,4 +179,5 @@ def load_profile(path) -> Profile:
     return Profile(name=d.get("name", path.stem), hips=d["hips"], shoulders=pair("shoulders"),
                    up_legs=pair("up_legs"), feet_left=tuple(feet["left"]),
                    feet_right=tuple(feet["right"]), head=d["head"], scale=float(scale),
-                   up_axis=up, joint_weights=tuple(sorted((k, float(v)) for k, v in jw.items())))
+                   up_axis=up, joint_weights=tuple(sorted((k, float(v)) for k, v in jw.items())),
+                   contact_speed=float(cs))

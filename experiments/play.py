@@ -11,7 +11,7 @@ JSON file of timed stick values (format: ``pfnn_jax/stick.py``).
 
 Writes into ``--out``:
 
-* ``motion.bvh``: the displayed pose at 60 fps on the CMU 31-joint skeleton, Y up,
+* ``motion.bvh``: the displayed pose at 60 fps on the network's rig (its skeleton), Y up,
   centimetres (Blender: File > Import > Motion Capture (.bvh), Scale 0.01 for metres,
   Forward -Z, Up Y, the defaults);
 * ``trace.npz``: per frame ``root_pos`` (T, 3), ``facing`` (T, 3), ``phase`` (T,),
@@ -41,7 +41,6 @@ from experiments.viewer import write_viewer
 from pfnn_jax import controller, metrics, stick
 from pfnn_jax import terrain as terrain_lib
 from pfnn_jax.io import export, runinfo
-from pfnn_jax.skeleton import CMU31_NAMES, CMU31_PARENTS
 
 CHUNK = 300  # frames per jitted scan (progress bar granularity)
 
@@ -101,7 +100,8 @@ def main(argv=None):
     except (OSError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    spec = controller.make_spec(params, norm, mode=args.mode, use_foot_ik=not args.no_ik)
+    rig = info["rig"]
+    spec = controller.make_spec(params, norm, mode=args.mode, rig=rig, use_foot_ik=not args.no_ik)
     state = controller.initial_state(spec, terrain=terr)
     t0 = time.perf_counter()
     poses = simulate(spec, state, controls, terr, progress=not args.quiet)
@@ -114,22 +114,23 @@ def main(argv=None):
     tmp = out / "trace.tmp.npz"
     np.savez_compressed(tmp, **trace)
     tmp.replace(out / "trace.npz")
-    m = metrics.summarize(trace, terr, CMU31_PARENTS)
+    m = metrics.summarize(trace, terr, rig)
     finite = np.isfinite(poses["gpos"]).all(axis=(1, 2)) & np.isfinite(poses["grot"]).all(axis=(1, 2))
     first_bad = int(np.argmin(finite)) if not finite.all() else None
     n_ok = first_bad if first_bad is not None else len(finite)
     if n_ok >= 1:
-        clip = bvh.clip_from_global(CMU31_NAMES, CMU31_PARENTS, poses["gpos"][:n_ok],
+        clip = bvh.clip_from_global(rig.names, rig.parents, poses["gpos"][:n_ok],
                                     poses["grot"][:n_ok])
         bvh.write_bvh(out / "motion.bvh", clip)
     write_viewer(out / "viewer.html", gpos=poses["gpos"][:max(n_ok, 1)],
-                 parents=CMU31_PARENTS, root_pos=poses["root_pos"][:max(n_ok, 1)],
+                 rig=rig, root_pos=poses["root_pos"][:max(n_ok, 1)],
                  contacts=poses["contacts"], lock=poses["lock"], phase=poses["phase"], terrain=terr,
                  title=f"{args.control} on {Path(args.terrain).name} ({args.mode})")
     m["timing"] = {"seconds_incl_compile": seconds, "frames_per_second": args.frames / seconds}
     m["peak_rss_mb"] = peak_rss_mb()
     m["run"] = {"argv": sys.argv if argv is None else list(argv), "weights": str(args.weights),
-                "weights_source": {k: v for k, v in info.items() if k != "residual"},
+                "weights_source": {k: v for k, v in info.items() if k not in ("residual", "rig")},
+                "rig": rig.name, "joints": rig.n_joints,
                 "control": args.control, "frames": args.frames, "terrain": args.terrain,
                 "mode": args.mode, "foot_ik": not args.no_ik, **runinfo.collect()}
     if first_bad is not None:

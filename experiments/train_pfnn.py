@@ -26,7 +26,7 @@ import typing
 
 from experiments.configs import base
 
-PRESETS = ("default", "smoke", "paper", "neuranimation")
+PRESETS = ("default", "smoke", "paper", "neuranimation", "bandai")
 
 
 def load_preset(name: str) -> base.Config:

@@ -81,6 +81,7 @@ def load_database(path: Path):
         Pc = np.load(path / "P.npy")
         norm = {k: np.fromfile(path / f"{k}.bin", "<f4") for k in ("Xmean", "Xstd", "Ymean", "Ystd")}
         ranges = [tuple(c["row_range"]) for c in man["clips"]]
+        groups = [c["path"] for c in man["clips"]]
         digest = hashlib.sha256(man_path.read_bytes()).hexdigest()
     elif path.suffix == ".npz":
         d = np.load(path, mmap_mode="r")
@@ -95,25 +96,39 @@ def load_database(path: Path):
         else:
             from data_tools.database import normalisation
             from data_tools.profile import CMU_HOLDEN
+            from pfnn_jax.rig import CMU31
             from pfnn_jax.skeleton import CMU31_NAMES
 
-            norm = normalisation(X, Y, CMU_HOLDEN.weights_for(CMU31_NAMES), 31)
+            norm = normalisation(X, Y, CMU_HOLDEN.weights_for(CMU31_NAMES), CMU31.layout)
         n = len(X)  # no clip boundaries in Holden's file: 10 contiguous blocks stand in
         ranges = [(i * n // 10, (i + 1) * n // 10) for i in range(10)]
+        groups = None
         digest = hashlib.sha256(f"{path.resolve()}:{path.stat().st_size}".encode()).hexdigest()
     else:
         raise FileNotFoundError(f"--data {path}: expected a build_database folder or database.npz")
     if not (X.shape[0] == Y.shape[0] == Pc.shape[0]):
         raise ValueError(f"--data {path}: X {X.shape}, Y {Y.shape}, P {Pc.shape} row counts differ")
-    return X, Y, np.asarray(Pc, np.float32) * np.float32(2 * np.pi), norm, ranges, digest
+    return X, Y, np.asarray(Pc, np.float32) * np.float32(2 * np.pi), norm, ranges, digest, groups
 
 
-def split_by_clip(ranges, fraction, seed):
-    """Row indices (train, valid), whole clips held out for validation."""
+def database_rig(db: Path):
+    """The database's Rig (``rig.json``), or None (Holden's database.npz: the CMU rig)."""
+    from pfnn_jax.rig import Rig
+
+    p = Path(db) / "rig.json"
+    return Rig.load(p) if Path(db).is_dir() and p.exists() else None
+
+
+def split_by_clip(ranges, fraction, seed, groups=None):
+    """Row indices (train, valid), whole clips held out for validation. ``groups`` (one
+    key per range, e.g. the clip's file) keeps a clip and its mirror on one side."""
+    groups = list(range(len(ranges))) if groups is None else list(groups)
+    keys = sorted(set(groups), key=str)
     rng = np.random.default_rng(seed)
-    order = rng.permutation(len(ranges))
-    n_valid = max(1, round(fraction * len(ranges))) if len(ranges) > 1 else 0
-    valid = set(order[:n_valid].tolist())
+    order = rng.permutation(len(keys))
+    n_valid = max(1, round(fraction * len(keys))) if len(keys) > 1 else 0
+    held = {keys[i] for i in order[:n_valid].tolist()}
+    valid = {k for k, g in enumerate(groups) if g in held}
     tr = [np.arange(a, b) for k, (a, b) in enumerate(ranges) if k not in valid]
     va = [np.arange(a, b) for k, (a, b) in enumerate(ranges) if k in valid]
     tr = np.concatenate(tr) if tr else np.zeros(0, np.int64)
@@ -253,12 +268,19 @@ def train_and_evaluate(cfg: Config, out, *, cache=None, progress=None):
     out = Path(out)
     t_start = time.perf_counter()
     cache = Path(cache) if cache else REPO / ".cache"
-    db = Path(cfg.data.path) if cfg.data.path else default_database(
-        cache, cfg.data.synth_minutes, cfg.data.synth_seed)
-    X, Y, Pr, norm, ranges, digest = load_database(db)
+    if cfg.data.path:
+        db = Path(cfg.data.path)
+    elif cfg.preset == "bandai" or cfg.data.source:
+        from experiments.data import bandai
+
+        db = bandai.database(cache, cfg.data.source, extend=cfg.data.extend)
+    else:
+        db = default_database(cache, cfg.data.synth_minutes, cfg.data.synth_seed)
+    X, Y, Pr, norm, ranges, digest, groups = load_database(db)
     norm_db = dict(norm)  # the database's own (Holden) normalisation: the common yardstick
     tcfg = cfg.train
-    train_idx, valid_idx = split_by_clip(ranges, cfg.data.valid_fraction, tcfg.seed)
+    split_seed = tcfg.seed if cfg.data.split_seed < 0 else cfg.data.split_seed
+    train_idx, valid_idx = split_by_clip(ranges, cfg.data.valid_fraction, split_seed, groups)
     if cfg.data.normalisation == "plain":  # AI4Animation: per-dimension mean/std, 0 -> 1
         from data_tools.database import _mean_std
 
@@ -390,7 +412,8 @@ def train_and_evaluate(cfg: Config, out, *, cache=None, progress=None):
     params_np = {k: np.asarray(v) for k, v in jax.device_get(params).items()}
     if cfg.model.kind == "pfnn":
         export.export_network(out / "export", params_np, norm, interpolation=cfg.model.interpolation,
-                              extra={"config": to_dict(cfg), "git": info["git"]["hash"], "step": step})
+                              extra={"config": to_dict(cfg), "git": info["git"]["hash"], "step": step},
+                              rig=database_rig(db))
     else:  # baselines: their parameters and normalisation, no phase table
         (out / "export").mkdir(exist_ok=True)
         tmp = out / "export" / "params.tmp.npz"

@@ -165,15 +165,19 @@ def terrain_patch(terrain, root_pos, margin=300.0, max_lines=60):
             "hmin": float(h.min()), "hmax": float(h.max())}
 
 
-def write_viewer(path, *, gpos, parents, root_pos, contacts, lock, phase, terrain, title="pfnn-jax",
-                 fps=60.0, feet=((4, 5), (9, 10)), boxes=None, targets=None):
-    """Write the viewer page for a run (arrays as in ``trace.npz``); atomic.
+def write_viewer(path, *, gpos, rig, root_pos, contacts, lock, phase, terrain, title="pfnn-jax",
+                 fps=60.0, boxes=None, targets=None):
+    """Write the viewer page for a run (arrays as in ``trace.npz``) of a character on
+    ``rig`` (its bones, and its heel/toe joints coloured while locked); atomic.
 
     ``boxes``: optional {"centre": (T, B, 3), "yaw": (T, B), "half": (B, 3)} drawn as
     moving wireframe boxes; ``targets``: optional {"pos": (T, E, 3), "w": (T, E)} IK
     targets drawn as crosses while their weight is > 0."""
     gpos = np.asarray(gpos, np.float64)
     root_pos = np.asarray(root_pos, np.float64)
+    parents = rig.parents
+    lh, lt, rh, rt = rig.contact_joints
+    feet = ((lh, lt), (rh, rt))
     data = {
         "title": title, "fps": fps, "frames": int(gpos.shape[0]),
         "parents": [int(p) for p in parents], "feet": [list(f) for f in feet],

@@ -23,20 +23,21 @@ import numpy as np
 from pfnn_jax import foot_ik, network, quat
 from pfnn_jax import phase as phase_lib
 from pfnn_jax.foot_ik import with_y
-from pfnn_jax.skeleton import CMU31_PARENTS
+from pfnn_jax.rig import CMU31, Rig
 from pfnn_jax.terrain import Heightmap
 
 LENGTH = 120
 NOW = 60
-N_JOINTS = 31
 WIDTH = 25.0  # side terrain probes, cm
 
 
 @jax.tree_util.register_dataclass
 @dataclasses.dataclass(frozen=True)
 class ControllerSpec:
-    """Static model: network parameters (control points), normalisation, phase mode and
-    Holden's constants. ``table`` holds the 50 precomputed phases for the table modes."""
+    """Static model: network parameters (control points), normalisation, phase mode,
+    the :class:`pfnn_jax.rig.Rig` (joints, roles, X / Y layout, stance heights, the stick's
+    walk and jog speeds) and Holden's constants. ``table`` holds the 50 precomputed
+    phases for the table modes."""
 
     params: dict
     xmean: jax.Array
@@ -54,15 +55,24 @@ class ControllerSpec:
     use_foot_ik: bool = dataclasses.field(default=True, metadata={"static": True})
     ik: foot_ik.FootIKConfig = dataclasses.field(default=foot_ik.FootIKConfig(),
                                                  metadata={"static": True})
+    rig: Rig = dataclasses.field(default=CMU31, metadata={"static": True})
 
 
-def make_spec(params, norm, mode="cubic", *, use_foot_ik=True):
+def make_spec(params, norm, mode="cubic", *, rig: Rig = CMU31, use_foot_ik=True,
+              ik: foot_ik.FootIKConfig | None = None):
     """A spec from control points and Holden's four normalisation vectors.
 
     ``mode``: ``cubic`` (exact Catmull-Rom over the 4 control points, the training
     function), ``holden_cubic`` (his cubic mode: cubic over the table entries 0/12/25/37),
-    ``linear`` (10 table entries) or ``constant`` (50). ``use_foot_ik`` toggles the demo's
-    foot IK (its Start button; on by default, as in the demo)."""
+    ``linear`` (10 table entries) or ``constant`` (50). ``rig``: the network's rig
+    (``load_network``'s ``info["rig"]``; Holden's CMU rig by default); its sizes must fit
+    the weights. ``use_foot_ik`` toggles the demo's foot IK (its Start button; on by
+    default, as in the demo); ``ik`` its constants (the rig's legs and stance heights are
+    filled in, :func:`pfnn_jax.foot_ik.config_for`)."""
+    rig.check_dims(np.shape(params["W0"])[-1], np.shape(params["W2"])[-2], "controller")
+    if np.shape(norm["Xmean"])[-1] != rig.layout.x_dim or np.shape(norm["Ymean"])[-1] != rig.layout.y_dim:
+        raise ValueError(f"controller: normalisation sizes {np.shape(norm['Xmean'])} / "
+                         f"{np.shape(norm['Ymean'])} do not fit rig {rig.name!r}")
     p = {k: jnp.asarray(v, jnp.float32) for k, v in params.items()}
     table = phase_lib.precompute_table(p) if mode in ("linear", "constant") else None
     if mode == "holden_cubic":  # Holden's cubic mode: files 0, 12, 25, 37 as control points
@@ -71,7 +81,7 @@ def make_spec(params, norm, mode="cubic", *, use_foot_ik=True):
         raise ValueError(f"unknown phase mode {mode!r}: cubic, holden_cubic, linear or constant")
     f = lambda k: jnp.asarray(norm[k], jnp.float32)
     return ControllerSpec(p, f("Xmean"), f("Xstd"), f("Ymean"), f("Ystd"), table, mode,
-                          use_foot_ik=use_foot_ik)
+                          use_foot_ik=use_foot_ik, ik=foot_ik.config_for(rig, ik), rig=rig)
 
 
 @jax.tree_util.register_dataclass
@@ -104,8 +114,9 @@ class ControllerState:
 @dataclasses.dataclass(frozen=True)
 class Control:
     """Stick input: move (2,) in [-1, 1] (x right, y forward, camera frame), camera_dir
-    (3,) horizontal, run in [0, 1] (Holden's right trigger: speed 2.5 + 5 run cm/frame,
-    jog gait when > 0), strafe in [0, 1], crouch target 0/1, responsive 0/1."""
+    (3,) horizontal, run in [0, 1] (Holden's right trigger: speed walk + (jog - walk) run
+    cm/frame with the rig's speeds, 2.5 + 5 run for Holden's; jog gait when > 0), strafe
+    in [0, 1], crouch target 0/1, responsive 0/1."""
 
     move: jax.Array
     camera_dir: jax.Array
@@ -152,13 +163,14 @@ def initial_state(spec: ControllerSpec, position=(0.0, 0.0, 0.0), terrain: Heigh
     traj_pos = jnp.tile(pos, (LENGTH, 1))
     traj_dir = jnp.tile(jnp.array([0.0, 0.0, 1.0]), (LENGTH, 1))
     gait = jnp.zeros((LENGTH, 6)).at[:, 0].set(1.0)
-    jp = spec.ymean[32:32 + 3 * N_JOINTS].reshape(N_JOINTS, 3) + pos
+    lay, J = spec.rig.layout, spec.rig.n_joints
+    jp = spec.ymean[lay.y_joint_pos:lay.y_joint_pos + 3 * J].reshape(J, 3) + pos
     return ControllerState(
         traj_pos=traj_pos, traj_dir=traj_dir, traj_gait=gait,
         traj_height=jnp.full((LENGTH,), pos[1]), target_vel=jnp.zeros(3),
         target_dir=jnp.array([0.0, 0.0, 1.0]), strafe=jnp.float32(0.0),
         crouch=jnp.float32(0.0), phase=jnp.float32(0.0), joint_pos=jp,
-        joint_vel=jnp.zeros((N_JOINTS, 3)), joint_rot=quat.identity((N_JOINTS,)),
+        joint_vel=jnp.zeros((J, 3)), joint_rot=quat.identity((J,)),
         foot=foot_ik.initial_state(spec.ik, jp))
 
 
@@ -175,15 +187,17 @@ def _network(spec: ControllerSpec, x, ph):
 def step(spec: ControllerSpec, state: ControllerState, control: Control, terrain: Heightmap):
     """One frame of Holden's demo loop. Returns (new state, pose dict): ``gpos`` (J, 3) and
     ``grot`` (J, 4) the displayed pose (after foot IK), ``lrot`` (J, 4) its local joint
-    rotations on Holden's CMU 31-joint hierarchy, ``gpos_raw``/``grot_raw`` the
+    rotations on the rig's hierarchy, ``gpos_raw``/``grot_raw`` the
     network's pose before it, ``contacts`` (4,) Y[4:8] (l heel, l toe, r heel, r toe),
     ``lock`` (2,) foot locks, ``root_pos`` (3,), ``root_dir`` (3,), ``phase`` () the
     phase the network was evaluated at, ``target_vel`` (3,)."""
     s = state
+    rig, lay = spec.rig, spec.rig.layout
+    J = rig.n_joints
     # --- targets from the stick (camera frame) ---------------------------------------
     cam = control.camera_dir * jnp.array([1.0, 0.0, 1.0])
     cam = cam / jnp.maximum(jnp.linalg.norm(cam), 1e-8)
-    speed = 2.5 + 5.0 * control.run
+    speed = rig.walk_speed + (rig.jog_speed - rig.walk_speed) * control.run
     vel_new = speed * _rot_y(_yaw_of(cam), jnp.array([control.move[0], 0.0, control.move[1]]))
     target_vel = s.target_vel + spec.velocity_smooth * (vel_new - s.target_vel)
     strafe = s.strafe + spec.strafe_smooth * (control.strafe - s.strafe)
@@ -248,10 +262,10 @@ def step(spec: ControllerSpec, state: ControllerState, control: Control, terrain
     y = _network(spec, x, s.phase)
 
     # --- pose ---------------------------------------------------------------------------------
-    J3 = 3 * N_JOINTS
-    ypos = y[32:32 + J3].reshape(N_JOINTS, 3)
-    yvel = y[32 + J3:32 + 2 * J3].reshape(N_JOINTS, 3)
-    yrot = y[32 + 2 * J3:32 + 3 * J3].reshape(N_JOINTS, 3)
+    ypos = y[lay.y_joint_pos:lay.y_joint_vel].reshape(J, 3)
+    yvel = y[lay.y_joint_vel:lay.y_joint_rot].reshape(J, 3)
+    yrot = y[lay.y_joint_rot:lay.y_dim].reshape(J, 3)
+    contacts = y[lay.y_contacts:lay.y_contacts + 4]
     pos = _rot_y(root_yaw, ypos) + root_pos
     vel = _rot_y(root_yaw, yvel)
     root_q = quat.quat_from_axis_angle(jnp.array([0.0, 1.0, 0.0]), root_yaw)
@@ -260,7 +274,7 @@ def step(spec: ControllerSpec, state: ControllerState, control: Control, terrain
     out_pos, out_rot, foot = joint_pos, rot, s.foot
     if spec.use_foot_ik:
         facing = _rot_y(root_yaw, jnp.array([0.0, 0.0, 1.0]))
-        foot, out_pos, out_rot = foot_ik.solve(spec.ik, s.foot, joint_pos, rot, y[4:8], terrain,
+        foot, out_pos, out_rot = foot_ik.solve(spec.ik, s.foot, joint_pos, rot, contacts, terrain,
                                                facing)
 
     # --- post_render: trajectory and phase update ----------------------------------------------
@@ -269,15 +283,15 @@ def step(spec: ControllerSpec, state: ControllerState, control: Control, terrain
     gait = jnp.concatenate([gait[1:NOW + 1], gait[NOW:]], 0)
     heights = jnp.concatenate([heights[1:NOW + 1], heights[NOW:]], 0)
     stand_amount = (1.0 - gait[NOW, 0]) ** 0.25
-    update = _rot_y(root_yaw, jnp.array([y[0], 0.0, y[1]]))
+    update = _rot_y(root_yaw, jnp.array([y[lay.y_root_vel], 0.0, y[lay.y_root_vel + 1]]))
     new_now = traj_pos[NOW] + stand_amount * update
-    new_dir = _rot_y(stand_amount * -y[2], traj_dir[NOW])
+    new_dir = _rot_y(stand_amount * -y[lay.y_root_angvel], traj_dir[NOW])
     new_yaw = _yaw_of(new_dir)
     w = NOW // 10
     i = np.arange(NOW + 1, LENGTH)  # static indices: constant slices and gathers
     m = np.mod((i - NOW) / 10.0, 1.0).astype(np.float32)
     k = i // 10 - w
-    yx, yz, dx, dz = (y[8 + w * b:] for b in range(4))  # Holden reads one past each block
+    yx, yz, dx, dz = (y[lay.y_future + w * b:] for b in range(4))  # Holden reads one past each block
     fx = (1 - m) * yx[k] + m * yx[k + 1]
     fz = (1 - m) * yz[k] + m * yz[k + 1]
     fdx = (1 - m) * dx[k] + m * dx[k + 1]
@@ -288,16 +302,16 @@ def step(spec: ControllerSpec, state: ControllerState, control: Control, terrain
     fdir = fdir / jnp.maximum(jnp.linalg.norm(fdir, axis=-1, keepdims=True), 1e-8)
     traj_pos = jnp.concatenate([traj_pos[:NOW], new_now[None], fpos])
     traj_dir = jnp.concatenate([traj_dir[:NOW], new_dir[None], fdir])
-    new_phase = jnp.mod(s.phase + (stand_amount * 0.9 + 0.1) * 2 * jnp.pi * y[3], 2 * jnp.pi)
+    new_phase = jnp.mod(s.phase + (stand_amount * 0.9 + 0.1) * 2 * jnp.pi * y[lay.y_dphase], 2 * jnp.pi)
 
     new_state = ControllerState(
         traj_pos=traj_pos, traj_dir=traj_dir, traj_gait=gait, traj_height=heights,
         target_vel=target_vel, target_dir=target_dir, strafe=strafe, crouch=crouch,
         phase=new_phase, joint_pos=joint_pos, joint_vel=vel, joint_rot=rot, foot=foot)
-    parents = np.maximum(np.asarray(CMU31_PARENTS), 0)
+    parents = np.maximum(np.asarray(rig.parents), 0)
     lrot = jnp.concatenate([out_rot[:1], quat.quat_inv_mul(out_rot[parents[1:]], out_rot[1:])])
     pose = {"gpos": out_pos, "grot": out_rot, "lrot": lrot, "gpos_raw": joint_pos, "grot_raw": rot,
-            "contacts": y[4:8], "lock": foot.lock, "root_pos": root_pos,
+            "contacts": contacts, "lock": foot.lock, "root_pos": root_pos,
             "root_dir": traj_dir[NOW - 1], "phase": s.phase, "target_vel": target_vel}
     return new_state, pose
 

@@ -39,8 +39,9 @@ the demo's "skip if within eps of the target" shortcut is dropped (it only avoid
 sub-centimetre correction). The IK changes the displayed pose only: the network's own
 state (joint positions fed back as input) is untouched, as in the demo.
 
-Shapes: ``gpos`` (J, 3) cm, ``grot`` (J, 4) global (w, x, y, z); heel/toe joint indices
-default to Holden's CMU 31-joint skeleton (hip 2/7, knee 3/8, heel 4/9, toe 5/10).
+Shapes: ``gpos`` (J, 3) cm, ``grot`` (J, 4) global (w, x, y, z). The leg joints, stance
+heights and foot length come from the rig (:func:`config_for`); the bare
+:class:`FootIKConfig` defaults are Holden's CMU rig's.
 """
 
 from __future__ import annotations
@@ -51,6 +52,7 @@ import jax
 import jax.numpy as jnp
 
 from pfnn_jax import ik, quat
+from pfnn_jax.rig import Rig
 from pfnn_jax.terrain import Heightmap
 
 UP = jnp.array([0.0, 1.0, 0.0])
@@ -58,7 +60,8 @@ UP = jnp.array([0.0, 1.0, 0.0])
 
 @dataclasses.dataclass(frozen=True)
 class FootIKConfig:
-    """Holden's ``IK`` struct constants and the CMU-31 leg joints (static)."""
+    """Holden's ``IK`` struct constants and a rig's leg joints (static; the defaults are
+    Holden's CMU rig: build one for any rig with :func:`config_for`)."""
 
     fade: float = 0.075
     threshold: float = 0.8
@@ -73,11 +76,25 @@ class FootIKConfig:
     pin_max_bend: float = 12.0
     reach_margin: float = 1.0
     toe_stance: float = 4.0
+    foot_length: float = 15.0
     hips: tuple[int, int] = (2, 7)
     knees: tuple[int, int] = (3, 8)
     heels: tuple[int, int] = (4, 9)
     toes: tuple[int, int] = (5, 10)
     toe_contacts: tuple[int, int] = (1, 3)  # Y[4:8] = (l heel, l toe, r heel, r toe)
+
+
+def config_for(rig: Rig, base: FootIKConfig | None = None) -> FootIKConfig:
+    """``base`` (Holden's constants by default) with the rig's legs, stance heights and foot
+    length. The demo's minimum key heights (5 / 4 cm for his 8 / 4 cm stance) scale with
+    the rig's stance heights; for Holden's rig every value is his."""
+    base = base or FootIKConfig()
+    (lu, lk, lh, lt), (ru, rk, rh, rt) = rig.legs
+    return dataclasses.replace(
+        base, hips=(lu, ru), knees=(lk, rk), heels=(lh, rh), toes=(lt, rt),
+        heel_stance=rig.heel_stance, toe_stance=rig.toe_stance, foot_length=rig.foot_length,
+        heel_height=base.heel_height * rig.heel_stance / 8.0,
+        toe_height=base.toe_height * rig.toe_stance / 4.0)
 
 
 @jax.tree_util.register_dataclass
@@ -193,7 +210,7 @@ def solve(cfg: FootIKConfig, st: FootIKState, gpos, grot, contacts, terrain: Hei
     if cfg.pin_to_ground:  # pitch so the toe lands at its key's height (foot length kept)
         length = jnp.linalg.norm(fwd, axis=-1)
         hdir = _unit(with_y(key_t - E2, 0.0))
-        lim = cfg.pin_max_bend / 15.0
+        lim = cfg.pin_max_bend / cfg.foot_length
         ty = key_t[:, 1]
         for _ in range(3):  # fixed point: the height target where the toe lands
             floor = _pitch_to(E2, length, hdir, ty, -lim, lim)

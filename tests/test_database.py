@@ -5,6 +5,7 @@ import pytest
 
 from data_tools import build_database, database, features, labels
 from data_tools.profile import CMU_HOLDEN, detect_profile, load_profile
+from pfnn_jax.layout import Layout
 from pfnn_jax.skeleton import CMU31_NAMES
 from tests.conftest import NETWORK, SHARED, require_shared
 
@@ -22,11 +23,19 @@ def holden_db(tmp_path_factory):
 
 
 def test_layout_sizes():
-    assert features.x_dim(31) == 342 and features.y_dim(31) == 311
-    assert features.x_dim(22) == 120 + 6 * 22 + 36 and features.y_dim(22) == 32 + 9 * 22
-    xb = features.x_blocks(31)
+    assert Layout(31).x_dim == 342 and Layout(31).y_dim == 311
+    assert Layout(22).x_dim == 120 + 6 * 22 + 36 and Layout(22).y_dim == 32 + 9 * 22
+    xb = Layout(31).x_blocks()
     assert xb["joint_pos"] == (120, 213) and xb["terrain"] == (306, 342)
-    assert features.y_blocks(31)["joint_rot"] == (218, 311)
+    assert Layout(31).y_blocks()["joint_rot"] == (218, 311)
+    # the blocks tile X and Y exactly, in order, for any joint count
+    for j in (1, 21, 31, 65):
+        for blocks, dim in ((Layout(j).x_blocks(), Layout(j).x_dim), (Layout(j).y_blocks(), Layout(j).y_dim)):
+            edges = [b for ab in blocks.values() for b in ab]
+            assert edges[0] == 0 and edges[-1] == dim and edges[1:-1:2] == edges[2:-1:2]
+        assert Layout.from_dims(Layout(j).x_dim, Layout(j).y_dim) == Layout(j)
+    with pytest.raises(ValueError, match="X width 343 and Y width 311"):
+        Layout.from_dims(343, 311)
 
 
 def test_outputs_and_manifest(holden_db):
@@ -87,7 +96,7 @@ def test_statistics_match_holden_release(holden_db, capsys):
     rows = ["| Y block | mean ours | mean Holden | std ours | std Holden | std ratio |",
             "|---|---|---|---|---|---|"]
     ratios = {}
-    for name, (a, b) in features.y_blocks(31).items():
+    for name, (a, b) in Layout(31).y_blocks().items():
         ratios[name] = ys[a] / hs[a]
         rows.append(f"| {name} | {ym[a:b].mean():.4f} | {hm[a:b].mean():.4f} | {ys[a]:.4f} | "
                     f"{hs[a]:.4f} | {ratios[name]:.2f} |")
@@ -108,7 +117,7 @@ def test_normalisation_rules():
     rng = np.random.default_rng(0)
     X = rng.normal(size=(500, 342)).astype(np.float32) * rng.uniform(0.5, 3, 342)
     Y = rng.normal(size=(500, 311)).astype(np.float32)
-    norm = database.normalisation(X, Y, CMU_HOLDEN.weights_for(CMU31_NAMES), 31)
+    norm = database.normalisation(X, Y, CMU_HOLDEN.weights_for(CMU31_NAMES), Layout(31))
     std = X.astype(np.float64).std(0)
     np.testing.assert_allclose(norm["Xmean"], X.mean(0), atol=1e-5)
     np.testing.assert_allclose(norm["Xstd"][0:12], std[0:12].mean(), rtol=1e-5)

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from data_tools import build_database, bvh, database, features, labels
+from pfnn_jax.layout import Layout
 from tests.conftest import SHARED, require_shared
 
 MOCAP = SHARED / "mocap"
@@ -69,7 +70,8 @@ def test_auto_gait():
 def test_other_skeleton_dims_auto_labels():
     require_shared(MOCAP / "bandai")
     r = database.build_clip(MOCAP / "bandai" / "dataset-2_walk_normal_001.bvh")
-    assert r.X.shape[1] == features.x_dim(22) == 288 and r.Y.shape[1] == features.y_dim(22)
+    # 22 joints in the file; the static joint_Root above the hips is folded away: 21 in the rig
+    assert r.X.shape[1] == Layout(21).x_dim == 282 and r.Y.shape[1] == Layout(21).y_dim
     assert r.report["labels"]["source"] == "auto" and r.report["profile"] == "bandai"
     assert 0.010 < r.Y[:, 3].mean() < 0.025  # walking cadence, cycles per 60 fps frame
     gaits = r.X[:, 48:120].reshape(-1, 6, 12).mean((0, 2))
@@ -90,7 +92,7 @@ def test_every_shared_file_builds_or_fails_documented():
             msg = str(e)
             assert f in msg, msg
             assert any(k in msg for k in ("implausible", "no built-in profile", "PFNN window",
-                                          "PFNN windows need")), msg
+                                          "no complete locomotion cycle", "PFNN windows need")), msg
     assert built >= 15  # the 120-frame windows rule out the shortest clips
 
 

@@ -9,6 +9,7 @@ import pytest
 
 from data_tools import bvh
 from pfnn_jax import metrics, quat, skeleton, stick, terrain
+from pfnn_jax.rig import CMU31
 
 
 @pytest.mark.parametrize("name", sorted(stick.SCRIPTS))
@@ -122,7 +123,7 @@ def test_metrics_on_a_constructed_trace():
     tv = np.tile([0.0, 0.0, 2.5], (t, 1))
     trace = {"gpos": g, "contacts": c, "root_pos": root, "target_vel": tv,
              "phase": np.linspace(0, 4 * np.pi, t)}
-    m = metrics.summarize(trace, terrain.Heightmap.flat(), skeleton.CMU31_PARENTS)
+    m = metrics.summarize(trace, terrain.Heightmap.flat(), CMU31)
     assert m["foot_skating_cm_per_frame"]["l_toe"] == pytest.approx(2.0)
     assert np.isnan(m["foot_skating_cm_per_frame"]["l_heel"])
     assert m["contact_height_error_cm"]["mean"] == pytest.approx(1.0)
@@ -134,7 +135,7 @@ def test_metrics_on_a_constructed_trace():
     g2 = g.copy()
     g2[7, 3, 0] = np.nan
     assert metrics.summarize({**trace, "gpos": g2}, terrain.Heightmap.flat(),
-                             skeleton.CMU31_PARENTS)["non_finite_frames"] == 1
+                             CMU31)["non_finite_frames"] == 1
 
 
 def test_bvh_of_a_global_pose_sequence_round_trips(tmp_path):

@@ -17,6 +17,9 @@ class DataConfig:
     synth_seed: int = 0
     valid_fraction: float = 0.1  # share of clips held out for validation
     normalisation: str = "holden"  # holden (block-wise weighted std, from the database) or plain
+    source: str = ""  # bandai preset: folder or .tar.xz of the clips ("" = ../shared or $PFNN_BANDAI)
+    extend: str = "all"  # database built from a source: extended windows (off, short, all)
+    split_seed: int = -1  # clips held out for validation: -1 = by the training seed; >= 0 fixed
 
 
 @dataclasses.dataclass(frozen=True)

@@ -44,12 +44,14 @@ def _table(params, n_table, interpolation="cubic"):
 
 
 def export_network(folder, params, norm, *, n_table: int = N_TABLE, extra: dict | None = None,
-                   interpolation: str = "cubic"):
+                   interpolation: str = "cubic", rig=None):
     """Write the export folder (atomically: a temporary folder renamed into place).
 
     ``interpolation`` is the phase function the model was trained with (cubic for the
     PFNN; the table of an ablation model uses its own interpolation)."""
     params = {k: np.asarray(v, np.float32) for k, v in params.items()}
+    if rig is not None:
+        rig.check_dims(params["W0"].shape[-1], params["W2"].shape[-2], f"export {folder}")
     table = _table(params, n_table, interpolation)
     folder = holden_format.write_holden_network(folder, table, norm)
     tmp = folder / "control_points.tmp.npz"
@@ -67,22 +69,49 @@ def export_network(folder, params, norm, *, n_table: int = N_TABLE, extra: dict 
         "normalisation": "x_hat = (x - Xmean) / Xstd, y = y_hat * Ystd + Ymean",
         **(extra or {}),
     }
+    if rig is not None:
+        rig.save(folder / "rig.json")
+        manifest["rig"] = rig.name
     (folder / "manifest.json").write_text(json.dumps(manifest, indent=1))
     return folder
 
 
+def load_rig(folder):
+    """The folder's ``rig.json``, or Holden's CMU rig for a folder without one."""
+    from pfnn_jax.rig import CMU31, Rig
+
+    p = Path(folder) / "rig.json"
+    return Rig.load(p) if p.exists() else CMU31
+
+
 def load_network(folder):
-    """(params, norm, info) from an export folder or a Holden-format folder."""
+    """(params, norm, info) from an export folder or a Holden-format folder; ``info["rig"]``
+    is the folder's Rig (``rig.json``; Holden's CMU rig when absent). Sizes that do not fit
+    the rig are an error naming the file and both sizes."""
     folder = Path(folder)
+    if not folder.is_dir():
+        raise FileNotFoundError(f"{folder}: no such network folder")
+    rig = load_rig(folder)
+    lay = rig.layout
+    why = (f" for rig {rig.name!r} ({rig.n_joints} joints, "
+           + ("rig.json" if (folder / "rig.json").exists() else "no rig.json: Holden's CMU rig") + ")")
+    norm = holden_format.load_normalisation(folder, lay.x_dim, lay.y_dim, why)
     cp = folder / "control_points.npz"
-    norm = holden_format.load_normalisation(folder)
     if cp.exists():
         try:
             with np.load(cp) as d:
                 params = {k: d[k] for k in d.files}
         except (OSError, ValueError) as e:
             raise ValueError(f"{cp}: unreadable control points: {e}") from None
-        return params, norm, {"source": "control_points.npz"}
-    sets = holden_format.load_phase_files(folder)
+        missing = sorted({"W0", "b0", "W1", "b1", "W2", "b2"} - set(params))
+        if missing:
+            raise ValueError(f"{cp}: missing tensors {missing}")
+        rig.check_dims(params["W0"].shape[-1], params["W2"].shape[-2], str(cp))
+        return params, norm, {"source": "control_points.npz", "rig": rig}
+    b0 = folder / "b0_000.bin"
+    hidden = b0.stat().st_size // 4 if b0.exists() else 512
+    sets = holden_format.load_phase_files(folder, shapes=holden_format.network_shapes(
+        lay.x_dim, hidden, lay.y_dim))
     params, resid = holden_format.recover_control_points(sets)
-    return params, norm, {"source": "phase files", "indices": sorted(sets), "residual": resid}
+    return params, norm, {"source": "phase files", "indices": sorted(sets), "residual": resid,
+                          "rig": rig}

@@ -71,10 +71,26 @@ def load_phase_files(folder, indices=None, shapes=None) -> dict[int, dict[str, n
             for i in indices}
 
 
-def load_normalisation(folder) -> dict[str, np.ndarray]:
-    """Xmean, Xstd (342,), Ymean, Ystd (311,) from ``folder``."""
+def network_shapes(x_dim: int, hidden: int, y_dim: int) -> dict[str, tuple[int, ...]]:
+    """Tensor shapes of a PFNN with these widths (Holden's: 342, 512, 311)."""
+    return {"W0": (hidden, x_dim), "b0": (hidden,), "W1": (hidden, hidden), "b1": (hidden,),
+            "W2": (y_dim, hidden), "b2": (y_dim,)}
+
+
+def load_normalisation(folder, x_dim: int = 342, y_dim: int = 311, why: str = "") -> dict[str, np.ndarray]:
+    """Xmean, Xstd (x_dim,), Ymean, Ystd (y_dim,) from ``folder`` (Holden's 342 / 311 by
+    default); a wrong size names the file, both sizes and ``why`` those sizes."""
     folder = Path(folder)
-    return {k: _read_bin(folder / f"{k}.bin", (n,)) for k, n in NORM_SIZES.items()}
+    out = {}
+    for k, n in (("Xmean", x_dim), ("Xstd", x_dim), ("Ymean", y_dim), ("Ystd", y_dim)):
+        p = folder / f"{k}.bin"
+        if not p.exists():
+            raise FileNotFoundError(f"{p}: missing (a network folder holds Xmean/Xstd/Ymean/Ystd.bin)")
+        size = p.stat().st_size
+        if size != 4 * n:
+            raise ValueError(f"{p}: {size} bytes = {size / 4:g} float32 values, expected {n}{why}")
+        out[k] = _read_bin(p, (n,))
+    return out
 
 
 def _catmull_rom_matrix(phases, n_control):

@@ -1,0 +1,24 @@
+"""The ``bandai`` preset: a real character from 90 minutes of Bandai locomotion (21-joint rig).
+
+Reproduce:  python -m experiments.train_pfnn --preset bandai
+            (clips from ../shared/mocap/bandai-locomotion, $PFNN_BANDAI or --data.source DIR|ARCHIVE;
+            see experiments/data/bandai.py for where to get them)
+Data:       bandai-locomotion.tar.xz (1,039 clips) + bandai-standing.tar.xz (210), mirrored,
+            automatic labels, flat terrain, extended windows for every cycle (--data.extend all);
+            built once into .cache/bandai-db-<hash> (about 8 minutes on 2 cores, then reused).
+            10% of the clips (a clip and its mirror together) held out for validation, by a
+            fixed split (data.split_seed 0) that does not depend on the training seed.
+Recipe:     Holden's full-size PFNN (hidden 512, 4 control points, dropout keep 0.7, MSE +
+            L1 0.01 / 6), Adam 5e-4 (above the paper's 1e-4, for a run that fits 45 minutes of a
+            2-core CPU), batch 32, 120,000 steps.
+Expected:   see README "Real data" for the measured wall time and validation MSE.
+"""
+
+from experiments.configs.base import Config, DataConfig, OptimConfig, TrainConfig
+
+
+def get_config() -> Config:
+    return Config(preset="bandai", data=DataConfig(extend="all", split_seed=0),
+                  optim=OptimConfig(learning_rate=5e-4),
+                  train=TrainConfig(max_steps=120_000, epochs=1000, log_every=2000,
+                                    eval_every=10_000, checkpoint_every=10_000))

@@ -1,0 +1,1 @@
+"""Data sources of the presets that train on real motion."""
