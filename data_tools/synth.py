@@ -328,8 +328,35 @@ def generate_clip(rng, n_frames, terrain_kind):
     return lrot_ik, lpos.astype(np.float32), phase, gait8, steps, contact, hmap
 
 
-def write_dataset(out, minutes=10.0, seed=0, clip_seconds=60.0):
-    """Generate the dataset into ``out`` (see the module docstring). Returns the summary."""
+# A LAFAN1-style 22-joint skeleton (Ubisoft's LAFAN1 names and hierarchy), retargeted
+# from the generated CMU poses by copying the global transforms of these CMU joints:
+# (name, parent index, CMU joint)
+LAFAN1_FROM_CMU = (
+    ("Hips", -1, "Hips"), ("LeftUpLeg", 0, "LeftUpLeg"), ("LeftLeg", 1, "LeftLeg"),
+    ("LeftFoot", 2, "LeftFoot"), ("LeftToe", 3, "LeftToeBase"), ("RightUpLeg", 0, "RightUpLeg"),
+    ("RightLeg", 5, "RightLeg"), ("RightFoot", 6, "RightFoot"), ("RightToe", 7, "RightToeBase"),
+    ("Spine", 0, "LowerBack"), ("Spine1", 9, "Spine"), ("Spine2", 10, "Spine1"), ("Neck", 11, "Neck"),
+    ("Head", 12, "Head"), ("LeftShoulder", 11, "LeftShoulder"), ("LeftArm", 14, "LeftArm"),
+    ("LeftForeArm", 15, "LeftForeArm"), ("LeftHand", 16, "LeftHand"),
+    ("RightShoulder", 11, "RightShoulder"), ("RightArm", 18, "RightArm"),
+    ("RightForeArm", 19, "RightForeArm"), ("RightHand", 20, "RightHand"))
+SKELETONS = ("cmu31", "lafan1")
+
+
+def _to_lafan1(lrot, lpos):
+    """A CMU clip (cm) as a LAFAN1-style BvhClip (cm, 60 fps): the same motion."""
+    grot, gpos = fk(jnp.asarray(lrot), jnp.asarray(lpos), CMU31_PARENTS)
+    src = [J[c] for _, _, c in LAFAN1_FROM_CMU]
+    return bvh.clip_from_global([n for n, _, _ in LAFAN1_FROM_CMU], [p for _, p, _ in LAFAN1_FROM_CMU],
+                                np.asarray(gpos)[:, src], np.asarray(grot)[:, src], fps=FPS)
+
+
+def write_dataset(out, minutes=10.0, seed=0, clip_seconds=60.0, skeleton="cmu31"):
+    """Generate the dataset into ``out`` (see the module docstring) on Holden's CMU
+    skeleton (file units, scale 5.6444) or, with ``skeleton="lafan1"``, on a LAFAN1-style
+    22-joint skeleton (centimetres). Returns the summary."""
+    if skeleton not in SKELETONS:
+        raise ValueError(f"skeleton: one of {SKELETONS}, got {skeleton!r}")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(seed)
@@ -340,16 +367,19 @@ def write_dataset(out, minutes=10.0, seed=0, clip_seconds=60.0):
     end_sites = {J[n]: np.zeros(3) for n in ("LeftToeBase", "RightToeBase", "Head",
                                               "LeftHandIndex1", "LThumb", "RightHandIndex1",
                                               "RThumb")}
-    summary = {"seed": seed, "minutes": minutes, "fps": FPS, "clips": []}
+    summary = {"seed": seed, "minutes": minutes, "fps": FPS, "skeleton": skeleton, "clips": []}
     for c in range(n_clips):
         kind = "flat" if c % 2 == 0 else "rough"
         n = int(clip_seconds * FPS)
         lrot, lpos, phase, gait8, steps, contact, hmap = generate_clip(rng, n, kind)
         name = f"clip{c:03d}"
-        clip = bvh.BvhClip(names=CMU31_NAMES, parents=CMU31_PARENTS, offsets=rest,
-                           channels=channels, end_sites=end_sites, frame_time=1.0 / FPS,
-                           lrot=lrot, lpos=lpos)
-        bvh.write_bvh(out / f"{name}.bvh", clip, scale=CM_PER_UNIT)
+        if skeleton == "lafan1":
+            bvh.write_bvh(out / f"{name}.bvh", _to_lafan1(lrot, lpos))
+        else:
+            clip = bvh.BvhClip(names=CMU31_NAMES, parents=CMU31_PARENTS, offsets=rest,
+                               channels=channels, end_sites=end_sites, frame_time=1.0 / FPS,
+                               lrot=lrot, lpos=lpos)
+            bvh.write_bvh(out / f"{name}.bvh", clip, scale=CM_PER_UNIT)
         labelled = np.zeros(n, bool)
         if steps:
             labelled[steps[0][0]:steps[-1][0] + 1] = True
@@ -376,10 +406,11 @@ def main(argv=None):
     ap.add_argument("--minutes", type=float, default=10.0)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--clip-seconds", type=float, default=60.0)
+    ap.add_argument("--skeleton", default="cmu31", choices=SKELETONS)
     a = ap.parse_args(argv)
     if a.minutes <= 0 or a.clip_seconds < 5:
         ap.error("--minutes must be > 0 and --clip-seconds >= 5")
-    s = write_dataset(a.out, a.minutes, a.seed, a.clip_seconds)
+    s = write_dataset(a.out, a.minutes, a.seed, a.clip_seconds, a.skeleton)
     print(f"wrote {len(s['clips'])} clips ({a.minutes} min at 60 fps) to {a.out}")
 
 

@@ -31,9 +31,9 @@ from data_tools import bvh
 from experiments.play import peak_rss_mb
 from experiments.viewer import write_viewer
 from pfnn_jax import contacts, controller, metrics, scene
-from pfnn_jax.interactions import EFFECTORS, Interaction, Target, load_clip
+from pfnn_jax.interactions import Interaction, Target, load_clip
 from pfnn_jax.io import export, runinfo
-from pfnn_jax.skeleton import CMU31_NAMES, CMU31_PARENTS
+from pfnn_jax.rig import CMU31, EFFECTORS, REFERENCE_HIP_HEIGHT
 from pfnn_jax.terrain import Heightmap, procedural, to_trimesh
 
 CLIPS = Path(__file__).resolve().parent / "clips"
@@ -50,12 +50,15 @@ def rugged_terrain(size=512, hscale=3.937007874):
     return Heightmap(jnp.asarray(base + w * rough, jnp.float32), hscale)
 
 
-def playground(terrain):
-    """Objects, interactions and the waypoint script of the demo."""
+def playground(terrain, rig=CMU31):
+    """Objects, interactions and the waypoint script of the demo, for a character on
+    ``rig``: its clips map to the rig's joints, the targets are named by role and their
+    heights scale with the rig's hips height (Holden's character: 93 cm)."""
     h = lambda x, z: float(terrain.sample(jnp.float32(x), jnp.float32(z)))
-    sit = load_clip(CLIPS / "sit.json")
-    door_clip = load_clip(CLIPS / "open_door.json")
-    push_clip = load_clip(CLIPS / "push.json")
+    k = rig.hip_height / REFERENCE_HIP_HEIGHT
+    sit = load_clip(CLIPS / "sit.json", rig=rig)
+    door_clip = load_clip(CLIPS / "open_door.json", rig=rig)
+    push_clip = load_clip(CLIPS / "push.json", rig=rig)
     objects = [
         scene.Box("wall_left", (-160, h(-160, 300) + 110, 300), (110, 110, 8)),
         scene.Box("wall_right", (160, h(160, 300) + 110, 300), (110, 110, 8)),
@@ -71,7 +74,7 @@ def playground(terrain):
     interactions = [
         Interaction("open_door", "door", zone=(45.0, -70.0), radius=45.0, facing=(0.0, 1.0),
                     max_angle=60.0, clip=door_clip, hold=True, anchor=(40.0, -32.0, 0.0),
-                    targets=(Target("RightHand", (40.0, 10.0, -5.0),
+                    targets=(Target("right_hand", (40.0, 10.0 * k, -5.0),
                                     ((0.0, 0.0), (0.15, 1.0), (0.42, 1.0), (0.52, 0.0), (1.0, 0.0))),),
                     drive=((0.0, 0.0), (0.2, 0.0), (0.45, -0.22), (0.8, -1.5), (1.0, -1.5))),
     ]
@@ -79,12 +82,14 @@ def playground(terrain):
         interactions.append(Interaction(
             "sit_" + name, name, zone=(0.0, -50.0), radius=40.0, clip=sit, hold=True,
             anchor=(0.0, -8.0, np.pi), fade=0.6, collide=False,
-            targets=(Target("Hips", (0.0, 38.0, 2.0), ((0.0, 0.0), (0.25, 1.0), (0.75, 1.0), (1.0, 0.0))),)))
+            targets=(Target("hips", (0.0, 38.0 + 55.0 * (k - 1.0), 2.0), ((0.0, 0.0), (0.25, 1.0), (0.75, 1.0), (1.0, 0.0))),)))
     interactions.append(Interaction(
         "push_box", "box", zone=(0.0, -75.0), radius=45.0, facing=(0.0, 1.0), max_angle=50.0,
         clip=push_clip,
-        targets=(Target("LeftHand", (-14.0, 42.0, -31.0), ((0.0, 0.0), (0.1, 1.0), (0.9, 1.0), (1.0, 0.0))),
-                 Target("RightHand", (14.0, 42.0, -31.0), ((0.0, 0.0), (0.1, 1.0), (0.9, 1.0), (1.0, 0.0))))))
+        targets=(Target("left_hand", (-14.0, 42.0 + 100.0 * (k - 1.0), -31.0),
+                        ((0.0, 0.0), (0.1, 1.0), (0.9, 1.0), (1.0, 0.0))),
+                 Target("right_hand", (14.0, 42.0 + 100.0 * (k - 1.0), -31.0),
+                        ((0.0, 0.0), (0.1, 1.0), (0.9, 1.0), (1.0, 0.0))))))
     # (x, z, wait seconds after arriving)
     waypoints = [(45, 225, 3.5), (0, 330, 0), (0, 420, 0), (160, 545, 6.0), (-160, 545, 6.0), (0, 800, 0),
                  (0, 1060, 0), (300, 1100, 0), (380, 1300, 0)]
@@ -177,11 +182,14 @@ def demo_metrics(spec, outs, interactions, box0, box1, terrain):
     # IK target errors while a target's weight is (nearly) 1
     tw = np.asarray(outs["ik_weights"][:, 0])
     tg = np.asarray(outs["ik_targets"][:, 0])
-    joint = {"LeftHand": 20, "RightHand": 27, "LeftFoot": 4, "RightFoot": 9, "Hips": 0}
-    chains = {**scene.CHAINS, "Hips": None}
+    rig = spec.ctrl.rig
+    chains = {**scene.limb_chains(rig), "hips": None}
+    joint = {name: (ch[-1] if ch is not None else 0) for name, ch in chains.items()}
     errs = {}
     for e, name in enumerate(EFFECTORS):
         on = tw[:, e] > 0.99
+        if name not in joint:
+            continue
         if not on.any():
             continue
         d = np.linalg.norm(g[on, joint[name]] - tg[on, e], axis=-1)
@@ -197,7 +205,7 @@ def demo_metrics(spec, outs, interactions, box0, box1, terrain):
         errs[name] = row
     m["ik_target_error_cm"] = errs
     c = np.asarray(outs["contacts"][:, 0])
-    m["foot_skating_cm_per_frame"] = metrics.foot_skating(g[finite], c[finite])[1]
+    m["foot_skating_cm_per_frame"] = metrics.foot_skating(g[finite], c[finite], rig.contact_joints)[1]
     m["box_displacement_cm"] = float(np.linalg.norm((box1 - box0)[[0, 2]]))
     return m
 
@@ -221,13 +229,17 @@ def main(argv=None):
                   file=sys.stderr)
             return 2
     try:
-        params, norm, _ = export.load_network(weights)
+        params, norm, info = export.load_network(weights)
     except (OSError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
+    if args.frames < 2:
+        print(f"error: --frames must be at least 2, got {args.frames}", file=sys.stderr)
+        return 2
+    rig = info["rig"]
     terrain = rugged_terrain()
-    objects, interactions, waypoints = playground(terrain)
-    cspec = controller.make_spec(params, norm)
+    objects, interactions, waypoints = playground(terrain, rig)
+    cspec = controller.make_spec(params, norm, rig=rig)
     spec, ost = scene.make_scene(cspec, terrain, objects, interactions)
     state = scene.initial_state(spec, ost, [[45.0, 0.0, 0.0]])
     box_i = spec.names.index("box")
@@ -243,7 +255,7 @@ def main(argv=None):
     finite = np.isfinite(g).all(axis=(1, 2)) & np.isfinite(r).all(axis=(1, 2))
     n_ok = int(np.argmin(finite)) if not finite.all() else len(finite)
     if n_ok:
-        clip = bvh.clip_from_global(CMU31_NAMES, CMU31_PARENTS, g[:n_ok], r[:n_ok])
+        clip = bvh.clip_from_global(rig.names, rig.parents, g[:n_ok], r[:n_ok])
         bvh.write_bvh(out / "motion.bvh", clip)
     scene_glb(out / "scene.glb", terrain, spec, state, outs["root_pos"][:, 0])
     done = np.asarray(final.done[0])
@@ -255,10 +267,11 @@ def main(argv=None):
     m["waypoints_reached"] = f"{legs}/{len(waypoints)}"
     m["timing"] = {"seconds_incl_compile": seconds, "frames_per_second": args.frames / seconds}
     m["peak_rss_mb"] = peak_rss_mb()
-    m["run"] = {"weights": weights, "frames": args.frames, **runinfo.collect()}
+    m["run"] = {"weights": weights, "rig": rig.name, "joints": rig.n_joints, "frames": args.frames,
+                **runinfo.collect()}
     bvh.write_text_atomic(out / "metrics.json", json.dumps(m, indent=2, default=float) + "\n")
     boxes = {"centre": outs["box_pos"], "yaw": outs["box_yaw"], "half": np.asarray(spec.box_half)}
-    write_viewer(out / "viewer.html", gpos=g[:max(n_ok, 1)], parents=CMU31_PARENTS,
+    write_viewer(out / "viewer.html", gpos=g[:max(n_ok, 1)], rig=rig,
                  root_pos=outs["root_pos"][:max(n_ok, 1), 0], contacts=outs["contacts"][:, 0],
                  lock=np.zeros((len(g), 2)), phase=outs["phase"][:, 0], terrain=terrain,
                  title="demo scene: door, two chairs, box, rough ground", boxes=boxes,

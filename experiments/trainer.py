@@ -95,11 +95,9 @@ def load_database(path: Path):
             norm = {k: np.fromfile(p, "<f4") for k, p in side.items()}
         else:
             from data_tools.database import normalisation
-            from data_tools.profile import CMU_HOLDEN
             from pfnn_jax.rig import CMU31
-            from pfnn_jax.skeleton import CMU31_NAMES
 
-            norm = normalisation(X, Y, CMU_HOLDEN.weights_for(CMU31_NAMES), CMU31.layout)
+            norm = normalisation(X, Y, CMU31.joint_weights, CMU31.layout)
         n = len(X)  # no clip boundaries in Holden's file: 10 contiguous blocks stand in
         ranges = [(i * n // 10, (i + 1) * n // 10) for i in range(10)]
         groups = None
@@ -171,13 +169,14 @@ def make_optimizer(cfg: Config, steps_per_epoch: int):
     raise ValueError(f"optim.name: unknown optimiser {o.name!r} (adam or adamw_restarts)")
 
 
-def make_functions(cfg: Config, optimizer, norm):
+def make_functions(cfg: Config, optimizer, norm, gating_idx=None):
     xm, xs, ym, ys = (jnp.asarray(norm[k]) for k in ("Xmean", "Xstd", "Ymean", "Ystd"))
     m = cfg.model
 
     def loss_fn(params, x, ph, y, key):
         pred = baselines.forward(m.kind, params, x, ph, dropout_key=key, keep_prob=m.keep_prob,
-                                 interpolation=m.interpolation, formulation=m.formulation)
+                                 interpolation=m.interpolation, formulation=m.formulation,
+                                 gating_idx=gating_idx)
         mse = jnp.mean((pred - y) ** 2)
         return mse + network.l1_regulariser(params, cfg.loss.l1_gamma), mse
 
@@ -200,7 +199,8 @@ def make_functions(cfg: Config, optimizer, norm):
 
     @jax.jit
     def eval_fn(params, x, ph, y):
-        pred = baselines.forward(m.kind, params, (x - xm) / xs, ph, interpolation=m.interpolation)
+        pred = baselines.forward(m.kind, params, (x - xm) / xs, ph, interpolation=m.interpolation,
+                                 gating_idx=gating_idx)
         return jnp.sum(jnp.mean(((pred - (y - ym) / ys)) ** 2, axis=-1))
 
     return chunk_fn, eval_fn
@@ -214,7 +214,7 @@ def evaluate(eval_fn, params, X, Y, Pr, idx, batch=4096):
     return total / max(len(idx), 1)
 
 
-def valid_mse_in(ref, cfg, params, norm, X, Y, Pr, idx, batch=4096):
+def valid_mse_in(ref, cfg, params, norm, X, Y, Pr, idx, batch=4096, gating_idx=None):
     """Validation MSE measured with the normalisation ``ref`` (so runs trained with
     different normalisations compare on one scale)."""
     xm, xs, ym, ys = (jnp.asarray(norm[k]) for k in ("Xmean", "Xstd", "Ymean", "Ystd"))
@@ -223,7 +223,8 @@ def valid_mse_in(ref, cfg, params, norm, X, Y, Pr, idx, batch=4096):
 
     @jax.jit
     def f(params, x, ph, y):
-        pred = baselines.forward(m.kind, params, (x - xm) / xs, ph, interpolation=m.interpolation)
+        pred = baselines.forward(m.kind, params, (x - xm) / xs, ph, interpolation=m.interpolation,
+                                 gating_idx=gating_idx)
         return jnp.sum(jnp.mean(((pred * ys + ym - rm) / rs - (y - rm) / rs) ** 2, -1))
 
     total = 0.0
@@ -318,8 +319,12 @@ def train_and_evaluate(cfg: Config, out, *, cache=None, progress=None):
     _write_json(config_path, cfg_dict)
 
     sizes = (X.shape[1], cfg.model.hidden, cfg.model.hidden, Y.shape[1])
+    rig = database_rig(db)
+    if rig is not None:
+        rig.check_dims(X.shape[1], Y.shape[1], f"--data {db}")
+    gating_idx = baselines.gating_indices(rig)
     params = baselines.init(cfg.model.kind, jax.random.PRNGKey(tcfg.seed), sizes,
-                            cfg.model.n_control, cfg.model.n_experts)
+                            cfg.model.n_control, cfg.model.n_experts, n_gating_in=len(gating_idx))
     optimizer = make_optimizer(cfg, n_batches)
     opt_state = optimizer.init(params)
     step = 0
@@ -335,7 +340,7 @@ def train_and_evaluate(cfg: Config, out, *, cache=None, progress=None):
         print(f"resuming from checkpoint at step {step}", flush=True)
     params = jax.device_put(params, rep)
     opt_state = jax.device_put(opt_state, rep)
-    chunk_fn, eval_fn = make_functions(cfg, optimizer, norm)
+    chunk_fn, eval_fn = make_functions(cfg, optimizer, norm, gating_idx)
     base_key = jax.random.PRNGKey(tcfg.seed + 1)
     info = runinfo.collect()
     _write_json(out / "run.json", {**info, "seed": tcfg.seed, "data": str(db),
@@ -413,7 +418,7 @@ def train_and_evaluate(cfg: Config, out, *, cache=None, progress=None):
     if cfg.model.kind == "pfnn":
         export.export_network(out / "export", params_np, norm, interpolation=cfg.model.interpolation,
                               extra={"config": to_dict(cfg), "git": info["git"]["hash"], "step": step},
-                              rig=database_rig(db))
+                              rig=rig)
     else:  # baselines: their parameters and normalisation, no phase table
         (out / "export").mkdir(exist_ok=True)
         tmp = out / "export" / "params.tmp.npz"
@@ -426,7 +431,7 @@ def train_and_evaluate(cfg: Config, out, *, cache=None, progress=None):
           f"wrote {out}/ (config.json, run.json, metrics.jsonl, loss.png, checkpoints/, export/)",
           flush=True)
     samples_s = next((m["samples_s"] for m in reversed(metrics) if "samples_s" in m), None)
-    v_ref = valid_mse_in(norm_db, cfg, params, norm, X, Y, Pr, valid_idx)
+    v_ref = valid_mse_in(norm_db, cfg, params, norm, X, Y, Pr, valid_idx, gating_idx=gating_idx)
     return {"valid_start": v_first, "valid_end": v_last, "steps": step, "seconds": total,
             "params": params_np, "n_params": baselines.count(params_np), "samples_s": samples_s,
             "valid_mse_holden_norm": v_ref,

@@ -29,12 +29,17 @@ from pfnn_jax import network
 KINDS = ("pfnn", "mlp", "mlp_phase", "mann")
 
 
-def gating_indices(n_joints=31, feet=(4, 5, 9, 10)):
-    """Input columns of the MANN gating input in Holden's layout: the 6 gaits of the
-    current trajectory sample and the velocities of the 4 foot joints."""
-    gaits = [48 + 12 * g + 6 for g in range(6)]
-    vel0 = 120 + 3 * n_joints
-    vel = [vel0 + 3 * j + d for j in feet for d in range(3)]
+def gating_indices(rig=None):
+    """Input columns of the MANN gating input in the rig's layout: the 6 gaits of the
+    current trajectory sample and the velocities of the 4 heel / toe joints (Holden's CMU
+    rig by default)."""
+    from pfnn_jax.layout import N_GAITS
+    from pfnn_jax.rig import CMU31
+
+    rig = rig or CMU31
+    lay = rig.layout
+    gaits = [lay.x_gait(g) for g in range(N_GAITS)]
+    vel = [lay.x_joint_vel + 3 * j + d for j in rig.contact_joints for d in range(3)]
     return tuple(gaits + vel)
 
 
@@ -79,8 +84,10 @@ def gating(params, x, phase, *, dropout_key=None, keep_prob=0.7, idx=None):
 
 
 def forward(kind, params, x, phase, *, dropout_key=None, keep_prob=0.7, interpolation="cubic",
-            formulation="wide"):
-    """Forward pass of any ``kind``; x (B, n_in), phase (B,) radians -> (B, n_out)."""
+            formulation="wide", gating_idx=None):
+    """Forward pass of any ``kind``; x (B, n_in), phase (B,) radians -> (B, n_out).
+    ``gating_idx``: MANN's gating columns (:func:`gating_indices` of the data's rig;
+    Holden's CMU rig's by default)."""
     if kind == "pfnn":
         return network.pfnn_forward(params, x, phase, dropout_key=dropout_key,
                                     keep_prob=keep_prob, interpolation=interpolation,
@@ -95,7 +102,7 @@ def forward(kind, params, x, phase, *, dropout_key=None, keep_prob=0.7, interpol
                                     interpolation="constant")
     if kind == "mann":
         kg, kn = jax.random.split(dropout_key) if dropout_key is not None else (None, None)
-        omega = gating(params, x, phase, dropout_key=kg, keep_prob=keep_prob)
+        omega = gating(params, x, phase, dropout_key=kg, keep_prob=keep_prob, idx=gating_idx)
         expert = {k: v for k, v in params.items() if k[0] in "Wb"}
         return network.blend_forward(expert, x, omega, dropout_key=kn, keep_prob=keep_prob)
     raise ValueError(f"unknown network kind {kind!r}; expected one of {KINDS}")

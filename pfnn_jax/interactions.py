@@ -34,9 +34,49 @@ import jax.numpy as jnp
 import numpy as np
 
 from pfnn_jax import quat
-from pfnn_jax.skeleton import CMU31_NAMES
+from pfnn_jax.rig import CMU31, EFFECTORS, Rig, RigError
 
-EFFECTORS = ("LeftHand", "RightHand", "LeftFoot", "RightFoot", "Hips", "Head")
+# effector names of earlier releases (Holden's CMU joint names) -> the rig roles
+EFFECTOR_ALIASES = {"LeftHand": "left_hand", "RightHand": "right_hand", "LeftFoot": "left_foot",
+                    "RightFoot": "right_foot", "Hips": "hips", "Head": "head"}
+
+
+def effector_slot(rig: Rig, name: str, where: str = "target") -> int:
+    """Index in ``EFFECTORS`` of a target named by role (``left_hand``), by an earlier
+    release's name (``LeftHand``) or by the rig's joint that plays the role (``Hand_L``
+    on Bandai's rig). RigError naming the rig and the choices otherwise."""
+    role = EFFECTOR_ALIASES.get(name, name)
+    if role in EFFECTORS:
+        return EFFECTORS.index(role)
+    roles = rig.roles()
+    if name in rig.names:
+        j = rig.names.index(name)
+        for k, e in enumerate(EFFECTORS):
+            if roles[e] == j:
+                return k
+    raise RigError(f"{where} effector {name!r}: rig {rig.name!r} has no effector of that name; "
+                   f"name a role {list(EFFECTORS)} or its joint "
+                   f"{[rig.names[roles[e]] for e in EFFECTORS]}")
+
+
+def clip_joint(rig: Rig, name: str, where: str = "clip") -> int:
+    """A clip channel's joint: a joint of ``rig`` or a role (``left_knee``); a joint name
+    of Holden's CMU rig (the clips in experiments/clips are written on it) maps through
+    its role to the rig's joint, and a CMU spine joint (LowerBack .. Head) to the rig's
+    spine joint at the same relative place along the spine (several CMU joints can land
+    on one: their rotations add). RigError otherwise."""
+    try:
+        return rig.joint(name, where)
+    except RigError:
+        if rig != CMU31 and name in CMU31.names:
+            j = CMU31.names.index(name)
+            for role, k in CMU31.roles().items():
+                if k == j:
+                    return rig.roles()[role]
+            if j in CMU31.spine:
+                i = CMU31.spine.index(j)
+                return rig.spine[round(i * (len(rig.spine) - 1) / (len(CMU31.spine) - 1))]
+        raise
 
 
 @dataclasses.dataclass(frozen=True)
@@ -58,8 +98,9 @@ class Clip:
         return self is other
 
 
-def clip_from_keys(spec: dict, *, names=CMU31_NAMES, frames: int = 121, where: str = "clip") -> Clip:
-    """Build a :class:`Clip` from a keyframe dict (the JSON format above)."""
+def clip_from_keys(spec: dict, *, rig: Rig = CMU31, frames: int = 121, where: str = "clip") -> Clip:
+    """Build a :class:`Clip` on ``rig`` from a keyframe dict (the JSON format above); joints
+    are named as :func:`clip_joint` resolves them."""
     unknown = set(spec) - {"name", "duration", "interpolation", "mask", "keys"}
     if unknown:
         raise ValueError(f"{where}: unknown field(s) {sorted(unknown)}")
@@ -72,8 +113,14 @@ def clip_from_keys(spec: dict, *, names=CMU31_NAMES, frames: int = 121, where: s
     interp = spec.get("interpolation", "cubic")
     if interp not in ("linear", "cubic"):
         raise ValueError(f"{where}: 'interpolation' must be 'linear' or 'cubic', got {interp!r}")
-    index = {n: i for i, n in enumerate(names)}
-    j = len(names)
+    j = rig.n_joints
+
+    def jidx(name, kw):
+        try:
+            return clip_joint(rig, name, kw)
+        except RigError as e:
+            raise ValueError(f"{kw}: unknown joint {name!r} ({e})") from None
+
     times, vals = [], []
     for i, key in enumerate(keys):
         kw = f"{where}: keys[{i}]"
@@ -89,11 +136,10 @@ def clip_from_keys(spec: dict, *, names=CMU31_NAMES, frames: int = 121, where: s
             raise ValueError(f"{kw}: 'root' must be [x, y, z] cm")
         v[:3] = root
         for name, eul in key.get("rotations", {}).items():
-            if name not in index:
-                raise ValueError(f"{kw}: unknown joint {name!r}")
+            ji = jidx(name, kw)
             if np.shape(eul) != (3,) or not np.all(np.isfinite(eul)):
                 raise ValueError(f"{kw}: rotation of {name!r} must be [x, y, z] degrees")
-            v[3 + 3 * index[name]:6 + 3 * index[name]] = eul
+            v[3 + 3 * ji:6 + 3 * ji] += eul
         times.append(t)
         vals.append(v)
     times, vals = np.asarray(times), np.asarray(vals)
@@ -111,16 +157,13 @@ def clip_from_keys(spec: dict, *, names=CMU31_NAMES, frames: int = 121, where: s
     rot = np.asarray(quat.quat_mul(z, quat.quat_mul(y, x)))
     mask = np.ones(j, np.float32)
     if "mask" in spec:
-        missing = [n for n in spec["mask"] if n not in index]
-        if missing:
-            raise ValueError(f"{where}: mask has unknown joint(s) {missing}")
         mask = np.zeros(j, np.float32)
-        mask[[index[n] for n in spec["mask"]]] = 1.0
+        mask[[jidx(n, f"{where}: mask") for n in spec["mask"]]] = 1.0
     return Clip(str(spec.get("name", where)), duration, rot.astype(np.float32),
                 dense[:, :3].astype(np.float32), mask)
 
 
-def load_clip(path, **kw) -> Clip:
+def load_clip(path, **kw) -> Clip:  # kw: rig, frames
     """A keyframe clip file (JSON, format in the module docstring)."""
     path = Path(path)
     try:
@@ -130,7 +173,7 @@ def load_clip(path, **kw) -> Clip:
     return clip_from_keys(spec, where=str(path), **kw)
 
 
-def clip_from_bvh(path, names=CMU31_NAMES, frames: int = 121) -> Clip:
+def clip_from_bvh(path, rig: Rig = CMU31, frames: int = 121) -> Clip:
     """A BVH clip as an additive layer: each joint's rotation relative to its first frame
     (joints matched by name; the others stay still), root motion in its first frame's
     heading frame."""
@@ -141,6 +184,7 @@ def clip_from_bvh(path, names=CMU31_NAMES, frames: int = 121) -> Clip:
         raise ValueError(f"{path}: a clip needs at least 2 frames, has {c.num_frames}")
     src = {n: i for i, n in enumerate(c.names)}
     idx = np.linspace(0, c.num_frames - 1, frames).round().astype(int)
+    names = rig.names
     rot = np.tile(np.array([1.0, 0, 0, 0], np.float32), (frames, len(names), 1))
     for j, n in enumerate(names):
         if n in src:
@@ -153,16 +197,19 @@ def clip_from_bvh(path, names=CMU31_NAMES, frames: int = 121) -> Clip:
 
 @dataclasses.dataclass(frozen=True)
 class Target:
-    """An effector (one of ``EFFECTORS``) pulled to ``position`` (object frame, cm) with a
-    weight curve ((normalised time, weight), ...) interpolated linearly."""
+    """An effector pulled to ``position`` (object frame, cm) with a weight curve
+    ((normalised time, weight), ...) interpolated linearly. The effector is a role of
+    ``EFFECTORS`` (``left_hand``, ..., ``hips``, ``head``) or the rig's joint playing it;
+    it is resolved against the character's rig when the scene is built
+    (:func:`effector_slot`: a name the rig lacks is an error there)."""
 
     effector: str
     position: tuple[float, float, float]
     curve: tuple[tuple[float, float], ...] = ((0.0, 1.0), (1.0, 1.0))
 
     def __post_init__(self):
-        if self.effector not in EFFECTORS:
-            raise ValueError(f"target effector {self.effector!r}: one of {EFFECTORS}")
+        if not (isinstance(self.effector, str) and self.effector):
+            raise ValueError(f"target effector {self.effector!r}: a role or joint name")
 
 
 @dataclasses.dataclass(frozen=True)

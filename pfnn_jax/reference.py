@@ -96,7 +96,7 @@ def _quat_matrix_numpy(q):
 
 
 def controller_step_numpy(net, s, move, run=0.0, strafe_target=0.0, crouch_target=0.0,
-                          responsive=False, heights=None):
+                          responsive=False, heights=None, rig=None):
     """One frame of Holden's demo loop written as his C++ is (loops over points and joints,
     float64), the network evaluated the way his cubic mode does: the four control points'
     weights blended into full matrices EVERY frame, then three matrix-vector products.
@@ -104,14 +104,20 @@ def controller_step_numpy(net, s, move, run=0.0, strafe_target=0.0, crouch_targe
     ``net``: dict with control points ``W0..b2`` (K, out, in) and ``Xmean, Xstd, Ymean,
     Ystd``; ``s``: dict state (``pos`` (120, 3), ``dir`` (120, 3), ``gait`` (120, 6),
     ``heights`` (120,), ``target_vel``, ``target_dir``, ``strafe``, ``crouch``, ``phase``,
-    ``joint_pos``/``joint_vel`` (31, 3)), updated in place. ``move`` (2,) the stick in
-    the +Z camera frame; ``heights(x, z)`` the terrain (default flat 0). Returns the
-    (31, 3) joint positions and (31, 3, 3) global rotation matrices of the frame.
+    ``joint_pos``/``joint_vel`` (J, 3)), updated in place. ``move`` (2,) the stick in
+    the +Z camera frame; ``heights(x, z)`` the terrain (default flat 0); ``rig`` the
+    network's :class:`pfnn_jax.rig.Rig` (J joints, the stick's walk / jog speeds; Holden's
+    CMU rig by default). Returns the (J, 3) joint positions and (J, 3, 3) global rotation
+    matrices of the frame. Offsets into X / Y are computed here from J, as Holden's C++
+    does, independently of :mod:`pfnn_jax.layout`.
     """
-    L, N, J = 120, 60, 31
+    from pfnn_jax.rig import CMU31
+
+    rig = rig or CMU31
+    L, N, J = 120, 60, rig.n_joints
     h_of = heights or (lambda x, z: 0.0)
     # targets
-    speed = 2.5 + 5.0 * run
+    speed = rig.walk_speed + (rig.jog_speed - rig.walk_speed) * run
     vel_new = speed * np.array([move[0], 0.0, move[1]])
     s["target_vel"] = s["target_vel"] + 0.9 * (vel_new - s["target_vel"])
     s["strafe"] = s["strafe"] + 0.9 * (strafe_target - s["strafe"])

@@ -28,29 +28,25 @@ import numpy as np
 
 from pfnn_jax import blend, contacts, controller, ik, quat
 from pfnn_jax.foot_ik import with_y
-from pfnn_jax.interactions import EFFECTORS
-from pfnn_jax.skeleton import CMU31_NAMES, CMU31_PARENTS
+from pfnn_jax.interactions import effector_slot
+from pfnn_jax.rig import EFFECTORS, Rig
 from pfnn_jax.terrain import Heightmap
 
 DT = 1.0 / 60.0
 GRAVITY = 981.0  # cm/s^2
 IK_RATE = 2.5  # per second (the seed paper's target weight rate)
-# collision body: (joint, radius cm); hands and feet are left to the IK and the terrain
-BODY = (("Hips", 16.0), ("Spine1", 16.0), ("Head", 11.0), ("LeftLeg", 7.0), ("RightLeg", 7.0))
-CHAINS = {"LeftHand": (18, 19, 20), "RightHand": (25, 26, 27),
-          "LeftFoot": (2, 3, 4), "RightFoot": (7, 8, 9)}
-SPINE = (11, 12, 13, 14, 15, 16)  # LowerBack .. Head: the FABRIK chain of a "Head" target
 CHARACTER_MASS = 70.0  # kg
+# The character's parts come from the controller's rig (pfnn_jax.rig): the collision body
+# (``Rig.body_spheres``: hips, chest, head and knees; hands and feet are left to the IK and
+# the terrain), the limb chains of the four limb effectors (upper arm, elbow, wrist; up-leg,
+# knee, heel) and the spine (the FABRIK chain of a head target).
 
 
-def _descendants(j):
-    out, frontier = [], [j]
-    while frontier:
-        k = frontier.pop()
-        kids = [c for c, p in enumerate(CMU31_PARENTS) if p == k]
-        out += kids
-        frontier += kids
-    return tuple(sorted(out))
+def limb_chains(rig: Rig) -> dict[str, tuple[int, int, int]]:
+    """The two-bone chain (root, middle, end) of each limb effector."""
+    (lu, lk, lh, _), (ru, rk, rh, _) = rig.legs
+    return {"left_hand": rig.arms[0], "right_hand": rig.arms[1],
+            "left_foot": (lu, lk, lh), "right_foot": (ru, rk, rh)}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -135,12 +131,15 @@ def _sampled(keys, n=CURVE_SAMPLES):
     return np.interp(np.linspace(0, 1, n), k[:, 0], k[:, 1]).astype(np.float32)
 
 
-def _tables(interactions, box_names):
+def _tables(interactions, box_names, rig: Rig):
     """Every interaction as rows of fixed-shape arrays (the pair table of the spec), so a
     step costs the same for 1 or 50 interactions: only the active row is gathered.
-    Curves are resampled at CURVE_SAMPLES points; clips at their own frames (padded)."""
+    Curves are resampled at CURVE_SAMPLES points; clips at their own frames (padded),
+    their rotations turned from the character frame into each joint's frame of the rig
+    (``Rig.frames``; identity for Holden's)."""
     n = max(len(interactions), 1)
-    j, e = len(CMU31_NAMES), len(EFFECTORS)
+    j, e = rig.n_joints, len(EFFECTORS)
+    frames_q = rig.joint_frames()
     frames = max([it.clip.rot.shape[0] for it in interactions if it.clip is not None] or [2])
     t = {"obj": np.zeros(n, np.int32), "zone": np.zeros((n, 2), np.float32),
          "radius": np.zeros(n, np.float32),
@@ -161,13 +160,17 @@ def _tables(interactions, box_names):
         if it.clip is not None:
             src = np.linspace(0, 1, it.clip.rot.shape[0])
             idx = np.clip(np.searchsorted(src, np.linspace(0, 1, frames)), 0, len(src) - 1)
-            t["clip_rot"][i] = it.clip.rot[idx]
+            rot = it.clip.rot[idx]
+            if rig.frames is not None:  # B^-1 D B: the character-frame rotation D in joint frames
+                b = np.broadcast_to(frames_q, rot.shape)
+                rot = np.asarray(quat.quat_mul(quat.quat_inv(b), quat.quat_mul(rot, b)))
+            t["clip_rot"][i] = rot
             t["clip_root"][i] = it.clip.root[idx]
             t["clip_mask"][i] = it.clip.mask
         if it.anchor is not None:
             t["anchor"][i], t["has_anchor"][i] = it.anchor, True
         for tg in it.targets:
-            k = EFFECTORS.index(tg.effector)
+            k = effector_slot(rig, tg.effector, f"interaction {it.name!r}: target")
             t["target"][i, k] = tg.position
             t["curve"][i, k] = _sampled(tg.curve)
         if it.drive is not None:
@@ -187,9 +190,15 @@ def make_scene(ctrl_spec, terrain, objects, interactions=()):
             raise ValueError(f"interaction {it.name!r}: no box named {it.obj!r} "
                              f"(boxes: {names[:len(boxes)]})")
         it.length  # noqa: B018  (validates duration / clip)
+        rig = ctrl_spec.rig
+        for tg in it.targets:
+            effector_slot(rig, tg.effector, f"interaction {it.name!r}: target")
+        if it.clip is not None and it.clip.rot.shape[1] != rig.n_joints:
+            raise ValueError(f"interaction {it.name!r}: clip {it.clip.name!r} has {it.clip.rot.shape[1]} "
+                             f"joints, rig {rig.name!r} {rig.n_joints}: load it with rig=")
     f = lambda v, shape: jnp.asarray(np.asarray(v, np.float32).reshape(shape))
     nb, ns = len(boxes), len(spheres)
-    table = _tables(interactions, [o.name for o in boxes])
+    table = _tables(interactions, [o.name for o in boxes], ctrl_spec.rig)
     hinge = [(b.hinge if b.hinge is not None else (0.0, 0.0)) for b in boxes]
     offs = []
     for b, h in zip(boxes, hinge, strict=True):
@@ -306,24 +315,25 @@ def _integrate_objects(spec, state):
 # --- characters: interactions, layers, IK ------------------------------------------------
 
 
-def _pose_fk(lrot, bones, root):
+def _pose_fk(rig, lrot, bones, root):
     """FK with per-frame bone vectors ``bones`` (J, 3) in parent frames; root (3,)."""
     from pfnn_jax.skeleton import fk
 
-    return fk(lrot, bones.at[0].set(root), CMU31_PARENTS)
+    return fk(lrot, bones.at[0].set(root), rig.parents)
 
 
-def _local(grot, gpos):
-    p = np.maximum(np.asarray(CMU31_PARENTS), 0)
+def _local(rig, grot, gpos):
+    p = np.maximum(np.asarray(rig.parents), 0)
     lrot = jnp.concatenate([grot[:1], quat.quat_inv_mul(grot[p[1:]], grot[1:])])
     bones = jnp.concatenate([gpos[:1], quat.quat_inv_mul_vec(grot[p[1:]], gpos[1:] - gpos[p[1:]])])
     return lrot, bones
 
 
-def _spine_ik(gpos, grot, target, w):
-    """FABRIK on the spine (LowerBack .. Head, its root fixed) pulling the head to
-    ``target`` with weight ``w``; every chain joint turns by the swing of its bone and
-    carries the joints hanging off it (the arms on Spine1) rigidly."""
+def _spine_ik(rig, gpos, grot, target, w):
+    """FABRIK on the rig's spine (the hips' child .. head, its root fixed) pulling the head
+    to ``target`` with weight ``w``; every chain joint turns by the swing of its bone and
+    carries the joints hanging off it (the arms on the chest) rigidly."""
+    SPINE = rig.spine
     chain = gpos[np.array(SPINE)]
     goal = chain[-1] + w * (target - chain[-1])
     new, _ = ik.fabrik(chain, goal, iterations=16)
@@ -331,7 +341,7 @@ def _spine_ik(gpos, grot, target, w):
     new_dir = new[1:] - new[:-1]
     d = quat.quat_between(old_dir, new_dir)  # (5, 4) world swing of each bone
     for k, j in enumerate(SPINE[:-1]):  # joint j owns bone k (j -> next joint)
-        hang = np.array([x for x in range(len(CMU31_PARENTS)) if x not in SPINE and _owner(x) == j],
+        hang = np.array([x for x in range(rig.n_joints) if x not in SPINE and _owner(rig, x) == j],
                         np.int32)
         if hang.size:
             gpos = gpos.at[hang].set(new[k] + quat.quat_mul_vec(d[k], gpos[hang] - chain[k]))
@@ -342,29 +352,30 @@ def _spine_ik(gpos, grot, target, w):
     return gpos, grot
 
 
-def _owner(x):
+def _owner(rig, x):
     """The spine joint a non-spine joint hangs from (its nearest spine ancestor), or -1."""
-    p = CMU31_PARENTS[x]
-    while p >= 0 and p not in SPINE:
-        p = CMU31_PARENTS[p]
+    p = rig.parents[x]
+    while p >= 0 and p not in rig.spine:
+        p = rig.parents[p]
     return p
 
 
-def _limb_ik(gpos, grot, targets, w, facing):
+def _limb_ik(rig, gpos, grot, targets, w, facing):
     """Two-bone IK of the four limbs at once (one batched solve): hands bend their
     elbows down and back, feet their knees forwards. ``targets`` (E, 3), ``w`` (E,)."""
-    names = list(CHAINS)
-    ch = np.array([CHAINS[n] for n in names])  # (4, 3)
+    chains = limb_chains(rig)
+    names = list(chains)
+    ch = np.array([chains[n] for n in names])  # (4, 3)
     e = np.array([EFFECTORS.index(n) for n in names])
-    sign = np.array([25.0 if "Foot" in n else -25.0 for n in names], np.float32)[:, None]
-    down = np.array([[0.0, -20.0 if "Hand" in n else 0.0, 0.0] for n in names], np.float32)
+    sign = np.array([25.0 if "foot" in n else -25.0 for n in names], np.float32)[:, None]
+    down = np.array([[0.0, -20.0 if "hand" in n else 0.0, 0.0] for n in names], np.float32)
     a, b, c = gpos[ch[:, 0]], gpos[ch[:, 1]], gpos[ch[:, 2]]
     qa, qb, _ = ik.two_bone_ik_rotations(a, b, c, targets[e], b + sign * facing + down, weight=w[e])
     qb_w = quat.quat_mul(qa, quat.quat_mul(qb, quat.quat_inv(qa)))
     for k in range(len(names)):
         ja, jb = int(ch[k, 0]), int(ch[k, 1])
-        below_a = np.array((jb,) + _descendants(jb))
-        below_b = np.array(_descendants(jb))
+        below_a = np.array((jb,) + rig.descendants(jb))
+        below_b = np.array(rig.descendants(jb))
         gpos = gpos.at[below_a].set(gpos[ja] + quat.quat_mul_vec(qa[k], gpos[below_a] - gpos[ja]))
         rot_a = np.array((ja,) + tuple(below_a))
         grot = grot.at[rot_a].set(quat.quat_mul(qa[k], grot[rot_a]))
@@ -387,8 +398,9 @@ def _box_frame(spec, state, b, closed):
 def _layers(spec, state, gpos, grot, a, u, fadew, ik_w, running, facing, root):
     """The active interaction's clip layer, anchor and IK rigs on one character's pose."""
     tb = spec.table
+    rig = spec.ctrl.rig
     # 3. the active interaction's clip layer (additive) and anchor
-    lrot, bones = _local(grot, gpos)
+    lrot, bones = _local(rig, grot, gpos)
     delta = blend.sample_rotations(tb["clip_rot"][a], u)
     lrot = blend.additive(lrot, delta, fadew * tb["clip_mask"][a])
     cur_yaw = jnp.arctan2(facing[0], facing[2])
@@ -402,7 +414,7 @@ def _layers(spec, state, gpos, grot, a, u, fadew, ik_w, running, facing, root):
     wa = fadew * tb["has_anchor"][a]
     lrot = lrot.at[0].set(quat.quat_mul(_yaw_quat(wa * dyaw), lrot[0]))
     bones = bones.at[0].add((a_pos - root) * jnp.array([1.0, 0.0, 1.0]) * wa)
-    grot, gpos = _pose_fk(lrot, bones, bones[0])
+    grot, gpos = _pose_fk(rig, lrot, bones, bones[0])
 
     # 4. IK rigs: targets in the object's current frame; hips first, then the limbs
     o_pos, o_yaw = state.box_pos[b], state.box_yaw[b]
@@ -410,12 +422,12 @@ def _layers(spec, state, gpos, grot, a, u, fadew, ik_w, running, facing, root):
     k = jnp.clip(jnp.round(u * (CURVE_SAMPLES - 1)).astype(jnp.int32), 0, CURVE_SAMPLES - 1)
     tw = jnp.where(running, tb["curve"][a, :, k], 0.0)
     w = tw * ik_w
-    hip_e = EFFECTORS.index("Hips")
+    hip_e = EFFECTORS.index("hips")
     gpos = gpos + w[hip_e] * (targets[hip_e] - gpos[0])
-    head = EFFECTORS.index("Head")
-    gpos, grot = jax.lax.cond(w[head] > 0, lambda g, r: _spine_ik(g, r, targets[head], w[head]),
+    head = EFFECTORS.index("head")
+    gpos, grot = jax.lax.cond(w[head] > 0, lambda g, r: _spine_ik(rig, g, r, targets[head], w[head]),
                               lambda g, r: (g, r), gpos, grot)
-    gpos, grot = _limb_ik(gpos, grot, targets, w, facing)
+    gpos, grot = _limb_ik(rig, gpos, grot, targets, w, facing)
     return gpos, grot, targets, w
 
 
@@ -468,9 +480,15 @@ def _character_layers(spec, state, c, pose):
     return active, t, ik_w, done, gpos, grot, targets, w
 
 
+def _body(spec):
+    """(joint indices (N,), radii (N,)) of the collision spheres of the controller's rig."""
+    body = spec.ctrl.rig.body_spheres()
+    return np.array([j for j, _ in body]), jnp.array([r for _, r in body], jnp.float32)
+
+
 def _body_box_contacts(spec, state, centres):
     """Collision spheres (N, 3) against every box: a Contact with (B, N) leaves."""
-    rad = jnp.array([r for _, r in BODY])
+    _, rad = _body(spec)
     return contacts.sphere_box(centres[None], rad[None], state.box_pos[:, None],
                                _yaw_quat(state.box_yaw)[:, None], spec.box_half[:, None])
 
@@ -491,8 +509,7 @@ def _resolve(spec, state, gpos_all, exempt):
     door angular pushes (B,), sphere pushes (S, 3)). ``exempt`` (C,): a box each
     character is interacting with without collisions (``Interaction.collide=False``), or
     -1: its contact is the clip and the IK targets, so it is not resolved."""
-    idx = np.array([CMU31_NAMES.index(n) for n, _ in BODY])
-    rad = jnp.array([r for _, r in BODY])
+    idx, rad = _body(spec)
     flat = jnp.array([1.0, 0.0, 1.0])
     door = jnp.array(spec.box_is_door or (False,))[:spec.n_boxes]
     movable = jnp.array(spec.box_movable or (False,))[:spec.n_boxes]
@@ -535,8 +552,7 @@ def _resolve(spec, state, gpos_all, exempt):
 def penetration(spec, state, gpos_all, exempt):
     """Deepest character-object overlap (cm, >= 0) of the collision spheres, but for the
     object each character is interacting with (``exempt``, see :func:`_resolve`)."""
-    idx = np.array([CMU31_NAMES.index(n) for n, _ in BODY])
-    rad = jnp.array([r for _, r in BODY])
+    idx, rad = _body(spec)
     deepest = jnp.zeros(())
     for c in range(gpos_all.shape[0]):
         if spec.n_boxes:

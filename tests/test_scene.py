@@ -13,6 +13,7 @@ import pytest
 from data_tools import synth
 from pfnn_jax import blend, controller, network, quat, scene
 from pfnn_jax.interactions import EFFECTORS, Interaction, Target, clip_from_keys, load_clip
+from pfnn_jax.rig import CMU31
 from pfnn_jax.skeleton import CMU31_PARENTS, fk
 from pfnn_jax.terrain import procedural
 from tests.conftest import NETWORK, require_shared
@@ -91,7 +92,7 @@ def test_interaction_triggers_runs_and_completes(standing):
     hips = np.asarray(out["gpos"][:, 0, 0, 1])
     assert hips[60] < hips[0] - 15 and abs(hips[-1] - hips[0]) < 1.0  # dips with the clip, returns
     # the hand reaches its target while the weight is 1 (the target is within reach)
-    w = np.asarray(out["ik_weights"][:, 0, EFFECTORS.index("RightHand")])
+    w = np.asarray(out["ik_weights"][:, 0, EFFECTORS.index("right_hand")])
     on = w > 0.99
     assert on.sum() > 30
     hand, target = np.asarray(out["gpos"][on, 0, 27]), np.asarray(out["ik_targets"][on, 0, 1])
@@ -147,8 +148,11 @@ def test_scene_validation_errors(standing):
     with pytest.raises(ValueError, match="needs a duration or a clip"):
         scene.make_scene(standing, terr, [scene.Box("a", (0, 0, 0), (1, 1, 1))],
                          [Interaction("x", "a", zone=(0, 0), radius=1.0)])
-    with pytest.raises(ValueError, match="target effector 'Nose'"):
-        Target("Nose", (0, 0, 0))
+    with pytest.raises(ValueError, match="target effector 'Nose': rig 'cmu31' has no effector"):
+        scene.make_scene(standing, terr, [scene.Box("a", (0, 0, 0), (1, 1, 1))],
+                         [sit_like("a", targets=(Target("Nose", (0, 0, 0)),))])
+    with pytest.raises(ValueError, match="target effector"):
+        Target("", (0, 0, 0))
 
 
 def test_blend_helpers():
@@ -199,9 +203,9 @@ def test_demo_scene_with_holdens_weights(tmp_path):
     assert m["interactions_completed"] == m["interactions_scripted"] == 4
     assert m["non_finite_frames"] == 0 and m["deepest_character_object_penetration_cm"] < 1.0
     assert m["deepest_object_terrain_penetration_cm"] < 1.0 and m["box_displacement_cm"] > 50
-    for name in ("LeftHand", "RightHand"):
+    for name in ("left_hand", "right_hand"):
         assert m["ik_target_error_cm"][name]["max_reachable"] < 1.0
-    assert m["ik_target_error_cm"]["Hips"]["max"] < 1.0
+    assert m["ik_target_error_cm"]["hips"]["max"] < 1.0
     ev = json.loads((out / "events.json").read_text())
     assert [e["result"] for e in ev] == ["completed"] * 4
     for f in ("motion.bvh", "scene.glb", "viewer.html"):
@@ -229,14 +233,14 @@ def test_head_target_bends_the_spine_with_fabrik(standing):
     spec, ost = scene.make_scene(standing, terr, [scene.Box("shelf", (0, 120, 50), (30, 10, 10))], [look])
     st = scene.initial_state(spec, ost, [[0.0, 0.0, 0.0]])
     _, out = run(spec, st, 80)
-    e = EFFECTORS.index("Head")
+    e = EFFECTORS.index("head")
     w = np.asarray(out["ik_weights"][:, 0, e])
     g = np.asarray(out["gpos"][:, 0])
     on = w > 0.999
     assert on.sum() > 10
     err = np.linalg.norm(g[on, 16] - np.asarray(out["ik_targets"][on, 0, e]), axis=-1)
     assert err.max() < 1.0
-    spine = np.array(scene.SPINE)
+    spine = np.array(CMU31.spine)
     lengths = np.linalg.norm(np.diff(g[:, spine], axis=1), axis=-1)
     np.testing.assert_allclose(lengths, np.broadcast_to(lengths[0], lengths.shape), atol=1e-3)
     # the shoulders stay attached to the chest (Spine1), whatever the bend
