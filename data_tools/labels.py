@@ -188,13 +188,30 @@ def auto_footsteps(contacts):
     checked on his clips) and ``b`` the next left-foot touch-down (phase 0.5). Repeated
     touch-downs of one foot keep the first; gaps longer than 1.5 s (standing) get
     alternating virtual footsteps about 1 s apart, so the phase keeps cycling slowly as
-    in Holden's labels. The last line has ``b = None`` (it only closes the last cycle).
+    in Holden's labels, and so does standing of more than 1.5 s after the last
+    touch-down or before the first one (a clip of standing only, with both feet down
+    throughout, is all virtual footsteps). The last line has ``b = None`` (it only closes
+    the last cycle).
     """
+    n = len(contacts)
     ev = []
     for f, foot in foot_down_events(contacts):
         if ev and ev[-1][1] == foot:
             continue
         ev.append((f, foot))
+    other = {"L": "R", "R": "L"}
+    if ev and n - 1 - ev[-1][0] > MAX_GAP:  # standing at the end: steps on to the last frame
+        f, side = ev[-1]
+        while f + STANDING_CYCLE <= n - 1:
+            f, side = f + STANDING_CYCLE, other[side]
+            ev.append((f, side))
+    if ev and ev[0][0] > MAX_GAP:  # standing at the start: steps back to the first frame
+        f, side = ev[0]
+        head = []
+        while f - STANDING_CYCLE >= 0:
+            f, side = f - STANDING_CYCLE, other[side]
+            head.append((f, side))
+        ev = head[::-1] + ev
     filled = []
     for (f1, s1), (f2, _) in zip(ev[:-1], ev[1:], strict=True):
         filled.append((f1, s1))
@@ -202,7 +219,6 @@ def auto_footsteps(contacts):
         if gap > MAX_GAP:
             m = max(1, round(gap / STANDING_CYCLE))
             m += (m % 2 == 0)  # alternation between two different feet needs an odd count
-            other = {"L": "R", "R": "L"}
             side = s1
             for k in range(1, m):
                 side = other[side]

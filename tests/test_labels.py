@@ -115,3 +115,24 @@ def test_truncated_label_file_is_an_error(tmp_path):
     with pytest.raises(ValueError, match="clip.phase"):
         database.build_clip(tmp_path / "clip.bvh")
     assert bvh.read_bvh(tmp_path / "clip.bvh").num_frames == len(lines)
+
+
+def test_standing_only_clip_gets_virtual_footsteps():
+    """Both feet down throughout (Bandai's standing clips): alternating virtual footsteps
+    every STANDING_CYCLE frames from the start, so the phase cycles slowly over the clip."""
+    n = 400
+    steps = labels.auto_footsteps(np.ones((n, 4)))
+    frames = [a for a, _ in steps] + [b for _, b in steps if b is not None]
+    assert sorted(frames) == list(range(0, n, labels.STANDING_CYCLE))
+    assert all(b - a == labels.STANDING_CYCLE for a, b in steps if b is not None)
+    phase = labels.phase_from_footsteps(steps, n)
+    ok = ~np.isnan(phase)
+    assert ok.sum() >= 300 and np.all(np.diff(phase[ok][:100]) > 0)
+    # a walk with a long stand at its end: the stand is stepped through, the walk unchanged
+    c = np.zeros((n, 4))
+    for k, f in enumerate(range(0, 120, 30)):
+        c[f:f + 15, [0, 1] if k % 2 else [2, 3]] = 1
+    c[150:] = 1
+    walk = labels.auto_footsteps(c[:150])
+    both = labels.auto_footsteps(c)
+    assert both[:len(walk) - 1] == walk[:-1] and len(both) > len(walk)

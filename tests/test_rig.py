@@ -372,3 +372,42 @@ def test_bandai_rig_runs_controller_play_scene_viewer(bandai_net, tmp_path):
     assert np.load(tmp_path / "play" / "trace.npz")["gpos"].shape == (200, 21, 3)
     assert demo_scene.main(["--weights", str(out), "--frames", "240", "--out", str(tmp_path / "scene")]) == 0
     viewer_draws_in_chromium(tmp_path / "play" / "viewer.html", tmp_path)
+
+
+def test_time_to_stop_and_start_on_a_known_trace():
+    """A root that walks at 2 cm/frame, decelerates linearly over 30 frames after the
+    release, stands, and reaches half speed 12 frames after the next press."""
+    from experiments.quality import time_to_start
+
+    target = np.zeros((300, 3))
+    target[:100, 2] = 2.0
+    target[200:, 2] = 2.0
+    speed = np.zeros(299)
+    speed[:100] = 2.0
+    speed[100:130] = np.linspace(2.0, 0.0, 30)
+    speed[200:] = np.minimum(2.0, np.arange(99) / 12.0)
+    root = np.zeros((300, 3))
+    root[1:, 2] = np.cumsum(speed)
+    stops = metrics.time_to_stop(root, target)
+    assert len(stops) == 1 and stops[0] == pytest.approx(28 / 60, abs=1 / 60)
+    starts = time_to_start(root, target)
+    # one press (frame 200; the walk from frame 0 is no press); displacement 212 -> 213 is
+    # the first at half speed, counted from the step 199 -> 200 into the press
+    assert len(starts) == 1 and starts[0] == pytest.approx(13 / 60, abs=1 / 60)
+    never = root.copy()
+    never[1:, 2] = np.cumsum(np.full(299, 2.0))  # never slows down
+    assert metrics.time_to_stop(never, target) == [None] or np.isnan(metrics.time_to_stop(never, target)[0])
+
+
+def test_quality_report_on_a_trained_rig(lafan_export, tmp_path):
+    from experiments import quality
+
+    results, md = quality.run({"lafan": lafan_export}, frames=240, out=tmp_path, progress=False)
+    rows = results["lafan"]["rows"]
+    assert [(r["control"], r["terrain"]) for r in rows] == (
+        [(c, "flat") for c in quality.CONTROLS] + [(c, "noise") for c in quality.ROUGH])
+    floor = results["lafan"]["floor"]
+    assert floor["rows"] > 1000 and 0 <= floor["skating_cm_per_frame"] < 0.2  # the contact threshold
+    assert 0.3 < floor["cadence_walk_hz"] < 2.5
+    assert "| lafan | walk_forward | flat |" in md and (tmp_path / "quality.png").stat().st_size > 10_000
+    assert json.loads((tmp_path / "quality.json").read_text())["frames"] == 240

@@ -6,8 +6,9 @@ the unpacked clip folders, or one ``.tar.xz``), ``$PFNN_BANDAI``, then
 the repository. The archives ``bandai-locomotion.tar.xz`` (1,039 clips, 90 minutes) and
 ``bandai-standing.tar.xz`` (210 standing clips) are unpacked into the cache, and the
 database is built once (mirrored, auto labels, flat terrain, clips that fail skipped and
-listed) into ``.cache/bandai-db-<hash>``, the hash covering the archives' bytes and the
-build options, so a second run reuses it and a changed input rebuilds.
+listed) into ``.cache/bandai-db-<hash>``, the hash covering the archives' bytes, the
+build options and the source of the database code (``data_tools/*.py``), so a second
+run reuses it and a changed input or builder rebuilds.
 """
 
 from __future__ import annotations
@@ -108,7 +109,8 @@ def database(cache: Path, source: str = "", *, extend: str = "all", workers: int
     from data_tools import build_database
 
     folders, digest = clip_folders(Path(cache), source)
-    key = hashlib.sha256(f"{digest}:mirror:extend={extend}:v1".encode()).hexdigest()[:12]
+    code = hashlib.sha256(b"".join(p.read_bytes() for p in sorted((REPO / "data_tools").glob("*.py"))))
+    key = hashlib.sha256(f"{digest}:mirror:extend={extend}:{code.hexdigest()}".encode()).hexdigest()[:12]
     db = Path(cache) / f"bandai-db-{key}"
     if (db / "manifest.json").exists():
         return db
