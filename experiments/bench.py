@@ -34,6 +34,7 @@ import numpy as np
 from pfnn_jax import ik, network
 from pfnn_jax.io import runinfo
 from pfnn_jax.reference import fabrik_numpy, two_bone_ik_numpy
+from pfnn_jax.rig import CMU31
 
 LAYERS = network.HOLDEN_LAYER_SIZES
 
@@ -154,6 +155,12 @@ def bench_ik(sizes, quick):
     return rows, {"two_bone_numpy_loop_solves_s": 1 / t_np2, "fabrik5_numpy_loop_solves_s": 1 / t_npf}
 
 
+def unit_normalisation(layout):
+    """Zero means, unit stds for a layout (a benchmark's stand-in normalisation)."""
+    return {"Xmean": np.zeros(layout.x_dim, np.float32), "Xstd": np.ones(layout.x_dim, np.float32),
+            "Ymean": np.zeros(layout.y_dim, np.float32), "Ystd": np.ones(layout.y_dim, np.float32)}
+
+
 def suite_kernels(quick=False):
     batches = (1, 32, 1024)
     gemm = bench_gemm(batches, quick)
@@ -252,15 +259,14 @@ def suite_train(quick=False):
     from experiments.configs.base import Config
 
     cfg = Config()
-    norm = {"Xmean": np.zeros(342, np.float32), "Xstd": np.ones(342, np.float32),
-            "Ymean": np.zeros(311, np.float32), "Ystd": np.ones(311, np.float32)}
+    norm = unit_normalisation(CMU31.layout)
     gemm = {r["batch"]: r for r in bench_gemm((32, 1024), quick)}
     rows = []
     for b in (32, 1024):
         s_steps = 10 if b == 32 else 3
         rng = np.random.default_rng(0)
-        xb = jnp.asarray(rng.standard_normal((s_steps, b, 342), dtype=np.float32))
-        yb = jnp.asarray(rng.standard_normal((s_steps, b, 311), dtype=np.float32))
+        xb = jnp.asarray(rng.standard_normal((s_steps, b, CMU31.layout.x_dim), dtype=np.float32))
+        yb = jnp.asarray(rng.standard_normal((s_steps, b, CMU31.layout.y_dim), dtype=np.float32))
         pb = jnp.asarray(rng.uniform(0, 2 * np.pi, (s_steps, b)).astype(np.float32))
         steps = jnp.arange(s_steps, dtype=jnp.uint32)
         row = {"batch": b}
@@ -315,8 +321,7 @@ def _controller_network():
         params, norm, _ = export.load_network(rel)
         return params, norm, str(rel)
     params = jax.tree_util.tree_map(np.asarray, network.init_pfnn(jax.random.PRNGKey(0)))
-    norm = {"Xmean": np.zeros(342, np.float32), "Xstd": np.ones(342, np.float32),
-            "Ymean": np.zeros(311, np.float32), "Ystd": np.ones(311, np.float32)}
+    norm = unit_normalisation(CMU31.layout)
     norm["Ymean"][32 + 1:32 + 93:3] = 90.0  # a standing height, so the pose is plausible
     return params, norm, "init_pfnn (../shared absent)"
 

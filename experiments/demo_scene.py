@@ -82,7 +82,8 @@ def playground(terrain, rig=CMU31):
         interactions.append(Interaction(
             "sit_" + name, name, zone=(0.0, -50.0), radius=40.0, clip=sit, hold=True,
             anchor=(0.0, -8.0, np.pi), fade=0.6, collide=False,
-            targets=(Target("hips", (0.0, 38.0 + 55.0 * (k - 1.0), 2.0), ((0.0, 0.0), (0.25, 1.0), (0.75, 1.0), (1.0, 0.0))),)))
+            targets=(Target("hips", (0.0, 38.0 + 55.0 * (k - 1.0), 2.0),
+                            ((0.0, 0.0), (0.25, 1.0), (0.75, 1.0), (1.0, 0.0))),)))
     interactions.append(Interaction(
         "push_box", "box", zone=(0.0, -75.0), radius=45.0, facing=(0.0, 1.0), max_angle=50.0,
         clip=push_clip,

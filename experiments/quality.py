@@ -44,10 +44,14 @@ REPO = Path(__file__).resolve().parents[1]
 SHARED = REPO.parent / "shared"
 CONTROLS = ("walk_forward", "jog_forward", "circle", "zigzag", "stop_and_go", "strafe")
 ROUGH = ("walk_forward", "stop_and_go")
-DEFAULT_MODELS = {"holden": SHARED / "pfnn-release" / "network", "bandai": REPO / "runs" / "bandai" / "export"}
+DEFAULT_MODELS = {
+    "holden": SHARED / "pfnn-release" / "network",
+    "bandai": REPO / "runs" / "bandai" / "export",
+}
 
 
 # --- the data's own floor --------------------------------------------------------------
+
 
 def floor_from_rows(X, Y, rig, max_rows=300_000, seed=0):
     """Skating (cm/frame) and walk / jog cadence (Hz) of database rows (see the module
@@ -56,8 +60,8 @@ def floor_from_rows(X, Y, rig, max_rows=300_000, seed=0):
     n = X.shape[0]
     rows = np.sort(np.random.default_rng(seed).choice(n, min(n, max_rows), replace=False))
     x, y = np.asarray(X[rows], np.float64), np.asarray(Y[rows], np.float64)
-    vel = y[:, lay.y_joint_vel:lay.y_joint_rot].reshape(len(rows), rig.n_joints, 3)
-    c = y[:, lay.y_contacts:lay.y_contacts + 4] >= 0.5
+    vel = y[:, lay.y_joint_vel : lay.y_joint_rot].reshape(len(rows), rig.n_joints, 3)
+    c = y[:, lay.y_contacts : lay.y_contacts + 4] >= 0.5
     per = []
     for k, j in enumerate(rig.contact_joints):
         on = c[:, k]
@@ -67,8 +71,9 @@ def floor_from_rows(X, Y, rig, max_rows=300_000, seed=0):
     for g, name in ((1, "walk"), (2, "jog")):
         sel = x[:, lay.x_gait(g)] > 0.5
         out[f"cadence_{name}_hz"] = float(dphase[sel].mean() * 60) if sel.sum() > 50 else None
-        out[f"speed_{name}_cm_per_frame"] = (float(np.linalg.norm(y[sel, 0:2], axis=-1).mean())
-                                             if sel.sum() > 50 else None)
+        out[f"speed_{name}_cm_per_frame"] = (
+            float(np.linalg.norm(y[sel, 0:2], axis=-1).mean()) if sel.sum() > 50 else None
+        )
     return out
 
 
@@ -82,19 +87,24 @@ def data_floor(name, weights: Path, rig):
             Y = np.load(db / "Y.npy", mmap_mode="r")
             return {"source": str(db), **floor_from_rows(X, Y, rig)}, None
     if rig.name == "cmu31":
-        clips = sorted(p for p in (SHARED / "mocap" / "pfnn").glob("*.bvh") if p.with_suffix(".phase").exists())
+        clips = sorted(
+            p for p in (SHARED / "mocap" / "pfnn").glob("*.bvh") if p.with_suffix(".phase").exists()
+        )
         if clips:
             from data_tools import database
 
             rs = [database.build_clip(p, mirror=m, extend="off") for p in clips for m in (False, True)]
             X = np.concatenate([r.X for r in rs])
             Y = np.concatenate([r.Y for r in rs])
-            return {"source": f"{len(clips)} Holden clips in ../shared/mocap/pfnn (and mirrors)",
-                    **floor_from_rows(X, Y, rig)}, None
+            return {
+                "source": f"{len(clips)} Holden clips in ../shared/mocap/pfnn (and mirrors)",
+                **floor_from_rows(X, Y, rig),
+            }, None
     return None, f"no training data found for {name} (no config.json with a database beside {weights})"
 
 
 # --- runs ------------------------------------------------------------------------------
+
 
 def time_to_start(root_pos, target_vel, fps=60):
     """Seconds from each press of the stick (target speed rises above 0.1 cm/frame) until
@@ -128,31 +138,48 @@ def run_model(weights, frames, progress=True):
         t0 = time.perf_counter()
         _, poses = roll(spec, controller.initial_state(spec, terrain=terr), stick.get(control, frames), terr)
         poses = jax.device_get(poses)
-        trace = {"root_pos": poses["root_pos"], "phase": poses["phase"], "contacts": poses["contacts"],
-                 "gpos": poses["gpos"], "gpos_raw": poses["gpos_raw"], "target_vel": poses["target_vel"]}
+        trace = {
+            "root_pos": poses["root_pos"],
+            "phase": poses["phase"],
+            "contacts": poses["contacts"],
+            "gpos": poses["gpos"],
+            "gpos_raw": poses["gpos_raw"],
+            "target_vel": poses["target_vel"],
+        }
         m = metrics.summarize(trace, terr, rig)
         st = m["speed_tracking"]
         starts = time_to_start(poses["root_pos"], poses["target_vel"])
-        row = {"control": control, "terrain": tname, "frames": frames,
-               "speed": st["achieved_cm_per_frame"], "target": st["target_cm_per_frame"],
-               "speed_ratio": st["achieved_cm_per_frame"] / max(st["target_cm_per_frame"], 1e-9),
-               "cadence_hz": m["cadence_hz"],
-               "skating_before_ik": m["foot_skating_before_ik_cm_per_frame"],
-               "skating_after_ik": m["foot_skating_cm_per_frame"]["mean"],
-               "contact_height_p95_cm": m["contact_height_error_cm"]["p95"],
-               "bone_length_error_cm": m["bone_length_error_cm"]["mean"],
-               "jitter_cm_per_frame2": m["jitter_cm_per_frame2"],
-               "time_to_stop_s": m["time_to_stop_s"], "time_to_start_s": starts,
-               "non_finite_frames": m["non_finite_frames"], "seconds": time.perf_counter() - t0}
+        row = {
+            "control": control,
+            "terrain": tname,
+            "frames": frames,
+            "speed": st["achieved_cm_per_frame"],
+            "target": st["target_cm_per_frame"],
+            "speed_ratio": st["achieved_cm_per_frame"] / max(st["target_cm_per_frame"], 1e-9),
+            "cadence_hz": m["cadence_hz"],
+            "skating_before_ik": m["foot_skating_before_ik_cm_per_frame"],
+            "skating_after_ik": m["foot_skating_cm_per_frame"]["mean"],
+            "contact_height_p95_cm": m["contact_height_error_cm"]["p95"],
+            "bone_length_error_cm": m["bone_length_error_cm"]["mean"],
+            "jitter_cm_per_frame2": m["jitter_cm_per_frame2"],
+            "time_to_stop_s": m["time_to_stop_s"],
+            "time_to_start_s": starts,
+            "non_finite_frames": m["non_finite_frames"],
+            "seconds": time.perf_counter() - t0,
+        }
         rows.append(row)
         if progress:
-            print(f"  {control:13s} {tname:5s} speed {row['speed']:.2f}/{row['target']:.2f}  cadence "
-                  f"{row['cadence_hz']:.2f} Hz  skating {row['skating_before_ik']:.3f} -> "
-                  f"{row['skating_after_ik']:.3f}  non-finite {row['non_finite_frames']}", flush=True)
+            print(
+                f"  {control:13s} {tname:5s} speed {row['speed']:.2f}/{row['target']:.2f}  cadence "
+                f"{row['cadence_hz']:.2f} Hz  skating {row['skating_before_ik']:.3f} -> "
+                f"{row['skating_after_ik']:.3f}  non-finite {row['non_finite_frames']}",
+                flush=True,
+            )
     return rig, rows
 
 
 # --- report ----------------------------------------------------------------------------
+
 
 def _f(v, d=2):
     return "n/a" if v is None or (isinstance(v, float) and not np.isfinite(v)) else f"{v:.{d}f}"
@@ -164,7 +191,7 @@ def _stops(row):
         return ""
     each = [x for x in st["each"] if x is not None]
     never = st["never_stopped"]
-    return (f"{_f(max(each)) if each else 'n/a'} s" + (f" ({never}/{st['releases']} never)" if never else ""))
+    return f"{_f(max(each)) if each else 'n/a'} s" + (f" ({never}/{st['releases']} never)" if never else "")
 
 
 def _starts(row):
@@ -185,61 +212,104 @@ def targets(results):
     out = []
     for c in ("walk_forward", "circle", "jog_forward"):
         r = b[(c, "flat")]
-        out.append((f"speed within 15% of the target on {c}: {r['speed']:.2f} / {r['target']:.2f} "
-                    f"({100 * (r['speed_ratio'] - 1):+.0f}%)", abs(r["speed_ratio"] - 1) <= 0.15))
+        out.append(
+            (
+                f"speed within 15% of the target on {c}: {r['speed']:.2f} / {r['target']:.2f} "
+                f"({100 * (r['speed_ratio'] - 1):+.0f}%)",
+                abs(r["speed_ratio"] - 1) <= 0.15,
+            )
+        )
     for c in CONTROLS:
         r = b[(c, "flat")]
         if floor is not None:
-            out.append((f"{c}: skating before IK {r['skating_before_ik']:.3f} <= 1.5 x data's {floor:.3f}",
-                        r["skating_before_ik"] <= 1.5 * floor))
+            out.append(
+                (
+                    f"{c}: skating before IK {r['skating_before_ik']:.3f} <= 1.5 x data's {floor:.3f}",
+                    r["skating_before_ik"] <= 1.5 * floor,
+                )
+            )
         if (c, "flat") in h:
             hr = h[(c, "flat")]
-            out.append((f"{c}: skating before IK {r['skating_before_ik']:.3f} <= Holden's "
-                        f"{hr['skating_before_ik']:.3f}", r["skating_before_ik"] <= hr["skating_before_ik"]))
+            out.append(
+                (
+                    f"{c}: skating before IK {r['skating_before_ik']:.3f} <= Holden's "
+                    f"{hr['skating_before_ik']:.3f}",
+                    r["skating_before_ik"] <= hr["skating_before_ik"],
+                )
+            )
     sg = b[("stop_and_go", "flat")]
     st = sg["time_to_stop_s"]
     each = [x for x in st["each"] if x is not None]
-    out.append((f"comes to rest (< 0.2 cm/frame) within 1 s of each release: slowest {_f(max(each)) if each else 'n/a'} s, "
-                f"{st['never_stopped']}/{st['releases']} never", st["releases"] > 0 and st["never_stopped"] == 0
-                and max(each) <= 1.0))
+    out.append(
+        (
+            "comes to rest (< 0.2 cm/frame) within 1 s of each release: slowest "
+            f"{_f(max(each)) if each else 'n/a'} s, "
+            f"{st['never_stopped']}/{st['releases']} never",
+            st["releases"] > 0 and st["never_stopped"] == 0 and max(each) <= 1.0,
+        )
+    )
     starts = sg["time_to_start_s"]
-    out.append((f"starts again after each stop: {sum(x is not None for x in starts)}/{len(starts)}",
-                bool(starts) and all(x is not None for x in starts)))
-    bad = {t: sum(r["non_finite_frames"] for r in results["bandai"]["rows"] if r["terrain"] == t)
-           for t in ("flat", "noise")}
-    out.append((f"0 non-finite frames on flat ({bad['flat']}) and noise ({bad['noise']})",
-                bad["flat"] == 0 and bad["noise"] == 0))
+    out.append(
+        (
+            f"starts again after each stop: {sum(x is not None for x in starts)}/{len(starts)}",
+            bool(starts) and all(x is not None for x in starts),
+        )
+    )
+    bad = {
+        t: sum(r["non_finite_frames"] for r in results["bandai"]["rows"] if r["terrain"] == t)
+        for t in ("flat", "noise")
+    }
+    out.append(
+        (
+            f"0 non-finite frames on flat ({bad['flat']}) and noise ({bad['noise']})",
+            bad["flat"] == 0 and bad["noise"] == 0,
+        )
+    )
     return out
 
 
 def markdown(results, frames):
-    lines = [f"Each control {frames} frames (60 fps), cubic phase function, foot IK on. Speeds in cm per "
-             "frame after 1 s; skating = mean horizontal speed of the heel / toe joints while their "
-             "contact >= 0.5 (before -> after foot IK); time to stop: slowest of the releases in "
-             "`stop_and_go` until the root moves < 0.2 cm/frame; time to start: slowest press until half the "
-             "target speed.", "",
-             "| model | control | terrain | speed / target | cadence (Hz) | skating before -> after IK "
-             "| contact height p95 (cm) | bone length (cm) | jitter (cm/frame^2) | time to stop | time to start "
-             "| non-finite |", "|" + "---|" * 12]
+    lines = [
+        f"Each control {frames} frames (60 fps), cubic phase function, foot IK on. Speeds in cm per "
+        "frame after 1 s; skating = mean horizontal speed of the heel / toe joints while their "
+        "contact >= 0.5 (before -> after foot IK); time to stop: slowest of the releases in "
+        "`stop_and_go` until the root moves < 0.2 cm/frame; time to start: slowest press until half the "
+        "target speed.",
+        "",
+        "| model | control | terrain | speed / target | cadence (Hz) | skating before -> after IK "
+        "| contact height p95 (cm) | bone length (cm) | jitter (cm/frame^2) | time to stop | time to start "
+        "| non-finite |",
+        "|" + "---|" * 12,
+    ]
     for name, res in results.items():
         for r in res["rows"]:
-            lines.append(f"| {name} | {r['control']} | {r['terrain']} | {r['speed']:.2f} / {r['target']:.2f} "
-                         f"| {_f(r['cadence_hz'])} | {_f(r['skating_before_ik'], 3)} -> {_f(r['skating_after_ik'], 3)} "
-                         f"| {_f(r['contact_height_p95_cm'], 1)} | {_f(r['bone_length_error_cm'], 2)} "
-                         f"| {_f(r['jitter_cm_per_frame2'], 3)} | {_stops(r)} | {_starts(r)} "
-                         f"| {r['non_finite_frames']} |")
-    lines += ["", "The data's own floor (the same metrics on the training rows):", "",
-              "| model | data | rows | skating (cm/frame) | walk cadence (Hz) | jog cadence (Hz) "
-              "| walk speed | jog speed | rig: stick walk / jog speed |", "|" + "---|" * 9]
+            lines.append(
+                f"| {name} | {r['control']} | {r['terrain']} | {r['speed']:.2f} / {r['target']:.2f} "
+                f"| {_f(r['cadence_hz'])} | {_f(r['skating_before_ik'], 3)} -> "
+                f"{_f(r['skating_after_ik'], 3)} "
+                f"| {_f(r['contact_height_p95_cm'], 1)} | {_f(r['bone_length_error_cm'], 2)} "
+                f"| {_f(r['jitter_cm_per_frame2'], 3)} | {_stops(r)} | {_starts(r)} "
+                f"| {r['non_finite_frames']} |"
+            )
+    lines += [
+        "",
+        "The data's own floor (the same metrics on the training rows):",
+        "",
+        "| model | data | rows | skating (cm/frame) | walk cadence (Hz) | jog cadence (Hz) "
+        "| walk speed | jog speed | rig: stick walk / jog speed |",
+        "|" + "---|" * 9,
+    ]
     for name, res in results.items():
         f = res.get("floor")
         rig = res["rig"]
         if f is None:
             lines.append(f"| {name} | {res.get('floor_missing')} | | | | | | | |")
             continue
-        lines.append(f"| {name} | {f['source']} | {f['rows']:,} | {f['skating_cm_per_frame']:.3f} "
-                     f"| {_f(f['cadence_walk_hz'])} | {_f(f['cadence_jog_hz'])} | {_f(f['speed_walk_cm_per_frame'])} "
-                     f"| {_f(f['speed_jog_cm_per_frame'])} | {rig['walk_speed']:.2f} / {rig['jog_speed']:.2f} |")
+        lines.append(
+            f"| {name} | {f['source']} | {f['rows']:,} | {f['skating_cm_per_frame']:.3f} "
+            f"| {_f(f['cadence_walk_hz'])} | {_f(f['cadence_jog_hz'])} | {_f(f['speed_walk_cm_per_frame'])} "
+            f"| {_f(f['speed_jog_cm_per_frame'])} | {rig['walk_speed']:.2f} / {rig['jog_speed']:.2f} |"
+        )
     t = targets(results)
     if t:
         lines += ["", "Targets of the real-data issue for the bandai model:", ""]
@@ -261,8 +331,9 @@ def plot(results, path):
         rows = {r["control"]: r for r in results[name]["rows"] if r["terrain"] == "flat"}
         axes[0].bar(x + k * w, [rows[c]["speed_ratio"] for c in CONTROLS], w, label=name)
         axes[1].bar(x + k * w, [rows[c]["skating_before_ik"] for c in CONTROLS], w, label=f"{name} before IK")
-        axes[1].bar(x + k * w, [rows[c]["skating_after_ik"] for c in CONTROLS], w * 0.5,
-                    color="k", alpha=0.35)
+        axes[1].bar(
+            x + k * w, [rows[c]["skating_after_ik"] for c in CONTROLS], w * 0.5, color="k", alpha=0.35
+        )
         f = results[name].get("floor")
         if f:
             axes[1].axhline(f["skating_cm_per_frame"], ls="--", lw=1, color=f"C{k}")
@@ -288,35 +359,64 @@ def run(models: dict, frames=3000, out=Path("runs/quality"), progress=True):
     for name, weights in models.items():
         weights = Path(weights)
         if not weights.exists():
-            print(f"quality: skipping {name}: {weights} does not exist"
-                  + (" (train it: python -m experiments.train_pfnn --preset bandai)" if name == "bandai" else ""),
-                  file=sys.stderr)
+            print(
+                f"quality: skipping {name}: {weights} does not exist"
+                + (
+                    " (train it: python -m experiments.train_pfnn --preset bandai)"
+                    if name == "bandai"
+                    else ""
+                ),
+                file=sys.stderr,
+            )
             continue
         if progress:
             print(f"{name}: {weights}", flush=True)
         rig, rows = run_model(weights, frames, progress)
         floor, why = data_floor(name, weights, rig)
-        results[name] = {"weights": str(weights), "rig": {"name": rig.name, "joints": rig.n_joints,
-                                                          "walk_speed": rig.walk_speed,
-                                                          "jog_speed": rig.jog_speed},
-                         "rows": rows, "floor": floor, "floor_missing": why}
+        results[name] = {
+            "weights": str(weights),
+            "rig": {
+                "name": rig.name,
+                "joints": rig.n_joints,
+                "walk_speed": rig.walk_speed,
+                "jog_speed": rig.jog_speed,
+            },
+            "rows": rows,
+            "floor": floor,
+            "floor_missing": why,
+        }
     if not results:
         raise FileNotFoundError("quality: none of the models exists: " + ", ".join(map(str, models.values())))
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     md = markdown(results, frames)
     write_text(out / "quality.md", md)
-    write_text(out / "quality.json", json.dumps({"frames": frames, "results": results,
-                                                 "targets": [{"target": t, "met": ok} for t, ok in targets(results)],
-                                                 "run": runinfo.collect()}, indent=1, default=float))
+    write_text(
+        out / "quality.json",
+        json.dumps(
+            {
+                "frames": frames,
+                "results": results,
+                "targets": [{"target": t, "met": ok} for t, ok in targets(results)],
+                "run": runinfo.collect(),
+            },
+            indent=1,
+            default=float,
+        ),
+    )
     plot(results, out / "quality.png")
     return results, md
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--model", action="append", default=[], metavar="NAME=DIR",
-                    help="a network folder to measure (repeatable; default holden and bandai)")
+    ap.add_argument(
+        "--model",
+        action="append",
+        default=[],
+        metavar="NAME=DIR",
+        help="a network folder to measure (repeatable; default holden and bandai)",
+    )
     ap.add_argument("--frames", type=int, default=3000)
     ap.add_argument("--out", default="runs/quality")
     args = ap.parse_args(argv)

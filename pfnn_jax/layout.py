@@ -85,22 +85,39 @@ class Layout:
     def x_blocks(self) -> dict[str, tuple[int, int]]:
         """Named (start, stop) slices of X."""
         j3, o = 3 * self.n_joints, self.x_joint_pos
-        return {"traj_pos_x": (0, 12), "traj_pos_z": (12, 24), "traj_dir_x": (24, 36),
-                "traj_dir_z": (36, 48), "gaits": (48, 120), "joint_pos": (o, o + j3),
-                "joint_vel": (o + j3, o + 2 * j3), "terrain": (o + 2 * j3, o + 2 * j3 + 36)}
+        return {
+            "traj_pos_x": (0, 12),
+            "traj_pos_z": (12, 24),
+            "traj_dir_x": (24, 36),
+            "traj_dir_z": (36, 48),
+            "gaits": (48, 120),
+            "joint_pos": (o, o + j3),
+            "joint_vel": (o + j3, o + 2 * j3),
+            "terrain": (o + 2 * j3, o + 2 * j3 + 36),
+        }
 
     def y_blocks(self) -> dict[str, tuple[int, int]]:
         """Named (start, stop) slices of Y."""
         j3, o = 3 * self.n_joints, self.y_joint_pos
-        return {"root_vel": (0, 2), "root_angvel": (2, 3), "dphase": (3, 4), "contacts": (4, 8),
-                "future_pos": (8, 20), "future_dir": (20, 32), "joint_pos": (o, o + j3),
-                "joint_vel": (o + j3, o + 2 * j3), "joint_rot": (o + 2 * j3, o + 3 * j3)}
+        return {
+            "root_vel": (0, 2),
+            "root_angvel": (2, 3),
+            "dphase": (3, 4),
+            "contacts": (4, 8),
+            "future_pos": (8, 20),
+            "future_dir": (20, 32),
+            "joint_pos": (o, o + j3),
+            "joint_vel": (o + j3, o + 2 * j3),
+            "joint_rot": (o + 2 * j3, o + 3 * j3),
+        }
 
     @staticmethod
     def from_dims(x_dim: int, y_dim: int, where: str = "network") -> Layout:
         """The layout whose X / Y widths are (x_dim, y_dim); an error naming both otherwise."""
         j, r = divmod(x_dim - 156, 6)
         if r or j < 1 or Layout(j).y_dim != y_dim:
-            raise ValueError(f"{where}: X width {x_dim} and Y width {y_dim} are not Holden's layout "
-                             "for any joint count (X = 156 + 6 J, Y = 32 + 9 J)")
+            raise ValueError(
+                f"{where}: X width {x_dim} and Y width {y_dim} are not Holden's layout "
+                "for any joint count (X = 156 + 6 J, Y = 32 + 9 J)"
+            )
         return Layout(j)

@@ -30,8 +30,9 @@ import numpy as np
 from flax import nnx
 
 from pfnn_jax import phase as phase_lib
+from pfnn_jax.rig import CMU31 as _CMU31
 
-HOLDEN_LAYER_SIZES = (342, 512, 512, 311)
+HOLDEN_LAYER_SIZES = (_CMU31.layout.x_dim, 512, 512, _CMU31.layout.y_dim)  # 342, 512, 512, 311
 HOLDEN_KEEP_PROB = 0.7
 
 

@@ -38,8 +38,7 @@ from pfnn_jax.layout import Layout
 SIDES = ("left", "right")
 EFFECTORS = ("left_hand", "right_hand", "left_foot", "right_foot", "hips", "head")
 # collision body of the scene: (role, radius cm at Holden's 93 cm hips height)
-BODY_ROLES = (("hips", 16.0), ("chest", 16.0), ("head", 11.0), ("left_knee", 7.0),
-              ("right_knee", 7.0))
+BODY_ROLES = (("hips", 16.0), ("chest", 16.0), ("head", 11.0), ("left_knee", 7.0), ("right_knee", 7.0))
 REFERENCE_HIP_HEIGHT = 93.0  # cm, Holden's data (the body radii above are for it)
 
 
@@ -86,22 +85,33 @@ class Rig:
     def __post_init__(self):
         j = len(self.names)
         if len(self.parents) != j or len(self.joint_weights) != j:
-            raise RigError(f"rig {self.name!r}: {j} names, {len(self.parents)} parents, "
-                           f"{len(self.joint_weights)} joint weights")
+            raise RigError(
+                f"rig {self.name!r}: {j} names, {len(self.parents)} parents, "
+                f"{len(self.joint_weights)} joint weights"
+            )
         if len(set(self.names)) != j:
             dup = sorted({n for n in self.names if self.names.count(n) > 1})
             raise RigError(f"rig {self.name!r}: duplicate joint names {dup}")
         for i, p in enumerate(self.parents):
             if not (-1 <= p < i) or (p == -1) != (i == 0):
-                raise RigError(f"rig {self.name!r}: joint {i} ({self.names[i]!r}) has parent {p}; "
-                               "joints must be depth-first with the hips as the single root")
+                raise RigError(
+                    f"rig {self.name!r}: joint {i} ({self.names[i]!r}) has parent {p}; "
+                    "joints must be depth-first with the hips as the single root"
+                )
         idx = [*sum(self.legs, ()), *sum(self.arms, ()), *self.spine, self.chest]
         if any(not (0 <= k < j) for k in idx):
             raise RigError(f"rig {self.name!r}: a role names a joint index outside 0..{j - 1}")
         if self.frames is not None and len(self.frames) != j:
             raise RigError(f"rig {self.name!r}: {len(self.frames)} joint frames for {j} joints")
-        for f in ("heel_stance", "toe_stance", "foot_length", "hip_height", "walk_speed",
-                  "jog_speed", "source_fps"):
+        for f in (
+            "heel_stance",
+            "toe_stance",
+            "foot_length",
+            "hip_height",
+            "walk_speed",
+            "jog_speed",
+            "source_fps",
+        ):
             v = getattr(self, f)
             if not (np.isfinite(v) and (v >= 0 if f.endswith("stance") else v > 0)):
                 raise RigError(f"rig {self.name!r}: {f} must be a finite positive number, got {v!r}")
@@ -144,9 +154,19 @@ class Rig:
         for s, side in enumerate(SIDES):
             up, knee, heel, toe = self.legs[s]
             sh, el, wr = self.arms[s]
-            r.update({f"{side}_up_leg": up, f"{side}_knee": knee, f"{side}_heel": heel,
-                      f"{side}_foot": heel, f"{side}_toe": toe, f"{side}_shoulder": sh,
-                      f"{side}_elbow": el, f"{side}_wrist": wr, f"{side}_hand": wr})
+            r.update(
+                {
+                    f"{side}_up_leg": up,
+                    f"{side}_knee": knee,
+                    f"{side}_heel": heel,
+                    f"{side}_foot": heel,
+                    f"{side}_toe": toe,
+                    f"{side}_shoulder": sh,
+                    f"{side}_elbow": el,
+                    f"{side}_wrist": wr,
+                    f"{side}_hand": wr,
+                }
+            )
         r["spine_base"] = self.spine[0]
         return r
 
@@ -157,8 +177,10 @@ class Rig:
             return roles[name]
         if name in self.names:
             return self.names.index(name)
-        raise RigError(f"{where}: rig {self.name!r} has no joint or role {name!r} "
-                       f"(roles: {sorted(roles)}; joints: {list(self.names)})")
+        raise RigError(
+            f"{where}: rig {self.name!r} has no joint or role {name!r} "
+            f"(roles: {sorted(roles)}; joints: {list(self.names)})"
+        )
 
     def body_spheres(self) -> tuple[tuple[int, float], ...]:
         """The scene's collision body: (joint, radius cm), radii scaled to this rig's height."""
@@ -189,8 +211,10 @@ class Rig:
     def check_dims(self, x_dim: int, y_dim: int, where: str) -> None:
         lay = self.layout
         if (x_dim, y_dim) != (lay.x_dim, lay.y_dim):
-            raise RigError(f"{where}: rig {self.name!r} ({self.n_joints} joints) needs X {lay.x_dim} / "
-                           f"Y {lay.y_dim}, but the network has X {x_dim} / Y {y_dim}")
+            raise RigError(
+                f"{where}: rig {self.name!r} ({self.n_joints} joints) needs X {lay.x_dim} / "
+                f"Y {lay.y_dim}, but the network has X {x_dim} / Y {y_dim}"
+            )
 
     # --- files -----------------------------------------------------------------------
     def to_json(self) -> dict:
@@ -202,11 +226,14 @@ class Rig:
     @staticmethod
     def from_json(d: dict, where: str = "rig.json") -> Rig:
         if not isinstance(d, dict) or d.get("format") != "pfnn-jax rig v1":
-            raise RigError(f"{where}: not a pfnn-jax rig (expected \"format\": \"pfnn-jax rig v1\")")
+            raise RigError(f'{where}: not a pfnn-jax rig (expected "format": "pfnn-jax rig v1")')
         fields = {f.name for f in dataclasses.fields(Rig)}
         kw = {k: v for k, v in d.items() if k in fields}
-        missing = sorted(fields - set(kw) - {f.name for f in dataclasses.fields(Rig)
-                                               if f.default is not dataclasses.MISSING})
+        missing = sorted(
+            fields
+            - set(kw)
+            - {f.name for f in dataclasses.fields(Rig) if f.default is not dataclasses.MISSING}
+        )
         if missing:
             raise RigError(f"{where}: missing field(s) {missing}")
         try:
@@ -219,8 +246,15 @@ class Rig:
             kw["joint_weights"] = tuple(float(w) for w in kw["joint_weights"])
             if kw.get("frames") is not None:
                 kw["frames"] = tuple(tuple(float(x) for x in q) for q in kw["frames"])
-            for f in ("heel_stance", "toe_stance", "foot_length", "hip_height", "walk_speed",
-                      "jog_speed", "source_fps"):
+            for f in (
+                "heel_stance",
+                "toe_stance",
+                "foot_length",
+                "hip_height",
+                "walk_speed",
+                "jog_speed",
+                "source_fps",
+            ):
                 if f in kw:
                     kw[f] = float(kw[f])
             if len(kw["legs"]) != 2 or any(len(x) != 4 for x in kw["legs"]):
@@ -248,8 +282,9 @@ class Rig:
         return Rig.from_json(d, str(path))
 
 
-def from_roles(name, names, parents, *, hips, shoulders, up_legs, feet, head,
-               joint_weights=None, **proportions) -> Rig:
+def from_roles(
+    name, names, parents, *, hips, shoulders, up_legs, feet, head, joint_weights=None, **proportions
+) -> Rig:
     """A Rig from joint NAMES of its roles (a profile's view): ``shoulders`` and
     ``up_legs`` (left, right), ``feet`` ((left heel, left toe), (right heel, right toe)).
     Knees are the heels' parents, elbows and wrists the first joints below the upper arms,
@@ -264,15 +299,19 @@ def from_roles(name, names, parents, *, hips, shoulders, up_legs, feet, head,
         return names.index(n)
 
     if ix(hips) != 0:
-        raise RigError(f"{where}: the hips {hips!r} must be the root (joint 0); "
-                       "fold the joints above them away first (data_tools.database.reroot)")
+        raise RigError(
+            f"{where}: the hips {hips!r} must be the root (joint 0); "
+            "fold the joints above them away first (data_tools.database.reroot)"
+        )
     legs, arms = [], []
     for s in range(2):
         up, heel, toe = ix(up_legs[s]), ix(feet[s][0]), ix(feet[s][1])
         knee = parents[heel]
         if knee <= 0 or up not in (parents[knee], *(_path(parents, 0, knee))):
-            raise RigError(f"{where}: the {SIDES[s]} heel {feet[s][0]!r} does not hang from "
-                           f"the up-leg {up_legs[s]!r} through a knee")
+            raise RigError(
+                f"{where}: the {SIDES[s]} heel {feet[s][0]!r} does not hang from "
+                f"the up-leg {up_legs[s]!r} through a knee"
+            )
         if parents[knee] != up:  # a leg with extra joints: the IK's hip is the knee's parent
             up = parents[knee]
         if toe not in _path(parents, heel, toe):
@@ -281,8 +320,9 @@ def from_roles(name, names, parents, *, hips, shoulders, up_legs, feet, head,
         sh = ix(shoulders[s])
         kids = _children(parents, sh)
         if not kids or not _children(parents, kids[0]):
-            raise RigError(f"{where}: the {SIDES[s]} upper arm {shoulders[s]!r} needs an elbow "
-                           "and a wrist below it")
+            raise RigError(
+                f"{where}: the {SIDES[s]} upper arm {shoulders[s]!r} needs an elbow and a wrist below it"
+            )
         el = kids[0]
         arms.append((sh, el, _children(parents, el)[0]))
     spine = _path(parents, 0, ix(head))
@@ -290,16 +330,35 @@ def from_roles(name, names, parents, *, hips, shoulders, up_legs, feet, head,
     common = [j for j in _path(parents, 0, arms[1][0]) if j in a]
     chest = common[-1] if common else spine[0]
     w = dict(joint_weights or {})
-    return Rig(name=name, names=names, parents=parents, legs=tuple(legs), arms=tuple(arms),
-               spine=spine, chest=chest, joint_weights=tuple(float(w.get(n, 1.0)) for n in names),
-               **proportions)
+    return Rig(
+        name=name,
+        names=names,
+        parents=parents,
+        legs=tuple(legs),
+        arms=tuple(arms),
+        spine=spine,
+        chest=chest,
+        joint_weights=tuple(float(w.get(n, 1.0)) for n in names),
+        **proportions,
+    )
 
 
 # --- Holden's CMU rig -------------------------------------------------------------------
 
-HOLDEN_MASKED = ("LHipJoint", "RHipJoint", "LowerBack", "Neck", "LeftShoulder",
-                 "LeftFingerBase", "LeftHandIndex1", "LThumb", "RightShoulder",
-                 "RightFingerBase", "RightHandIndex1", "RThumb")
+HOLDEN_MASKED = (
+    "LHipJoint",
+    "RHipJoint",
+    "LowerBack",
+    "Neck",
+    "LeftShoulder",
+    "LeftFingerBase",
+    "LeftHandIndex1",
+    "LThumb",
+    "RightShoulder",
+    "RightFingerBase",
+    "RightHandIndex1",
+    "RThumb",
+)
 
 
 def cmu31() -> Rig:
@@ -307,17 +366,25 @@ def cmu31() -> Rig:
     measured from his data, walk 2.5 and jog 7.5 cm/frame: ``2.5 + 5 run``)."""
     from pfnn_jax.skeleton import CMU31_NAMES, CMU31_PARENTS
 
-    return from_roles("cmu31", CMU31_NAMES, CMU31_PARENTS, hips="Hips",
-                      shoulders=("LeftArm", "RightArm"), up_legs=("LeftUpLeg", "RightUpLeg"),
-                      feet=(("LeftFoot", "LeftToeBase"), ("RightFoot", "RightToeBase")),
-                      head="Head", joint_weights={n: 1e-10 for n in HOLDEN_MASKED},
-                      source_fps=120.0)
+    return from_roles(
+        "cmu31",
+        CMU31_NAMES,
+        CMU31_PARENTS,
+        hips="Hips",
+        shoulders=("LeftArm", "RightArm"),
+        up_legs=("LeftUpLeg", "RightUpLeg"),
+        feet=(("LeftFoot", "LeftToeBase"), ("RightFoot", "RightToeBase")),
+        head="Head",
+        joint_weights={n: 1e-10 for n in HOLDEN_MASKED},
+        source_fps=120.0,
+    )
 
 
 CMU31 = cmu31()
 
 
 # --- measuring a rig from its database ---------------------------------------------------
+
 
 def measure(rig: Rig, X, Y, *, max_rows: int = 200_000, seed: int = 0) -> Rig:
     """The rig with its proportions measured from database rows (heights relative to the
@@ -334,25 +401,28 @@ def measure(rig: Rig, X, Y, *, max_rows: int = 200_000, seed: int = 0) -> Rig:
     x = np.asarray(X[rows], np.float64)
     y = np.asarray(Y[rows], np.float64)
     J = rig.n_joints
-    pos = y[:, lay.y_joint_pos:lay.y_joint_pos + 3 * J].reshape(-1, J, 3)
-    c = y[:, lay.y_contacts:lay.y_contacts + 4] > 0.5
+    pos = y[:, lay.y_joint_pos : lay.y_joint_pos + 3 * J].reshape(-1, J, 3)
+    c = y[:, lay.y_contacts : lay.y_contacts + 4] > 0.5
     cj = rig.contact_joints
     h = pos[:, cj, 1]
     heel = np.concatenate([h[c[:, 0], 0], h[c[:, 2], 2]])
     toe = np.concatenate([h[c[:, 1], 1], h[c[:, 3], 3]])
     foot = np.linalg.norm(pos[:, [cj[0], cj[2]]] - pos[:, [cj[1], cj[3]]], axis=-1)
-    speed = np.linalg.norm(y[:, lay.y_root_vel:lay.y_root_vel + 2], axis=-1)
+    speed = np.linalg.norm(y[:, lay.y_root_vel : lay.y_root_vel + 2], axis=-1)
     walk = x[:, lay.x_gait(1)] > 0.5
     jog = x[:, lay.x_gait(2)] > 0.5
     walk_speed = float(np.median(speed[walk])) if walk.sum() > 100 else float(np.median(speed))
     jog_speed = float(np.median(speed[jog])) if jog.sum() > 100 else 3.0 * walk_speed
-    logs = y[:, lay.y_joint_rot:lay.y_joint_rot + 3 * J].reshape(-1, J, 3).mean(0)
+    logs = y[:, lay.y_joint_rot : lay.y_joint_rot + 3 * J].reshape(-1, J, 3).mean(0)
     q = np.asarray(quat.quat_exp(np.asarray(logs, np.float32)))
     q = q / np.linalg.norm(q, axis=-1, keepdims=True)
     r = lambda v, d: round(float(v), d)
     return rig.replace(
         heel_stance=r(np.median(heel), 3) if heel.size else rig.heel_stance,
         toe_stance=r(np.median(toe), 3) if toe.size else rig.toe_stance,
-        foot_length=r(np.median(foot), 3), hip_height=r(np.median(pos[:, 0, 1]), 3),
-        walk_speed=r(walk_speed, 4), jog_speed=r(max(jog_speed, walk_speed * 1.2), 4),
-        frames=tuple(tuple(r(v, 6) for v in qq) for qq in q))
+        foot_length=r(np.median(foot), 3),
+        hip_height=r(np.median(pos[:, 0, 1]), 3),
+        walk_speed=r(walk_speed, 4),
+        jog_speed=r(max(jog_speed, walk_speed * 1.2), 4),
+        frames=tuple(tuple(r(v, 6) for v in qq) for qq in q),
+    )

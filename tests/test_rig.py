@@ -38,8 +38,9 @@ def test_cmu_rig_is_holdens_runtime():
     assert sum(w < 1e-5 for w in r.joint_weights) == 12  # Holden's masked joints
     cfg = foot_ik.config_for(r)
     assert cfg == foot_ik.FootIKConfig()  # every foot IK constant is the demo's
-    assert [j for j, _ in r.body_spheres()] == [r.names.index(n) for n in
-                                                ("Hips", "Spine1", "Head", "LeftLeg", "RightLeg")]
+    assert [j for j, _ in r.body_spheres()] == [
+        r.names.index(n) for n in ("Hips", "Spine1", "Head", "LeftLeg", "RightLeg")
+    ]
 
 
 def test_layout_offsets_agree_with_the_numpy_reference_and_features():
@@ -90,10 +91,17 @@ def test_rig_from_roles_derives_and_refuses():
         r.joint("Nose")
     names = [n for n, _, _ in synth.LAFAN1_FROM_CMU]
     parents = [p for _, p, _ in synth.LAFAN1_FROM_CMU]
-    kw = dict(hips="Hips", shoulders=("LeftArm", "RightArm"), up_legs=("LeftUpLeg", "RightUpLeg"),
-              feet=(("LeftFoot", "LeftToe"), ("RightFoot", "RightToe")), head="Head")
+    kw = dict(
+        hips="Hips",
+        shoulders=("LeftArm", "RightArm"),
+        up_legs=("LeftUpLeg", "RightUpLeg"),
+        feet=(("LeftFoot", "LeftToe"), ("RightFoot", "RightToe")),
+        head="Head",
+    )
     with pytest.raises(RigError, match="joint 'LeftToeBase' not in the skeleton"):
-        from_roles("x", names, parents, **{**kw, "feet": (("LeftFoot", "LeftToeBase"), ("RightFoot", "RightToe"))})
+        from_roles(
+            "x", names, parents, **{**kw, "feet": (("LeftFoot", "LeftToeBase"), ("RightFoot", "RightToe"))}
+        )
     with pytest.raises(RigError, match="must be the root"):
         from_roles("x", names, parents, **{**kw, "hips": "Spine"})
 
@@ -118,8 +126,8 @@ def test_measure_recovers_known_proportions():
         pos[on[:, k], j, 1] = h
     pos[:, lt] = pos[:, lh] + np.array([0.0, 0.0, 12.0], np.float32)
     pos[:, rt] = pos[:, rh] + np.array([0.0, 0.0, 12.0], np.float32)
-    Y[:, lay.y_joint_pos:lay.y_joint_vel] = pos.reshape(n, -1)
-    Y[:, lay.y_contacts:lay.y_contacts + 4] = on
+    Y[:, lay.y_joint_pos : lay.y_joint_vel] = pos.reshape(n, -1)
+    Y[:, lay.y_contacts : lay.y_contacts + 4] = on
     m = measure(r, X, Y)
     # toe rows in contact share the heel's x/z but sit 12 cm ahead: heights set per joint
     assert m.heel_stance == pytest.approx(9.0, abs=0.3) and m.walk_speed == pytest.approx(1.8)
@@ -137,8 +145,9 @@ def test_reroot_folds_a_static_root_away():
     lrot = np.array(quat.quat_normalize(jnp.asarray(rng.normal(size=(t, 4, 4)), jnp.float32)))
     lrot[:, 0] = [0.7071, 0.0, 0.7071, 0.0]  # a rotated root: folded into the hips
     lpos = rng.normal(0, 10, (t, 4, 3)).astype(np.float32)
-    clip = bvh.BvhClip(names, parents, lpos[0], (("Xposition",),) * 4, {3: np.zeros(3)}, 1 / 30,
-                       lrot, lpos, "x.bvh")
+    clip = bvh.BvhClip(
+        names, parents, lpos[0], (("Xposition",),) * 4, {3: np.zeros(3)}, 1 / 30, lrot, lpos, "x.bvh"
+    )
     out = database.reroot(clip, "Hips")
     assert out.names == ("Hips", "Spine", "LegL") and out.parents == (-1, 0, 0)
     _, g0 = fk(jnp.asarray(lrot), jnp.asarray(lpos), parents)
@@ -169,8 +178,12 @@ def test_extended_windows_keep_holdens_rows_and_add_the_ends(lafan_data):
     for k, c in enumerate(ext.report["cycle_frames"]):
         if tuple(c) in n_off:
             i = n_off[tuple(c)]
-            np.testing.assert_array_equal(ext.X[starts[k]:starts[k + 1]], off.X[o_starts[i]:o_starts[i + 1]])
-            np.testing.assert_array_equal(ext.Y[starts[k]:starts[k + 1]], off.Y[o_starts[i]:o_starts[i + 1]])
+            np.testing.assert_array_equal(
+                ext.X[starts[k] : starts[k + 1]], off.X[o_starts[i] : o_starts[i + 1]]
+            )
+            np.testing.assert_array_equal(
+                ext.Y[starts[k] : starts[k + 1]], off.Y[o_starts[i] : o_starts[i + 1]]
+            )
     # "short" only extends a clip that would otherwise give nothing: here, Holden's rows
     short = database.build_clip(path, extend="short")
     np.testing.assert_array_equal(short.X, off.X)
@@ -223,9 +236,11 @@ def test_lafan_database_carries_its_rig(lafan_data):
 def lafan_export(lafan_data, tmp_path_factory):
     clips, _ = lafan_data
     out = tmp_path_factory.mktemp("lafan-train")
-    cfg = trainer.replace(smoke.get_config(), data={"path": str(clips.parent / "db"),
-                                                     "valid_fraction": 0.2},
-                          train={"max_steps": 300, "eval_every": 300, "checkpoint_every": 300})
+    cfg = trainer.replace(
+        smoke.get_config(),
+        data={"path": str(clips.parent / "db"), "valid_fraction": 0.2},
+        train={"max_steps": 300, "eval_every": 300, "checkpoint_every": 300},
+    )
     trainer.train_and_evaluate(cfg, out, progress=False)
     return out / "export"
 
@@ -240,8 +255,11 @@ def test_lafan_export_loads_with_its_rig(lafan_export, tmp_path):
 
     shutil.copytree(lafan_export, bad)
     CMU31.save(bad / "rig.json")
-    with pytest.raises(ValueError, match=r"Xmean.bin: 1152 bytes = 288 float32 values, expected 342 "
-                                         r"for rig 'cmu31' \(31 joints, rig.json\)"):
+    with pytest.raises(
+        ValueError,
+        match=r"Xmean.bin: 1152 bytes = 288 float32 values, expected 342 "
+        r"for rig 'cmu31' \(31 joints, rig.json\)",
+    ):
         export.load_network(bad)
     with pytest.raises(ValueError, match="controller: rig 'cmu31'"):
         controller.make_spec(params, {k: np.zeros(342 if k[0] == "X" else 311) for k in norm}, rig=CMU31)
@@ -255,15 +273,16 @@ def test_lafan_controller_matches_numpy_reference(lafan_export):
     spec = controller.make_spec(params, norm, rig=rig, use_foot_ik=False)
     st = controller.initial_state(spec)
     ns = reference.controller_state_numpy(st)
-    net = {**{k: np.asarray(v, np.float64) for k, v in params.items()},
-           **{k: np.asarray(v, np.float64) for k, v in norm.items()}}
+    net = {
+        **{k: np.asarray(v, np.float64) for k, v in params.items()},
+        **{k: np.asarray(v, np.float64) for k, v in norm.items()},
+    }
     step = jax.jit(controller.step)
     terr = procedural("slope", size=256)
     for t in range(30):
         move, run = ((0.0, 1.0), 0.0) if t < 15 else ((0.6, 0.8), 1.0)
         st, pose = step(spec, st, controller.Control.make(move=move, run=run), terr)
-        gp, _ = reference.controller_step_numpy(net, ns, move, run=run, heights=lambda x, z: 0.1 * z,
-                                                rig=rig)
+        gp, _ = reference.controller_step_numpy(net, ns, move, run=run, heights=lambda x, z: 0.1 * z, rig=rig)
         np.testing.assert_allclose(np.asarray(pose["gpos"]), gp, atol=5e-3, err_msg=f"frame {t}")
     assert pose["gpos"].shape == (22, 3)
     assert np.linalg.norm(np.asarray(st.target_vel)) == pytest.approx(rig.jog_speed, rel=0.05)
@@ -275,15 +294,19 @@ def test_lafan_foot_ik_and_metrics(lafan_export):
     spec = controller.make_spec(params, norm, rig=rig)
     assert spec.ik.heels == (rig.legs[0][2], rig.legs[1][2]) and spec.ik.heel_stance == rig.heel_stance
     terr = procedural("noise", size=256)
-    _, poses = jax.jit(controller.rollout)(spec, controller.initial_state(spec, terrain=terr),
-                                           stick.walk_forward(240), terr)
+    _, poses = jax.jit(controller.rollout)(
+        spec, controller.initial_state(spec, terrain=terr), stick.walk_forward(240), terr
+    )
     poses = jax.device_get(poses)
     assert np.isfinite(poses["gpos"]).all()
     # foot IK keeps bone lengths (the rig's leg bones, measured on the displayed pose)
     g, raw = poses["gpos"], poses["gpos_raw"]
     for a, b in ((rig.legs[0][0], rig.legs[0][1]), (rig.legs[0][1], rig.legs[0][2])):
-        np.testing.assert_allclose(np.linalg.norm(g[:, a] - g[:, b], axis=-1),
-                                   np.linalg.norm(raw[:, a] - raw[:, b], axis=-1), atol=0.05)
+        np.testing.assert_allclose(
+            np.linalg.norm(g[:, a] - g[:, b], axis=-1),
+            np.linalg.norm(raw[:, a] - raw[:, b], axis=-1),
+            atol=0.05,
+        )
     m = metrics.summarize({**poses, "facing": poses["root_dir"]}, terr, rig)
     assert m["non_finite_frames"] == 0 and m["bone_length_error_cm"]["max"] < 5.0
     assert m["time_to_stop_s"]["releases"] == 0
@@ -291,8 +314,22 @@ def test_lafan_foot_ik_and_metrics(lafan_export):
 
 def test_lafan_play_and_viewer(lafan_export, tmp_path):
     out = tmp_path / "play"
-    assert play.main(["--weights", str(lafan_export), "--control", "stop_and_go", "--frames", "240",
-                      "--out", str(out), "--quiet"]) == 0
+    assert (
+        play.main(
+            [
+                "--weights",
+                str(lafan_export),
+                "--control",
+                "stop_and_go",
+                "--frames",
+                "240",
+                "--out",
+                str(out),
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     tr = np.load(out / "trace.npz")
     assert tr["gpos"].shape == (240, 22, 3)
     clip = bvh.read_bvh(out / "motion.bvh")
@@ -302,8 +339,10 @@ def test_lafan_play_and_viewer(lafan_export, tmp_path):
     html = (out / "viewer.html").read_text()
     data = json.loads(html.split("const D = ")[1].split(";\n")[0].replace("<\\/", "</"))
     rig = Rig.load(lafan_export / "rig.json")
-    assert data["parents"] == list(rig.parents) and data["feet"] == [list(rig.contact_joints[:2]),
-                                                                       list(rig.contact_joints[2:])]
+    assert data["parents"] == list(rig.parents) and data["feet"] == [
+        list(rig.contact_joints[:2]),
+        list(rig.contact_joints[2:]),
+    ]
     viewer_draws_in_chromium(out / "viewer.html", tmp_path)
 
 
@@ -326,18 +365,33 @@ def test_scene_targets_and_clips_resolve_on_the_rig(lafan_export):
     assert clip_joint(rig, "LowerBack") == rig.spine[0] == clip_joint(rig, "Spine")
     assert clip_joint(rig, "LeftLeg") == rig.legs[0][1] == clip_joint(rig, "left_knee")
     with pytest.raises(ValueError, match="unknown joint 'LHipJoint'"):
-        clip_from_keys({"duration": 1, "keys": [{"t": 0}, {"t": 1, "rotations": {"LHipJoint": [1, 0, 0]}}]},
-                       rig=rig)
+        clip_from_keys(
+            {"duration": 1, "keys": [{"t": 0}, {"t": 1, "rotations": {"LHipJoint": [1, 0, 0]}}]}, rig=rig
+        )
     box = scene.Box("a", (0, 0, 0), (1, 1, 1))
     clip = clip_from_keys({"duration": 1, "keys": [{"t": 0}, {"t": 1}]}, rig=rig)
     with pytest.raises(ValueError, match="target effector 'Hand_L': rig 'lafan1' has no effector"):
-        scene.make_scene(spec, Heightmap.flat(), [box],
-                         [Interaction("x", "a", (0, 0), 1.0, clip=clip, targets=(Target("Hand_L", (0, 0, 0)),))])
+        scene.make_scene(
+            spec,
+            Heightmap.flat(),
+            [box],
+            [Interaction("x", "a", (0, 0), 1.0, clip=clip, targets=(Target("Hand_L", (0, 0, 0)),))],
+        )
     with pytest.raises(ValueError, match="clip 'x' has 31 joints, rig 'lafan1' 22"):
-        scene.make_scene(spec, Heightmap.flat(), [box],
-                         [Interaction("x", "a", (0, 0), 1.0,
-                                      clip=clip_from_keys({"name": "x", "duration": 1,
-                                                           "keys": [{"t": 0}, {"t": 1}]}))])
+        scene.make_scene(
+            spec,
+            Heightmap.flat(),
+            [box],
+            [
+                Interaction(
+                    "x",
+                    "a",
+                    (0, 0),
+                    1.0,
+                    clip=clip_from_keys({"name": "x", "duration": 1, "keys": [{"t": 0}, {"t": 1}]}),
+                )
+            ],
+        )
 
 
 # --- Bandai's rig from its real clip ----------------------------------------------------
@@ -353,8 +407,9 @@ def bandai_net(tmp_path_factory):
     rig = measure(rig, X, Y)
     norm = database.normalisation(X, Y, rig.joint_weights, rig.layout)
     lay = rig.layout
-    params = jax.tree_util.tree_map(np.asarray, network.init_pfnn(
-        jax.random.PRNGKey(0), (lay.x_dim, 64, 64, lay.y_dim)))
+    params = jax.tree_util.tree_map(
+        np.asarray, network.init_pfnn(jax.random.PRNGKey(0), (lay.x_dim, 64, 64, lay.y_dim))
+    )
     params = {k: v * 0.05 for k, v in params.items()}  # near Ymean: the data's mean pose
     out = tmp_path_factory.mktemp("bandai") / "export"
     export.export_network(out, params, norm, rig=rig)
@@ -367,8 +422,24 @@ def test_bandai_rig_runs_controller_play_scene_viewer(bandai_net, tmp_path):
     assert rig.names[rig.chest] == "Chest" and rig.names[rig.legs[0][3]] == "Toes_L"
     _, _, info = export.load_network(out)
     assert info["rig"] == rig
-    assert play.main(["--weights", str(out), "--control", "circle", "--frames", "200",
-                      "--out", str(tmp_path / "play"), "--quiet", "--terrain", "noise"]) == 0
+    assert (
+        play.main(
+            [
+                "--weights",
+                str(out),
+                "--control",
+                "circle",
+                "--frames",
+                "200",
+                "--out",
+                str(tmp_path / "play"),
+                "--quiet",
+                "--terrain",
+                "noise",
+            ]
+        )
+        == 0
+    )
     assert np.load(tmp_path / "play" / "trace.npz")["gpos"].shape == (200, 21, 3)
     assert demo_scene.main(["--weights", str(out), "--frames", "240", "--out", str(tmp_path / "scene")]) == 0
     viewer_draws_in_chromium(tmp_path / "play" / "viewer.html", tmp_path)
@@ -405,7 +476,8 @@ def test_quality_report_on_a_trained_rig(lafan_export, tmp_path):
     results, md = quality.run({"lafan": lafan_export}, frames=240, out=tmp_path, progress=False)
     rows = results["lafan"]["rows"]
     assert [(r["control"], r["terrain"]) for r in rows] == (
-        [(c, "flat") for c in quality.CONTROLS] + [(c, "noise") for c in quality.ROUGH])
+        [(c, "flat") for c in quality.CONTROLS] + [(c, "noise") for c in quality.ROUGH]
+    )
     floor = results["lafan"]["floor"]
     assert floor["rows"] > 1000 and 0 <= floor["skating_cm_per_frame"] < 0.2  # the contact threshold
     assert 0.3 < floor["cadence_walk_hz"] < 2.5

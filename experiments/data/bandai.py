@@ -22,11 +22,13 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[2]
 ARCHIVES = ("bandai-locomotion.tar.xz", "bandai-standing.tar.xz")
-WHERE = ("the public Bandai-Namco-Research-Motiondataset (GitHub: BandaiNamcoResearchInc/"
-         "Bandai-Namco-Research-Motiondataset, folders dataset/Bandai-Namco-Research-Motiondataset-1/"
-         "data and -2/data: the walk, walk-back, walk-left, walk-right, walk-turn-left, "
-         "walk-turn-right, run and dash clips, plus the raise-up and wave clips of dataset 2 "
-         "for standing)")
+WHERE = (
+    "the public Bandai-Namco-Research-Motiondataset (GitHub: BandaiNamcoResearchInc/"
+    "Bandai-Namco-Research-Motiondataset, folders dataset/Bandai-Namco-Research-Motiondataset-1/"
+    "data and -2/data: the walk, walk-back, walk-left, walk-right, walk-turn-left, "
+    "walk-turn-right, run and dash clips, plus the raise-up and wave clips of dataset 2 "
+    "for standing)"
+)
 
 
 class MissingData(FileNotFoundError):
@@ -50,7 +52,8 @@ def find_source(source: str = "") -> Path:
         "the bandai preset needs the Bandai locomotion clips, found nowhere: looked in "
         + ", ".join(str(c) for c in cands)
         + f". Get them from {WHERE} and pass the folder (or a .tar.xz of it) as "
-          "--data.source DIR, or set PFNN_BANDAI=DIR")
+        "--data.source DIR, or set PFNN_BANDAI=DIR"
+    )
 
 
 def _sha256(path: Path) -> str:
@@ -70,8 +73,9 @@ def _inputs(src: Path):
         return archives, hashlib.sha256("".join(_sha256(a) for a in archives).encode()).hexdigest()
     clips = sorted(src.rglob("*.bvh"))
     if not clips:
-        raise MissingData(f"{src}: neither {' / '.join(ARCHIVES)} nor *.bvh clips inside. "
-                          f"Get the clips from {WHERE}")
+        raise MissingData(
+            f"{src}: neither {' / '.join(ARCHIVES)} nor *.bvh clips inside. Get the clips from {WHERE}"
+        )
     h = hashlib.sha256()
     for c in clips:
         h.update(f"{c.relative_to(src)}:{c.stat().st_size}:{c.stat().st_mtime_ns}".encode())
@@ -114,11 +118,22 @@ def database(cache: Path, source: str = "", *, extend: str = "all", workers: int
     db = Path(cache) / f"bandai-db-{key}"
     if (db / "manifest.json").exists():
         return db
-    print(f"building the Bandai database into {db} (mirrored, extend={extend}; about 8 minutes "
-          f"on 2 cores) ...", flush=True)
-    man = build_database.build([str(f) for f in folders], db, mirror=True, extend=extend,
-                               workers=workers, skip_bad=True, progress=sys.stderr.isatty())
-    print(f"  {len(man['clips'])} clips -> {man['rows']:,} rows ({man['rows_extended']:,} from "
-          f"extended windows); {len(man['skipped'])} clips skipped (listed in the manifest)",
-          flush=True)
+    print(
+        f"building the Bandai database into {db} (mirrored, extend={extend}; about 8 minutes on 2 cores) ...",
+        flush=True,
+    )
+    man = build_database.build(
+        [str(f) for f in folders],
+        db,
+        mirror=True,
+        extend=extend,
+        workers=workers,
+        skip_bad=True,
+        progress=sys.stderr.isatty(),
+    )
+    print(
+        f"  {len(man['clips'])} clips -> {man['rows']:,} rows ({man['rows_extended']:,} from "
+        f"extended windows); {len(man['skipped'])} clips skipped (listed in the manifest)",
+        flush=True,
+    )
     return db

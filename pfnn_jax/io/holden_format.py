@@ -19,10 +19,12 @@ from pathlib import Path
 import numpy as np
 
 from pfnn_jax import phase as phase_lib
+from pfnn_jax.rig import CMU31
 
-HOLDEN_SHAPES = {"W0": (512, 342), "b0": (512,), "W1": (512, 512), "b1": (512,),
-                 "W2": (311, 512), "b2": (311,)}
-NORM_SIZES = {"Xmean": 342, "Xstd": 342, "Ymean": 311, "Ystd": 311}
+_X, _Y = CMU31.layout.x_dim, CMU31.layout.y_dim  # Holden's 342 / 311
+HOLDEN_SHAPES = {"W0": (512, _X), "b0": (512,), "W1": (512, 512), "b1": (512,),
+                 "W2": (_Y, 512), "b2": (_Y,)}
+NORM_SIZES = {"Xmean": _X, "Xstd": _X, "Ymean": _Y, "Ystd": _Y}
 _FILE_RE = re.compile(r"^([Wb])(\d+)_(\d{3})\.bin$")
 
 
@@ -77,7 +79,7 @@ def network_shapes(x_dim: int, hidden: int, y_dim: int) -> dict[str, tuple[int, 
             "W2": (y_dim, hidden), "b2": (y_dim,)}
 
 
-def load_normalisation(folder, x_dim: int = 342, y_dim: int = 311, why: str = "") -> dict[str, np.ndarray]:
+def load_normalisation(folder, x_dim: int = _X, y_dim: int = _Y, why: str = "") -> dict[str, np.ndarray]:
     """Xmean, Xstd (x_dim,), Ymean, Ystd (y_dim,) from ``folder`` (Holden's 342 / 311 by
     default); a wrong size names the file, both sizes and ``why`` those sizes."""
     folder = Path(folder)
