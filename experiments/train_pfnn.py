@@ -154,5 +154,17 @@ def main(argv=None):
     return trainer.train_and_evaluate(cfg, out, cache=args.cache)
 
 
+def cli(argv=None) -> int:
+    """``main`` for the shell: missing data is one line on stderr and exit code 2."""
+    from experiments.data.bandai import MissingData
+
+    try:
+        main(argv)
+    except (MissingData, FileNotFoundError) as e:
+        print(f"train_pfnn: error: {e}", file=sys.stderr)
+        return 2
+    return 0
+
+
 if __name__ == "__main__":
-    main()
+    sys.exit(cli())

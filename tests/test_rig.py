@@ -483,3 +483,42 @@ def test_quality_report_on_a_trained_rig(lafan_export, tmp_path):
     assert 0.3 < floor["cadence_walk_hz"] < 2.5
     assert "| lafan | walk_forward | flat |" in md and (tmp_path / "quality.png").stat().st_size > 10_000
     assert json.loads((tmp_path / "quality.json").read_text())["frames"] == 240
+
+
+def test_bandai_source_missing_is_one_clear_line(tmp_path, monkeypatch, capsys):
+    from experiments import train_pfnn
+
+    monkeypatch.setenv("PFNN_SHARED", str(tmp_path / "nowhere"))
+    monkeypatch.delenv("PFNN_BANDAI", raising=False)
+    assert train_pfnn.cli(["--preset", "bandai", "--out", str(tmp_path / "run")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "BandaiNamcoResearchInc/Bandai-Namco-Research-Motiondataset" in err
+    assert "--data.source" in err and "PFNN_BANDAI" in err
+    assert train_pfnn.cli(["--preset", "bandai", "--data.source", str(tmp_path / "x.tar.xz")]) == 2
+    assert "x.tar.xz: no such file or folder" in capsys.readouterr().err
+    assert not (tmp_path / "run").exists()
+
+
+def test_bandai_source_archive_is_unpacked_built_once_and_keyed(tmp_path, monkeypatch):
+    """A .tar.xz source is unpacked and built into a cache folder keyed by its bytes; a
+    second call reuses it, a changed archive builds anew."""
+    import tarfile
+
+    from experiments.data import bandai
+
+    synth.write_dataset(tmp_path / "clips", minutes=0.5, seed=5, clip_seconds=15.0, skeleton="lafan1")
+    for p in (tmp_path / "clips").glob("*"):
+        if p.suffix != ".bvh":
+            p.unlink()  # automatic labels, as Bandai's
+    arc = tmp_path / "mine.tar.xz"
+    with tarfile.open(arc, "w:xz") as tf:
+        tf.add(tmp_path / "clips", arcname="mine")
+    db = bandai.database(tmp_path / "cache", str(arc), workers=1)
+    man = json.loads((db / "manifest.json").read_text())
+    assert man["mirror"] and man["extend"] == "all" and len(man["clips"]) == 4
+    monkeypatch.setattr(build_database, "build", lambda *a, **k: pytest.fail("rebuilt"))
+    assert bandai.database(tmp_path / "cache", str(arc)) == db
+    with tarfile.open(arc, "w:xz") as tf:
+        tf.add(sorted((tmp_path / "clips").glob("*.bvh"))[0], arcname="mine/one.bvh")
+    with pytest.raises(pytest.fail.Exception, match="rebuilt"):
+        bandai.database(tmp_path / "cache", str(arc))
