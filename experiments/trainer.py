@@ -81,7 +81,7 @@ def load_database(path: Path):
         Pc = np.load(path / "P.npy")
         norm = {k: np.fromfile(path / f"{k}.bin", "<f4") for k in ("Xmean", "Xstd", "Ymean", "Ystd")}
         ranges = [tuple(c["row_range"]) for c in man["clips"]]
-        groups = [c["path"] for c in man["clips"]]
+        groups = [c.get("path", k) for k, c in enumerate(man["clips"])]
         digest = hashlib.sha256(man_path.read_bytes()).hexdigest()
     elif path.suffix == ".npz":
         d = np.load(path, mmap_mode="r")

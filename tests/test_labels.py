@@ -122,8 +122,9 @@ def test_standing_only_clip_gets_virtual_footsteps():
     every STANDING_CYCLE frames from the start, so the phase cycles slowly over the clip."""
     n = 400
     steps = labels.auto_footsteps(np.ones((n, 4)))
-    frames = [a for a, _ in steps] + [b for _, b in steps if b is not None]
-    assert sorted(frames) == list(range(0, n, labels.STANDING_CYCLE))
+    frames = sorted([a for a, _ in steps] + [b for _, b in steps if b is not None])
+    # from the first touch-down (the contact cleaning may move it a frame or two off 0)
+    assert frames[0] <= labels.MIN_CONTACT and frames == list(range(frames[0], n, labels.STANDING_CYCLE))
     assert all(b - a == labels.STANDING_CYCLE for a, b in steps if b is not None)
     phase = labels.phase_from_footsteps(steps, n)
     ok = ~np.isnan(phase)
