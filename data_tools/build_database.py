@@ -25,7 +25,9 @@ clip on both sides of it); ``short`` lets the trajectory windows of a clip that 
 otherwise give no row reach past its ends (the root trajectory extended at the clip's
 end velocity, the facing held; see :mod:`data_tools.features`); ``all`` does so for every
 clip, so every complete cycle gives rows. Rows whose windows fit are the same in every
-mode.
+mode. ``--extend-style rest`` holds the trajectory still (stand gait) past the clip's ends
+instead: a synthetic start and stop for data that records none (Bandai); ``both`` gives a
+cycle with extended rows once in each style.
 
 Memory stays bounded by a few clips: each clip's rows go to a temporary part file, and
 the final arrays are assembled into memory-mapped ``.npy`` files.
@@ -84,10 +86,11 @@ def write_npz_streaming(path, arrays, chunk=65536):
 
 def _job(args):
     path, mirror, profile, terrain, part_dir, k = args
-    kind, heightmaps, n_patches, extend = terrain
+    kind, heightmaps, n_patches, extend, extend_style = terrain
     try:
         r = database.build_clip(path, profile, mirror=mirror, terrain=kind,
-                                heightmaps=heightmaps, n_patches=n_patches, extend=extend)
+                                heightmaps=heightmaps, n_patches=n_patches, extend=extend,
+                                extend_style=extend_style)
         database.check_finite(r)
     except (database.ClipError, ValueError, OSError) as e:
         return k, None, str(e)
@@ -99,7 +102,8 @@ def _job(args):
 
 
 def build(bvh_paths, out, *, profile=None, mirror=False, terrain="flat", workers=1,
-          skip_bad=False, progress=True, heightmaps=None, n_patches=400, extend="short"):
+          skip_bad=False, progress=True, heightmaps=None, n_patches=400, extend="short",
+          extend_style="velocity"):
     """Build the database into ``out``; returns the manifest dict. See the module docstring."""
     clips = expand_inputs(bvh_paths)
     if terrain == "fit" and heightmaps is not None and not sorted(Path(heightmaps).glob("*.txt")):
@@ -115,7 +119,9 @@ def build(bvh_paths, out, *, profile=None, mirror=False, terrain="flat", workers
         parts.mkdir()
         if extend not in database.EXTEND_MODES:
             raise ValueError(f"--extend: one of {database.EXTEND_MODES}, got {extend!r}")
-        spec = (terrain, None if heightmaps is None else str(heightmaps), n_patches, extend)
+        if extend_style not in database.EXTEND_STYLES:
+            raise ValueError(f"--extend-style: one of {database.EXTEND_STYLES}, got {extend_style!r}")
+        spec = (terrain, None if heightmaps is None else str(heightmaps), n_patches, extend, extend_style)
         jobs = [(p, m, profile, spec, str(parts), k) for k, (p, m) in enumerate(jobs_in)]
         results = {}
         bar = tqdm(total=len(jobs), desc="clips", unit="clip", disable=not progress,
@@ -184,7 +190,7 @@ def build(bvh_paths, out, *, profile=None, mirror=False, terrain="flat", workers
             "terrain": terrain,
             "heightmaps": (str(heightmaps) if heightmaps else "procedural") if terrain == "fit" else None,
             "mirror": mirror, "fps": 60.0, "phase_units": "cycles [0, 1)",
-            "extend": extend, "rows_extended": int(n_ext),
+            "extend": extend, "extend_style": extend_style, "rows_extended": int(n_ext),
             "clips_extended": sum(bool(c.get("extended_windows")) for c in clips_manifest),
             "clips": clips_manifest,
             "skipped": [{"path": p, "mirror": m, "error": e} for (p, m), e in bad],
@@ -225,6 +231,9 @@ def main(argv=None):
     ap.add_argument("--extend", default="short", choices=list(database.EXTEND_MODES),
                     help="trajectory windows past the clip ends: off (Holden), short (default: "
                          "clips that would give no row), all (every complete cycle)")
+    ap.add_argument("--extend-style", default="velocity", choices=list(database.EXTEND_STYLES),
+                    help="how an extended window goes on past the clip: velocity (at its end "
+                         "velocity), rest (standing still: synthetic starts and stops) or both")
     args = ap.parse_args(argv)
     try:
         profile = load_profile(args.profile) if args.profile else None
@@ -232,7 +241,7 @@ def main(argv=None):
         man = build(args.bvh, args.out, profile=profile, mirror=args.mirror,
                     terrain=args.terrain, workers=max(1, args.workers), skip_bad=args.skip_bad,
                     progress=sys.stderr.isatty(), heightmaps=args.heightmaps, n_patches=args.patches,
-                    extend=args.extend)
+                    extend=args.extend, extend_style=args.extend_style)
     except (database.ClipError, FileNotFoundError, ValueError) as e:
         print(f"build_database: error: {e}", file=sys.stderr)
         return 2

@@ -26,6 +26,7 @@ FROZEN_CM = 1e-3  # max joint motion per frame of a frozen (placeholder) frame
 FROZEN_MIN = 10  # frozen runs at least this long at the head or tail are trimmed
 HIP_HEIGHT_RANGE = (40.0, 200.0)  # cm: plausible mean hips height after scaling
 EXTEND_MODES = ("off", "short", "all")
+EXTEND_STYLES = ("velocity", "rest", "both")
 
 
 class ClipError(ValueError):
@@ -192,7 +193,8 @@ def flat_heights(cf: features.ClipFrames, lo, hi, feet):
 
 def build_clip(path, profile: Profile | None = None, *, mirror: bool = False,
                terrain: str = "flat", heightmaps=None, n_patches: int = 400,
-               patch_seed: int = 2, extend: str = "short") -> ClipResult:
+               patch_seed: int = 2, extend: str = "short",
+               extend_style: str = "velocity") -> ClipResult:
     """Rows X, Y, P of one clip (see the module docstring). Raises ClipError.
 
     ``terrain``: ``flat`` (the ground under the feet: one copy of each cycle at the mean
@@ -204,10 +206,15 @@ def build_clip(path, profile: Profile | None = None, *, mirror: bool = False,
     60 frames of clip on both sides); ``short`` (default) extends the windows of a clip
     that would otherwise give no row at all; ``all`` gives every complete cycle of every
     clip its rows. Rows whose windows fit inside the clip are Holden's in every mode.
+    ``extend_style``: how a window goes on past the clip (:func:`features.extended_trajectory`):
+    ``velocity`` (at the end velocity), ``rest`` (standing still: a synthetic start / stop)
+    or ``both`` (a cycle with extended rows appears once in each style).
     """
     path = Path(path)
     if extend not in EXTEND_MODES:
         raise ClipError(f"{path}: unknown extend mode {extend!r} ({', '.join(EXTEND_MODES)})")
+    if extend_style not in EXTEND_STYLES:
+        raise ClipError(f"{path}: unknown extend style {extend_style!r} ({', '.join(EXTEND_STYLES)})")
     if terrain not in ("flat", "fit"):
         raise ClipError(f"{path}: unknown terrain {terrain!r} (flat or fit)")
     try:
@@ -276,7 +283,10 @@ def build_clip(path, profile: Profile | None = None, *, mirror: bool = False,
     T = clip.num_frames
     inside = [(a, b) for a, b in cycles if a - W >= 0 and b + W + 1 <= T - 1]
     use_ext = extend == "all" or (extend == "short" and not inside)
-    frames, _, X, Y, ext = features.windows(cf, phase, gait, idx["hips"], extend=use_ext)
+    styles = ["velocity", "rest"] if extend_style == "both" else [extend_style]
+    rows_by_style = {st: features.windows(cf, phase, gait, idx["hips"], extend=use_ext, style=st)
+                     for st in styles}
+    frames, _, X, Y, ext = rows_by_style[styles[0]]
     if X is None:
         raise ClipError(f"{path}: {T} valid frames at 60 fps; a PFNN window needs "
                         f"at least {2 * W + 2}" + ("" if extend != "off" else " (extend is off)"))
@@ -306,13 +316,17 @@ def build_clip(path, profile: Profile | None = None, *, mirror: bool = False,
             hs, _ = terrain_fit.fit_cycle(patches, down, up, probes.reshape(n, 36, 2),
                                           jumpy=clip_type == "jumpy" and have_holden)
             variants = list(hs)
-        for hgt in variants:
-            hmean = hgt[:, 12:24].mean(1)
-            xh, yh = features.apply_heights(X[rows], Y[rows], hgt, hmean, lay)
-            ps.append(pcycle)
-            xs.append(xh)
-            ys.append(yh)
-            n_ext += int(ext[rows].sum())
+        # a cycle whose windows fit is the same in every style: once; else once per style
+        kinds = styles if ext[rows].any() else styles[:1]
+        for st in kinds:
+            _, _, Xs, Ys, es = rows_by_style[st]
+            for hgt in variants:
+                hmean = hgt[:, 12:24].mean(1)
+                xh, yh = features.apply_heights(Xs[rows], Ys[rows], hgt, hmean, lay)
+                ps.append(pcycle)
+                xs.append(xh)
+                ys.append(yh)
+                n_ext += int(es[rows].sum())
         used.append([int(a + start), int(b + start)])
     if not xs:
         raise ClipError(f"{path}: no complete locomotion cycle ({len(cycles)} found) lies inside "
@@ -320,6 +334,7 @@ def build_clip(path, profile: Profile | None = None, *, mirror: bool = False,
                         + (": PFNN windows need 60 frames either side (extend is off)"
                            if not use_ext else ""))
     report["extended_windows"] = bool(use_ext)
+    report["extend_style"] = extend_style
     report["rows_extended"] = n_ext
     report["cycles"] = len(used)
     report["terrain"] = terrain

@@ -119,13 +119,18 @@ def clip_frames(lrot, lpos, parents, idx, contact_speed: float = VELFACTOR ** 0.
                       root_rvel=root_rvel, contacts=contacts)
 
 
-def extended_trajectory(cf: ClipFrames, hips: int, pad: int):
+EXTEND_STYLES = ("velocity", "rest")
+
+
+def extended_trajectory(cf: ClipFrames, hips: int, pad: int, style: str = "velocity"):
     """Hips positions (T + 2 pad, 3), facing directions and yaws of the clip with ``pad``
-    frames added at each end: the hips move on at the mean velocity of the clip's first /
-    last ``EXTEND_FIT`` frames (horizontally; the height held), the facing is held."""
+    frames added at each end. ``velocity``: the hips move on at the mean velocity of the
+    clip's first / last ``EXTEND_FIT`` frames (horizontally; the height held); ``rest``:
+    the hips stand still before the first and after the last frame (a synthetic start and
+    stop, for data that records none). The facing is held."""
     hp, t = cf.gpos[:, hips], cf.gpos.shape[0]
     k = min(EXTEND_FIT, t - 1)
-    flat = np.array([1.0, 0.0, 1.0])
+    flat = np.array([1.0, 0.0, 1.0]) * (style == "velocity")
     v0 = (hp[k] - hp[0]) / max(k, 1) * flat
     v1 = (hp[-1] - hp[-1 - k]) / max(k, 1) * flat
     steps = np.arange(1, pad + 1)[:, None]
@@ -143,13 +148,14 @@ def window_frames(t: int, extend: bool):
     return np.arange(1, t - 1) if extend else np.arange(WINDOW, t - WINDOW - 1)
 
 
-def windows(cf: ClipFrames, phase, gait, hips: int, extend: bool = False):
+def windows(cf: ClipFrames, phase, gait, hips: int, extend: bool = False, style: str = "velocity"):
     """X (without terrain) and Y rows, Holden's loop (see :class:`pfnn_jax.layout.Layout`).
 
     phase (T,) in cycles [0, 1); gait (T, 6). Returns (frames (N,), P (N,), X (N, 120 +
     6 J), Y (N, 32 + 9 J), extended (N,) bool: the window reaches past an end of the
     clip); joint heights are absolute (see :func:`apply_heights`). Without ``extend`` the
-    frames are Holden's and no row is extended.
+    frames are Holden's and no row is extended; ``style`` is that of
+    :func:`extended_trajectory` (``rest`` also gives the padding the stand gait).
     """
     t = cf.gpos.shape[0]
     dphase = phase[1:] - phase[:-1]
@@ -159,8 +165,11 @@ def windows(cf: ClipFrames, phase, gait, hips: int, extend: bool = False):
     if len(frames) == 0:
         return frames, np.zeros(0), None, None, np.zeros(0, bool)
     pad = WINDOW + 1
-    hp, fwd, yaw = extended_trajectory(cf, hips, pad)
-    gx = np.concatenate([np.repeat(gait[:1], pad, 0), gait, np.repeat(gait[-1:], pad, 0)])
+    hp, fwd, yaw = extended_trajectory(cf, hips, pad, style)
+    g0, g1 = gait[:1], gait[-1:]
+    if style == "rest":
+        g0 = g1 = np.eye(N_GAITS)[:1]
+    gx = np.concatenate([np.repeat(g0, pad, 0), gait, np.repeat(g1, pad, 0)])
     e = frames + pad  # indices into the extended arrays
     past = e[:, None] + np.arange(-WINDOW, WINDOW, STEP)[None]  # (N, 12)
     fut = e[:, None] + 1 + np.arange(0, WINDOW, STEP)[None]  # (N, 6)
@@ -202,7 +211,7 @@ def apply_heights(X, Y, heights, hmean, layout: Layout):
     return np.concatenate([X, heights - hmean[:, None]], axis=1), Y
 
 
-def probe_points(cf: ClipFrames, frames, hips: int):
+def probe_points(cf: ClipFrames, frames, hips: int, style: str = "velocity"):
     """World x,z of the 3 terrain probes (r, centre, l) at the 12 trajectory samples
     (of the extended trajectory where a window reaches past the clip).
 
@@ -210,7 +219,7 @@ def probe_points(cf: ClipFrames, frames, hips: int):
     (Holden's "r" is local +x). Returns (N, 3, 12, 2).
     """
     pad = WINDOW + 1
-    hp, _, yaw = extended_trajectory(cf, hips, pad)
+    hp, _, yaw = extended_trajectory(cf, hips, pad, style)
     past = frames[:, None] + pad + np.arange(-WINDOW, WINDOW, STEP)[None]
     centre = hp[past][..., [0, 2]]
     side = rotate_yaw(np.broadcast_to(np.array([TERRAIN_WIDTH, 0.0, 0.0]), past.shape + (3,)),

@@ -3,6 +3,9 @@
     python -m experiments.quality [--model NAME=DIR ...] [--frames 3000] [--out runs/quality]
     python -m experiments.bench --suite quality          (the same, default models)
 
+Speed is the root velocity along the target direction over the frames the stick is held
+(signed: walking backwards when asked forwards is negative).
+
 Default models: ``holden`` (his released weights, ``../shared/pfnn-release/network``, CMU
 rig) and ``bandai`` (``runs/bandai/export`` of ``train_pfnn --preset bandai``); a missing
 one is skipped with the reason. Each runs ``walk_forward``, ``jog_forward``, ``circle``,
@@ -108,9 +111,12 @@ def data_floor(name, weights: Path, rig):
 
 def time_to_start(root_pos, target_vel, fps=60):
     """Seconds from each press of the stick (target speed rises above 0.1 cm/frame) until
-    the root moves at half the target speed; None where it never does before a release."""
-    speed = np.linalg.norm(np.diff(np.asarray(root_pos)[:, [0, 2]], axis=0), axis=-1)
-    target = np.linalg.norm(np.asarray(target_vel)[1:, [0, 2]], axis=-1)
+    the root moves at half the target speed along the target's direction; None where it
+    never does before a release."""
+    v = np.diff(np.asarray(root_pos)[:, [0, 2]], axis=0)
+    tv = np.asarray(target_vel)[1:, [0, 2]]
+    target = np.linalg.norm(tv, axis=-1)
+    speed = np.sum(v * tv, -1) / np.maximum(target, 1e-9)
     moving = target > 0.1
     out, t = [], 1
     while t < len(moving):
@@ -153,9 +159,11 @@ def run_model(weights, frames, progress=True):
             "control": control,
             "terrain": tname,
             "frames": frames,
-            "speed": st["achieved_cm_per_frame"],
-            "target": st["target_cm_per_frame"],
-            "speed_ratio": st["achieved_cm_per_frame"] / max(st["target_cm_per_frame"], 1e-9),
+            "speed": st["along_target_cm_per_frame"],
+            "target": st["target_moving_cm_per_frame"],
+            "speed_ratio": st["along_target_cm_per_frame"] / max(st["target_moving_cm_per_frame"], 1e-9),
+            "speed_norm": st["achieved_cm_per_frame"],
+            "backwards_fraction": st["backwards_fraction"],
             "cadence_hz": m["cadence_hz"],
             "skating_before_ik": m["foot_skating_before_ik_cm_per_frame"],
             "skating_after_ik": m["foot_skating_cm_per_frame"]["mean"],

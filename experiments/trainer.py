@@ -274,7 +274,8 @@ def train_and_evaluate(cfg: Config, out, *, cache=None, progress=None):
     elif cfg.preset == "bandai" or cfg.data.source:
         from experiments.data import bandai
 
-        db = bandai.database(cache, cfg.data.source, extend=cfg.data.extend)
+        db = bandai.database(cache, cfg.data.source, extend=cfg.data.extend,
+                             extend_style=cfg.data.extend_style)
     else:
         db = default_database(cache, cfg.data.synth_minutes, cfg.data.synth_seed)
     X, Y, Pr, norm, ranges, digest, groups = load_database(db)

@@ -58,16 +58,27 @@ def penetration(gpos, terrain, feet=FEET, stance=STANCE):
 
 
 def speed_tracking(root_pos, target_vel, settle=FPS):
-    """Achieved vs target root speed (cm/frame) after ``settle`` frames."""
-    speed = np.linalg.norm(np.diff(root_pos[:, [0, 2]], axis=0), axis=-1)[settle:]
-    target = np.linalg.norm(target_vel[1:, [0, 2]], axis=-1)[settle:]
+    """Achieved vs target root speed (cm/frame) after ``settle`` frames. ``along_target``
+    is the root velocity projected on the target direction (signed: a character walking
+    backwards when asked forwards scores negative, which the plain speed hides), over the
+    frames where the target moves (> 0.1 cm/frame); ``backwards_fraction`` the share of
+    those frames that move against it."""
+    v = np.diff(root_pos[:, [0, 2]], axis=0)[settle:]
+    tv = np.asarray(target_vel)[1:, [0, 2]][settle:]
+    speed = np.linalg.norm(v, axis=-1)
+    target = np.linalg.norm(tv, axis=-1)
     err = speed - target
     moving = target > 0.1
-    return {"achieved_cm_per_frame": float(speed.mean()) if speed.size else float("nan"),
-            "target_cm_per_frame": float(target.mean()) if target.size else float("nan"),
-            "mean_abs_error_cm_per_frame": float(np.abs(err).mean()) if err.size else float("nan"),
-            "relative_error_moving": float(np.abs(err[moving]).mean() / target[moving].mean())
-            if moving.any() else float("nan")}
+    along = np.sum(v * tv, -1) / np.maximum(target, 1e-9)
+    out = {"achieved_cm_per_frame": float(speed.mean()) if speed.size else float("nan"),
+           "target_cm_per_frame": float(target.mean()) if target.size else float("nan"),
+           "mean_abs_error_cm_per_frame": float(np.abs(err).mean()) if err.size else float("nan"),
+           "relative_error_moving": float(np.abs(err[moving]).mean() / target[moving].mean())
+           if moving.any() else float("nan"),
+           "along_target_cm_per_frame": float(along[moving].mean()) if moving.any() else float("nan"),
+           "target_moving_cm_per_frame": float(target[moving].mean()) if moving.any() else float("nan"),
+           "backwards_fraction": float((along[moving] < 0).mean()) if moving.any() else float("nan")}
+    return out
 
 
 def bone_lengths(gpos, parents):

@@ -156,3 +156,18 @@ def test_bvh_of_a_global_pose_sequence_round_trips(tmp_path):
     np.testing.assert_allclose(np.asarray(gp2), np.asarray(gpos), atol=1e-3)
     with pytest.raises(ValueError, match="non-finite"):
         bvh.clip_from_global(skeleton.CMU31_NAMES, parents, np.asarray(gpos) * np.nan, grot)
+
+
+def test_speed_along_the_target_catches_walking_backwards():
+    """A root moving at the target's speed but backwards: the plain speed says 100%, the
+    signed speed along the target says -100%."""
+    t = 200
+    target = np.tile([0.0, 0.0, 2.0], (t, 1))
+    back = np.zeros((t, 3))
+    back[:, 2] = -2.0 * np.arange(t)
+    st = metrics.speed_tracking(back, target)
+    assert st["achieved_cm_per_frame"] == pytest.approx(2.0)
+    assert st["along_target_cm_per_frame"] == pytest.approx(-2.0) and st["backwards_fraction"] == 1.0
+    side = np.zeros((t, 3))
+    side[:, 0] = 2.0 * np.arange(t)  # sideways: no progress along the target
+    assert metrics.speed_tracking(side, target)["along_target_cm_per_frame"] == pytest.approx(0.0)

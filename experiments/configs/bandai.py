@@ -4,7 +4,9 @@ Reproduce:  python -m experiments.train_pfnn --preset bandai
             (clips from ../shared/mocap/bandai-locomotion, $PFNN_BANDAI or --data.source DIR|ARCHIVE;
             see experiments/data/bandai.py for where to get them)
 Data:       bandai-locomotion.tar.xz (1,039 clips) + bandai-standing.tar.xz (210), mirrored,
-            automatic labels, flat terrain, extended windows for every cycle (--data.extend all);
+            automatic labels, flat terrain, extended windows for every cycle (--data.extend all), each
+            extended cycle once going on at its end velocity and once from / to rest (--data.extend_style
+            both: the data records no start or stop);
             built once into .cache/bandai-db-<hash> (about 8 minutes on 2 cores, then reused).
             10% of the clips (a clip and its mirror together) held out for validation, by a
             fixed split (data.split_seed 0) that does not depend on the training seed.

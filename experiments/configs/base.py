@@ -19,6 +19,7 @@ class DataConfig:
     normalisation: str = "holden"  # holden (block-wise weighted std, from the database) or plain
     source: str = ""  # bandai preset: folder or .tar.xz of the clips ("" = ../shared or $PFNN_BANDAI)
     extend: str = "all"  # database built from a source: extended windows (off, short, all)
+    extend_style: str = "both"  # ... past the clip ends: velocity, rest (synthetic start/stop) or both
     split_seed: int = -1  # clips held out for validation: -1 = by the training seed; >= 0 fixed
 
 

@@ -108,18 +108,21 @@ def clip_folders(cache: Path, source: str = "") -> tuple[list[Path], str]:
     return folders, digest
 
 
-def database(cache: Path, source: str = "", *, extend: str = "all", workers: int = 2) -> Path:
+def database(cache: Path, source: str = "", *, extend: str = "all", extend_style: str = "both",
+             workers: int = 2) -> Path:
     """The Bandai database folder (built on first use, see the module docstring)."""
     from data_tools import build_database
 
     folders, digest = clip_folders(Path(cache), source)
     code = hashlib.sha256(b"".join(p.read_bytes() for p in sorted((REPO / "data_tools").glob("*.py"))))
-    key = hashlib.sha256(f"{digest}:mirror:extend={extend}:{code.hexdigest()}".encode()).hexdigest()[:12]
+    key = hashlib.sha256(f"{digest}:mirror:extend={extend}:{extend_style}:{code.hexdigest()}".encode())
+    key = key.hexdigest()[:12]
     db = Path(cache) / f"bandai-db-{key}"
     if (db / "manifest.json").exists():
         return db
     print(
-        f"building the Bandai database into {db} (mirrored, extend={extend}; about 8 minutes on 2 cores) ...",
+        f"building the Bandai database into {db} (mirrored, extend={extend}, style {extend_style}; "
+        "about 15 minutes on 2 cores) ...",
         flush=True,
     )
     man = build_database.build(
@@ -127,6 +130,7 @@ def database(cache: Path, source: str = "", *, extend: str = "all", workers: int
         db,
         mirror=True,
         extend=extend,
+        extend_style=extend_style,
         workers=workers,
         skip_bad=True,
         progress=sys.stderr.isatty(),
