@@ -40,6 +40,8 @@ EFFECTORS = ("left_hand", "right_hand", "left_foot", "right_foot", "hips", "head
 # collision body of the scene: (role, radius cm at Holden's 93 cm hips height)
 BODY_ROLES = (("hips", 16.0), ("chest", 16.0), ("head", 11.0), ("left_knee", 7.0), ("right_knee", 7.0))
 REFERENCE_HIP_HEIGHT = 93.0  # cm, Holden's data (the body radii above are for it)
+PROPORTIONS = ("heel_stance", "toe_stance", "foot_length", "hip_height", "walk_speed", "jog_speed",
+               "source_fps")  # the measured scalar fields of a Rig
 
 
 class RigError(ValueError):
@@ -83,35 +85,21 @@ class Rig:
     frames: tuple[tuple[float, float, float, float], ...] | None = None
 
     def __post_init__(self):
+        from pfnn_jax.skeleton import Skeleton
+
         j = len(self.names)
-        if len(self.parents) != j or len(self.joint_weights) != j:
-            raise RigError(
-                f"rig {self.name!r}: {j} names, {len(self.parents)} parents, "
-                f"{len(self.joint_weights)} joint weights"
-            )
-        if len(set(self.names)) != j:
-            dup = sorted({n for n in self.names if self.names.count(n) > 1})
-            raise RigError(f"rig {self.name!r}: duplicate joint names {dup}")
-        for i, p in enumerate(self.parents):
-            if not (-1 <= p < i) or (p == -1) != (i == 0):
-                raise RigError(
-                    f"rig {self.name!r}: joint {i} ({self.names[i]!r}) has parent {p}; "
-                    "joints must be depth-first with the hips as the single root"
-                )
+        if len(self.joint_weights) != j:
+            raise RigError(f"rig {self.name!r}: {j} names, {len(self.joint_weights)} joint weights")
+        try:  # names unique, parents depth-first with one root: the Skeleton's own checks
+            Skeleton(self.names, self.parents, np.zeros((j, 3)) if len(self.parents) == j else np.zeros(0))
+        except ValueError as e:
+            raise RigError(f"rig {self.name!r}: {e}") from None
         idx = [*sum(self.legs, ()), *sum(self.arms, ()), *self.spine, self.chest]
         if any(not (0 <= k < j) for k in idx):
             raise RigError(f"rig {self.name!r}: a role names a joint index outside 0..{j - 1}")
         if self.frames is not None and len(self.frames) != j:
             raise RigError(f"rig {self.name!r}: {len(self.frames)} joint frames for {j} joints")
-        for f in (
-            "heel_stance",
-            "toe_stance",
-            "foot_length",
-            "hip_height",
-            "walk_speed",
-            "jog_speed",
-            "source_fps",
-        ):
+        for f in PROPORTIONS:
             v = getattr(self, f)
             if not (np.isfinite(v) and (v >= 0 if f.endswith("stance") else v > 0)):
                 raise RigError(f"rig {self.name!r}: {f} must be a finite positive number, got {v!r}")
@@ -246,15 +234,7 @@ class Rig:
             kw["joint_weights"] = tuple(float(w) for w in kw["joint_weights"])
             if kw.get("frames") is not None:
                 kw["frames"] = tuple(tuple(float(x) for x in q) for q in kw["frames"])
-            for f in (
-                "heel_stance",
-                "toe_stance",
-                "foot_length",
-                "hip_height",
-                "walk_speed",
-                "jog_speed",
-                "source_fps",
-            ):
+            for f in PROPORTIONS:
                 if f in kw:
                     kw[f] = float(kw[f])
             if len(kw["legs"]) != 2 or any(len(x) != 4 for x in kw["legs"]):
