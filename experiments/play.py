@@ -137,8 +137,9 @@ def main(argv=None):
         m["first_non_finite_frame"] = first_bad
     bvh.write_text_atomic(out / "metrics.json", json.dumps(m, indent=2, default=float) + "\n")
     st = m["speed_tracking"]
-    print(f"{args.control}: {args.frames} frames in {seconds:.1f} s; speed "
-          f"{st['achieved_cm_per_frame']:.2f} / target {st['target_cm_per_frame']:.2f} cm/frame; "
+    print(f"{args.control}: {args.frames} frames in {seconds:.1f} s; speed along the target "
+          f"{st['along_target_cm_per_frame']:.2f} / {st['target_moving_cm_per_frame']:.2f} cm/frame "
+          f"({100 * st['backwards_fraction']:.0f}% of frames against it); "
           f"cadence {m['cadence_hz']:.2f} Hz; skating {m['foot_skating_cm_per_frame']['mean']:.3f} "
           f"cm/frame (before IK {m['foot_skating_before_ik_cm_per_frame']:.3f}); "
           f"non-finite frames {m['non_finite_frames']}; peak RSS {m['peak_rss_mb']:.0f} MB")

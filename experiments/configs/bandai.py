@@ -7,13 +7,19 @@ Data:       bandai-locomotion.tar.xz (1,039 clips) + bandai-standing.tar.xz (210
             automatic labels, flat terrain, extended windows for every cycle (--data.extend all), each
             extended cycle once going on at its end velocity and once from / to rest (--data.extend_style
             both: the data records no start or stop);
-            built once into .cache/bandai-db-<hash> (about 8 minutes on 2 cores, then reused).
+            built once into .cache/bandai-db-<hash> (then reused): 2,415 of 2,498 clips with mirrors,
+            996,716 rows of 282 inputs / 221 outputs (21-joint rig), 15.5% stand / 68.8% walk /
+            15.8% jog.
             10% of the clips (a clip and its mirror together) held out for validation, by a
             fixed split (data.split_seed 0) that does not depend on the training seed.
 Recipe:     Holden's full-size PFNN (hidden 512, 4 control points, dropout keep 0.7, MSE +
             L1 0.01 / 6), Adam 5e-4 (above the paper's 1e-4, for a run that fits 45 minutes of a
             2-core CPU), batch 32, 120,000 steps.
-Expected:   see README "Real data" for the measured wall time and validation MSE.
+Expected:   40 min 15 s on this 2-core CPU from a cold cache (database build included, measured
+            with the test suite running beside it); validation MSE 1.546 -> 0.175. Quality
+            (python -m experiments.quality): jog 4.63 / 4.58 cm/frame, at rest 0.57 s after a
+            release, 0 non-finite frames; walking forwards from rest goes BACKWARDS (-1.97 cm/frame):
+            see README "Real data" for the table and what is known about it.
 """
 
 from experiments.configs.base import Config, DataConfig, OptimConfig, TrainConfig
