@@ -149,6 +149,7 @@ def shared_bvh_files():
     return sorted(glob.glob(str(MOCAP / "*" / "*.bvh")))
 
 
+@pytest.mark.slow  # a sweep over every file of ../shared/mocap (about 25 s); make test-all runs it
 def test_every_shared_file_parses_and_round_trips(tmp_path):
     files = shared_bvh_files()
     if not files:

@@ -2,6 +2,8 @@
 
 import json
 
+import pytest
+
 from experiments import bench
 
 
@@ -17,6 +19,7 @@ def test_bench_kernels_quick(tmp_path):
     assert {r["chains"] for r in res["ik"]} == {1, 1024}
 
 
+@pytest.mark.slow  # the data bench end to end (about 20 s); make test-all runs it
 def test_bench_data_quick(tmp_path):
     res = bench.main(["--suite", "data", "--quick", "--out", str(tmp_path)])
     row = res["data"][0]

@@ -78,6 +78,7 @@ def test_other_skeleton_dims_auto_labels():
     assert gaits[1] > 0.9  # walk
 
 
+@pytest.mark.slow  # a sweep over every file of ../shared/mocap (about 45 s); make test-all runs it
 def test_every_shared_file_builds_or_fails_documented():
     files = sorted(glob.glob(str(MOCAP / "*" / "*.bvh")))
     if not files:

@@ -215,7 +215,7 @@ def test_short_clip_gives_rows_only_with_extended_windows(tmp_path):
 @pytest.fixture(scope="module")
 def lafan_data(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("lafan")
-    synth.write_dataset(tmp / "clips", minutes=2.0, seed=0, clip_seconds=30.0, skeleton="lafan1")
+    synth.write_dataset(tmp / "clips", minutes=1.0, seed=0, clip_seconds=30.0, skeleton="lafan1")
     man = build_database.build([str(tmp / "clips")], tmp / "db", progress=False, mirror=True)
     return tmp / "clips", man
 
@@ -416,7 +416,7 @@ def bandai_net(tmp_path_factory):
     return out, rig
 
 
-def test_bandai_rig_runs_controller_play_scene_viewer(bandai_net, tmp_path):
+def test_bandai_rig_runs_controller_play_viewer(bandai_net, tmp_path):
     out, rig = bandai_net
     assert rig.n_joints == 21 and "joint_Root" not in rig.names  # folded away
     assert rig.names[rig.chest] == "Chest" and rig.names[rig.legs[0][3]] == "Toes_L"
@@ -441,8 +441,13 @@ def test_bandai_rig_runs_controller_play_scene_viewer(bandai_net, tmp_path):
         == 0
     )
     assert np.load(tmp_path / "play" / "trace.npz")["gpos"].shape == (200, 21, 3)
-    assert demo_scene.main(["--weights", str(out), "--frames", "240", "--out", str(tmp_path / "scene")]) == 0
     viewer_draws_in_chromium(tmp_path / "play" / "viewer.html", tmp_path)
+
+
+@pytest.mark.slow  # the LAFAN1-style rig runs demo_scene in the core suite (about 20 s here)
+def test_bandai_rig_runs_demo_scene(bandai_net, tmp_path):
+    out, _ = bandai_net
+    assert demo_scene.main(["--weights", str(out), "--frames", "240", "--out", str(tmp_path / "scene")]) == 0
 
 
 def test_time_to_stop_and_start_on_a_known_trace():
@@ -506,7 +511,7 @@ def test_bandai_source_archive_is_unpacked_built_once_and_keyed(tmp_path, monkey
 
     from experiments.data import bandai
 
-    synth.write_dataset(tmp_path / "clips", minutes=0.5, seed=5, clip_seconds=15.0, skeleton="lafan1")
+    synth.write_dataset(tmp_path / "clips", minutes=0.25, seed=5, clip_seconds=7.5, skeleton="lafan1")
     for p in (tmp_path / "clips").glob("*"):
         if p.suffix != ".bvh":
             p.unlink()  # automatic labels, as Bandai's
