@@ -23,10 +23,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from pfnn_jax.rig import CMU31
+from pfnn_jax.rig import Rig
 
-FEET = CMU31.contact_joints  # l heel, l toe, r heel, r toe (contact columns 0..3)
-STANCE = CMU31.contact_stance
 FPS = 60
 REST_SPEED = 0.2  # cm/frame: the root is at rest below this
 
@@ -35,7 +33,7 @@ def _sample(terrain, x, z):
     return np.asarray(terrain.sample(np.asarray(x, np.float32), np.asarray(z, np.float32)))
 
 
-def foot_skating(gpos, contacts, feet=FEET, threshold=0.5):
+def foot_skating(gpos, contacts, feet, threshold=0.5):
     """(per-joint cm/frame (4,), mean) of horizontal motion while in contact."""
     d = np.linalg.norm(np.diff(gpos[:, feet][..., [0, 2]], axis=0), axis=-1)  # (T-1, 4)
     on = contacts[1:] >= threshold
@@ -43,14 +41,14 @@ def foot_skating(gpos, contacts, feet=FEET, threshold=0.5):
     return per, float(np.nanmean(per)) if np.isfinite(per).any() else float("nan")
 
 
-def contact_heights(gpos, contacts, terrain, feet=FEET, stance=STANCE, threshold=0.5):
+def contact_heights(gpos, contacts, terrain, feet, stance, threshold=0.5):
     """Absolute contact height errors (cm), flattened over in-contact joint-frames."""
     p = gpos[:, feet]
     h = p[..., 1] - _sample(terrain, p[..., 0], p[..., 2]) - np.asarray(stance)
     return np.abs(h[contacts >= threshold])
 
 
-def penetration(gpos, terrain, feet=FEET, stance=STANCE):
+def penetration(gpos, terrain, feet, stance):
     """Depth (cm, >= 0) of each heel/toe sole below the terrain, (T, 4)."""
     p = gpos[:, feet]
     sole = p[..., 1] - np.asarray(stance)
@@ -117,7 +115,7 @@ def time_to_stop(root_pos, target_vel, rest=REST_SPEED, fps=FPS):
     return out
 
 
-def summarize(trace, terrain, rig=CMU31):
+def summarize(trace, terrain, rig: Rig):
     """All metrics of a trace (dict of floats, JSON-ready) for a character on ``rig``."""
     feet, stance = rig.contact_joints, rig.contact_stance
     g = np.asarray(trace["gpos"], np.float64)

@@ -7,6 +7,7 @@ import pytest
 
 from pfnn_jax import controller, metrics, stick
 from pfnn_jax.io import export
+from pfnn_jax.rig import CMU31
 from pfnn_jax.terrain import Heightmap
 from tests.conftest import NETWORK, RELEASE, require_shared
 
@@ -88,11 +89,12 @@ def test_feet_stay_on_holdens_terrain(released):
                    controller.initial_state(spec, terrain=terr))
     p = jax.tree_util.tree_map(np.asarray, poses)
     assert np.all(np.isfinite(p["gpos"]))
-    err = metrics.contact_heights(p["gpos"], p["contacts"], terr)
-    raw = metrics.contact_heights(p["gpos_raw"], p["contacts"], terr)
+    err = metrics.contact_heights(p["gpos"], p["contacts"], terr, CMU31.contact_joints, CMU31.contact_stance)
+    raw = metrics.contact_heights(p["gpos_raw"], p["contacts"], terr, CMU31.contact_joints,
+                                  CMU31.contact_stance)
     assert (err <= 2.0).mean() >= 0.97 and np.median(err) < 0.5, (np.percentile(err, [50, 95, 99]))
     assert (raw <= 2.0).mean() < 0.8  # the IK is what keeps them there
-    pen = metrics.penetration(p["gpos"], terr)
+    pen = metrics.penetration(p["gpos"], terr, CMU31.contact_joints, CMU31.contact_stance)
     assert (pen > 2.0).mean() < 0.01
 
 

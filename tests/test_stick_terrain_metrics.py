@@ -113,7 +113,7 @@ def test_metrics_on_a_constructed_trace():
     t = 121
     g = np.zeros((t, 31, 3))
     g[:, :, 1] = 50.0
-    for j, h in zip(metrics.FEET, metrics.STANCE, strict=True):
+    for j, h in zip(CMU31.contact_joints, CMU31.contact_stance, strict=True):
         g[:, j, 1] = h
     g[:, :, 2] = np.arange(t)[:, None] * 2.0  # everything moves 2 cm/frame along +Z
     c = np.zeros((t, 4))
