@@ -41,7 +41,6 @@ import multiprocessing as mp
 import os
 import shutil
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -51,7 +50,7 @@ from tqdm import tqdm
 from data_tools import bvh, database
 from data_tools.profile import detect_profile, load_profile
 from pfnn_jax import rig as rig_lib
-from pfnn_jax.io import runinfo
+from pfnn_jax.io import outputs, runinfo
 
 
 def expand_inputs(paths):
@@ -112,8 +111,25 @@ def build(bvh_paths, out, *, profile=None, mirror=False, terrain="flat", workers
     if mirror:
         jobs_in += [(str(c), True) for c in clips]
     out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp", dir=out.parent))
+    inputs = [*bvh_paths, *([heightmaps] if heightmaps else [])]
+    outputs.claim(out, "build_database", inputs, recognise=is_database, create=False)
+    with outputs.lock_beside(out, "build_database"):
+        return _build_locked(out, inputs, clips, jobs_in, profile, terrain, workers, skip_bad,
+                             progress, heightmaps, n_patches, extend, extend_style, mirror)
+
+
+def is_database(folder: Path) -> bool:
+    """A folder this command wrote (its manifest names the format)."""
+    try:
+        return json.loads((Path(folder) / "manifest.json").read_text()).get("format", "").startswith(
+            "pfnn-jax database")
+    except (OSError, ValueError, AttributeError):
+        return False
+
+
+def _build_locked(out, inputs, clips, jobs_in, profile, terrain, workers, skip_bad, progress,
+                  heightmaps, n_patches, extend, extend_style, mirror):
+    tmp = outputs.temporary_beside(out)  # also removes the leftovers of killed builds
     try:
         parts = tmp / "parts"
         parts.mkdir()
@@ -199,14 +215,8 @@ def build(bvh_paths, out, *, profile=None, mirror=False, terrain="flat", workers
         (tmp / "manifest.json").write_text(json.dumps(manifest, indent=1))
         os.chmod(tmp, 0o755)
         del X, Y, P
-        if out.exists():
-            old = out.with_name(out.name + ".old")
-            shutil.rmtree(old, ignore_errors=True)
-            out.rename(old)
-            tmp.rename(out)
-            shutil.rmtree(old)
-        else:
-            tmp.rename(out)
+        outputs.claim(out, "build_database", inputs, recognise=is_database, create=False)
+        outputs.swap_in(tmp, out)
         return manifest
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)

@@ -77,7 +77,22 @@ def main(argv=None):
     ap.add_argument("src")
     ap.add_argument("dst")
     ap.add_argument("--check", action="store_true", help="fail if the skeleton is not symmetric")
+    ap.add_argument("--overwrite", action="store_true",
+                    help="replace an existing DST (and its label files); refused without it")
     a = ap.parse_args(argv)
+    src, dst = Path(a.src), Path(a.dst)
+    if dst.exists() and src.exists() and dst.resolve() == src.resolve():
+        print(f"mirror: error: {dst}: the output is the input; choose another DST", file=sys.stderr)
+        return 2
+    if dst.is_dir():
+        print(f"mirror: error: {dst}: a folder; DST is the mirrored .bvh file", file=sys.stderr)
+        return 2
+    if not a.overwrite:
+        existing = [p for p in (dst, *labels.label_paths(dst).values()) if p.exists()]
+        if existing:
+            print(f"mirror: error: {existing[0]} exists; pass --overwrite to replace it",
+                  file=sys.stderr)
+            return 2
     try:
         clip = bvh.read_bvh(a.src)
         asym = asymmetry(clip)

@@ -32,7 +32,7 @@ from experiments.play import peak_rss_mb
 from experiments.viewer import write_viewer
 from pfnn_jax import contacts, controller, metrics, scene
 from pfnn_jax.interactions import Interaction, Target, load_clip
-from pfnn_jax.io import export, runinfo
+from pfnn_jax.io import export, outputs, runinfo
 from pfnn_jax.rig import CMU31, EFFECTORS, REFERENCE_HIP_HEIGHT
 from pfnn_jax.terrain import Heightmap, procedural, to_trimesh
 
@@ -229,13 +229,15 @@ def main(argv=None):
                   "`python -m experiments.train_pfnn`) nor ../shared/pfnn-release/network exists",
                   file=sys.stderr)
             return 2
+    if args.frames < 2:
+        print(f"error: --frames must be at least 2, got {args.frames}", file=sys.stderr)
+        return 2
+    out = Path(args.out)
     try:
+        outputs.claim(out, "demo_scene", [weights], recognise=_earlier_demo, create=False)
         params, norm, info = export.load_network(weights)
     except (OSError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
-        return 2
-    if args.frames < 2:
-        print(f"error: --frames must be at least 2, got {args.frames}", file=sys.stderr)
         return 2
     rig = info["rig"]
     terrain = rugged_terrain()
@@ -250,8 +252,31 @@ def main(argv=None):
     legs = int(legs)
     outs = jax.device_get(outs)
     seconds = time.perf_counter() - t0
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        with outputs.staged(out, "demo_scene", [weights], recognise=_earlier_demo) as tmp:
+            m, events, n_ok, n_all = _write_outputs(tmp, args, weights, spec, state, final, legs, outs,
+                                                    interactions, len(waypoints), box0, box_i,
+                                                    terrain, rig, seconds)
+    except outputs.OutputError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    print(f"demo_scene: {args.frames} frames in {seconds:.1f} s; interactions {m['interactions_completed']}"
+          f"/{m['interactions_scripted']}; waypoints {m['waypoints_reached']}; penetration "
+          f"{m['deepest_character_object_penetration_cm']:.2f} cm; "
+          f"box moved {m['box_displacement_cm']:.0f} cm;"
+          f" peak RSS {m['peak_rss_mb']:.0f} MB")
+    print(json.dumps(events))
+    print(f"wrote {out}/motion.bvh, scene.glb, viewer.html, events.json, metrics.json")
+    return 0 if n_ok == n_all else 1
+
+
+def _earlier_demo(folder: Path) -> bool:
+    """A demo_scene output written before the output marker existed."""
+    return (folder / "events.json").is_file() and (folder / "metrics.json").is_file()
+
+
+def _write_outputs(out, args, weights, spec, state, final, legs, outs, interactions, n_waypoints,
+                   box0, box_i, terrain, rig, seconds):
     g, r = outs["gpos"][:, 0], outs["grot"][:, 0]
     finite = np.isfinite(g).all(axis=(1, 2)) & np.isfinite(r).all(axis=(1, 2))
     n_ok = int(np.argmin(finite)) if not finite.all() else len(finite)
@@ -265,7 +290,7 @@ def main(argv=None):
     m = demo_metrics(spec, outs, interactions, box0, np.asarray(final.box_pos[box_i]), terrain)
     m["interactions_completed"] = int(done.sum())
     m["interactions_scripted"] = len(interactions)
-    m["waypoints_reached"] = f"{legs}/{len(waypoints)}"
+    m["waypoints_reached"] = f"{legs}/{n_waypoints}"
     m["timing"] = {"seconds_incl_compile": seconds, "frames_per_second": args.frames / seconds}
     m["peak_rss_mb"] = peak_rss_mb()
     m["run"] = {"weights": weights, "rig": rig.name, "joints": rig.n_joints, "frames": args.frames,
@@ -277,14 +302,7 @@ def main(argv=None):
                  lock=np.zeros((len(g), 2)), phase=outs["phase"][:, 0], terrain=terrain,
                  title="demo scene: door, two chairs, box, rough ground", boxes=boxes,
                  targets={"pos": outs["ik_targets"][:, 0], "w": outs["ik_weights"][:, 0]})
-    print(f"demo_scene: {args.frames} frames in {seconds:.1f} s; interactions {m['interactions_completed']}"
-          f"/{m['interactions_scripted']}; waypoints {m['waypoints_reached']}; penetration "
-          f"{m['deepest_character_object_penetration_cm']:.2f} cm; "
-          f"box moved {m['box_displacement_cm']:.0f} cm;"
-          f" peak RSS {m['peak_rss_mb']:.0f} MB")
-    print(json.dumps(events))
-    print(f"wrote {out}/motion.bvh, scene.glb, viewer.html, events.json, metrics.json")
-    return 0 if n_ok == len(finite) else 1
+    return m, events, n_ok, len(finite)
 
 
 if __name__ == "__main__":

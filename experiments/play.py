@@ -40,7 +40,7 @@ from data_tools import bvh
 from experiments.viewer import write_viewer
 from pfnn_jax import controller, metrics, stick
 from pfnn_jax import terrain as terrain_lib
-from pfnn_jax.io import export, runinfo
+from pfnn_jax.io import export, outputs, runinfo
 
 CHUNK = 300  # frames per jitted scan (progress bar granularity)
 
@@ -93,7 +93,9 @@ def simulate(spec, state, controls, terr, *, progress=True):
 def main(argv=None):
     args = parse_args(argv)
     out = Path(args.out or f"runs/play-{Path(args.control).stem}")
+    inputs = [p for p in (args.weights, args.control, args.terrain) if Path(p).exists()]
     try:
+        outputs.claim(out, "play", inputs, recognise=_earlier_play, create=False)
         params, norm, info = export.load_network(args.weights)
         controls = stick.get(args.control, args.frames)
         terr = terrain_lib.load(args.terrain)
@@ -106,14 +108,33 @@ def main(argv=None):
     t0 = time.perf_counter()
     poses = simulate(spec, state, controls, terr, progress=not args.quiet)
     seconds = time.perf_counter() - t0
+    try:
+        with outputs.staged(out, "play", inputs, recognise=_earlier_play) as tmp:
+            first_bad, m = _write_outputs(tmp, args, argv, poses, terr, rig, info, seconds)
+    except outputs.OutputError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    st = m["speed_tracking"]
+    print(f"{args.control}: {args.frames} frames in {seconds:.1f} s; speed along the target "
+          f"{st['along_target_cm_per_frame']:.2f} / {st['target_moving_cm_per_frame']:.2f} cm/frame "
+          f"({100 * st['backwards_fraction']:.0f}% of frames against it); "
+          f"cadence {m['cadence_hz']:.2f} Hz; skating {m['foot_skating_cm_per_frame']['mean']:.3f} "
+          f"cm/frame (before IK {m['foot_skating_before_ik_cm_per_frame']:.3f}); "
+          f"non-finite frames {m['non_finite_frames']}; peak RSS {m['peak_rss_mb']:.0f} MB")
+    print(f"wrote {out}/motion.bvh, trace.npz, viewer.html, metrics.json")
+    return 0 if first_bad is None else 1
 
-    out.mkdir(parents=True, exist_ok=True)
+
+def _earlier_play(folder: Path) -> bool:
+    """A play output written before the output marker existed."""
+    return (folder / "metrics.json").is_file() and (folder / "trace.npz").is_file()
+
+
+def _write_outputs(out, args, argv, poses, terr, rig, info, seconds):
     trace = {"root_pos": poses["root_pos"], "facing": poses["root_dir"], "phase": poses["phase"],
              "contacts": poses["contacts"], "lock": poses["lock"], "gpos": poses["gpos"],
              "gpos_raw": poses["gpos_raw"], "target_vel": poses["target_vel"]}
-    tmp = out / "trace.tmp.npz"
-    np.savez_compressed(tmp, **trace)
-    tmp.replace(out / "trace.npz")
+    np.savez_compressed(out / "trace.npz", **trace)
     m = metrics.summarize(trace, terr, rig)
     finite = np.isfinite(poses["gpos"]).all(axis=(1, 2)) & np.isfinite(poses["grot"]).all(axis=(1, 2))
     first_bad = int(np.argmin(finite)) if not finite.all() else None
@@ -136,15 +157,7 @@ def main(argv=None):
     if first_bad is not None:
         m["first_non_finite_frame"] = first_bad
     bvh.write_text_atomic(out / "metrics.json", json.dumps(m, indent=2, default=float) + "\n")
-    st = m["speed_tracking"]
-    print(f"{args.control}: {args.frames} frames in {seconds:.1f} s; speed along the target "
-          f"{st['along_target_cm_per_frame']:.2f} / {st['target_moving_cm_per_frame']:.2f} cm/frame "
-          f"({100 * st['backwards_fraction']:.0f}% of frames against it); "
-          f"cadence {m['cadence_hz']:.2f} Hz; skating {m['foot_skating_cm_per_frame']['mean']:.3f} "
-          f"cm/frame (before IK {m['foot_skating_before_ik_cm_per_frame']:.3f}); "
-          f"non-finite frames {m['non_finite_frames']}; peak RSS {m['peak_rss_mb']:.0f} MB")
-    print(f"wrote {out}/motion.bvh, trace.npz, viewer.html, metrics.json")
-    return 0 if first_bad is None else 1
+    return first_bad, m
 
 
 if __name__ == "__main__":

@@ -21,6 +21,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import importlib
+import math
 import sys
 import typing
 
@@ -111,6 +112,21 @@ def validate(cfg: base.Config) -> list[str]:
         p.append(f"train.steps_per_call {t.steps_per_call} must be >= 1")
     if t.epochs <= 0 and t.max_steps <= 0:
         p.append("train.epochs or train.max_steps must be > 0")
+    if t.max_steps < 0:
+        p.append(f"train.max_steps {t.max_steps} must be >= 0 (0 = no cap)")
+    if not (math.isfinite(t.pose_noise) and t.pose_noise >= 0):
+        p.append(f"train.pose_noise {t.pose_noise} must be a finite number >= 0")
+    for sec, name in (("train", "epochs"), ("optim", "learning_rate"), ("optim", "b1"),
+                      ("optim", "b2"), ("optim", "eps"), ("model", "keep_prob"),
+                      ("loss", "l1_gamma"), ("data", "valid_fraction"), ("data", "synth_minutes")):
+        v = getattr(getattr(cfg, sec), name)
+        if not math.isfinite(v):
+            p.append(f"{sec}.{name} {v} must be finite")
+    for name in ("b1", "b2"):
+        if not (0.0 <= getattr(o, name) < 1.0):
+            p.append(f"optim.{name} {getattr(o, name)} must be in [0, 1)")
+    if m.n_control < 1:
+        p.append(f"model.n_control {m.n_control} must be >= 1")
     for k in ("log_every", "eval_every", "checkpoint_every"):
         if getattr(t, k) < 1:
             p.append(f"train.{k} must be >= 1")
@@ -157,10 +173,11 @@ def main(argv=None):
 def cli(argv=None) -> int:
     """``main`` for the shell: missing data is one line on stderr and exit code 2."""
     from experiments.data.bandai import MissingData
+    from pfnn_jax.io.outputs import OutputError
 
     try:
         main(argv)
-    except (MissingData, FileNotFoundError) as e:
+    except (MissingData, FileNotFoundError, OutputError) as e:
         print(f"train_pfnn: error: {e}", file=sys.stderr)
         return 2
     return 0

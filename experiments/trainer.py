@@ -37,7 +37,8 @@ from jax.sharding import PartitionSpec as P
 
 from experiments.configs.base import Config, to_dict
 from pfnn_jax import baselines, network
-from pfnn_jax.io import checkpoint, export, runinfo
+from pfnn_jax.io import checkpoint, export, outputs, runinfo
+from pfnn_jax.rig import CMU31
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -95,7 +96,6 @@ def load_database(path: Path):
             norm = {k: np.fromfile(p, "<f4") for k, p in side.items()}
         else:
             from data_tools.database import normalisation
-            from pfnn_jax.rig import CMU31
 
             norm = normalisation(X, Y, CMU31.joint_weights, CMU31.layout)
         n = len(X)  # no clip boundaries in Holden's file: 10 contiguous blocks stand in
@@ -169,9 +169,27 @@ def make_optimizer(cfg: Config, steps_per_epoch: int):
     raise ValueError(f"optim.name: unknown optimiser {o.name!r} (adam or adamw_restarts)")
 
 
-def make_functions(cfg: Config, optimizer, norm, gating_idx=None):
+def pose_noise_scale(X, train_idx, norm, layout, sigma, max_rows=100_000, seed=0):
+    """Per-input std of ``train.pose_noise`` in normalised units: ``sigma`` x each joint
+    position / velocity feature's std over (a sample of) the training rows, 0 elsewhere."""
+    scale = np.zeros(X.shape[1], np.float32)
+    if sigma <= 0:
+        return scale
+    rows = np.sort(np.random.default_rng(seed).choice(
+        train_idx, min(max_rows, len(train_idx)), replace=False))
+    lo, hi = layout.x_joint_pos, layout.x_terrain
+    feat_std = np.asarray(X[rows][:, lo:hi], np.float64).std(0)
+    scale[lo:hi] = sigma * feat_std / np.asarray(norm["Xstd"][lo:hi], np.float64)
+    return scale
+
+
+def make_functions(cfg: Config, optimizer, norm, gating_idx=None, noise_scale=None):
+    """The jitted training chunk and evaluation. ``noise_scale`` (x_dim,): std of the
+    Gaussian noise added to the normalised inputs in training (``pose_noise_scale``)."""
     xm, xs, ym, ys = (jnp.asarray(norm[k]) for k in ("Xmean", "Xstd", "Ymean", "Ystd"))
     m = cfg.model
+    noisy = noise_scale is not None and bool(np.any(np.asarray(noise_scale) > 0))
+    nscale = jnp.asarray(noise_scale, jnp.float32) if noisy else None
 
     def loss_fn(params, x, ph, y, key):
         pred = baselines.forward(m.kind, params, x, ph, dropout_key=key, keep_prob=m.keep_prob,
@@ -187,6 +205,9 @@ def make_functions(cfg: Config, optimizer, norm, gating_idx=None):
             x = (x - xm) / xs
             y = (y - ym) / ys
             key = jax.random.fold_in(base_key, step)
+            if noisy:  # its own stream: the dropout keys stay those of a run without noise
+                nkey = jax.random.fold_in(jax.random.fold_in(base_key, 0x6E6F6973), step)
+                x = x + nscale * jax.random.normal(nkey, x.shape, x.dtype)
             (loss, mse), grads = jax.value_and_grad(loss_fn, has_aux=True)(params, x, ph, y, key)
             updates, opt_state = optimizer.update(grads, opt_state, params)
             return (optax.apply_updates(params, updates), opt_state), (loss, mse)
@@ -304,19 +325,42 @@ def train_and_evaluate(cfg: Config, out, *, cache=None, progress=None):
     n_dev = len(devices)
     if tcfg.batch_size % n_dev:
         raise ValueError(f"train.batch_size {tcfg.batch_size} must divide over {n_dev} devices")
+
+    outputs.claim(out, "train_pfnn", [db], recognise=lambda p: (p / "config.json").is_file())
+    with outputs.FolderLock(out, "train_pfnn"):
+        return _train_locked(cfg, out, db, X, Y, Pr, norm, norm_db, ranges, digest, train_idx,
+                             valid_idx, n_batches, total_steps, t_start, progress)
+
+
+def config_differences(old: dict, new: dict, prefix: str = "") -> list[str]:
+    """The dotted keys whose values differ between two config dicts."""
+    diffs = []
+    for k in sorted(set(old) | set(new)):
+        a, b = old.get(k, "<absent>"), new.get(k, "<absent>")
+        if isinstance(a, dict) and isinstance(b, dict):
+            diffs += config_differences(a, b, f"{prefix}{k}.")
+        elif a != b:
+            diffs.append(f"{prefix}{k} {a!r} -> {b!r}")
+    return diffs
+
+
+def _train_locked(cfg, out, db, X, Y, Pr, norm, norm_db, ranges, digest, train_idx, valid_idx,
+                  n_batches, total_steps, t_start, progress):
+    tcfg = cfg.train
+    devices = jax.devices()
+    n_dev = len(devices)
     mesh = jax.make_mesh((n_dev,), ("data",), axis_types=(jax.sharding.AxisType.Auto,))
     rep = NamedSharding(mesh, P())
     shard = NamedSharding(mesh, P(None, "data"))
-
-    out.mkdir(parents=True, exist_ok=True)
     ckdir = out / "checkpoints"
     config_path = out / "config.json"
     cfg_dict = {**to_dict(cfg), "resolved_data": str(db)}
     if config_path.exists() and checkpoint.list_steps(ckdir):
         old = json.loads(config_path.read_text())
         if old != cfg_dict:
-            raise ValueError(f"{out} holds a run with a different config; use another --out "
-                             f"(or delete it) to start a new run")
+            diff = "; ".join(config_differences(old, cfg_dict))
+            raise ValueError(f"{out} holds a run with a different config ({diff}); use another "
+                             f"--out (or delete it) to start a new run")
     _write_json(config_path, cfg_dict)
 
     sizes = (X.shape[1], cfg.model.hidden, cfg.model.hidden, Y.shape[1])
@@ -341,7 +385,9 @@ def train_and_evaluate(cfg: Config, out, *, cache=None, progress=None):
         print(f"resuming from checkpoint at step {step}", flush=True)
     params = jax.device_put(params, rep)
     opt_state = jax.device_put(opt_state, rep)
-    chunk_fn, eval_fn = make_functions(cfg, optimizer, norm, gating_idx)
+    layout = rig.layout if rig is not None else CMU31.layout
+    noise_scale = pose_noise_scale(X, train_idx, norm, layout, tcfg.pose_noise)
+    chunk_fn, eval_fn = make_functions(cfg, optimizer, norm, gating_idx, noise_scale)
     base_key = jax.random.PRNGKey(tcfg.seed + 1)
     info = runinfo.collect()
     _write_json(out / "run.json", {**info, "seed": tcfg.seed, "data": str(db),

@@ -141,12 +141,17 @@ def test_released_normalisation_has_holden_structure():
 def test_failed_build_leaves_previous_output(tmp_path):
     require_shared(PFNN)
     out = tmp_path / "db"
-    out.mkdir()
-    (out / "keep.txt").write_text("previous")
+    build_database.build([str(PFNN / "NewCaptures10_000.bvh")], out, progress=False)
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
     with pytest.raises(database.ClipError, match="rest.bvh"):
         build_database.build([str(PFNN / "rest.bvh")], out, progress=False)
-    assert (out / "keep.txt").read_text() == "previous"
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["db"]
+    (tmp_path / "mine").mkdir()
+    (tmp_path / "mine" / "keep.txt").write_text("previous")  # not a database: refused
+    with pytest.raises(ValueError, match="did not write"):
+        build_database.build([str(PFNN / "NewCaptures10_000.bvh")], tmp_path / "mine", progress=False)
+    assert (tmp_path / "mine" / "keep.txt").read_text() == "previous"
 
 
 def test_cli_skip_bad_and_errors(tmp_path, capsys):

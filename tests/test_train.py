@@ -152,6 +152,9 @@ def test_presets_match_their_recipes():
             paper.loss.l1_gamma, paper.train.epochs) == (1e-4, 32, 0.7, 0.01, 20.0)
     neur = train_pfnn.load_preset("neuranimation")
     assert (neur.optim.learning_rate, neur.loss.l1_gamma, neur.train.epochs) == (1e-3, 0.0, 10.0)
+    bandai = train_pfnn.load_preset("bandai")
+    assert (bandai.data.extend, bandai.data.extend_style, bandai.data.split_seed,
+            bandai.train.pose_noise, bandai.train.max_steps) == ("all", "both", 0, 0.5, 120_000)
     for name in train_pfnn.PRESETS:
         doc = __import__(f"experiments.configs.{name}", fromlist=["x"]).__doc__
         assert "Reproduce:" in doc and "Expected:" in doc
@@ -240,3 +243,30 @@ def test_a_step_left_without_its_hash_is_rewritten(tmp_path):
     checkpoint.save(d, 50, {"w": np.full(4, 7.0, np.float32)})
     step, got = checkpoint.restore_latest(d, tree)
     assert step == 50 and np.all(got["w"] == 7.0)
+
+
+def test_pose_noise_scale_covers_only_the_joint_inputs():
+    from experiments import trainer
+    from pfnn_jax.rig import CMU31
+
+    lay = CMU31.layout
+    rng = np.random.default_rng(0)
+    X = rng.normal(size=(500, lay.x_dim)).astype(np.float32) * np.linspace(0.5, 3, lay.x_dim)
+    norm = {"Xstd": np.full(lay.x_dim, 2.0, np.float32)}
+    idx = np.arange(500)
+    assert not trainer.pose_noise_scale(X, idx, norm, lay, 0.0).any()
+    s = trainer.pose_noise_scale(X, idx, norm, lay, 0.5)
+    lo, hi = lay.x_joint_pos, lay.x_terrain
+    assert not s[:lo].any() and not s[hi:].any()
+    np.testing.assert_allclose(s[lo:hi], 0.5 * X[:, lo:hi].std(0) / 2.0, rtol=1e-5)
+
+
+def test_pose_noise_changes_training_and_zero_is_the_noiseless_run(cache, tmp_path):
+    run(cache, tmp_path / "a", "--max-steps", "50")
+    run(cache, tmp_path / "z", "--max-steps", "50", "--train.pose_noise", "0")
+    run(cache, tmp_path / "n", "--max-steps", "50", "--train.pose_noise", "1.0")
+    a = metrics_without_timing(tmp_path / "a")
+    assert a == metrics_without_timing(tmp_path / "z")
+    assert a != metrics_without_timing(tmp_path / "n")
+    cfg = json.loads((tmp_path / "n" / "config.json").read_text())
+    assert cfg["train"]["pose_noise"] == 1.0

@@ -29,4 +29,4 @@ def get_config() -> Config:
     return Config(preset="bandai", data=DataConfig(extend="all", split_seed=0),
                   optim=OptimConfig(learning_rate=5e-4),
                   train=TrainConfig(max_steps=120_000, epochs=1000, log_every=2000,
-                                    eval_every=10_000, checkpoint_every=10_000))
+                                    eval_every=10_000, checkpoint_every=10_000, pose_noise=0.5))

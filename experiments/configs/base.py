@@ -62,6 +62,9 @@ class TrainConfig:
     eval_every: int = 2000
     checkpoint_every: int = 2000
     keep_checkpoints: int = 3
+    # Gaussian noise on the joint position / velocity inputs (the autoregressive ones), in
+    # units of each feature's std over the training rows; 0 = Holden (no noise)
+    pose_noise: float = 0.0
 
 
 @dataclasses.dataclass(frozen=True)
