@@ -38,6 +38,10 @@ _ROT = {"Xrotation": "x", "Yrotation": "y", "Zrotation": "z"}
 _SCALE = {"Xscale", "Yscale", "Zscale"}
 
 
+MIN_FRAME_TIME, MAX_FRAME_TIME = 1e-4, 1.0  # seconds: 1 to 10,000 fps
+MAX_VALUE = 1e6  # |channel value| in cm or degrees; beyond it float32 loses the motion
+
+
 class BvhError(ValueError):
     """A malformed BVH file; the message names the file and line."""
 
@@ -115,6 +119,9 @@ def _parse_hierarchy(lines, path):
             if pending is None:
                 raise BvhError(path, lineno, "'{' without a ROOT, JOINT or End Site")
             if pending[0] == "joint":
+                if pending[1] in names:
+                    raise BvhError(path, lineno - 1, f"joint name {pending[1]!r} appears twice "
+                                                     "(joint names must be unique)")
                 names.append(pending[1])
                 parents.append(stack[-1] if stack else -1)
                 offsets.append(None)
@@ -224,9 +231,17 @@ def read_bvh(path, *, scale: float = 1.0) -> BvhClip:
     """Parse a BVH file. ``scale`` multiplies offsets and positions (CMU units -> cm: 5.6444)."""
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8", errors="replace")
+        data = path.read_bytes()
     except OSError as e:
         raise BvhError(path, 0, f"cannot read: {e}") from None
+    if data.startswith(b"\xef\xbb\xbf"):  # a UTF-8 byte-order mark (some Windows exporters)
+        data = data[3:]
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as e:
+        line = data[:e.start].count(b"\n") + 1
+        raise BvhError(path, line, f"byte 0x{data[e.start]:02x} is not UTF-8 text "
+                                   "(re-save the file as UTF-8)") from None
     lines = text.splitlines()
     names, parents, offsets, channels, end_sites, m = _parse_hierarchy(lines, path)
     for j, off in enumerate(offsets):
@@ -260,6 +275,9 @@ def read_bvh(path, *, scale: float = 1.0) -> BvhClip:
         raise BvhError(path, i - 1, "the clip has zero frames")
     if not (frame_time > 0 and math.isfinite(frame_time)):
         raise BvhError(path, i, f"Frame Time must be positive, got {frame_time}")
+    if not (MIN_FRAME_TIME <= frame_time <= MAX_FRAME_TIME):
+        raise BvhError(path, i, f"Frame Time {frame_time:g} s is outside [{MIN_FRAME_TIME:g}, "
+                                f"{MAX_FRAME_TIME:g}] ({1 / MAX_FRAME_TIME:g} to {1 / MIN_FRAME_TIME:g} fps)")
     rows = []
     first_row_line = i + 1
     for k in range(i, len(lines)):
@@ -275,8 +293,10 @@ def read_bvh(path, *, scale: float = 1.0) -> BvhClip:
         except ValueError:
             bad = next(p for p in parts if not _is_float(p))
             raise BvhError(path, k + 1, f"non-numeric value {bad!r} in frame {len(rows) + 1}") from None
-        if not all(math.isfinite(v) for v in row):
-            raise BvhError(path, k + 1, f"NaN or infinite value in frame {len(rows) + 1}")
+        if not all(abs(v) <= MAX_VALUE for v in row):  # NaN fails too
+            bad = next(v for v in row if not abs(v) <= MAX_VALUE)
+            raise BvhError(path, k + 1, f"value {bad:g} in frame {len(rows) + 1} is NaN, infinite "
+                                        f"or beyond +-{MAX_VALUE:g} (cm or degrees)")
         rows.append(row)
     if len(rows) < n_frames:
         raise BvhError(path, len(lines), f"truncated: 'Frames: {n_frames}' but only {len(rows)} "

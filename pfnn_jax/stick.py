@@ -86,6 +86,10 @@ SCRIPTS = {f.__name__: f for f in (walk_forward, jog_forward, circle, zigzag, st
                                    crouch_walk, strafe)}
 
 
+RANGES = {"move": (-1.0, 1.0), "run": (0.0, 1.0), "strafe": (0.0, 1.0), "crouch": (0.0, 1.0),
+          "responsive": (0.0, 1.0), "camera": (-1e6, 1e6)}  # the stick's own ranges
+
+
 def from_json(path, frames):
     """Timed stick values from a JSON file (format in the module docstring)."""
     path = Path(path)
@@ -98,7 +102,10 @@ def from_json(path, frames):
     unknown = set(spec) - {"fps", "interpolate", "keys"}
     if unknown:
         raise ValueError(f"{path}: unknown top-level field(s) {sorted(unknown)}")
-    fps = float(spec.get("fps", FPS))
+    fps = spec.get("fps", FPS)
+    if isinstance(fps, bool) or not isinstance(fps, (int, float)) or not (0 < fps <= 10_000):
+        raise ValueError(f"{path}: 'fps' must be a number in (0, 10000], got {fps!r}")
+    fps = float(fps)
     interp = spec.get("interpolate", "step")
     if interp not in ("step", "linear"):
         raise ValueError(f"{path}: 'interpolate' must be 'step' or 'linear', got {interp!r}")
@@ -113,15 +120,27 @@ def from_json(path, frames):
         bad = set(key) - set(FIELDS) - {"t"}
         if bad:
             raise ValueError(f"{where}: unknown field(s) {sorted(bad)}; known: t, {', '.join(FIELDS)}")
-        t = float(key["t"])
+        t = key["t"]
+        if isinstance(t, bool) or not isinstance(t, (int, float)) or not np.isfinite(t):
+            raise ValueError(f"{where}: 't' must be a finite number of seconds, got {t!r}")
+        t = float(t)
         if (i == 0 and t != 0.0) or (times and t <= times[-1]):
             raise ValueError(f"{where}: times must start at 0 and increase (t={t})")
         for name, value in key.items():
             if name == "t":
                 continue
-            arr = np.asarray(value, np.float64)
-            if arr.shape != ((dims[name],) if name in dims else ()) or not np.all(np.isfinite(arr)):
-                want = f"a list of {dims[name]} numbers" if name in dims else "a number"
+            lo, hi = RANGES[name]
+            want = (f"a list of {dims[name]} numbers" if name in dims else "a number") + f" in [{lo:g}, {hi:g}]"
+            try:
+                arr = np.asarray(value, np.float64)
+            except (TypeError, ValueError):
+                raise ValueError(f"{where}: field {name!r} must be {want}, got {value!r}") from None
+            ok = (arr.shape == ((dims[name],) if name in dims else ()) and np.all(np.isfinite(arr))
+                  and np.all((arr >= lo) & (arr <= hi)) and not isinstance(value, (bool, str)))
+            if ok and name == "camera":
+                ok = bool(np.linalg.norm(arr) > 1e-6)
+                want = "a non-zero horizontal direction [x, z]"
+            if not ok:
                 raise ValueError(f"{where}: field {name!r} must be {want}, got {value!r}")
             cur[name] = arr.tolist() if name in dims else float(arr)
         times.append(t)

@@ -33,8 +33,21 @@ class Heightmap:
 
     @staticmethod
     def from_holden_text(path, vscale=3.0, hscale=3.937007874):
-        """Holden's demo: load the text grid, multiply by ``vscale``, subtract the mean."""
-        h = np.loadtxt(path, dtype=np.float64, ndmin=2) * vscale
+        """Holden's demo: load the text grid, multiply by ``vscale``, subtract the mean.
+        A grid smaller than 2 x 2, or holding a value that is not finite or beyond
+        +-1e6 (cm after ``vscale``), is a ``ValueError`` naming the file and row."""
+        import warnings
+
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # an empty file: numpy warns, then returns (1, 0)
+            h = np.loadtxt(path, dtype=np.float64, ndmin=2) * vscale
+        if h.shape[0] < 2 or h.shape[1] < 2:
+            raise ValueError(f"{path}: a heightmap needs at least 2 x 2 heights, got {h.shape}")
+        bad = ~(np.abs(h) <= 1e6)
+        if bad.any():
+            r, c = np.argwhere(bad)[0]
+            raise ValueError(f"{path}: row {r + 1}, column {c + 1}: height {h[r, c] / vscale:g} is "
+                             "not finite or beyond +-1e6 cm")
         return Heightmap(jnp.asarray(h - h.mean(), jnp.float32), hscale)
 
     def sample(self, x, z):
@@ -101,6 +114,8 @@ def load(name_or_path) -> Heightmap:
     try:
         return Heightmap.from_holden_text(path)
     except ValueError as e:
+        if str(e).startswith(str(path)):
+            raise
         raise ValueError(f"{path}: not a text heightmap (rows of numbers): {e}") from None
 
 

@@ -110,6 +110,11 @@ BAD = {
                     "unknown channel"),
     "unbalanced": (SIMPLE.replace("\t}\n}\nMOTION", "\t}\nMOTION"), "MOTION"),
     "bad frame time": (SIMPLE.replace("Frame Time: .0333333", "Frame Time: -1"), "positive"),
+    "frame time 1000 s": (SIMPLE.replace("Frame Time: .0333333", "Frame Time: 1000"), "outside"),
+    "frame time 1e-9 s": (SIMPLE.replace("Frame Time: .0333333", "Frame Time: 1e-9"), "outside"),
+    "float32 overflow": (SIMPLE.replace("1 91 3 0 90", "1 91 1e39 0 90"), "value 1e+39 in frame 2"),
+    "absurd rotation": (SIMPLE.replace("1 91 3 0 90", "1 91 3 0 1e30"), "beyond"),
+    "duplicate joint": (SIMPLE.replace("JOINT Leg", "JOINT Hips"), "'Hips' appears twice"),
 }
 
 
@@ -122,6 +127,16 @@ def test_errors_name_file_and_line(tmp_path, case):
     msg = str(e.value)
     assert str(p) in msg and needle in msg, msg
     assert e.value.line >= 1
+
+
+def test_utf8_bom_is_read_and_other_encodings_are_named(tmp_path):
+    p = tmp_path / "bom.bvh"
+    p.write_bytes(b"\xef\xbb\xbf" + SIMPLE.encode())
+    assert read_bvh(p).names == ("Hips", "Leg")
+    p = tmp_path / "latin1.bvh"
+    p.write_bytes(SIMPLE.replace("JOINT Leg", "JOINT Bein\xe9").encode("latin-1"))
+    with pytest.raises(BvhError, match=r"latin1.bvh:6: byte 0xe9 is not UTF-8"):
+        read_bvh(p)
 
 
 def test_error_line_number_points_at_row(tmp_path):

@@ -56,6 +56,15 @@ def test_json_keys_step_and_linear(tmp_path):
     ('{"keys": [{"t": 0, "move": [0]}]}', "keys[0]: field 'move' must be a list of 2"),
     ('{"keys": [{"t": 0, "run": NaN}]}', "keys[0]: field 'run' must be a number"),
     ('{"fps": 60, "speed": 2, "keys": [{"t": 0}]}', "unknown top-level field(s) ['speed']"),
+    ('{"keys": [{"t": 0, "run": 1e9}]}', "keys[0]: field 'run' must be a number in [0, 1]"),
+    ('{"keys": [{"t": 0, "responsive": 1e9}]}', "field 'responsive' must be a number in [0, 1]"),
+    ('{"keys": [{"t": 0, "move": [0, 3]}]}', "field 'move' must be a list of 2 numbers in [-1, 1]"),
+    ('{"keys": [{"t": 0, "move": "ab"}]}', "field 'move' must be a list of 2"),
+    ('{"keys": [{"t": 0, "camera": [0, 0]}]}', "field 'camera' must be a non-zero"),
+    ('{"fps": -60, "keys": [{"t": 0}]}', "'fps' must be a number in (0, 10000]"),
+    ('{"fps": 0, "keys": [{"t": 0}]}', "'fps' must be a number in (0, 10000]"),
+    ('{"keys": [{"t": null}]}', "keys[0]: 't' must be a finite number"),
+    ('{"keys": [{"t": "abc"}]}', "keys[0]: 't' must be a finite number"),
 ])
 def test_json_errors_name_the_key_and_field(tmp_path, text, msg):
     p = tmp_path / "bad.json"
@@ -171,3 +180,19 @@ def test_speed_along_the_target_catches_walking_backwards():
     side = np.zeros((t, 3))
     side[:, 0] = 2.0 * np.arange(t)  # sideways: no progress along the target
     assert metrics.speed_tracking(side, target)["along_target_cm_per_frame"] == pytest.approx(0.0)
+
+
+@pytest.mark.parametrize("text, msg", [
+    ("", "at least 2 x 2"),
+    ("1 2\n3 nan\n", "row 2, column 2: height nan"),
+    ("1 2\n1e30 3\n", "row 2, column 1: height 1e+30"),
+    ("1 2\nx 3\n", "not a text heightmap"),
+])
+def test_bad_heightmaps_name_the_file_and_row(tmp_path, text, msg):
+    from pfnn_jax import terrain as terrain_lib
+
+    p = tmp_path / "hm.txt"
+    p.write_text(text)
+    with pytest.raises(ValueError) as e:
+        terrain_lib.load(p)
+    assert msg in str(e.value) and "hm.txt" in str(e.value), str(e.value)
