@@ -130,7 +130,8 @@ def from_json(path, frames):
             if name == "t":
                 continue
             lo, hi = RANGES[name]
-            want = (f"a list of {dims[name]} numbers" if name in dims else "a number") + f" in [{lo:g}, {hi:g}]"
+            want = f"a list of {dims[name]} numbers" if name in dims else "a number"
+            want += f" in [{lo:g}, {hi:g}]"
             try:
                 arr = np.asarray(value, np.float64)
             except (TypeError, ValueError):
