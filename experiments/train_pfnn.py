@@ -173,11 +173,13 @@ def main(argv=None):
 def cli(argv=None) -> int:
     """``main`` for the shell: missing data is one line on stderr and exit code 2."""
     from experiments.data.bandai import MissingData
+    from experiments.trainer import DataError
     from pfnn_jax.io.outputs import OutputError
+    from pfnn_jax.rig import RigError
 
     try:
         main(argv)
-    except (MissingData, FileNotFoundError, OutputError) as e:
+    except (MissingData, FileNotFoundError, OutputError, DataError, RigError) as e:
         print(f"train_pfnn: error: {e}", file=sys.stderr)
         return 2
     return 0

@@ -26,6 +26,7 @@ import math
 import os
 import sys
 import time
+import zipfile
 from pathlib import Path
 
 import jax
@@ -68,29 +69,59 @@ def default_database(cache: Path, minutes: float, seed: int = 0) -> Path:
     return db
 
 
+class DataError(ValueError):
+    """A training database that cannot be used (one line naming the file and the reason)."""
+
+
+def _load_npy(path: Path):
+    if not path.is_file():
+        raise DataError(f"{path}: missing (a build_database folder holds X.npy, Y.npy, P.npy)")
+    try:
+        return np.load(path, mmap_mode="r", allow_pickle=False)
+    except (OSError, ValueError, EOFError) as e:
+        raise DataError(f"{path}: unreadable or truncated array ({e})") from None
+
+
 def load_database(path: Path):
-    """(X, Y, P radians, norm, clip row ranges, data hash) from a database folder or
-    Holden's ``database.npz``; X and Y are memory-mapped where possible."""
+    """(X, Y, P radians, norm, clip row ranges, data hash, clip groups) from a database
+    folder or Holden's ``database.npz``; X and Y are memory-mapped where possible. A missing
+    or malformed file is a :class:`DataError` naming it; the rows are checked for NaN / inf
+    and hashed in one pass (:func:`scan_rows`)."""
     path = Path(path)
+    if not path.exists():
+        raise FileNotFoundError(f"--data {path}: no such file or folder")
     if path.is_dir():
         man_path = path / "manifest.json"
         if not man_path.exists():
             raise FileNotFoundError(f"--data {path}: no manifest.json (not a build_database folder)")
-        man = json.loads(man_path.read_text())
-        X = np.load(path / "X.npy", mmap_mode="r")
-        Y = np.load(path / "Y.npy", mmap_mode="r")
-        Pc = np.load(path / "P.npy")
-        norm = {k: np.fromfile(path / f"{k}.bin", "<f4") for k in ("Xmean", "Xstd", "Ymean", "Ystd")}
-        ranges = [tuple(c["row_range"]) for c in man["clips"]]
-        groups = [c.get("path", k) for k, c in enumerate(man["clips"])]
-        digest = hashlib.sha256(man_path.read_bytes()).hexdigest()
+        try:
+            man = json.loads(man_path.read_text())
+            ranges = [tuple(int(v) for v in c["row_range"]) for c in man["clips"]]
+            groups = [c.get("path", k) for k, c in enumerate(man["clips"])]
+        except (ValueError, KeyError, TypeError) as e:
+            raise DataError(f"{man_path}: malformed manifest ({type(e).__name__}: {e})") from None
+        X, Y = _load_npy(path / "X.npy"), _load_npy(path / "Y.npy")
+        Pc = np.asarray(_load_npy(path / "P.npy"))
+        norm = {}
+        for k, ref in (("Xmean", X), ("Xstd", X), ("Ymean", Y), ("Ystd", Y)):
+            f = path / f"{k}.bin"
+            if not f.is_file():
+                raise DataError(f"{f}: missing (the database's normalisation)")
+            norm[k] = np.fromfile(f, "<f4")
+            if ref.ndim != 2 or norm[k].shape != (ref.shape[1],):
+                raise DataError(f"{f}: {norm[k].size} values, but the rows have {ref.shape[1:]} columns")
+        if ranges and (min(a for a, _ in ranges) < 0 or max(b for _, b in ranges) > len(X)):
+            raise DataError(f"{man_path}: clip row ranges reach past the {len(X)} rows of X.npy")
     elif path.suffix == ".npz":
-        d = np.load(path, mmap_mode="r")
-        for k in ("Xun", "Yun", "Pun"):
-            if k not in d.files:
-                raise KeyError(f"--data {path}: missing array {k!r} "
-                               "(Holden's database.npz has Xun, Yun, Pun)")
-        X, Y, Pc = d["Xun"], d["Yun"], d["Pun"]
+        try:
+            d = np.load(path, mmap_mode="r", allow_pickle=False)
+            for k in ("Xun", "Yun", "Pun"):
+                if k not in d.files:
+                    raise KeyError(f"--data {path}: missing array {k!r} "
+                                   "(Holden's database.npz has Xun, Yun, Pun)")
+            X, Y, Pc = d["Xun"], d["Yun"], d["Pun"]
+        except (OSError, ValueError, EOFError, zipfile.BadZipFile) as e:
+            raise DataError(f"{path}: unreadable ({type(e).__name__}: {e})") from None
         side = {k: path.with_name(f"{k}.bin") for k in ("Xmean", "Xstd", "Ymean", "Ystd")}
         if all(p.exists() for p in side.values()):
             norm = {k: np.fromfile(p, "<f4") for k, p in side.items()}
@@ -101,12 +132,29 @@ def load_database(path: Path):
         n = len(X)  # no clip boundaries in Holden's file: 10 contiguous blocks stand in
         ranges = [(i * n // 10, (i + 1) * n // 10) for i in range(10)]
         groups = None
-        digest = hashlib.sha256(f"{path.resolve()}:{path.stat().st_size}".encode()).hexdigest()
     else:
         raise FileNotFoundError(f"--data {path}: expected a build_database folder or database.npz")
     if not (X.shape[0] == Y.shape[0] == Pc.shape[0]):
-        raise ValueError(f"--data {path}: X {X.shape}, Y {Y.shape}, P {Pc.shape} row counts differ")
+        raise DataError(f"--data {path}: X {X.shape}, Y {Y.shape}, P {Pc.shape} row counts differ")
+    digest = scan_rows(path, X, Y, Pc)
     return X, Y, np.asarray(Pc, np.float32) * np.float32(2 * np.pi), norm, ranges, digest, groups
+
+
+def scan_rows(path, X, Y, P, chunk: int = 65_536) -> str:
+    """SHA-256 of the rows actually read (X, Y, P bytes), checking on the way that every
+    value is finite: a NaN / inf is a :class:`DataError` naming the array, row and column."""
+    h = hashlib.sha256(f"{X.shape}{Y.shape}{P.shape}".encode())
+    for i in range(0, len(X), chunk):
+        for name, a in (("X", X), ("Y", Y), ("P", P)):
+            block = np.asarray(a[i:i + chunk])
+            ok = np.isfinite(block)
+            if not ok.all():
+                r, *c = np.argwhere(~ok)[0]
+                col = f", column {c[0]}" if c else ""
+                raise DataError(f"--data {path}: {name} row {i + r}{col} is {block[(r, *c)]} "
+                                "(not finite); rebuild the database or drop that clip")
+            h.update(np.ascontiguousarray(block).tobytes())
+    return h.hexdigest()
 
 
 def database_rig(db: Path):

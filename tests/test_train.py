@@ -122,14 +122,50 @@ def fake_database(folder, n=800, nan_row=None):
     return folder
 
 
-def test_nan_stops_with_step_rows_and_checkpoint(tmp_path):
+def test_non_finite_rows_are_named_before_training(tmp_path, capsys):
     db = fake_database(tmp_path / "db", nan_row=None)
     Y = np.load(db / "Y.npy")
-    Y[:] = np.where(np.arange(len(Y))[:, None] % 7 == 3, np.inf, Y)
+    Y[500, 17] = np.inf
     np.save(db / "Y.npy", Y)
     out = tmp_path / "r"
-    with pytest.raises(FloatingPointError, match=r"non-finite loss .* at step 0 \(batch rows"):
-        train_pfnn.main([*SMALL, "--data", str(db), "--out", str(out), "--max-steps", "100"])
+    assert train_pfnn.cli([*SMALL, "--data", str(db), "--out", str(out), "--max-steps", "100"]) == 2
+    assert "Y row 500, column 17 is inf" in capsys.readouterr().err
+    assert not (out / "export").exists()
+
+
+def test_data_hash_covers_the_rows(tmp_path):
+    from experiments import trainer
+
+    a = fake_database(tmp_path / "a")
+    b = fake_database(tmp_path / "b")
+    X = np.load(b / "X.npy")
+    X[5008 % len(X), 3] += 1.0
+    np.save(b / "X.npy", X)
+    assert trainer.load_database(a)[5] != trainer.load_database(b)[5]
+    assert trainer.load_database(a)[5] == trainer.load_database(a)[5]
+
+
+@pytest.mark.parametrize("damage, needle", [
+    (lambda db: (db / "manifest.json").write_text("{"), "malformed manifest"),
+    (lambda db: (db / "Xmean.bin").unlink(), "Xmean.bin: missing"),
+    (lambda db: np.zeros(10, "<f4").tofile(db / "Xstd.bin"), "Xstd.bin: 10 values"),
+    (lambda db: (db / "X.npy").write_bytes((db / "X.npy").read_bytes()[:5000]),
+     "X.npy: unreadable or truncated"),
+])
+def test_damaged_databases_are_one_line(tmp_path, capsys, damage, needle):
+    db = fake_database(tmp_path / "db")
+    damage(db)
+    assert train_pfnn.cli([*SMALL, "--data", str(db), "--out", str(tmp_path / "r"), "--max-steps", "5"]) == 2
+    err = capsys.readouterr().err
+    assert needle in err and len(err.strip().splitlines()) == 1, err
+
+
+def test_divergence_stops_with_step_rows_and_checkpoint(tmp_path):
+    db = fake_database(tmp_path / "db", nan_row=None)
+    out = tmp_path / "r"
+    with pytest.raises(FloatingPointError, match=r"non-finite loss .* at step \d+ \(batch rows"):
+        train_pfnn.main([*SMALL, "--data", str(db), "--out", str(out), "--max-steps", "100",
+                         "--optim.learning_rate", "1e30"])
     assert not (out / "export").exists()  # nothing half-written
 
 

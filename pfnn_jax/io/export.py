@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import json
 import os
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -99,14 +100,17 @@ def load_network(folder):
     cp = folder / "control_points.npz"
     if cp.exists():
         try:
-            with np.load(cp) as d:
+            with np.load(cp, allow_pickle=False) as d:
                 params = {k: d[k] for k in d.files}
-        except (OSError, ValueError) as e:
-            raise ValueError(f"{cp}: unreadable control points: {e}") from None
+        except (OSError, ValueError, EOFError, zipfile.BadZipFile) as e:
+            raise ValueError(f"{cp}: unreadable control points ({type(e).__name__}: {e})") from None
         missing = sorted({"W0", "b0", "W1", "b1", "W2", "b2"} - set(params))
         if missing:
             raise ValueError(f"{cp}: missing tensors {missing}")
         rig.check_dims(params["W0"].shape[-1], params["W2"].shape[-2], str(cp))
+        bad = sorted(k for k, v in params.items() if not np.all(np.isfinite(v)))
+        if bad:
+            raise ValueError(f"{cp}: tensors {bad} contain NaN or inf")
         return params, norm, {"source": "control_points.npz", "rig": rig}
     b0 = folder / "b0_000.bin"
     hidden = b0.stat().st_size // 4 if b0.exists() else 512
