@@ -104,6 +104,10 @@ def build(bvh_paths, out, *, profile=None, mirror=False, terrain="flat", workers
           skip_bad=False, progress=True, heightmaps=None, n_patches=400, extend="short",
           extend_style="velocity"):
     """Build the database into ``out``; returns the manifest dict. See the module docstring."""
+    if terrain == "fit" and n_patches < 1:
+        raise ValueError(f"--patches {n_patches}: --terrain fit needs at least 1 patch")
+    if workers < 1:
+        raise ValueError(f"--workers {workers}: at least 1")
     clips = expand_inputs(bvh_paths)
     if terrain == "fit" and heightmaps is not None and not sorted(Path(heightmaps).glob("*.txt")):
         raise FileNotFoundError(f"--heightmaps {heightmaps}: no *.txt heightmaps")
@@ -160,7 +164,9 @@ def _build_locked(out, inputs, clips, jobs_in, profile, terrain, workers, skip_b
             raise database.ClipError(f"{len(bad)} clip(s) failed (use --skip-bad to skip them):\n{msg}")
         good = [k for k, (rep, err) in sorted(results.items()) if not err]
         if not good:
-            raise database.ClipError("no clip produced any rows")
+            msg = "\n".join(f"  {p}{' (mirror)' if m else ''}: {e}" for (p, m), e in bad[:20])
+            more = f"\n  ... and {len(bad) - 20} more" if len(bad) > 20 else ""
+            raise database.ClipError(f"no clip produced any rows:\n{msg}{more}")
         n = sum(results[k][0]["rows"] for k in good)
         first = np.load(parts / f"part{good[0]:05d}_X.npy", mmap_mode="r")
         nx = first.shape[1]

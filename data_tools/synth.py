@@ -408,8 +408,8 @@ def main(argv=None):
     ap.add_argument("--clip-seconds", type=float, default=60.0)
     ap.add_argument("--skeleton", default="cmu31", choices=SKELETONS)
     a = ap.parse_args(argv)
-    if a.minutes <= 0 or a.clip_seconds < 5:
-        ap.error("--minutes must be > 0 and --clip-seconds >= 5")
+    if not (0 < a.minutes <= 10_000) or not (5 <= a.clip_seconds <= 3600):
+        ap.error("--minutes must be in (0, 10000] and --clip-seconds in [5, 3600]")
     s = write_dataset(a.out, a.minutes, a.seed, a.clip_seconds, a.skeleton)
     print(f"wrote {len(s['clips'])} clips ({a.minutes} min at 60 fps) to {a.out}")
 

@@ -138,6 +138,8 @@ def main(argv=None):
     a = ap.parse_args(argv)
     if a.seeds < 1:
         ap.error("--seeds must be >= 1")
+    if a.max_steps is not None and a.max_steps < 1:
+        ap.error(f"--max-steps must be >= 1, got {a.max_steps}")
     extra = ["--max-steps", str(a.max_steps)] if a.max_steps else []
     return run_sweep(a.sweep, a.out, a.seeds, a.preset, a.cache, extra)
 
