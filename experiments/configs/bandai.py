@@ -14,12 +14,16 @@ Data:       bandai-locomotion.tar.xz (1,039 clips) + bandai-standing.tar.xz (210
             fixed split (data.split_seed 0) that does not depend on the training seed.
 Recipe:     Holden's full-size PFNN (hidden 512, 4 control points, dropout keep 0.7, MSE +
             L1 0.01 / 6), Adam 5e-4 (above the paper's 1e-4, for a run that fits 45 minutes of a
-            2-core CPU), batch 32, 120,000 steps.
-Expected:   40 min 15 s on this 2-core CPU from a cold cache (database build included, measured
-            with the test suite running beside it); validation MSE 1.546 -> 0.175. Quality
-            (python -m experiments.quality): jog 4.63 / 4.58 cm/frame, at rest 0.57 s after a
-            release, 0 non-finite frames; walking forwards from rest goes BACKWARDS (-1.97 cm/frame):
-            see README "Real data" for the table and what is known about it.
+            2-core CPU), batch 32, 120,000 steps, and Gaussian noise on the joint position /
+            velocity inputs (train.pose_noise 0.5 of each feature's std; not in Holden's
+            recipe: without it the character walks backwards when asked to walk forwards,
+            see README "Real data").
+Expected:   27 min 5 s on this 2-core CPU from a cold cache (database build about 14 min,
+            training about 13 min at 4,700 samples/s); validation MSE 1.546 -> 0.203. Quality
+            (python -m experiments.quality): walk 1.75 / 1.85 cm/frame, jog 4.18 / 4.58, circle
+            2.30 / 1.85 (+25%), at rest 0.78 s after a release, 4 / 4 restarts, 0 non-finite
+            frames; skating before IK 0.35 cm/frame walking (Holden's network 0.20, the data
+            0.062); demo_scene 4 / 4 interactions.
 """
 
 from experiments.configs.base import Config, DataConfig, OptimConfig, TrainConfig
