@@ -18,10 +18,10 @@ train: $(STAMP)  ## set up, then run the main job
 	$(PY) -m experiments.train_pfnn $(ARGS)
 
 test: $(STAMP)  ## set up, then run the default test suite
-	$(PY) -m pytest -q $(ARGS)
+	$(PY) -m pytest -q -n 2 $(ARGS)
 
 test-all: $(STAMP)  ## the default suite plus tests marked slow
-	$(PY) -m pytest -q -m "slow or not slow" $(ARGS)
+	$(PY) -m pytest -q -n 2 -m "slow or not slow" $(ARGS)
 
 bench: $(STAMP)  ## kernel benchmarks (SUITE=kernels|...)
 	$(PY) -m experiments.bench --suite $(or $(SUITE),kernels) $(ARGS)
