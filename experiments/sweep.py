@@ -17,6 +17,7 @@ import csv
 import json
 import os
 import shlex
+import sys
 import time
 from pathlib import Path
 
@@ -24,6 +25,7 @@ import numpy as np
 
 from experiments import train_pfnn
 from experiments.configs.sweeps import SWEEPS
+from pfnn_jax.io import outputs
 
 
 def inference_ms(kind, params, n_in, interpolation="cubic", reps=200):
@@ -48,7 +50,12 @@ def run_sweep(name, out, seeds=1, preset="smoke", cache=None, extra=()):
     if name not in SWEEPS:
         raise ValueError(f"unknown sweep {name!r}; available: {', '.join(SWEEPS)}")
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    outputs.claim(out, "sweep", recognise=lambda p: (p / "runs").is_dir() or (p / "results.md").is_file())
+    with outputs.FolderLock(out, "sweep"):
+        return _run_locked(name, out, seeds, preset, cache, extra)
+
+
+def _run_locked(name, out, seeds, preset, cache, extra):
     rows = []
     for v, (label, overrides) in enumerate(SWEEPS[name]):
         for seed in range(seeds):
@@ -141,8 +148,13 @@ def main(argv=None):
     if a.max_steps is not None and a.max_steps < 1:
         ap.error(f"--max-steps must be >= 1, got {a.max_steps}")
     extra = ["--max-steps", str(a.max_steps)] if a.max_steps else []
-    return run_sweep(a.sweep, a.out, a.seeds, a.preset, a.cache, extra)
+    try:
+        run_sweep(a.sweep, a.out, a.seeds, a.preset, a.cache, extra)
+    except outputs.OutputError as e:
+        print(f"sweep: error: {e}", file=sys.stderr)
+        return 2
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -5,6 +5,7 @@ import json
 import pytest
 
 from experiments import bench
+from pfnn_jax.io import outputs
 
 
 def test_bench_kernels_quick(tmp_path):
@@ -36,8 +37,10 @@ def test_bench_train_quick(tmp_path):
 def test_sweep_smoke_writes_tables(tmp_path, smoke_cache):
     from experiments import sweep
 
-    rows = sweep.main(["--sweep", "normalisation", "--out", str(tmp_path / "sw"), "--seeds", "2",
-                       "--max-steps", "50", "--cache", str(smoke_cache)])
+    rows = sweep.run_sweep("normalisation", tmp_path / "sw", seeds=2, preset="smoke", cache=smoke_cache,
+                           extra=["--max-steps", "50"])
+    with outputs.FolderLock(tmp_path / "sw", "sweep"):  # a second sweep into a busy folder
+        assert sweep.main(["--sweep", "normalisation", "--out", str(tmp_path / "sw")]) == 2
     assert len(rows) == 4 and {r["seed"] for r in rows} == {0, 1}
     md = (tmp_path / "sw" / "results.md").read_text()
     assert "plain per-dimension std" in md and "python -m experiments.train_pfnn" in md
