@@ -24,6 +24,12 @@ def require_shared(path: Path):
     return path
 
 
+def snapshot(folder: Path) -> dict:
+    """Every file below ``folder`` and its bytes (to check that a command changed nothing)."""
+    return {p.relative_to(folder).as_posix(): p.read_bytes() for p in sorted(folder.rglob("*"))
+            if p.is_file()}
+
+
 @pytest.fixture(scope="session")
 def smoke_cache(tmp_path_factory):
     """The smoke preset's embedded dataset (3 minutes), generated once per test session."""

@@ -10,12 +10,8 @@ import pytest
 
 from data_tools import build_database, mirror, synth
 from experiments import demo_scene, play, sweep, train_pfnn
+from tests.conftest import snapshot
 from tests.test_bvh import SIMPLE
-
-
-def snapshot(folder):
-    return {p.relative_to(folder).as_posix(): p.read_bytes() for p in sorted(folder.rglob("*"))
-            if p.is_file()}
 
 
 @pytest.fixture

@@ -10,12 +10,7 @@ import pytest
 
 from experiments import demo_scene, play, train_pfnn
 from pfnn_jax.io import outputs
-from tests.conftest import REPO
-
-
-def snapshot(folder):
-    return {p.relative_to(folder).as_posix(): p.read_bytes() for p in sorted(folder.rglob("*"))
-            if p.is_file()}
+from tests.conftest import REPO, snapshot
 
 
 def test_claim_allows_new_empty_and_own_folders(tmp_path):
