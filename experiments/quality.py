@@ -39,7 +39,7 @@ import jax
 import numpy as np
 
 from pfnn_jax import controller, metrics, stick
-from pfnn_jax.io import export, runinfo
+from pfnn_jax.io import export, outputs, runinfo
 from pfnn_jax.io.atomic import write_text
 from pfnn_jax.terrain import Heightmap, procedural
 
@@ -363,6 +363,9 @@ def plot(results, path):
 
 
 def run(models: dict, frames=3000, out=Path("runs/quality"), progress=True):
+    out = Path(out)
+    outputs.claim(out, "quality", list(models.values()), recognise=lambda p: (p / "quality.md").is_file(),
+                  create=False)
     results = {}
     for name, weights in models.items():
         weights = Path(weights)
@@ -395,9 +398,13 @@ def run(models: dict, frames=3000, out=Path("runs/quality"), progress=True):
         }
     if not results:
         raise FileNotFoundError("quality: none of the models exists: " + ", ".join(map(str, models.values())))
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
     md = markdown(results, frames)
+    with outputs.staged(out, "quality", recognise=lambda p: (p / "quality.md").is_file()) as tmp:
+        _write(tmp, results, frames, md)
+    return results, md
+
+
+def _write(out, results, frames, md):
     write_text(out / "quality.md", md)
     write_text(
         out / "quality.json",
@@ -413,7 +420,6 @@ def run(models: dict, frames=3000, out=Path("runs/quality"), progress=True):
         ),
     )
     plot(results, out / "quality.png")
-    return results, md
 
 
 def main(argv=None):
