@@ -131,13 +131,35 @@ def time_to_start(root_pos, target_vel, fps=60):
     return out
 
 
+def diverged(root_pos, target_vel, fps=60, angle_deg=90.0, seconds=2.0):
+    """A rollout that diverges: the root's velocity (over 0.5 s) points more than
+    ``angle_deg`` away from the moving target's direction for more than ``seconds`` in a
+    row (or any frame is non-finite, checked by the caller)."""
+    lag = fps // 2
+    v = (root_pos[lag:] - root_pos[:-lag])[:, [0, 2]]
+    t = target_vel[lag:][:, [0, 2]]
+    moving = (np.linalg.norm(t, axis=-1) > 0.2) & (np.linalg.norm(v, axis=-1) > 1e-3)
+    cos = (v * t).sum(-1) / np.maximum(np.linalg.norm(v, axis=-1) * np.linalg.norm(t, axis=-1), 1e-9)
+    away = moving & (cos < np.cos(np.radians(angle_deg)))
+    run = best = 0
+    for a in away:
+        run = run + 1 if a else 0
+        best = max(best, run)
+    return bool(best > seconds * fps)
+
+
 def run_model(weights, frames, progress=True):
     params, norm, info = export.load_network(weights)
     rig = info["rig"]
     spec = controller.make_spec(params, norm, rig=rig)
+    plan = [(c, "flat") for c in CONTROLS] + [(c, "noise") for c in ROUGH]
+    return rig, run_spec(spec, rig, frames, plan, progress)
+
+
+def run_spec(spec, rig, frames, plan, progress=True):
+    """One row of metrics per (control, terrain) of ``plan``, rolled out with ``spec``."""
     roll = jax.jit(controller.rollout)
     rows = []
-    plan = [(c, "flat") for c in CONTROLS] + [(c, "noise") for c in ROUGH]
     terrains = {"flat": Heightmap.flat(), "noise": procedural("noise", size=1024)}
     for control, tname in plan:
         terr = terrains[tname]
@@ -173,6 +195,8 @@ def run_model(weights, frames, progress=True):
             "time_to_stop_s": m["time_to_stop_s"],
             "time_to_start_s": starts,
             "non_finite_frames": m["non_finite_frames"],
+            "diverged": bool(m["non_finite_frames"] > 0
+                             or diverged(poses["root_pos"], poses["target_vel"])),
             "seconds": time.perf_counter() - t0,
         }
         rows.append(row)
@@ -183,7 +207,7 @@ def run_model(weights, frames, progress=True):
                 f"{row['skating_after_ik']:.3f}  non-finite {row['non_finite_frames']}",
                 flush=True,
             )
-    return rig, rows
+    return rows
 
 
 # --- report ----------------------------------------------------------------------------

@@ -26,6 +26,7 @@ import numpy as np
 from experiments import train_pfnn
 from experiments.configs.sweeps import SWEEPS
 from pfnn_jax.io import outputs
+from pfnn_jax.io.atomic import write_text
 
 
 def inference_ms(kind, params, n_in, interpolation="cubic", reps=200):
@@ -46,45 +47,127 @@ def inference_ms(kind, params, n_in, interpolation="cubic", reps=200):
     return (time.perf_counter() - t0) / reps * 1e3
 
 
-def run_sweep(name, out, seeds=1, preset="smoke", cache=None, extra=()):
+def run_sweep(name, out, seeds=3, preset="smoke", cache=None, extra=(), *, rollouts=True,
+              frames=3000, progress=None):
+    """Train and judge every (variant, seed) of sweep ``name`` into ``out``; returns the rows.
+    Finished runs (``runs/*/eval.json``) are not redone, so an interrupted sweep continues."""
     if name not in SWEEPS:
         raise ValueError(f"unknown sweep {name!r}; available: {', '.join(SWEEPS)}")
     out = Path(out)
     outputs.claim(out, "sweep", recognise=lambda p: (p / "runs").is_dir() or (p / "results.md").is_file())
     with outputs.FolderLock(out, "sweep"):
-        return _run_locked(name, out, seeds, preset, cache, extra)
+        return _run_locked(name, out, seeds, preset, cache, extra, rollouts, frames, progress)
 
 
-def _run_locked(name, out, seeds, preset, cache, extra):
-    rows = []
-    for v, (label, overrides) in enumerate(SWEEPS[name]):
-        for seed in range(seeds):
-            run_dir = out / "runs" / f"v{v}-s{seed}"
-            argv = ["--preset", preset, "--seed", str(seed), "--out", str(run_dir), *extra]
-            for k, val in overrides.items():
-                argv += [f"--{k}", str(val)]
-            if cache:
-                argv += ["--cache", str(cache)]
-            print(f"[{name}] {label} (seed {seed})", flush=True)
-            res = train_pfnn.main(argv)
-            cfg = json.loads((run_dir / "config.json").read_text())
-            n_in = res["params"]["W0"].shape[-1] - (2 if cfg["model"]["kind"] == "mlp_phase" else 0)
-            rows.append({
-                "sweep": name, "variant": label, "seed": seed,
-                "valid_mse": res["valid_end"], "valid_mse_holden_norm": res["valid_mse_holden_norm"],
-                "params": res["n_params"], "export_mb": res["export_bytes"] / 1e6,
-                "train_samples_s": res["samples_s"],
-                "inference_ms": inference_ms(cfg["model"]["kind"], res["params"], n_in,
-                                             cfg["model"]["interpolation"]),
-                "command": "python -m experiments.train_pfnn " + " ".join(
-                    shlex.quote(a) for a in argv if a not in ("--out", str(run_dir))),
-            })
+def _held_out(db, split_seed, valid_fraction=0.1):
+    from experiments import trainer
+
+    X, Y, Pr, norm, ranges, _, groups = trainer.load_database(db)
+    _, valid_idx = trainer.split_by_clip(ranges, valid_fraction, split_seed, groups)
+    return X, Y, Pr, norm, valid_idx
+
+
+def _run_locked(name, out, seeds, preset, cache, extra, rollouts, frames, progress):
+    from tqdm import tqdm
+
+    from experiments import evaluate_run
+
+    plan = [(v, label, overrides, seed) for v, (label, overrides) in enumerate(SWEEPS[name])
+            for seed in range(seeds)]
+    tty = sys.stderr.isatty() if progress is None else progress
+    bar = tqdm(total=len(plan), unit="run", desc=f"sweep {name}", disable=not tty, file=sys.stderr)
+    rows, held_out, t0, trained = [], {}, time.perf_counter(), 0
+    for v, label, overrides, seed in plan:
+        run_dir = out / "runs" / f"v{v}-s{seed}"
+        argv = ["--preset", preset, "--seed", str(seed), "--out", str(run_dir), *extra]
+        if not any(a.startswith("--data.split_seed") for a in extra) and preset != "bandai":
+            argv += ["--data.split_seed", "0"]  # one held-out set for every seed and variant
+        for k, val in overrides.items():
+            argv += [f"--{k}", str(val)]
+        if cache:
+            argv += ["--cache", str(cache)]
+        command = "python -m experiments.train_pfnn " + " ".join(
+            shlex.quote(a) for a in argv if a not in ("--out", str(run_dir)))
+        done = run_dir / "eval.json"
+        if done.exists() and json.loads(done.read_text()).get("command") == command:
+            rows.append(json.loads(done.read_text()))
+            bar.update()
+            continue
+        print(f"[{name}] {label} (seed {seed})", flush=True)
+        res = train_pfnn.main(argv)
+        cfg = json.loads((run_dir / "config.json").read_text())
+        n_in = res["params"]["W0"].shape[-1] - (2 if cfg["model"]["kind"] == "mlp_phase" else 0)
+        row = {
+            "sweep": name, "variant": label, "seed": seed,
+            "valid_mse": res["valid_end"], "valid_mse_holden_norm": res["valid_mse_holden_norm"],
+            "params": res["n_params"], "export_mb": res["export_bytes"] / 1e6,
+            "train_samples_s": res["samples_s"], "train_seconds": res["seconds"],
+            "inference_ms": inference_ms(cfg["model"]["kind"], res["params"], n_in,
+                                         cfg["model"]["interpolation"]),
+        }
+        if rollouts:
+            db = cfg["resolved_data"]
+            if db not in held_out:
+                held_out[db] = _held_out(Path(db), cfg["data"]["split_seed"] if cfg["data"]["split_seed"] >= 0
+                                         else seed, cfg["data"]["valid_fraction"])
+            ev = evaluate_run.evaluate(run_dir, held_out[db], frames=frames)
+            (run_dir / "rollouts.json").write_text(json.dumps(ev.pop("rows"), indent=1, default=float))
+            row.update(ev)
+        row["command"] = command
+        write_text(done, json.dumps(row, indent=1, default=float))
+        rows.append(row)
+        trained += 1
+        bar.update()
+        left = len(plan) - len(rows)
+        if left:
+            eta = (time.perf_counter() - t0) / trained * left
+            print(f"[{name}] {len(rows)}/{len(plan)} runs done; about {eta / 60:.0f} min left", flush=True)
+    bar.close()
     write_results(out, rows)
     return rows
 
 
+ONE_STEP = [("mse", "valid MSE"), ("mse_root_vel", "root vel"), ("mse_root_angvel", "root turn"),
+            ("mse_dphase", "phase"), ("mse_contacts", "contacts"), ("mse_future_pos", "future pos"),
+            ("mse_future_dir", "future dir"), ("mse_joint_pos", "joint pos"), ("mse_joint_vel", "joint vel"),
+            ("mse_joint_rot", "joint rot"), ("joint_pos_cm", "joint pos (cm)"),
+            ("future_pos_cm", "future pos (cm)")]
+ROLLOUT = [("skating", "skating before IK (cm/frame)"), ("speed_error", "speed error"),
+           ("cadence_hz", "cadence (Hz)"), ("time_to_stop_s", "time to stop (s)"),
+           ("jitter", "jitter (cm/frame^2)"), ("diverged", "diverged rollouts")]
+LOWER_IS_BETTER = {"mse", "skating", "speed_error", "time_to_stop_s", "jitter", "diverged", "joint_pos_cm",
+                   "future_pos_cm"}
+
+
+def _ms(rs, k):
+    v = np.array([r[k] for r in rs if k in r and r[k] is not None], float)
+    v = v[np.isfinite(v)]
+    return (float(v.mean()), float(v.std())) if len(v) else (float("nan"), float("nan"))
+
+
+def reading(rows, variants, metrics):
+    """One sentence per metric: the best variant, and whether its lead over the next is
+    larger than the spread over seeds (else a tie)."""
+    out = []
+    if len({r["seed"] for r in rows}) < 2:
+        return ["one seed: no spread over seeds, so no lead can be told from noise (use --seeds 3)."]
+    for k, label in metrics:
+        stats = [(v, *_ms([r for r in rows if r["variant"] == v], k)) for v in variants]
+        stats = [s for s in stats if np.isfinite(s[1])]
+        if len(stats) < 2:
+            continue
+        stats.sort(key=lambda s: s[1], reverse=k not in LOWER_IS_BETTER)
+        if k == "cadence_hz":
+            continue  # no better direction: compared with the data's in the README
+        (b, bm, bs), (n, nm, ns) = stats[0], stats[1]
+        sure = abs(bm - nm) > bs + ns
+        out.append(f"{label}: **{b}** {'leads' if sure else 'ties with'} {n} ({bm:.4g} +- {bs:.2g} vs "
+                   f"{nm:.4g} +- {ns:.2g}){'' if sure else ', a difference within the spread over seeds'}.")
+    return out
+
+
 def write_results(out, rows):
-    keys = list(rows[0])
+    keys = list(dict.fromkeys(k for r in rows for k in r))
     tmp = out / "results.csv.tmp"
     with open(tmp, "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=keys)
@@ -92,45 +175,64 @@ def write_results(out, rows):
         w.writerows(rows)
     os.replace(tmp, out / "results.csv")
     variants = list(dict.fromkeys(r["variant"] for r in rows))
-    lines = ["| variant | valid MSE | valid MSE (Holden norm.) | parameters | export MB | "
-             "train samples/s | inference ms/frame | reproduce |", "|" + "---|" * 8]
-    summary = []
+    n_seeds = len({r["seed"] for r in rows})
+    have_roll = any("skating" in r for r in rows)
+    one = [m for m in ONE_STEP if any(m[0] in r for r in rows)] or [("valid_mse", "valid MSE")]
+    lines = [f"# Sweep `{rows[0]['sweep']}` ({n_seeds} seed(s); mean +- std over seeds)", ""]
+    lines += ["One-step error on the held-out clips (database normalisation; positions also in cm):", "",
+              "| variant | " + " | ".join(lb for _, lb in one) + " | parameters | train samples/s | "
+              "inference ms/frame |", "|" + "---|" * (len(one) + 4)]
     for v in variants:
         rs = [r for r in rows if r["variant"] == v]
+        cells = [f"{m:.4f} +- {s:.4f}" for m, s in (_ms(rs, k) for k, _ in one)]
+        lines.append(f"| {v} | " + " | ".join(cells) + f" | {rs[0]['params']:,} | "
+                     f"{_ms(rs, 'train_samples_s')[0]:,.0f} | {_ms(rs, 'inference_ms')[0]:.3f} |")
+    if have_roll:
+        lines += ["", "Rollouts through the controller (walk_forward, circle, stop_and_go, jog_forward "
+                  "on flat and noise terrain):", "",
+                  "| variant | " + " | ".join(lb for _, lb in ROLLOUT) + " |",
+                  "|" + "---|" * (len(ROLLOUT) + 1)]
+        for v in variants:
+            rs = [r for r in rows if r["variant"] == v]
+            cells = []
+            for k, _ in ROLLOUT:
+                m, s = _ms(rs, k)
+                if k == "diverged":
+                    cells.append(f"{sum(r['diverged'] for r in rs)} / {sum(r['rollouts'] for r in rs)}")
+                else:
+                    cells.append(f"{m:.3f} +- {s:.3f}")
+            lines.append(f"| {v} | " + " | ".join(cells) + " |")
+    lines += ["", "Reading (automatic; a lead smaller than the two spreads over seeds is a tie):", ""]
+    lines += [f"- {x}" for x in reading(rows, variants, one[:1] + (ROLLOUT if have_roll else []))]
+    lines += ["", "Reproduce a row (add `--out DIR`):", ""]
+    lines += [f"- {v}: `{next(r for r in rows if r['variant'] == v)['command']}`" for v in variants]
+    text = "\n".join(lines) + "\n"
+    write_text(out / "results.md", text)
+    _plot(out, rows, variants, one[:1] + (ROLLOUT[:3] if have_roll else []))
+    print(text)
 
-        def ms(key, rs=rs):
-            a = np.array([r[key] for r in rs], float)
-            return a.mean(), a.std()
 
-        vm, vs = ms("valid_mse")
-        hm, hs = ms("valid_mse_holden_norm")
-        summary.append((v, hm, hs))
-        lines.append(f"| {v} | {vm:.4f} +- {vs:.4f} | {hm:.4f} +- {hs:.4f} | {rs[0]['params']:,} | "
-                     f"{rs[0]['export_mb']:.1f} | {ms('train_samples_s')[0]:,.0f} | "
-                     f"{ms('inference_ms')[0]:.3f} | `{rs[0]['command']}` |")
-    n_seeds = len({r["seed"] for r in rows})
-    text = (f"# Sweep `{rows[0]['sweep']}` ({n_seeds} seed(s); mean +- std over seeds)\n\n"
-            + "\n".join(lines) + "\n")
-    (out / "results.md.tmp").write_text(text)
-    os.replace(out / "results.md.tmp", out / "results.md")
+def _plot(out, rows, variants, metrics):
     try:
         import matplotlib
 
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
-
-        fig, ax = plt.subplots(figsize=(8, 0.6 * len(summary) + 1.5))
-        ax.barh([s[0] for s in summary], [s[1] for s in summary], xerr=[s[2] for s in summary],
-                color="C0", alpha=0.8)
-        ax.invert_yaxis()
-        ax.set_xlabel("final validation MSE (database's Holden normalisation)")
-        ax.set_title(f"sweep {rows[0]['sweep']}")
-        fig.tight_layout()
-        fig.savefig(out / "results.png", dpi=90)
-        plt.close(fig)
     except ImportError:
-        pass
-    print(text)
+        return
+    fig, axes = plt.subplots(1, len(metrics), figsize=(4.2 * len(metrics), 0.5 * len(variants) + 1.8),
+                             sharey=True, squeeze=False)
+    for ax, (k, label) in zip(axes[0], metrics, strict=True):
+        st = [_ms([r for r in rows if r["variant"] == v], k) for v in variants]
+        ax.barh(variants, [m for m, _ in st], xerr=[s for _, s in st], color="C0", alpha=0.8, capsize=3)
+        ax.set_xlabel(label)
+    axes[0][0].invert_yaxis()
+    fig.suptitle(f"sweep {rows[0]['sweep']} (mean +- std over seeds)")
+    fig.tight_layout()
+    tmp = out / "results.tmp.png"
+    fig.savefig(tmp, dpi=90)
+    os.replace(tmp, out / "results.png")
+    plt.close(fig)
 
 
 def main(argv=None):
@@ -138,19 +240,27 @@ def main(argv=None):
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--sweep", required=True, choices=sorted(SWEEPS))
     ap.add_argument("--out", required=True)
-    ap.add_argument("--seeds", type=int, default=1)
-    ap.add_argument("--preset", default="smoke", choices=["smoke", "default", "paper"])
+    ap.add_argument("--seeds", type=int, default=3)
+    ap.add_argument("--preset", default="smoke", choices=["smoke", "default", "paper", "bandai"])
+    ap.add_argument("--data", default=None, help="a build_database folder to use instead of the preset's")
     ap.add_argument("--cache", default=None)
     ap.add_argument("--max-steps", type=int, default=None, help="cap every run's steps")
+    ap.add_argument("--frames", type=int, default=3000, help="frames per rollout")
+    ap.add_argument("--no-rollouts", action="store_true", help="one-step errors only")
     a = ap.parse_args(argv)
     if a.seeds < 1:
         ap.error("--seeds must be >= 1")
     if a.max_steps is not None and a.max_steps < 1:
         ap.error(f"--max-steps must be >= 1, got {a.max_steps}")
+    if a.frames < 200:
+        ap.error(f"--frames must be at least 200, got {a.frames}")
     extra = ["--max-steps", str(a.max_steps)] if a.max_steps else []
+    if a.data:
+        extra += ["--data", a.data]
     try:
-        run_sweep(a.sweep, a.out, a.seeds, a.preset, a.cache, extra)
-    except outputs.OutputError as e:
+        run_sweep(a.sweep, a.out, a.seeds, a.preset, a.cache, extra, rollouts=not a.no_rollouts,
+                  frames=a.frames)
+    except (outputs.OutputError, FileNotFoundError) as e:
         print(f"sweep: error: {e}", file=sys.stderr)
         return 2
     return 0

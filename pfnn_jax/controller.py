@@ -20,7 +20,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from pfnn_jax import foot_ik, network, quat
+from pfnn_jax import baselines, foot_ik, network, quat
 from pfnn_jax import phase as phase_lib
 from pfnn_jax.foot_ik import with_y
 from pfnn_jax.rig import CMU31, Rig
@@ -56,10 +56,16 @@ class ControllerSpec:
     ik: foot_ik.FootIKConfig = dataclasses.field(default=foot_ik.FootIKConfig(),
                                                  metadata={"static": True})
     rig: Rig = dataclasses.field(default=CMU31, metadata={"static": True})
+    # the network: a PFNN (exact cubic, or Holden's table modes above) or any model of
+    # pfnn_jax.baselines, evaluated exactly with its own interpolation
+    kind: str = dataclasses.field(default="pfnn", metadata={"static": True})
+    interpolation: str = dataclasses.field(default="cubic", metadata={"static": True})
+    gating_idx: tuple | None = dataclasses.field(default=None, metadata={"static": True})
 
 
 def make_spec(params, norm, mode="cubic", *, rig: Rig = CMU31, use_foot_ik=True,
-              ik: foot_ik.FootIKConfig | None = None):
+              ik: foot_ik.FootIKConfig | None = None, kind="pfnn", interpolation="cubic",
+              gating_idx=None):
     """A spec from control points and Holden's four normalisation vectors.
 
     ``mode``: ``cubic`` (exact Catmull-Rom over the 4 control points, the training
@@ -68,8 +74,16 @@ def make_spec(params, norm, mode="cubic", *, rig: Rig = CMU31, use_foot_ik=True,
     (``load_network``'s ``info["rig"]``; Holden's CMU rig by default); its sizes must fit
     the weights. ``use_foot_ik`` toggles the demo's foot IK (its Start button; on by
     default, as in the demo); ``ik`` its constants (the rig's legs and stance heights are
-    filled in, :func:`pfnn_jax.foot_ik.config_for`)."""
-    rig.check_dims(np.shape(params["W0"])[-1], np.shape(params["W2"])[-2], "controller")
+    filled in, :func:`pfnn_jax.foot_ik.config_for`). ``kind`` / ``interpolation``: a network
+    trained as another model of :mod:`pfnn_jax.baselines` or with another phase
+    interpolation (the ablations), evaluated exactly (``mode`` cubic); ``gating_idx``:
+    MANN's gating columns."""
+    n_in = np.shape(params["W0"])[-1] - (2 if kind == "mlp_phase" else 0)
+    rig.check_dims(n_in, np.shape(params["W2"])[-2], "controller")
+    exact_only = kind != "pfnn" or interpolation != "cubic"
+    if exact_only and mode != "cubic":
+        raise ValueError(f"controller: mode {mode!r} is for PFNNs trained with the cubic; "
+                         f"a {kind} / {interpolation} network is evaluated exactly (mode cubic)")
     if np.shape(norm["Xmean"])[-1] != rig.layout.x_dim or np.shape(norm["Ymean"])[-1] != rig.layout.y_dim:
         raise ValueError(f"controller: normalisation sizes {np.shape(norm['Xmean'])} / "
                          f"{np.shape(norm['Ymean'])} do not fit rig {rig.name!r}")
@@ -81,7 +95,9 @@ def make_spec(params, norm, mode="cubic", *, rig: Rig = CMU31, use_foot_ik=True,
         raise ValueError(f"unknown phase mode {mode!r}: cubic, holden_cubic, linear or constant")
     f = lambda k: jnp.asarray(norm[k], jnp.float32)
     return ControllerSpec(p, f("Xmean"), f("Xstd"), f("Ymean"), f("Ystd"), table, mode,
-                          use_foot_ik=use_foot_ik, ik=foot_ik.config_for(rig, ik), rig=rig)
+                          use_foot_ik=use_foot_ik, ik=foot_ik.config_for(rig, ik), rig=rig,
+                          kind=kind, interpolation=interpolation,
+                          gating_idx=None if gating_idx is None else tuple(int(i) for i in gating_idx))
 
 
 @jax.tree_util.register_dataclass
@@ -176,7 +192,10 @@ def initial_state(spec: ControllerSpec, position=(0.0, 0.0, 0.0), terrain: Heigh
 
 def _network(spec: ControllerSpec, x, ph):
     xn = (x - spec.xmean) / spec.xstd
-    if spec.mode == "cubic":
+    if spec.kind != "pfnn" or spec.interpolation != "cubic":
+        y = baselines.forward(spec.kind, spec.params, xn[None], ph[None],
+                              interpolation=spec.interpolation, gating_idx=spec.gating_idx)[0]
+    elif spec.mode == "cubic":
         y = network.pfnn_forward(spec.params, xn[None], ph[None])[0]
     else:
         mode = "cubic" if spec.mode == "holden_cubic" else spec.mode

@@ -2,6 +2,7 @@
 
 import json
 
+import numpy as np
 import pytest
 
 from experiments import bench
@@ -38,13 +39,24 @@ def test_sweep_smoke_writes_tables(tmp_path, smoke_cache):
     from experiments import sweep
 
     rows = sweep.run_sweep("normalisation", tmp_path / "sw", seeds=2, preset="smoke", cache=smoke_cache,
-                           extra=["--max-steps", "50"])
+                           extra=["--max-steps", "50"], frames=200)
     with outputs.FolderLock(tmp_path / "sw", "sweep"):  # a second sweep into a busy folder
         assert sweep.main(["--sweep", "normalisation", "--out", str(tmp_path / "sw")]) == 2
     assert len(rows) == 4 and {r["seed"] for r in rows} == {0, 1}
     md = (tmp_path / "sw" / "results.md").read_text()
     assert "plain per-dimension std" in md and "python -m experiments.train_pfnn" in md
+    assert "Rollouts through the controller" in md and "diverged rollouts" in md and "Reading" in md
     assert (tmp_path / "sw" / "results.csv").read_text().count("\n") == 5
     assert (tmp_path / "sw" / "results.png").exists()
+    # one held-out split for every seed; per-block errors and rollout metrics in every row
+    for r in rows:
+        assert "--data.split_seed 0" in r["command"] and r["rollouts"] == 8
+        assert np.isfinite([r["mse_joint_pos"], r["joint_pos_cm"], r["skating"], r["jitter"]]).all()
     # rows with the same variant and seed reproduce: seeds differ, variants differ
     assert rows[0]["valid_mse"] != rows[1]["valid_mse"]
+    # an interrupted sweep continues: finished runs are read back, not trained again
+    (tmp_path / "sw" / "runs" / "v1-s1" / "eval.json").unlink()
+    again = sweep.run_sweep("normalisation", tmp_path / "sw", seeds=2, preset="smoke", cache=smoke_cache,
+                            extra=["--max-steps", "50"], frames=200)
+    assert [r["valid_mse"] for r in again] == [r["valid_mse"] for r in rows]
+    assert again[0]["skating"] == rows[0]["skating"]

@@ -1,0 +1,125 @@
+"""Judge one trained run two ways, for the ablation sweeps (``experiments.sweep``).
+
+1. One-step error on the held-out clips (the run's fixed split), overall and per output
+   block (root motion, phase change, contacts, future trajectory, joint positions,
+   velocities, rotations), in the database's own normalisation, plus centimetres for the
+   joint and future positions.
+2. Rollouts through Holden's controller on the network's Rig with the quality metrics
+   (:mod:`experiments.quality`): foot skating before IK, speed tracking error, cadence,
+   time to stop, jitter, and how many rollouts diverge (a non-finite frame, or the root
+   moving more than 90 degrees away from the target's direction for more than 2 s).
+
+Any model of :mod:`pfnn_jax.baselines` is driven (the controller evaluates it exactly,
+with its own phase interpolation).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from experiments import quality, trainer
+from pfnn_jax import baselines, controller
+from pfnn_jax.io import export
+from pfnn_jax.rig import CMU31
+
+PLAN = [(c, t) for t in ("flat", "noise") for c in ("walk_forward", "circle", "stop_and_go", "jog_forward")]
+TRACKED = ("walk_forward", "circle", "jog_forward")  # controls whose speed is judged
+
+
+def load_run(run_dir: Path):
+    """(config dict, params, normalisation, rig, database path) of a finished run."""
+    run_dir = Path(run_dir)
+    cfg = json.loads((run_dir / "config.json").read_text())
+    db = Path(cfg["resolved_data"])
+    rig = trainer.database_rig(db) or CMU31
+    if cfg["model"]["kind"] == "pfnn":
+        params, norm, _ = export.load_network(run_dir / "export")
+    else:
+        with np.load(run_dir / "export" / "params.npz", allow_pickle=False) as d:
+            params = {k: d[k] for k in d.files if not k.startswith("norm_")}
+            norm = {k[5:]: d[k] for k in d.files if k.startswith("norm_")}
+    return cfg, params, norm, rig, db
+
+
+def one_step_errors(cfg, params, norm, rig, data, batch=4096):
+    """Per-block mean squared error of the held-out rows in the database's normalisation
+    (``mse_<block>``, ``mse``), and the mean joint / future position errors in cm."""
+    X, Y, Pr, norm_db, valid_idx = data
+    m = cfg["model"]
+    gi = baselines.gating_indices(rig)
+    xm, xs, ym, ys = (jnp.asarray(norm[k]) for k in ("Xmean", "Xstd", "Ymean", "Ystd"))
+    rs = jnp.asarray(norm_db["Ystd"])
+    p = jax.tree_util.tree_map(jnp.asarray, params)
+
+    @jax.jit
+    def f(x, ph, y):
+        pred = baselines.forward(m["kind"], p, (x - xm) / xs, ph, interpolation=m["interpolation"],
+                                 gating_idx=gi) * ys + ym
+        return jnp.sum(((pred - y) / rs) ** 2, 0), pred - y
+
+    lay = rig.layout
+    sq = np.zeros(Y.shape[1])
+    jp_cm = fut_cm = 0.0
+    a, b = lay.y_joint_pos, lay.y_joint_vel
+    for i in range(0, len(valid_idx), batch):
+        j = valid_idx[i:i + batch]
+        s, d = f(jnp.asarray(X[j]), jnp.asarray(Pr[j]), jnp.asarray(Y[j]))
+        sq += np.asarray(s, np.float64)
+        d = np.asarray(d, np.float64)
+        jp_cm += np.linalg.norm(d[:, a:b].reshape(len(j), -1, 3), axis=-1).mean(-1).sum()
+        f0 = lay.y_future
+        fut = np.stack([d[:, f0:f0 + 6], d[:, f0 + 6:f0 + 12]], -1)
+        fut_cm += np.linalg.norm(fut, axis=-1).mean(-1).sum()
+    n = max(len(valid_idx), 1)
+    out = {"mse": float(sq.sum() / n / Y.shape[1])}
+    for name, (lo, hi) in lay.y_blocks().items():
+        out[f"mse_{name}"] = float(sq[lo:hi].sum() / n / (hi - lo))
+    out["joint_pos_cm"] = float(jp_cm / n)
+    out["future_pos_cm"] = float(fut_cm / n)
+    return out
+
+
+def rollout_metrics(cfg, params, norm, rig, frames=3000, plan=PLAN, progress=False):
+    """The quality metrics over ``plan``, summarised: ``skating`` (mean over rollouts, before
+    IK, cm/frame), ``speed_error`` (mean |speed / target - 1| over the tracked controls),
+    ``cadence_hz`` (walk_forward, flat), ``time_to_stop_s`` (stop_and_go, flat: the slowest
+    release; ``never_stopped`` the releases after which it did not stop), ``jitter``
+    (mean), ``diverged`` (count of ``len(plan)``); ``rows`` every rollout."""
+    m = cfg["model"]
+    spec = controller.make_spec(params, norm, rig=rig, kind=m["kind"], interpolation=m["interpolation"],
+                                gating_idx=baselines.gating_indices(rig) if m["kind"] == "mann" else None)
+    rows = quality.run_spec(spec, rig, frames, plan, progress)
+
+    def pick(control, terrain="flat"):
+        return next(r for r in rows if r["control"] == control and r["terrain"] == terrain)
+
+    tracked = [r for r in rows if r["control"] in TRACKED]
+    finite = [r for r in rows if r["non_finite_frames"] == 0]
+    mean = lambda k, rs: float(np.mean([r[k] for r in rs])) if rs else float("nan")  # noqa: E731
+    stop = pick("stop_and_go")["time_to_stop_s"]  # the slowest of the releases, and the misses
+    each = [x for x in stop["each"] if x is not None]
+    return {
+        "skating": mean("skating_before_ik", finite),
+        "speed_error": float(np.mean([abs(r["speed_ratio"] - 1) for r in tracked])),
+        "cadence_hz": pick("walk_forward")["cadence_hz"],
+        "time_to_stop_s": float(max(each)) if each else float("nan"),
+        "never_stopped": int(stop["never_stopped"]),
+        "jitter": mean("jitter_cm_per_frame2", finite),
+        "diverged": int(sum(r["diverged"] for r in rows)),
+        "rollouts": len(rows),
+        "rows": rows,
+    }
+
+
+def evaluate(run_dir, data, frames=3000, progress=False):
+    """Both evaluations of ``run_dir``; ``data`` = (X, Y, P radians, database
+    normalisation, held-out row indices)."""
+    cfg, params, norm, rig, _ = load_run(run_dir)
+    out = one_step_errors(cfg, params, norm, rig, data)
+    out.update(rollout_metrics(cfg, params, norm, rig, frames, progress=progress))
+    return out
