@@ -1,13 +1,18 @@
 """Reproducible ablation sweeps: ``python -m experiments.sweep --sweep NAME --out DIR
-[--seeds N] [--preset smoke|default|paper]``.
+[--seeds 3] [--preset smoke|default|paper|bandai] [--data DB] [--max-steps N] [--frames 3000]``.
 
 Sweeps are defined in ``experiments/configs/sweeps.py`` (phase_function, recipe,
 normalisation, baselines). Every (variant, seed) is one ``experiments.train_pfnn`` run in
-``DIR/runs/`` (so an interrupted sweep resumes where it stopped); the sweep writes
-``results.csv`` (one row per run), ``results.md`` (mean and std over seeds of the final
-validation MSE - also measured with the database's Holden normalisation, so runs with
-another normalisation compare on one scale - parameters, export size, train samples/s,
-inference ms per frame, and the command that reproduces each row) and ``results.png``.
+``DIR/runs/``, held out on ONE split of whole clips for every seed and variant (the
+preset's ``data.split_seed``, or 0), then judged two ways (:mod:`experiments.evaluate_run`):
+the one-step error per output block on the held-out clips (database normalisation, and
+cm for positions), and rollouts through the controller on the network's Rig (skating
+before IK, speed error, cadence, time to stop, jitter, diverged rollouts). A finished run
+(``runs/*/eval.json`` with the same command) is not redone, so an interrupted sweep
+continues where it stopped. The sweep writes ``results.csv`` (every run), ``results.md``
+(mean +- std over seeds, an automatic reading that calls a lead smaller than the spread
+over seeds a tie, and the command that reproduces each row) and ``results.png`` (bars with
+error bars).
 """
 
 from __future__ import annotations
