@@ -154,3 +154,33 @@ def test_play_errors_are_clear(tmp_path, capsys):
     assert "none" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         play.main(["--weights", "x", "--frames", "1"])
+
+
+def test_controller_drives_baseline_models_through_their_own_forward(random_net):
+    """An MLP (one control point) driven as kind "mlp" moves exactly like a PFNN whose 4
+    control points are that MLP's weights (the cubic through 4 equal points is the point):
+    the two evaluation routes of the controller agree. MANN and linear PFNNs run finite."""
+    from pfnn_jax import baselines
+
+    _, norm = random_net
+    sizes = (342, 64, 64, 311)
+    mlp = jax.tree_util.tree_map(np.asarray, baselines.init("mlp", jax.random.PRNGKey(5), sizes))
+    tiled = {k: np.repeat(v, 4, axis=0) for k, v in mlp.items()}
+    terr = Heightmap.flat()
+    ctl = stick.get("circle", 90)
+    roll = jax.jit(controller.rollout)
+
+    def run(spec):
+        return np.asarray(roll(spec, controller.initial_state(spec), ctl, terr)[1]["gpos"])
+
+    a = run(controller.make_spec(mlp, norm, kind="mlp"))
+    b = run(controller.make_spec(tiled, norm))
+    np.testing.assert_allclose(a, b, atol=2e-3)
+    assert np.ptp(a[:, 0, 2]) > 10  # it moved
+    mann = jax.tree_util.tree_map(np.asarray, baselines.init("mann", jax.random.PRNGKey(6), sizes))
+    spec = controller.make_spec(mann, norm, kind="mann", gating_idx=baselines.gating_indices())
+    assert np.isfinite(run(spec)).all()
+    lin = jax.tree_util.tree_map(np.asarray, network.init_pfnn(jax.random.PRNGKey(7), sizes))
+    assert np.isfinite(run(controller.make_spec(lin, norm, interpolation="linear"))).all()
+    with pytest.raises(ValueError, match="evaluated exactly"):
+        controller.make_spec(lin, norm, mode="constant", interpolation="linear")
