@@ -25,6 +25,7 @@ import numpy as np
 from experiments import quality, trainer
 from pfnn_jax import baselines, controller
 from pfnn_jax.io import export
+from pfnn_jax.layout import N_FUT
 from pfnn_jax.rig import CMU31
 
 PLAN = [(c, t) for t in ("flat", "noise") for c in ("walk_forward", "circle", "stop_and_go", "jog_forward")]
@@ -72,8 +73,8 @@ def one_step_errors(cfg, params, norm, rig, data, batch=4096):
         sq += np.asarray(s, np.float64)
         d = np.asarray(d, np.float64)
         jp_cm += np.linalg.norm(d[:, a:b].reshape(len(j), -1, 3), axis=-1).mean(-1).sum()
-        f0 = lay.y_future
-        fut = np.stack([d[:, f0:f0 + 6], d[:, f0 + 6:f0 + 12]], -1)
+        f0 = lay.y_future  # positions x (N_FUT), then z (N_FUT)
+        fut = np.stack([d[:, f0:f0 + N_FUT], d[:, f0 + N_FUT:f0 + 2 * N_FUT]], -1)
         fut_cm += np.linalg.norm(fut, axis=-1).mean(-1).sum()
     n = max(len(valid_idx), 1)
     out = {"mse": float(sq.sum() / n / Y.shape[1])}

@@ -67,11 +67,15 @@ def test_json_keys_step_and_linear(tmp_path):
     ('{"keys": [{"t": "abc"}]}', "keys[0]: 't' must be a finite number"),
 ])
 def test_json_errors_name_the_key_and_field(tmp_path, text, msg):
-    p = tmp_path / "bad.json"
-    p.write_text(text)
+    assert_error_names_file(lambda p: stick.from_json(p, 10), tmp_path / "bad.json", text, msg)
+
+
+def assert_error_names_file(read, path, text, msg):
+    """``read(path)`` of a file holding ``text`` raises a ValueError naming the file and ``msg``."""
+    path.write_text(text)
     with pytest.raises(ValueError) as e:
-        stick.from_json(p, 10)
-    assert msg in str(e.value) and "bad.json" in str(e.value)
+        read(path)
+    assert msg in str(e.value) and path.name in str(e.value), str(e.value)
 
 
 def test_unknown_control_name():
@@ -191,8 +195,4 @@ def test_speed_along_the_target_catches_walking_backwards():
 def test_bad_heightmaps_name_the_file_and_row(tmp_path, text, msg):
     from pfnn_jax import terrain as terrain_lib
 
-    p = tmp_path / "hm.txt"
-    p.write_text(text)
-    with pytest.raises(ValueError) as e:
-        terrain_lib.load(p)
-    assert msg in str(e.value) and "hm.txt" in str(e.value), str(e.value)
+    assert_error_names_file(terrain_lib.load, tmp_path / "hm.txt", text, msg)

@@ -27,6 +27,8 @@ import time
 from collections.abc import Iterable
 from pathlib import Path
 
+from pfnn_jax.io.atomic import write_text
+
 MARKER = ".pfnn-jax-output.json"
 LOCK = ".lock"
 _TMP = ".tmp-"  # temporary folders beside OUT: .{name}.tmp-{pid}
@@ -48,21 +50,12 @@ def _pid_alive(pid: int) -> bool:
     return True
 
 
-def _inside(a: Path, b: Path) -> bool:
-    """a is b or lies inside b."""
-    try:
-        a.relative_to(b)
-        return True
-    except ValueError:
-        return False
-
-
 def check_not_input(out: Path, inputs: Iterable, what: str = "--out") -> None:
     """Refuse an output that is one of the inputs or holds one."""
     out = Path(out).resolve()
     for p in inputs:
         p = Path(p).resolve()
-        if _inside(p, out):
+        if p.is_relative_to(out):
             raise OutputError(f"{what} {out}: it {'is' if p == out else 'holds'} the input {p}; "
                               "choose another folder")
 
@@ -107,9 +100,7 @@ def mark(folder, command: str) -> None:
     folder = Path(folder)
     m = folder / MARKER
     if not m.exists():
-        tmp = folder / f"{MARKER}.tmp{os.getpid()}"
-        tmp.write_text(json.dumps({"command": command, "created": time.strftime("%Y-%m-%dT%H:%M:%S")}))
-        os.replace(tmp, m)
+        write_text(m, json.dumps({"command": command, "created": time.strftime("%Y-%m-%dT%H:%M:%S")}))
 
 
 class FolderLock:
@@ -188,12 +179,12 @@ def remove_stale(parent, name: str) -> list[Path]:
     return gone
 
 
-def temporary_beside(out, suffix: str = "") -> Path:
-    """A fresh temporary folder ``.{name}.tmp-{pid}{suffix}`` beside ``out``."""
+def temporary_beside(out) -> Path:
+    """A fresh temporary folder ``.{name}.tmp-{pid}`` beside ``out``."""
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     remove_stale(out.parent, out.name)
-    tmp = out.with_name(f".{out.name}{_TMP}{os.getpid()}{suffix}")
+    tmp = out.with_name(f".{out.name}{_TMP}{os.getpid()}")
     if tmp.exists():
         shutil.rmtree(tmp)
     tmp.mkdir()
