@@ -11,6 +11,9 @@ previous DIR untouched):
 
 * ``X.npy`` (N, 120 + 6J + 36) float32, ``Y.npy`` (N, 32 + 9J), ``P.npy`` (N,) phase in
   cycles [0, 1) (Holden's database convention; the library's API uses radians);
+  ``E.npy`` (N,) bool: the row's cycle has trajectory windows that reach past its clip
+  (extended windows, see ``--extend``): exactly the rows Holden's rule (``--extend off``)
+  leaves out, so a training run can leave them out of the same database;
 * ``database.npz`` with ``Xun``, ``Yun``, ``Pun`` as Holden's ``generate_database.py``;
 * ``Xmean.bin``, ``Xstd.bin``, ``Ymean.bin``, ``Ystd.bin``: Holden's block-wise
   normalisation with joint weighting (raw float32);
@@ -97,6 +100,7 @@ def _job(args):
     np.save(f"{stem}_X.npy", r.X)
     np.save(f"{stem}_Y.npy", r.Y)
     np.save(f"{stem}_P.npy", r.P)
+    np.save(f"{stem}_E.npy", r.E)
     return k, r.report, None
 
 
@@ -174,6 +178,7 @@ def _build_locked(out, inputs, clips, jobs_in, profile, terrain, workers, skip_b
         X = np.lib.format.open_memmap(tmp / "X.npy", "w+", np.float32, (n, nx))
         Y = np.lib.format.open_memmap(tmp / "Y.npy", "w+", np.float32, (n, ny))
         P = np.lib.format.open_memmap(tmp / "P.npy", "w+", np.float32, (n,))
+        E = np.zeros(n, bool)
         row = 0
         clips_manifest = []
         for k in good:
@@ -186,11 +191,13 @@ def _build_locked(out, inputs, clips, jobs_in, profile, terrain, workers, skip_b
             X[row:row + m] = px
             Y[row:row + m] = np.load(parts / f"part{k:05d}_Y.npy")
             P[row:row + m] = np.load(parts / f"part{k:05d}_P.npy")
+            E[row:row + m] = np.load(parts / f"part{k:05d}_E.npy")
             clips_manifest.append({**rep, "row_range": [row, row + m]})
             row += m
         X.flush()
         Y.flush()
         P.flush()
+        np.save(tmp / "E.npy", E)
         shutil.rmtree(parts)
         first_clip, _, _, _ = database.load_clip(clips_manifest[0]["path"], profile)
         names, parents = first_clip.names, first_clip.parents

@@ -40,6 +40,7 @@ class ClipResult:
     Y: np.ndarray
     P: np.ndarray
     report: dict
+    E: np.ndarray | None = None  # (N,) bool: the row's cycle has windows reaching past the clip
 
 
 def _up_axis_fix(clip: bvh.BvhClip, up_axis: str) -> bvh.BvhClip:
@@ -291,7 +292,7 @@ def build_clip(path, profile: Profile | None = None, *, mirror: bool = False,
         raise ClipError(f"{path}: {T} valid frames at 60 fps; a PFNN window needs "
                         f"at least {2 * W + 2}" + ("" if extend != "off" else " (extend is off)"))
     lay = Layout(len(clip.names))
-    xs, ys, ps, used = [], [], [], []
+    xs, ys, ps, es_rows, used = [], [], [], [], []
     n_ext = 0
     f0, f1 = int(frames[0]), int(frames[-1])
     for a, b in cycles:
@@ -326,6 +327,7 @@ def build_clip(path, profile: Profile | None = None, *, mirror: bool = False,
                 ps.append(pcycle)
                 xs.append(xh)
                 ys.append(yh)
+                es_rows.append(np.full(n, bool(es[rows].any())))  # the whole cycle
                 n_ext += int(es[rows].sum())
         used.append([int(a + start), int(b + start)])
     if not xs:
@@ -342,7 +344,7 @@ def build_clip(path, profile: Profile | None = None, *, mirror: bool = False,
     report["rows"] = int(sum(len(p) for p in ps))
     return ClipResult(str(path), np.concatenate(xs).astype(np.float32),
                       np.concatenate(ys).astype(np.float32),
-                      np.concatenate(ps).astype(np.float32), report)
+                      np.concatenate(ps).astype(np.float32), report, np.concatenate(es_rows))
 
 
 def normalisation(X, Y, joint_weights, layout: Layout):

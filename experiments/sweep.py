@@ -53,7 +53,7 @@ def inference_ms(kind, params, n_in, interpolation="cubic", reps=200):
 
 
 def run_sweep(name, out, seeds=3, preset="smoke", cache=None, extra=(), *, rollouts=True,
-              frames=3000, progress=None):
+              frames=3000, progress=None, estimate=True):
     """Train and judge every (variant, seed) of sweep ``name`` into ``out``; returns the rows.
     Finished runs (``runs/*/eval.json``) are not redone, so an interrupted sweep continues."""
     if name not in SWEEPS:
@@ -61,7 +61,8 @@ def run_sweep(name, out, seeds=3, preset="smoke", cache=None, extra=(), *, rollo
     out = Path(out)
     outputs.claim(out, "sweep", recognise=lambda p: (p / "runs").is_dir() or (p / "results.md").is_file())
     with outputs.FolderLock(out, "sweep"):
-        return _run_locked(name, out, seeds, preset, cache, extra, rollouts, frames, progress)
+        return _run_locked(name, out, seeds, preset, cache, list(extra), rollouts, frames, progress,
+                           estimate)
 
 
 def _held_out(db, split_seed, valid_fraction=0.1):
@@ -72,54 +73,123 @@ def _held_out(db, split_seed, valid_fraction=0.1):
     return X, Y, Pr, norm, valid_idx
 
 
-def _run_locked(name, out, seeds, preset, cache, extra, rollouts, frames, progress):
-    from tqdm import tqdm
+def _plan(name, out, seeds, preset, cache, extra):
+    """(label, seed, run folder, train_pfnn argv, the command that reproduces it) per run."""
+    plan = []
+    for v, (label, overrides) in enumerate(SWEEPS[name]):
+        for seed in range(seeds):
+            run_dir = out / "runs" / f"v{v}-s{seed}"
+            argv = ["--preset", preset, "--seed", str(seed), *extra]
+            if not any(a.startswith("--data.split_seed") for a in extra) and preset != "bandai":
+                argv += ["--data.split_seed", "0"]  # one held-out set for every seed and variant
+            for k, val in overrides.items():
+                argv += [f"--{k}", str(val)]
+            if cache:
+                argv += ["--cache", str(cache)]
+            command = "python -m experiments.train_pfnn " + " ".join(shlex.quote(a) for a in argv)
+            plan.append((label, seed, run_dir, argv, command))
+    return plan
 
+
+def _finished(run_dir, command):
+    done = run_dir / "eval.json"
+    if done.exists():
+        row = json.loads(done.read_text())
+        if row.get("command") == command:
+            return row
+    return None
+
+
+def _train_and_judge(name, label, seed, run_dir, argv, command, held_out, rollouts, frames):
     from experiments import evaluate_run
 
-    plan = [(v, label, overrides, seed) for v, (label, overrides) in enumerate(SWEEPS[name])
-            for seed in range(seeds)]
+    t0 = time.perf_counter()
+    res = train_pfnn.main([*argv, "--out", str(run_dir)])
+    cfg = json.loads((run_dir / "config.json").read_text())
+    n_in = res["params"]["W0"].shape[-1] - (2 if cfg["model"]["kind"] == "mlp_phase" else 0)
+    row = {
+        "sweep": name, "variant": label, "seed": seed,
+        "valid_mse": res["valid_end"], "valid_mse_holden_norm": res["valid_mse_holden_norm"],
+        "params": res["n_params"], "export_mb": res["export_bytes"] / 1e6,
+        "train_samples_s": res["samples_s"], "train_seconds": res["seconds"],
+        "train_steps": res["steps"], "batch_size": cfg["train"]["batch_size"],
+        "inference_ms": inference_ms(cfg["model"]["kind"], res["params"], n_in,
+                                     cfg["model"]["interpolation"]),
+    }
+    if rollouts:
+        db = cfg["resolved_data"]
+        if db not in held_out:
+            held_out[db] = _held_out(Path(db), cfg["data"]["split_seed"] if cfg["data"]["split_seed"] >= 0
+                                     else seed, cfg["data"]["valid_fraction"])
+        ev = evaluate_run.evaluate(run_dir, held_out[db], frames=frames)
+        write_text(run_dir / "rollouts.json", json.dumps(ev.pop("rows"), indent=1, default=float))
+        row.update(ev)
+    row["command"] = command
+    row["wall_seconds"] = time.perf_counter() - t0
+    return row
+
+
+PILOT_STEPS = 300
+
+
+def estimate_seconds(name, out, pending, done_rows, max_steps, held_out, rollouts, frames):
+    """Seconds per run and how it was measured: the mean wall time of this sweep's finished
+    runs, or else a pilot run (the first pending variant, ``PILOT_STEPS`` steps, judged in
+    full) scaled to the run's steps at the pilot's training speed."""
+    timed = [r["wall_seconds"] for r in done_rows if "wall_seconds" in r]
+    if timed:
+        return float(np.mean(timed)), f"the mean of {len(timed)} finished run(s)"
+    label, seed, _, argv, command = pending[0]
+    pilot = out / ".pilot"  # ours: inside the locked sweep folder, never a user's
+    if pilot.exists():
+        import shutil
+
+        shutil.rmtree(pilot)
+    steps = PILOT_STEPS if max_steps is None else min(PILOT_STEPS, max_steps)
+    import contextlib
+    import io
+
+    with contextlib.redirect_stdout(io.StringIO()):
+        row = _train_and_judge(name, label, seed, pilot, [*argv, "--max-steps", str(steps)], command,
+                               held_out, rollouts, frames)
+    run = json.loads((pilot / "run.json").read_text())
+    cfg = json.loads((pilot / "config.json").read_text())
+    import shutil
+
+    shutil.rmtree(pilot)
+    full = int(cfg["train"]["epochs"] * (run["train_rows"] // cfg["train"]["batch_size"]))
+    full = full if max_steps is None else min(full, max_steps)
+    steps_s = row["train_samples_s"] / row["batch_size"]
+    per_run = row["wall_seconds"] + max(0, full - row["train_steps"]) / steps_s
+    return per_run, (f"a {row['train_steps']}-step pilot of {label!r} ({row['wall_seconds']:.0f} s) "
+                     f"scaled to {full:,} steps at {steps_s:,.0f} steps/s; variants differ")
+
+
+def _run_locked(name, out, seeds, preset, cache, extra, rollouts, frames, progress, estimate=True):
+    from tqdm import tqdm
+
+    plan = _plan(name, out, seeds, preset, cache, extra)
+    finished = {k: _finished(p[2], p[4]) for k, p in enumerate(plan)}
+    pending = [p for k, p in enumerate(plan) if finished[k] is None]
+    held_out, t0 = {}, time.perf_counter()
+    max_steps = int(extra[extra.index("--max-steps") + 1]) if "--max-steps" in extra else None
+    if pending and estimate:
+        per_run, basis = estimate_seconds(name, out, pending, [r for r in finished.values() if r],
+                                          max_steps, held_out, rollouts, frames)
+        print(f"[{name}] {len(pending)} of {len(plan)} runs to do: about "
+              f"{per_run * len(pending) / 60:.0f} min on this machine ({per_run:.0f} s per run, from "
+              f"{basis})", flush=True)
     tty = sys.stderr.isatty() if progress is None else progress
     bar = tqdm(total=len(plan), unit="run", desc=f"sweep {name}", disable=not tty, file=sys.stderr)
-    rows, held_out, t0, trained = [], {}, time.perf_counter(), 0
-    for v, label, overrides, seed in plan:
-        run_dir = out / "runs" / f"v{v}-s{seed}"
-        argv = ["--preset", preset, "--seed", str(seed), "--out", str(run_dir), *extra]
-        if not any(a.startswith("--data.split_seed") for a in extra) and preset != "bandai":
-            argv += ["--data.split_seed", "0"]  # one held-out set for every seed and variant
-        for k, val in overrides.items():
-            argv += [f"--{k}", str(val)]
-        if cache:
-            argv += ["--cache", str(cache)]
-        command = "python -m experiments.train_pfnn " + " ".join(
-            shlex.quote(a) for a in argv if a not in ("--out", str(run_dir)))
-        done = run_dir / "eval.json"
-        if done.exists() and json.loads(done.read_text()).get("command") == command:
-            rows.append(json.loads(done.read_text()))
+    rows, trained = [], 0
+    for k, (label, seed, run_dir, argv, command) in enumerate(plan):
+        if finished[k] is not None:
+            rows.append(finished[k])
             bar.update()
             continue
         print(f"[{name}] {label} (seed {seed})", flush=True)
-        res = train_pfnn.main(argv)
-        cfg = json.loads((run_dir / "config.json").read_text())
-        n_in = res["params"]["W0"].shape[-1] - (2 if cfg["model"]["kind"] == "mlp_phase" else 0)
-        row = {
-            "sweep": name, "variant": label, "seed": seed,
-            "valid_mse": res["valid_end"], "valid_mse_holden_norm": res["valid_mse_holden_norm"],
-            "params": res["n_params"], "export_mb": res["export_bytes"] / 1e6,
-            "train_samples_s": res["samples_s"], "train_seconds": res["seconds"],
-            "inference_ms": inference_ms(cfg["model"]["kind"], res["params"], n_in,
-                                         cfg["model"]["interpolation"]),
-        }
-        if rollouts:
-            db = cfg["resolved_data"]
-            if db not in held_out:
-                held_out[db] = _held_out(Path(db), cfg["data"]["split_seed"] if cfg["data"]["split_seed"] >= 0
-                                         else seed, cfg["data"]["valid_fraction"])
-            ev = evaluate_run.evaluate(run_dir, held_out[db], frames=frames)
-            (run_dir / "rollouts.json").write_text(json.dumps(ev.pop("rows"), indent=1, default=float))
-            row.update(ev)
-        row["command"] = command
-        write_text(done, json.dumps(row, indent=1, default=float))
+        row = _train_and_judge(name, label, seed, run_dir, argv, command, held_out, rollouts, frames)
+        write_text(run_dir / "eval.json", json.dumps(row, indent=1, default=float))
         rows.append(row)
         trained += 1
         bar.update()

@@ -118,7 +118,8 @@ def validate(cfg: base.Config) -> list[str]:
         p.append(f"train.pose_noise {t.pose_noise} must be a finite number >= 0")
     for sec, name in (("train", "epochs"), ("optim", "learning_rate"), ("optim", "b1"),
                       ("optim", "b2"), ("optim", "eps"), ("model", "keep_prob"),
-                      ("loss", "l1_gamma"), ("data", "valid_fraction"), ("data", "synth_minutes")):
+                      ("loss", "l1_gamma"), ("data", "valid_fraction"), ("data", "synth_minutes"),
+                      ("data", "clip_fraction")):
         v = getattr(getattr(cfg, sec), name)
         if not math.isfinite(v):
             p.append(f"{sec}.{name} {v} must be finite")
@@ -152,6 +153,8 @@ def validate(cfg: base.Config) -> list[str]:
         p.append(f"optim.learning_rate {o.learning_rate} must be > 0")
     if not (0.0 < d.valid_fraction < 1.0):
         p.append(f"data.valid_fraction {d.valid_fraction} must be in (0, 1)")
+    if not (0.0 < d.clip_fraction <= 1.0):
+        p.append(f"data.clip_fraction {d.clip_fraction} must be in (0, 1]")
     if d.synth_minutes <= 0:
         p.append(f"data.synth_minutes {d.synth_minutes} must be > 0")
     return p

@@ -182,6 +182,48 @@ def split_by_clip(ranges, fraction, seed, groups=None):
     return tr, va
 
 
+def training_subset(db, train_idx, ranges, groups, dcfg, seed):
+    """The training rows kept by ``data.mirrored`` / ``data.extended`` /
+    ``data.clip_fraction`` (the ``data`` sweep); validation rows are never touched, so every
+    variant is judged on the same held-out clips. ``clip_fraction`` keeps that share of the
+    training clip groups (a clip and its mirror together) in one fixed order per ``seed``,
+    so a smaller share is a subset of a larger one."""
+    if dcfg.mirrored and dcfg.extended and dcfg.clip_fraction >= 1.0:
+        return train_idx
+    db = Path(db)
+    man_path = db / "manifest.json"
+    if not man_path.is_file():
+        raise DataError(f"--data {db}: data.mirrored / data.extended / data.clip_fraction need a "
+                        "build_database folder (its manifest says which rows are which)")
+    clips = json.loads(man_path.read_text())["clips"]
+    n = max((b for _, b in ranges), default=0)
+    keep = np.ones(n, bool)
+    if not dcfg.mirrored:
+        for c in clips:
+            if c.get("mirror"):
+                keep[c["row_range"][0]:c["row_range"][1]] = False
+    if not dcfg.extended:
+        e_path = db / "E.npy"
+        if not e_path.is_file():
+            raise DataError(f"{e_path}: missing (a database built before per-row extended flags); "
+                            "rebuild it with python -m data_tools.build_database")
+        ext = np.load(e_path, allow_pickle=False)
+        if ext.shape != (n,):
+            raise DataError(f"{e_path}: {ext.shape} flags for {n} rows")
+        keep &= ~ext.astype(bool)
+    if dcfg.clip_fraction < 1.0:
+        groups = list(range(len(ranges))) if groups is None else list(groups)
+        in_train = np.zeros(n, bool)
+        in_train[train_idx] = True
+        keys = sorted({g for g, (a, b) in zip(groups, ranges, strict=True) if b > a and in_train[a]}, key=str)
+        order = np.random.default_rng([seed, 1]).permutation(len(keys))
+        chosen = {keys[i] for i in order[:max(1, round(dcfg.clip_fraction * len(keys)))].tolist()}
+        for g, (a, b) in zip(groups, ranges, strict=True):
+            if g not in chosen:
+                keep[a:b] = False
+    return train_idx[keep[train_idx]]
+
+
 def batch_rows(train_idx, batch_size, seed, steps):
     """(len(steps), batch) row indices of the given global steps (pure in seed, step)."""
     n_batches = len(train_idx) // batch_size
@@ -352,6 +394,7 @@ def train_and_evaluate(cfg: Config, out, *, cache=None, progress=None):
     tcfg = cfg.train
     split_seed = tcfg.seed if cfg.data.split_seed < 0 else cfg.data.split_seed
     train_idx, valid_idx = split_by_clip(ranges, cfg.data.valid_fraction, split_seed, groups)
+    train_idx = training_subset(db, train_idx, ranges, groups, cfg.data, split_seed)
     if cfg.data.normalisation == "plain":  # AI4Animation: per-dimension mean/std, 0 -> 1
         from data_tools.database import _mean_std
 

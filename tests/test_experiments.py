@@ -35,11 +35,16 @@ def test_bench_train_quick(tmp_path):
     assert 0 < res["summary"]["share_of_gemm_bound_b32"]
 
 
-def test_sweep_smoke_writes_tables(tmp_path, smoke_cache):
+def test_sweep_smoke_writes_tables(tmp_path, smoke_cache, capsys):
     from experiments import sweep
 
     rows = sweep.run_sweep("normalisation", tmp_path / "sw", seeds=2, preset="smoke", cache=smoke_cache,
                            extra=["--max-steps", "50"], frames=200)
+    # the cost is measured and printed before the first run: a pilot, then removed
+    said = capsys.readouterr().out
+    assert "4 of 4 runs to do: about" in said and "-step pilot of 'Holden" in said, said[:2000]
+    assert said.index("runs to do") < said.index("[normalisation] Holden")
+    assert not (tmp_path / "sw" / ".pilot").exists()
     with outputs.FolderLock(tmp_path / "sw", "sweep"):  # a second sweep into a busy folder
         assert sweep.main(["--sweep", "normalisation", "--out", str(tmp_path / "sw")]) == 2
     assert len(rows) == 4 and {r["seed"] for r in rows} == {0, 1}
@@ -58,5 +63,7 @@ def test_sweep_smoke_writes_tables(tmp_path, smoke_cache):
     (tmp_path / "sw" / "runs" / "v1-s1" / "eval.json").unlink()
     again = sweep.run_sweep("normalisation", tmp_path / "sw", seeds=2, preset="smoke", cache=smoke_cache,
                             extra=["--max-steps", "50"], frames=200)
+    said = capsys.readouterr().out
+    assert "1 of 4 runs to do" in said and "the mean of 3 finished run(s)" in said
     assert [r["valid_mse"] for r in again] == [r["valid_mse"] for r in rows]
     assert again[0]["skating"] == rows[0]["skating"]

@@ -21,6 +21,10 @@ class DataConfig:
     extend: str = "all"  # database built from a source: extended windows (off, short, all)
     extend_style: str = "both"  # ... past the clip ends: velocity, rest (synthetic start/stop) or both
     split_seed: int = -1  # clips held out for validation: -1 = by the training seed; >= 0 fixed
+    # training rows kept (the ``data`` sweep; validation is never changed by these):
+    mirrored: bool = True  # the mirrored clips (manifest ``mirror: true``)
+    extended: bool = True  # rows whose window reaches past the clip (the database's E.npy)
+    clip_fraction: float = 1.0  # share of the training clips (nested: 25% lies inside 50%)
 
 
 @dataclasses.dataclass(frozen=True)

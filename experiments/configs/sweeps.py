@@ -36,4 +36,14 @@ SWEEPS = {
         ("MANN, 4 experts", {"model.kind": "mann", "model.n_experts": "4"}),
         ("MANN, 8 experts", {"model.kind": "mann", "model.n_experts": "8"}),
     ],
+    # the data: what mirroring, the extended windows and the amount of motion buy. Each
+    # variant trains on a subset of the SAME database (the rows are identical, and so is the
+    # held-out set and the normalisation), for the same number of steps
+    "data": [
+        ("all clips, mirrored, extended windows (preset)", {}),
+        ("no mirroring", {"data.mirrored": "false"}),
+        ("no extended windows (Holden's rule)", {"data.extended": "false"}),
+        ("50% of the clips", {"data.clip_fraction": "0.5"}),
+        ("25% of the clips", {"data.clip_fraction": "0.25"}),
+    ],
 }
