@@ -54,6 +54,7 @@ from data_tools import bvh, database
 from data_tools.profile import detect_profile, load_profile
 from pfnn_jax import rig as rig_lib
 from pfnn_jax.io import outputs, runinfo
+from pfnn_jax.io.errors import InputError, MissingInput, guard
 
 
 def expand_inputs(paths):
@@ -65,9 +66,9 @@ def expand_inputs(paths):
         elif p.exists():
             out.append(p)
         else:
-            raise FileNotFoundError(f"--bvh: no such file or folder: {p}")
+            raise MissingInput(f"--bvh: no such file or folder: {p}")
     if not out:
-        raise FileNotFoundError(f"--bvh: no .bvh files found in {paths}")
+        raise MissingInput(f"--bvh: no .bvh files found in {paths}")
     return out
 
 
@@ -109,12 +110,12 @@ def build(bvh_paths, out, *, profile=None, mirror=False, terrain="flat", workers
           extend_style="velocity"):
     """Build the database into ``out``; returns the manifest dict. See the module docstring."""
     if terrain == "fit" and n_patches < 1:
-        raise ValueError(f"--patches {n_patches}: --terrain fit needs at least 1 patch")
+        raise InputError(f"--patches {n_patches}: --terrain fit needs at least 1 patch")
     if workers < 1:
-        raise ValueError(f"--workers {workers}: at least 1")
+        raise InputError(f"--workers {workers}: at least 1")
     clips = expand_inputs(bvh_paths)
     if terrain == "fit" and heightmaps is not None and not sorted(Path(heightmaps).glob("*.txt")):
-        raise FileNotFoundError(f"--heightmaps {heightmaps}: no *.txt heightmaps")
+        raise MissingInput(f"--heightmaps {heightmaps}: no *.txt heightmaps")
     jobs_in = [(str(c), False) for c in clips]
     if mirror:
         jobs_in += [(str(c), True) for c in clips]
@@ -124,6 +125,12 @@ def build(bvh_paths, out, *, profile=None, mirror=False, terrain="flat", workers
     with outputs.lock_beside(out, "build_database"):
         return _build_locked(out, inputs, clips, jobs_in, profile, terrain, workers, skip_bad,
                              progress, heightmaps, n_patches, extend, extend_style, mirror)
+
+
+def _failure(path: str, mirrored: bool, err: str) -> str:
+    """One failed clip's line; the error already names the file (and line) when it can."""
+    tag = " (mirror)" if mirrored else ""
+    return f"  {err}{tag}" if err.startswith(path) else f"  {path}{tag}: {err}"
 
 
 def is_database(folder: Path) -> bool:
@@ -142,9 +149,9 @@ def _build_locked(out, inputs, clips, jobs_in, profile, terrain, workers, skip_b
         parts = tmp / "parts"
         parts.mkdir()
         if extend not in database.EXTEND_MODES:
-            raise ValueError(f"--extend: one of {database.EXTEND_MODES}, got {extend!r}")
+            raise InputError(f"--extend: one of {database.EXTEND_MODES}, got {extend!r}")
         if extend_style not in database.EXTEND_STYLES:
-            raise ValueError(f"--extend-style: one of {database.EXTEND_STYLES}, got {extend_style!r}")
+            raise InputError(f"--extend-style: one of {database.EXTEND_STYLES}, got {extend_style!r}")
         spec = (terrain, None if heightmaps is None else str(heightmaps), n_patches, extend, extend_style)
         jobs = [(p, m, profile, spec, str(parts), k) for k, (p, m) in enumerate(jobs_in)]
         results = {}
@@ -164,11 +171,11 @@ def _build_locked(out, inputs, clips, jobs_in, profile, terrain, workers, skip_b
         bar.close()
         bad = [(jobs_in[k], err) for k, (rep, err) in sorted(results.items()) if err]
         if bad and not skip_bad:
-            msg = "\n".join(f"  {p}{' (mirror)' if m else ''}: {e}" for (p, m), e in bad)
+            msg = "\n".join(_failure(p, m, e) for (p, m), e in bad)
             raise database.ClipError(f"{len(bad)} clip(s) failed (use --skip-bad to skip them):\n{msg}")
         good = [k for k, (rep, err) in sorted(results.items()) if not err]
         if not good:
-            msg = "\n".join(f"  {p}{' (mirror)' if m else ''}: {e}" for (p, m), e in bad[:20])
+            msg = "\n".join(_failure(p, m, e) for (p, m), e in bad[:20])
             more = f"\n  ... and {len(bad) - 20} more" if len(bad) > 20 else ""
             raise database.ClipError(f"no clip produced any rows:\n{msg}{more}")
         n = sum(results[k][0]["rows"] for k in good)
@@ -236,7 +243,7 @@ def _build_locked(out, inputs, clips, jobs_in, profile, terrain, workers, skip_b
         raise
 
 
-def main(argv=None):
+def _main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--bvh", nargs="+", required=True, help="BVH files or folders")
@@ -258,16 +265,12 @@ def main(argv=None):
                     help="how an extended window goes on past the clip: velocity (at its end "
                          "velocity), rest (standing still: synthetic starts and stops) or both")
     args = ap.parse_args(argv)
-    try:
-        profile = load_profile(args.profile) if args.profile else None
-        t0 = time.perf_counter()
-        man = build(args.bvh, args.out, profile=profile, mirror=args.mirror,
-                    terrain=args.terrain, workers=max(1, args.workers), skip_bad=args.skip_bad,
-                    progress=sys.stderr.isatty(), heightmaps=args.heightmaps, n_patches=args.patches,
-                    extend=args.extend, extend_style=args.extend_style)
-    except (database.ClipError, FileNotFoundError, ValueError) as e:
-        print(f"build_database: error: {e}", file=sys.stderr)
-        return 2
+    profile = load_profile(args.profile) if args.profile else None
+    t0 = time.perf_counter()
+    man = build(args.bvh, args.out, profile=profile, mirror=args.mirror,
+                terrain=args.terrain, workers=max(1, args.workers), skip_bad=args.skip_bad,
+                progress=sys.stderr.isatty(), heightmaps=args.heightmaps, n_patches=args.patches,
+                extend=args.extend, extend_style=args.extend_style)
     dt = time.perf_counter() - t0
     print(f"{len(man['clips'])} clips -> {man['rows']:,} rows (X {man['x_dim']}, Y {man['y_dim']}; "
           f"{man['rows_extended']:,} from extended windows) in {dt:.1f} s; wrote {args.out}")
@@ -278,6 +281,11 @@ def main(argv=None):
     for s in man["skipped"]:
         print(f"  skipped{' (mirror)' if s['mirror'] else ''}: {s['error']}")
     return 0
+
+
+def main(argv=None) -> int:
+    """The command: bad input is one line on stderr and exit code 2 (:func:`guard`)."""
+    return guard("build_database", lambda: _main(argv))
 
 
 if __name__ == "__main__":

@@ -31,6 +31,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from pfnn_jax import quat
+from pfnn_jax.io.errors import InputError
 from pfnn_jax.skeleton import Skeleton, global_to_local
 
 _POS = {"Xposition": 0, "Yposition": 1, "Zposition": 2}
@@ -42,7 +43,7 @@ MIN_FRAME_TIME, MAX_FRAME_TIME = 1e-4, 1.0  # seconds: 1 to 10,000 fps
 MAX_VALUE = 1e6  # |channel value| in cm or degrees; beyond it float32 loses the motion
 
 
-class BvhError(ValueError):
+class BvhError(InputError):
     """A malformed BVH file; the message names the file and line."""
 
     def __init__(self, path, line, msg):

@@ -18,6 +18,7 @@ import numpy as np
 from data_tools import bvh, features, labels
 from data_tools.profile import Profile, detect_profile
 from pfnn_jax import quat
+from pfnn_jax.io.errors import InputError
 from pfnn_jax.layout import Layout
 from pfnn_jax.skeleton import mirror_map, mirror_pose
 
@@ -29,7 +30,7 @@ EXTEND_MODES = ("off", "short", "all")
 EXTEND_STYLES = ("velocity", "rest", "both")
 
 
-class ClipError(ValueError):
+class ClipError(InputError):
     """A clip that cannot be built; the message names the file."""
 
 

@@ -18,6 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
+from pfnn_jax.io.errors import InputError
+
 GAIT_NAMES8 = ("stand", "walk", "jog", "run", "crouch", "jump", "crawl", "unknown")
 GAIT_NAMES6 = ("stand", "walk", "jog", "crouch", "jump", "bump")
 
@@ -45,11 +47,11 @@ def _loadtxt(path, ncols=None):
         try:
             vals = [float(v) for v in s.split()]
         except ValueError:
-            raise ValueError(f"{path}:{lineno}: non-numeric label {s!r}") from None
+            raise InputError(f"{path}:{lineno}: non-numeric label {s!r}") from None
         if ncols is not None and len(vals) != ncols:
-            raise ValueError(f"{path}:{lineno}: {len(vals)} values, expected {ncols}")
+            raise InputError(f"{path}:{lineno}: {len(vals)} values, expected {ncols}")
         if not np.all(np.isfinite(vals)):
-            raise ValueError(f"{path}:{lineno}: NaN or infinite label")
+            raise InputError(f"{path}:{lineno}: NaN or infinite label")
         rows.append(vals)
     return np.asarray(rows, np.float64)
 
@@ -57,14 +59,14 @@ def _loadtxt(path, ncols=None):
 def read_phase(path, n_frames):
     p = _loadtxt(path, 1)[:, 0]
     if len(p) != n_frames:
-        raise ValueError(f"{path}: {len(p)} phase values for a clip of {n_frames} frames")
+        raise InputError(f"{path}: {len(p)} phase values for a clip of {n_frames} frames")
     return p
 
 
 def read_gait8(path, n_frames):
     g = _loadtxt(path, 8)
     if len(g) != n_frames:
-        raise ValueError(f"{path}: {len(g)} gait rows for a clip of {n_frames} frames")
+        raise InputError(f"{path}: {len(g)} gait rows for a clip of {n_frames} frames")
     return g
 
 
@@ -89,7 +91,7 @@ def read_footsteps(path):
         try:
             vals = [int(float(v)) for v in nums if v]
         except ValueError:
-            raise ValueError(f"{path}:{lineno}: bad footstep line {line.strip()!r}") from None
+            raise InputError(f"{path}:{lineno}: bad footstep line {line.strip()!r}") from None
         out.append((vals[0], vals[1] if len(vals) > 1 else None, excluded))
     return out
 
@@ -102,7 +104,7 @@ def read_gait_keys(path):
         if not parts:
             continue
         if len(parts) < 2 or parts[1] not in GAIT_NAMES8 or not parts[0].isdigit():
-            raise ValueError(f"{path}:{lineno}: expected 'frame gait' with gait in {GAIT_NAMES8}")
+            raise InputError(f"{path}:{lineno}: expected 'frame gait' with gait in {GAIT_NAMES8}")
         keys.append((int(parts[0]), parts[1]))
     return keys
 

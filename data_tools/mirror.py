@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from data_tools import bvh, labels
+from pfnn_jax.io.errors import InputError, guard
 from pfnn_jax.skeleton import mirror_map, mirror_pose
 
 
@@ -71,7 +72,7 @@ def mirror_files(src, dst):
     return written
 
 
-def main(argv=None):
+def _main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("src")
@@ -93,19 +94,19 @@ def main(argv=None):
             print(f"mirror: error: {existing[0]} exists; pass --overwrite to replace it",
                   file=sys.stderr)
             return 2
-    try:
-        clip = bvh.read_bvh(a.src)
-        asym = asymmetry(clip)
-        if a.check and asym > 1e-3:
-            print(f"mirror: {a.src}: skeleton offsets are not left/right symmetric "
-                  f"(max difference {asym:.4f})", file=sys.stderr)
-            return 2
-        for p in mirror_files(a.src, a.dst):
-            print(f"wrote {p}")
-    except (bvh.BvhError, ValueError) as e:
-        print(f"mirror: error: {e}", file=sys.stderr)
-        return 2
+    clip = bvh.read_bvh(a.src)
+    asym = asymmetry(clip)
+    if a.check and asym > 1e-3:
+        raise InputError(f"{a.src}: skeleton offsets are not left/right symmetric "
+                         f"(max difference {asym:.4f})")
+    for p in mirror_files(a.src, a.dst):
+        print(f"wrote {p}")
     return 0
+
+
+def main(argv=None) -> int:
+    """The command: bad input is one line on stderr and exit code 2 (:func:`guard`)."""
+    return guard("mirror", lambda: _main(argv))
 
 
 if __name__ == "__main__":

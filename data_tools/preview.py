@@ -14,6 +14,7 @@ import numpy as np
 
 from data_tools import bvh, features
 from data_tools.profile import detect_profile
+from pfnn_jax.io.errors import guard
 
 
 def render(path, out, start=0, every=10, count=12, scale=None):
@@ -64,7 +65,7 @@ def render(path, out, start=0, every=10, count=12, scale=None):
     return out
 
 
-def main(argv=None):
+def _main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("bvh")
     ap.add_argument("--out", default="preview.png")
@@ -75,5 +76,10 @@ def main(argv=None):
     print(render(a.bvh, a.out, a.start, a.every, a.count))
 
 
+def main(argv=None) -> int:
+    """The command: bad input is one line on stderr and exit code 2 (:func:`guard`)."""
+    return guard("preview", lambda: _main(argv))
+
+
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

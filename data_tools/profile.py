@@ -30,6 +30,7 @@ import dataclasses
 import json
 from pathlib import Path
 
+from pfnn_jax.io.errors import InputError
 from pfnn_jax.rig import HOLDEN_MASKED
 
 
@@ -139,43 +140,43 @@ def load_profile(path) -> Profile:
     try:
         d = json.loads(path.read_text())
     except (OSError, json.JSONDecodeError) as e:
-        raise ValueError(f"{path}: cannot read profile: {e}") from None
+        raise InputError(f"{path}: cannot read profile: {e}") from None
     if not isinstance(d, dict):
-        raise ValueError(f"{path}: a profile is a JSON object")
+        raise InputError(f"{path}: a profile is a JSON object")
     unknown = sorted(set(d) - _KEYS)
     if unknown:
-        raise ValueError(f"{path}: unknown profile key(s) {unknown}; allowed {sorted(_KEYS)}")
+        raise InputError(f"{path}: unknown profile key(s) {unknown}; allowed {sorted(_KEYS)}")
 
     def pair(key):
         v = d.get(key)
         if not (isinstance(v, list) and len(v) == 2 and all(isinstance(x, str) for x in v)):
-            raise ValueError(f"{path}: '{key}' must be [left, right] joint names, got {v!r}")
+            raise InputError(f"{path}: '{key}' must be [left, right] joint names, got {v!r}")
         return tuple(v)
 
     feet = d.get("feet")
     if not (isinstance(feet, dict) and set(feet) == {"left", "right"}):
-        raise ValueError(f"{path}: 'feet' must be {{\"left\": [heel, toe], \"right\": [heel, toe]}}")
+        raise InputError(f"{path}: 'feet' must be {{\"left\": [heel, toe], \"right\": [heel, toe]}}")
     for k in ("hips", "head"):
         if not isinstance(d.get(k), str):
-            raise ValueError(f"{path}: '{k}' must be a joint name")
+            raise InputError(f"{path}: '{k}' must be a joint name")
     scale = d.get("scale", 1.0)
     if not (isinstance(scale, (int, float)) and scale > 0):
-        raise ValueError(f"{path}: 'scale' must be a positive number, got {scale!r}")
+        raise InputError(f"{path}: 'scale' must be a positive number, got {scale!r}")
     up = d.get("up_axis", "y")
     if up not in ("y", "z"):
-        raise ValueError(f"{path}: 'up_axis' must be 'y' or 'z', got {up!r}")
+        raise InputError(f"{path}: 'up_axis' must be 'y' or 'z', got {up!r}")
     jw = d.get("joint_weights", {})
     if not isinstance(jw, dict) or not all(isinstance(v, (int, float)) and v >= 0 for v in jw.values()):
-        raise ValueError(f"{path}: 'joint_weights' must map joint names to non-negative numbers")
+        raise InputError(f"{path}: 'joint_weights' must map joint names to non-negative numbers")
     cs = d.get("contact_speed", 0.02 ** 0.5)
     if not (isinstance(cs, (int, float)) and 0 < cs < 1e3):
-        raise ValueError(f"{path}: 'contact_speed' must be a positive number of cm per 60 fps frame, "
+        raise InputError(f"{path}: 'contact_speed' must be a positive number of cm per 60 fps frame, "
                          f"got {cs!r}")
     d2 = {"feet": {"left": feet["left"], "right": feet["right"]}}
     for side in ("left", "right"):
         v = d2["feet"][side]
         if not (isinstance(v, list) and len(v) == 2):
-            raise ValueError(f"{path}: feet.{side} must be [heel, toe]")
+            raise InputError(f"{path}: feet.{side} must be [heel, toe]")
     return Profile(name=d.get("name", path.stem), hips=d["hips"], shoulders=pair("shoulders"),
                    up_legs=pair("up_legs"), feet_left=tuple(feet["left"]),
                    feet_right=tuple(feet["right"]), head=d["head"], scale=float(scale),

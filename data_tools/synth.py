@@ -39,6 +39,7 @@ import numpy as np
 
 from data_tools import bvh
 from pfnn_jax import ik, quat
+from pfnn_jax.io.errors import InputError, guard
 from pfnn_jax.skeleton import CMU31_NAMES, CMU31_PARENTS, fk
 
 CM_PER_UNIT = 5.6444  # Holden's to_meters: CMU units -> centimetres
@@ -356,7 +357,7 @@ def write_dataset(out, minutes=10.0, seed=0, clip_seconds=60.0, skeleton="cmu31"
     skeleton (file units, scale 5.6444) or, with ``skeleton="lafan1"``, on a LAFAN1-style
     22-joint skeleton (centimetres). Returns the summary."""
     if skeleton not in SKELETONS:
-        raise ValueError(f"skeleton: one of {SKELETONS}, got {skeleton!r}")
+        raise InputError(f"skeleton: one of {SKELETONS}, got {skeleton!r}")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(seed)
@@ -399,7 +400,7 @@ def write_dataset(out, minutes=10.0, seed=0, clip_seconds=60.0, skeleton="cmu31"
     return summary
 
 
-def main(argv=None):
+def _main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--out", required=True)
@@ -414,5 +415,10 @@ def main(argv=None):
     print(f"wrote {len(s['clips'])} clips ({a.minutes} min at 60 fps) to {a.out}")
 
 
+def main(argv=None) -> int:
+    """The command: bad input is one line on stderr and exit code 2 (:func:`guard`)."""
+    return guard("synth", lambda: _main(argv))
+
+
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

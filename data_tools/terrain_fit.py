@@ -25,6 +25,8 @@ from pathlib import Path
 import numpy as np
 from scipy.interpolate import RBFInterpolator
 
+from pfnn_jax.io.errors import InputError, MissingInput
+
 HSCALE = 3.937007874  # cm per heightmap sample
 VSCALE = 3.0  # height multiplier
 PATCH = 128
@@ -46,7 +48,7 @@ def patches_for(heightmap_dir, n, seed):
         else:
             files = sorted(Path(heightmap_dir).glob("*.txt"))
             if not files:
-                raise FileNotFoundError(f"--heightmaps {heightmap_dir}: no *.txt heightmaps")
+                raise MissingInput(f"--heightmaps {heightmap_dir}: no *.txt heightmaps")
             maps = [load_heightmap(f) for f in files]
         _PATCH_CACHE[key] = make_patches(maps, n, seed)
     return _PATCH_CACHE[key]
@@ -58,9 +60,9 @@ def load_heightmap(path) -> np.ndarray:
     try:
         h = np.loadtxt(path, dtype=np.float64, ndmin=2)
     except ValueError as e:
-        raise ValueError(f"{path}: not a heightmap (rows of numbers): {e}") from None
+        raise InputError(f"{path}: not a heightmap (rows of numbers): {e}") from None
     if h.shape[0] < 16 or h.shape[1] < 16 or not np.all(np.isfinite(h)):
-        raise ValueError(f"{path}: heightmap {h.shape} must be at least 16 x 16 finite values")
+        raise InputError(f"{path}: heightmap {h.shape} must be at least 16 x 16 finite values")
     return h
 
 
@@ -114,7 +116,7 @@ def make_patches(heightmaps, n, seed=2):
         if np.abs(p).max() <= MAX_ABS:
             out.append(p)
     if not out:
-        raise ValueError("no heightmap patch within +-50 after mean subtraction; "
+        raise InputError("no heightmap patch within +-50 after mean subtraction; "
                          "are the heightmaps in Holden's units?")
     return np.stack(out).astype(np.float32)
 

@@ -541,4 +541,6 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
-    main()
+    from pfnn_jax.io.errors import guard
+
+    raise SystemExit(guard("bench", main))

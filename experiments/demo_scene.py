@@ -33,6 +33,7 @@ from experiments.viewer import write_viewer
 from pfnn_jax import contacts, controller, metrics, scene
 from pfnn_jax.interactions import Interaction, Target, load_clip
 from pfnn_jax.io import export, outputs, runinfo
+from pfnn_jax.io.errors import InputError, MissingInput, guard
 from pfnn_jax.rig import CMU31, EFFECTORS, REFERENCE_HIP_HEIGHT
 from pfnn_jax.terrain import Heightmap, procedural, to_trimesh
 
@@ -211,7 +212,7 @@ def demo_metrics(spec, outs, interactions, box0, box1, terrain):
     return m
 
 
-def main(argv=None):
+def _main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--out", default="runs/demo_scene")
     ap.add_argument("--weights", default=None, help="export folder or Holden-format folder")
@@ -225,20 +226,14 @@ def main(argv=None):
                 weights = str(cand)
                 break
         else:
-            print("error: no --weights given and neither runs/default/export (run "
-                  "`python -m experiments.train_pfnn`) nor ../shared/pfnn-release/network exists",
-                  file=sys.stderr)
-            return 2
+            raise MissingInput("no --weights given and neither runs/default/export (run "
+                               "`python -m experiments.train_pfnn`) nor ../shared/pfnn-release/network "
+                               "exists")
     if args.frames < 2:
-        print(f"error: --frames must be at least 2, got {args.frames}", file=sys.stderr)
-        return 2
+        raise InputError(f"must be at least 2, got {args.frames}", where="--frames")
     out = Path(args.out)
-    try:
-        outputs.claim(out, "demo_scene", [weights], recognise=_earlier_demo, create=False)
-        params, norm, info = export.load_network(weights)
-    except (OSError, ValueError) as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+    outputs.claim(out, "demo_scene", [weights], recognise=_earlier_demo, create=False)
+    params, norm, info = export.load_network(weights)
     rig = info["rig"]
     terrain = rugged_terrain()
     objects, interactions, waypoints = playground(terrain, rig)
@@ -252,14 +247,10 @@ def main(argv=None):
     legs = int(legs)
     outs = jax.device_get(outs)
     seconds = time.perf_counter() - t0
-    try:
-        with outputs.staged(out, "demo_scene", [weights], recognise=_earlier_demo) as tmp:
-            m, events, n_ok, n_all = _write_outputs(tmp, args, weights, spec, state, final, legs, outs,
-                                                    interactions, len(waypoints), box0, box_i,
-                                                    terrain, rig, seconds)
-    except outputs.OutputError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+    with outputs.staged(out, "demo_scene", [weights], recognise=_earlier_demo) as tmp:
+        m, events, n_ok, n_all = _write_outputs(tmp, args, weights, spec, state, final, legs, outs,
+                                                interactions, len(waypoints), box0, box_i,
+                                                terrain, rig, seconds)
     print(f"demo_scene: {args.frames} frames in {seconds:.1f} s; interactions {m['interactions_completed']}"
           f"/{m['interactions_scripted']}; waypoints {m['waypoints_reached']}; penetration "
           f"{m['deepest_character_object_penetration_cm']:.2f} cm; "
@@ -303,6 +294,11 @@ def _write_outputs(out, args, weights, spec, state, final, legs, outs, interacti
                  title="demo scene: door, two chairs, box, rough ground", boxes=boxes,
                  targets={"pos": outs["ik_targets"][:, 0], "w": outs["ik_weights"][:, 0]})
     return m, events, n_ok, len(finite)
+
+
+def main(argv=None) -> int:
+    """The command: bad input is one line on stderr and exit code 2 (:func:`guard`)."""
+    return guard("demo_scene", lambda: _main(argv))
 
 
 if __name__ == "__main__":

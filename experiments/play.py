@@ -41,6 +41,7 @@ from experiments.viewer import write_viewer
 from pfnn_jax import controller, metrics, stick
 from pfnn_jax import terrain as terrain_lib
 from pfnn_jax.io import export, outputs, runinfo
+from pfnn_jax.io.errors import guard
 
 CHUNK = 300  # frames per jitted scan (progress bar granularity)
 
@@ -90,30 +91,22 @@ def simulate(spec, state, controls, terr, *, progress=True):
     return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
 
 
-def main(argv=None):
+def _main(argv=None):
     args = parse_args(argv)
     out = Path(args.out or f"runs/play-{Path(args.control).stem}")
     inputs = [p for p in (args.weights, args.control, args.terrain) if Path(p).exists()]
-    try:
-        outputs.claim(out, "play", inputs, recognise=_earlier_play, create=False)
-        params, norm, info = export.load_network(args.weights)
-        controls = stick.get(args.control, args.frames)
-        terr = terrain_lib.load(args.terrain)
-    except (OSError, ValueError) as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+    outputs.claim(out, "play", inputs, recognise=_earlier_play, create=False)
+    params, norm, info = export.load_network(args.weights)
+    controls = stick.get(args.control, args.frames)
+    terr = terrain_lib.load(args.terrain)
     rig = info["rig"]
     spec = controller.make_spec(params, norm, mode=args.mode, rig=rig, use_foot_ik=not args.no_ik)
     state = controller.initial_state(spec, terrain=terr)
     t0 = time.perf_counter()
     poses = simulate(spec, state, controls, terr, progress=not args.quiet)
     seconds = time.perf_counter() - t0
-    try:
-        with outputs.staged(out, "play", inputs, recognise=_earlier_play) as tmp:
-            first_bad, m = _write_outputs(tmp, args, argv, poses, terr, rig, info, seconds)
-    except outputs.OutputError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+    with outputs.staged(out, "play", inputs, recognise=_earlier_play) as tmp:
+        first_bad, m = _write_outputs(tmp, args, argv, poses, terr, rig, info, seconds)
     st = m["speed_tracking"]
     print(f"{args.control}: {args.frames} frames in {seconds:.1f} s; speed along the target "
           f"{st['along_target_cm_per_frame']:.2f} / {st['target_moving_cm_per_frame']:.2f} cm/frame "
@@ -158,6 +151,11 @@ def _write_outputs(out, args, argv, poses, terr, rig, info, seconds):
         m["first_non_finite_frame"] = first_bad
     bvh.write_text_atomic(out / "metrics.json", json.dumps(m, indent=2, default=float) + "\n")
     return first_bad, m
+
+
+def main(argv=None) -> int:
+    """The command: bad input is one line on stderr and exit code 2 (:func:`guard`)."""
+    return guard("play", lambda: _main(argv))
 
 
 if __name__ == "__main__":

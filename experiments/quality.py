@@ -41,6 +41,7 @@ import numpy as np
 from pfnn_jax import controller, metrics, stick
 from pfnn_jax.io import export, outputs, runinfo
 from pfnn_jax.io.atomic import write_text
+from pfnn_jax.io.errors import MissingInput, guard
 from pfnn_jax.terrain import Heightmap, procedural
 
 REPO = Path(__file__).resolve().parents[1]
@@ -421,7 +422,7 @@ def run(models: dict, frames=3000, out=Path("runs/quality"), progress=True):
             "floor_missing": why,
         }
     if not results:
-        raise FileNotFoundError("quality: none of the models exists: " + ", ".join(map(str, models.values())))
+        raise MissingInput("quality: none of the models exists: " + ", ".join(map(str, models.values())))
     md = markdown(results, frames)
     with outputs.staged(out, "quality", recognise=lambda p: (p / "quality.md").is_file()) as tmp:
         _write(tmp, results, frames, md)
@@ -446,7 +447,7 @@ def _write(out, results, frames, md):
     plot(results, out / "quality.png")
 
 
-def main(argv=None):
+def _main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument(
         "--model",
@@ -466,14 +467,15 @@ def main(argv=None):
             ap.error(f"--model {m!r}: expected NAME=DIR")
         k, v = m.split("=", 1)
         models[k] = v
-    try:
-        _, md = run(models or DEFAULT_MODELS, args.frames, Path(args.out))
-    except (OSError, ValueError) as e:
-        print(f"quality: error: {e}", file=sys.stderr)
-        return 2
+    _, md = run(models or DEFAULT_MODELS, args.frames, Path(args.out))
     print(md)
     print(f"wrote {args.out}/quality.md, quality.json, quality.png")
     return 0
+
+
+def main(argv=None) -> int:
+    """The command: bad input is one line on stderr and exit code 2 (:func:`guard`)."""
+    return guard("quality", lambda: _main(argv))
 
 
 if __name__ == "__main__":

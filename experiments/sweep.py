@@ -32,6 +32,7 @@ from experiments import train_pfnn
 from experiments.configs.sweeps import SWEEPS
 from pfnn_jax.io import outputs
 from pfnn_jax.io.atomic import write_text
+from pfnn_jax.io.errors import InputError, guard
 
 
 def inference_ms(kind, params, n_in, interpolation="cubic", reps=200):
@@ -57,7 +58,7 @@ def run_sweep(name, out, seeds=3, preset="smoke", cache=None, extra=(), *, rollo
     """Train and judge every (variant, seed) of sweep ``name`` into ``out``; returns the rows.
     Finished runs (``runs/*/eval.json``) are not redone, so an interrupted sweep continues."""
     if name not in SWEEPS:
-        raise ValueError(f"unknown sweep {name!r}; available: {', '.join(SWEEPS)}")
+        raise InputError(f"unknown sweep {name!r}; available: {', '.join(SWEEPS)}")
     out = Path(out)
     outputs.claim(out, "sweep", recognise=lambda p: (p / "runs").is_dir() or (p / "results.md").is_file())
     with outputs.FolderLock(out, "sweep"):
@@ -332,13 +333,8 @@ def main(argv=None):
     extra = ["--max-steps", str(a.max_steps)] if a.max_steps else []
     if a.data:
         extra += ["--data", a.data]
-    try:
-        run_sweep(a.sweep, a.out, a.seeds, a.preset, a.cache, extra, rollouts=not a.no_rollouts,
-                  frames=a.frames)
-    except (outputs.OutputError, FileNotFoundError) as e:
-        print(f"sweep: error: {e}", file=sys.stderr)
-        return 2
-    return 0
+    return guard("sweep", lambda: run_sweep(a.sweep, a.out, a.seeds, a.preset, a.cache, extra,
+                                            rollouts=not a.no_rollouts, frames=a.frames))
 
 
 if __name__ == "__main__":

@@ -26,13 +26,14 @@ import sys
 import typing
 
 from experiments.configs import base
+from pfnn_jax.io.errors import InputError
 
 PRESETS = ("default", "smoke", "paper", "neuranimation", "bandai")
 
 
 def load_preset(name: str) -> base.Config:
     if name not in PRESETS:
-        raise ValueError(f"unknown preset {name!r}; available: {', '.join(PRESETS)}")
+        raise InputError(f"unknown preset {name!r}; available: {', '.join(PRESETS)}")
     return importlib.import_module(f"experiments.configs.{name}").get_config()
 
 
@@ -174,18 +175,10 @@ def main(argv=None):
 
 
 def cli(argv=None) -> int:
-    """``main`` for the shell: missing data is one line on stderr and exit code 2."""
-    from experiments.data.bandai import MissingData
-    from experiments.trainer import DataError
-    from pfnn_jax.io.outputs import OutputError
-    from pfnn_jax.rig import RigError
+    """``main`` for the shell: bad input is one line on stderr and exit code 2."""
+    from pfnn_jax.io.errors import guard
 
-    try:
-        main(argv)
-    except (MissingData, FileNotFoundError, OutputError, DataError, RigError) as e:
-        print(f"train_pfnn: error: {e}", file=sys.stderr)
-        return 2
-    return 0
+    return guard("train_pfnn", lambda: main(argv))
 
 
 if __name__ == "__main__":

@@ -39,6 +39,7 @@ from jax.sharding import PartitionSpec as P
 from experiments.configs.base import Config, to_dict
 from pfnn_jax import baselines, network
 from pfnn_jax.io import checkpoint, export, outputs, runinfo
+from pfnn_jax.io.errors import InputError, MissingInput
 from pfnn_jax.rig import CMU31
 
 REPO = Path(__file__).resolve().parents[1]
@@ -69,7 +70,7 @@ def default_database(cache: Path, minutes: float, seed: int = 0) -> Path:
     return db
 
 
-class DataError(ValueError):
+class DataError(InputError):
     """A training database that cannot be used (one line naming the file and the reason)."""
 
 
@@ -89,11 +90,11 @@ def load_database(path: Path):
     and hashed in one pass (:func:`scan_rows`)."""
     path = Path(path)
     if not path.exists():
-        raise FileNotFoundError(f"--data {path}: no such file or folder")
+        raise MissingInput(f"--data {path}: no such file or folder")
     if path.is_dir():
         man_path = path / "manifest.json"
         if not man_path.exists():
-            raise FileNotFoundError(f"--data {path}: no manifest.json (not a build_database folder)")
+            raise MissingInput(f"--data {path}: no manifest.json (not a build_database folder)")
         try:
             man = json.loads(man_path.read_text())
             ranges = [tuple(int(v) for v in c["row_range"]) for c in man["clips"]]
@@ -117,7 +118,7 @@ def load_database(path: Path):
             d = np.load(path, mmap_mode="r", allow_pickle=False)
             for k in ("Xun", "Yun", "Pun"):
                 if k not in d.files:
-                    raise KeyError(f"--data {path}: missing array {k!r} "
+                    raise DataError(f"--data {path}: missing array {k!r} "
                                    "(Holden's database.npz has Xun, Yun, Pun)")
             X, Y, Pc = d["Xun"], d["Yun"], d["Pun"]
         except (OSError, ValueError, EOFError, zipfile.BadZipFile) as e:
@@ -133,7 +134,7 @@ def load_database(path: Path):
         ranges = [(i * n // 10, (i + 1) * n // 10) for i in range(10)]
         groups = None
     else:
-        raise FileNotFoundError(f"--data {path}: expected a build_database folder or database.npz")
+        raise MissingInput(f"--data {path}: expected a build_database folder or database.npz")
     if not (X.shape[0] == Y.shape[0] == Pc.shape[0]):
         raise DataError(f"--data {path}: X {X.shape}, Y {Y.shape}, P {Pc.shape} row counts differ")
     digest = scan_rows(path, X, Y, Pc)
@@ -256,7 +257,7 @@ def make_optimizer(cfg: Config, steps_per_epoch: int):
             list(np.cumsum(periods)[:-1]))
         wd = o.weight_decay / math.sqrt(steps_per_epoch * o.restart_period)
         return optax.adamw(sched, b1=o.b1, b2=o.b2, eps=o.eps, weight_decay=wd)
-    raise ValueError(f"optim.name: unknown optimiser {o.name!r} (adam or adamw_restarts)")
+    raise InputError(f"optim.name: unknown optimiser {o.name!r} (adam or adamw_restarts)")
 
 
 def pose_noise_scale(X, train_idx, norm, layout, sigma, max_rows=100_000, seed=0):
@@ -405,17 +406,17 @@ def train_and_evaluate(cfg: Config, out, *, cache=None, progress=None):
         norm = {"Xmean": xm_.astype(np.float32), "Xstd": xs_.astype(np.float32),
                 "Ymean": ym_.astype(np.float32), "Ystd": ys_.astype(np.float32)}
     elif cfg.data.normalisation != "holden":
-        raise ValueError(f"data.normalisation {cfg.data.normalisation!r}: holden or plain")
+        raise InputError(f"data.normalisation {cfg.data.normalisation!r}: holden or plain")
     n_batches = len(train_idx) // tcfg.batch_size
     if n_batches == 0:
-        raise ValueError(f"{len(train_idx)} training rows: fewer than one batch of {tcfg.batch_size}")
+        raise InputError(f"{len(train_idx)} training rows: fewer than one batch of {tcfg.batch_size}")
     total_steps = int(tcfg.epochs * n_batches)
     if tcfg.max_steps > 0:
         total_steps = min(total_steps, tcfg.max_steps)
     devices = jax.devices()
     n_dev = len(devices)
     if tcfg.batch_size % n_dev:
-        raise ValueError(f"train.batch_size {tcfg.batch_size} must divide over {n_dev} devices")
+        raise InputError(f"train.batch_size {tcfg.batch_size} must divide over {n_dev} devices")
 
     outputs.claim(out, "train_pfnn", [db], recognise=lambda p: (p / "config.json").is_file())
     with outputs.FolderLock(out, "train_pfnn"):
@@ -450,7 +451,7 @@ def _train_locked(cfg, out, db, X, Y, Pr, norm, norm_db, ranges, digest, train_i
         old = json.loads(config_path.read_text())
         if old != cfg_dict:
             diff = "; ".join(config_differences(old, cfg_dict))
-            raise ValueError(f"{out} holds a run with a different config ({diff}); use another "
+            raise InputError(f"{out} holds a run with a different config ({diff}); use another "
                              f"--out (or delete it) to start a new run")
     _write_json(config_path, cfg_dict)
 

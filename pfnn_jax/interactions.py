@@ -34,6 +34,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from pfnn_jax import quat
+from pfnn_jax.io.errors import InputError
 from pfnn_jax.rig import CMU31, EFFECTORS, Rig, RigError
 
 # effector names of earlier releases (Holden's CMU joint names) -> the rig roles
@@ -103,42 +104,42 @@ def clip_from_keys(spec: dict, *, rig: Rig = CMU31, frames: int = 121, where: st
     are named as :func:`clip_joint` resolves them."""
     unknown = set(spec) - {"name", "duration", "interpolation", "mask", "keys"}
     if unknown:
-        raise ValueError(f"{where}: unknown field(s) {sorted(unknown)}")
+        raise InputError(f"{where}: unknown field(s) {sorted(unknown)}")
     keys = spec.get("keys")
     if not isinstance(keys, list) or len(keys) < 2:
-        raise ValueError(f"{where}: 'keys' must list at least 2 keys (an empty clip has no motion)")
+        raise InputError(f"{where}: 'keys' must list at least 2 keys (an empty clip has no motion)")
     duration = float(spec.get("duration", 0))
     if not duration > 0:
-        raise ValueError(f"{where}: 'duration' must be > 0 seconds, got {spec.get('duration')!r}")
+        raise InputError(f"{where}: 'duration' must be > 0 seconds, got {spec.get('duration')!r}")
     interp = spec.get("interpolation", "cubic")
     if interp not in ("linear", "cubic"):
-        raise ValueError(f"{where}: 'interpolation' must be 'linear' or 'cubic', got {interp!r}")
+        raise InputError(f"{where}: 'interpolation' must be 'linear' or 'cubic', got {interp!r}")
     j = rig.n_joints
 
     def jidx(name, kw):
         try:
             return clip_joint(rig, name, kw)
         except RigError as e:
-            raise ValueError(f"{kw}: unknown joint {name!r} ({e})") from None
+            raise InputError(f"{kw}: unknown joint {name!r} ({e})") from None
 
     times, vals = [], []
     for i, key in enumerate(keys):
         kw = f"{where}: keys[{i}]"
         bad = set(key) - {"t", "root", "rotations"}
         if bad:
-            raise ValueError(f"{kw}: unknown field(s) {sorted(bad)}")
+            raise InputError(f"{kw}: unknown field(s) {sorted(bad)}")
         t = float(key.get("t", -1))
         if (i == 0 and t != 0.0) or (i == len(keys) - 1 and t != 1.0) or (times and t <= times[-1]):
-            raise ValueError(f"{kw}: normalised times must run 0 .. 1, increasing (t={t})")
+            raise InputError(f"{kw}: normalised times must run 0 .. 1, increasing (t={t})")
         v = np.zeros(3 + 3 * j)
         root = key.get("root", [0, 0, 0])
         if np.shape(root) != (3,):
-            raise ValueError(f"{kw}: 'root' must be [x, y, z] cm")
+            raise InputError(f"{kw}: 'root' must be [x, y, z] cm")
         v[:3] = root
         for name, eul in key.get("rotations", {}).items():
             ji = jidx(name, kw)
             if np.shape(eul) != (3,) or not np.all(np.isfinite(eul)):
-                raise ValueError(f"{kw}: rotation of {name!r} must be [x, y, z] degrees")
+                raise InputError(f"{kw}: rotation of {name!r} must be [x, y, z] degrees")
             v[3 + 3 * ji:6 + 3 * ji] += eul
         times.append(t)
         vals.append(v)
@@ -169,7 +170,7 @@ def load_clip(path, **kw) -> Clip:  # kw: rig, frames
     try:
         spec = json.loads(path.read_text())
     except json.JSONDecodeError as e:
-        raise ValueError(f"{path}:{e.lineno}: not valid JSON: {e.msg}") from None
+        raise InputError(f"{path}:{e.lineno}: not valid JSON: {e.msg}") from None
     return clip_from_keys(spec, where=str(path), **kw)
 
 
@@ -181,7 +182,7 @@ def clip_from_bvh(path, rig: Rig = CMU31, frames: int = 121) -> Clip:
 
     c = bvh.read_bvh(path)
     if c.num_frames < 2:
-        raise ValueError(f"{path}: a clip needs at least 2 frames, has {c.num_frames}")
+        raise InputError(f"{path}: a clip needs at least 2 frames, has {c.num_frames}")
     src = {n: i for i, n in enumerate(c.names)}
     idx = np.linspace(0, c.num_frames - 1, frames).round().astype(int)
     names = rig.names
@@ -209,7 +210,7 @@ class Target:
 
     def __post_init__(self):
         if not (isinstance(self.effector, str) and self.effector):
-            raise ValueError(f"target effector {self.effector!r}: a role or joint name")
+            raise InputError(f"target effector {self.effector!r}: a role or joint name")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -248,4 +249,4 @@ class Interaction:
             return self.duration
         if self.clip is not None:
             return self.clip.duration
-        raise ValueError(f"interaction {self.name!r}: needs a duration or a clip")
+        raise InputError(f"interaction {self.name!r}: needs a duration or a clip")

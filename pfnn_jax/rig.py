@@ -33,6 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
+from pfnn_jax.io.errors import InputError
 from pfnn_jax.layout import Layout
 
 SIDES = ("left", "right")
@@ -44,7 +45,7 @@ PROPORTIONS = ("heel_stance", "toe_stance", "foot_length", "hip_height", "walk_s
                "source_fps")  # the measured scalar fields of a Rig
 
 
-class RigError(ValueError):
+class RigError(InputError):
     """A rig that does not fit: the message names the file or field."""
 
 
@@ -371,7 +372,8 @@ def measure(rig: Rig, X, Y, *, max_rows: int = 200_000, seed: int = 0) -> Rig:
     cycle's ground, as the database stores them): stance heights = median heel / toe
     height while in contact; foot length = median heel-toe distance; hips height = median;
     walk / jog speeds = median root speed over rows whose current gait is walk / jog
-    (the jog speed falls back to 3x walk without jog rows); frames = the normalised mean
+    (without 100 walk rows, over the rows that move; without those, the rig's own; the
+    jog speed falls back to 3x walk without jog rows); frames = the normalised mean
     of each joint's root-space rotation."""
     from pfnn_jax import quat
 
@@ -391,7 +393,13 @@ def measure(rig: Rig, X, Y, *, max_rows: int = 200_000, seed: int = 0) -> Rig:
     speed = np.linalg.norm(y[:, lay.y_root_vel : lay.y_root_vel + 2], axis=-1)
     walk = x[:, lay.x_gait(1)] > 0.5
     jog = x[:, lay.x_gait(2)] > 0.5
-    walk_speed = float(np.median(speed[walk])) if walk.sum() > 100 else float(np.median(speed))
+    moving = speed > 0.1  # cm/frame
+    if walk.sum() > 100:
+        walk_speed = float(np.median(speed[walk]))
+    elif moving.sum() > 100:
+        walk_speed = float(np.median(speed[moving]))
+    else:  # rows that hardly move (a standing clip): keep the rig's own speed
+        walk_speed = rig.walk_speed
     jog_speed = float(np.median(speed[jog])) if jog.sum() > 100 else 3.0 * walk_speed
     logs = y[:, lay.y_joint_rot : lay.y_joint_rot + 3 * J].reshape(-1, J, 3).mean(0)
     q = np.asarray(quat.quat_exp(np.asarray(logs, np.float32)))

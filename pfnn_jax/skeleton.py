@@ -17,6 +17,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from pfnn_jax import quat
+from pfnn_jax.io.errors import InputError
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -41,16 +42,16 @@ class Skeleton:
         object.__setattr__(self, "offsets", off)
         j = len(self.names)
         if len(self.parents) != j or off.shape != (j, 3):
-            raise ValueError(
+            raise InputError(
                 f"skeleton: {j} names, {len(self.parents)} parents, offsets {off.shape}; "
                 f"expected parents of length {j} and offsets ({j}, 3)"
             )
         if len(set(self.names)) != j:
             dup = sorted({n for n in self.names if self.names.count(n) > 1})
-            raise ValueError(f"skeleton: duplicate joint names {dup}")
+            raise InputError(f"skeleton: duplicate joint names {dup}")
         for i, p in enumerate(self.parents):
             if not (-1 <= p < i) or (p == -1) != (i == 0):
-                raise ValueError(
+                raise InputError(
                     f"skeleton: joint {i} ({self.names[i]!r}) has parent {p}; joints must be "
                     "depth-first with a single root at index 0 (parent -1)"
                 )
@@ -190,9 +191,9 @@ def mirror_map(names) -> np.ndarray:
         if twin is not None and twin in index:
             out[i] = index[twin]
     if sorted(out.tolist()) != list(range(len(names))):
-        raise ValueError(f"mirror map is not a permutation for joint names {names}")
+        raise InputError(f"mirror map is not a permutation for joint names {names}")
     if not np.array_equal(out[out], np.arange(len(names))):
-        raise ValueError(f"mirror map is not an involution for joint names {names}")
+        raise InputError(f"mirror map is not an involution for joint names {names}")
     return out
 
 

@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from pfnn_jax.controller import Control
+from pfnn_jax.io.errors import InputError
 
 FPS = 60
 FIELDS = ("move", "run", "strafe", "crouch", "responsive", "camera")
@@ -96,19 +97,19 @@ def from_json(path, frames):
     try:
         spec = json.loads(path.read_text())
     except json.JSONDecodeError as e:
-        raise ValueError(f"{path}:{e.lineno}: not valid JSON: {e.msg}") from None
+        raise InputError(f"{path}:{e.lineno}: not valid JSON: {e.msg}") from None
     if not isinstance(spec, dict) or not isinstance(spec.get("keys"), list) or not spec["keys"]:
-        raise ValueError(f"{path}: expected an object with a non-empty list 'keys'")
+        raise InputError(f"{path}: expected an object with a non-empty list 'keys'")
     unknown = set(spec) - {"fps", "interpolate", "keys"}
     if unknown:
-        raise ValueError(f"{path}: unknown top-level field(s) {sorted(unknown)}")
+        raise InputError(f"{path}: unknown top-level field(s) {sorted(unknown)}")
     fps = spec.get("fps", FPS)
     if isinstance(fps, bool) or not isinstance(fps, (int, float)) or not (0 < fps <= 10_000):
-        raise ValueError(f"{path}: 'fps' must be a number in (0, 10000], got {fps!r}")
+        raise InputError(f"{path}: 'fps' must be a number in (0, 10000], got {fps!r}")
     fps = float(fps)
     interp = spec.get("interpolate", "step")
     if interp not in ("step", "linear"):
-        raise ValueError(f"{path}: 'interpolate' must be 'step' or 'linear', got {interp!r}")
+        raise InputError(f"{path}: 'interpolate' must be 'step' or 'linear', got {interp!r}")
     dims = {"move": 2, "camera": 2}
     cur = {"move": [0.0, 0.0], "run": 0.0, "strafe": 0.0, "crouch": 0.0, "responsive": 0.0,
            "camera": [0.0, 1.0]}
@@ -116,16 +117,16 @@ def from_json(path, frames):
     for i, key in enumerate(spec["keys"]):
         where = f"{path}: keys[{i}]"
         if not isinstance(key, dict) or "t" not in key:
-            raise ValueError(f"{where}: each key is an object with a time 't'")
+            raise InputError(f"{where}: each key is an object with a time 't'")
         bad = set(key) - set(FIELDS) - {"t"}
         if bad:
-            raise ValueError(f"{where}: unknown field(s) {sorted(bad)}; known: t, {', '.join(FIELDS)}")
+            raise InputError(f"{where}: unknown field(s) {sorted(bad)}; known: t, {', '.join(FIELDS)}")
         t = key["t"]
         if isinstance(t, bool) or not isinstance(t, (int, float)) or not np.isfinite(t):
-            raise ValueError(f"{where}: 't' must be a finite number of seconds, got {t!r}")
+            raise InputError(f"{where}: 't' must be a finite number of seconds, got {t!r}")
         t = float(t)
         if (i == 0 and t != 0.0) or (times and t <= times[-1]):
-            raise ValueError(f"{where}: times must start at 0 and increase (t={t})")
+            raise InputError(f"{where}: times must start at 0 and increase (t={t})")
         for name, value in key.items():
             if name == "t":
                 continue
@@ -135,14 +136,14 @@ def from_json(path, frames):
             try:
                 arr = np.asarray(value, np.float64)
             except (TypeError, ValueError):
-                raise ValueError(f"{where}: field {name!r} must be {want}, got {value!r}") from None
+                raise InputError(f"{where}: field {name!r} must be {want}, got {value!r}") from None
             ok = (arr.shape == ((dims[name],) if name in dims else ()) and np.all(np.isfinite(arr))
                   and np.all((arr >= lo) & (arr <= hi)) and not isinstance(value, (bool, str)))
             if ok and name == "camera":
                 ok = bool(np.linalg.norm(arr) > 1e-6)
                 want = "a non-zero horizontal direction [x, z]"
             if not ok:
-                raise ValueError(f"{where}: field {name!r} must be {want}, got {value!r}")
+                raise InputError(f"{where}: field {name!r} must be {want}, got {value!r}")
             cur[name] = arr.tolist() if name in dims else float(arr)
         times.append(t)
         rows.append(np.concatenate([np.atleast_1d(cur[f]) for f in FIELDS]))
@@ -163,4 +164,4 @@ def get(name_or_path, frames):
         return SCRIPTS[name_or_path](frames)
     if str(name_or_path).endswith(".json"):
         return from_json(name_or_path, frames)
-    raise ValueError(f"unknown control {name_or_path!r}: one of {', '.join(SCRIPTS)} or a .json file")
+    raise InputError(f"unknown control {name_or_path!r}: one of {', '.join(SCRIPTS)} or a .json file")

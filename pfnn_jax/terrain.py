@@ -18,6 +18,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from pfnn_jax.io.errors import InputError, MissingInput
+
 PROCEDURAL = ("flat", "slope", "steps", "noise")
 
 
@@ -42,11 +44,11 @@ class Heightmap:
             warnings.simplefilter("ignore")  # an empty file: numpy warns, then returns (1, 0)
             h = np.loadtxt(path, dtype=np.float64, ndmin=2) * vscale
         if h.shape[0] < 2 or h.shape[1] < 2:
-            raise ValueError(f"{path}: a heightmap needs at least 2 x 2 heights, got {h.shape}")
+            raise InputError(f"{path}: a heightmap needs at least 2 x 2 heights, got {h.shape}")
         bad = ~(np.abs(h) <= 1e6)
         if bad.any():
             r, c = np.argwhere(bad)[0]
-            raise ValueError(f"{path}: row {r + 1}, column {c + 1}: height {h[r, c] / vscale:g} is "
+            raise InputError(f"{path}: row {r + 1}, column {c + 1}: height {h[r, c] / vscale:g} is "
                              "not finite or beyond +-1e6 cm")
         return Heightmap(jnp.asarray(h - h.mean(), jnp.float32), hscale)
 
@@ -97,7 +99,7 @@ def procedural(name: str, size: int = 1024, hscale: float = 3.937007874, seed: i
             h += (lam / 800.0) * np.sin(2 * np.pi * (np.cos(ang) * xx + np.sin(ang) * zz) / lam + ph)
         h *= 10.0 / h.std()  # std 10 cm
     else:
-        raise ValueError(f"unknown procedural terrain {name!r}: one of {', '.join(PROCEDURAL)}")
+        raise InputError(f"unknown procedural terrain {name!r}: one of {', '.join(PROCEDURAL)}")
     return Heightmap(jnp.asarray(h, jnp.float32), hscale)
 
 
@@ -109,14 +111,14 @@ def load(name_or_path) -> Heightmap:
 
     path = Path(name_or_path)
     if not path.is_file():
-        raise FileNotFoundError(f"terrain {str(name_or_path)!r}: not one of {', '.join(PROCEDURAL)} "
+        raise MissingInput(f"terrain {str(name_or_path)!r}: not one of {', '.join(PROCEDURAL)} "
                                 f"and no such file")
     try:
         return Heightmap.from_holden_text(path)
     except ValueError as e:
         if str(e).startswith(str(path)):
             raise
-        raise ValueError(f"{path}: not a text heightmap (rows of numbers): {e}") from None
+        raise InputError(f"{path}: not a text heightmap (rows of numbers): {e}") from None
 
 
 def grid_xz(hm: Heightmap):
@@ -138,7 +140,7 @@ def to_trimesh(hm: Heightmap, step: int = 1, region=None):
         ci = ci[(x[ci] >= x0) & (x[ci] <= x1)]
         ri = ri[(z[ri] >= z0) & (z[ri] <= z1)]
     if len(ci) < 2 or len(ri) < 2:
-        raise ValueError(f"terrain region {region} holds fewer than 2x2 samples")
+        raise InputError(f"terrain region {region} holds fewer than 2x2 samples")
     zz, xx = np.meshgrid(z[ri], x[ci], indexing="ij")
     verts = np.stack([xx, hts[np.ix_(ri, ci)], zz], -1).reshape(-1, 3)
     nr, nc = len(ri), len(ci)

@@ -74,7 +74,7 @@ CASES = {
     "play: foreign out": (play.main, ["--weights", "{w}/good", "--out", "{w}/net", "--quiet"],
                           "did not write (Xmean.bin"),
     "demo: frames 0": (demo_scene.main, ["--weights", "{w}/net", "--frames", "0", "--out", "{w}/d"],
-                       "--frames must be at least 2"),
+                       "demo_scene: error: --frames: must be at least 2"),
     "demo: corrupted npz": (demo_scene.main, ["--weights", "{w}/net", "--out", "{w}/d"],
                             "control_points.npz: unreadable"),
     "train: data missing": (train_pfnn.cli, ["--data", "{w}/nothing", "--out", "{w}/r"], "no such file"),

@@ -133,6 +133,12 @@ def test_measure_recovers_known_proportions():
     assert m.heel_stance == pytest.approx(9.0, abs=0.3) and m.walk_speed == pytest.approx(1.8)
     assert m.jog_speed == pytest.approx(5.0) and m.hip_height == pytest.approx(90.0)
     assert m.foot_length == pytest.approx(12.0, abs=0.5)
+    # no gait labels: the speed of the rows that move; a standing database keeps the rig's
+    X[:] = 0.0
+    Y[:, 1] = np.where(walk, 0.0, 3.0)
+    assert measure(r, X, Y).walk_speed == pytest.approx(3.0)
+    Y[:, 1] = 0.0
+    assert measure(r, X, Y).walk_speed == r.walk_speed > 0
     assert m.frames is not None and len(m.frames) == r.n_joints
 
 

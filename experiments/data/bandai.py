@@ -20,6 +20,8 @@ import sys
 import tarfile
 from pathlib import Path
 
+from pfnn_jax.io.errors import MissingInput
+
 REPO = Path(__file__).resolve().parents[2]
 ARCHIVES = ("bandai-locomotion.tar.xz", "bandai-standing.tar.xz")
 WHERE = (
@@ -31,7 +33,7 @@ WHERE = (
 )
 
 
-class MissingData(FileNotFoundError):
+class MissingData(MissingInput):
     pass
 
 

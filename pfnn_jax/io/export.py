@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from pfnn_jax.io import holden_format
+from pfnn_jax.io.errors import InputError, MissingInput
 
 N_TABLE = 50
 
@@ -91,7 +92,7 @@ def load_network(folder):
     the rig are an error naming the file and both sizes."""
     folder = Path(folder)
     if not folder.is_dir():
-        raise FileNotFoundError(f"{folder}: no such network folder")
+        raise MissingInput(f"{folder}: no such network folder")
     rig = load_rig(folder)
     lay = rig.layout
     why = (f" for rig {rig.name!r} ({rig.n_joints} joints, "
@@ -103,14 +104,14 @@ def load_network(folder):
             with np.load(cp, allow_pickle=False) as d:
                 params = {k: d[k] for k in d.files}
         except (OSError, ValueError, EOFError, zipfile.BadZipFile) as e:
-            raise ValueError(f"{cp}: unreadable control points ({type(e).__name__}: {e})") from None
+            raise InputError(f"{cp}: unreadable control points ({type(e).__name__}: {e})") from None
         missing = sorted({"W0", "b0", "W1", "b1", "W2", "b2"} - set(params))
         if missing:
-            raise ValueError(f"{cp}: missing tensors {missing}")
+            raise InputError(f"{cp}: missing tensors {missing}")
         rig.check_dims(params["W0"].shape[-1], params["W2"].shape[-2], str(cp))
         bad = sorted(k for k, v in params.items() if not np.all(np.isfinite(v)))
         if bad:
-            raise ValueError(f"{cp}: tensors {bad} contain NaN or inf")
+            raise InputError(f"{cp}: tensors {bad} contain NaN or inf")
         return params, norm, {"source": "control_points.npz", "rig": rig}
     b0 = folder / "b0_000.bin"
     hidden = b0.stat().st_size // 4 if b0.exists() else 512

@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from pfnn_jax import phase as phase_lib
+from pfnn_jax.io.errors import InputError, MissingInput
 from pfnn_jax.rig import CMU31
 
 _X, _Y = CMU31.layout.x_dim, CMU31.layout.y_dim  # Holden's 342 / 311
@@ -32,10 +33,10 @@ def _read_bin(path: Path, shape) -> np.ndarray:
     expected = int(np.prod(shape)) * 4
     size = path.stat().st_size
     if size != expected:
-        raise ValueError(f"{path}: {size} bytes, expected {expected} for float32 {shape}")
+        raise InputError(f"{path}: {size} bytes, expected {expected} for float32 {shape}")
     a = np.fromfile(path, dtype="<f4").reshape(shape)
     if not np.all(np.isfinite(a)):
-        raise ValueError(f"{path}: contains NaN or inf")
+        raise InputError(f"{path}: contains NaN or inf")
     return a
 
 
@@ -57,7 +58,7 @@ def load_phase_files(folder, indices=None, shapes=None) -> dict[int, dict[str, n
     """
     folder = Path(folder)
     if not folder.is_dir():
-        raise FileNotFoundError(f"no weight folder at {folder}")
+        raise MissingInput(f"no weight folder at {folder}")
     shapes = shapes or HOLDEN_SHAPES
     found = list_phase_files(folder)
     names = set(shapes)
@@ -66,9 +67,9 @@ def load_phase_files(folder, indices=None, shapes=None) -> dict[int, dict[str, n
         indices = complete
     missing = [i for i in indices if i not in complete]
     if missing:
-        raise FileNotFoundError(f"{folder}: incomplete phase files for indices {missing}")
+        raise MissingInput(f"{folder}: incomplete phase files for indices {missing}")
     if not indices:
-        raise FileNotFoundError(f"{folder}: no complete set of phase files {sorted(names)}")
+        raise MissingInput(f"{folder}: no complete set of phase files {sorted(names)}")
     return {i: {n: _read_bin(folder / f"{n}_{i:03d}.bin", shapes[n]) for n in shapes}
             for i in indices}
 
@@ -87,10 +88,10 @@ def load_normalisation(folder, x_dim: int = _X, y_dim: int = _Y, why: str = "") 
     for k, n in (("Xmean", x_dim), ("Xstd", x_dim), ("Ymean", y_dim), ("Ystd", y_dim)):
         p = folder / f"{k}.bin"
         if not p.exists():
-            raise FileNotFoundError(f"{p}: missing (a network folder holds Xmean/Xstd/Ymean/Ystd.bin)")
+            raise MissingInput(f"{p}: missing (a network folder holds Xmean/Xstd/Ymean/Ystd.bin)")
         size = p.stat().st_size
         if size != 4 * n:
-            raise ValueError(f"{p}: {size} bytes = {size / 4:g} float32 values, expected {n}{why}")
+            raise InputError(f"{p}: {size} bytes = {size / 4:g} float32 values, expected {n}{why}")
         out[k] = _read_bin(p, (n,))
     return out
 
@@ -124,7 +125,7 @@ def recover_control_points(phase_sets: dict[int, dict[str, np.ndarray]], n_contr
     phases = np.array(idx, np.float64) * (2 * np.pi / n_table)
     A = _catmull_rom_matrix(phases, n_control)
     if len(idx) < n_control or np.linalg.cond(A) > max_cond:
-        raise ValueError(f"phase files {idx} do not determine {n_control} control points "
+        raise InputError(f"phase files {idx} do not determine {n_control} control points "
                          f"(condition number {np.linalg.cond(A) if len(idx) >= n_control else 'inf'})")
     out, resid = {}, 0.0
     for name in phase_sets[idx[0]]:

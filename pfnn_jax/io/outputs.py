@@ -28,13 +28,14 @@ from collections.abc import Iterable
 from pathlib import Path
 
 from pfnn_jax.io.atomic import write_text
+from pfnn_jax.io.errors import InputError
 
 MARKER = ".pfnn-jax-output.json"
 LOCK = ".lock"
 _TMP = ".tmp-"  # temporary folders beside OUT: .{name}.tmp-{pid}
 
 
-class OutputError(ValueError):
+class OutputError(InputError):
     """An output folder that may not be written (one line, naming the folder)."""
 
 
