@@ -50,10 +50,10 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from data_tools import bvh, database
+from data_tools import database
 from data_tools.profile import detect_profile, load_profile
 from pfnn_jax import rig as rig_lib
-from pfnn_jax.io import outputs, runinfo
+from pfnn_jax.io import bvh, outputs, runinfo
 from pfnn_jax.io.errors import InputError, MissingInput, guard
 
 

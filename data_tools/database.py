@@ -15,9 +15,10 @@ from pathlib import Path
 
 import numpy as np
 
-from data_tools import bvh, features, labels
+from data_tools import features, labels
 from data_tools.profile import Profile, detect_profile
 from pfnn_jax import quat
+from pfnn_jax.io import bvh
 from pfnn_jax.io.errors import InputError
 from pfnn_jax.layout import Layout
 from pfnn_jax.skeleton import mirror_map, mirror_pose
@@ -355,8 +356,8 @@ def normalisation(X, Y, joint_weights, layout: Layout):
     joint position and velocity blocks are further divided by (joint weight * 0.1).
     Works on memory-mapped arrays in chunks (float64 accumulation).
     """
-    xm, xs = _mean_std(X)
-    ym, ys = _mean_std(Y)
+    xm, xs = mean_std(X)
+    ym, ys = mean_std(Y)
     xb, yb = layout.x_blocks(), layout.y_blocks()
     w = np.repeat(np.asarray(joint_weights, np.float64), 3)
     for name, (a, b) in xb.items():
@@ -374,7 +375,7 @@ def normalisation(X, Y, joint_weights, layout: Layout):
             "Ymean": ym.astype(np.float32), "Ystd": ys.astype(np.float32)}
 
 
-def _mean_std(A, chunk=65536):
+def mean_std(A, chunk=65536):
     n = A.shape[0]
     s = np.zeros(A.shape[1])
     s2 = np.zeros(A.shape[1])

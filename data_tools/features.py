@@ -25,8 +25,8 @@ import jax.numpy as jnp
 import numpy as np
 from scipy.ndimage import gaussian_filter1d
 
-from data_tools.bvh import _bucket as bvh_bucket
 from pfnn_jax import quat
+from pfnn_jax.io.bvh import bucket as bvh_bucket
 from pfnn_jax.layout import N_GAITS, STEP, WINDOW, Layout
 from pfnn_jax.skeleton import fk
 

@@ -19,7 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
-from data_tools import bvh, labels
+from data_tools import labels
+from pfnn_jax.io import atomic, bvh
 from pfnn_jax.io.errors import InputError, guard
 from pfnn_jax.skeleton import mirror_map, mirror_pose
 
@@ -57,7 +58,7 @@ def mirror_files(src, dst):
                 continue
             if k + 1 < len(steps):  # (b, next a): a cycle of the mirrored clip
                 out.append(f"{b} {steps[k + 1][0]}{' *' if ex else ''}")
-        bvh.write_text_atomic(lp_out["footsteps"], "\n".join(out) + "\n")
+        atomic.write_text(lp_out["footsteps"], "\n".join(out) + "\n")
         written.append(lp_out["footsteps"])
         if lp_in["phase"].exists():
             phase = labels.read_phase(lp_in["phase"], clip.num_frames)
@@ -67,7 +68,7 @@ def mirror_files(src, dst):
             first_b = steps[0][1] - 1 if steps[0][1] is not None else lo
             new = np.where(inside, np.mod(phase + 0.5, 1.0), 0.0)
             new[t < first_b] = 0.0  # the mirrored labels start at the first mid event
-            bvh.write_text_atomic(lp_out["phase"], "".join(f"{v:.5f}\n" for v in new))
+            atomic.write_text(lp_out["phase"], "".join(f"{v:.5f}\n" for v in new))
             written.append(lp_out["phase"])
     return written
 

@@ -12,8 +12,9 @@ from pathlib import Path
 
 import numpy as np
 
-from data_tools import bvh, features
+from data_tools import features
 from data_tools.profile import detect_profile
+from pfnn_jax.io import bvh
 from pfnn_jax.io.errors import guard
 
 

@@ -37,8 +37,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from data_tools import bvh
 from pfnn_jax import ik, quat
+from pfnn_jax.io import atomic, bvh
 from pfnn_jax.io.errors import InputError, guard
 from pfnn_jax.skeleton import CMU31_NAMES, CMU31_PARENTS, fk
 
@@ -306,7 +306,7 @@ def generate_clip(rng, n_frames, terrain_kind):
     yq = _axis_q([0, 1, 0], yaw)
     foot_rot = np.stack([np.asarray(quat.quat_mul(yq, _axis_q([1, 0, 0], -pitch[:, c])))
                          for c in range(2)], 1)
-    pad = bvh._bucket(T)
+    pad = bvh.bucket(T)
 
     def padded(a, fill=0.0):
         out = np.full((pad, *a.shape[1:]), fill, np.float32)
@@ -385,18 +385,18 @@ def write_dataset(out, minutes=10.0, seed=0, clip_seconds=60.0, skeleton="cmu31"
         if steps:
             labelled[steps[0][0]:steps[-1][0] + 1] = True
         ph = np.where(labelled, phase, 0.0)
-        bvh.write_text_atomic(out / f"{name}.phase", "".join(f"{v:.5f}\n" for v in ph))
-        bvh.write_text_atomic(out / f"{name}.gait", "".join(" ".join(f"{v:.5f}" for v in row) + "\n"
+        atomic.write_text(out / f"{name}.phase", "".join(f"{v:.5f}\n" for v in ph))
+        atomic.write_text(out / f"{name}.gait", "".join(" ".join(f"{v:.5f}" for v in row) + "\n"
                                                   for row in gait8))
-        bvh.write_text_atomic(out / f"{name}_footsteps.txt",
+        atomic.write_text(out / f"{name}_footsteps.txt",
                     "".join(f"{a} {b}\n" if b is not None else f"{a}\n" for a, b in steps))
-        bvh.write_text_atomic(out / f"{name}_terrain.txt", "\n".join(" ".join(f"{v:.3f}" for v in row)
+        atomic.write_text(out / f"{name}_terrain.txt", "\n".join(" ".join(f"{v:.3f}" for v in row)
                                                              for row in hmap) + "\n")
         summary["clips"].append({"name": name, "frames": n, "terrain": kind,
                                  "footsteps": len(steps),
                                  "gait_fractions": dict(zip(GAITS, np.round(
                                      gait8[:, [0, 1, 2, 4]].mean(0), 3).tolist(), strict=True))})
-    bvh.write_text_atomic(out / "synth.json", json.dumps(summary, indent=1))
+    atomic.write_text(out / "synth.json", json.dumps(summary, indent=1))
     return summary
 
 

@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import subprocess
 import sys
 import tempfile
@@ -32,7 +31,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from pfnn_jax import ik, network
-from pfnn_jax.io import runinfo
+from pfnn_jax.io import atomic, runinfo
 from pfnn_jax.reference import fabrik_numpy, two_bone_ik_numpy
 from pfnn_jax.rig import CMU31
 
@@ -532,10 +531,7 @@ def main(argv=None):
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     path = out / f"{args.suite}-{time.strftime('%Y%m%d-%H%M%S')}.json"
-    tmp = path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps({"suite": args.suite, "quick": args.quick, "run": info, **result},
-                              indent=1))
-    os.replace(tmp, path)
+    atomic.write_json(path, {"suite": args.suite, "quick": args.quick, "run": info, **result})
     print(f"\nsaved {path}")
     return result
 

@@ -27,12 +27,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from data_tools import bvh
 from experiments.play import peak_rss_mb
 from experiments.viewer import write_viewer
 from pfnn_jax import contacts, controller, metrics, scene
 from pfnn_jax.interactions import Interaction, Target, load_clip
-from pfnn_jax.io import export, outputs, runinfo
+from pfnn_jax.io import atomic, bvh, export, outputs, runinfo
 from pfnn_jax.io.errors import InputError, MissingInput, guard
 from pfnn_jax.rig import CMU31, EFFECTORS, REFERENCE_HIP_HEIGHT
 from pfnn_jax.terrain import Heightmap, procedural, to_trimesh
@@ -277,7 +276,7 @@ def _write_outputs(out, args, weights, spec, state, final, legs, outs, interacti
     scene_glb(out / "scene.glb", terrain, spec, state, outs["root_pos"][:, 0])
     done = np.asarray(final.done[0])
     events = events_of(np.asarray(outs["active"][:, 0]), spec.names, done, interactions)
-    bvh.write_text_atomic(out / "events.json", json.dumps(events, indent=2) + "\n")
+    atomic.write_text(out / "events.json", json.dumps(events, indent=2) + "\n")
     m = demo_metrics(spec, outs, interactions, box0, np.asarray(final.box_pos[box_i]), terrain)
     m["interactions_completed"] = int(done.sum())
     m["interactions_scripted"] = len(interactions)
@@ -286,7 +285,7 @@ def _write_outputs(out, args, weights, spec, state, final, legs, outs, interacti
     m["peak_rss_mb"] = peak_rss_mb()
     m["run"] = {"weights": weights, "rig": rig.name, "joints": rig.n_joints, "frames": args.frames,
                 **runinfo.collect()}
-    bvh.write_text_atomic(out / "metrics.json", json.dumps(m, indent=2, default=float) + "\n")
+    atomic.write_text(out / "metrics.json", json.dumps(m, indent=2, default=float) + "\n")
     boxes = {"centre": outs["box_pos"], "yaw": outs["box_yaw"], "half": np.asarray(spec.box_half)}
     write_viewer(out / "viewer.html", gpos=g[:max(n_ok, 1)], rig=rig,
                  root_pos=outs["root_pos"][:max(n_ok, 1), 0], contacts=outs["contacts"][:, 0],

@@ -36,11 +36,10 @@ import jax
 import numpy as np
 from tqdm import tqdm
 
-from data_tools import bvh
 from experiments.viewer import write_viewer
 from pfnn_jax import controller, metrics, stick
 from pfnn_jax import terrain as terrain_lib
-from pfnn_jax.io import export, outputs, runinfo
+from pfnn_jax.io import atomic, bvh, export, outputs, runinfo
 from pfnn_jax.io.errors import guard
 
 CHUNK = 300  # frames per jitted scan (progress bar granularity)
@@ -149,7 +148,7 @@ def _write_outputs(out, args, argv, poses, terr, rig, info, seconds):
                 "mode": args.mode, "foot_ik": not args.no_ik, **runinfo.collect()}
     if first_bad is not None:
         m["first_non_finite_frame"] = first_bad
-    bvh.write_text_atomic(out / "metrics.json", json.dumps(m, indent=2, default=float) + "\n")
+    atomic.write_text(out / "metrics.json", json.dumps(m, indent=2, default=float) + "\n")
     return first_bad, m
 
 

@@ -20,7 +20,6 @@ from __future__ import annotations
 import argparse
 import csv
 import json
-import os
 import shlex
 import sys
 import time
@@ -30,7 +29,7 @@ import numpy as np
 
 from experiments import train_pfnn
 from experiments.configs.sweeps import SWEEPS
-from pfnn_jax.io import outputs
+from pfnn_jax.io import atomic, outputs
 from pfnn_jax.io.atomic import write_text
 from pfnn_jax.io.errors import InputError, guard
 
@@ -244,12 +243,10 @@ def reading(rows, variants, metrics):
 
 def write_results(out, rows):
     keys = list(dict.fromkeys(k for r in rows for k in r))
-    tmp = out / "results.csv.tmp"
-    with open(tmp, "w", newline="") as f:
+    with atomic.replacing(out / "results.csv") as tmp, open(tmp, "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=keys)
         w.writeheader()
         w.writerows(rows)
-    os.replace(tmp, out / "results.csv")
     variants = list(dict.fromkeys(r["variant"] for r in rows))
     n_seeds = len({r["seed"] for r in rows})
     have_roll = any("skating" in r for r in rows)
@@ -305,9 +302,8 @@ def _plot(out, rows, variants, metrics):
     axes[0][0].invert_yaxis()
     fig.suptitle(f"sweep {rows[0]['sweep']} (mean +- std over seeds)")
     fig.tight_layout()
-    tmp = out / "results.tmp.png"
-    fig.savefig(tmp, dpi=90)
-    os.replace(tmp, out / "results.png")
+    with atomic.replacing(out / "results.png") as tmp:
+        fig.savefig(tmp, dpi=90)
     plt.close(fig)
 
 

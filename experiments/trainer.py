@@ -23,7 +23,6 @@ import dataclasses
 import hashlib
 import json
 import math
-import os
 import sys
 import time
 import zipfile
@@ -38,17 +37,11 @@ from jax.sharding import PartitionSpec as P
 
 from experiments.configs.base import Config, to_dict
 from pfnn_jax import baselines, network
-from pfnn_jax.io import checkpoint, export, outputs, runinfo
+from pfnn_jax.io import atomic, checkpoint, export, outputs, runinfo
 from pfnn_jax.io.errors import InputError, MissingInput
 from pfnn_jax.rig import CMU31
 
 REPO = Path(__file__).resolve().parents[1]
-
-
-def _write_json(path: Path, obj):
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(obj, indent=1))
-    os.replace(tmp, path)
 
 
 # --- data ---------------------------------------------------------------------------
@@ -367,10 +360,9 @@ def plot_loss(metrics, path):
     ax.legend()
     ax.grid(alpha=0.3)
     fig.tight_layout()
-    tmp = path.with_name(".loss.tmp.png")
-    fig.savefig(tmp, dpi=90)
+    with atomic.replacing(path) as tmp:
+        fig.savefig(tmp, dpi=90)
     plt.close(fig)
-    os.replace(tmp, path)
     return path
 
 
@@ -397,10 +389,10 @@ def train_and_evaluate(cfg: Config, out, *, cache=None, progress=None):
     train_idx, valid_idx = split_by_clip(ranges, cfg.data.valid_fraction, split_seed, groups)
     train_idx = training_subset(db, train_idx, ranges, groups, cfg.data, split_seed)
     if cfg.data.normalisation == "plain":  # AI4Animation: per-dimension mean/std, 0 -> 1
-        from data_tools.database import _mean_std
+        from data_tools.database import mean_std
 
-        xm_, xs_ = _mean_std(X)
-        ym_, ys_ = _mean_std(Y)
+        xm_, xs_ = mean_std(X)
+        ym_, ys_ = mean_std(Y)
         xs_[~(xs_ > 1e-8)] = 1.0
         ys_[~(ys_ > 1e-8)] = 1.0
         norm = {"Xmean": xm_.astype(np.float32), "Xstd": xs_.astype(np.float32),
@@ -453,7 +445,7 @@ def _train_locked(cfg, out, db, X, Y, Pr, norm, norm_db, ranges, digest, train_i
             diff = "; ".join(config_differences(old, cfg_dict))
             raise InputError(f"{out} holds a run with a different config ({diff}); use another "
                              f"--out (or delete it) to start a new run")
-    _write_json(config_path, cfg_dict)
+    atomic.write_json(config_path, cfg_dict)
 
     sizes = (X.shape[1], cfg.model.hidden, cfg.model.hidden, Y.shape[1])
     rig = database_rig(db)
@@ -482,17 +474,14 @@ def _train_locked(cfg, out, db, X, Y, Pr, norm, norm_db, ranges, digest, train_i
     chunk_fn, eval_fn = make_functions(cfg, optimizer, norm, gating_idx, noise_scale)
     base_key = jax.random.PRNGKey(tcfg.seed + 1)
     info = runinfo.collect()
-    _write_json(out / "run.json", {**info, "seed": tcfg.seed, "data": str(db),
+    atomic.write_json(out / "run.json", {**info, "seed": tcfg.seed, "data": str(db),
                                    "data_sha256": digest, "rows": int(len(X)),
                                    "train_rows": int(len(train_idx)),
                                    "valid_rows": int(len(valid_idx)), "total_steps": total_steps,
                                    "steps_per_epoch": n_batches, "devices_used": n_dev})
 
     def write_metrics():
-        mpath = out / "metrics.jsonl"
-        tmp = mpath.with_name(mpath.name + ".tmp")
-        tmp.write_text("".join(json.dumps(m) + "\n" for m in metrics))
-        os.replace(tmp, mpath)
+        atomic.write_text(out / "metrics.jsonl", "".join(json.dumps(m) + "\n" for m in metrics))
 
     if not metrics:
         metrics.append({"step": 0, "epoch": 0.0,
@@ -559,10 +548,8 @@ def _train_locked(cfg, out, db, X, Y, Pr, norm, norm_db, ranges, digest, train_i
                               extra={"config": to_dict(cfg), "git": info["git"]["hash"], "step": step},
                               rig=rig)
     else:  # baselines: their parameters and normalisation, no phase table
-        (out / "export").mkdir(exist_ok=True)
-        tmp = out / "export" / "params.tmp.npz"
-        np.savez(tmp, **params_np, **{f"norm_{k}": v for k, v in norm.items()})
-        os.replace(tmp, out / "export" / "params.npz")
+        with atomic.replacing(out / "export" / "params.npz") as tmp:
+            np.savez(tmp, **params_np, **{f"norm_{k}": v for k, v in norm.items()})
     plot_loss(metrics, out / "loss.png")
     v_last = next((m["valid_mse"] for m in reversed(metrics) if "valid_mse" in m), v_first)
     total = time.perf_counter() - t_start

@@ -14,7 +14,7 @@ import json
 
 import numpy as np
 
-from data_tools.bvh import write_text_atomic
+from pfnn_jax.io.atomic import write_text
 from pfnn_jax.terrain import grid_xz
 
 PAGE = """<!DOCTYPE html>
@@ -197,4 +197,4 @@ def write_viewer(path, *, gpos, rig, root_pos, contacts, lock, phase, terrain, t
     }
     html = PAGE.replace("__TITLE__", title.replace("<", "&lt;")).replace(
         "__DATA__", json.dumps(data, separators=(",", ":")).replace("</", "<\\/"))
-    return write_text_atomic(path, html)
+    return write_text(path, html)

@@ -31,7 +31,7 @@ EPS = 1e-6
 
 
 def _norm(v, keepdims=False):
-    return quat._safe_norm(v, keepdims=keepdims, eps=1e-12)
+    return quat.safe_norm(v, keepdims=keepdims, eps=1e-12)
 
 
 def _normalize(v, fallback, eps=EPS):

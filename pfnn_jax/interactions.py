@@ -178,7 +178,7 @@ def clip_from_bvh(path, rig: Rig = CMU31, frames: int = 121) -> Clip:
     """A BVH clip as an additive layer: each joint's rotation relative to its first frame
     (joints matched by name; the others stay still), root motion in its first frame's
     heading frame."""
-    from data_tools import bvh
+    from pfnn_jax.io import bvh
 
     c = bvh.read_bvh(path)
     if c.num_frames < 2:

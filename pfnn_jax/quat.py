@@ -27,7 +27,7 @@ EPS = 1e-8
 _AXES = {"x": 0, "y": 1, "z": 2}
 
 
-def _safe_norm(v, axis=-1, keepdims=False, eps=EPS):
+def safe_norm(v, axis=-1, keepdims=False, eps=EPS):
     """Euclidean norm whose gradient is finite (zero) at v = 0."""
     sq = jnp.sum(v * v, axis=axis, keepdims=keepdims)
     safe = jnp.where(sq > eps * eps, sq, 1.0)
@@ -76,7 +76,7 @@ def quat_mul_inv(a, b):
 
 def quat_normalize(q, eps=EPS):
     """Unit quaternion; a zero quaternion maps to the identity."""
-    n = _safe_norm(q, keepdims=True)
+    n = safe_norm(q, keepdims=True)
     ident = jnp.zeros_like(q).at[..., 0].set(1.0)
     return jnp.where(n > eps, q / jnp.where(n > eps, n, 1.0), ident)
 
@@ -104,7 +104,7 @@ def quat_from_axis_angle(axis, angle):
 
     axis (..., 3), angle (...) -> (..., 4). A zero axis gives the identity.
     """
-    n = _safe_norm(axis, keepdims=True)
+    n = safe_norm(axis, keepdims=True)
     unit = axis / jnp.where(n > EPS, n, 1.0)
     half = 0.5 * jnp.asarray(angle)[..., None]
     return jnp.concatenate([jnp.cos(half), jnp.sin(half) * unit], axis=-1)
@@ -116,7 +116,7 @@ def quat_to_axis_angle(q):
     The identity returns axis (1, 0, 0) and angle 0.
     """
     q = quat_abs(q)
-    s = _safe_norm(q[..., 1:])
+    s = safe_norm(q[..., 1:])
     angle = 2.0 * jnp.arctan2(s, q[..., 0])
     default = jnp.zeros_like(q[..., 1:]).at[..., 0].set(1.0)
     axis = jnp.where(s[..., None] > EPS, q[..., 1:] / jnp.where(s > EPS, s, 1.0)[..., None],
@@ -132,7 +132,7 @@ def quat_log(q):
     q = quat_abs(q)
     w = q[..., :1]
     v = q[..., 1:]
-    s = _safe_norm(v, keepdims=True)
+    s = safe_norm(v, keepdims=True)
     half = jnp.arctan2(s, w)  # angle / 2 in [0, pi/2]
     small = s < 1e-4
     # half / s -> 1/w * (1 - s^2 / (3 w^2)) as s -> 0 (w -> 1).
@@ -148,7 +148,7 @@ def quat_exp(l):
     Inverse of :func:`quat_log` for |l| <= pi/2. (Holden's C++ returns the identity for
     |l| < 0.01; here the Taylor series is used instead, which agrees to 1e-5.)
     """
-    n = _safe_norm(l, keepdims=True)
+    n = safe_norm(l, keepdims=True)
     small = n < 1e-4
     n_safe = jnp.where(small, 1.0, n)
     sinc = jnp.where(small, 1.0 - n * n / 6.0, jnp.sin(n_safe) / n_safe)
@@ -253,8 +253,8 @@ def quat_between(u, v, eps=1e-6):
     u, v (..., 3), any non-zero lengths -> (..., 4). Antiparallel vectors give a 180
     degree turn about an axis perpendicular to u; a zero vector gives the identity.
     """
-    nu = _safe_norm(u, keepdims=True)
-    nv = _safe_norm(v, keepdims=True)
+    nu = safe_norm(u, keepdims=True)
+    nv = safe_norm(v, keepdims=True)
     zero = (nu < eps) | (nv < eps)
     un = u / jnp.where(nu < eps, 1.0, nu)
     vn = v / jnp.where(nv < eps, 1.0, nv)

@@ -12,8 +12,9 @@ Each case is classified as one of
   ok          a case whose right answer is a result (not an error), and it was right;
   unclear     a non-zero exit without a traceback that does not name what is wrong;
   traceback   a raw Python traceback;
-  silent      exit 0 with a wrong result (or ran on where it should have stopped);
-  hang        killed at the time or memory limit;
+  silent      exit 0 with a wrong result, or still running at the time limit where it
+              should have stopped;
+  hang        memory grew without bound (killed at the 3 GB cap);
   data loss   something the user had was changed, moved or deleted.
 Not part of the pytest suite (about 3 minutes); the table-driven tests in
 ``test_bad_input.py`` and the parsers' tests hold the same cases as assertions.
@@ -95,10 +96,8 @@ def classify(case, world, code):
     dt = time.perf_counter() - t0
     lost = snapshot(protect) != before
     if isinstance(p, subprocess.TimeoutExpired):
-        return (
-            "data loss" if lost else "silent" if case.expect == "ok" else "hang",
-            f"still running after {case.timeout:.0f} s",
-        )
+        # ran on where it should have stopped (a hang that eats memory meets the cap instead)
+        return ("data loss" if lost else "silent", f"no error, still running after {case.timeout:.0f} s")
     err = p.stderr.strip()
     last = err.splitlines()[-1] if err else ""
     if lost:
@@ -481,8 +480,6 @@ def cases():
                 "experiments.sweep",
                 "--sweep",
                 "normalisation",
-                "--data",
-                "{w}/db",
                 "--out",
                 "{w}/s1",
                 "--max-steps",

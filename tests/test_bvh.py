@@ -3,8 +3,8 @@ import glob
 import numpy as np
 import pytest
 
-from data_tools.bvh import BvhError, read_bvh, resample, write_bvh
 from data_tools.features import global_pose
+from pfnn_jax.io.bvh import BvhError, read_bvh, resample, write_bvh
 from pfnn_jax.skeleton import mirror_map, mirror_pose
 from tests.conftest import SHARED, require_shared
 

@@ -11,10 +11,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from data_tools import bvh
 from experiments import play
 from pfnn_jax import controller, network, reference, skeleton, stick
-from pfnn_jax.io import export
+from pfnn_jax.io import bvh, export
 from pfnn_jax.terrain import Heightmap, procedural
 
 

@@ -4,10 +4,10 @@ traceback."""
 
 import pytest
 
-from data_tools.bvh import BvhError
 from data_tools.database import ClipError
 from experiments.data.bandai import MissingData
 from experiments.trainer import DataError
+from pfnn_jax.io.bvh import BvhError
 from pfnn_jax.io.errors import InputError, MissingInput, guard
 from pfnn_jax.io.outputs import OutputError
 from pfnn_jax.rig import RigError

@@ -3,7 +3,8 @@ import glob
 import numpy as np
 import pytest
 
-from data_tools import build_database, bvh, database, features, labels
+from data_tools import build_database, database, features, labels
+from pfnn_jax.io import bvh
 from pfnn_jax.layout import Layout
 from tests.conftest import SHARED, require_shared
 

@@ -1,6 +1,7 @@
 import numpy as np
 
-from data_tools import bvh, features, labels, mirror
+from data_tools import features, labels, mirror
+from pfnn_jax.io import bvh
 from tests.conftest import SHARED, require_shared
 
 PFNN = SHARED / "mocap" / "pfnn"

@@ -10,13 +10,13 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from data_tools import build_database, bvh, database, features, synth
+from data_tools import build_database, database, features, synth
 from data_tools.profile import BANDAI, LAFAN1
 from experiments import demo_scene, play, trainer
 from experiments.configs import smoke
 from pfnn_jax import controller, foot_ik, metrics, network, quat, reference, scene, stick
 from pfnn_jax.interactions import Interaction, Target, clip_from_keys, clip_joint, effector_slot
-from pfnn_jax.io import export
+from pfnn_jax.io import bvh, export
 from pfnn_jax.layout import Layout
 from pfnn_jax.rig import CMU31, EFFECTORS, Rig, RigError, from_roles, measure
 from pfnn_jax.skeleton import fk

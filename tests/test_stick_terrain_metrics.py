@@ -7,8 +7,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from data_tools import bvh
 from pfnn_jax import metrics, quat, skeleton, stick, terrain
+from pfnn_jax.io import bvh
 from pfnn_jax.rig import CMU31
 
 

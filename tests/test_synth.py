@@ -3,7 +3,8 @@ import hashlib
 import numpy as np
 import pytest
 
-from data_tools import build_database, bvh, database, features, labels, synth
+from data_tools import build_database, database, features, labels, synth
+from pfnn_jax.io import bvh
 
 
 @pytest.fixture(scope="module")

@@ -13,12 +13,13 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 import warnings
 from pathlib import Path
 
 import jax
 import numpy as np
+
+from pfnn_jax.io import atomic
 
 
 def _manager(directory, keep):
@@ -62,9 +63,7 @@ def save(directory, step: int, tree, keep: int = 3, extra: dict | None = None):
     mgr.save(step, args=ocp.args.StandardSave(tree), force=True)
     mgr.wait_until_finished()
     meta = {"step": step, "sha256": _digest(d / str(step)), **(extra or {})}
-    tmp = d / f".sha256_{step}.tmp"
-    tmp.write_text(json.dumps(meta))
-    os.replace(tmp, d / f"sha256_{step}.json")
+    atomic.write_json(d / f"sha256_{step}.json", meta, indent=None)
     kept = set(mgr.all_steps())
     mgr.close()
     for side in d.glob("sha256_*.json"):  # drop hashes of steps orbax removed

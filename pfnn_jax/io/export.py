@@ -18,13 +18,12 @@ files are present, see :mod:`pfnn_jax.io.holden_format`).
 from __future__ import annotations
 
 import json
-import os
 import zipfile
 from pathlib import Path
 
 import numpy as np
 
-from pfnn_jax.io import holden_format
+from pfnn_jax.io import atomic, holden_format
 from pfnn_jax.io.errors import InputError, MissingInput
 
 N_TABLE = 50
@@ -56,9 +55,8 @@ def export_network(folder, params, norm, *, n_table: int = N_TABLE, extra: dict 
         rig.check_dims(params["W0"].shape[-1], params["W2"].shape[-2], f"export {folder}")
     table = _table(params, n_table, interpolation)
     folder = holden_format.write_holden_network(folder, table, norm)
-    tmp = folder / "control_points.tmp.npz"
-    np.savez(tmp, **params)
-    os.replace(tmp, folder / "control_points.npz")
+    with atomic.replacing(folder / "control_points.npz") as tmp:
+        np.savez(tmp, **params)
     manifest = {
         "format": "pfnn-jax export v1",
         "layout": "W{l}_{i:03d}.bin = W_l(phase i/50): raw little-endian float32, row-major (out, in); "

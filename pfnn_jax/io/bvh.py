@@ -22,8 +22,6 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
-import os
-import tempfile
 from pathlib import Path
 
 import jax
@@ -31,6 +29,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from pfnn_jax import quat
+from pfnn_jax.io import atomic
 from pfnn_jax.io.errors import InputError
 from pfnn_jax.skeleton import Skeleton, global_to_local
 
@@ -223,7 +222,7 @@ def _values_to_pose(values, offsets, layout):
     return lrot, lpos
 
 
-def _bucket(n, size=256):
+def bucket(n, size=256):
     """Pad lengths to a power of two (>= size) so jitted per-clip kernels compile rarely."""
     return max(size, 1 << (int(n) - 1).bit_length())
 
@@ -309,7 +308,7 @@ def read_bvh(path, *, scale: float = 1.0) -> BvhClip:
     pos_cols = [c for pos, _, _ in layout for c in pos if c >= 0]
     values[:, pos_cols] *= scale
     offsets = offsets * scale
-    padded = np.zeros((_bucket(n_frames), n_ch), np.float32)
+    padded = np.zeros((bucket(n_frames), n_ch), np.float32)
     padded[:n_frames] = values
     lrot, lpos = _values_to_pose(jnp.asarray(padded), jnp.asarray(offsets, jnp.float32), layout)
     return BvhClip(names=tuple(names), parents=tuple(parents),
@@ -380,7 +379,7 @@ def write_bvh(path, clip: BvhClip, *, scale: float = 1.0, precision: int = 6):
     out += ["MOTION", f"Frames: {t}", f"Frame Time: {clip.frame_time:.7g}"]
     values = np.zeros((t, n_ch), np.float64)
     orders = tuple(order for _, _, order in layout)
-    padded = np.zeros((_bucket(t), len(orders), 4), np.float32)
+    padded = np.zeros((bucket(t), len(orders), 4), np.float32)
     padded[..., 0] = 1.0
     padded[:t] = clip.lrot
     euler = np.asarray(_euler_degrees(jnp.asarray(padded), orders), np.float64)[:t]
@@ -392,25 +391,7 @@ def write_bvh(path, clip: BvhClip, *, scale: float = 1.0, precision: int = 6):
                 values[:, c] = clip.lpos[:, j, k] / scale
     body = "\n".join(" ".join(fmt.format(v) for v in row) for row in values)
     text = "\n".join(out) + "\n" + body + "\n"
-    return write_text_atomic(path, text)
-
-
-def write_text_atomic(path, text: str):
-    """Write ``text`` to a temporary file beside ``path`` and rename it into place, so a
-    failed or interrupted write never leaves a partial file (mode 0644)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
+    return atomic.write_text(path, text)
 
 
 def resample(clip: BvhClip, fps: float = 60.0) -> BvhClip:
@@ -449,7 +430,7 @@ def clip_from_global(names, parents, gpos, grot, *, fps: float = 60.0, order: st
     if not (np.isfinite(gpos).all() and np.isfinite(grot).all()):
         raise ValueError("pose has non-finite values; refusing to write a BVH of it")
     t = gpos.shape[0]
-    pad = _bucket(t)
+    pad = bucket(t)
     gp = np.zeros((pad,) + gpos.shape[1:], np.float32)
     gr = np.zeros((pad,) + grot.shape[1:], np.float32)
     gr[..., 0] = 1.0
