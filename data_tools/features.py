@@ -29,6 +29,7 @@ from pfnn_jax import quat
 from pfnn_jax.io.bvh import bucket as bvh_bucket
 from pfnn_jax.layout import N_GAITS, STEP, WINDOW, Layout
 from pfnn_jax.skeleton import fk
+from pfnn_jax.vec import rotate_yaw
 
 TERRAIN_WIDTH = 25.0  # cm, the side probes
 VELFACTOR = 0.02  # squared cm/frame: contact threshold (Holden's velfactor)
@@ -60,13 +61,6 @@ def global_pose(lrot, lpos, parents):
     lp[:t] = lpos
     grot, gpos = _global(jnp.asarray(lr), jnp.asarray(lp), tuple(parents))
     return np.asarray(grot)[:t], np.asarray(gpos, np.float64)[:t]
-
-
-def rotate_yaw(v, yaw):
-    """Rotate vectors (..., 3) by ``yaw`` radians about +Y (yaw broadcasts over (...))."""
-    c, s = np.cos(yaw), np.sin(yaw)
-    x, y, z = v[..., 0], v[..., 1], v[..., 2]
-    return np.stack([c * x + s * z, y, -s * x + c * z], axis=-1)
 
 
 @dataclasses.dataclass
@@ -102,11 +96,11 @@ def clip_frames(lrot, lpos, parents, idx, contact_speed: float = VELFACTOR ** 0.
     rel = gpos.copy()
     rel[:, :, 0] -= gpos[:, hips : hips + 1, 0]
     rel[:, :, 2] -= gpos[:, hips : hips + 1, 2]
-    local_pos = rotate_yaw(rel[:-1], yaw[:-1, None])
-    local_vel = rotate_yaw(gpos[1:] - gpos[:-1], yaw[:-1, None])
+    local_pos = rotate_yaw(yaw[:-1, None], rel[:-1])
+    local_vel = rotate_yaw(yaw[:-1, None], gpos[1:] - gpos[:-1])
     local_rot = np.asarray(_root_space_logs(jnp.asarray(yaw[:-1], jnp.float32),
                                             jnp.asarray(grot[:-1])), np.float64)
-    root_vel = rotate_yaw(gpos[1:, hips] - gpos[:-1, hips], yaw[:-1])
+    root_vel = rotate_yaw(yaw[:-1], gpos[1:, hips] - gpos[:-1, hips])
     # Pivots.from_quaternions(R_{t+1} * -R_t): the yaw difference, wrapped to (-pi, pi]
     d = yaw[1:] - yaw[:-1]
     root_rvel = np.arctan2(np.sin(d), np.cos(d))
@@ -176,11 +170,11 @@ def windows(cf: ClipFrames, phase, gait, hips: int, extend: bool = False, style:
     extended = (frames - WINDOW < 0) | (frames + WINDOW + 1 > t - 1)
     yaw_i = yaw[e][:, None]
     yaw_n = yaw[e + 1][:, None]
-    rootposs = rotate_yaw(hp[past] - hp[e][:, None], yaw_i)
-    rootdirs = rotate_yaw(fwd[past], yaw_i)
+    rootposs = rotate_yaw(yaw_i, hp[past] - hp[e][:, None])
+    rootdirs = rotate_yaw(yaw_i, fwd[past])
     rootgait = gx[past]  # (N, 12, 6)
-    posn = rotate_yaw(hp[fut] - hp[e + 1][:, None], yaw_n)
-    dirn = rotate_yaw(fwd[fut], yaw_n)
+    posn = rotate_yaw(yaw_n, hp[fut] - hp[e + 1][:, None])
+    dirn = rotate_yaw(yaw_n, fwd[fut])
     n = len(frames)
     X = np.concatenate([
         rootposs[..., 0], rootposs[..., 2], rootdirs[..., 0], rootdirs[..., 2],
@@ -222,6 +216,6 @@ def probe_points(cf: ClipFrames, frames, hips: int, style: str = "velocity"):
     hp, _, yaw = extended_trajectory(cf, hips, pad, style)
     past = frames[:, None] + pad + np.arange(-WINDOW, WINDOW, STEP)[None]
     centre = hp[past][..., [0, 2]]
-    side = rotate_yaw(np.broadcast_to(np.array([TERRAIN_WIDTH, 0.0, 0.0]), past.shape + (3,)),
-                      -yaw[past])[..., [0, 2]]
+    side = rotate_yaw(-yaw[past],
+                      np.broadcast_to(np.array([TERRAIN_WIDTH, 0.0, 0.0]), past.shape + (3,)))[..., [0, 2]]
     return np.stack([centre + side, centre, centre - side], axis=1)

@@ -16,6 +16,7 @@ from data_tools import features
 from data_tools.profile import detect_profile
 from pfnn_jax.io import bvh
 from pfnn_jax.io.errors import guard
+from pfnn_jax.vec import rotate_yaw
 
 
 def render(path, out, start=0, every=10, count=12, scale=None):
@@ -37,7 +38,7 @@ def render(path, out, start=0, every=10, count=12, scale=None):
     for k, f in enumerate(frames):
         p = g[f].copy()
         p[:, [0, 2]] -= g[f, idx["hips"]][[0, 2]]
-        p = features.rotate_yaw(p, yaw[f])  # into the character's frame: a sagittal view
+        p = rotate_yaw(yaw[f], p)  # into the character's frame: a sagittal view
         off = k * 70.0
         for j, par in enumerate(clip.parents):
             if par >= 0:

@@ -41,6 +41,7 @@ from pfnn_jax import ik, quat
 from pfnn_jax.io import atomic, bvh
 from pfnn_jax.io.errors import InputError, guard
 from pfnn_jax.skeleton import CMU31_NAMES, CMU31_PARENTS, fk
+from pfnn_jax.vec import rotate_yaw
 
 CM_PER_UNIT = 5.6444  # Holden's to_meters: CMU units -> centimetres
 FPS = 60.0
@@ -148,12 +149,6 @@ def terrain_height(hmap, x, z):
             + fv * ((1 - fu) * hmap[i + 1, j] + fu * hmap[i + 1, j + 1]))
 
 
-def yaw_vec(yaw, x, z):
-    """Rotate local (x, z) by yaw about +Y (facing +Z at yaw 0)."""
-    c, s = np.cos(yaw), np.sin(yaw)
-    return c * x + s * z, -s * x + c * z
-
-
 @functools.partial(jax.jit, static_argnums=())
 def _pose_kernel(lrot, lpos, targets, poles, foot_rot):
     """Leg IK (two-bone, as local corrections) and world foot orientation.
@@ -208,7 +203,7 @@ def generate_clip(rng, n_frames, terrain_kind):
         else:
             steer *= 0.9
         y += turn[t] + steer
-        dx, dz = yaw_vec(y, 0.0, speed[t])
+        dx, _, dz = rotate_yaw(y, np.array([0.0, 0.0, speed[t]]))
         p = p + np.array([dx, dz])
         yaw[t], root[t] = y, p
 
@@ -239,7 +234,7 @@ def generate_clip(rng, n_frames, terrain_kind):
         for k in td.tolist() + [0]:
             # touch down half a stance ahead of the hips: the hips pass over mid-stance
             ahead = 0.45 * speed[k] * duty[k] / max(cadence[k], 1e-6) * FPS
-            fx, fz = yaw_vec(yaw[k], side_x, ahead)
+            fx, _, fz = rotate_yaw(yaw[k], np.array([side_x, 0.0, ahead]))
             px, pz = root[k, 0] + fx, root[k, 1] + fz
             prints[k] = np.array([px, terrain_height(hmap, px, pz), pz])
         is_td = np.zeros(n_frames, bool)

@@ -132,6 +132,16 @@ def _train_and_judge(name, label, seed, run_dir, argv, command, held_out, rollou
 PILOT_STEPS = 300
 
 
+def _steady_steps_per_s(metrics, batch):
+    """Training steps per second after the first logged chunk (so without the compile),
+    from the cumulative samples/s the trainer logs; None with fewer than two records."""
+    recs = [(m["step"], m["step"] * batch / m["samples_s"]) for m in metrics if m.get("samples_s")]
+    if len(recs) < 2 or recs[-1][1] <= recs[0][1]:
+        return None
+    (s0, t0), (s1, t1) = recs[0], recs[-1]
+    return (s1 - s0) / (t1 - t0)
+
+
 def estimate_seconds(name, out, pending, done_rows, max_steps, held_out, rollouts, frames):
     """Seconds per run and how it was measured: the mean wall time of this sweep's finished
     runs, or else a pilot run (the first pending variant, ``PILOT_STEPS`` steps, judged in
@@ -150,16 +160,18 @@ def estimate_seconds(name, out, pending, done_rows, max_steps, held_out, rollout
     import io
 
     with contextlib.redirect_stdout(io.StringIO()):
-        row = _train_and_judge(name, label, seed, pilot, [*argv, "--max-steps", str(steps)], command,
-                               held_out, rollouts, frames)
+        row = _train_and_judge(name, label, seed, pilot, [*argv, "--max-steps", str(steps),
+                                                          "--train.log_every", "50"],
+                               command, held_out, rollouts, frames)
     run = json.loads((pilot / "run.json").read_text())
     cfg = json.loads((pilot / "config.json").read_text())
+    metrics = [json.loads(x) for x in (pilot / "metrics.jsonl").read_text().splitlines() if x.strip()]
     import shutil
 
     shutil.rmtree(pilot)
     full = int(cfg["train"]["epochs"] * (run["train_rows"] // cfg["train"]["batch_size"]))
     full = full if max_steps is None else min(full, max_steps)
-    steps_s = row["train_samples_s"] / row["batch_size"]
+    steps_s = _steady_steps_per_s(metrics, row["batch_size"]) or row["train_samples_s"] / row["batch_size"]
     per_run = row["wall_seconds"] + max(0, full - row["train_steps"]) / steps_s
     return per_run, (f"a {row['train_steps']}-step pilot of {label!r} ({row['wall_seconds']:.0f} s) "
                      f"scaled to {full:,} steps at {steps_s:,.0f} steps/s; variants differ")

@@ -22,9 +22,9 @@ import numpy as np
 
 from pfnn_jax import baselines, foot_ik, network, quat
 from pfnn_jax import phase as phase_lib
-from pfnn_jax.foot_ik import with_y
 from pfnn_jax.rig import CMU31, Rig
 from pfnn_jax.terrain import Heightmap
+from pfnn_jax.vec import rotate_yaw, with_y, yaw_of
 
 LENGTH = 120
 NOW = 60
@@ -148,24 +148,12 @@ class Control:
         return Control(f(move), f(camera_dir), f(run), f(strafe), f(crouch), f(responsive))
 
 
-def _yaw_of(d):
-    return jnp.arctan2(d[..., 0], d[..., 2])
-
-
-def _rot_y(yaw, v):
-    """Rotate v (..., 3) by yaw about +Y (Holden's glm::rotate(yaw, Y) * v)."""
-    c, s = jnp.cos(yaw), jnp.sin(yaw)
-    vx, vy, vz = (jnp.broadcast_to(v[..., i], jnp.broadcast_shapes(v.shape[:-1], jnp.shape(yaw)))
-                  for i in range(3))
-    return jnp.stack([c * vx + s * vz, vy, -s * vx + c * vz], -1)
-
-
 def mix_directions(x, y, a):
     """Holden's mix_directions: slerp between the yaw rotations of two horizontal
     directions (applied to +Z). A slerp of two rotations about one axis moves the angle
     linearly along the shorter arc, which is what this computes (no quaternions)."""
-    ax = _yaw_of(x)
-    d = jnp.mod(_yaw_of(y) - ax + jnp.pi, 2 * jnp.pi) - jnp.pi
+    ax = yaw_of(x)
+    d = jnp.mod(yaw_of(y) - ax + jnp.pi, 2 * jnp.pi) - jnp.pi
     yaw = ax + a * d
     return jnp.stack([jnp.sin(yaw), jnp.zeros_like(yaw), jnp.cos(yaw)], -1)
 
@@ -217,7 +205,7 @@ def step(spec: ControllerSpec, state: ControllerState, control: Control, terrain
     cam = control.camera_dir * jnp.array([1.0, 0.0, 1.0])
     cam = cam / jnp.maximum(jnp.linalg.norm(cam), 1e-8)
     speed = rig.walk_speed + (rig.jog_speed - rig.walk_speed) * control.run
-    vel_new = speed * _rot_y(_yaw_of(cam), jnp.array([control.move[0], 0.0, control.move[1]]))
+    vel_new = speed * rotate_yaw(yaw_of(cam), jnp.array([control.move[0], 0.0, control.move[1]]))
     target_vel = s.target_vel + spec.velocity_smooth * (vel_new - s.target_vel)
     strafe = s.strafe + spec.strafe_smooth * (control.strafe - s.strafe)
     vnorm = jnp.linalg.norm(target_vel)
@@ -252,9 +240,9 @@ def step(spec: ControllerSpec, state: ControllerState, control: Control, terrain
     gait = jnp.concatenate([s.traj_gait[:NOW], jnp.broadcast_to(g_now, (LENGTH - NOW, 6))])
 
     # --- heights (one batched terrain query: future points, then side probes) -------------------
-    yaw = _yaw_of(traj_dir)
+    yaw = yaw_of(traj_dir)
     idx = np.arange(0, LENGTH, 10)
-    side = _rot_y(yaw[idx], jnp.array([WIDTH, 0.0, 0.0]))
+    side = rotate_yaw(yaw[idx], jnp.array([WIDTH, 0.0, 0.0]))
     qx = jnp.concatenate([traj_pos[NOW:, 0], traj_pos[idx, 0] + side[:, 0], traj_pos[idx, 0] - side[:, 0]])
     qz = jnp.concatenate([traj_pos[NOW:, 2], traj_pos[idx, 2] + side[:, 2], traj_pos[idx, 2] - side[:, 2]])
     hq = terrain.sample(qx, qz)
@@ -266,13 +254,13 @@ def step(spec: ControllerSpec, state: ControllerState, control: Control, terrain
     root_yaw = yaw[NOW]
 
     # --- network input ------------------------------------------------------------------------
-    lpos = _rot_y(-root_yaw, traj_pos[idx] - root_pos)
-    ldir = _rot_y(-root_yaw, traj_dir[idx])
+    lpos = rotate_yaw(-root_yaw, traj_pos[idx] - root_pos)
+    ldir = rotate_yaw(-root_yaw, traj_dir[idx])
     g = gait[idx] * np.array([1, 1, 1, 1, 1, 0], np.float32)  # the demo feeds the bump gait as 0
     prev_pos = jnp.array([traj_pos[NOW - 1, 0], heights[NOW - 1], traj_pos[NOW - 1, 2]])
     prev_yaw = yaw[NOW - 1]
-    jpos = _rot_y(-prev_yaw, s.joint_pos - prev_pos)
-    jvel = _rot_y(-prev_yaw, s.joint_vel)
+    jpos = rotate_yaw(-prev_yaw, s.joint_pos - prev_pos)
+    jvel = rotate_yaw(-prev_yaw, s.joint_vel)
     h_r = hq[n_fut:n_fut + len(idx)] - root_h
     h_c = traj_pos[idx, 1] - root_h
     h_l = hq[n_fut + len(idx):] - root_h
@@ -285,14 +273,14 @@ def step(spec: ControllerSpec, state: ControllerState, control: Control, terrain
     yvel = y[lay.y_joint_vel:lay.y_joint_rot].reshape(J, 3)
     yrot = y[lay.y_joint_rot:lay.y_dim].reshape(J, 3)
     contacts = y[lay.y_contacts:lay.y_contacts + 4]
-    pos = _rot_y(root_yaw, ypos) + root_pos
-    vel = _rot_y(root_yaw, yvel)
+    pos = rotate_yaw(root_yaw, ypos) + root_pos
+    vel = rotate_yaw(root_yaw, yvel)
     root_q = quat.quat_from_axis_angle(jnp.array([0.0, 1.0, 0.0]), root_yaw)
     rot = quat.quat_mul(root_q, quat.quat_exp(yrot))
     joint_pos = (s.joint_pos + vel) + spec.joint_smooth * (pos - (s.joint_pos + vel))
     out_pos, out_rot, foot = joint_pos, rot, s.foot
     if spec.use_foot_ik:
-        facing = _rot_y(root_yaw, jnp.array([0.0, 0.0, 1.0]))
+        facing = rotate_yaw(root_yaw, jnp.array([0.0, 0.0, 1.0]))
         foot, out_pos, out_rot = foot_ik.solve(spec.ik, s.foot, joint_pos, rot, contacts, terrain,
                                                facing)
 
@@ -302,10 +290,10 @@ def step(spec: ControllerSpec, state: ControllerState, control: Control, terrain
     gait = jnp.concatenate([gait[1:NOW + 1], gait[NOW:]], 0)
     heights = jnp.concatenate([heights[1:NOW + 1], heights[NOW:]], 0)
     stand_amount = (1.0 - gait[NOW, 0]) ** 0.25
-    update = _rot_y(root_yaw, jnp.array([y[lay.y_root_vel], 0.0, y[lay.y_root_vel + 1]]))
+    update = rotate_yaw(root_yaw, jnp.array([y[lay.y_root_vel], 0.0, y[lay.y_root_vel + 1]]))
     new_now = traj_pos[NOW] + stand_amount * update
-    new_dir = _rot_y(stand_amount * -y[lay.y_root_angvel], traj_dir[NOW])
-    new_yaw = _yaw_of(new_dir)
+    new_dir = rotate_yaw(stand_amount * -y[lay.y_root_angvel], traj_dir[NOW])
+    new_yaw = yaw_of(new_dir)
     w = NOW // 10
     i = np.arange(NOW + 1, LENGTH)  # static indices: constant slices and gathers
     m = np.mod((i - NOW) / 10.0, 1.0).astype(np.float32)
@@ -316,8 +304,8 @@ def step(spec: ControllerSpec, state: ControllerState, control: Control, terrain
     fdx = (1 - m) * dx[k] + m * dx[k + 1]
     fdz = (1 - m) * dz[k] + m * dz[k + 1]
     zeros = jnp.zeros_like(fx)
-    fpos = _rot_y(new_yaw, jnp.stack([fx, zeros, fz], -1)) + new_now
-    fdir = _rot_y(new_yaw, jnp.stack([fdx, zeros, fdz], -1))
+    fpos = rotate_yaw(new_yaw, jnp.stack([fx, zeros, fz], -1)) + new_now
+    fdir = rotate_yaw(new_yaw, jnp.stack([fdx, zeros, fdz], -1))
     fdir = fdir / jnp.maximum(jnp.linalg.norm(fdir, axis=-1, keepdims=True), 1e-8)
     traj_pos = jnp.concatenate([traj_pos[:NOW], new_now[None], fpos])
     traj_dir = jnp.concatenate([traj_dir[:NOW], new_dir[None], fdir])

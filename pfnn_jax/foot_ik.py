@@ -54,6 +54,7 @@ import jax.numpy as jnp
 from pfnn_jax import ik, quat
 from pfnn_jax.rig import CMU31, Rig
 from pfnn_jax.terrain import Heightmap
+from pfnn_jax.vec import unit, with_y
 
 UP = jnp.array([0.0, 1.0, 0.0])
 
@@ -118,27 +119,16 @@ def initial_state(cfg: FootIKConfig, gpos) -> FootIKState:
                        jnp.zeros((), gpos.dtype))
 
 
-def with_y(v, y):
-    """v (..., 3) with its y component replaced (a concatenate, not a scatter: scatters are
-    slow loops on a CPU, above all under vmap)."""
-    return jnp.stack([v[..., 0], jnp.broadcast_to(y, v.shape[:-1]), v[..., 2]], -1)
-
-
-
 def _replace_rows(a, rows: dict):
     """a (J, C) with the rows {index: (C,)} replaced, as one concatenate of slices."""
     return jnp.stack([rows[j] if j in rows else a[j] for j in range(a.shape[0])])
 
 
-def _unit(v):
-    return v / jnp.maximum(jnp.linalg.norm(v, axis=-1, keepdims=True), 1e-8)
-
-
 def _frame(z, x):
     """Orthonormal rotation matrices (..., 3, 3) with columns (x, y, z) from forward z and
     side x (Gram-Schmidt, z kept)."""
-    z = _unit(z)
-    y = _unit(jnp.cross(z, x))
+    z = unit(z)
+    y = unit(jnp.cross(z, x))
     x = jnp.cross(y, z)
     return jnp.stack([x, y, z], -1)
 
@@ -206,10 +196,10 @@ def solve(cfg: FootIKConfig, st: FootIKState, gpos, grot, contacts, terrain: Hei
 
     # 3. foot orientation: point at the toe key, side axis along the terrain
     fwd = T2 - E2
-    side = _unit(jnp.cross(jnp.broadcast_to(UP, fwd.shape), fwd))
+    side = unit(jnp.cross(jnp.broadcast_to(UP, fwd.shape), fwd))
     if cfg.pin_to_ground:  # pitch so the toe lands at its key's height (foot length kept)
         length = jnp.linalg.norm(fwd, axis=-1)
-        hdir = _unit(with_y(key_t - E2, 0.0))
+        hdir = unit(with_y(key_t - E2, 0.0))
         lim = cfg.pin_max_bend / cfg.foot_length
         ty = key_t[:, 1]
         for _ in range(3):  # fixed point: the height target where the toe lands
@@ -229,7 +219,7 @@ def solve(cfg: FootIKConfig, st: FootIKState, gpos, grot, contacts, terrain: Hei
     # 3b. no toe below the ground: pitch the foot up just enough (identity otherwise)
     d = T3 - E2
     floor_y = terrain.sample(T3[:, 0], T3[:, 2]) + cfg.toe_height
-    up = _pitch_to(E2, jnp.linalg.norm(d, axis=-1), _unit(with_y(d, 0.0)), floor_y, -1.0, 0.95)
+    up = _pitch_to(E2, jnp.linalg.norm(d, axis=-1), unit(with_y(d, 0.0)), floor_y, -1.0, 0.95)
     q2 = _blend(quat.quat_between(d, up - E2), jnp.where(T3[:, 1] < floor_y, 1.0, 0.0))
     T4 = E2 + quat.quat_mul_vec(q2, d)
     qf = quat.quat_mul(q2, q)

@@ -26,6 +26,7 @@ import jax
 import jax.numpy as jnp
 
 from pfnn_jax import quat
+from pfnn_jax.vec import unit
 
 EPS = 1e-6
 
@@ -179,9 +180,6 @@ def two_joint_holden(a, b, c, target, fallback_axis, eps=1.0):
 
     Returns (qa, qb) with the convention of :func:`two_bone_ik_rotations`.
     """
-    def unit(v):
-        return v / jnp.maximum(jnp.linalg.norm(v, axis=-1, keepdims=True), 1e-8)
-
     def angle(u, v):
         return jnp.arccos(jnp.clip(jnp.sum(unit(u) * unit(v), -1), -1.0, 1.0))
 

@@ -27,10 +27,10 @@ import jax.numpy as jnp
 import numpy as np
 
 from pfnn_jax import blend, contacts, controller, ik, quat
-from pfnn_jax.foot_ik import with_y
 from pfnn_jax.interactions import effector_slot
 from pfnn_jax.rig import EFFECTORS, Rig
 from pfnn_jax.terrain import Heightmap
+from pfnn_jax.vec import with_y, yaw_quat
 
 DT = 1.0 / 60.0
 GRAVITY = 981.0  # cm/s^2
@@ -234,10 +234,6 @@ def initial_state(spec: SceneSpec, objects_state: dict, starts) -> SceneState:
     return _settle_objects(spec, st)
 
 
-def _yaw_quat(yaw):
-    return quat.quat_from_axis_angle(jnp.array([0.0, 1.0, 0.0]), yaw)
-
-
 # --- objects ---------------------------------------------------------------------------
 
 
@@ -246,7 +242,7 @@ def _support_height(spec, state, b):
     top of a box below whose footprint overlaps its own (stacking; footprints compared
     as discs of 0.7 times their half-diagonals)."""
     half = spec.box_half[b]
-    corners = contacts.box_corners(state.box_pos[b], _yaw_quat(state.box_yaw[b]), half)
+    corners = contacts.box_corners(state.box_pos[b], yaw_quat(state.box_yaw[b]), half)
     h = jnp.max(spec.terrain.sample(corners[:, 0], corners[:, 2]))
     d = state.box_pos[b] - state.box_pos  # (B, 3)
     xz = np.array([0, 2])
@@ -275,7 +271,7 @@ def _settle_objects(spec, state):
 def _door_pose(spec, b, angle):
     """Centre of door b at hinge angle (about +Y)."""
     h = spec.box_hinge[b]
-    off = quat.quat_mul_vec(_yaw_quat(angle), spec.box_hinge_offset[b])
+    off = quat.quat_mul_vec(yaw_quat(angle), spec.box_hinge_offset[b])
     return jnp.array([h[0], 0.0, h[1]]) + off
 
 
@@ -405,20 +401,20 @@ def _layers(spec, state, gpos, grot, a, u, fadew, ik_w, running, facing, root):
     lrot = blend.additive(lrot, delta, fadew * tb["clip_mask"][a])
     cur_yaw = jnp.arctan2(facing[0], facing[2])
     off = blend.sample(tb["clip_root"][a], u)
-    bones = bones.at[0].add(fadew * quat.quat_mul_vec(_yaw_quat(cur_yaw), off))
+    bones = bones.at[0].add(fadew * quat.quat_mul_vec(yaw_quat(cur_yaw), off))
     b = tb["obj"][a]
     f_pos, f_yaw = _box_frame(spec, state, b, closed=jnp.bool_(True))
     an = tb["anchor"][a]
-    a_pos = f_pos + quat.quat_mul_vec(_yaw_quat(f_yaw), jnp.array([an[0], 0.0, an[1]]))
+    a_pos = f_pos + quat.quat_mul_vec(yaw_quat(f_yaw), jnp.array([an[0], 0.0, an[1]]))
     dyaw = jnp.mod(f_yaw + an[2] - cur_yaw + jnp.pi, 2 * jnp.pi) - jnp.pi
     wa = fadew * tb["has_anchor"][a]
-    lrot = lrot.at[0].set(quat.quat_mul(_yaw_quat(wa * dyaw), lrot[0]))
+    lrot = lrot.at[0].set(quat.quat_mul(yaw_quat(wa * dyaw), lrot[0]))
     bones = bones.at[0].add((a_pos - root) * jnp.array([1.0, 0.0, 1.0]) * wa)
     grot, gpos = _pose_fk(rig, lrot, bones, bones[0])
 
     # 4. IK rigs: targets in the object's current frame; hips first, then the limbs
     o_pos, o_yaw = state.box_pos[b], state.box_yaw[b]
-    targets = o_pos + quat.quat_mul_vec(_yaw_quat(o_yaw), tb["target"][a])  # (E, 3)
+    targets = o_pos + quat.quat_mul_vec(yaw_quat(o_yaw), tb["target"][a])  # (E, 3)
     k = jnp.clip(jnp.round(u * (CURVE_SAMPLES - 1)).astype(jnp.int32), 0, CURVE_SAMPLES - 1)
     tw = jnp.where(running, tb["curve"][a, :, k], 0.0)
     w = tw * ik_w
@@ -442,7 +438,7 @@ def _character_layers(spec, state, c, pose):
     # 2. triggers (only when idle), all interactions at once
     if n_int:
         ob = tb["obj"][:n_int]
-        q = _yaw_quat(state.box_yaw[ob])
+        q = yaw_quat(state.box_yaw[ob])
         zone = state.box_pos[ob] + quat.quat_mul_vec(q, jnp.concatenate(
             [tb["zone"][:n_int, :1], jnp.zeros((n_int, 1)), tb["zone"][:n_int, 1:]], -1))
         want = quat.quat_mul_vec(q, jnp.concatenate(
@@ -490,7 +486,7 @@ def _body_box_contacts(spec, state, centres):
     """Collision spheres (N, 3) against every box: a Contact with (B, N) leaves."""
     _, rad = _body(spec)
     return contacts.sphere_box(centres[None], rad[None], state.box_pos[:, None],
-                               _yaw_quat(state.box_yaw)[:, None], spec.box_half[:, None])
+                               yaw_quat(state.box_yaw)[:, None], spec.box_half[:, None])
 
 
 def _largest_push(depth, normal):

@@ -94,7 +94,13 @@ def classify(case, world, code):
     t0 = time.perf_counter()
     p = run(code, case.argv, case.timeout, world)
     dt = time.perf_counter() - t0
-    lost = snapshot(protect) != before
+    after = snapshot(protect)
+    lost = any(h is not None and after.get(k) != h for k, h in before.items())  # changed or gone
+    left = sorted(
+        {Path(k).name for k, h in after.items() if before.get(k) is None and h is not None}
+        | {Path(k).name for k in after if k not in before}
+    )
+    left = [n for n in left if n]
     if isinstance(p, subprocess.TimeoutExpired):
         # ran on where it should have stopped (a hang that eats memory meets the cap instead)
         return ("data loss" if lost else "silent", f"no error, still running after {case.timeout:.0f} s")
@@ -113,6 +119,8 @@ def classify(case, world, code):
         return ("silent", why) if why else ("ok", f"{dt:.1f} s")
     if p.returncode == 0:
         return "silent", "exit 0: " + (case.check(world, p) if case.check else "no error")
+    if left:  # an error that leaves an output behind is not a clean refusal
+        return "unclear", f"left {left} behind; " + last[:120]
     if case.needle in err:
         return "clear", last[:160]
     return "unclear", last[:160]
@@ -141,7 +149,7 @@ def make_world(w: Path):
 
     row = list(lines[12].split())
     v = list(row)
-    v[1] = "1e39"
+    v[10] = "1e39"  # a joint rotation
     variant("value_1e39.bvh", with_row(v))
     v = list(row)
     v[5] = "1e30"
@@ -256,8 +264,12 @@ def _kill_build(world, code):
     env = {**os.environ, "PYTHONPATH": str(code), "JAX_PLATFORMS": "cpu"}
     argv = ["data_tools.build_database", "--bvh", str(world / "clips"), "--out", str(out)]
     p = subprocess.Popen(
-        [sys.executable, "-m", *argv], cwd=code, env=env, stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL, start_new_session=True,
+        [sys.executable, "-m", *argv],
+        cwd=code,
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        start_new_session=True,
     )
     temps = lambda: [q.name for q in world.iterdir() if q.name.startswith(".") and "tmp" in q.name]  # noqa: E731
     for _ in range(300):  # kill it while its temporary folder is there
@@ -384,7 +396,7 @@ def _play_prev(world, code):
 
 def cases():
     B = ["data_tools.build_database", "--bvh"]
-    T = ["experiments.train_pfnn", "--max-steps", "20", "--out", "{w}/train_out", "--data"]
+    T = ["experiments.train_pfnn", "--max-steps", "20", "--out", "{w}/train_{n}", "--data"]
     P = [
         "experiments.play",
         "--weights",
@@ -594,7 +606,8 @@ def main(argv=None):
         for c in cases():
             if a.only and a.only not in c.name:
                 continue
-            c.argv = [x.replace("{first}", first) for x in c.argv]
+            n_case = len(results)
+            c.argv = [x.replace("{first}", first).replace("{n}", str(n_case)) for x in c.argv]
             c.needle = c.needle.replace("{bad_row}", bad_row)
             t0 = time.perf_counter()
             kind, detail = classify(c, w, code)

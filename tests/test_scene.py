@@ -263,8 +263,8 @@ def test_movable_sphere_is_pushed_and_rolls_to_rest_on_the_ground(standing):
 
 
 def test_clip_from_bvh(tmp_path):
-    from pfnn_jax.io import bvh
     from pfnn_jax.interactions import clip_from_bvh
+    from pfnn_jax.io import bvh
     from pfnn_jax.skeleton import CMU31_NAMES
 
     t = 31
