@@ -30,7 +30,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from pfnn_jax import ik, network
+from pfnn_jax import ik, network, reference
 from pfnn_jax.io import atomic, runinfo
 from pfnn_jax.reference import fabrik_numpy, two_bone_ik_numpy
 from pfnn_jax.rig import CMU31
@@ -101,7 +101,7 @@ def bench_forward(batches, quick):
             row[f"{name}_gflops"] = pfnn_flops(b) / t / 1e9
         if b <= 32:
             n_ref = min(b, 4)
-            t = timeit(lambda x=x[:n_ref], ph=ph[:n_ref]: network.pfnn_forward_reference(params, x, ph),
+            t = timeit(lambda x=x[:n_ref], ph=ph[:n_ref]: reference.pfnn_forward_reference(params, x, ph),
                        min_reps=1, min_time=0.0)
             row["numpy_reference_samples_s"] = n_ref / t
         rows.append(row)

@@ -8,8 +8,9 @@ Array convention (the one stated for the whole package):
 * lengths are in the units of the data: Holden's features are in centimetres
   (CMU units times 5.6444), and his per-frame quantities are per 1/60 s frame;
 * phases are radians in [0, 2 pi) in the API (Holden's database stores cycles [0, 1));
-* names carry space and kind: ``lrot``/``lpos`` local, ``grot``/``gpos`` global,
-  ``_ws``/``_cs`` world / character space.
+* names carry space and kind: ``lrot``/``lpos`` local (the parent joint's frame),
+  ``grot``/``gpos`` global; other positions and directions are in world space unless the
+  name ends in ``_cs`` (character space: the root's frame, as the network sees them).
 
 Layers (each imports only from those above it):
 

@@ -254,18 +254,19 @@ def step(spec: ControllerSpec, state: ControllerState, control: Control, terrain
     root_yaw = yaw[NOW]
 
     # --- network input ------------------------------------------------------------------------
-    lpos = rotate_yaw(-root_yaw, traj_pos[idx] - root_pos)
-    ldir = rotate_yaw(-root_yaw, traj_dir[idx])
+    traj_pos_cs = rotate_yaw(-root_yaw, traj_pos[idx] - root_pos)
+    traj_dir_cs = rotate_yaw(-root_yaw, traj_dir[idx])
     g = gait[idx] * np.array([1, 1, 1, 1, 1, 0], np.float32)  # the demo feeds the bump gait as 0
     prev_pos = jnp.array([traj_pos[NOW - 1, 0], heights[NOW - 1], traj_pos[NOW - 1, 2]])
     prev_yaw = yaw[NOW - 1]
-    jpos = rotate_yaw(-prev_yaw, s.joint_pos - prev_pos)
-    jvel = rotate_yaw(-prev_yaw, s.joint_vel)
+    joint_pos_cs = rotate_yaw(-prev_yaw, s.joint_pos - prev_pos)
+    joint_vel_cs = rotate_yaw(-prev_yaw, s.joint_vel)
     h_r = hq[n_fut:n_fut + len(idx)] - root_h
     h_c = traj_pos[idx, 1] - root_h
     h_l = hq[n_fut + len(idx):] - root_h
-    x = jnp.concatenate([lpos[:, 0], lpos[:, 2], ldir[:, 0], ldir[:, 2], g.T.reshape(-1),
-                         jpos.reshape(-1), jvel.reshape(-1), h_r, h_c, h_l])
+    x = jnp.concatenate([traj_pos_cs[:, 0], traj_pos_cs[:, 2], traj_dir_cs[:, 0], traj_dir_cs[:, 2],
+                         g.T.reshape(-1), joint_pos_cs.reshape(-1), joint_vel_cs.reshape(-1),
+                         h_r, h_c, h_l])
     y = _network(spec, x, s.phase)
 
     # --- pose ---------------------------------------------------------------------------------

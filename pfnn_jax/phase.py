@@ -29,6 +29,7 @@ import math
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 TWO_PI = 2.0 * math.pi
 HOLDEN_TABLE_SIZE = 50
@@ -36,10 +37,12 @@ TABLE_MODES = ("constant", "linear", "cubic")
 
 
 def catmull_rom_basis(mu):
-    """Cubic Catmull-Rom basis (..., 4) on control points (k0, k1, k2, k3) at mu in [0, 1]."""
+    """Cubic Catmull-Rom basis (..., 4) on control points (k0, k1, k2, k3) at mu in [0, 1]
+    (the one home of the formula; a numpy ``mu`` stays numpy, e.g. float64)."""
+    xp = np if isinstance(mu, np.ndarray) else jnp
     mu2 = mu * mu
     mu3 = mu2 * mu
-    return jnp.stack(
+    return xp.stack(
         [
             -0.5 * mu + mu2 - 0.5 * mu3,
             1.0 - 2.5 * mu2 + 1.5 * mu3,

@@ -3,7 +3,6 @@
 They are written independently of the JAX versions (plain loops, float64, no shared
 helpers) and serve two purposes: tests compare the kernels against them, and
 ``python -m experiments.bench`` reports the kernels' speed-up over them.
-The PFNN forward reference lives beside the network (``network.pfnn_forward_reference``).
 """
 
 from __future__ import annotations
@@ -244,3 +243,36 @@ def controller_state_numpy(state):
             "target_dir": a(state.target_dir), "strafe": float(state.strafe),
             "crouch": float(state.crouch), "phase": float(state.phase),
             "joint_pos": a(state.joint_pos), "joint_vel": a(state.joint_vel)}
+
+
+def pfnn_forward_reference(params, x, phase):
+    """Slow, obvious numpy reference: per sample, Holden's cubic formula on the four
+    selected control points (y1 + mu(...) form), full weight matrices, ELU.
+
+    params: numpy-convertible dict; x (B, n_in); phase (B,) radians -> (B, n_out) float64.
+    """
+    p = {k: np.asarray(v, np.float64) for k, v in params.items()}
+    n = sum(1 for k in p if k.startswith("W"))
+    k_ctrl = p["W0"].shape[0]
+    x = np.asarray(x, np.float64)
+    phase = np.asarray(phase, np.float64)
+    out = []
+    for xi, ph in zip(x, phase, strict=True):
+        s = (ph % (2 * np.pi)) / (2 * np.pi) * k_ctrl
+        mu = s - np.floor(s)
+        k1 = int(np.floor(s)) % k_ctrl
+        k0, k2, k3 = (k1 - 1) % k_ctrl, (k1 + 1) % k_ctrl, (k1 + 2) % k_ctrl
+
+        def cubic(a, k0=k0, k1=k1, k2=k2, k3=k3, mu=mu):
+            y0, y1, y2, y3 = a[k0], a[k1], a[k2], a[k3]
+            return (y1 + mu * (0.5 * y2 - 0.5 * y0)
+                    + mu**2 * (y0 - 2.5 * y1 + 2.0 * y2 - 0.5 * y3)
+                    + mu**3 * (1.5 * y1 - 1.5 * y2 + 0.5 * y3 - 0.5 * y0))
+
+        h = xi
+        for i in range(n):
+            h = cubic(p[f"W{i}"]) @ h + cubic(p[f"b{i}"])
+            if i < n - 1:
+                h = np.maximum(h, 0) + np.exp(np.minimum(h, 0)) - 1
+        out.append(h)
+    return np.stack(out)

@@ -29,6 +29,7 @@ import numpy as np
 from pfnn_jax import blend, contacts, controller, ik, quat
 from pfnn_jax.interactions import effector_slot
 from pfnn_jax.rig import EFFECTORS, Rig
+from pfnn_jax.skeleton import fk, global_to_local
 from pfnn_jax.terrain import Heightmap
 from pfnn_jax.vec import with_y, yaw_quat
 
@@ -313,16 +314,7 @@ def _integrate_objects(spec, state):
 
 def _pose_fk(rig, lrot, bones, root):
     """FK with per-frame bone vectors ``bones`` (J, 3) in parent frames; root (3,)."""
-    from pfnn_jax.skeleton import fk
-
     return fk(lrot, bones.at[0].set(root), rig.parents)
-
-
-def _local(rig, grot, gpos):
-    p = np.maximum(np.asarray(rig.parents), 0)
-    lrot = jnp.concatenate([grot[:1], quat.quat_inv_mul(grot[p[1:]], grot[1:])])
-    bones = jnp.concatenate([gpos[:1], quat.quat_inv_mul_vec(grot[p[1:]], gpos[1:] - gpos[p[1:]])])
-    return lrot, bones
 
 
 def _spine_ik(rig, gpos, grot, target, w):
@@ -396,7 +388,7 @@ def _layers(spec, state, gpos, grot, a, u, fadew, ik_w, running, facing, root):
     tb = spec.table
     rig = spec.ctrl.rig
     # 3. the active interaction's clip layer (additive) and anchor
-    lrot, bones = _local(rig, grot, gpos)
+    lrot, bones = global_to_local(grot, gpos, rig.parents)
     delta = blend.sample_rotations(tb["clip_rot"][a], u)
     lrot = blend.additive(lrot, delta, fadew * tb["clip_mask"][a])
     cur_yaw = jnp.arctan2(facing[0], facing[2])

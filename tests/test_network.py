@@ -5,7 +5,7 @@ import pytest
 from flax import nnx
 from jax.test_util import check_grads
 
-from pfnn_jax import network, phase
+from pfnn_jax import network, phase, reference
 from pfnn_jax.io import holden_format
 from tests.conftest import NETWORK, require_shared
 
@@ -47,7 +47,7 @@ def test_init_shapes_and_bounds(full_params):
 @pytest.mark.parametrize("batch", [1, 7, 1024])
 def test_forward_matches_numpy_reference(full_params, batch):
     x, ph = inputs(batch, seed=batch)
-    ref = network.pfnn_forward_reference(full_params, x, ph)
+    ref = reference.pfnn_forward_reference(full_params, x, ph)
     got = network.pfnn_forward(full_params, x, ph)
     got_jit = jax.jit(network.pfnn_forward)(full_params, x, ph)
     scale = np.abs(ref).max()
@@ -70,7 +70,7 @@ def test_leading_batch_dims_and_phase_edges(full_params):
     ph = jnp.array([[0.0, TWO_PI, np.pi], [-0.5, 1e-7, TWO_PI - 1e-6]], jnp.float32)
     y = network.pfnn_forward(full_params, x, ph)
     assert y.shape == (2, 3, 311)
-    ref = network.pfnn_forward_reference(full_params, x.reshape(6, 342), ph.reshape(6))
+    ref = reference.pfnn_forward_reference(full_params, x.reshape(6, 342), ph.reshape(6))
     np.testing.assert_allclose(y.reshape(6, 311), ref, atol=1e-4)
     # phase 0 and 2 pi give the same network
     y0 = network.pfnn_forward(full_params, x[0, 0], jnp.float32(0.0))

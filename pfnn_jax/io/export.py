@@ -17,7 +17,6 @@ files are present, see :mod:`pfnn_jax.io.holden_format`).
 
 from __future__ import annotations
 
-import json
 import zipfile
 from pathlib import Path
 
@@ -72,7 +71,7 @@ def export_network(folder, params, norm, *, n_table: int = N_TABLE, extra: dict 
     if rig is not None:
         rig.save(folder / "rig.json")
         manifest["rig"] = rig.name
-    (folder / "manifest.json").write_text(json.dumps(manifest, indent=1))
+    atomic.write_json(folder / "manifest.json", manifest)
     return folder
 
 

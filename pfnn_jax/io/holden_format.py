@@ -97,12 +97,11 @@ def load_normalisation(folder, x_dim: int = _X, y_dim: int = _Y, why: str = "") 
 
 
 def _catmull_rom_matrix(phases, n_control):
-    """(n, K) float64 Catmull-Rom coefficients (same formula as pfnn_jax.phase)."""
+    """(n, K) float64 Catmull-Rom coefficients (:func:`pfnn_jax.phase.catmull_rom_basis`)."""
     s = np.mod(phases / (2 * np.pi), 1.0) * n_control
     k1 = np.floor(s).astype(int) % n_control
     mu = s - np.floor(s)
-    basis = np.stack([-0.5 * mu + mu**2 - 0.5 * mu**3, 1 - 2.5 * mu**2 + 1.5 * mu**3,
-                      0.5 * mu + 2 * mu**2 - 1.5 * mu**3, -0.5 * mu**2 + 0.5 * mu**3], -1)
+    basis = phase_lib.catmull_rom_basis(mu)
     A = np.zeros((len(phases), n_control))
     for j, d in enumerate((-1, 0, 1, 2)):
         np.add.at(A, (np.arange(len(phases)), (k1 + d) % n_control), basis[:, j])
@@ -165,10 +164,9 @@ def write_holden_network(folder, table: dict[str, np.ndarray], norm: dict[str, n
                 np.ascontiguousarray(a[i]).tofile(tmp / f"{name}_{i:03d}.bin")
         for name, v in norm.items():
             np.ascontiguousarray(np.asarray(v, "<f4")).tofile(tmp / f"{name}.bin")
-        if folder.exists():
-            old = folder.with_name(folder.name + ".old")
-            if old.exists():
-                shutil.rmtree(old)
+        if folder.exists():  # set aside under a fresh name of ours (never a user's FOLDER.old)
+            old = Path(tempfile.mkdtemp(prefix=f".{folder.name}.old.", dir=folder.parent))
+            old.rmdir()
             folder.rename(old)
             tmp.rename(folder)
             shutil.rmtree(old)

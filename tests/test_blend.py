@@ -1,0 +1,90 @@
+"""pfnn_jax.blend against independent numpy formulas: slerp by angles, Hamilton products,
+linear sampling, the smoothstep crossfade and the rate-limited ramp."""
+
+import numpy as np
+import pytest
+
+from pfnn_jax import blend
+
+
+def _axis_angle(axis, angle):
+    axis = np.asarray(axis, np.float64) / np.linalg.norm(axis)
+    return np.concatenate([[np.cos(angle / 2)], np.sin(angle / 2) * axis])
+
+
+def _hamilton(a, b):
+    w1, x1, y1, z1 = a
+    w2, x2, y2, z2 = b
+    return np.array([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2, w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+                     w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2])
+
+
+def _same(q, r, atol=1e-5):
+    q, r = np.asarray(q, np.float64), np.asarray(r, np.float64)
+    return np.allclose(q, r, atol=atol) or np.allclose(q, -r, atol=atol)
+
+
+def test_blend_poses_moves_along_the_arc_per_joint():
+    # joint 0 turns 0 -> 90 degrees about y, joint 1 0 -> 60 about x; weight per joint
+    qa = np.stack([_axis_angle([0, 1, 0], 0.0), _axis_angle([1, 0, 0], 0.0)]).astype(np.float32)
+    qb = np.stack([_axis_angle([0, 1, 0], np.pi / 2), _axis_angle([1, 0, 0], np.pi / 3)]).astype(np.float32)
+    pa = np.zeros((2, 3), np.float32)
+    pb = np.array([[2.0, 0, 0], [0, 4.0, 0]], np.float32)
+    for w in (0.0, 0.25, 0.5, 1.0):
+        r, p = blend.blend_poses(qa, pa, qb, pb, w)
+        assert _same(r[0], _axis_angle([0, 1, 0], w * np.pi / 2))
+        assert _same(r[1], _axis_angle([1, 0, 0], w * np.pi / 3))
+        np.testing.assert_allclose(p, w * pb, atol=1e-6)
+    r, p = blend.blend_poses(qa, pa, qb, pb, np.array([1.0, 0.0]))  # a mask: joint 0 only
+    assert _same(r[0], qb[0]) and _same(r[1], qa[1])
+    np.testing.assert_allclose(p, [[2.0, 0, 0], [0, 0, 0]], atol=1e-6)
+    # the shortest arc: B given in the other hemisphere blends the same way
+    r2, _ = blend.blend_poses(qa, pa, -qb, pb, 0.5)
+    assert _same(r2[0], _axis_angle([0, 1, 0], np.pi / 4))
+
+
+def test_additive_applies_the_scaled_offset_after_the_joint():
+    base = _axis_angle([0, 0, 1], 0.7).astype(np.float32)[None]
+    delta = _axis_angle([1, 0, 0], 0.8).astype(np.float32)[None]
+    assert _same(blend.additive(base, delta, 0.0)[0], base[0])
+    assert _same(blend.additive(base, delta, 1.0)[0], _hamilton(base[0], delta[0]))
+    assert _same(blend.additive(base, delta, 0.5)[0], _hamilton(base[0], _axis_angle([1, 0, 0], 0.4)))
+
+
+def test_sample_interpolates_neighbours_and_clamps():
+    frames = np.array([[0.0, 0.0], [10.0, 2.0], [20.0, 8.0]], np.float32)
+    np.testing.assert_allclose(blend.sample(frames, 0.0), frames[0])
+    np.testing.assert_allclose(blend.sample(frames, 1.0), frames[2])
+    np.testing.assert_allclose(blend.sample(frames, 0.25), [5.0, 1.0], atol=1e-6)
+    np.testing.assert_allclose(blend.sample(frames, 0.75), [15.0, 5.0], atol=1e-5)
+    np.testing.assert_allclose(blend.sample(frames, -3.0), frames[0])
+    np.testing.assert_allclose(blend.sample(frames, 7.0), frames[2])
+    np.testing.assert_allclose(blend.sample(frames[:1], 0.6), frames[0])  # one frame
+
+
+def test_sample_rotations_slerps_between_frames():
+    frames = np.stack([_axis_angle([0, 1, 0], a) for a in (0.0, 1.0, 3.0)]).astype(np.float32)
+    assert _same(blend.sample_rotations(frames, 0.5), frames[1])
+    assert _same(blend.sample_rotations(frames, 0.25), _axis_angle([0, 1, 0], 0.5))
+    assert _same(blend.sample_rotations(frames, 0.75), _axis_angle([0, 1, 0], 2.0))
+    assert np.linalg.norm(blend.sample_rotations(frames, 0.6)) == pytest.approx(1.0, abs=1e-6)
+
+
+def test_crossfade_is_a_smoothstep_in_and_out():
+    t = np.array([0.0, 1.0, 1.25, 1.5, 3.0, 4.75, 5.0, 6.0], np.float32)
+    w = np.asarray(blend.crossfade(t, 1.0, 5.0, 0.5))
+    smooth = lambda u: u * u * (3 - 2 * u)  # noqa: E731
+    np.testing.assert_allclose(w, [0, 0, smooth(0.5), 1, 1, smooth(0.5), 0, 0], atol=1e-6)
+    assert float(blend.crossfade(3.0, 1.0, 5.0, 0.0)) == 1.0  # no fade: a step
+
+
+def test_ramp_is_rate_limited_and_stops_at_the_target():
+    w = 0.0
+    seen = []
+    for _ in range(30):
+        w = float(blend.ramp(w, 1.0, 2.5, 1 / 60))
+        seen.append(w)
+    np.testing.assert_allclose(np.diff([0.0] + seen)[:20], 2.5 / 60, rtol=1e-5)
+    assert seen[-1] == pytest.approx(1.0) and seen[22] < 1.0  # 24 steps of 2.5/60 reach it
+    assert float(blend.ramp(0.99, 1.0, 2.5, 1 / 60)) == pytest.approx(1.0)
+    assert float(blend.ramp(0.5, 0.0, 2.5, 1.0)) == 0.0
