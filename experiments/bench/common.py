@@ -1,0 +1,91 @@
+"""What every suite shares: the timing helper, the PFNN FLOP count, the stand-in
+normalisation, the table printer, the stand-in controller network and the command runner."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import jax
+import numpy as np
+
+from pfnn_jax import network
+from pfnn_jax.rig import CMU31
+
+LAYERS = network.HOLDEN_LAYER_SIZES
+
+
+def timeit(fn, *, min_time=0.3, min_reps=3, max_reps=1000):
+    """Median seconds per call of ``fn()`` (which must block), after one warm-up call."""
+    fn()
+    times = []
+    start = time.perf_counter()
+    while len(times) < min_reps or (time.perf_counter() - start < min_time and len(times) < max_reps):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return float(np.median(times))
+
+
+def pfnn_flops(batch, n_control=4, sizes=LAYERS):
+    """Multiply-add FLOPs of the wide formulation (all K control points) per batch."""
+    return 2 * batch * n_control * sum(i * o for i, o in zip(sizes[:-1], sizes[1:], strict=True))
+
+
+def unit_normalisation(layout):
+    """Zero means, unit stds for a layout (a benchmark's stand-in normalisation)."""
+    return {"Xmean": np.zeros(layout.x_dim, np.float32), "Xstd": np.ones(layout.x_dim, np.float32),
+            "Ymean": np.zeros(layout.y_dim, np.float32), "Ystd": np.ones(layout.y_dim, np.float32)}
+
+
+def _fmt(v):
+    if isinstance(v, float):
+        return f"{v:,.3g}" if abs(v) < 1000 else f"{v:,.0f}"
+    return str(v)
+
+
+def print_table(title, rows):
+    if not rows:
+        return
+    keys = list(dict.fromkeys(k for r in rows for k in r))
+    widths = [max(len(k), *(len(_fmt(r.get(k, ""))) for r in rows)) for k in keys]
+    print(f"\n{title}")
+    print("  ".join(k.rjust(w) for k, w in zip(keys, widths, strict=True)))
+    for r in rows:
+        print("  ".join(_fmt(r.get(k, "-")).rjust(w) for k, w in zip(keys, widths, strict=True)))
+
+
+def controller_network():
+    """Holden's released weights when ../shared is there, else a freshly initialised
+    network (the timings do not depend on the weights' values)."""
+    from pfnn_jax.io import export
+
+    rel = Path(__file__).resolve().parents[2] / "shared" / "pfnn-release" / "network"
+    if rel.exists():
+        params, norm, _ = export.load_network(rel)
+        return params, norm, str(rel)
+    params = jax.tree_util.tree_map(np.asarray, network.init_pfnn(jax.random.PRNGKey(0)))
+    norm = unit_normalisation(CMU31.layout)
+    norm["Ymean"][32 + 1:32 + 93:3] = 90.0  # a standing height, so the pose is plausible
+    return params, norm, "init_pfnn (../shared absent)"
+
+
+def run_command(module, args, params, norm, source, out_name):
+    """Run ``python -m module --weights W args --out TMP/out_name`` as a user would (a
+    separate process) and return its metrics.json; W is Holden's folder when ``source``
+    is one, else the network exported to a temporary folder."""
+    with tempfile.TemporaryDirectory() as tmp:
+        weights = source
+        if not Path(source).exists():
+            from pfnn_jax.io import export
+
+            export.export_network(Path(tmp) / "net", params, norm)
+            weights = str(Path(tmp) / "net")
+        subprocess.run([sys.executable, "-m", module, "--weights", weights, *args, "--out",
+                        str(Path(tmp) / out_name)], check=True, capture_output=True,
+                       cwd=Path(__file__).resolve().parents[1])
+        return json.loads((Path(tmp) / out_name / "metrics.json").read_text())

@@ -1,0 +1,106 @@
+"""Suite ``controller``: the runtime loop per call, in a scan, batched (issue 5)."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from experiments.bench.common import controller_network, run_command, timeit
+from pfnn_jax import reference
+
+
+def suite_controller(quick=False):
+    """One character's full ``controller.step`` (jitted; cubic, Holden's table modes, with
+    and without foot IK), called once per frame from Python (``controller.Stepper``, and
+    the plain jitted ``step`` with its 29 output arrays) and inside a jitted scan
+    (``rollout``, the per-frame cost without Python in the loop);
+    Holden's demo step in numpy (``reference.controller_step_numpy``: per-frame weight
+    blending as in his C++ cubic mode, float32) in the same run; characters x frames per
+    second vmapped over 1, 64, 1,024 and 16,384 characters; and the peak RSS of
+    ``experiments.play``."""
+    from pfnn_jax import controller
+    from pfnn_jax.terrain import Heightmap
+
+    params, norm, source = controller_network()
+    terr = Heightmap.flat()
+    ctrl = controller.Control.make(move=(0.0, 1.0))
+    rows, t_frames = [], 60 if quick else 240
+    modes = [("cubic", True), ("cubic", False), ("constant", True)]
+    if not quick:
+        modes += [("holden_cubic", True), ("linear", True)]
+    per_call = {}
+    for mode, use_ik in modes:
+        spec = controller.make_spec(params, norm, mode=mode, use_foot_ik=use_ik)
+        st = [controller.initial_state(spec)]
+        step = jax.jit(controller.step)
+        for _ in range(30):  # settle into walking
+            st[0], _ = step(spec, st[0], ctrl, terr)
+
+        def call(step=step, spec=spec, st=st):
+            st[0], pose = step(spec, st[0], ctrl, terr)
+            jax.block_until_ready(pose["gpos"])
+
+        stepper = controller.Stepper(spec, st[0], terr)
+        t_plain = timeit(call, min_time=0.3 if quick else 1.5)
+        t_call = timeit(lambda stepper=stepper: stepper(ctrl), min_time=0.3 if quick else 1.5)
+        controls = jax.tree_util.tree_map(lambda a: jnp.broadcast_to(a, (t_frames,) + a.shape), ctrl)
+        roll = jax.jit(controller.rollout)
+        t_scan = timeit(lambda roll=roll, spec=spec, st=st, controls=controls: jax.block_until_ready(
+            roll(spec, st[0], controls, terr)[1]["gpos"]), min_reps=2, min_time=0.3 if quick else 1.0)
+        per_call[(mode, use_ik)] = t_call
+        rows.append({"mode": mode, "foot_ik": use_ik, "ms_per_frame_call": t_call * 1e3,
+                     "ms_per_frame_jit_step_call": t_plain * 1e3,
+                     "ms_per_frame_scan": t_scan / t_frames * 1e3})
+    net = {**{k: np.asarray(v, np.float32) for k, v in params.items()},
+           **{k: np.asarray(v, np.float32) for k, v in norm.items()}}
+    spec = controller.make_spec(params, norm, use_foot_ik=False)
+    ns = reference.controller_state_numpy(controller.initial_state(spec))
+    t_np = timeit(lambda: reference.controller_step_numpy(net, ns, (0.0, 1.0)), min_reps=5,
+                  min_time=0.3 if quick else 1.5)
+    rows.append({"mode": "numpy reference (Holden's cubic mode, weights built per frame)",
+                 "foot_ik": False, "ms_per_frame_call": t_np * 1e3,
+                 "ms_per_frame_jit_step_call": float("nan"), "ms_per_frame_scan": float("nan")})
+
+    # many characters, vmapped, each with its own position and stick
+    scale = []
+    counts = (1, 64, 1024) if quick else (1, 64, 1024, 16384)
+    spec = controller.make_spec(params, norm)
+    roll = jax.jit(jax.vmap(controller.rollout, in_axes=(None, 0, 0, None)))
+    for n in counts:
+        frames = 30 if n <= 1024 else 8
+        rng = np.random.default_rng(n)
+        starts = jnp.asarray(np.c_[rng.uniform(-500, 500, n), np.zeros(n), rng.uniform(-500, 500, n)],
+                             jnp.float32)
+        states = jax.vmap(lambda p: controller.initial_state(spec, p))(starts)
+        ang = jnp.asarray(rng.uniform(0, 2 * np.pi, n), jnp.float32)
+        moves = jnp.stack([jnp.sin(ang), jnp.cos(ang)], -1)
+        def script(m, frames=frames):
+            return jax.tree_util.tree_map(lambda a: jnp.broadcast_to(a, (frames,) + a.shape),
+                                          controller.Control.make(move=m))
+
+        cs = jax.vmap(script)(moves)
+        t = timeit(lambda states=states, cs=cs: jax.block_until_ready(
+            roll(spec, states, cs, terr)[1]["gpos"]), min_reps=2, min_time=0.2 if quick else 1.0)
+        scale.append({"characters": n, "frames": frames, "char_frames_s": n * frames / t,
+                      "ms_per_frame": t / frames * 1e3})
+
+    # peak memory of the play command (a separate process, as a user runs it)
+    frames = 300 if quick else 1200
+    play = run_command("experiments.play", ["--control", "circle", "--frames", str(frames), "--quiet"],
+                        params, norm, source, "play")
+    ref = per_call[("cubic", False)]
+    summary = {"network": source,
+               "cubic_ms_per_frame_call": per_call[("cubic", True)] * 1e3,
+               "cubic_ms_per_frame_scan": rows[0]["ms_per_frame_scan"],
+               "constant_ms_per_frame_call": per_call[("constant", True)] * 1e3,
+               "numpy_reference_ms_per_frame": t_np * 1e3,
+               "cubic_no_ik_over_numpy_reference": t_np / ref,
+               "cubic_no_ik_scan_over_numpy_reference": t_np / (rows[1]["ms_per_frame_scan"] / 1e3),
+               "cubic_with_ik_over_numpy_reference": t_np / per_call[("cubic", True)],
+               "char_frames_s_1024": next(r["char_frames_s"] for r in scale if r["characters"] == 1024),
+               "play_peak_rss_mb": play["peak_rss_mb"], "play_frames": frames,
+               "seed_paper_unity_rss_mb": 1237}
+    return {"controller": rows, "characters": scale, "summary": summary,
+            "targets": {"cubic_ms_per_frame_call": "<= 0.3", "cubic_over_numpy_reference": ">= 5",
+                        "char_frames_s_1024": ">= 30000", "play_peak_rss_mb": "vs 1,237 MB (Unity runtime)"}}

@@ -1,0 +1,61 @@
+"""Suite ``scene``: the scene stepper alone and vmapped (issue 6)."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from experiments.bench.common import controller_network, run_command, timeit
+
+
+def suite_scene(quick=False):
+    """The scene stepper with the demo playground (door, two chairs, a box, rough ground):
+    ms per scene step for one character (inside a jitted scan) against the controller
+    alone on the same terrain, in the same run; scene steps per second for 256 vmapped
+    scenes against 256 vmapped controllers; the peak RSS of ``experiments.demo_scene``."""
+    from experiments import demo_scene
+    from pfnn_jax import controller, scene
+
+    params, norm, source = controller_network()
+    terrain = demo_scene.rugged_terrain()
+    objects, interactions, _ = demo_scene.playground(terrain)
+    cspec = controller.make_spec(params, norm)
+    spec, ost = scene.make_scene(cspec, terrain, objects, interactions)
+    frames = 60 if quick else 240
+    walk = controller.Control.make(move=(0.0, 1.0))
+    rows = []
+    counts = (1, 16) if quick else (1, 256)
+    for n in counts:
+        starts = jnp.asarray(np.c_[np.linspace(-40, 40, n), np.zeros(n), np.zeros(n)], jnp.float32)
+        sstates = jax.vmap(lambda p: scene.initial_state(spec, ost, p[None]))(starts)
+        cstates = jax.vmap(lambda p: controller.initial_state(cspec, p, terrain))(starts)
+        sc = jax.tree_util.tree_map(lambda a, n=n: jnp.broadcast_to(a, (n, frames, 1) + a.shape), walk)
+        cc = jax.tree_util.tree_map(lambda a, n=n: jnp.broadcast_to(a, (n, frames) + a.shape), walk)
+        s_roll = jax.jit(jax.vmap(scene.rollout, in_axes=(None, 0, 0)))
+        c_roll = jax.jit(jax.vmap(controller.rollout, in_axes=(None, 0, 0, None)))
+
+        def run_scene(f=s_roll, st=sstates, c=sc):
+            jax.block_until_ready(f(spec, st, c)[1]["gpos"])
+
+        def run_ctrl(f=c_roll, st=cstates, c=cc):
+            jax.block_until_ready(f(cspec, st, c, terrain)[1]["gpos"])
+
+        t_s = timeit(run_scene, min_reps=2, min_time=0.3 if quick else 1.5)
+        t_c = timeit(run_ctrl, min_reps=2, min_time=0.3 if quick else 1.5)
+        rows.append({"scenes": n, "scene_ms_per_step": t_s / frames * 1e3,
+                     "controller_ms_per_step": t_c / frames * 1e3,
+                     "scene_steps_s": n * frames / t_s, "controller_steps_s": n * frames / t_c,
+                     "interaction_layer_extra": t_s / t_c - 1.0})
+    n_frames = 600 if quick else 3600
+    demo = run_command("experiments.demo_scene", ["--frames", str(n_frames)], params, norm, source, "demo")
+    summary = {"network": source, "one_scene_ms_per_step": rows[0]["scene_ms_per_step"],
+               "one_controller_ms_per_step": rows[0]["controller_ms_per_step"],
+               "interaction_layer_extra_1": rows[0]["interaction_layer_extra"],
+               f"scene_steps_s_{counts[-1]}": rows[-1]["scene_steps_s"],
+               f"interaction_layer_extra_{counts[-1]}": rows[-1]["interaction_layer_extra"],
+               "demo_scene_peak_rss_mb": demo["peak_rss_mb"], "demo_frames": n_frames,
+               "seed_paper_unity_rss_mb": 1237}
+    return {"scene": rows, "summary": summary,
+            "targets": {"interaction_layer_extra": "< 0.5 (50% over the controller alone)",
+                        "demo_scene_peak_rss_mb": "vs 1,237 MB (Unity runtime)"}}
