@@ -129,7 +129,7 @@ def validate(cfg: base.Config) -> list[str]:
             p.append(f"optim.{name} {getattr(o, name)} must be in [0, 1)")
     if m.n_control < 1:
         p.append(f"model.n_control {m.n_control} must be >= 1")
-    for k in ("log_every", "eval_every", "checkpoint_every"):
+    for k in ("log_every", "eval_every", "checkpoint_every", "eval_batch"):
         if getattr(t, k) < 1:
             p.append(f"train.{k} must be >= 1")
     if not (0.0 < m.keep_prob <= 1.0):
@@ -154,6 +154,9 @@ def validate(cfg: base.Config) -> list[str]:
         p.append(f"optim.learning_rate {o.learning_rate} must be > 0")
     if not (0.0 < d.valid_fraction < 1.0):
         p.append(f"data.valid_fraction {d.valid_fraction} must be in (0, 1)")
+    if not (0.0 <= o.restart_floor <= 1.0) or o.restart_horizon < 1:
+        p.append(f"optim.restart_floor {o.restart_floor} must be in [0, 1] and optim.restart_horizon "
+                 f"{o.restart_horizon} >= 1")
     if not (0.0 < d.clip_fraction <= 1.0):
         p.append(f"data.clip_fraction {d.clip_fraction} must be in (0, 1]")
     if d.synth_minutes <= 0:

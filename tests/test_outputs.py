@@ -118,6 +118,13 @@ def test_train_refuses_a_foreign_folder_and_names_changed_fields(smoke_cache, tm
     d = config_differences({"train": {"seed": 0, "max_steps": 5}, "preset": "smoke"},
                            {"train": {"seed": 1, "max_steps": 5}, "preset": "smoke"})
     assert d == ["train.seed 0 -> 1"]
+    # a field added since the old run was written is no difference at its default
+    defaults = {"train": {"seed": 0, "max_steps": 0, "eval_batch": 4096}, "preset": "default"}
+    old = {"train": {"seed": 0}, "preset": "smoke"}
+    assert config_differences(old, {"train": {"seed": 0, "eval_batch": 4096}, "preset": "smoke"},
+                              defaults=defaults) == []
+    assert config_differences(old, {"train": {"seed": 0, "eval_batch": 64}, "preset": "smoke"},
+                              defaults=defaults) == ["train.eval_batch '<absent>' -> 64"]
 
 
 def test_a_second_training_into_a_busy_folder_is_refused(smoke_cache, tmp_path, capsys):

@@ -48,6 +48,8 @@ class OptimConfig:
     weight_decay: float = 0.0025  # adamw_restarts only
     restart_period: int = 10  # epochs, adamw_restarts only (Te)
     restart_mult: int = 2  # adamw_restarts only (Tmult)
+    restart_floor: float = 0.024  # adamw_restarts only: the cosine's floor, a share of the rate
+    restart_horizon: int = 10_000  # adamw_restarts only: epochs the restart periods are laid out for
 
 
 @dataclasses.dataclass(frozen=True)
@@ -64,6 +66,7 @@ class TrainConfig:
     steps_per_call: int = 50  # train steps fused into one jitted lax.scan
     log_every: int = 500
     eval_every: int = 2000
+    eval_batch: int = 4096  # rows per call of the validation loop
     checkpoint_every: int = 2000
     keep_checkpoints: int = 3
     # Gaussian noise on the joint position / velocity inputs (the autoregressive ones), in

@@ -1,0 +1,227 @@
+"""The training loop: ``train_and_evaluate(cfg, out)`` (see :mod:`experiments.trainer`)."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import sys
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.sharding import NamedSharding
+from jax.sharding import PartitionSpec as P
+
+from experiments.configs.base import Config, to_dict
+from experiments.trainer.data import (
+    REPO,
+    batch_rows,
+    database_rig,
+    default_database,
+    load_database,
+    pose_noise_scale,
+    split_by_clip,
+    training_subset,
+)
+from experiments.trainer.evaluation import evaluate, valid_mse_in
+from experiments.trainer.optim import make_optimizer
+from experiments.trainer.runlog import config_differences, plot_loss
+from experiments.trainer.steps import make_functions
+from pfnn_jax import baselines
+from pfnn_jax.io import atomic, checkpoint, export, outputs, runinfo
+from pfnn_jax.io.errors import InputError
+from pfnn_jax.rig import CMU31
+
+
+def train_and_evaluate(cfg: Config, out, *, cache=None, progress=None):
+    """Train (or resume) into ``out``; returns a summary dict."""
+    out = Path(out)
+    t_start = time.perf_counter()
+    cache = Path(cache) if cache else REPO / ".cache"
+    if cfg.data.path:
+        db = Path(cfg.data.path)
+    elif cfg.preset == "bandai" or cfg.data.source:
+        from experiments.data import bandai
+
+        db = bandai.database(cache, cfg.data.source, extend=cfg.data.extend,
+                             extend_style=cfg.data.extend_style)
+    else:
+        db = default_database(cache, cfg.data.synth_minutes, cfg.data.synth_seed)
+    X, Y, Pr, norm, ranges, digest, groups = load_database(db)
+    norm_db = dict(norm)  # the database's own (Holden) normalisation: the common yardstick
+    tcfg = cfg.train
+    split_seed = tcfg.seed if cfg.data.split_seed < 0 else cfg.data.split_seed
+    train_idx, valid_idx = split_by_clip(ranges, cfg.data.valid_fraction, split_seed, groups)
+    train_idx = training_subset(db, train_idx, ranges, groups, cfg.data, split_seed)
+    if cfg.data.normalisation == "plain":  # AI4Animation: per-dimension mean/std, 0 -> 1
+        from data_tools.database import mean_std
+
+        xm_, xs_ = mean_std(X)
+        ym_, ys_ = mean_std(Y)
+        xs_[~(xs_ > 1e-8)] = 1.0
+        ys_[~(ys_ > 1e-8)] = 1.0
+        norm = {"Xmean": xm_.astype(np.float32), "Xstd": xs_.astype(np.float32),
+                "Ymean": ym_.astype(np.float32), "Ystd": ys_.astype(np.float32)}
+    elif cfg.data.normalisation != "holden":
+        raise InputError(f"data.normalisation {cfg.data.normalisation!r}: holden or plain")
+    n_batches = len(train_idx) // tcfg.batch_size
+    if n_batches == 0:
+        raise InputError(f"{len(train_idx)} training rows: fewer than one batch of {tcfg.batch_size}")
+    total_steps = int(tcfg.epochs * n_batches)
+    if tcfg.max_steps > 0:
+        total_steps = min(total_steps, tcfg.max_steps)
+    devices = jax.devices()
+    n_dev = len(devices)
+    if tcfg.batch_size % n_dev:
+        raise InputError(f"train.batch_size {tcfg.batch_size} must divide over {n_dev} devices")
+
+    outputs.claim(out, "train_pfnn", [db], recognise=lambda p: (p / "config.json").is_file())
+    with outputs.FolderLock(out, "train_pfnn"):
+        return _train_locked(cfg, out, db, X, Y, Pr, norm, norm_db, ranges, digest, train_idx,
+                             valid_idx, n_batches, total_steps, t_start, progress)
+
+
+def _train_locked(cfg, out, db, X, Y, Pr, norm, norm_db, ranges, digest, train_idx, valid_idx,
+                  n_batches, total_steps, t_start, progress):
+    tcfg = cfg.train
+    devices = jax.devices()
+    n_dev = len(devices)
+    mesh = jax.make_mesh((n_dev,), ("data",), axis_types=(jax.sharding.AxisType.Auto,))
+    rep = NamedSharding(mesh, P())
+    shard = NamedSharding(mesh, P(None, "data"))
+    ckdir = out / "checkpoints"
+    config_path = out / "config.json"
+    cfg_dict = {**to_dict(cfg), "resolved_data": str(db)}
+    if config_path.exists() and checkpoint.list_steps(ckdir):
+        old = json.loads(config_path.read_text())
+        diffs = config_differences(old, cfg_dict, defaults=to_dict(Config()))
+        if diffs:
+            diff = "; ".join(diffs)
+            raise InputError(f"{out} holds a run with a different config ({diff}); use another "
+                             f"--out (or delete it) to start a new run")
+    atomic.write_json(config_path, cfg_dict)
+
+    sizes = (X.shape[1], cfg.model.hidden, cfg.model.hidden, Y.shape[1])
+    rig = database_rig(db)
+    if rig is not None:
+        rig.check_dims(X.shape[1], Y.shape[1], f"--data {db}")
+    gating_idx = baselines.gating_indices(rig)
+    params = baselines.init(cfg.model.kind, jax.random.PRNGKey(tcfg.seed), sizes,
+                            cfg.model.n_control, cfg.model.n_experts, n_gating_in=len(gating_idx))
+    optimizer = make_optimizer(cfg, n_batches)
+    opt_state = optimizer.init(params)
+    step = 0
+    metrics = []
+    restored_step, state = checkpoint.restore_latest(ckdir, (params, opt_state))
+    if restored_step is not None:
+        params, opt_state = state
+        step = restored_step
+        mpath = out / "metrics.jsonl"
+        if mpath.exists():
+            metrics = [json.loads(x) for x in mpath.read_text().splitlines() if x.strip()]
+            metrics = [m for m in metrics if m["step"] <= step]
+        print(f"resuming from checkpoint at step {step}", flush=True)
+    params = jax.device_put(params, rep)
+    opt_state = jax.device_put(opt_state, rep)
+    layout = rig.layout if rig is not None else CMU31.layout
+    noise_scale = pose_noise_scale(X, train_idx, norm, layout, tcfg.pose_noise)
+    chunk_fn, eval_fn = make_functions(cfg, optimizer, norm, gating_idx, noise_scale)
+    base_key = jax.random.PRNGKey(tcfg.seed + 1)
+    info = runinfo.collect()
+    atomic.write_json(out / "run.json", {**info, "seed": tcfg.seed, "data": str(db),
+                                   "data_sha256": digest, "rows": int(len(X)),
+                                   "train_rows": int(len(train_idx)),
+                                   "valid_rows": int(len(valid_idx)), "total_steps": total_steps,
+                                   "steps_per_epoch": n_batches, "devices_used": n_dev})
+
+    def write_metrics():
+        atomic.write_text(out / "metrics.jsonl", "".join(json.dumps(m) + "\n" for m in metrics))
+
+    if not metrics:
+        metrics.append({"step": 0, "epoch": 0.0,
+                        "valid_mse": evaluate(eval_fn, params, X, Y, Pr, valid_idx, tcfg.eval_batch)})
+        write_metrics()
+    v_first = metrics[0]["valid_mse"]
+    tty = sys.stderr.isatty() if progress is None else progress
+    bar = None
+    if tty:
+        from tqdm import tqdm
+
+        bar = tqdm(total=total_steps, initial=step, unit="step", file=sys.stderr)
+    print(f"{cfg.preset}: {len(train_idx):,} train / {len(valid_idx):,} valid rows, "
+          f"{total_steps:,} steps of batch {tcfg.batch_size} on {n_dev} device(s)", flush=True)
+    t_loop, steps_done, last_ckpt = time.perf_counter(), 0, restored_step
+    S = tcfg.steps_per_call
+    while step < total_steps:
+        n = min(S, total_steps - step)
+        steps = np.arange(step, step + n)
+        rows = batch_rows(train_idx, tcfg.batch_size, tcfg.seed, steps)
+        flat = rows.reshape(-1)
+        xb = jax.device_put(np.asarray(X[flat]).reshape(n, tcfg.batch_size, -1), shard)
+        yb = jax.device_put(np.asarray(Y[flat]).reshape(n, tcfg.batch_size, -1), shard)
+        pb = jax.device_put(Pr[flat].reshape(n, tcfg.batch_size), shard)
+        params, opt_state, loss, mse = chunk_fn(params, opt_state, xb, yb, pb,
+                                                jnp.asarray(steps, jnp.uint32), base_key)
+        loss = np.asarray(loss)
+        if not np.all(np.isfinite(loss)):
+            bad = int(np.argmax(~np.isfinite(loss)))
+            where = f"checkpoint at step {last_ckpt}" if last_ckpt is not None else "no checkpoint yet"
+            raise FloatingPointError(
+                f"non-finite loss {loss[bad]} at step {step + bad} (batch rows "
+                f"{rows[bad][:8].tolist()}...); last good: {where} in {ckdir}")
+        mse = np.asarray(mse)
+        step += n
+        steps_done += n
+        if bar is not None:
+            bar.update(n)
+            bar.set_postfix(loss=f"{loss[-1]:.4f}")
+        log_now = step % tcfg.log_every < n or step == total_steps
+        eval_now = step % tcfg.eval_every < n or step == total_steps
+        if log_now or eval_now:
+            sps = steps_done * tcfg.batch_size / (time.perf_counter() - t_loop)
+            rec = {"step": step, "epoch": step / n_batches, "train_loss": float(loss.mean()),
+                   "train_mse": float(mse.mean()), "samples_s": sps}
+            if eval_now:
+                rec["valid_mse"] = evaluate(eval_fn, params, X, Y, Pr, valid_idx, tcfg.eval_batch)
+            metrics.append(rec)
+            write_metrics()
+            if bar is None:
+                eta = (total_steps - step) * tcfg.batch_size / max(sps, 1e-9)
+                print(f"step {step:8,d}  loss {rec['train_loss']:.4f}"
+                      + (f"  valid {rec['valid_mse']:.4f}" if "valid_mse" in rec else "")
+                      + f"  {sps:,.0f} samples/s  eta {eta:,.0f} s", flush=True)
+        if step % tcfg.checkpoint_every < n or step == total_steps:
+            checkpoint.save(ckdir, step, jax.device_get((params, opt_state)),
+                            keep=tcfg.keep_checkpoints)
+            last_ckpt = step
+    if bar is not None:
+        bar.close()
+    params_np = {k: np.asarray(v) for k, v in jax.device_get(params).items()}
+    if cfg.model.kind == "pfnn":
+        export.export_network(out / "export", params_np, norm, interpolation=cfg.model.interpolation,
+                              extra={"config": to_dict(cfg), "git": info["git"]["hash"], "step": step},
+                              rig=rig)
+    else:  # baselines: their parameters and normalisation, no phase table
+        with atomic.replacing(out / "export" / "params.npz") as tmp:
+            np.savez(tmp, **params_np, **{f"norm_{k}": v for k, v in norm.items()})
+    plot_loss(metrics, out / "loss.png")
+    v_last = next((m["valid_mse"] for m in reversed(metrics) if "valid_mse" in m), v_first)
+    total = time.perf_counter() - t_start
+    print(f"done: valid MSE {v_first:.4f} -> {v_last:.4f} after {step:,} steps; {total:.0f} s; "
+          f"wrote {out}/ (config.json, run.json, metrics.jsonl, loss.png, checkpoints/, export/)",
+          flush=True)
+    samples_s = next((m["samples_s"] for m in reversed(metrics) if "samples_s" in m), None)
+    v_ref = valid_mse_in(norm_db, cfg, params, norm, X, Y, Pr, valid_idx, tcfg.eval_batch,
+                         gating_idx=gating_idx)
+    return {"valid_start": v_first, "valid_end": v_last, "steps": step, "seconds": total,
+            "params": params_np, "n_params": baselines.count(params_np), "samples_s": samples_s,
+            "valid_mse_holden_norm": v_ref,
+            "export_bytes": sum(f.stat().st_size for f in (out / "export").iterdir())}
+
+
+def replace(cfg, **sections):
+    """``dataclasses.replace`` on nested sections: replace(cfg, train={"max_steps": 10})."""
+    kw = {k: dataclasses.replace(getattr(cfg, k), **v) for k, v in sections.items()}
+    return dataclasses.replace(cfg, **kw)

@@ -1,0 +1,56 @@
+"""The jitted training chunk (a ``lax.scan`` over ``steps_per_call`` steps) and the
+batched evaluation function."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from experiments.configs.base import Config
+from pfnn_jax import baselines, network
+
+
+def make_functions(cfg: Config, optimizer, norm, gating_idx=None, noise_scale=None):
+    """The jitted training chunk and evaluation. ``noise_scale`` (x_dim,): std of the
+    Gaussian noise added to the normalised inputs in training (``pose_noise_scale``)."""
+    xm, xs, ym, ys = (jnp.asarray(norm[k]) for k in ("Xmean", "Xstd", "Ymean", "Ystd"))
+    m = cfg.model
+    noisy = noise_scale is not None and bool(np.any(np.asarray(noise_scale) > 0))
+    nscale = jnp.asarray(noise_scale, jnp.float32) if noisy else None
+
+    def loss_fn(params, x, ph, y, key):
+        pred = baselines.forward(m.kind, params, x, ph, dropout_key=key, keep_prob=m.keep_prob,
+                                 interpolation=m.interpolation, formulation=m.formulation,
+                                 gating_idx=gating_idx)
+        mse = jnp.mean((pred - y) ** 2)
+        return mse + network.l1_regulariser(params, cfg.loss.l1_gamma), mse
+
+    def chunk(params, opt_state, xs_, ys_, ps_, steps, base_key):
+        def body(carry, inp):
+            params, opt_state = carry
+            x, y, ph, step = inp
+            x = (x - xm) / xs
+            y = (y - ym) / ys
+            key = jax.random.fold_in(base_key, step)
+            if noisy:  # its own stream: the dropout keys stay those of a run without noise
+                nkey = jax.random.fold_in(jax.random.fold_in(base_key, 0x6E6F6973), step)
+                x = x + nscale * jax.random.normal(nkey, x.shape, x.dtype)
+            (loss, mse), grads = jax.value_and_grad(loss_fn, has_aux=True)(params, x, ph, y, key)
+            updates, opt_state = optimizer.update(grads, opt_state, params)
+            return (optax.apply_updates(params, updates), opt_state), (loss, mse)
+
+        (params, opt_state), (loss, mse) = jax.lax.scan(body, (params, opt_state),
+                                                        (xs_, ys_, ps_, steps))
+        return params, opt_state, loss, mse
+
+    chunk_fn = jax.jit(chunk, donate_argnums=(0, 1))
+
+    @jax.jit
+    def eval_fn(params, x, ph, y):
+        pred = baselines.forward(m.kind, params, (x - xm) / xs, ph, interpolation=m.interpolation,
+                                 gating_idx=gating_idx)
+        return jnp.sum(jnp.mean(((pred - (y - ym) / ys)) ** 2, axis=-1))
+
+    return chunk_fn, eval_fn
