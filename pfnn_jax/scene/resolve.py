@@ -1,0 +1,105 @@
+"""Contact resolution: the characters' collision spheres against every object; a static
+object pushes the character's root (its whole trajectory), a movable one is pushed
+(shares split by mass), a door turns."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax.numpy as jnp
+import numpy as np
+
+from pfnn_jax import contacts, controller
+from pfnn_jax.scene.spec import CHARACTER_MASS
+from pfnn_jax.vec import yaw_quat
+
+
+def body_spheres(spec):
+    """(joint indices (N,), radii (N,)) of the collision spheres of the controller's rig."""
+    body = spec.ctrl.rig.body_spheres()
+    return np.array([j for j, _ in body]), jnp.array([r for _, r in body], jnp.float32)
+
+
+def body_box_contacts(spec, state, centres):
+    """Collision spheres (N, 3) against every box: a Contact with (B, N) leaves."""
+    _, rad = body_spheres(spec)
+    return contacts.sphere_box(centres[None], rad[None], state.box_pos[:, None],
+                               yaw_quat(state.box_yaw)[:, None], spec.box_half[:, None])
+
+
+def largest_push(depth, normal):
+    """Per object (leading axis): the largest horizontal push each way over its spheres,
+    summed (so two spheres in one wall push once, not twice). depth (B, N), normal (B, N, 3).
+    Pushes are horizontal: characters and boxes move on the ground, never up or down."""
+    n = normal * jnp.array([1.0, 0.0, 1.0])
+    # a horizontal move of depth / |n_h|^2 along n_h separates the pair along n (capped
+    # at 10x the depth for steep normals: a knee on a seat top is not thrown sideways)
+    v = depth[..., None] * n / jnp.maximum(jnp.sum(n * n, -1, keepdims=True), 0.1)
+    return jnp.max(v, axis=-2) + jnp.min(v, axis=-2)
+
+
+def resolve(spec, state, gpos_all, exempt):
+    """Character spheres vs objects. Returns (root corrections (C, 3), box pushes (B, 3),
+    door angular pushes (B,), sphere pushes (S, 3)). ``exempt`` (C,): a box each
+    character is interacting with without collisions (``Interaction.collide=False``), or
+    -1: its contact is the clip and the IK targets, so it is not resolved."""
+    idx, rad = body_spheres(spec)
+    flat = jnp.array([1.0, 0.0, 1.0])
+    door = jnp.array(spec.box_is_door or (False,))[:spec.n_boxes]
+    movable = jnp.array(spec.box_movable or (False,))[:spec.n_boxes]
+    share = CHARACTER_MASS / (CHARACTER_MASS + jnp.maximum(spec.box_mass, 1e-6))  # to the object
+    root_fix, box_push = [], jnp.zeros((spec.n_boxes, 3))
+    door_push = jnp.zeros((spec.n_boxes,))
+    sph_push = jnp.zeros((spec.n_spheres, 3))
+    for c in range(gpos_all.shape[0]):
+        centres = gpos_all[c, idx]
+        fix = jnp.zeros(3)
+        if spec.n_boxes:
+            ct = body_box_contacts(spec, state, centres)
+            depth = jnp.maximum(-ct.distance, 0.0)  # (B, N)
+            depth = jnp.where((jnp.arange(spec.n_boxes) == exempt[c])[:, None], 0.0, depth)
+            push = largest_push(depth, ct.normal)  # (B, 3)
+            # doors: half the overlap turns the door (an angular impulse about the hinge), half
+            # pushes the character (all of it once the door is at a limit)
+            hinge = jnp.stack([spec.box_hinge[:, 0], jnp.zeros(spec.n_boxes), spec.box_hinge[:, 1]], -1)
+            r = (ct.point - hinge[:, None]) * flat
+            torque = jnp.sum(jnp.cross(r, -depth[..., None] * ct.normal * flat)[..., 1], -1)
+            lever = jnp.maximum(jnp.max(jnp.sum(r * r, -1), -1), 1.0)
+            door_push = door_push + jnp.where(door, 0.5 * torque / lever, 0.0)
+            at_limit = ((state.box_yaw <= spec.box_limits[:, 0] + 1e-3)
+                        | (state.box_yaw >= spec.box_limits[:, 1] - 1e-3))
+            to_char = jnp.where(door, jnp.where(at_limit, 1.0, 0.5), jnp.where(movable, 1.0 - share, 1.0))
+            box_push = box_push + jnp.where(movable[:, None], -share[:, None] * push, 0.0)
+            fix = fix + jnp.sum(to_char[:, None] * push, 0)
+        for s in range(spec.n_spheres):
+            ct = contacts.sphere_sphere(centres, rad, state.sph_pos[s], spec.sph_radius[s])
+            depth = jnp.maximum(-ct.distance, 0.0)
+            push = largest_push(depth, ct.normal)
+            mov = spec.sph_mass[s] > 0
+            sh = CHARACTER_MASS / (CHARACTER_MASS + jnp.maximum(spec.sph_mass[s], 1e-6))
+            sph_push = sph_push.at[s].add(jnp.where(mov, -sh * push, 0.0))
+            fix = fix + jnp.where(mov, (1.0 - sh) * push, push)
+        root_fix.append(fix)
+    return jnp.stack(root_fix), box_push, door_push, sph_push
+
+
+def penetration(spec, state, gpos_all, exempt):
+    """Deepest character-object overlap (cm, >= 0) of the collision spheres, but for the
+    object each character is interacting with (``exempt``, see :func:`resolve`)."""
+    idx, rad = body_spheres(spec)
+    deepest = jnp.zeros(())
+    for c in range(gpos_all.shape[0]):
+        if spec.n_boxes:
+            ct = body_box_contacts(spec, state, gpos_all[c, idx])
+            d = jnp.where((jnp.arange(spec.n_boxes) == exempt[c])[:, None], -jnp.inf, -ct.distance)
+            deepest = jnp.maximum(deepest, jnp.max(d))
+        for s in range(spec.n_spheres):
+            ct = contacts.sphere_sphere(gpos_all[c, idx], rad, state.sph_pos[s], spec.sph_radius[s])
+            deepest = jnp.maximum(deepest, jnp.max(-ct.distance))
+    return jnp.maximum(deepest, 0.0)
+
+
+def shift_character(cs: controller.ControllerState, d):
+    """Move a character's whole state (trajectory, joints, foot locks) by d (3,)."""
+    foot = dataclasses.replace(cs.foot, heel_pos=cs.foot.heel_pos + d, toe_pos=cs.foot.toe_pos + d)
+    return dataclasses.replace(cs, traj_pos=cs.traj_pos + d, joint_pos=cs.joint_pos + d, foot=foot)
