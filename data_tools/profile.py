@@ -27,10 +27,9 @@ file given to the command line overrides detection. Unknown keys are rejected.
 from __future__ import annotations
 
 import dataclasses
-import json
 from pathlib import Path
 
-from pfnn_jax.io.errors import InputError
+from pfnn_jax.io.errors import InputError, read_json
 from pfnn_jax.rig import HOLDEN_MASKED
 
 
@@ -137,10 +136,7 @@ _KEYS = {"name", "hips", "shoulders", "up_legs", "feet", "head", "scale", "up_ax
 def load_profile(path) -> Profile:
     """Read a JSON profile file; unknown keys and bad values are errors naming the field."""
     path = Path(path)
-    try:
-        d = json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError) as e:
-        raise InputError(f"{path}: cannot read profile: {e}") from None
+    d = read_json(path, "profile")
     if not isinstance(d, dict):
         raise InputError(f"{path}: a profile is a JSON object")
     unknown = sorted(set(d) - _KEYS)

@@ -38,22 +38,11 @@ class Layout:
         if not (isinstance(self.n_joints, int) and self.n_joints >= 1):
             raise ValueError(f"layout: n_joints must be a positive integer, got {self.n_joints!r}")
 
-    # --- X ---------------------------------------------------------------------------
-    @property
-    def x_joint_pos(self) -> int:
-        return N_TRAJ * 10
-
-    @property
-    def x_joint_vel(self) -> int:
-        return self.x_joint_pos + 3 * self.n_joints
-
-    @property
-    def x_terrain(self) -> int:
-        return self.x_joint_pos + 6 * self.n_joints
-
-    @property
-    def x_dim(self) -> int:
-        return self.x_terrain + 3 * N_TRAJ
+    # --- X: block starts and the width, from x_blocks ------------------------------------
+    x_joint_pos = property(lambda self: self.x_blocks()["joint_pos"][0])
+    x_joint_vel = property(lambda self: self.x_blocks()["joint_vel"][0])
+    x_terrain = property(lambda self: self.x_blocks()["terrain"][0])
+    x_dim = property(lambda self: self.x_blocks()["terrain"][1])
 
     def x_gait(self, g: int, sample: int = N_TRAJ // 2) -> int:
         """Column of gait ``g`` at trajectory sample ``sample`` (6 = the current frame)."""
@@ -65,51 +54,26 @@ class Layout:
     y_dphase = 3
     y_contacts = 4
     y_future = 8  # positions x (6), z (6), directions x (6), z (6)
-
-    @property
-    def y_joint_pos(self) -> int:
-        return self.y_future + 4 * N_FUT
-
-    @property
-    def y_joint_vel(self) -> int:
-        return self.y_joint_pos + 3 * self.n_joints
-
-    @property
-    def y_joint_rot(self) -> int:
-        return self.y_joint_pos + 6 * self.n_joints
-
-    @property
-    def y_dim(self) -> int:
-        return self.y_joint_pos + 9 * self.n_joints
+    y_joint_pos = property(lambda self: self.y_blocks()["joint_pos"][0])
+    y_joint_vel = property(lambda self: self.y_blocks()["joint_vel"][0])
+    y_joint_rot = property(lambda self: self.y_blocks()["joint_rot"][0])
+    y_dim = property(lambda self: self.y_blocks()["joint_rot"][1])
 
     def x_blocks(self) -> dict[str, tuple[int, int]]:
         """Named (start, stop) slices of X."""
-        j3, o = 3 * self.n_joints, self.x_joint_pos
-        return {
-            "traj_pos_x": (0, 12),
-            "traj_pos_z": (12, 24),
-            "traj_dir_x": (24, 36),
-            "traj_dir_z": (36, 48),
-            "gaits": (48, 120),
-            "joint_pos": (o, o + j3),
-            "joint_vel": (o + j3, o + 2 * j3),
-            "terrain": (o + 2 * j3, o + 2 * j3 + 36),
-        }
+        j3 = 3 * self.n_joints
+        blocks = _contiguous([("traj_pos_x", N_TRAJ), ("traj_pos_z", N_TRAJ), ("traj_dir_x", N_TRAJ),
+                              ("traj_dir_z", N_TRAJ), ("gaits", 6 * N_TRAJ), ("joint_pos", j3),
+                              ("joint_vel", j3), ("terrain", 3 * N_TRAJ)])
+        return blocks
 
     def y_blocks(self) -> dict[str, tuple[int, int]]:
         """Named (start, stop) slices of Y."""
-        j3, o = 3 * self.n_joints, self.y_joint_pos
-        return {
-            "root_vel": (0, 2),
-            "root_angvel": (2, 3),
-            "dphase": (3, 4),
-            "contacts": (4, 8),
-            "future_pos": (8, 20),
-            "future_dir": (20, 32),
-            "joint_pos": (o, o + j3),
-            "joint_vel": (o + j3, o + 2 * j3),
-            "joint_rot": (o + 2 * j3, o + 3 * j3),
-        }
+        j3 = 3 * self.n_joints
+        blocks = _contiguous([("root_vel", 2), ("root_angvel", 1), ("dphase", 1), ("contacts", 4),
+                              ("future_pos", 2 * N_FUT), ("future_dir", 2 * N_FUT), ("joint_pos", j3),
+                              ("joint_vel", j3), ("joint_rot", j3)])
+        return blocks
 
     @staticmethod
     def from_dims(x_dim: int, y_dim: int, where: str = "network") -> Layout:
@@ -121,3 +85,12 @@ class Layout:
                 "for any joint count (X = 156 + 6 J, Y = 32 + 9 J)"
             )
         return Layout(j)
+
+
+def _contiguous(widths):
+    """{name: (start, stop)} of consecutive blocks of the given widths."""
+    out, at = {}, 0
+    for name, w in widths:
+        out[name] = (at, at + w)
+        at += w
+    return out

@@ -33,7 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pfnn_jax.io.errors import InputError
+from pfnn_jax.io.errors import InputError, read_json
 from pfnn_jax.layout import Layout
 
 SIDES = ("left", "right")
@@ -255,12 +255,7 @@ class Rig:
 
     @staticmethod
     def load(path) -> Rig:
-        path = Path(path)
-        try:
-            d = json.loads(path.read_text())
-        except (OSError, json.JSONDecodeError) as e:
-            raise RigError(f"{path}: cannot read the rig: {e}") from None
-        return Rig.from_json(d, str(path))
+        return Rig.from_json(read_json(path, "the rig", RigError), str(path))
 
 
 def from_roles(

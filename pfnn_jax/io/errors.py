@@ -10,8 +10,10 @@ on stderr and exit code 2. Anything else is a bug and keeps its traceback.
 
 from __future__ import annotations
 
+import json
 import sys
 from collections.abc import Callable
+from pathlib import Path
 
 
 class InputError(ValueError):
@@ -25,6 +27,15 @@ class InputError(ValueError):
 
 class MissingInput(InputError, FileNotFoundError):
     """An input file or folder that is not there."""
+
+
+def read_json(path, what: str, error: type[InputError] | None = None):
+    """The JSON value in ``path``; an unreadable file or invalid JSON is one ``error``
+    (default :class:`InputError`) ``"{path}: cannot read {what}: {reason}"``."""
+    try:
+        return json.loads(Path(path).read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise (error or InputError)(f"{path}: cannot read {what}: {e}") from None
 
 
 def guard(name: str, main: Callable[[], object]) -> int:
