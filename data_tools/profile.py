@@ -156,13 +156,13 @@ def load_profile(path) -> Profile:
         if not isinstance(d.get(k), str):
             raise InputError(f"{path}: '{k}' must be a joint name")
     scale = d.get("scale", 1.0)
-    if not (isinstance(scale, (int, float)) and scale > 0):
+    if not (isinstance(scale, (int, float)) and not isinstance(scale, bool) and 0 < scale < 1e6):
         raise InputError(f"{path}: 'scale' must be a positive number, got {scale!r}")
     up = d.get("up_axis", "y")
     if up not in ("y", "z"):
         raise InputError(f"{path}: 'up_axis' must be 'y' or 'z', got {up!r}")
     jw = d.get("joint_weights", {})
-    if not isinstance(jw, dict) or not all(isinstance(v, (int, float)) and v >= 0 for v in jw.values()):
+    if not isinstance(jw, dict) or not all(isinstance(v, (int, float)) and 0 <= v < 1e6 for v in jw.values()):
         raise InputError(f"{path}: 'joint_weights' must map joint names to non-negative numbers")
     cs = d.get("contact_speed", 0.02 ** 0.5)
     if not (isinstance(cs, (int, float)) and 0 < cs < 1e3):

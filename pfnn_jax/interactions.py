@@ -99,6 +99,11 @@ class Clip:
         return self is other
 
 
+def _number(v) -> float:
+    """A JSON number as a float; anything else (null, text, a list) is NaN."""
+    return float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) else float("nan")
+
+
 def clip_from_keys(spec: dict, *, rig: Rig = CMU31, frames: int = 121, where: str = "clip") -> Clip:
     """Build a :class:`Clip` on ``rig`` from a keyframe dict (the JSON format above); joints
     are named as :func:`clip_joint` resolves them."""
@@ -108,7 +113,7 @@ def clip_from_keys(spec: dict, *, rig: Rig = CMU31, frames: int = 121, where: st
     keys = spec.get("keys")
     if not isinstance(keys, list) or len(keys) < 2:
         raise InputError(f"{where}: 'keys' must list at least 2 keys (an empty clip has no motion)")
-    duration = float(spec.get("duration", 0))
+    duration = _number(spec.get("duration", 0))
     if not duration > 0:
         raise InputError(f"{where}: 'duration' must be > 0 seconds, got {spec.get('duration')!r}")
     interp = spec.get("interpolation", "cubic")
@@ -128,17 +133,19 @@ def clip_from_keys(spec: dict, *, rig: Rig = CMU31, frames: int = 121, where: st
         bad = set(key) - {"t", "root", "rotations"}
         if bad:
             raise InputError(f"{kw}: unknown field(s) {sorted(bad)}")
-        t = float(key.get("t", -1))
+        t = _number(key.get("t"))
+        if not np.isfinite(t):
+            raise InputError(f"{kw}: 't' must be a number in [0, 1], got {key.get('t')!r}")
         if (i == 0 and t != 0.0) or (i == len(keys) - 1 and t != 1.0) or (times and t <= times[-1]):
             raise InputError(f"{kw}: normalised times must run 0 .. 1, increasing (t={t})")
         v = np.zeros(3 + 3 * j)
         root = key.get("root", [0, 0, 0])
-        if np.shape(root) != (3,):
+        if np.shape(root) != (3,) or not all(np.isfinite(_number(r)) for r in root):
             raise InputError(f"{kw}: 'root' must be [x, y, z] cm")
         v[:3] = root
         for name, eul in key.get("rotations", {}).items():
             ji = jidx(name, kw)
-            if np.shape(eul) != (3,) or not np.all(np.isfinite(eul)):
+            if np.shape(eul) != (3,) or not all(np.isfinite(_number(e)) for e in eul):
                 raise InputError(f"{kw}: rotation of {name!r} must be [x, y, z] degrees")
             v[3 + 3 * ji:6 + 3 * ji] += eul
         times.append(t)

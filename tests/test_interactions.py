@@ -1,0 +1,60 @@
+"""Interaction clips from keyframes: the samples against numpy interpolation of the keys,
+rotations against axis-angle quaternions, and every bad field named."""
+
+import numpy as np
+import pytest
+
+from pfnn_jax import interactions
+from pfnn_jax.io.errors import InputError
+from pfnn_jax.rig import CMU31
+
+
+def _spec(**kw):
+    spec = {"name": "wave", "duration": 2.0, "interpolation": "linear",
+            "keys": [{"t": 0, "root": [0, 0, 0]},
+                     {"t": 0.5, "root": [10, 0, -4], "rotations": {"LeftArm": [0, 0, 90]}},
+                     {"t": 1, "root": [0, 0, 0]}]}
+    spec.update(kw)
+    return spec
+
+
+def test_linear_clip_samples_the_keys():
+    clip = interactions.clip_from_keys(_spec(), rig=CMU31, frames=5)
+    assert clip.rot.shape == (5, CMU31.n_joints, 4) and clip.duration == 2.0
+    np.testing.assert_allclose(clip.root[:, 0], np.interp(np.linspace(0, 1, 5), [0, 0.5, 1], [0, 10, 0]),
+                               atol=1e-6)
+    arm = CMU31.names.index("LeftArm")
+    half = np.deg2rad(90) / 2  # 90 degrees about z at the middle key, 45 a quarter in
+    np.testing.assert_allclose(clip.rot[2, arm], [np.cos(half), 0, 0, np.sin(half)], atol=1e-6)
+    np.testing.assert_allclose(clip.rot[1, arm], [np.cos(half / 2), 0, 0, np.sin(half / 2)], atol=1e-6)
+    others = [j for j in range(CMU31.n_joints) if j != arm]
+    np.testing.assert_allclose(clip.rot[:, others], np.broadcast_to([1, 0, 0, 0], (5, len(others), 4)),
+                               atol=1e-7)
+    assert clip.mask.tolist() == [1.0] * CMU31.n_joints
+
+
+def test_cubic_clip_passes_through_the_keys_without_overshoot():
+    clip = interactions.clip_from_keys(_spec(interpolation="cubic"), rig=CMU31, frames=9)
+    assert clip.root[4, 0] == pytest.approx(10.0) and clip.root[0, 0] == 0.0
+    assert clip.root[:, 0].max() <= 10.0 + 1e-5 and clip.root[:, 0].min() >= -1e-6  # monotone pieces
+
+
+@pytest.mark.parametrize("change, needle", [
+    ({"keys": [{"t": 0}]}, "'keys' must list at least 2 keys"),
+    ({"duration": 0}, "'duration' must be > 0"),
+    ({"duration": "long"}, "'duration' must be > 0"),
+    ({"interpolation": "step"}, "'interpolation' must be 'linear' or 'cubic'"),
+    ({"colour": 1}, "unknown field(s) ['colour']"),
+    ({"keys": [{"t": 0}, {"t": "abc"}]}, "keys[1]: 't' must be a number"),
+    ({"keys": [{"t": 0}, {"t": None}]}, "keys[1]: 't' must be a number"),
+    ({"keys": [{"t": 0.2}, {"t": 1}]}, "keys[0]: normalised times must run 0 .. 1"),
+    ({"keys": [{"t": 0, "root": [0, 0]}, {"t": 1}]}, "keys[0]: 'root' must be [x, y, z] cm"),
+    ({"keys": [{"t": 0, "root": [0, "x", 0]}, {"t": 1}]}, "keys[0]: 'root' must be [x, y, z] cm"),
+    ({"keys": [{"t": 0, "rotations": {"Tail": [0, 0, 1]}}, {"t": 1}]}, "keys[0]: unknown joint 'Tail'"),
+    ({"keys": [{"t": 0, "rotations": {"Head": [0, None, 1]}}, {"t": 1}]}, "rotation of 'Head' must be"),
+    ({"mask": ["Nope"]}, "mask: unknown joint 'Nope'"),
+])
+def test_bad_clip_fields_are_named(change, needle):
+    with pytest.raises(InputError) as e:
+        interactions.clip_from_keys(_spec(**change), rig=CMU31, where="wave.json")
+    assert str(e.value).startswith("wave.json") and needle in str(e.value), str(e.value)
