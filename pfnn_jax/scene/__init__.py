@@ -34,6 +34,7 @@ from pfnn_jax.scene.spec import (
                                  GRAVITY,
                                  IK_RATE,
                                  Box,
+    SceneSettings,
                                  SceneSpec,
                                  SceneState,
                                  Sphere,
@@ -43,5 +44,6 @@ from pfnn_jax.scene.spec import (
 )
 from pfnn_jax.scene.step import rollout, step
 
-__all__ = ["CHARACTER_MASS", "DT", "GRAVITY", "IK_RATE", "Box", "SceneSpec", "SceneState", "Sphere",
+__all__ = ["CHARACTER_MASS", "DT", "GRAVITY", "IK_RATE", "Box", "SceneSettings", "SceneSpec", "SceneState",
+           "Sphere",
            "initial_state", "limb_chains", "make_scene", "penetration", "rollout", "step"]

@@ -10,7 +10,7 @@ import numpy as np
 from pfnn_jax import blend, quat
 from pfnn_jax.rig import EFFECTORS
 from pfnn_jax.scene.rigs import box_frame, limb_ik, pose_fk, spine_ik
-from pfnn_jax.scene.spec import CURVE_SAMPLES, DT, IK_RATE
+from pfnn_jax.scene.spec import CURVE_SAMPLES
 from pfnn_jax.skeleton import global_to_local
 from pfnn_jax.vec import yaw_quat
 
@@ -74,7 +74,7 @@ def character_layers(spec, state, c, pose):
     else:
         start = jnp.int32(-1)
     active = jnp.where(start >= 0, start, active)
-    t = jnp.where(start >= 0, 0.0, t + DT)
+    t = jnp.where(start >= 0, 0.0, t + spec.settings.dt)
     a = jnp.maximum(active, 0)
     length, fade = tb["length"][a], tb["fade"][a]
     finished = (active >= 0) & (t >= length)
@@ -82,7 +82,8 @@ def character_layers(spec, state, c, pose):
         done = done | ((jnp.arange(n_int) == a) & finished)
     running = (active >= 0) & ~finished
     u = jnp.clip(t / length, 0.0, 1.0)
-    ik_w = blend.ramp(ik_w, jnp.where(running & (t < length - 1.0 / IK_RATE), 1.0, 0.0), IK_RATE, DT)
+    ik_w = blend.ramp(ik_w, jnp.where(running & (t < length - 1.0 / spec.settings.ik_rate), 1.0, 0.0),
+                      spec.settings.ik_rate, spec.settings.dt)
     fadew = blend.crossfade(t, 0.0, length, fade) * running
 
     layer_args = (gpos, grot, a, u, fadew, ik_w, running, facing, root)

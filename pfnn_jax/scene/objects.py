@@ -9,7 +9,6 @@ import jax.numpy as jnp
 import numpy as np
 
 from pfnn_jax import contacts, quat
-from pfnn_jax.scene.spec import DT, GRAVITY
 from pfnn_jax.vec import yaw_quat
 
 
@@ -59,15 +58,15 @@ def integrate_objects(spec, state):
             continue
         v = vel[b] * jnp.array([1.0, 0.0, 1.0])
         speed = jnp.linalg.norm(v)
-        dv = spec.box_friction[b] * GRAVITY * DT
+        dv = spec.box_friction[b] * spec.settings.gravity * spec.settings.dt
         v = jnp.where(speed > dv, v * (1.0 - dv / jnp.maximum(speed, 1e-6)), 0.0)
         vel = vel.at[b].set(jnp.where(spec.box_mass[b] > 0, v, 0.0))
-        pos = pos.at[b].set(pos[b] + vel[b] * DT)
-    yaw, dvel = state.box_yaw, state.door_vel * jnp.exp(-4.0 * DT)  # door damping
+        pos = pos.at[b].set(pos[b] + vel[b] * spec.settings.dt)
+    yaw, dvel = state.box_yaw, state.door_vel * jnp.exp(-spec.settings.door_damping * spec.settings.dt)
     for b in range(spec.n_boxes):
         if not spec.box_is_door[b]:
             continue
-        a = jnp.clip(yaw[b] + dvel[b] * DT, spec.box_limits[b, 0], spec.box_limits[b, 1])
+        a = jnp.clip(yaw[b] + dvel[b] * spec.settings.dt, spec.box_limits[b, 0], spec.box_limits[b, 1])
         yaw = yaw.at[b].set(a)
         c = door_pose(spec, b, a)
         pos = pos.at[b].set(jnp.array([c[0], pos[b, 1], c[2]]))
@@ -75,10 +74,10 @@ def integrate_objects(spec, state):
     if spec.n_spheres:
         sv = sv * jnp.array([1.0, 0.0, 1.0])
         speed = jnp.linalg.norm(sv, axis=-1, keepdims=True)
-        dv = (spec.sph_friction * GRAVITY * DT)[:, None]
+        dv = (spec.sph_friction * spec.settings.gravity * spec.settings.dt)[:, None]
         sv = jnp.where(speed > dv, sv * (1.0 - dv / jnp.maximum(speed, 1e-6)), 0.0)
         sv = jnp.where(spec.sph_mass[:, None] > 0, sv, 0.0)
-        sp = sp + sv * DT
+        sp = sp + sv * spec.settings.dt
     st = dataclasses.replace(state, box_pos=pos, box_vel=vel, box_yaw=yaw, door_vel=dvel,
                              sph_pos=sp, sph_vel=sv)
     return settle_objects(spec, st)

@@ -10,7 +10,6 @@ import jax.numpy as jnp
 import numpy as np
 
 from pfnn_jax import contacts, controller
-from pfnn_jax.scene.spec import CHARACTER_MASS
 from pfnn_jax.vec import yaw_quat
 
 
@@ -47,7 +46,8 @@ def resolve(spec, state, gpos_all, exempt):
     flat = jnp.array([1.0, 0.0, 1.0])
     door = jnp.array(spec.box_is_door or (False,))[:spec.n_boxes]
     movable = jnp.array(spec.box_movable or (False,))[:spec.n_boxes]
-    share = CHARACTER_MASS / (CHARACTER_MASS + jnp.maximum(spec.box_mass, 1e-6))  # to the object
+    m_c = spec.settings.character_mass
+    share = m_c / (m_c + jnp.maximum(spec.box_mass, 1e-6))  # to the object
     root_fix, box_push = [], jnp.zeros((spec.n_boxes, 3))
     door_push = jnp.zeros((spec.n_boxes,))
     sph_push = jnp.zeros((spec.n_spheres, 3))
@@ -76,7 +76,7 @@ def resolve(spec, state, gpos_all, exempt):
             depth = jnp.maximum(-ct.distance, 0.0)
             push = largest_push(depth, ct.normal)
             mov = spec.sph_mass[s] > 0
-            sh = CHARACTER_MASS / (CHARACTER_MASS + jnp.maximum(spec.sph_mass[s], 1e-6))
+            sh = m_c / (m_c + jnp.maximum(spec.sph_mass[s], 1e-6))
             sph_push = sph_push.at[s].add(jnp.where(mov, -sh * push, 0.0))
             fix = fix + jnp.where(mov, (1.0 - sh) * push, push)
         root_fix.append(fix)

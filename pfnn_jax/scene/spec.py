@@ -12,13 +12,25 @@ import numpy as np
 
 from pfnn_jax import controller, quat
 from pfnn_jax.interactions import effector_slot
+from pfnn_jax.io.errors import InputError
 from pfnn_jax.rig import EFFECTORS, Rig
 from pfnn_jax.terrain import Heightmap
 
-DT = 1.0 / 60.0
-GRAVITY = 981.0  # cm/s^2
-IK_RATE = 2.5  # per second (the seed paper's target weight rate)
-CHARACTER_MASS = 70.0  # kg
+
+@dataclasses.dataclass(frozen=True)
+class SceneSettings:
+    """The scene's runtime constants (static in the spec; ``make_scene(..., settings=)``)."""
+
+    dt: float = 1.0 / 60.0  # seconds per frame (the controller's 60 fps)
+    gravity: float = 981.0  # cm/s^2: friction decelerates sliding objects by friction * g
+    ik_rate: float = 2.5  # IK target weights ramp at this rate per second (the seed paper's)
+    character_mass: float = 70.0  # kg: a push splits between character and object by mass
+    door_damping: float = 4.0  # 1/s: a door's angular velocity decays as exp(-damping t)
+
+
+DEFAULTS = SceneSettings()
+DT, GRAVITY = DEFAULTS.dt, DEFAULTS.gravity  # the defaults, for code that reads them
+IK_RATE, CHARACTER_MASS = DEFAULTS.ik_rate, DEFAULTS.character_mass
 # The character's parts come from the controller's rig (pfnn_jax.rig): the collision body
 # (``Rig.body_spheres``: hips, chest, head and knees; hands and feet are left to the IK and
 # the terrain), the limb chains of the four limb effectors (upper arm, elbow, wrist; up-leg,
@@ -81,6 +93,7 @@ class SceneSpec:
     interactions: tuple = dataclasses.field(metadata={"static": True})
     n_boxes: int = dataclasses.field(metadata={"static": True})
     n_spheres: int = dataclasses.field(metadata={"static": True})
+    settings: SceneSettings = dataclasses.field(default=DEFAULTS, metadata={"static": True})
 
 
 @jax.tree_util.register_dataclass
@@ -161,23 +174,24 @@ def _tables(interactions, box_names, rig: Rig):
     return {k: jnp.asarray(v) for k, v in t.items()}
 
 
-def make_scene(ctrl_spec, terrain, objects, interactions=()):
-    """Build the static spec and the initial object state from ``Box``/``Sphere`` lists."""
+def make_scene(ctrl_spec, terrain, objects, interactions=(), settings: SceneSettings = DEFAULTS):
+    """Build the static spec and the initial object state from ``Box``/``Sphere`` lists;
+    ``settings`` the runtime constants (:class:`SceneSettings`)."""
     boxes = [o for o in objects if isinstance(o, Box)]
     spheres = [o for o in objects if isinstance(o, Sphere)]
     names = tuple(o.name for o in boxes) + tuple(o.name for o in spheres)
     if len(set(names)) != len(names):
-        raise ValueError(f"object names must be unique: {names}")
+        raise InputError(f"object names must be unique: {names}")
     for it in interactions:
         if it.obj not in names[:len(boxes)]:
-            raise ValueError(f"interaction {it.name!r}: no box named {it.obj!r} "
+            raise InputError(f"interaction {it.name!r}: no box named {it.obj!r} "
                              f"(boxes: {names[:len(boxes)]})")
         it.length  # noqa: B018  (validates duration / clip)
         rig = ctrl_spec.rig
         for tg in it.targets:
             effector_slot(rig, tg.effector, f"interaction {it.name!r}: target")
         if it.clip is not None and it.clip.rot.shape[1] != rig.n_joints:
-            raise ValueError(f"interaction {it.name!r}: clip {it.clip.name!r} has {it.clip.rot.shape[1]} "
+            raise InputError(f"interaction {it.name!r}: clip {it.clip.name!r} has {it.clip.rot.shape[1]} "
                              f"joints, rig {rig.name!r} {rig.n_joints}: load it with rig=")
     f = lambda v, shape: jnp.asarray(np.asarray(v, np.float32).reshape(shape))
     nb, ns = len(boxes), len(spheres)
@@ -198,7 +212,7 @@ def make_scene(ctrl_spec, terrain, objects, interactions=()):
         sph_friction=f([s.friction for s in spheres], (ns,)), names=names,
         box_is_door=tuple(b.hinge is not None for b in boxes),
         box_movable=tuple(b.mass > 0 and b.hinge is None for b in boxes), interactions=tuple(interactions),
-        n_boxes=nb, n_spheres=ns)
+        n_boxes=nb, n_spheres=ns, settings=settings)
     objects_state = dict(
         box_pos=f([b.centre for b in boxes], (nb, 3)), box_yaw=f([b.yaw for b in boxes], (nb,)),
         box_vel=jnp.zeros((nb, 3)), door_vel=jnp.zeros((nb,)),

@@ -12,7 +12,7 @@ from pfnn_jax import controller
 from pfnn_jax.scene.layers import character_layers
 from pfnn_jax.scene.objects import integrate_objects, settle_objects
 from pfnn_jax.scene.resolve import penetration, resolve, shift_character
-from pfnn_jax.scene.spec import CURVE_SAMPLES, DT, SceneSpec, SceneState
+from pfnn_jax.scene.spec import CURVE_SAMPLES, SceneSpec, SceneState
 
 
 def _release_held_sticks(spec, state, controls):
@@ -52,9 +52,9 @@ def _apply_pushes(spec, state, chars, gpos, pushes):
     new = dataclasses.replace(
         state, chars=chars,
         box_pos=state.box_pos + box_push,
-        box_vel=state.box_vel + box_push / DT * (spec.box_mass[:, None] > 0),
-        door_vel=state.door_vel + door_push / DT,
-        sph_pos=state.sph_pos + sph_push, sph_vel=state.sph_vel + sph_push / DT)
+        box_vel=state.box_vel + box_push / spec.settings.dt * (spec.box_mass[:, None] > 0),
+        door_vel=state.door_vel + door_push / spec.settings.dt,
+        sph_pos=state.sph_pos + sph_push, sph_vel=state.sph_vel + sph_push / spec.settings.dt)
     return new, gpos + root_fix[:, None, :]
 
 
