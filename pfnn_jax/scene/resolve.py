@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import dataclasses
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -41,62 +42,72 @@ def resolve(spec, state, gpos_all, exempt):
     """Character spheres vs objects. Returns (root corrections (C, 3), box pushes (B, 3),
     door angular pushes (B,), sphere pushes (S, 3)). ``exempt`` (C,): a box each
     character is interacting with without collisions (``Interaction.collide=False``), or
-    -1: its contact is the clip and the IK targets, so it is not resolved."""
+    -1: its contact is the clip and the IK targets, so it is not resolved. Every (character,
+    object) pair is one entry of a static table, evaluated vmapped over characters and
+    batched over objects; the objects' pushes sum over characters."""
     idx, rad = body_spheres(spec)
+    fix, box_push, door_push, sph_push = jax.vmap(
+        lambda g, e: _pushes_of_one_character(spec, state, g[idx], rad, e))(gpos_all, exempt)
+    return fix, box_push.sum(0), door_push.sum(0), sph_push.sum(0)
+
+
+def _pushes_of_one_character(spec, state, centres, rad, exempt_box):
+    """One character's row of the pair table: (its root correction (3,), box pushes (B, 3),
+    door angular pushes (B,), sphere pushes (S, 3))."""
     flat = jnp.array([1.0, 0.0, 1.0])
-    door = jnp.array(spec.box_is_door or (False,))[:spec.n_boxes]
-    movable = jnp.array(spec.box_movable or (False,))[:spec.n_boxes]
     m_c = spec.settings.character_mass
-    share = m_c / (m_c + jnp.maximum(spec.box_mass, 1e-6))  # to the object
-    root_fix, box_push = [], jnp.zeros((spec.n_boxes, 3))
-    door_push = jnp.zeros((spec.n_boxes,))
+    fix = jnp.zeros(3)
+    box_push, door_push = jnp.zeros((spec.n_boxes, 3)), jnp.zeros((spec.n_boxes,))
+    if spec.n_boxes:
+        door = jnp.array(spec.box_is_door)
+        movable = jnp.array(spec.box_movable)
+        share = m_c / (m_c + jnp.maximum(spec.box_mass, 1e-6))  # to the object
+        ct = body_box_contacts(spec, state, centres)
+        depth = jnp.maximum(-ct.distance, 0.0)  # (B, N)
+        depth = jnp.where((jnp.arange(spec.n_boxes) == exempt_box)[:, None], 0.0, depth)
+        push = largest_push(depth, ct.normal)  # (B, 3)
+        # doors: half the overlap turns the door (an angular impulse about the hinge), half
+        # pushes the character (all of it once the door is at a limit)
+        hinge = jnp.stack([spec.box_hinge[:, 0], jnp.zeros(spec.n_boxes), spec.box_hinge[:, 1]], -1)
+        r = (ct.point - hinge[:, None]) * flat
+        torque = jnp.sum(jnp.cross(r, -depth[..., None] * ct.normal * flat)[..., 1], -1)
+        lever = jnp.maximum(jnp.max(jnp.sum(r * r, -1), -1), 1.0)
+        door_push = jnp.where(door, 0.5 * torque / lever, 0.0)
+        at_limit = ((state.box_yaw <= spec.box_limits[:, 0] + 1e-3)
+                    | (state.box_yaw >= spec.box_limits[:, 1] - 1e-3))
+        to_char = jnp.where(door, jnp.where(at_limit, 1.0, 0.5), jnp.where(movable, 1.0 - share, 1.0))
+        box_push = jnp.where(movable[:, None], -share[:, None] * push, 0.0)
+        fix = fix + jnp.sum(to_char[:, None] * push, 0)
     sph_push = jnp.zeros((spec.n_spheres, 3))
-    for c in range(gpos_all.shape[0]):
-        centres = gpos_all[c, idx]
-        fix = jnp.zeros(3)
-        if spec.n_boxes:
-            ct = body_box_contacts(spec, state, centres)
-            depth = jnp.maximum(-ct.distance, 0.0)  # (B, N)
-            depth = jnp.where((jnp.arange(spec.n_boxes) == exempt[c])[:, None], 0.0, depth)
-            push = largest_push(depth, ct.normal)  # (B, 3)
-            # doors: half the overlap turns the door (an angular impulse about the hinge), half
-            # pushes the character (all of it once the door is at a limit)
-            hinge = jnp.stack([spec.box_hinge[:, 0], jnp.zeros(spec.n_boxes), spec.box_hinge[:, 1]], -1)
-            r = (ct.point - hinge[:, None]) * flat
-            torque = jnp.sum(jnp.cross(r, -depth[..., None] * ct.normal * flat)[..., 1], -1)
-            lever = jnp.maximum(jnp.max(jnp.sum(r * r, -1), -1), 1.0)
-            door_push = door_push + jnp.where(door, 0.5 * torque / lever, 0.0)
-            at_limit = ((state.box_yaw <= spec.box_limits[:, 0] + 1e-3)
-                        | (state.box_yaw >= spec.box_limits[:, 1] - 1e-3))
-            to_char = jnp.where(door, jnp.where(at_limit, 1.0, 0.5), jnp.where(movable, 1.0 - share, 1.0))
-            box_push = box_push + jnp.where(movable[:, None], -share[:, None] * push, 0.0)
-            fix = fix + jnp.sum(to_char[:, None] * push, 0)
-        for s in range(spec.n_spheres):
-            ct = contacts.sphere_sphere(centres, rad, state.sph_pos[s], spec.sph_radius[s])
-            depth = jnp.maximum(-ct.distance, 0.0)
-            push = largest_push(depth, ct.normal)
-            mov = spec.sph_mass[s] > 0
-            sh = m_c / (m_c + jnp.maximum(spec.sph_mass[s], 1e-6))
-            sph_push = sph_push.at[s].add(jnp.where(mov, -sh * push, 0.0))
-            fix = fix + jnp.where(mov, (1.0 - sh) * push, push)
-        root_fix.append(fix)
-    return jnp.stack(root_fix), box_push, door_push, sph_push
+    if spec.n_spheres:
+        ct = contacts.sphere_sphere(centres[None], rad[None], state.sph_pos[:, None],
+                                    spec.sph_radius[:, None])  # (S, N) leaves
+        push = largest_push(jnp.maximum(-ct.distance, 0.0), ct.normal)  # (S, 3)
+        mov = (spec.sph_mass > 0)[:, None]
+        sh = (m_c / (m_c + jnp.maximum(spec.sph_mass, 1e-6)))[:, None]
+        sph_push = jnp.where(mov, -sh * push, 0.0)
+        fix = fix + jnp.sum(jnp.where(mov, (1.0 - sh) * push, push), 0)
+    return fix, box_push, door_push, sph_push
 
 
 def penetration(spec, state, gpos_all, exempt):
     """Deepest character-object overlap (cm, >= 0) of the collision spheres, but for the
     object each character is interacting with (``exempt``, see :func:`resolve`)."""
     idx, rad = body_spheres(spec)
-    deepest = jnp.zeros(())
-    for c in range(gpos_all.shape[0]):
+
+    def one(g, e):
+        deepest = jnp.zeros(())
         if spec.n_boxes:
-            ct = body_box_contacts(spec, state, gpos_all[c, idx])
-            d = jnp.where((jnp.arange(spec.n_boxes) == exempt[c])[:, None], -jnp.inf, -ct.distance)
+            ct = body_box_contacts(spec, state, g[idx])
+            d = jnp.where((jnp.arange(spec.n_boxes) == e)[:, None], -jnp.inf, -ct.distance)
             deepest = jnp.maximum(deepest, jnp.max(d))
-        for s in range(spec.n_spheres):
-            ct = contacts.sphere_sphere(gpos_all[c, idx], rad, state.sph_pos[s], spec.sph_radius[s])
+        if spec.n_spheres:
+            ct = contacts.sphere_sphere(g[idx][None], rad[None], state.sph_pos[:, None],
+                                        spec.sph_radius[:, None])
             deepest = jnp.maximum(deepest, jnp.max(-ct.distance))
-    return jnp.maximum(deepest, 0.0)
+        return deepest
+
+    return jnp.maximum(jnp.max(jax.vmap(one)(gpos_all, exempt)), 0.0)
 
 
 def shift_character(cs: controller.ControllerState, d):
