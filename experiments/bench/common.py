@@ -64,7 +64,7 @@ def controller_network():
     network (the timings do not depend on the weights' values)."""
     from pfnn_jax.io import export
 
-    rel = Path(__file__).resolve().parents[2] / "shared" / "pfnn-release" / "network"
+    rel = Path(__file__).resolve().parents[3] / "shared" / "pfnn-release" / "network"
     if rel.exists():
         params, norm, _ = export.load_network(rel)
         return params, norm, str(rel)
@@ -87,5 +87,5 @@ def run_command(module, args, params, norm, source, out_name):
             weights = str(Path(tmp) / "net")
         subprocess.run([sys.executable, "-m", module, "--weights", weights, *args, "--out",
                         str(Path(tmp) / out_name)], check=True, capture_output=True,
-                       cwd=Path(__file__).resolve().parents[1])
+                       cwd=Path(__file__).resolve().parents[2])
         return json.loads((Path(tmp) / out_name / "metrics.json").read_text())

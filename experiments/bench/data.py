@@ -16,7 +16,7 @@ def suite_data(quick=False):
 
     from data_tools import build_database, bvh, synth
 
-    repo = Path(__file__).resolve().parents[1]
+    repo = Path(__file__).resolve().parents[2]
     src = repo.parent / "shared" / "mocap" / "pfnn"
     tmpdir = Path(tempfile.mkdtemp(prefix="pfnn-bench-data-"))
     if src.exists():
