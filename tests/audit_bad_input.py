@@ -348,41 +348,12 @@ def _sibling_old(world, code):
 
 def _play_prev(world, code):
     prev = world / "play_prev"
-    run(
-        code,
-        [
-            "experiments.play",
-            "--weights",
-            str(world / "net_good"),
-            "--frames",
-            "30",
-            "--out",
-            str(prev),
-            "--quiet",
-        ],
-        300,
-        world,
-    )
+    play = ["experiments.play", "--weights", str(world / "net_good"), "--frames", "30", "--out", str(prev)]
+    run(code, [*play, "--quiet"], 300, world)
     if not (prev / "trace.npz").exists():
         return "unclear", "could not make the previous play output"
     before = snapshot([prev])
-    r = run(
-        code,
-        [
-            "experiments.play",
-            "--weights",
-            str(world / "net_good"),
-            "--frames",
-            "30",
-            "--out",
-            str(prev),
-            "--terrain",
-            str(world / "h_nan.txt"),
-            "--quiet",
-        ],
-        120,
-        world,
-    )
+    r = run(code, [*play, "--terrain", str(world / "h_nan.txt"), "--quiet"], 120, world)
     if snapshot([prev]) != before:
         return "data loss", "the previous play output changed"
     if isinstance(r, subprocess.TimeoutExpired):
@@ -407,6 +378,7 @@ def cases():
         "--out",
         "{w}/play_out",
     ]
+    D = ["experiments.demo_scene", "--weights", "{w}/net_good"]
     dl, hs, tb = "data loss", "hangs and silent wrong results", "raw tracebacks and unclear messages"
     nan_row = "{w}/db_nan"
     return [
@@ -544,19 +516,10 @@ def cases():
         Case("an empty heightmap", tb, [*P, "--terrain", "{w}/h_empty.txt"], "h_empty.txt"),
         Case("a heightmap with nan", tb, [*P, "--terrain", "{w}/h_nan.txt"], "h_nan.txt"),
         Case("a heightmap with 1e30", tb, [*P, "--terrain", "{w}/h_big.txt"], "h_big.txt"),
-        Case(
-            "demo_scene --frames 0",
-            tb,
-            ["experiments.demo_scene", "--weights", "{w}/net_good", "--frames", "0", "--out", "{w}/d2"],
-            "--frames",
-            protect=("{w}/d2",),
-        ),
-        Case(
-            "demo_scene --frames -5",
-            tb,
-            ["experiments.demo_scene", "--weights", "{w}/net_good", "--frames", "-5", "--out", "{w}/d3"],
-            "--frames",
-            protect=("{w}/d3",),
+        *(
+            Case(f"demo_scene --frames {n}", tb, [*D, "--frames", n, "--out", f"{{w}}/d_{n}"], "--frames",
+                 protect=(f"{{w}}/d_{n}",))
+            for n in ("0", "-5")
         ),
         Case(
             "synth --minutes nan",
