@@ -31,7 +31,7 @@ from experiments.play import peak_rss_mb
 from experiments.viewer import write_viewer
 from pfnn_jax import contacts, controller, metrics, scene
 from pfnn_jax.interactions import Interaction, Target, load_clip
-from pfnn_jax.io import atomic, bvh, export, outputs, runinfo
+from pfnn_jax.io import atomic, bvh, compile_cache, export, outputs, runinfo
 from pfnn_jax.io.errors import InputError, MissingInput, guard
 from pfnn_jax.rig import CMU31, EFFECTORS, REFERENCE_HIP_HEIGHT
 from pfnn_jax.terrain import Heightmap, procedural, to_trimesh
@@ -212,6 +212,8 @@ def demo_metrics(spec, outs, interactions, box0, box1, terrain):
 
 
 def _main(argv=None):
+    t_start = time.perf_counter()
+    cache_dir = compile_cache.enable()
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--out", default="runs/demo_scene")
     ap.add_argument("--weights", default=None, help="export folder or Holden-format folder")
@@ -242,14 +244,18 @@ def _main(argv=None):
     box_i = spec.names.index("box")
     box0 = np.asarray(state.box_pos[box_i])
     t0 = time.perf_counter()
-    final, legs, outs = jax.jit(run_demo, static_argnums=(2, 3))(spec, state, tuple(waypoints), args.frames)
+    demo = jax.jit(run_demo, static_argnums=(2, 3)).lower(spec, state, tuple(waypoints), args.frames)
+    demo = demo.compile()
+    startup = {"compiled_s": time.perf_counter() - t_start, "compile_s": time.perf_counter() - t0,
+               "compile_cache": str(cache_dir) if cache_dir else None}
+    final, legs, outs = demo(spec, state)
     legs = int(legs)
     outs = jax.device_get(outs)
     seconds = time.perf_counter() - t0
     with outputs.staged(out, "demo_scene", [weights], recognise=_earlier_demo) as tmp:
         m, events, n_ok, n_all = _write_outputs(tmp, args, weights, spec, state, final, legs, outs,
                                                 interactions, len(waypoints), box0, box_i,
-                                                terrain, rig, seconds)
+                                                terrain, rig, seconds, startup)
     print(f"demo_scene: {args.frames} frames in {seconds:.1f} s; interactions {m['interactions_completed']}"
           f"/{m['interactions_scripted']}; waypoints {m['waypoints_reached']}; penetration "
           f"{m['deepest_character_object_penetration_cm']:.2f} cm; "
@@ -266,7 +272,7 @@ def _earlier_demo(folder: Path) -> bool:
 
 
 def _write_outputs(out, args, weights, spec, state, final, legs, outs, interactions, n_waypoints,
-                   box0, box_i, terrain, rig, seconds):
+                   box0, box_i, terrain, rig, seconds, startup=None):
     g, r = outs["gpos"][:, 0], outs["grot"][:, 0]
     finite = np.isfinite(g).all(axis=(1, 2)) & np.isfinite(r).all(axis=(1, 2))
     n_ok = int(np.argmin(finite)) if not finite.all() else len(finite)
@@ -281,7 +287,8 @@ def _write_outputs(out, args, weights, spec, state, final, legs, outs, interacti
     m["interactions_completed"] = int(done.sum())
     m["interactions_scripted"] = len(interactions)
     m["waypoints_reached"] = f"{legs}/{n_waypoints}"
-    m["timing"] = {"seconds_incl_compile": seconds, "frames_per_second": args.frames / seconds}
+    m["timing"] = {"seconds_incl_compile": seconds, "frames_per_second": args.frames / seconds,
+                   **(startup or {})}
     m["peak_rss_mb"] = peak_rss_mb()
     m["run"] = {"weights": weights, "rig": rig.name, "joints": rig.n_joints, "frames": args.frames,
                 **runinfo.collect()}

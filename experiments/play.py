@@ -39,7 +39,7 @@ from tqdm import tqdm
 from experiments.viewer import write_viewer
 from pfnn_jax import controller, metrics, stick
 from pfnn_jax import terrain as terrain_lib
-from pfnn_jax.io import atomic, bvh, export, outputs, runinfo
+from pfnn_jax.io import atomic, bvh, compile_cache, export, outputs, runinfo
 from pfnn_jax.io.errors import guard
 
 CHUNK = 300  # frames per jitted scan (progress bar granularity)
@@ -76,8 +76,9 @@ def peak_rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
-def simulate(spec, state, controls, terr, *, progress=True):
-    """Roll the controller over all frames in jitted chunks; returns the stacked poses."""
+def simulate(spec, state, controls, terr, *, progress=True, on_first=None):
+    """Roll the controller over all frames in jitted chunks; returns the stacked poses.
+    ``on_first()`` is called when the first chunk of frames is ready (start-up timing)."""
     t = controls.move.shape[0]
     run = jax.jit(controller.rollout)
     parts = []
@@ -86,12 +87,16 @@ def simulate(spec, state, controls, terr, *, progress=True):
             c = jax.tree_util.tree_map(lambda a, s=s: a[s:s + CHUNK], controls)
             state, poses = run(spec, state, c, terr)
             parts.append(jax.device_get(poses))
+            if s == 0 and on_first is not None:
+                on_first()
             bar.update(c.move.shape[0])
     return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
 
 
 def _main(argv=None):
+    t_start = time.perf_counter()
     args = parse_args(argv)
+    cache_dir = compile_cache.enable()
     out = Path(args.out or f"runs/play-{Path(args.control).stem}")
     inputs = [p for p in (args.weights, args.control, args.terrain) if Path(p).exists()]
     outputs.claim(out, "play", inputs, recognise=_earlier_play, create=False)
@@ -102,10 +107,14 @@ def _main(argv=None):
     spec = controller.make_spec(params, norm, mode=args.mode, rig=rig, use_foot_ik=not args.no_ik)
     state = controller.initial_state(spec, terrain=terr)
     t0 = time.perf_counter()
-    poses = simulate(spec, state, controls, terr, progress=not args.quiet)
+    first = {}
+    poses = simulate(spec, state, controls, terr, progress=not args.quiet,
+                     on_first=lambda: first.setdefault("s", time.perf_counter() - t_start))
     seconds = time.perf_counter() - t0
+    startup = {"first_chunk_ready_s": first.get("s"), "first_chunk_frames": min(CHUNK, args.frames),
+               "compile_cache": str(cache_dir) if cache_dir else None}
     with outputs.staged(out, "play", inputs, recognise=_earlier_play) as tmp:
-        first_bad, m = _write_outputs(tmp, args, argv, poses, terr, rig, info, seconds)
+        first_bad, m = _write_outputs(tmp, args, argv, poses, terr, rig, info, seconds, startup)
     st = m["speed_tracking"]
     print(f"{args.control}: {args.frames} frames in {seconds:.1f} s; speed along the target "
           f"{st['along_target_cm_per_frame']:.2f} / {st['target_moving_cm_per_frame']:.2f} cm/frame "
@@ -122,7 +131,7 @@ def _earlier_play(folder: Path) -> bool:
     return (folder / "metrics.json").is_file() and (folder / "trace.npz").is_file()
 
 
-def _write_outputs(out, args, argv, poses, terr, rig, info, seconds):
+def _write_outputs(out, args, argv, poses, terr, rig, info, seconds, startup=None):
     trace = {"root_pos": poses["root_pos"], "facing": poses["root_dir"], "phase": poses["phase"],
              "contacts": poses["contacts"], "lock": poses["lock"], "gpos": poses["gpos"],
              "gpos_raw": poses["gpos_raw"], "target_vel": poses["target_vel"]}
@@ -139,7 +148,8 @@ def _write_outputs(out, args, argv, poses, terr, rig, info, seconds):
                  rig=rig, root_pos=poses["root_pos"][:max(n_ok, 1)],
                  contacts=poses["contacts"], lock=poses["lock"], phase=poses["phase"], terrain=terr,
                  title=f"{args.control} on {Path(args.terrain).name} ({args.mode})")
-    m["timing"] = {"seconds_incl_compile": seconds, "frames_per_second": args.frames / seconds}
+    m["timing"] = {"seconds_incl_compile": seconds, "frames_per_second": args.frames / seconds,
+                   **(startup or {})}
     m["peak_rss_mb"] = peak_rss_mb()
     m["run"] = {"argv": sys.argv if argv is None else list(argv), "weights": str(args.weights),
                 "weights_source": {k: v for k, v in info.items() if k not in ("residual", "rig")},

@@ -39,7 +39,7 @@ import jax
 import numpy as np
 
 from pfnn_jax import controller, metrics, stick
-from pfnn_jax.io import export, outputs, runinfo
+from pfnn_jax.io import compile_cache, export, outputs, runinfo
 from pfnn_jax.io.atomic import write_text
 from pfnn_jax.io.errors import MissingInput, guard
 from pfnn_jax.terrain import Heightmap, procedural
@@ -448,6 +448,7 @@ def _write(out, results, frames, md):
 
 
 def _main(argv=None):
+    compile_cache.enable()
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument(
         "--model",

@@ -9,6 +9,9 @@ import pytest
 from hypothesis import settings
 
 REPO = Path(__file__).resolve().parents[1]
+# the commands' persistent compilation cache stays off in the suite (no writes to the
+# user's cache folder, no run depending on an earlier one); test_compile_cache turns it on
+os.environ.setdefault("PFNN_JAX_NO_COMPILE_CACHE", "1")
 SHARED = Path(os.environ.get("PFNN_SHARED", REPO.parent / "shared"))
 RELEASE = SHARED / "pfnn-release"
 NETWORK = RELEASE / "network"

@@ -74,10 +74,23 @@ def controller_network():
     return params, norm, "init_pfnn (../shared absent)"
 
 
-def run_command(module, args, params, norm, source, out_name):
+def run_command(module, args, params, norm, source, out_name, cache_dir=None):
     """Run ``python -m module --weights W args --out TMP/out_name`` as a user would (a
-    separate process) and return its metrics.json; W is Holden's folder when ``source``
-    is one, else the network exported to a temporary folder."""
+    separate process) and return its metrics.json with ``wall_s``, the process's wall time;
+    W is Holden's folder when ``source`` is one, else the network exported to a temporary
+    folder. The persistent compilation cache is off unless ``cache_dir`` is given (then it
+    is that folder), so a figure never depends on what an earlier run left."""
+    import os
+    import time
+
+    from pfnn_jax.io import compile_cache
+
+    env = dict(os.environ)
+    if cache_dir is None:
+        env[compile_cache.ENV_OFF] = "1"
+    else:
+        env.pop(compile_cache.ENV_OFF, None)
+        env[compile_cache.ENV_DIR] = str(cache_dir)
     with tempfile.TemporaryDirectory() as tmp:
         weights = source
         if not Path(source).exists():
@@ -85,7 +98,16 @@ def run_command(module, args, params, norm, source, out_name):
 
             export.export_network(Path(tmp) / "net", params, norm)
             weights = str(Path(tmp) / "net")
+        t0 = time.perf_counter()
         subprocess.run([sys.executable, "-m", module, "--weights", weights, *args, "--out",
                         str(Path(tmp) / out_name)], check=True, capture_output=True,
-                       cwd=Path(__file__).resolve().parents[2])
-        return json.loads((Path(tmp) / out_name / "metrics.json").read_text())
+                       cwd=Path(__file__).resolve().parents[2], env=env)
+        wall = time.perf_counter() - t0
+        return {**json.loads((Path(tmp) / out_name / "metrics.json").read_text()), "wall_s": wall}
+
+
+def startup_twice(module, args, params, norm, source, key):
+    """The command run twice on one fresh persistent compilation cache: (first, second)
+    metrics; ``key`` of ``metrics["timing"]`` is its time to the first frame."""
+    with tempfile.TemporaryDirectory() as cache:
+        return [run_command(module, args, params, norm, source, f"run{i}", cache_dir=cache) for i in (1, 2)]

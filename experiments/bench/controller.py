@@ -6,7 +6,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from experiments.bench.common import controller_network, run_command, timeit
+from experiments.bench.common import controller_network, run_command, startup_twice, timeit
 from pfnn_jax import reference
 
 
@@ -89,6 +89,9 @@ def suite_controller(quick=False):
     frames = 300 if quick else 1200
     play = run_command("experiments.play", ["--control", "circle", "--frames", str(frames), "--quiet"],
                         params, norm, source, "play")
+    # start-up: time to the first frames, cold and with the persistent compilation cache
+    cold, warm = startup_twice("experiments.play", ["--control", "circle", "--frames", "300", "--quiet"],
+                               params, norm, source, "first_chunk_ready_s")
     ref = per_call[("cubic", False)]
     summary = {"network": source,
                "cubic_ms_per_frame_call": per_call[("cubic", True)] * 1e3,
@@ -100,7 +103,13 @@ def suite_controller(quick=False):
                "cubic_with_ik_over_numpy_reference": t_np / per_call[("cubic", True)],
                "char_frames_s_1024": next(r["char_frames_s"] for r in scale if r["characters"] == 1024),
                "play_peak_rss_mb": play["peak_rss_mb"], "play_frames": frames,
+               "play_first_frames_s_cold": cold["timing"]["first_chunk_ready_s"],
+               "play_first_frames_s_cached": warm["timing"]["first_chunk_ready_s"],
+               "play_wall_s_cold": cold["wall_s"], "play_wall_s_cached": warm["wall_s"],
+               "play_startup_speedup": cold["timing"]["first_chunk_ready_s"]
+               / warm["timing"]["first_chunk_ready_s"],
                "seed_paper_unity_rss_mb": 1237}
     return {"controller": rows, "characters": scale, "summary": summary,
             "targets": {"cubic_ms_per_frame_call": "<= 0.3", "cubic_over_numpy_reference": ">= 5",
-                        "char_frames_s_1024": ">= 30000", "play_peak_rss_mb": "vs 1,237 MB (Unity runtime)"}}
+                        "char_frames_s_1024": ">= 30000", "play_peak_rss_mb": "vs 1,237 MB (Unity runtime)",
+                        "play_startup_speedup": ">= 3 (second run, persistent compilation cache)"}}

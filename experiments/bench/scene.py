@@ -6,7 +6,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from experiments.bench.common import controller_network, run_command, timeit
+from experiments.bench.common import controller_network, run_command, startup_twice, timeit
 
 
 def suite_scene(quick=False):
@@ -49,12 +49,19 @@ def suite_scene(quick=False):
                      "interaction_layer_extra": t_s / t_c - 1.0})
     n_frames = 600 if quick else 3600
     demo = run_command("experiments.demo_scene", ["--frames", str(n_frames)], params, norm, source, "demo")
+    cold, warm = startup_twice("experiments.demo_scene", ["--frames", "600"], params, norm, source,
+                               "compiled_s")
     summary = {"network": source, "one_scene_ms_per_step": rows[0]["scene_ms_per_step"],
                "one_controller_ms_per_step": rows[0]["controller_ms_per_step"],
                "interaction_layer_extra_1": rows[0]["interaction_layer_extra"],
                f"scene_steps_s_{counts[-1]}": rows[-1]["scene_steps_s"],
                f"interaction_layer_extra_{counts[-1]}": rows[-1]["interaction_layer_extra"],
                "demo_scene_peak_rss_mb": demo["peak_rss_mb"], "demo_frames": n_frames,
+               "demo_ready_s_cold": cold["timing"]["compiled_s"],
+               "demo_ready_s_cached": warm["timing"]["compiled_s"],
+               "demo_wall_s_cold": cold["wall_s"], "demo_wall_s_cached": warm["wall_s"],
+               "demo_peak_rss_mb_cached": warm["peak_rss_mb"],
+               "demo_startup_speedup": cold["timing"]["compiled_s"] / warm["timing"]["compiled_s"],
                "seed_paper_unity_rss_mb": 1237}
     return {"scene": rows, "summary": summary,
             "targets": {"interaction_layer_extra": "< 0.5 (50% over the controller alone)",
