@@ -18,9 +18,12 @@ error bars).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import csv
+import io
 import json
 import shlex
+import shutil
 import sys
 import time
 from pathlib import Path
@@ -151,14 +154,8 @@ def estimate_seconds(name, out, pending, done_rows, max_steps, held_out, rollout
         return float(np.mean(timed)), f"the mean of {len(timed)} finished run(s)"
     label, seed, _, argv, command = pending[0]
     pilot = out / ".pilot"  # ours: inside the locked sweep folder, never a user's
-    if pilot.exists():
-        import shutil
-
-        shutil.rmtree(pilot)
+    shutil.rmtree(pilot, ignore_errors=True)  # a killed sweep's pilot: restart it cold
     steps = PILOT_STEPS if max_steps is None else min(PILOT_STEPS, max_steps)
-    import contextlib
-    import io
-
     with contextlib.redirect_stdout(io.StringIO()):
         row = _train_and_judge(name, label, seed, pilot, [*argv, "--max-steps", str(steps),
                                                           "--train.log_every", "50"],
@@ -166,8 +163,6 @@ def estimate_seconds(name, out, pending, done_rows, max_steps, held_out, rollout
     run = json.loads((pilot / "run.json").read_text())
     cfg = json.loads((pilot / "config.json").read_text())
     metrics = [json.loads(x) for x in (pilot / "metrics.jsonl").read_text().splitlines() if x.strip()]
-    import shutil
-
     shutil.rmtree(pilot)
     full = int(cfg["train"]["epochs"] * (run["train_rows"] // cfg["train"]["batch_size"]))
     full = full if max_steps is None else min(full, max_steps)
