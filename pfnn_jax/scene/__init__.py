@@ -29,12 +29,9 @@ everything jits and vmaps over independent scenes. Units: cm, seconds, radians; 
 
 from pfnn_jax.scene.resolve import penetration
 from pfnn_jax.scene.spec import (
-                                 CHARACTER_MASS,
                                  DT,
-                                 GRAVITY,
-                                 IK_RATE,
                                  Box,
-    SceneSettings,
+                                 SceneSettings,
                                  SceneSpec,
                                  SceneState,
                                  Sphere,
@@ -44,6 +41,5 @@ from pfnn_jax.scene.spec import (
 )
 from pfnn_jax.scene.step import rollout, step
 
-__all__ = ["CHARACTER_MASS", "DT", "GRAVITY", "IK_RATE", "Box", "SceneSettings", "SceneSpec", "SceneState",
-           "Sphere",
-           "initial_state", "limb_chains", "make_scene", "penetration", "rollout", "step"]
+__all__ = ["DT", "Box", "SceneSettings", "SceneSpec", "SceneState", "Sphere", "initial_state",
+           "limb_chains", "make_scene", "penetration", "rollout", "step"]

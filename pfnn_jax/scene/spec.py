@@ -29,8 +29,7 @@ class SceneSettings:
 
 
 DEFAULTS = SceneSettings()
-DT, GRAVITY = DEFAULTS.dt, DEFAULTS.gravity  # the defaults, for code that reads them
-IK_RATE, CHARACTER_MASS = DEFAULTS.ik_rate, DEFAULTS.character_mass
+DT = DEFAULTS.dt  # the default frame time (the controller's 60 fps)
 # The character's parts come from the controller's rig (pfnn_jax.rig): the collision body
 # (``Rig.body_spheres``: hips, chest, head and knees; hands and feet are left to the IK and
 # the terrain), the limb chains of the four limb effectors (upper arm, elbow, wrist; up-leg,
