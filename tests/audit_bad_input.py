@@ -186,19 +186,14 @@ def make_world(w: Path):
     good = w / "net_good"
     good.mkdir()
     rng = np.random.default_rng(0)
-    shapes = {
-        "W0": (4, 8, 342),
-        "b0": (4, 8),
-        "W1": (4, 8, 8),
-        "b1": (4, 8),
-        "W2": (4, 311, 8),
-        "b2": (4, 311),
-    }
-    np.savez(
-        good / "control_points.npz",
-        **{k: rng.normal(size=s).astype(np.float32) * 0.01 for k, s in shapes.items()},
-    )
-    for k, n in (("Xmean", 342), ("Xstd", 342), ("Ymean", 311), ("Ystd", 311)):
+    from pfnn_jax.io import holden_format
+    from pfnn_jax.rig import CMU31
+
+    nx, ny = CMU31.layout.x_dim, CMU31.layout.y_dim
+    shapes = {k: (4, *v) for k, v in holden_format.network_shapes(nx, 8, ny).items()}
+    np.savez(good / "control_points.npz",
+             **{k: rng.normal(size=s).astype(np.float32) * 0.01 for k, s in shapes.items()})
+    for k, n in (("Xmean", nx), ("Xstd", nx), ("Ymean", ny), ("Ystd", ny)):
         (np.zeros(n) if "mean" in k else np.ones(n)).astype("<f4").tofile(good / f"{k}.bin")
     shutil.copytree(good, w / "net_bad")
     (w / "net_bad" / "control_points.npz").write_bytes(b"PK\x03\x04 not a zip")

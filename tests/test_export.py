@@ -11,13 +11,15 @@ from pfnn_jax.io import export, holden_format
 from pfnn_jax.io.errors import InputError
 from pfnn_jax.rig import CMU31
 
+NX, NY = CMU31.layout.x_dim, CMU31.layout.y_dim  # Holden's CMU rig (342 in, 311 out)
+
 
 def _net(seed=0):
     import jax
 
-    params = network.init_pfnn(jax.random.PRNGKey(seed), (342, 16, 16, 311))
-    norm = {"Xmean": np.full(342, 0.5), "Xstd": np.full(342, 2.0), "Ymean": np.zeros(311),
-            "Ystd": np.ones(311)}
+    params = network.init_pfnn(jax.random.PRNGKey(seed), (NX, 16, 16, NY))
+    norm = {"Xmean": np.full(NX, 0.5), "Xstd": np.full(NX, 2.0), "Ymean": np.zeros(NY),
+            "Ystd": np.ones(NY)}
     return {k: np.asarray(v) for k, v in params.items()}, norm
 
 
@@ -28,11 +30,11 @@ def test_export_round_trip_is_exact(tmp_path):
     assert info["source"] == "control_points.npz" and info["rig"] == CMU31
     for k in params:
         np.testing.assert_array_equal(got[k], params[k].astype(np.float32))
-    np.testing.assert_array_equal(got_norm["Xstd"], np.full(342, 2.0, np.float32))
+    np.testing.assert_array_equal(got_norm["Xstd"], np.full(NX, 2.0, np.float32))
     man = json.loads((folder / "manifest.json").read_text())
     assert man["n_control"] == 4 and man["n_table"] == 50 and man["step"] == 7 and man["rig"] == CMU31.name
     # the phase files are the cubic at i / 50, and recover the same control points
-    shapes = holden_format.network_shapes(342, 16, 311)
+    shapes = holden_format.network_shapes(NX, 16, NY)
     cp, resid = holden_format.recover_control_points(holden_format.load_phase_files(folder, shapes=shapes))
     assert resid < 1e-5
     np.testing.assert_allclose(cp["W0"], params["W0"], atol=1e-5)

@@ -6,8 +6,10 @@ import pytest
 
 from pfnn_jax.io import holden_format
 from pfnn_jax.io.errors import InputError
+from pfnn_jax.rig import CMU31
 
-SHAPES = holden_format.network_shapes(342, 8, 311)
+NX, NY = CMU31.layout.x_dim, CMU31.layout.y_dim  # Holden's CMU rig (342 in, 311 out)
+SHAPES = holden_format.network_shapes(NX, 8, NY)
 
 
 def _control_points(seed=0, k=4):
@@ -27,7 +29,7 @@ def _cubic_at(cp, cycles):
 
 
 def _norm():
-    return {"Xmean": np.zeros(342), "Xstd": np.ones(342), "Ymean": np.zeros(311), "Ystd": np.ones(311)}
+    return {"Xmean": np.zeros(NX), "Xstd": np.ones(NX), "Ymean": np.zeros(NY), "Ystd": np.ones(NY)}
 
 
 def _write(folder, cp):
@@ -46,7 +48,7 @@ def test_round_trip_recovers_the_control_points(tmp_path):
     assert resid < 1e-5
     for n in cp:
         np.testing.assert_allclose(params[n], cp[n], atol=2e-5, err_msg=n)
-    np.testing.assert_array_equal(norm["Xstd"], np.ones(342, np.float32))
+    np.testing.assert_array_equal(norm["Xstd"], np.ones(NX, np.float32))
 
 
 def test_four_phase_files_are_enough_and_two_are_not(tmp_path):
@@ -67,7 +69,7 @@ def test_four_phase_files_are_enough_and_two_are_not(tmp_path):
 def test_bad_files_name_themselves(tmp_path):
     folder = _write(tmp_path / "net", _control_points(2))
     (folder / "Xstd.bin").write_bytes(b"\0" * 12)
-    with pytest.raises(InputError, match=r"Xstd\.bin: 12 bytes = 3 float32 values, expected 342"):
+    with pytest.raises(InputError, match=rf"Xstd\.bin: 12 bytes = 3 float32 values, expected {NX}"):
         holden_format.load_normalisation(folder)
     (folder / "W1_007.bin").unlink()  # an incomplete set is left out, or named when asked for
     assert 7 not in holden_format.load_phase_files(folder, shapes=SHAPES)
