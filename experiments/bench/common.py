@@ -70,7 +70,8 @@ def controller_network():
         return params, norm, str(rel)
     params = jax.tree_util.tree_map(np.asarray, network.init_pfnn(jax.random.PRNGKey(0)))
     norm = unit_normalisation(CMU31.layout)
-    norm["Ymean"][32 + 1:32 + 93:3] = 90.0  # a standing height, so the pose is plausible
+    lay = CMU31.layout
+    norm["Ymean"][lay.y_joint_pos + 1:lay.y_joint_vel:3] = 90.0  # a standing height: a plausible pose
     return params, norm, "init_pfnn (../shared absent)"
 
 
