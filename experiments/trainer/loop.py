@@ -77,6 +77,9 @@ def train_and_evaluate(cfg: Config, out, *, cache=None, progress=None):
     if tcfg.batch_size % n_dev:
         raise InputError(f"train.batch_size {tcfg.batch_size} must divide over {n_dev} devices")
 
+    if not is_writer():  # several processes: process 0 writes the run folder, the others read it
+        return _train_locked(cfg, out, db, X, Y, Pr, norm, norm_db, ranges, digest, train_idx,
+                             valid_idx, n_batches, total_steps, t_start, progress)
     outputs.claim(out, "train_pfnn", [db], recognise=lambda p: (p / "config.json").is_file())
     with outputs.FolderLock(out, "train_pfnn"):
         return _train_locked(cfg, out, db, X, Y, Pr, norm, norm_db, ranges, digest, train_idx,
@@ -101,7 +104,10 @@ def _train_locked(cfg, out, db, X, Y, Pr, norm, norm_db, ranges, digest, train_i
             diff = "; ".join(diffs)
             raise InputError(f"{out} holds a run with a different config ({diff}); use another "
                              f"--out (or delete it) to start a new run")
-    atomic.write_json(config_path, cfg_dict)
+    writer = is_writer()
+    say = print if writer else (lambda *a, **k: None)  # one process speaks for all
+    if writer:
+        atomic.write_json(config_path, cfg_dict)
 
     sizes = (X.shape[1], cfg.model.hidden, cfg.model.hidden, Y.shape[1])
     rig = database_rig(db)
@@ -122,7 +128,7 @@ def _train_locked(cfg, out, db, X, Y, Pr, norm, norm_db, ranges, digest, train_i
         if mpath.exists():
             metrics = [json.loads(x) for x in mpath.read_text().splitlines() if x.strip()]
             metrics = [m for m in metrics if m["step"] <= step]
-        print(f"resuming from checkpoint at step {step}", flush=True)
+        say(f"resuming from checkpoint at step {step}", flush=True)
     params = jax.device_put(params, rep)
     opt_state = jax.device_put(opt_state, rep)
     layout = rig.layout if rig is not None else CMU31.layout
@@ -130,27 +136,31 @@ def _train_locked(cfg, out, db, X, Y, Pr, norm, norm_db, ranges, digest, train_i
     chunk_fn, eval_fn = make_functions(cfg, optimizer, norm, gating_idx, noise_scale)
     base_key = jax.random.PRNGKey(tcfg.seed + 1)
     info = runinfo.collect()
-    atomic.write_json(out / "run.json", {**info, "seed": tcfg.seed, "data": str(db),
+    base_key = jax.device_put(base_key, rep)
+    if writer:
+        atomic.write_json(out / "run.json", {**info, "seed": tcfg.seed, "data": str(db),
                                    "data_sha256": digest, "rows": int(len(X)),
                                    "train_rows": int(len(train_idx)),
                                    "valid_rows": int(len(valid_idx)), "total_steps": total_steps,
                                    "steps_per_epoch": n_batches, "devices_used": n_dev})
 
     def write_metrics():
-        atomic.write_text(out / "metrics.jsonl", "".join(json.dumps(m) + "\n" for m in metrics))
+        if writer:
+            atomic.write_text(out / "metrics.jsonl", "".join(json.dumps(m) + "\n" for m in metrics))
 
     if not metrics:
         metrics.append({"step": 0, "epoch": 0.0,
-                        "valid_mse": evaluate(eval_fn, params, X, Y, Pr, valid_idx, tcfg.eval_batch)})
+                        "valid_mse": evaluate(eval_fn, local(params), X, Y, Pr, valid_idx,
+                                                      tcfg.eval_batch)})
         write_metrics()
     v_first = metrics[0]["valid_mse"]
     tty = sys.stderr.isatty() if progress is None else progress
     bar = None
-    if tty:
+    if tty and writer:
         from tqdm import tqdm
 
         bar = tqdm(total=total_steps, initial=step, unit="step", file=sys.stderr)
-    print(f"{cfg.preset}: {len(train_idx):,} train / {len(valid_idx):,} valid rows, "
+    say(f"{cfg.preset}: {len(train_idx):,} train / {len(valid_idx):,} valid rows, "
           f"{total_steps:,} steps of batch {tcfg.batch_size} on {n_dev} device(s)", flush=True)
     t_loop, steps_done, last_ckpt = time.perf_counter(), 0, restored_step
     S = tcfg.steps_per_call
@@ -158,12 +168,10 @@ def _train_locked(cfg, out, db, X, Y, Pr, norm, norm_db, ranges, digest, train_i
         n = min(S, total_steps - step)
         steps = np.arange(step, step + n)
         rows = batch_rows(train_idx, tcfg.batch_size, tcfg.seed, steps)
-        flat = rows.reshape(-1)
-        xb = jax.device_put(np.asarray(X[flat]).reshape(n, tcfg.batch_size, -1), shard)
-        yb = jax.device_put(np.asarray(Y[flat]).reshape(n, tcfg.batch_size, -1), shard)
-        pb = jax.device_put(Pr[flat].reshape(n, tcfg.batch_size), shard)
+        xb, yb, pb = (global_batch(A, rows, shard) for A in (X, Y, Pr))
         params, opt_state, loss, mse = chunk_fn(params, opt_state, xb, yb, pb,
-                                                jnp.asarray(steps, jnp.uint32), base_key)
+                                                jax.device_put(steps.astype(np.uint32), rep),
+                                                base_key)
         loss = np.asarray(loss)
         if not np.all(np.isfinite(loss)):
             bad = int(np.argmax(~np.isfinite(loss)))
@@ -184,41 +192,72 @@ def _train_locked(cfg, out, db, X, Y, Pr, norm, norm_db, ranges, digest, train_i
             rec = {"step": step, "epoch": step / n_batches, "train_loss": float(loss.mean()),
                    "train_mse": float(mse.mean()), "samples_s": sps}
             if eval_now:
-                rec["valid_mse"] = evaluate(eval_fn, params, X, Y, Pr, valid_idx, tcfg.eval_batch)
+                rec["valid_mse"] = evaluate(eval_fn, local(params), X, Y, Pr, valid_idx,
+                                            tcfg.eval_batch)
             metrics.append(rec)
             write_metrics()
             if bar is None:
                 eta = (total_steps - step) * tcfg.batch_size / max(sps, 1e-9)
-                print(f"step {step:8,d}  loss {rec['train_loss']:.4f}"
+                say(f"step {step:8,d}  loss {rec['train_loss']:.4f}"
                       + (f"  valid {rec['valid_mse']:.4f}" if "valid_mse" in rec else "")
                       + f"  {sps:,.0f} samples/s  eta {eta:,.0f} s", flush=True)
         if step % tcfg.checkpoint_every < n or step == total_steps:
-            checkpoint.save(ckdir, step, jax.device_get((params, opt_state)),
-                            keep=tcfg.keep_checkpoints)
+            host_state = jax.device_get((params, opt_state))  # on every process: may be collective
+            if writer:
+                checkpoint.save(ckdir, step, host_state, keep=tcfg.keep_checkpoints)
             last_ckpt = step
     if bar is not None:
         bar.close()
     params_np = {k: np.asarray(v) for k, v in jax.device_get(params).items()}
-    if cfg.model.kind == "pfnn":
+    if not writer:
+        pass
+    elif cfg.model.kind == "pfnn":
         export.export_network(out / "export", params_np, norm, interpolation=cfg.model.interpolation,
                               extra={"config": to_dict(cfg), "git": info["git"]["hash"], "step": step},
                               rig=rig)
     else:  # baselines: their parameters and normalisation, no phase table
         with atomic.replacing(out / "export" / "params.npz") as tmp:
             np.savez(tmp, **params_np, **{f"norm_{k}": v for k, v in norm.items()})
-    plot_loss(metrics, out / "loss.png")
+    if writer:
+        plot_loss(metrics, out / "loss.png")
     v_last = next((m["valid_mse"] for m in reversed(metrics) if "valid_mse" in m), v_first)
     total = time.perf_counter() - t_start
-    print(f"done: valid MSE {v_first:.4f} -> {v_last:.4f} after {step:,} steps; {total:.0f} s; "
+    say(f"done: valid MSE {v_first:.4f} -> {v_last:.4f} after {step:,} steps; {total:.0f} s; "
           f"wrote {out}/ (config.json, run.json, metrics.jsonl, loss.png, checkpoints/, export/)",
           flush=True)
     samples_s = next((m["samples_s"] for m in reversed(metrics) if "samples_s" in m), None)
-    v_ref = valid_mse_in(norm_db, cfg, params, norm, X, Y, Pr, valid_idx, tcfg.eval_batch,
+    v_ref = valid_mse_in(norm_db, cfg, local(params), norm, X, Y, Pr, valid_idx, tcfg.eval_batch,
                          gating_idx=gating_idx)
     return {"valid_start": v_first, "valid_end": v_last, "steps": step, "seconds": total,
             "params": params_np, "n_params": baselines.count(params_np), "samples_s": samples_s,
             "valid_mse_holden_norm": v_ref,
-            "export_bytes": sum(f.stat().st_size for f in (out / "export").iterdir())}
+            "export_bytes": (sum(f.stat().st_size for f in (out / "export").iterdir())
+                             if writer else None)}
+
+
+def is_writer() -> bool:
+    """Whether this process writes the run folder: the only one, or process 0 of several."""
+    return jax.process_index() == 0
+
+
+def local(params):
+    """Parameters this process can feed to its own devices: with several processes the
+    replicated global arrays become host copies (evaluation runs whole on every process)."""
+    return jax.device_get(params) if jax.process_count() > 1 else params
+
+
+def global_batch(A, rows, sharding):
+    """``A[rows]`` (rows (n, batch)) as one array sharded over the batch axis of every
+    process's devices; each process reads only the rows of its own shards."""
+    shape = (*rows.shape, *A.shape[1:])
+
+    def shard_rows(index):
+        r = rows[index[:2]]
+        return np.asarray(A[r.reshape(-1)]).reshape(*r.shape, *A.shape[1:])
+
+    if jax.process_count() == 1:
+        return jax.device_put(shard_rows((slice(None), slice(None))), sharding)
+    return jax.make_array_from_callback(shape, sharding, shard_rows)
 
 
 def replace(cfg, **sections):

@@ -25,8 +25,14 @@ from pfnn_jax.io import atomic
 def _manager(directory, keep):
     import orbax.checkpoint as ocp
 
+    # Each process on its own: with several processes only process 0 saves (the trees
+    # are host copies), and each restores by itself, so orbax must not wait for the others.
+    me = jax.process_index()
+    solo = ocp.options.MultiprocessingOptions(primary_host=me, active_processes={me},
+                                              barrier_sync_key_prefix=f"pfnn_jax_{me}")
     opts = ocp.CheckpointManagerOptions(max_to_keep=keep if keep > 0 else None,
-                                        enable_async_checkpointing=False, create=True)
+                                        enable_async_checkpointing=False, create=True,
+                                        multiprocessing_options=solo)
     return ocp.CheckpointManager(Path(directory).resolve(), options=opts)
 
 
