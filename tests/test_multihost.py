@@ -18,6 +18,7 @@ import subprocess
 import sys
 
 import numpy as np
+
 from tests.conftest import REPO
 
 SMOKE = ["--preset", "smoke", "--train.log_every", "10", "--train.eval_every", "50",
