@@ -133,6 +133,9 @@ def validate(cfg: base.Config) -> list[str]:
     for k in ("log_every", "eval_every", "checkpoint_every", "eval_batch"):
         if getattr(t, k) < 1:
             p.append(f"train.{k} must be >= 1")
+    rngs = ("threefry", "counter")  # pfnn_jax.dropout.RNGS (tests check they agree), without jax
+    if m.dropout_rng not in rngs:
+        p.append(f"model.dropout_rng {m.dropout_rng!r} must be one of {', '.join(rngs)}")
     if not (0.0 < m.keep_prob <= 1.0):
         p.append(f"model.keep_prob {m.keep_prob} must be in (0, 1] (the KEEP probability)")
     if m.n_control < 4 and m.interpolation == "cubic":

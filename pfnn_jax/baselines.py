@@ -24,7 +24,7 @@ import math
 import jax
 import jax.numpy as jnp
 
-from pfnn_jax import network
+from pfnn_jax import dropout, network
 
 KINDS = ("pfnn", "mlp", "mlp_phase", "mann")
 
@@ -70,13 +70,13 @@ def _phase_features(phase):
     return jnp.stack([jnp.cos(phase), jnp.sin(phase)], axis=-1)
 
 
-def gating(params, x, phase, *, dropout_key=None, keep_prob=0.7, idx=None):
+def gating(params, x, phase, *, dropout_key=None, keep_prob=0.7, idx=None, dropout_rng="threefry"):
     """MANN gating weights (B, K), softmax over experts."""
     g = jnp.concatenate([x[:, jnp.asarray(idx or gating_indices())], _phase_features(phase)], -1)
     keys = jax.random.split(dropout_key, 3) if dropout_key is not None else None
     for i in range(3):
         if keys is not None:
-            g = network._dropout(keys[i], g, keep_prob)
+            g = dropout.dropout(keys[i], g, keep_prob, dropout_rng)
         g = g @ params[f"G{i}"].T + params[f"g{i}"]
         if i < 2:
             g = network.elu(g)
@@ -84,27 +84,27 @@ def gating(params, x, phase, *, dropout_key=None, keep_prob=0.7, idx=None):
 
 
 def forward(kind, params, x, phase, *, dropout_key=None, keep_prob=0.7, interpolation="cubic",
-            formulation="wide", gating_idx=None):
+            formulation="wide", gating_idx=None, dropout_rng="threefry"):
     """Forward pass of any ``kind``; x (B, n_in), phase (B,) radians -> (B, n_out).
     ``gating_idx``: MANN's gating columns (:func:`gating_indices` of the data's rig;
-    Holden's CMU rig's by default)."""
+    Holden's CMU rig's by default). ``dropout_rng``: see :mod:`pfnn_jax.dropout`."""
+    drop = {"dropout_key": dropout_key, "keep_prob": keep_prob, "dropout_rng": dropout_rng}
     if kind == "pfnn":
-        return network.pfnn_forward(params, x, phase, dropout_key=dropout_key,
-                                    keep_prob=keep_prob, interpolation=interpolation,
-                                    formulation=formulation)
+        return network.pfnn_forward(params, x, phase, interpolation=interpolation,
+                                    formulation=formulation, **drop)
     zero = jnp.zeros(x.shape[:-1])
     if kind == "mlp":
-        return network.pfnn_forward(params, x, zero, dropout_key=dropout_key, keep_prob=keep_prob,
-                                    interpolation="constant")
+        return network.pfnn_forward(params, x, zero, interpolation="constant", **drop)
     if kind == "mlp_phase":
         xp = jnp.concatenate([x, _phase_features(phase)], -1)
-        return network.pfnn_forward(params, xp, zero, dropout_key=dropout_key, keep_prob=keep_prob,
-                                    interpolation="constant")
+        return network.pfnn_forward(params, xp, zero, interpolation="constant", **drop)
     if kind == "mann":
         kg, kn = jax.random.split(dropout_key) if dropout_key is not None else (None, None)
-        omega = gating(params, x, phase, dropout_key=kg, keep_prob=keep_prob, idx=gating_idx)
+        omega = gating(params, x, phase, dropout_key=kg, keep_prob=keep_prob, idx=gating_idx,
+                       dropout_rng=dropout_rng)
         expert = {k: v for k, v in params.items() if k[0] in "Wb"}
-        return network.blend_forward(expert, x, omega, dropout_key=kn, keep_prob=keep_prob)
+        return network.blend_forward(expert, x, omega, dropout_key=kn, keep_prob=keep_prob,
+                                     dropout_rng=dropout_rng)
     raise ValueError(f"unknown network kind {kind!r}; expected one of {KINDS}")
 
 

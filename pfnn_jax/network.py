@@ -28,6 +28,7 @@ import jax
 import jax.numpy as jnp
 from flax import nnx
 
+from pfnn_jax import dropout
 from pfnn_jax import phase as phase_lib
 from pfnn_jax.rig import CMU31 as _CMU31
 
@@ -67,11 +68,6 @@ def init_pfnn(key, layer_sizes=HOLDEN_LAYER_SIZES, n_control: int = 4, dtype=jnp
 def elu(x):
     """ELU(x) = max(x, 0) + exp(min(x, 0)) - 1 (Holden's form)."""
     return jnp.maximum(x, 0.0) + jnp.expm1(jnp.minimum(x, 0.0))
-
-
-def _dropout(key, h, keep_prob):
-    mask = jax.random.bernoulli(key, keep_prob, h.shape)
-    return jnp.where(mask, h / keep_prob, 0.0)
 
 
 def _check_inputs(params, x, phase):
@@ -130,7 +126,8 @@ FORMULATIONS = {
 
 
 def pfnn_forward(params, x, phase, *, dropout_key=None, keep_prob: float = HOLDEN_KEEP_PROB,
-                 interpolation: str = "cubic", formulation: str = "wide"):
+                 interpolation: str = "cubic", formulation: str = "wide",
+                 dropout_rng: str = "threefry"):
     """PFNN forward pass.
 
     Args:
@@ -139,6 +136,8 @@ def pfnn_forward(params, x, phase, *, dropout_key=None, keep_prob: float = HOLDE
       phase: (...) phase in radians (any real; taken modulo 2 pi).
       dropout_key: PRNG key; when given, dropout with ``keep_prob`` (the KEEP
         probability, 0.7 in the paper) is applied before each layer (inverted scaling).
+      dropout_rng: the masks' random bits, ``threefry`` or ``counter``
+        (:mod:`pfnn_jax.dropout`).
       interpolation: ``cubic`` (paper), or ``linear``/``constant`` for ablations.
       formulation: ``wide`` (fastest, default) or the references ``per_control``,
         ``blend_weights`` (per-sample weights from one einsum) and ``holden_theano``
@@ -160,12 +159,12 @@ def pfnn_forward(params, x, phase, *, dropout_key=None, keep_prob: float = HOLDE
         s_ = flat_phase * (k / phase_lib.TWO_PI)
         seg = (idx, (s_ - jnp.floor(s_)).astype(h.dtype))
     y = blend_forward(params, h, c, dropout_key=dropout_key, keep_prob=keep_prob,
-                      formulation=formulation, seg=seg)
+                      formulation=formulation, seg=seg, dropout_rng=dropout_rng)
     return y.reshape(*batch, y.shape[-1])
 
 
 def blend_forward(params, x, c, *, dropout_key=None, keep_prob: float = HOLDEN_KEEP_PROB,
-                  formulation: str = "wide", seg=None):
+                  formulation: str = "wide", seg=None, dropout_rng: str = "threefry"):
     """The network whose weights are ``sum_k c[:, k] W[k]`` per sample (c (B, K)).
 
     The PFNN passes Catmull-Rom coefficients; a mixture of experts (MANN) passes its
@@ -177,7 +176,7 @@ def blend_forward(params, x, c, *, dropout_key=None, keep_prob: float = HOLDEN_K
     h = x
     for i, (wn, bn) in enumerate(_layer_names(n)):
         if keys is not None:
-            h = _dropout(keys[i], h, keep_prob)
+            h = dropout.dropout(keys[i], h, keep_prob, dropout_rng)
         h = layer(params[wn], params[bn], h, c, seg)
         if i < n - 1:
             h = elu(h)

@@ -6,6 +6,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from experiments.bench import torch_ref
 from experiments.bench.common import LAYERS, pfnn_flops, timeit
 from pfnn_jax import ik, network, reference
 from pfnn_jax.reference import fabrik_numpy, two_bone_ik_numpy
@@ -34,8 +35,18 @@ def bench_gemm(batches, quick):
 
         t_np = timeit(np_fn, min_time=0.1 if quick else 0.4)
         t_jax = timeit(jax_fn, min_time=0.1 if quick else 0.4)
-        rows.append({"batch": b, "numpy_gflops": flops / t_np / 1e9,
-                     "jax_gflops": flops / t_jax / 1e9})
+        row = {"batch": b, "numpy_gflops": flops / t_np / 1e9, "jax_gflops": flops / t_jax / 1e9}
+        if torch_ref.available():  # MKL's rate on the same shapes
+            import torch
+
+            xs_t, ms_t = [torch.tensor(x) for x in xs], [torch.tensor(m) for m in mats]
+
+            def torch_fn(xs_t=xs_t, ms_t=ms_t):
+                for x, m in zip(xs_t, ms_t, strict=True):
+                    x @ m
+
+            row["torch_gflops"] = flops / timeit(torch_fn, min_time=0.1 if quick else 0.4) / 1e9
+        rows.append(row)
     return rows
 
 

@@ -1,75 +1,146 @@
-"""Suite ``train``: training steps per second against the GEMM bound."""
+"""Suite ``train``: training steps per second, side by side with eager PyTorch.
+
+Figures (all in one run, interleaved in rounds so that machine noise hits every variant
+alike): our jitted scan step with the paper's dropout drawn by threefry (the default)
+and by the counter generator (``--model.dropout_rng counter``), the same step without
+dropout (to cost the masks), the per-sample-weights formulations at batch 32, the GEMM
+bound, and when torch is installed the same recipe in eager PyTorch and the peer port's
+own formulation (``experiments.bench.torch_ref``).
+"""
 
 from __future__ import annotations
+
+import time
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from experiments.bench import torch_ref
 from experiments.bench.common import LAYERS, pfnn_flops, timeit, unit_normalisation
 from experiments.bench.kernels import bench_gemm
 from pfnn_jax import network
 from pfnn_jax.rig import CMU31
 
 
-def suite_train(quick=False):
-    """Train samples/s (fwd + bwd + Adam, Holden's loss, dropout) of our jitted scan step vs
-    the same step with per-sample weights (``holden_theano``: Holden's gather-and-cubic
-    graph; ``blend_weights``: one einsum), against the GEMM-rate bound for the same FLOPs,
-    all in one run."""
+def _ours(cfg, norm, batch, name, overrides):
     import optax
 
+    from experiments import trainer
+
+    opt = optax.adam(1e-4)
+    fn, _ = trainer.make_functions(trainer.replace(cfg, model=overrides), opt, norm)
+    params = network.init_pfnn(jax.random.PRNGKey(0))
+    state = [params, opt.init(params)]
+    xb, yb, pb, steps = batch
+
+    def call():
+        p, o, loss, _ = fn(state[0], state[1], xb, yb, pb, steps, jax.random.PRNGKey(1))
+        loss.block_until_ready()
+        state[0], state[1] = p, o
+
+    return call, len(steps)
+
+
+def _torch_calls(batch_np, b):
+    import torch
+
+    x, y, ph = (torch.tensor(v[0]) for v in batch_np)
+    params = {k: np.asarray(v) for k, v in network.init_pfnn(jax.random.PRNGKey(0)).items()}
+    # the recipe's forward equals ours on the same weights (no dropout)
+    want = np.asarray(network.pfnn_forward(params, batch_np[0][0], batch_np[2][0]))
+    got = torch_ref.recipe_forward(torch_ref.recipe_params(params), x, ph).detach().numpy()
+    err = float(np.max(np.abs(got - want)) / max(np.max(np.abs(want)), 1e-6))
+    if err > 1e-4:
+        raise AssertionError(f"the eager PyTorch recipe differs from pfnn_forward: {err:.2e}")
+    recipe = torch_ref.recipe_step(params)
+    peer = torch_ref.peer_step(LAYERS[0], LAYERS[-1], LAYERS[1])
+    return {"torch_recipe": (lambda: float(recipe(x, ph, y).detach()), 1),
+            "torch_peer": (lambda: float(peer(x, ph, y).detach()), 1)}, err
+
+
+def _interleaved(calls, rounds, block_s):
+    """Median ms per training step of each variant over ``rounds`` rounds, each round
+    running every variant for about ``block_s`` seconds in turn."""
+    times = {k: [] for k in calls}
+    for fn, _ in calls.values():
+        fn()  # compile / warm up
+    for _ in range(rounds):
+        for k, (fn, steps) in calls.items():
+            t_end = time.perf_counter() + block_s
+            while True:
+                t0 = time.perf_counter()
+                fn()
+                times[k].append((time.perf_counter() - t0) / steps * 1e3)
+                if time.perf_counter() > t_end:
+                    break
+    return {k: float(np.median(v)) for k, v in times.items()}
+
+
+def suite_train(quick=False):
+    """Train samples/s (fwd + bwd + Adam, Holden's loss, dropout) of our jitted scan step,
+    side by side with eager PyTorch, against the GEMM-rate bound for the same FLOPs."""
     from experiments import trainer
     from experiments.configs.base import Config
 
     cfg = Config()
     norm = unit_normalisation(CMU31.layout)
     gemm = {r["batch"]: r for r in bench_gemm((32, 1024), quick)}
+    have_torch = torch_ref.available()
     rows = []
     for b in (32, 1024):
         s_steps = 10 if b == 32 else 3
         rng = np.random.default_rng(0)
-        xb = jnp.asarray(rng.standard_normal((s_steps, b, CMU31.layout.x_dim), dtype=np.float32))
-        yb = jnp.asarray(rng.standard_normal((s_steps, b, CMU31.layout.y_dim), dtype=np.float32))
-        pb = jnp.asarray(rng.uniform(0, 2 * np.pi, (s_steps, b)).astype(np.float32))
-        steps = jnp.arange(s_steps, dtype=jnp.uint32)
+        batch_np = (rng.standard_normal((s_steps, b, CMU31.layout.x_dim), dtype=np.float32),
+                    rng.standard_normal((s_steps, b, CMU31.layout.y_dim), dtype=np.float32),
+                    rng.uniform(0, 2 * np.pi, (s_steps, b)).astype(np.float32))
+        batch = (*(jnp.asarray(v) for v in batch_np), jnp.arange(s_steps, dtype=jnp.uint32))
+        calls = {"ours": _ours(cfg, norm, batch, "ours", {}),
+                 "ours_counter": _ours(cfg, norm, batch, "counter", {"dropout_rng": "counter"}),
+                 "ours_no_dropout": _ours(cfg, norm, batch, "none", {"keep_prob": 1.0})}
         row = {"batch": b}
-        for name in ("wide", "blend_weights", "holden_theano"):
-            if name != "wide" and (quick or b > 32):
-                continue
-            opt = optax.adam(1e-4)
-            fn, _ = trainer.make_functions(trainer.replace(cfg, model={"formulation": name}),
-                                           opt, norm)
-            params = network.init_pfnn(jax.random.PRNGKey(0))
-            state = [params, opt.init(params)]
-
-            def call(fn=fn, state=state, batch=(xb, yb, pb, steps)):
-                p, o, loss, _ = fn(state[0], state[1], *batch, jax.random.PRNGKey(1))
-                loss.block_until_ready()
-                state[0], state[1] = p, o
-
-            t = timeit(call, min_reps=2, min_time=0.2 if quick else 1.0) / s_steps
-            row[f"{name}_samples_s"] = b / t
-            row[f"{name}_ms_per_step"] = t * 1e3
+        if have_torch:
+            tcalls, row["torch_recipe_max_rel_err"] = _torch_calls(batch_np, b)
+            calls.update(tcalls)
+        ms = _interleaved(calls, rounds=2 if quick else 5, block_s=0.3 if quick else 2.0)
+        for k, v in ms.items():
+            row[f"{k}_ms"] = v
+        row["ours_samples_s"] = b / (ms["ours"] * 1e-3)
+        row["dropout_share_threefry"] = 1 - ms["ours_no_dropout"] / ms["ours"]
+        row["dropout_share_counter"] = 1 - ms["ours_no_dropout"] / ms["ours_counter"]
+        if have_torch:
+            for ours in ("ours", "ours_counter"):
+                row[f"{ours}_over_peer"] = ms[ours] / ms["torch_peer"]
+                row[f"{ours}_over_torch_recipe"] = ms[ours] / ms["torch_recipe"]
+        if b == 32 and not quick:  # the per-sample-weights formulations, for the record
+            for name in ("blend_weights", "holden_theano"):
+                fn, steps = _ours(cfg, norm, batch, name, {"formulation": name})
+                row[f"{name}_ms"] = timeit(fn, min_reps=2, min_time=1.0) / steps * 1e3
+                row[f"ours_over_{name}"] = row[f"{name}_ms"] / ms["ours"]
         # fwd + grads of all weights + input grads of layers 1, 2 (none for the input)
         f_first = 2 * b * 4 * LAYERS[0] * LAYERS[1]
-        rate = max(gemm[b]["jax_gflops"], gemm[b]["numpy_gflops"]) * 1e9
+        rate = max(gemm[b]["jax_gflops"], gemm[b]["numpy_gflops"],
+                   gemm[b].get("torch_gflops", 0.0)) * 1e9
         row["gemm_bound_samples_s"] = b / ((3 * pfnn_flops(b) - f_first) / rate)
-        row["share_of_gemm_bound"] = row["wide_samples_s"] / row["gemm_bound_samples_s"]
-        for ref in ("blend_weights", "holden_theano"):
-            if f"{ref}_samples_s" in row:
-                row[f"wide_over_{ref}"] = row["wide_samples_s"] / row[f"{ref}_samples_s"]
+        row["share_of_gemm_bound"] = row["ours_samples_s"] / row["gemm_bound_samples_s"]
         rows.append(row)
-    b32 = rows[0]
-    summary = {"ms_per_step_b32": b32["wide_ms_per_step"],
-               "paper_epoch_hours_4.35M": 4.35e6 / b32["wide_samples_s"] / 3600,
-               "paper_20_epochs_hours": 20 * 4.35e6 / b32["wide_samples_s"] / 3600,
+    b32, b1024 = rows
+    summary = {"ms_per_step_b32": b32["ours_ms"], "ms_per_step_b1024": b1024["ours_ms"],
+               "paper_epoch_hours_4.35M": 4.35e6 / b32["ours_samples_s"] / 3600,
+               "dropout_share_b1024_threefry": b1024["dropout_share_threefry"],
+               "dropout_share_b1024_counter": b1024["dropout_share_counter"],
                "share_of_gemm_bound_b32": b32["share_of_gemm_bound"],
-               "share_of_gemm_bound_b1024": rows[1]["share_of_gemm_bound"]}
-    for ref in ("blend_weights", "holden_theano"):
-        if f"wide_over_{ref}" in b32:
-            summary[f"wide_over_{ref}_b32"] = b32[f"wide_over_{ref}"]
+               "share_of_gemm_bound_b1024": b1024["share_of_gemm_bound"]}
+    if have_torch:
+        for r in rows:
+            for ours in ("ours", "ours_counter"):
+                summary[f"{ours}_over_peer_b{r['batch']}"] = r[f"{ours}_over_peer"]
+                summary[f"{ours}_over_torch_recipe_b{r['batch']}"] = r[f"{ours}_over_torch_recipe"]
+    else:
+        summary["torch"] = f"not installed: {torch_ref.INSTALL}"
+        print(f"bench train: torch rows skipped (not installed; {torch_ref.INSTALL})")
     return {"train": rows, "summary": summary,
-            "targets": {"wide_over_holden_theano_b32": ">= 15 (per-sample formulation)",
-                        "share_of_gemm_bound_b32": ">= 0.4", "share_of_gemm_bound_b1024": ">= 0.6",
-                        "reference": "fastest public PyTorch port: 11 ms per batch-32 step here"}}
+            "targets": {"ours_over_peer_b1024": "<= 0.75 (issue 12)",
+                        "ours_over_peer_b32": "<= 0.5 (issue 12)",
+                        "dropout_share_b1024": "<= 0.10 (issue 12)",
+                        "share_of_gemm_bound_b32": ">= 0.4", "share_of_gemm_bound_b1024": ">= 0.6"}}

@@ -35,6 +35,7 @@ class ModelConfig:
     n_control: int = 4
     interpolation: str = "cubic"  # cubic (paper), linear or constant (ablations)
     keep_prob: float = 0.7  # dropout KEEP probability before each layer
+    dropout_rng: str = "threefry"  # the masks' random bits: threefry, or counter (pfnn_jax.dropout)
     formulation: str = "wide"  # forward formulation (pfnn_jax.network.FORMULATIONS); wide is fastest
 
 

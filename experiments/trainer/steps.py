@@ -22,6 +22,7 @@ def make_functions(cfg: Config, optimizer, norm, gating_idx=None, noise_scale=No
 
     def loss_fn(params, x, ph, y, key):
         pred = baselines.forward(m.kind, params, x, ph, dropout_key=key, keep_prob=m.keep_prob,
+                                 dropout_rng=m.dropout_rng,
                                  interpolation=m.interpolation, formulation=m.formulation,
                                  gating_idx=gating_idx)
         mse = jnp.mean((pred - y) ** 2)

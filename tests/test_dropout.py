@@ -1,0 +1,122 @@
+"""Dropout masks (pfnn_jax.dropout): the threefry path is exactly jax.random.bernoulli (the
+README's runs), the counter generator matches an independent numpy version bit for bit and
+passes statistical checks at the training step's sizes."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from scipy import stats
+
+from pfnn_jax import dropout
+
+SHAPE = (1024, 512)  # one hidden layer's input at batch 1024
+
+
+def _fmix32_np(h):
+    h = h.astype(np.uint64)
+    m = np.uint64(0xFFFFFFFF)
+    h ^= h >> np.uint64(16)
+    h = (h * np.uint64(0x85EBCA6B)) & m
+    h ^= h >> np.uint64(13)
+    h = (h * np.uint64(0xC2B2AE35)) & m
+    h ^= h >> np.uint64(16)
+    return h
+
+
+def _words_np(key, shape):
+    k = np.asarray(jax.random.key_data(key)).astype(np.uint64)
+    idx = np.arange(int(np.prod(shape)), dtype=np.uint64).reshape(shape)
+    return _fmix32_np(_fmix32_np(idx ^ k[0]) ^ k[1]).astype(np.uint32)
+
+
+def _mask(key, shape=SHAPE, keep=0.7):
+    return np.asarray(dropout.keep_mask(key, shape, keep, "counter"))
+
+
+def _sigma(p, n):
+    return np.sqrt(p * (1 - p) / n)
+
+
+def test_threefry_is_jax_random_bernoulli_exactly():
+    key = jax.random.PRNGKey(3)
+    h = jax.random.normal(jax.random.PRNGKey(4), (64, 342))
+    want = jnp.where(jax.random.bernoulli(key, 0.7, h.shape), h / 0.7, 0.0)
+    np.testing.assert_array_equal(np.asarray(dropout.dropout(key, h, 0.7)), np.asarray(want))
+
+
+def test_counter_words_match_numpy_bit_for_bit():
+    for key in (jax.random.PRNGKey(0), jax.random.fold_in(jax.random.PRNGKey(7), 12345)):
+        for shape in ((5,), (33, 17), (3, 4, 5)):
+            np.testing.assert_array_equal(np.asarray(dropout.counter_words(key, shape)),
+                                          _words_np(key, shape))
+    # new-style typed keys give the same words as their raw data
+    k = jax.random.key(5)
+    np.testing.assert_array_equal(np.asarray(dropout.counter_words(k, (9, 9))),
+                                  np.asarray(dropout.counter_words(jax.random.key_data(k), (9, 9))))
+
+
+def test_counter_words_distinct_and_uniform():
+    w = np.asarray(dropout.counter_words(jax.random.PRNGKey(1), SHAPE)).ravel()
+    assert len(np.unique(w)) == w.size  # a bijection of the index for a fixed key
+    for shift in (0, 8, 16, 24):  # every byte of the word is uniform
+        counts = np.bincount((w >> shift) & 0xFF, minlength=256)
+        assert stats.chisquare(counts).pvalue > 1e-4, shift
+
+
+@pytest.mark.parametrize("keep", [0.7, 0.5, 0.9])
+def test_counter_keep_rate(keep):
+    m = _mask(jax.random.PRNGKey(2), keep=keep)
+    assert abs(m.mean() - keep) < 5 * _sigma(keep, m.size)
+
+
+def test_counter_masks_independent():
+    """Joint keep rates of neighbours, of the three layers' masks (split keys) and of
+    consecutive steps (fold_in) are keep^2 within 5 sigma."""
+    p = 0.7
+    base = jax.random.fold_in(jax.random.PRNGKey(0), 41)
+    m = _mask(base)
+    pairs = {"along rows": (m[:, 1:], m[:, :-1]), "along columns": (m[1:], m[:-1]),
+             "words 2^16 apart": (m.ravel()[65536:], m.ravel()[:-65536])}
+    layers = [_mask(k) for k in jax.random.split(base, 3)]
+    pairs["layers 0/1"] = (layers[0], layers[1])
+    pairs["layers 1/2"] = (layers[1], layers[2])
+    nxt = _mask(jax.random.fold_in(jax.random.PRNGKey(0), 42))
+    pairs["steps 41/42"] = (m, nxt)
+    for name, (a, b) in pairs.items():
+        joint = np.mean(a & b)
+        assert abs(joint - p * p) < 5 * _sigma(p * p, a.size), (name, joint)
+    # and a correlation test on the words themselves along rows
+    w = np.asarray(dropout.counter_words(base, SHAPE)).astype(np.float64)
+    r = np.corrcoef(w[:, 1:].ravel(), w[:, :-1].ravel())[0, 1]
+    assert abs(r) < 5 / np.sqrt(w.size)
+
+
+def test_dropout_scaling_and_gradient_both_generators():
+    h = jax.random.normal(jax.random.PRNGKey(9), (256, 64)) + 3.0
+    for rng in dropout.RNGS:
+        key = jax.random.PRNGKey(11)
+        out = np.asarray(dropout.dropout(key, h, 0.7, rng))
+        mask = np.asarray(dropout.keep_mask(key, h.shape, 0.7, rng))
+        np.testing.assert_allclose(out[mask], np.asarray(h)[mask] / 0.7, rtol=1e-6)
+        assert np.all(out[~mask] == 0)
+        g = jax.grad(lambda h, rng=rng: jnp.sum(dropout.dropout(key, h, 0.7, rng)))(h)
+        np.testing.assert_allclose(np.asarray(g), mask / 0.7, rtol=1e-6)
+        assert np.all(np.asarray(dropout.keep_mask(key, h.shape, 1.0, rng)))
+
+
+def test_unknown_rng_and_config_list_agree():
+    """The trainer's config check accepts exactly the generators the library has."""
+    import dataclasses
+
+    from experiments import train_pfnn
+
+    with pytest.raises(ValueError, match="dropout rng"):
+        dropout.keep_mask(jax.random.PRNGKey(0), (3,), 0.7, "philox")
+    cfg = train_pfnn.load_preset("smoke")
+    for rng in (*dropout.RNGS, "philox"):
+        c = dataclasses.replace(cfg, model=dataclasses.replace(cfg.model, dropout_rng=rng))
+        bad = [p for p in train_pfnn.validate(c) if "dropout_rng" in p]
+        assert bool(bad) == (rng not in dropout.RNGS), (rng, bad)
