@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from experiments import bench
+from experiments.bench import torch_ref
 from pfnn_jax.io import outputs
 
 
@@ -31,8 +32,13 @@ def test_bench_data_quick(tmp_path):
 def test_bench_train_quick(tmp_path):
     res = bench.main(["--suite", "train", "--quick", "--out", str(tmp_path)])
     rows = {r["batch"]: r for r in res["train"]}
-    assert set(rows) == {32, 1024} and rows[32]["wide_samples_s"] > 0
+    assert set(rows) == {32, 1024} and rows[32]["ours_samples_s"] > 0
     assert 0 < res["summary"]["share_of_gemm_bound_b32"]
+    for r in rows.values():  # every variant timed, the masks' cost reported
+        assert min(r["ours_ms"], r["ours_counter_ms"], r["ours_no_dropout_ms"]) > 0
+        assert -1 < r["dropout_share_threefry"] < 1 and -1 < r["dropout_share_counter"] < 1
+        if torch_ref.available():
+            assert r["torch_recipe_max_rel_err"] < 1e-4 and r["torch_peer_ms"] > 0
 
 
 def test_sweep_smoke_writes_tables(tmp_path, smoke_cache, capsys):
