@@ -139,7 +139,7 @@ def suite_train(quick=False):
     else:
         summary["torch"] = f"not installed: {torch_ref.INSTALL}"
         print(f"bench train: torch rows skipped (not installed; {torch_ref.INSTALL})")
-    return {"train": rows, "summary": summary,
+    return {"gemm": list(gemm.values()), "train": rows, "summary": summary,
             "targets": {"ours_over_peer_b1024": "<= 0.75 (issue 12)",
                         "ours_over_peer_b32": "<= 0.5 (issue 12)",
                         "dropout_share_b1024": "<= 0.10 (issue 12)",
