@@ -47,12 +47,14 @@ def counter_words(key, shape):
 
 def keep_mask(key, shape, keep_prob: float, rng: str = "threefry"):
     """Bool mask of ``shape``, True with probability ``keep_prob``."""
+    if rng not in RNGS:
+        raise ValueError(f"dropout rng {rng!r}: one of {', '.join(RNGS)}")
+    if isinstance(keep_prob, (int, float)) and keep_prob >= 1.0:
+        return jnp.ones(shape, bool)
     if rng == "threefry":
         return jax.random.bernoulli(key, keep_prob, shape)
-    if rng == "counter":
-        threshold = min(round(keep_prob * 2.0**32), 2**32 - 1)
-        return counter_words(key, shape) < jnp.uint32(threshold)
-    raise ValueError(f"dropout rng {rng!r}: one of {', '.join(RNGS)}")
+    threshold = min(round(keep_prob * 2.0**32), 2**32 - 1)
+    return counter_words(key, shape) < jnp.uint32(threshold)
 
 
 def dropout(key, h, keep_prob: float, rng: str = "threefry"):

@@ -102,7 +102,7 @@ def test_dropout_scaling_and_gradient_both_generators():
         mask = np.asarray(dropout.keep_mask(key, h.shape, 0.7, rng))
         np.testing.assert_allclose(out[mask], np.asarray(h)[mask] / 0.7, rtol=1e-6)
         assert np.all(out[~mask] == 0)
-        g = jax.grad(lambda h, rng=rng: jnp.sum(dropout.dropout(key, h, 0.7, rng)))(h)
+        g = jax.grad(lambda h, rng=rng, key=key: jnp.sum(dropout.dropout(key, h, 0.7, rng)))(h)
         np.testing.assert_allclose(np.asarray(g), mask / 0.7, rtol=1e-6)
         assert np.all(np.asarray(dropout.keep_mask(key, h.shape, 1.0, rng)))
 

@@ -6,7 +6,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from experiments.bench.common import controller_network, run_command, startup_twice, timeit
+from experiments.bench.common import controller_network, pfnn_flops, run_command, startup_twice, timeit
+from experiments.bench.kernels import bench_gemm
 from pfnn_jax import reference
 
 
@@ -85,6 +86,12 @@ def suite_controller(quick=False):
         scale.append({"characters": n, "frames": frames, "char_frames_s": n * frames / t,
                       "ms_per_frame": t / frames * 1e3})
 
+    # the network alone bounds the batched controller: every character-frame is one
+    # sample of the wide forward pass (pfnn_flops(1) FLOPs), at the measured GEMM rate
+    g = bench_gemm((1024,), quick)[0]
+    gemm_rate = max(v for k, v in g.items() if k.endswith("_gflops")) * 1e9
+    gemm_bound = gemm_rate / pfnn_flops(1)
+
     # peak memory of the play command (a separate process, as a user runs it)
     frames = 300 if quick else 1200
     play = run_command("experiments.play", ["--control", "circle", "--frames", str(frames), "--quiet"],
@@ -102,6 +109,7 @@ def suite_controller(quick=False):
                "cubic_no_ik_scan_over_numpy_reference": t_np / (rows[1]["ms_per_frame_scan"] / 1e3),
                "cubic_with_ik_over_numpy_reference": t_np / per_call[("cubic", True)],
                "char_frames_s_1024": next(r["char_frames_s"] for r in scale if r["characters"] == 1024),
+               "network_gemm_bound_char_frames_s": gemm_bound,
                "play_peak_rss_mb": play["peak_rss_mb"], "play_frames": frames,
                "play_first_frames_s_cold": cold["timing"]["first_chunk_ready_s"],
                "play_first_frames_s_cached": warm["timing"]["first_chunk_ready_s"],

@@ -80,7 +80,6 @@ def _interleaved(calls, rounds, block_s):
 def suite_train(quick=False):
     """Train samples/s (fwd + bwd + Adam, Holden's loss, dropout) of our jitted scan step,
     side by side with eager PyTorch, against the GEMM-rate bound for the same FLOPs."""
-    from experiments import trainer
     from experiments.configs.base import Config
 
     cfg = Config()
