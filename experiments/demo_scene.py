@@ -27,12 +27,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from experiments.play import peak_rss_mb
 from experiments.viewer import write_viewer
 from pfnn_jax import contacts, controller, metrics, scene
 from pfnn_jax.interactions import Interaction, Target, load_clip
 from pfnn_jax.io import atomic, bvh, compile_cache, export, outputs, runinfo
 from pfnn_jax.io.errors import InputError, MissingInput, guard
+from pfnn_jax.io.memory import MemoryLog, peak_rss_mb
 from pfnn_jax.rig import CMU31, EFFECTORS, REFERENCE_HIP_HEIGHT
 from pfnn_jax.terrain import Heightmap, procedural, to_trimesh
 
@@ -54,7 +54,7 @@ def playground(terrain, rig=CMU31):
     """Objects, interactions and the waypoint script of the demo, for a character on
     ``rig``: its clips map to the rig's joints, the targets are named by role and their
     heights scale with the rig's hips height (Holden's character: 93 cm)."""
-    h = lambda x, z: float(terrain.sample(jnp.float32(x), jnp.float32(z)))
+    h = lambda x, z: float(terrain.sample(np.asarray(x, np.float32), np.asarray(z, np.float32)))
     k = rig.hip_height / REFERENCE_HIP_HEIGHT
     sit = load_clip(CLIPS / "sit.json", rig=rig)
     door_clip = load_clip(CLIPS / "open_door.json", rig=rig)
@@ -213,6 +213,8 @@ def demo_metrics(spec, outs, interactions, box0, box1, terrain):
 
 def _main(argv=None):
     t_start = time.perf_counter()
+    mem = MemoryLog()
+    mem.mark("python, jax and the project imported")
     cache_dir = compile_cache.enable()
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--out", default="runs/demo_scene")
@@ -243,15 +245,19 @@ def _main(argv=None):
     state = scene.initial_state(spec, ost, [[45.0, 0.0, 0.0]])
     box_i = spec.names.index("box")
     box0 = np.asarray(state.box_pos[box_i])
+    mem.mark("network, terrain and scene built")
     t0 = time.perf_counter()
     demo = jax.jit(run_demo, static_argnums=(2, 3)).lower(spec, state, tuple(waypoints), args.frames)
     demo = demo.compile()
+    mem.mark("demo compiled (or loaded from the cache)")
     startup = {"compiled_s": time.perf_counter() - t_start, "compile_s": time.perf_counter() - t0,
                "compile_cache": str(cache_dir) if cache_dir else None}
     final, legs, outs = demo(spec, state)
     legs = int(legs)
     outs = jax.device_get(outs)
     seconds = time.perf_counter() - t0
+    mem.mark("all frames run")
+    startup["memory"] = mem
     with outputs.staged(out, "demo_scene", [weights], recognise=_earlier_demo) as tmp:
         m, events, n_ok, n_all = _write_outputs(tmp, args, weights, spec, state, final, legs, outs,
                                                 interactions, len(waypoints), box0, box_i,
@@ -287,9 +293,14 @@ def _write_outputs(out, args, weights, spec, state, final, legs, outs, interacti
     m["interactions_completed"] = int(done.sum())
     m["interactions_scripted"] = len(interactions)
     m["waypoints_reached"] = f"{legs}/{n_waypoints}"
+    startup = dict(startup or {})
+    mem = startup.pop("memory", None)
     m["timing"] = {"seconds_incl_compile": seconds, "frames_per_second": args.frames / seconds,
-                   **(startup or {})}
+                   **startup}
     m["peak_rss_mb"] = peak_rss_mb()
+    if mem is not None:
+        mem.mark("outputs written (BVH, viewer)")
+        m["memory_mb"] = mem.stages
     m["run"] = {"weights": weights, "rig": rig.name, "joints": rig.n_joints, "frames": args.frames,
                 **runinfo.collect()}
     atomic.write_text(out / "metrics.json", json.dumps(m, indent=2, default=float) + "\n")

@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import resource
 import sys
 import time
 from pathlib import Path
@@ -41,6 +40,7 @@ from pfnn_jax import controller, metrics, stick
 from pfnn_jax import terrain as terrain_lib
 from pfnn_jax.io import atomic, bvh, compile_cache, export, outputs, runinfo
 from pfnn_jax.io.errors import guard
+from pfnn_jax.io.memory import MemoryLog, peak_rss_mb
 
 CHUNK = 300  # frames per jitted scan (progress bar granularity)
 
@@ -64,18 +64,6 @@ def parse_args(argv=None):
     return args
 
 
-def peak_rss_mb() -> float:
-    """This process's peak resident memory (MB): Linux's VmHWM (which, unlike ru_maxrss,
-    does not inherit the peak of the process that started this one), else ru_maxrss."""
-    try:
-        for line in Path("/proc/self/status").read_text().splitlines():
-            if line.startswith("VmHWM:"):
-                return float(line.split()[1]) / 1024.0
-    except OSError:
-        pass
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
-
-
 def simulate(spec, state, controls, terr, *, progress=True, on_first=None):
     """Roll the controller over all frames in jitted chunks; returns the stacked poses.
     ``on_first()`` is called when the first chunk of frames is ready (start-up timing)."""
@@ -95,6 +83,8 @@ def simulate(spec, state, controls, terr, *, progress=True, on_first=None):
 
 def _main(argv=None):
     t_start = time.perf_counter()
+    mem = MemoryLog()
+    mem.mark("python, jax and the project imported")
     args = parse_args(argv)
     cache_dir = compile_cache.enable()
     out = Path(args.out or f"runs/play-{Path(args.control).stem}")
@@ -106,15 +96,22 @@ def _main(argv=None):
     rig = info["rig"]
     spec = controller.make_spec(params, norm, mode=args.mode, rig=rig, use_foot_ik=not args.no_ik)
     state = controller.initial_state(spec, terrain=terr)
+    mem.mark("network, controls and terrain loaded")
     t0 = time.perf_counter()
     first = {}
-    poses = simulate(spec, state, controls, terr, progress=not args.quiet,
-                     on_first=lambda: first.setdefault("s", time.perf_counter() - t_start))
+
+    def on_first():
+        first.setdefault("s", time.perf_counter() - t_start)
+        mem.mark("rollout compiled (or loaded from the cache), first chunk run")
+
+    poses = simulate(spec, state, controls, terr, progress=not args.quiet, on_first=on_first)
+    mem.mark("all frames run")
     seconds = time.perf_counter() - t0
     startup = {"first_chunk_ready_s": first.get("s"), "first_chunk_frames": min(CHUNK, args.frames),
                "compile_cache": str(cache_dir) if cache_dir else None}
     with outputs.staged(out, "play", inputs, recognise=_earlier_play) as tmp:
-        first_bad, m = _write_outputs(tmp, args, argv, poses, terr, rig, info, seconds, startup)
+        first_bad, m = _write_outputs(tmp, args, argv, poses, terr, rig, info, seconds, startup,
+                                      mem)
     st = m["speed_tracking"]
     print(f"{args.control}: {args.frames} frames in {seconds:.1f} s; speed along the target "
           f"{st['along_target_cm_per_frame']:.2f} / {st['target_moving_cm_per_frame']:.2f} cm/frame "
@@ -131,7 +128,7 @@ def _earlier_play(folder: Path) -> bool:
     return (folder / "metrics.json").is_file() and (folder / "trace.npz").is_file()
 
 
-def _write_outputs(out, args, argv, poses, terr, rig, info, seconds, startup=None):
+def _write_outputs(out, args, argv, poses, terr, rig, info, seconds, startup=None, mem=None):
     trace = {"root_pos": poses["root_pos"], "facing": poses["root_dir"], "phase": poses["phase"],
              "contacts": poses["contacts"], "lock": poses["lock"], "gpos": poses["gpos"],
              "gpos_raw": poses["gpos_raw"], "target_vel": poses["target_vel"]}
@@ -151,6 +148,9 @@ def _write_outputs(out, args, argv, poses, terr, rig, info, seconds, startup=Non
     m["timing"] = {"seconds_incl_compile": seconds, "frames_per_second": args.frames / seconds,
                    **(startup or {})}
     m["peak_rss_mb"] = peak_rss_mb()
+    if mem is not None:
+        mem.mark("outputs written (BVH, trace, viewer)")
+        m["memory_mb"] = mem.stages
     m["run"] = {"argv": sys.argv if argv is None else list(argv), "weights": str(args.weights),
                 "weights_source": {k: v for k, v in info.items() if k not in ("residual", "rig")},
                 "rig": rig.name, "joints": rig.n_joints,

@@ -160,8 +160,14 @@ def mix_directions(x, y, a):
 
 def initial_state(spec: ControllerSpec, position=(0.0, 0.0, 0.0), terrain: Heightmap | None = None):
     """Holden's reset: every trajectory point at ``position`` facing +Z, standing, phase 0,
-    the pose of Ymean placed at the root."""
-    pos = jnp.asarray(position, jnp.float32)
+    the pose of Ymean placed at the root. One jitted computation: run eagerly, its few
+    dozen operations would each compile and keep an executable (about 70 MB)."""
+    return _initial_state(spec, jnp.asarray(position, jnp.float32), terrain)
+
+
+@jax.jit
+def _initial_state(spec, position, terrain):
+    pos = position
     if terrain is not None:
         pos = pos.at[1].set(terrain.sample(pos[0], pos[2]))
     traj_pos = jnp.tile(pos, (LENGTH, 1))

@@ -30,6 +30,7 @@ import dataclasses
 import json
 from pathlib import Path
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -104,6 +105,16 @@ def _number(v) -> float:
     return float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) else float("nan")
 
 
+@jax.jit
+def _xyz_radians_to_quat(eul):
+    """Euler angles (..., 3) in radians, applied x then y then z, as quaternions; one
+    compiled computation (eagerly, each operation would compile and stay cached)."""
+    x = quat.quat_from_axis_angle(jnp.array([1.0, 0, 0]), eul[..., 0])
+    y = quat.quat_from_axis_angle(jnp.array([0.0, 1, 0]), eul[..., 1])
+    z = quat.quat_from_axis_angle(jnp.array([0.0, 0, 1]), eul[..., 2])
+    return quat.quat_mul(z, quat.quat_mul(y, x))
+
+
 def clip_from_keys(spec: dict, *, rig: Rig = CMU31, frames: int = 121, where: str = "clip") -> Clip:
     """Build a :class:`Clip` on ``rig`` from a keyframe dict (the JSON format above); joints
     are named as :func:`clip_joint` resolves them."""
@@ -159,10 +170,7 @@ def clip_from_keys(spec: dict, *, rig: Rig = CMU31, frames: int = 121, where: st
 
         dense = PchipInterpolator(times, vals, axis=0)(ft)
     eul = np.deg2rad(dense[:, 3:].reshape(frames, j, 3))
-    x = quat.quat_from_axis_angle(jnp.array([1.0, 0, 0]), jnp.asarray(eul[..., 0], jnp.float32))
-    y = quat.quat_from_axis_angle(jnp.array([0.0, 1, 0]), jnp.asarray(eul[..., 1], jnp.float32))
-    z = quat.quat_from_axis_angle(jnp.array([0.0, 0, 1]), jnp.asarray(eul[..., 2], jnp.float32))
-    rot = np.asarray(quat.quat_mul(z, quat.quat_mul(y, x)))
+    rot = np.asarray(_xyz_radians_to_quat(jnp.asarray(eul, jnp.float32)))
     mask = np.ones(j, np.float32)
     if "mask" in spec:
         mask = np.zeros(j, np.float32)

@@ -53,14 +53,17 @@ class Heightmap:
         return Heightmap(jnp.asarray(h - h.mean(), jnp.float32), hscale)
 
     def sample(self, x, z):
-        """Bilinear height (cm) at world x, z (any matching shapes); clamped at the edges."""
+        """Bilinear height (cm) at world x, z (any matching shapes); clamped at the edges.
+        numpy x and z are sampled in numpy (the metrics of a finished run: no eager JAX
+        operations, each of which would compile and stay cached), anything else in jnp."""
+        xp = np if isinstance(x, np.ndarray) and isinstance(z, np.ndarray) else jnp
         h, w = self.heights.shape
-        u = jnp.clip(x / self.hscale + w / 2 - 0.5, 0.0, w - 1.001)
-        v = jnp.clip(z / self.hscale + h / 2 - 0.5, 0.0, h - 1.001)
-        j0 = jnp.floor(u).astype(jnp.int32)
-        i0 = jnp.floor(v).astype(jnp.int32)
+        u = xp.clip(x / self.hscale + w / 2 - 0.5, 0.0, w - 1.001)
+        v = xp.clip(z / self.hscale + h / 2 - 0.5, 0.0, h - 1.001)
+        j0 = xp.floor(u).astype(xp.int32)
+        i0 = xp.floor(v).astype(xp.int32)
         fu, fv = u - j0, v - i0
-        H = self.heights
+        H = np.asarray(self.heights) if xp is np else self.heights
         return ((1 - fv) * ((1 - fu) * H[i0, j0] + fu * H[i0, j0 + 1])
                 + fv * ((1 - fu) * H[i0 + 1, j0] + fu * H[i0 + 1, j0 + 1]))
 

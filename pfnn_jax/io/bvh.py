@@ -414,6 +414,10 @@ def resample(clip: BvhClip, fps: float = 60.0) -> BvhClip:
     return clip.replace(lrot=lrot, lpos=lpos.astype(np.float32), frame_time=1.0 / fps)
 
 
+# one compiled computation (eagerly, each of its operations would compile and stay cached)
+_global_to_local = jax.jit(global_to_local, static_argnums=(2,))
+
+
 def clip_from_global(names, parents, gpos, grot, *, fps: float = 60.0, order: str = "zyx") -> BvhClip:
     """A BVH clip of a global pose sequence (``gpos`` (T, J, 3), ``grot`` (T, J, 4)).
 
@@ -435,7 +439,8 @@ def clip_from_global(names, parents, gpos, grot, *, fps: float = 60.0, order: st
     gr = np.zeros((pad,) + grot.shape[1:], np.float32)
     gr[..., 0] = 1.0
     gp[:t], gr[:t] = gpos, grot
-    lrot, lpos = (np.asarray(a)[:t] for a in global_to_local(jnp.asarray(gr), jnp.asarray(gp), parents))
+    lrot, lpos = (np.asarray(a)[:t] for a in _global_to_local(jnp.asarray(gr), jnp.asarray(gp),
+                                                               tuple(int(p) for p in parents)))
     offsets = np.median(lpos, axis=0)
     offsets[0] = 0.0
     rot_ch = tuple(f"{a.upper()}rotation" for a in order)

@@ -220,8 +220,13 @@ def make_scene(ctrl_spec, terrain, objects, interactions=(), settings: SceneSett
 
 
 def initial_state(spec: SceneSpec, objects_state: dict, starts) -> SceneState:
-    """Characters at ``starts`` (C, 3) world positions (on the terrain), facing +Z."""
-    starts = jnp.asarray(starts, jnp.float32).reshape(-1, 3)
+    """Characters at ``starts`` (C, 3) world positions (on the terrain), facing +Z. One
+    jitted computation (eagerly, each of its operations would compile and stay cached)."""
+    return _initial_state(spec, objects_state, jnp.asarray(starts, jnp.float32).reshape(-1, 3))
+
+
+@jax.jit
+def _initial_state(spec, objects_state, starts):
     chars = jax.vmap(lambda p: controller.initial_state(spec.ctrl, p, spec.terrain))(starts)
     c, n_i = starts.shape[0], len(spec.interactions)
     st = SceneState(**objects_state, chars=chars, active=jnp.full((c,), -1, jnp.int32),
