@@ -358,17 +358,41 @@ class Stepper:
         shapes = jax.eval_shape(step, spec, state, Control.make(), terrain)[1]
         self._pose_layout = [(k, v.shape, int(np.prod(v.shape))) for k, v in sorted(shapes.items())]
         unravel = self._unravel
+        # Holden's constant mode: the host picks the phase's table entry (the call returns
+        # the next frame's index) and passes it in as a one-entry table, so the network
+        # multiplies by it in place instead of first copying it out of the 50-entry table
+        # (2.4 MB, 0.25-0.3 ms a frame). The Stepper keeps one device array per entry.
+        self._entries = None
+        if spec.mode == "constant" and spec.table is not None:
+            n = jax.tree_util.tree_leaves(spec.table)[0].shape[0]
+            self._entries = [jax.tree_util.tree_map(lambda a, i=i: a[i:i + 1], spec.table)
+                             for i in range(n)]
+            self._idx = int(phase_lib.table_interpolation(state.phase, "constant", n)[0][0])
+            self._call_spec = dataclasses.replace(spec, table=None)
+        else:
+            n, self._call_spec = None, spec
 
-        def packed(spec, flat, control, terrain):
+        def packed(spec, flat, control, terrain, entry=None):
+            if entry is not None:
+                spec = dataclasses.replace(spec, table=entry)
             st, pose = step(spec, unravel(flat), control, terrain)
             flat_pose = [jnp.ravel(pose[k]).astype(jnp.float32) for k, _, _ in self._pose_layout]
+            if entry is not None:
+                nxt = phase_lib.table_interpolation(st.phase, "constant", n)[0]
+                flat_pose.append(nxt.astype(jnp.float32))
             return ravel_pytree(st)[0], jnp.concatenate(flat_pose)
 
         self._fn = jax.jit(packed)
 
     def __call__(self, control: Control) -> dict:
-        self._flat, pose = self._fn(self.spec, self._flat, control, self.terrain)
+        if self._entries is None:
+            self._flat, pose = self._fn(self.spec, self._flat, control, self.terrain)
+        else:
+            self._flat, pose = self._fn(self._call_spec, self._flat, control, self.terrain,
+                                        self._entries[self._idx])
         pose = np.asarray(pose)
+        if self._entries is not None:
+            self._idx = int(pose[-1])
         out, o = {}, 0
         for k, shape, n in self._pose_layout:
             out[k] = pose[o:o + n].reshape(shape)

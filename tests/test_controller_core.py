@@ -67,6 +67,25 @@ def test_stepper_equals_step(random_net):
     np.testing.assert_allclose(np.asarray(s.state.traj_pos), np.asarray(st.traj_pos), atol=1e-5)
 
 
+def test_stepper_constant_mode_picks_the_table_entry_on_the_host(random_net):
+    """In constant mode the Stepper passes the phase's table entry in itself; over frames
+    that cross many entries it gives the jitted step's poses and state."""
+    spec = controller.make_spec(*random_net, mode="constant")
+    st = controller.initial_state(spec)
+    s = controller.Stepper(spec, st, Heightmap.flat())
+    step = jax.jit(controller.step)
+    seen = set()
+    for t in range(90):
+        c = controller.Control.make(move=(0.3, 1.0) if t < 45 else (-0.5, 0.5), run=float(t > 60))
+        p1 = s(c)
+        st, p2 = step(spec, st, c, Heightmap.flat())
+        seen.add(s._idx)
+        for k in ("gpos", "root_pos", "phase"):
+            np.testing.assert_allclose(p1[k], np.asarray(p2[k]), atol=1e-4, err_msg=f"{k}, frame {t}")
+    assert len(seen) >= 10  # the phase moved through the table
+    np.testing.assert_allclose(np.asarray(s.state.phase), np.asarray(st.phase), atol=1e-5)
+
+
 def test_rollout_vmaps_over_characters_with_own_controls(random_net):
     spec = controller.make_spec(*random_net)
     starts = jnp.array([[0.0, 0, 0], [300.0, 0, 0]])

@@ -13,6 +13,7 @@ from pfnn_jax.io import memory
 
 
 def test_rss_and_peak_and_log():
+    memory.trim()  # the heap pages earlier tests freed would otherwise go in the mark's trim
     a = memory.rss_mb()
     block = np.ones(64 * 2**20 // 8)  # 64 MB touched
     block[::512] = 2.0
