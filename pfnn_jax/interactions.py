@@ -107,12 +107,10 @@ def _number(v) -> float:
 
 @jax.jit
 def _xyz_radians_to_quat(eul):
-    """Euler angles (..., 3) in radians, applied x then y then z, as quaternions; one
-    compiled computation (eagerly, each operation would compile and stay cached)."""
-    x = quat.quat_from_axis_angle(jnp.array([1.0, 0, 0]), eul[..., 0])
-    y = quat.quat_from_axis_angle(jnp.array([0.0, 1, 0]), eul[..., 1])
-    z = quat.quat_from_axis_angle(jnp.array([0.0, 0, 1]), eul[..., 2])
-    return quat.quat_mul(z, quat.quat_mul(y, x))
+    """Euler angles (..., 3) in radians, applied x then y then z (R = Rz Ry Rx), as
+    quaternions; one compiled computation (eagerly, each operation would compile and
+    stay cached)."""
+    return quat.quat_from_euler(eul[..., ::-1], "zyx")
 
 
 def clip_from_keys(spec: dict, *, rig: Rig = CMU31, frames: int = 121, where: str = "clip") -> Clip:

@@ -23,7 +23,7 @@ from pfnn_jax import network
 from pfnn_jax.rig import CMU31
 
 
-def _ours(cfg, norm, batch, name, overrides):
+def _ours(cfg, norm, batch, overrides):
     import optax
 
     from experiments import trainer
@@ -94,9 +94,9 @@ def suite_train(quick=False):
                     rng.standard_normal((s_steps, b, CMU31.layout.y_dim), dtype=np.float32),
                     rng.uniform(0, 2 * np.pi, (s_steps, b)).astype(np.float32))
         batch = (*(jnp.asarray(v) for v in batch_np), jnp.arange(s_steps, dtype=jnp.uint32))
-        calls = {"ours": _ours(cfg, norm, batch, "ours", {}),
-                 "ours_counter": _ours(cfg, norm, batch, "counter", {"dropout_rng": "counter"}),
-                 "ours_no_dropout": _ours(cfg, norm, batch, "none", {"keep_prob": 1.0})}
+        calls = {"ours": _ours(cfg, norm, batch, {}),
+                 "ours_counter": _ours(cfg, norm, batch, {"dropout_rng": "counter"}),
+                 "ours_no_dropout": _ours(cfg, norm, batch, {"keep_prob": 1.0})}
         row = {"batch": b}
         if have_torch:
             tcalls, row["torch_recipe_max_rel_err"] = _torch_calls(batch_np, b)
@@ -113,7 +113,7 @@ def suite_train(quick=False):
                 row[f"{ours}_over_torch_recipe"] = ms[ours] / ms["torch_recipe"]
         if b == 32 and not quick:  # the per-sample-weights formulations, for the record
             for name in ("blend_weights", "holden_theano"):
-                fn, steps = _ours(cfg, norm, batch, name, {"formulation": name})
+                fn, steps = _ours(cfg, norm, batch, {"formulation": name})
                 row[f"{name}_ms"] = timeit(fn, min_reps=2, min_time=1.0) / steps * 1e3
                 row[f"ours_over_{name}"] = row[f"{name}_ms"] / ms["ours"]
         # fwd + grads of all weights + input grads of layers 1, 2 (none for the input)

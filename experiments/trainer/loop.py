@@ -208,13 +208,11 @@ def _train_locked(cfg, out, db, X, Y, Pr, norm, norm_db, ranges, digest, train_i
     if bar is not None:
         bar.close()
     params_np = {k: np.asarray(v) for k, v in jax.device_get(params).items()}
-    if not writer:
-        pass
-    elif cfg.model.kind == "pfnn":
+    if writer and cfg.model.kind == "pfnn":
         export.export_network(out / "export", params_np, norm, interpolation=cfg.model.interpolation,
                               extra={"config": to_dict(cfg), "git": info["git"]["hash"], "step": step},
                               rig=rig)
-    else:  # baselines: their parameters and normalisation, no phase table
+    elif writer:  # baselines: their parameters and normalisation, no phase table
         with atomic.replacing(out / "export" / "params.npz") as tmp:
             np.savez(tmp, **params_np, **{f"norm_{k}": v for k, v in norm.items()})
     if writer:
