@@ -36,7 +36,7 @@ import numpy as np
 from tqdm import tqdm
 
 from experiments.viewer import write_viewer
-from pfnn_jax import controller, metrics, stick
+from pfnn_jax import compile_options, controller, metrics, stick
 from pfnn_jax import terrain as terrain_lib
 from pfnn_jax.io import atomic, bvh, compile_cache, export, outputs, runinfo
 from pfnn_jax.io.errors import guard
@@ -68,12 +68,16 @@ def simulate(spec, state, controls, terr, *, progress=True, on_first=None):
     """Roll the controller over all frames in jitted chunks; returns the stacked poses.
     ``on_first()`` is called when the first chunk of frames is ready (start-up timing)."""
     t = controls.move.shape[0]
-    run = jax.jit(controller.rollout)
+    runs = {}  # one program per chunk length (the last chunk may be shorter)
     parts = []
     with tqdm(total=t, unit="frame", disable=not progress, desc="play") as bar:
         for s in range(0, t, CHUNK):
             c = jax.tree_util.tree_map(lambda a, s=s: a[s:s + CHUNK], controls)
-            state, poses = run(spec, state, c, terr)
+            n = c.move.shape[0]
+            if n not in runs:
+                runs[n] = compile_cache.jit_exported(controller.rollout, (spec, state, c, terr),
+                                                     compiler_options=compile_options.RUNTIME)
+            state, poses = runs[n](spec, state, c, terr)
             parts.append(jax.device_get(poses))
             if s == 0 and on_first is not None:
                 on_first()

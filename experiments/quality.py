@@ -39,6 +39,7 @@ import jax
 import numpy as np
 
 from pfnn_jax import controller, metrics, stick
+from pfnn_jax.compile_options import runtime_jit
 from pfnn_jax.io import compile_cache, export, outputs, runinfo
 from pfnn_jax.io.atomic import write_text
 from pfnn_jax.io.errors import MissingInput, guard
@@ -159,7 +160,7 @@ def run_model(weights, frames, progress=True):
 
 def run_spec(spec, rig, frames, plan, progress=True):
     """One row of metrics per (control, terrain) of ``plan``, rolled out with ``spec``."""
-    roll = jax.jit(controller.rollout)
+    roll = runtime_jit(controller.rollout)
     rows = []
     terrains = {"flat": Heightmap.flat(), "noise": procedural("noise", size=1024)}
     for control, tname in plan:

@@ -22,6 +22,7 @@ import numpy as np
 
 from pfnn_jax import baselines, foot_ik, network, quat
 from pfnn_jax import phase as phase_lib
+from pfnn_jax.compile_options import runtime_jit
 from pfnn_jax.rig import CMU31, Rig
 from pfnn_jax.terrain import Heightmap
 from pfnn_jax.vec import rotate_yaw, with_y, yaw_of
@@ -382,7 +383,7 @@ class Stepper:
                 flat_pose.append(nxt.astype(jnp.float32))
             return ravel_pytree(st)[0], jnp.concatenate(flat_pose)
 
-        self._fn = jax.jit(packed)
+        self._fn = runtime_jit(packed)
 
     def __call__(self, control: Control) -> dict:
         if self._entries is None:

@@ -9,6 +9,7 @@ import numpy as np
 from experiments.bench.common import controller_network, pfnn_flops, run_command, startup_twice, timeit
 from experiments.bench.kernels import bench_gemm
 from pfnn_jax import reference
+from pfnn_jax.compile_options import runtime_jit
 
 
 def suite_controller(quick=False):
@@ -46,7 +47,7 @@ def suite_controller(quick=False):
         t_plain = timeit(call, min_time=0.3 if quick else 1.5)
         t_call = timeit(lambda stepper=stepper: stepper(ctrl), min_time=0.3 if quick else 1.5)
         controls = jax.tree_util.tree_map(lambda a: jnp.broadcast_to(a, (t_frames,) + a.shape), ctrl)
-        roll = jax.jit(controller.rollout)
+        roll = runtime_jit(controller.rollout)  # as play compiles it
         t_scan = timeit(lambda roll=roll, spec=spec, st=st, controls=controls: jax.block_until_ready(
             roll(spec, st[0], controls, terr)[1]["gpos"]), min_reps=2, min_time=0.3 if quick else 1.0)
         per_call[(mode, use_ik)] = t_call
@@ -111,6 +112,9 @@ def suite_controller(quick=False):
                "char_frames_s_1024": next(r["char_frames_s"] for r in scale if r["characters"] == 1024),
                "network_gemm_bound_char_frames_s": gemm_bound,
                "play_peak_rss_mb": play["peak_rss_mb"], "play_frames": frames,
+               # the start-up pair: the first run fills a fresh cache, the second loads it
+               "play_peak_rss_mb_filling_cache": cold["peak_rss_mb"],
+               "play_peak_rss_mb_cached": warm["peak_rss_mb"],
                "play_first_frames_s_cold": cold["timing"]["first_chunk_ready_s"],
                "play_first_frames_s_cached": warm["timing"]["first_chunk_ready_s"],
                "play_wall_s_cold": cold["wall_s"], "play_wall_s_cached": warm["wall_s"],

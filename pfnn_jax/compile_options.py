@@ -1,0 +1,26 @@
+"""How the runtime programs are compiled: the controller's rollout and ``Stepper``, the
+scene's demo, the quality runs.
+
+XLA's CPU backend in jax 0.10 generates fusion kernels through its MLIR emitters by
+default. For the runtime's large programs (a scanned controller frame is about 13,000 HLO
+instructions, the scene demo more) those emitters peak at 230-600 MB above the process
+while compiling; XLA's classic LLVM emitters compile the same programs within 60-120 MB,
+a little faster, and run them as fast (``bench --suite controller`` and ``--suite
+scene``): ``play`` first run 605 -> about 380 MB peak, ``demo_scene`` 1,212 -> 579 MB.
+The option is set per program, not process-wide, because wide elementwise kernels (IK
+over 65,536 chains) run several times faster with the MLIR emitters. It is one of XLA's
+compile options, so it is part of the persistent compilation cache's key, and other
+backends ignore it. Only for top-level programs: JAX refuses compile options on a jit
+that runs inside another (so the library's small jitted helpers stay plain ``jax.jit``).
+"""
+
+from __future__ import annotations
+
+import jax
+
+RUNTIME = {"xla_cpu_use_fusion_emitters": False}
+
+
+def runtime_jit(fun, **kwargs):
+    """``jax.jit(fun, **kwargs)`` compiled with the :data:`RUNTIME` options."""
+    return jax.jit(fun, compiler_options=RUNTIME, **kwargs)
