@@ -28,7 +28,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from experiments.viewer import write_viewer
-from pfnn_jax import contacts, controller, metrics, scene
+from pfnn_jax import compile_options, contacts, controller, metrics, scene
 from pfnn_jax.interactions import Interaction, Target, load_clip
 from pfnn_jax.io import atomic, bvh, compile_cache, export, outputs, runinfo
 from pfnn_jax.io.errors import InputError, MissingInput, guard
@@ -247,8 +247,10 @@ def _main(argv=None):
     box0 = np.asarray(state.box_pos[box_i])
     mem.mark("network, terrain and scene built")
     t0 = time.perf_counter()
-    demo = jax.jit(run_demo, static_argnums=(2, 3)).lower(spec, state, tuple(waypoints), args.frames)
-    demo = demo.compile()
+    wps, frames = tuple(waypoints), args.frames
+    demo = compile_cache.jit_exported(lambda spec, state: run_demo(spec, state, wps, frames),
+                                      (spec, state), static=(wps, frames), compile_now=True,
+                                      compiler_options=compile_options.RUNTIME)
     mem.mark("demo compiled (or loaded from the cache)")
     startup = {"compiled_s": time.perf_counter() - t_start, "compile_s": time.perf_counter() - t0,
                "compile_cache": str(cache_dir) if cache_dir else None}
