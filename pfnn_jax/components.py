@@ -58,14 +58,6 @@ def norm(u, eps=1e-12):
     return jnp.where(ok, jnp.sqrt(jnp.where(ok, sq, 1.0)), 0.0)
 
 
-def normalize(u, fallback, eps=1e-6):
-    """u / |u|, or ``fallback`` (assumed unit) where |u| <= eps."""
-    n = norm(u)
-    ok = n > eps
-    inv = 1.0 / jnp.where(ok, n, 1.0)
-    return where(ok, scale(u, inv), fallback)
-
-
 def perpendicular(u):
     """A vector perpendicular to u, of length at least 0.43 |u|: u x X, or u x Y when u
     is within ~25 degrees of X. Not normalised."""
@@ -75,19 +67,12 @@ def perpendicular(u):
             jnp.where(use_x, -u[1], u[0]))
 
 
-def any_perpendicular(u):
-    """A unit vector perpendicular to the unit vector u (as
-    :func:`pfnn_jax.ik._any_perpendicular`)."""
-    p = perpendicular(u)
-    return scale(p, 1.0 / jnp.maximum(norm(p), 1e-12))
-
-
 def first_direction(*candidates):
     """The unit direction of the first ``(vector, eps)`` candidate longer than its eps;
     the last candidate is a bare vector, taken when none is, and must not be zero.
 
-    One square root for the whole chain of fallbacks: ``normalize(u, normalize(v, w))``
-    with the lengths compared squared.
+    One square root for the whole chain of fallbacks (rather than one normalisation per
+    candidate), with the lengths compared squared.
     """
     *tests, last = candidates
     v = last

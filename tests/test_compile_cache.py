@@ -81,7 +81,8 @@ y1 = run(spec, x)
 y2 = run(spec, y1[0])  # outputs fed back in: the same program
 ref = jax.jit(lambda s, x: step(s, x, 5))(spec, x)
 ref2 = jax.jit(lambda s, x: step(s, x, 5))(spec, ref[0])
-assert all(bool(jnp.array_equal(a, b)) for a, b in zip(jax.tree.leaves((y1, y2)), jax.tree.leaves((ref, ref2))))
+got, want = jax.tree.leaves((y1, y2)), jax.tree.leaves((ref, ref2))
+assert all(bool(jnp.array_equal(a, b)) for a, b in zip(got, want))
 print("EXPORTS", len(exports))
 """
 
