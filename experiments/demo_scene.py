@@ -28,7 +28,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from experiments.viewer import write_viewer
-from pfnn_jax import compile_options, contacts, controller, metrics, scene
+from pfnn_jax import compile_options, contacts, controller, host, metrics, scene
 from pfnn_jax.interactions import Interaction, Target, load_clip
 from pfnn_jax.io import atomic, bvh, compile_cache, export, outputs, runinfo
 from pfnn_jax.io.errors import InputError, MissingInput, guard
@@ -47,7 +47,7 @@ def rugged_terrain(size=512, hscale=3.937007874):
     x = (np.arange(size) - size / 2 + 0.5) * hscale
     zz, xx = np.meshgrid(x, x, indexing="ij")
     w = np.exp(-(((xx - 300.0) / 150.0) ** 2 + ((zz - 1100.0) / 150.0) ** 2))
-    return Heightmap(jnp.asarray(base + w * rough, jnp.float32), hscale)
+    return Heightmap(host.to_device(base + w * rough), hscale)
 
 
 def playground(terrain, rig=CMU31):
@@ -138,12 +138,13 @@ def scene_glb(path, terrain, spec, state, root_pos):
 
     lo, hi = root_pos.min(0) - 300, root_pos.max(0) + 300
     parts = [to_trimesh(terrain, step=2, region=(lo[0], hi[0], lo[2], hi[2]))]
+    half, box_yaw, box_pos = (np.asarray(a) for a in (spec.box_half, state.box_yaw, state.box_pos))
     for b in range(spec.n_boxes):
-        m = trimesh.creation.box(extents=2 * np.asarray(spec.box_half[b]))
+        m = trimesh.creation.box(extents=2 * half[b])
         t = np.eye(4)
-        yaw = float(state.box_yaw[b])
+        yaw = float(box_yaw[b])
         t[:3, :3] = [[np.cos(yaw), 0, np.sin(yaw)], [0, 1, 0], [-np.sin(yaw), 0, np.cos(yaw)]]
-        t[:3, 3] = np.asarray(state.box_pos[b])
+        t[:3, 3] = box_pos[b]
         m.apply_transform(t)
         parts.append(m)
     sc = trimesh.Scene(parts)
@@ -163,6 +164,9 @@ def events_of(active, names, done, interactions):
     return ev
 
 
+_box_corners = jax.jit(contacts.box_corners)  # one program (eagerly: about ten)
+
+
 def demo_metrics(spec, outs, interactions, box0, box1, terrain):
     g = np.asarray(outs["gpos"][:, 0])
     finite = np.isfinite(g).all(axis=(1, 2))
@@ -170,12 +174,13 @@ def demo_metrics(spec, outs, interactions, box0, box1, terrain):
          "deepest_character_object_penetration_cm": float(np.max(outs["penetration"]))}
     # object-terrain: each movable box's bottom against the terrain under its corners
     worst = 0.0
+    mass, half = np.asarray(spec.box_mass), np.asarray(spec.box_half)
     for b in range(spec.n_boxes):
-        if float(spec.box_mass[b]) <= 0:
+        if float(mass[b]) <= 0:
             continue
         pos, yaw = np.asarray(outs["box_pos"][:, b]), np.asarray(outs["box_yaw"][:, b])
         q = np.stack([np.cos(yaw / 2), np.zeros_like(yaw), np.sin(yaw / 2), np.zeros_like(yaw)], -1)
-        corners = np.asarray(contacts.box_corners(jnp.asarray(pos), jnp.asarray(q), spec.box_half[b]))
+        corners = np.asarray(_box_corners(pos.astype(np.float32), q.astype(np.float32), half[b]))
         bottom = corners[..., 1].min(-1)
         ground = np.asarray(terrain.sample(corners[..., 0], corners[..., 2])).max(-1)
         worst = max(worst, float(np.max(ground - bottom)))
@@ -244,7 +249,7 @@ def _main(argv=None):
     spec, ost = scene.make_scene(cspec, terrain, objects, interactions)
     state = scene.initial_state(spec, ost, [[45.0, 0.0, 0.0]])
     box_i = spec.names.index("box")
-    box0 = np.asarray(state.box_pos[box_i])
+    box0 = np.asarray(state.box_pos)[box_i]
     mem.mark("network, terrain and scene built")
     t0 = time.perf_counter()
     wps, frames = tuple(waypoints), args.frames
@@ -288,10 +293,10 @@ def _write_outputs(out, args, weights, spec, state, final, legs, outs, interacti
         clip = bvh.clip_from_global(rig.names, rig.parents, g[:n_ok], r[:n_ok])
         bvh.write_bvh(out / "motion.bvh", clip)
     scene_glb(out / "scene.glb", terrain, spec, state, outs["root_pos"][:, 0])
-    done = np.asarray(final.done[0])
+    done = np.asarray(final.done)[0]
     events = events_of(np.asarray(outs["active"][:, 0]), spec.names, done, interactions)
     atomic.write_text(out / "events.json", json.dumps(events, indent=2) + "\n")
-    m = demo_metrics(spec, outs, interactions, box0, np.asarray(final.box_pos[box_i]), terrain)
+    m = demo_metrics(spec, outs, interactions, box0, np.asarray(final.box_pos)[box_i], terrain)
     m["interactions_completed"] = int(done.sum())
     m["interactions_scripted"] = len(interactions)
     m["waypoints_reached"] = f"{legs}/{n_waypoints}"

@@ -70,6 +70,7 @@ def simulate(spec, state, controls, terr, *, progress=True, on_first=None):
     t = controls.move.shape[0]
     runs = {}  # one program per chunk length (the last chunk may be shorter)
     parts = []
+    controls = jax.tree_util.tree_map(np.asarray, controls)  # sliced on the host: no programs
     with tqdm(total=t, unit="frame", disable=not progress, desc="play") as bar:
         for s in range(0, t, CHUNK):
             c = jax.tree_util.tree_map(lambda a, s=s: a[s:s + CHUNK], controls)

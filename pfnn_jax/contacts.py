@@ -20,10 +20,11 @@ import dataclasses
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from pfnn_jax import quat
 
-UP = jnp.array([0.0, 1.0, 0.0])
+UP = np.array([0.0, 1.0, 0.0], np.float32)
 
 
 @jax.tree_util.register_dataclass

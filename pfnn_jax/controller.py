@@ -20,7 +20,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from pfnn_jax import baselines, foot_ik, network, quat
+from pfnn_jax import baselines, foot_ik, host, network, quat
 from pfnn_jax import phase as phase_lib
 from pfnn_jax.compile_options import runtime_jit
 from pfnn_jax.rig import CMU31, Rig
@@ -88,13 +88,13 @@ def make_spec(params, norm, mode="cubic", *, rig: Rig = CMU31, use_foot_ik=True,
     if np.shape(norm["Xmean"])[-1] != rig.layout.x_dim or np.shape(norm["Ymean"])[-1] != rig.layout.y_dim:
         raise ValueError(f"controller: normalisation sizes {np.shape(norm['Xmean'])} / "
                          f"{np.shape(norm['Ymean'])} do not fit rig {rig.name!r}")
-    p = {k: jnp.asarray(v, jnp.float32) for k, v in params.items()}
+    p = {k: host.to_device(v) for k, v in params.items()}
     table = phase_lib.precompute_table(p) if mode in ("linear", "constant") else None
     if mode == "holden_cubic":  # Holden's cubic mode: files 0, 12, 25, 37 as control points
         table = phase_lib.precompute_table(p)
     if mode not in ("cubic", "linear", "constant", "holden_cubic"):
         raise ValueError(f"unknown phase mode {mode!r}: cubic, holden_cubic, linear or constant")
-    f = lambda k: jnp.asarray(norm[k], jnp.float32)
+    f = lambda k: host.to_device(norm[k])
     return ControllerSpec(p, f("Xmean"), f("Xstd"), f("Ymean"), f("Ystd"), table, mode,
                           use_foot_ik=use_foot_ik, ik=foot_ik.config_for(rig, ik), rig=rig,
                           kind=kind, interpolation=interpolation,
@@ -145,7 +145,7 @@ class Control:
     @staticmethod
     def make(move=(0.0, 0.0), camera_dir=(0.0, 0.0, 1.0), run=0.0, strafe=0.0, crouch=0.0,
              responsive=0.0):
-        f = lambda v: jnp.asarray(v, jnp.float32)
+        f = host.to_device
         return Control(f(move), f(camera_dir), f(run), f(strafe), f(crouch), f(responsive))
 
 
@@ -163,7 +163,7 @@ def initial_state(spec: ControllerSpec, position=(0.0, 0.0, 0.0), terrain: Heigh
     """Holden's reset: every trajectory point at ``position`` facing +Z, standing, phase 0,
     the pose of Ymean placed at the root. One jitted computation: run eagerly, its few
     dozen operations would each compile and keep an executable (about 70 MB)."""
-    return _initial_state(spec, jnp.asarray(position, jnp.float32), terrain)
+    return _initial_state(spec, host.to_device(position), terrain)
 
 
 @jax.jit

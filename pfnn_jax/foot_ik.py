@@ -50,13 +50,14 @@ import dataclasses
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from pfnn_jax import ik, quat
 from pfnn_jax.rig import CMU31, Rig
 from pfnn_jax.terrain import Heightmap
 from pfnn_jax.vec import unit, with_y
 
-UP = jnp.array([0.0, 1.0, 0.0])
+UP = np.array([0.0, 1.0, 0.0], np.float32)
 
 
 @dataclasses.dataclass(frozen=True)

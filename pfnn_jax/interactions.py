@@ -105,6 +105,42 @@ def _number(v) -> float:
     return float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) else float("nan")
 
 
+def _pchip_edge(h0, h1, m0, m1):
+    """One-sided three-point end slope, kept monotone (Fritsch and Carlson's rule)."""
+    d = ((2.0 * h0 + h1) * m0 - h0 * m1) / (h0 + h1)
+    d = np.where(np.sign(d) != np.sign(m0), 0.0, d)
+    return np.where((np.sign(m0) != np.sign(m1)) & (np.abs(d) > 3.0 * np.abs(m0)), 3.0 * m0, d)
+
+
+def pchip(x, y, xq):
+    """Monotone piecewise-cubic Hermite interpolation (PCHIP, Fritsch and Carlson 1980),
+    the interpolant of ``scipy.interpolate.PchipInterpolator(x, y, axis=0)(xq)``: x (n,)
+    strictly increasing, y (n, ...), xq (m,) -> (m, ...); outside [x0, x_n-1] the end
+    cubics extrapolate. Slopes: 0 at a local extremum or flat segment, else the weighted
+    harmonic mean of the neighbouring secants; one-sided at the ends (linear for n = 2).
+    In numpy because importing scipy.interpolate alone costs a command about 37 MB.
+    """
+    x, y, xq = np.asarray(x, np.float64), np.asarray(y, np.float64), np.asarray(xq, np.float64)
+    h = np.diff(x).reshape((-1,) + (1,) * (y.ndim - 1))
+    m = np.diff(y, axis=0) / h
+    d = np.empty_like(y)
+    if len(x) == 2:
+        d[:] = m
+    else:
+        w1, w2 = 2.0 * h[1:] + h[:-1], h[1:] + 2.0 * h[:-1]
+        flat = (np.sign(m[1:]) != np.sign(m[:-1])) | (m[1:] == 0) | (m[:-1] == 0)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            d[1:-1] = np.where(flat, 0.0, (w1 + w2) / (w1 / m[:-1] + w2 / m[1:]))
+        d[0] = _pchip_edge(h[0], h[1], m[0], m[1])
+        d[-1] = _pchip_edge(h[-1], h[-2], m[-1], m[-2])
+    k = np.clip(np.searchsorted(x, xq, side="right") - 1, 0, len(x) - 2)
+    hk = h[k]
+    s = ((xq - x[k]) / hk[:, 0] if y.ndim > 1 else (xq - x[k]) / hk).reshape(hk.shape)
+    s2, s3 = s * s, s * s * s
+    return ((2 * s3 - 3 * s2 + 1) * y[k] + (s3 - 2 * s2 + s) * hk * d[k]
+            + (3 * s2 - 2 * s3) * y[k + 1] + (s3 - s2) * hk * d[k + 1])
+
+
 @jax.jit
 def _xyz_radians_to_quat(eul):
     """Euler angles (..., 3) in radians, applied x then y then z (R = Rz Ry Rx), as
@@ -164,11 +200,9 @@ def clip_from_keys(spec: dict, *, rig: Rig = CMU31, frames: int = 121, where: st
     if interp == "linear":
         dense = np.stack([np.interp(ft, times, vals[:, d]) for d in range(vals.shape[1])], -1)
     else:
-        from scipy.interpolate import PchipInterpolator
-
-        dense = PchipInterpolator(times, vals, axis=0)(ft)
+        dense = pchip(times, vals, ft)
     eul = np.deg2rad(dense[:, 3:].reshape(frames, j, 3))
-    rot = np.asarray(_xyz_radians_to_quat(jnp.asarray(eul, jnp.float32)))
+    rot = np.asarray(_xyz_radians_to_quat(eul.astype(np.float32)))
     mask = np.ones(j, np.float32)
     if "mask" in spec:
         mask = np.zeros(j, np.float32)

@@ -18,6 +18,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from pfnn_jax import host
 from pfnn_jax.io.errors import InputError, MissingInput
 
 PROCEDURAL = ("flat", "slope", "steps", "noise")
@@ -31,7 +32,7 @@ class Heightmap:
 
     @staticmethod
     def flat(size=4):
-        return Heightmap(jnp.zeros((size, size), jnp.float32))
+        return Heightmap(host.zeros((size, size)))
 
     @staticmethod
     def from_holden_text(path, vscale=3.0, hscale=3.937007874):
@@ -50,7 +51,7 @@ class Heightmap:
             r, c = np.argwhere(bad)[0]
             raise InputError(f"{path}: row {r + 1}, column {c + 1}: height {h[r, c] / vscale:g} is "
                              "not finite or beyond +-1e6 cm")
-        return Heightmap(jnp.asarray(h - h.mean(), jnp.float32), hscale)
+        return Heightmap(host.to_device(h - h.mean()), hscale)
 
     def sample(self, x, z):
         """Bilinear height (cm) at world x, z (any matching shapes); clamped at the edges.
@@ -103,7 +104,7 @@ def procedural(name: str, size: int = 1024, hscale: float = 3.937007874, seed: i
         h *= 10.0 / h.std()  # std 10 cm
     else:
         raise InputError(f"unknown procedural terrain {name!r}: one of {', '.join(PROCEDURAL)}")
-    return Heightmap(jnp.asarray(h, jnp.float32), hscale)
+    return Heightmap(host.to_device(h), hscale)
 
 
 def load(name_or_path) -> Heightmap:

@@ -58,3 +58,27 @@ def test_bad_clip_fields_are_named(change, needle):
     with pytest.raises(InputError) as e:
         interactions.clip_from_keys(_spec(**change), rig=CMU31, where="wave.json")
     assert str(e.value).startswith("wave.json") and needle in str(e.value), str(e.value)
+
+
+def test_pchip_equals_scipy_and_keeps_monotone_data_monotone():
+    from scipy.interpolate import PchipInterpolator
+
+    rng = np.random.default_rng(3)
+    for trial in range(60):
+        x = np.unique(rng.uniform(-1.0, 2.0, rng.integers(2, 9)))
+        if len(x) < 2:
+            continue
+        y = rng.standard_normal((len(x), 4))
+        y[rng.random(y.shape) < 0.3] = 0.0  # flat pieces and sign changes of the secants
+        xq = np.linspace(x[0] - 0.3, x[-1] + 0.3, 57)  # the ends extrapolate
+        np.testing.assert_allclose(interactions.pchip(x, y, xq),
+                                   PchipInterpolator(x, y, axis=0)(xq), rtol=1e-9, atol=1e-9)
+        np.testing.assert_allclose(interactions.pchip(x, y[:, 0], xq),
+                                   PchipInterpolator(x, y[:, 0])(xq), rtol=1e-9, atol=1e-9)
+    # an analytic property: monotone keys give a monotone curve through the keys
+    x = np.array([0.0, 0.1, 0.5, 0.55, 1.0])
+    y = np.array([0.0, 3.0, 3.0, 10.0, 11.0])
+    q = np.linspace(0.0, 1.0, 1001)
+    f = interactions.pchip(x, y, q)
+    assert np.all(np.diff(f) >= -1e-12) and f.max() <= 11.0 + 1e-12
+    np.testing.assert_allclose(interactions.pchip(x, y, x), y, atol=1e-12)

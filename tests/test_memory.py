@@ -40,3 +40,72 @@ def test_terrain_sample_numpy_equals_jax():
     # 0-d arrays (the demo's object heights) and the clamped edges
     assert np.isclose(float(t.sample(np.asarray(5000.0, np.float32), np.asarray(-5000.0, np.float32))),
                       float(t.sample(jnp.float32(5000.0), jnp.float32(-5000.0))), atol=1e-4)
+
+
+class _Compiles:
+    """Counts XLA compilations (JAX's monitoring events) while active."""
+
+    def __init__(self):
+        import jax
+
+        self.n = 0
+        self._on = False
+        jax.monitoring.register_event_duration_secs_listener(self._event)
+
+    def _event(self, name, _secs, **_kw):
+        if self._on and name == "/jax/core/compile/backend_compile_duration":
+            self.n += 1
+
+    def __enter__(self):
+        import jax
+
+        jax.clear_caches()  # what earlier tests compiled would otherwise hide a compile
+        self.n, self._on = 0, True
+        return self
+
+    def __exit__(self, *exc):
+        self._on = False
+
+
+def test_host_values_reach_the_device_without_a_compile():
+    from pfnn_jax import host
+
+    counter = _Compiles()
+    with counter:
+        a = host.to_device(np.arange(6, dtype=np.float64).reshape(2, 3))
+        b = host.to_device([1, 2, 3], None)
+        z, f = host.zeros((4, 5)), host.full((3,), -1, np.int32)
+        same = host.to_device(a)
+    assert counter.n == 0
+    assert a.dtype == jnp.float32 and b.dtype == jnp.int32 and z.dtype == jnp.float32
+    np.testing.assert_array_equal(np.asarray(a), np.arange(6).reshape(2, 3))
+    np.testing.assert_array_equal(np.asarray(f), [-1, -1, -1])
+    assert same is a
+    # the counter does see a compile (so 0 above is a measurement): jnp on a new shape
+    with counter:
+        jnp.asarray(np.zeros((7, 3), np.float32))
+    assert counter.n >= 1
+
+
+def test_building_the_demo_scene_compiles_only_its_jitted_steps():
+    """The demo's set-up (network spec, terrain, clips, scene) made about 40 one-op programs
+    eagerly, about 50 MB that stayed resident; now only the clips' Euler conversion and the
+    initial state compile."""
+    from experiments import demo_scene
+    from pfnn_jax import controller, scene
+    from pfnn_jax.network import init_pfnn
+    from pfnn_jax.rig import CMU31
+
+    import jax
+
+    params = {k: np.asarray(v) for k, v in init_pfnn(jax.random.PRNGKey(0), (342, 8, 8, 311)).items()}
+    norm = {"Xmean": np.zeros(342, np.float32), "Xstd": np.ones(342, np.float32),
+            "Ymean": np.zeros(311, np.float32), "Ystd": np.ones(311, np.float32)}
+    counter = _Compiles()
+    with counter:
+        terr = demo_scene.rugged_terrain()
+        objects, interactions, _ = demo_scene.playground(terr, CMU31)
+        cspec = controller.make_spec(params, norm, rig=CMU31)
+        spec, ost = scene.make_scene(cspec, terr, objects, interactions)
+        scene.initial_state(spec, ost, [[45.0, 0.0, 0.0]])
+    assert counter.n <= 2, f"{counter.n} programs compiled while building the scene"

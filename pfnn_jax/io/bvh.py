@@ -382,7 +382,7 @@ def write_bvh(path, clip: BvhClip, *, scale: float = 1.0, precision: int = 6):
     padded = np.zeros((bucket(t), len(orders), 4), np.float32)
     padded[..., 0] = 1.0
     padded[:t] = clip.lrot
-    euler = np.asarray(_euler_degrees(jnp.asarray(padded), orders), np.float64)[:t]
+    euler = np.asarray(_euler_degrees(padded, orders), np.float64)[:t]
     for j, (pos, rot_cols, _order) in enumerate(layout):
         for k, c in enumerate(rot_cols):
             values[:, c] = euler[:, j, k]
@@ -439,7 +439,7 @@ def clip_from_global(names, parents, gpos, grot, *, fps: float = 60.0, order: st
     gr = np.zeros((pad,) + grot.shape[1:], np.float32)
     gr[..., 0] = 1.0
     gp[:t], gr[:t] = gpos, grot
-    lrot, lpos = (np.asarray(a)[:t] for a in _global_to_local(jnp.asarray(gr), jnp.asarray(gp),
+    lrot, lpos = (np.asarray(a)[:t] for a in _global_to_local(gr, gp,
                                                                tuple(int(p) for p in parents)))
     offsets = np.median(lpos, axis=0)
     offsets[0] = 0.0

@@ -10,7 +10,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from pfnn_jax import controller, quat
+from pfnn_jax import controller, host, quat
 from pfnn_jax.interactions import effector_slot
 from pfnn_jax.io.errors import InputError
 from pfnn_jax.rig import EFFECTORS, Rig
@@ -170,7 +170,7 @@ def _tables(interactions, box_names, rig: Rig):
             t["curve"][i, k] = _sampled(tg.curve)
         if it.drive is not None:
             t["drive"][i], t["has_drive"][i] = _sampled(it.drive), True
-    return {k: jnp.asarray(v) for k, v in t.items()}
+    return {k: host.to_device(v, None) for k, v in t.items()}
 
 
 def make_scene(ctrl_spec, terrain, objects, interactions=(), settings: SceneSettings = DEFAULTS):
@@ -192,7 +192,7 @@ def make_scene(ctrl_spec, terrain, objects, interactions=(), settings: SceneSett
         if it.clip is not None and it.clip.rot.shape[1] != rig.n_joints:
             raise InputError(f"interaction {it.name!r}: clip {it.clip.name!r} has {it.clip.rot.shape[1]} "
                              f"joints, rig {rig.name!r} {rig.n_joints}: load it with rig=")
-    f = lambda v, shape: jnp.asarray(np.asarray(v, np.float32).reshape(shape))
+    f = lambda v, shape: host.to_device(np.asarray(v, np.float32).reshape(shape))
     nb, ns = len(boxes), len(spheres)
     table = _tables(interactions, [o.name for o in boxes], ctrl_spec.rig)
     hinge = [(b.hinge if b.hinge is not None else (0.0, 0.0)) for b in boxes]
@@ -214,15 +214,15 @@ def make_scene(ctrl_spec, terrain, objects, interactions=(), settings: SceneSett
         n_boxes=nb, n_spheres=ns, settings=settings)
     objects_state = dict(
         box_pos=f([b.centre for b in boxes], (nb, 3)), box_yaw=f([b.yaw for b in boxes], (nb,)),
-        box_vel=jnp.zeros((nb, 3)), door_vel=jnp.zeros((nb,)),
-        sph_pos=f([s.centre for s in spheres], (ns, 3)), sph_vel=jnp.zeros((ns, 3)))
+        box_vel=host.zeros((nb, 3)), door_vel=host.zeros((nb,)),
+        sph_pos=f([s.centre for s in spheres], (ns, 3)), sph_vel=host.zeros((ns, 3)))
     return spec, objects_state
 
 
 def initial_state(spec: SceneSpec, objects_state: dict, starts) -> SceneState:
     """Characters at ``starts`` (C, 3) world positions (on the terrain), facing +Z. One
     jitted computation (eagerly, each of its operations would compile and stay cached)."""
-    return _initial_state(spec, objects_state, jnp.asarray(starts, jnp.float32).reshape(-1, 3))
+    return _initial_state(spec, objects_state, host.to_device(np.reshape(starts, (-1, 3))))
 
 
 @jax.jit
