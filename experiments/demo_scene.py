@@ -255,7 +255,8 @@ def _main(argv=None):
     wps, frames = tuple(waypoints), args.frames
     demo = compile_cache.jit_exported(lambda spec, state: run_demo(spec, state, wps, frames),
                                       (spec, state), static=(wps, frames), compile_now=True,
-                                      compiler_options=compile_options.RUNTIME)
+                                      compiler_options=compile_options.RUNTIME,
+                                      drop_caches_after_export=True)
     mem.mark("demo compiled (or loaded from the cache)")
     startup = {"compiled_s": time.perf_counter() - t_start, "compile_s": time.perf_counter() - t0,
                "compile_cache": str(cache_dir) if cache_dir else None}

@@ -97,7 +97,8 @@ def _export_key(fun, args, static, compiler_options) -> str:
     return hashlib.sha256("\n".join(parts).encode()).hexdigest()[:32]
 
 
-def jit_exported(fun, args, *, static=(), compiler_options=None, compile_now=False):
+def jit_exported(fun, args, *, static=(), compiler_options=None, compile_now=False,
+                 drop_caches_after_export=False):
     """``jax.jit(fun, compiler_options=...)`` for calls with arguments like ``args``, that
     with the cache on loads the program's saved lowered form instead of tracing it.
 
@@ -108,6 +109,11 @@ def jit_exported(fun, args, *, static=(), compiler_options=None, compile_now=Fal
     exported on flat arrays (jax.export serialises no custom pytree nodes); the output's
     structure is saved beside it with pickle, which is safe here because the file's key
     includes this package's source and only this package writes the folder.
+    ``drop_caches_after_export``: when the program had to be traced and exported, clear
+    JAX's in-memory caches (``jax.clear_caches``) before compiling it, so that the trace
+    of a large program does not stay resident through its compile (20-35 MB of the
+    demo's first-run peak). Every program compiled before is dropped too and would be
+    compiled (or loaded) again if called: for a command's one big program, after set-up.
     """
     import pickle
 
@@ -139,6 +145,8 @@ def jit_exported(fun, args, *, static=(), compiler_options=None, compile_now=Fal
 
         exported = jax.export.export(jax.jit(flat))(*leaves)
         saved = exported, out_tree[0]
+        if drop_caches_after_export:
+            jax.clear_caches()
         try:
             data = pickle.dumps({"exported": bytes(exported.serialize()), "out_tree": out_tree[0]})
             atomic.write_bytes(path, data)
