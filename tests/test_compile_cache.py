@@ -76,7 +76,13 @@ def step(spec, x, n):
 
 spec = Spec(jnp.asarray(np.random.default_rng(0).normal(size=(8, 8)), jnp.float32), "a")
 x = jnp.ones(8)
-run = compile_cache.jit_exported(lambda s, x: step(s, x, 5), (spec, x), static=(5,))
+def pre_fn(x):
+    return x + 1
+pre = jax.jit(pre_fn)
+pre(x)  # compiled before the export
+run = compile_cache.jit_exported(lambda s, x: step(s, x, 5), (spec, x), static=(5,),
+                                 drop_caches_after_export={drop})
+pre(x)  # compiled again only if the export dropped the caches
 y1 = run(spec, x)
 y2 = run(spec, y1[0])  # outputs fed back in: the same program
 ref = jax.jit(lambda s, x: step(s, x, 5))(spec, x)
@@ -87,9 +93,9 @@ print("EXPORTS", len(exports))
 """
 
 
-def _run_export(tmp, k=2):
+def _run_export(tmp, k=2, drop=False):
     script = tmp / "export_script.py"
-    script.write_text(EXPORT_SCRIPT.replace("{k}", str(k)))
+    script.write_text(EXPORT_SCRIPT.replace("{k}", str(k)).replace("{drop}", str(drop)))
     e = {k: v for k, v in os.environ.items() if k != compile_cache.ENV_OFF}
     e.update({compile_cache.ENV_DIR: str(tmp / "xla"), "JAX_PLATFORMS": "cpu",
               "PYTHONPATH": str(REPO)})
@@ -108,8 +114,12 @@ def test_saved_programs_skip_tracing_and_changed_code_misses(tmp_path):
     assert "EXPORTS 0" in second  # loaded, not traced
     assert second.count("Compiling jit(call)") == 1  # fed-back outputs reuse the program
     assert "Persistent compilation cache hit for 'jit_call'" in second
-    changed = _run_export(tmp_path, k=3)  # edited source: another key, exported afresh
+    assert first.count("Compiling jit(pre_fn)") == 1 == second.count("Compiling jit(pre_fn)")
+    changed = _run_export(tmp_path, k=3, drop=True)  # edited source: another key, exported afresh
     assert "EXPORTS 1" in changed
+    # ... and with drop_caches_after_export the programs compiled before it are dropped
+    assert changed.count("Compiling jit(pre_fn)") == 2
+    assert _run_export(tmp_path, k=3, drop=True).count("Compiling jit(pre_fn)") == 1  # no export
     assert len(list((tmp_path / "xla" / "exported").glob("*.jaxexport"))) == 2
     for f in (tmp_path / "xla" / "exported").glob("*.jaxexport"):
         f.write_bytes(b"damaged")
@@ -118,7 +128,7 @@ def test_saved_programs_skip_tracing_and_changed_code_misses(tmp_path):
 
 def test_saved_programs_off_with_the_cache(tmp_path):
     script = tmp_path / "export_script.py"
-    script.write_text(EXPORT_SCRIPT.replace("{k}", "2"))
+    script.write_text(EXPORT_SCRIPT.replace("{k}", "2").replace("{drop}", "False"))
     e = {**os.environ, compile_cache.ENV_OFF: "1", compile_cache.ENV_DIR: str(tmp_path / "xla"),
          "JAX_PLATFORMS": "cpu", "PYTHONPATH": str(REPO)}
     out = subprocess.run([sys.executable, str(script)], cwd=REPO, env=e, capture_output=True,
