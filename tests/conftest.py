@@ -12,6 +12,23 @@ REPO = Path(__file__).resolve().parents[1]
 # the commands' persistent compilation cache stays off in the suite (no writes to the
 # user's cache folder, no run depending on an earlier one); test_compile_cache turns it on
 os.environ.setdefault("PFNN_JAX_NO_COMPILE_CACHE", "1")
+# Compile time is most of the suite's time, and many programs compile more than once (the
+# same rollout in several tests, the commands' subprocesses). So the suite keeps JAX's
+# compilation cache in a folder of its own, made fresh for each session (no test depends
+# on an earlier session), shared by the pytest-xdist workers and the subprocesses, and
+# removed at the end; and XLA compiles at backend optimisation level 0 (LLVM without its
+# optimisation passes: the same arithmetic, about a third less compile time for the scene
+# tests). The workers inherit both from the controlling process's environment.
+if "PYTEST_XDIST_WORKER" not in os.environ:
+    import atexit
+    import shutil
+    import tempfile
+
+    _XLA_CACHE = tempfile.mkdtemp(prefix="pfnn-jax-tests-xla-")
+    atexit.register(shutil.rmtree, _XLA_CACHE, ignore_errors=True)
+    os.environ["JAX_COMPILATION_CACHE_DIR"] = _XLA_CACHE
+    if "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
+        os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_backend_optimization_level=0").strip()
 SHARED = Path(os.environ.get("PFNN_SHARED", REPO.parent / "shared"))
 RELEASE = SHARED / "pfnn-release"
 NETWORK = RELEASE / "network"
