@@ -26,25 +26,34 @@ def additive(lrot, delta, weight):
     return quat.quat_mul(lrot, quat.quat_slerp(quat.identity(delta.shape[:-1], delta.dtype), delta, w))
 
 
-def sample(frames, t):
+def _neighbours(frames, t, row):
+    """The two frames around clamped normalised time t, and the fraction between them;
+    with ``row``, frames is a table (N, T, ...) and only that row's two frames are
+    gathered (``frames[row]`` first would copy the whole clip, per sample under vmap:
+    15 MB a step for 256 scenes)."""
+    n = frames.shape[0 if row is None else 1]
+    s = jnp.clip(t, 0.0, 1.0) * (n - 1)
+    i0 = jnp.clip(jnp.floor(s).astype(jnp.int32), 0, n - 1)
+    i1 = jnp.minimum(i0 + 1, n - 1)
+    if row is None:
+        return frames[i0], frames[i1], s - i0
+    return frames[row, i0], frames[row, i1], s - i0
+
+
+def sample(frames, t, row=None):
     """Sample evenly spaced frames (T, ...) (T >= 1) at clamped normalised time ``t`` in
     [0, 1]: the linear interpolation of the two neighbouring frames (use
-    :func:`sample_rotations` for quaternions)."""
-    n = frames.shape[0]
-    s = jnp.clip(t, 0.0, 1.0) * (n - 1)
-    i0 = jnp.clip(jnp.floor(s).astype(jnp.int32), 0, n - 1)
-    i1 = jnp.minimum(i0 + 1, n - 1)
-    a = s - i0
-    return frames[i0] + a * (frames[i1] - frames[i0])
+    :func:`sample_rotations` for quaternions). ``row``: frames is a table (N, T, ...)
+    and its row ``row`` is sampled, the same as ``sample(frames[row], t)``."""
+    f0, f1, a = _neighbours(frames, t, row)
+    return f0 + a * (f1 - f0)
 
 
-def sample_rotations(frames, t):
-    """Quaternion frames (T, ..., 4) at clamped normalised time t, slerped."""
-    n = frames.shape[0]
-    s = jnp.clip(t, 0.0, 1.0) * (n - 1)
-    i0 = jnp.clip(jnp.floor(s).astype(jnp.int32), 0, n - 1)
-    i1 = jnp.minimum(i0 + 1, n - 1)
-    return quat.quat_slerp(frames[i0], frames[i1], s - i0)
+def sample_rotations(frames, t, row=None):
+    """Quaternion frames (T, ..., 4) at clamped normalised time t, slerped (``row`` as in
+    :func:`sample`)."""
+    f0, f1, a = _neighbours(frames, t, row)
+    return quat.quat_slerp(f0, f1, a)
 
 
 def crossfade(t, start, end, fade):

@@ -70,6 +70,21 @@ def test_sample_rotations_slerps_between_frames():
     assert np.linalg.norm(blend.sample_rotations(frames, 0.6)) == pytest.approx(1.0, abs=1e-6)
 
 
+def test_sampling_a_row_of_a_table_equals_sampling_that_row_vmapped():
+    import jax
+    import jax.numpy as jnp
+
+    rng = np.random.default_rng(4)
+    table = rng.standard_normal((5, 7, 3, 4)).astype(np.float32)
+    table /= np.linalg.norm(table, axis=-1, keepdims=True)
+    rows = jnp.asarray([0, 3, 4, 3])
+    ts = jnp.asarray([0.0, 0.41, 1.0, 0.93])
+    for f in (blend.sample, blend.sample_rotations):
+        got = jax.vmap(lambda r, t, f=f: f(jnp.asarray(table), t, row=r))(rows, ts)
+        want = np.stack([f(table[int(r)], t) for r, t in zip(rows, ts, strict=True)])
+        np.testing.assert_allclose(got, want, rtol=1e-6, atol=1e-6)
+
+
 def test_crossfade_is_a_smoothstep_in_and_out():
     t = np.array([0.0, 1.0, 1.25, 1.5, 3.0, 4.75, 5.0, 6.0], np.float32)
     w = np.asarray(blend.crossfade(t, 1.0, 5.0, 0.5))

@@ -21,10 +21,10 @@ def apply_layers(spec, state, gpos, grot, a, u, fadew, ik_w, running, facing, ro
     rig = spec.ctrl.rig
     # 3. the active interaction's clip layer (additive) and anchor
     lrot, bones = global_to_local(grot, gpos, rig.parents)
-    delta = blend.sample_rotations(tb["clip_rot"][a], u)
+    delta = blend.sample_rotations(tb["clip_rot"], u, row=a)
     lrot = blend.additive(lrot, delta, fadew * tb["clip_mask"][a])
     cur_yaw = jnp.arctan2(facing[0], facing[2])
-    off = blend.sample(tb["clip_root"][a], u)
+    off = blend.sample(tb["clip_root"], u, row=a)
     bones = bones.at[0].add(fadew * quat.quat_mul_vec(yaw_quat(cur_yaw), off))
     b = tb["obj"][a]
     f_pos, f_yaw = box_frame(spec, state, b, closed=jnp.bool_(True))
