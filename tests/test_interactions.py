@@ -64,7 +64,7 @@ def test_pchip_equals_scipy_and_keeps_monotone_data_monotone():
     from scipy.interpolate import PchipInterpolator
 
     rng = np.random.default_rng(3)
-    for trial in range(60):
+    for _ in range(60):
         x = np.unique(rng.uniform(-1.0, 2.0, rng.integers(2, 9)))
         if len(x) < 2:
             continue
