@@ -91,12 +91,12 @@ def test_building_the_demo_scene_compiles_only_its_jitted_steps():
     """The demo's set-up (network spec, terrain, clips, scene) made about 40 one-op programs
     eagerly, about 50 MB that stayed resident; now only the clips' Euler conversion and the
     initial state compile."""
+    import jax
+
     from experiments import demo_scene
     from pfnn_jax import controller, scene
     from pfnn_jax.network import init_pfnn
     from pfnn_jax.rig import CMU31
-
-    import jax
 
     params = {k: np.asarray(v) for k, v in init_pfnn(jax.random.PRNGKey(0), (342, 8, 8, 311)).items()}
     norm = {"Xmean": np.zeros(342, np.float32), "Xstd": np.ones(342, np.float32),
