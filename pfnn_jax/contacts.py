@@ -20,11 +20,9 @@ import dataclasses
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 from pfnn_jax import quat
-
-UP = np.array([0.0, 1.0, 0.0], np.float32)
+from pfnn_jax.vec import UP
 
 
 @jax.tree_util.register_dataclass

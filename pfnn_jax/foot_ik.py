@@ -50,14 +50,11 @@ import dataclasses
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 from pfnn_jax import ik, quat
 from pfnn_jax.rig import CMU31, Rig
 from pfnn_jax.terrain import Heightmap
-from pfnn_jax.vec import unit, with_y
-
-UP = np.array([0.0, 1.0, 0.0], np.float32)
+from pfnn_jax.vec import UP, unit, with_y
 
 
 @dataclasses.dataclass(frozen=True)

@@ -26,8 +26,3 @@ def to_device(x, dtype=np.float32) -> jax.Array:
 def zeros(shape, dtype=np.float32) -> jax.Array:
     """``jnp.zeros(shape, dtype)`` without a compile."""
     return jax.device_put(np.zeros(shape, dtype))
-
-
-def full(shape, value, dtype=np.float32) -> jax.Array:
-    """``jnp.full(shape, value, dtype)`` without a compile."""
-    return jax.device_put(np.full(shape, value, dtype))

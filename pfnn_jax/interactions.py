@@ -121,7 +121,8 @@ def pchip(x, y, xq):
     In numpy because importing scipy.interpolate alone costs a command about 37 MB.
     """
     x, y, xq = np.asarray(x, np.float64), np.asarray(y, np.float64), np.asarray(xq, np.float64)
-    h = np.diff(x).reshape((-1,) + (1,) * (y.ndim - 1))
+    column = (-1,) + (1,) * (y.ndim - 1)  # x-like values broadcast against y's rows
+    h = np.diff(x).reshape(column)
     m = np.diff(y, axis=0) / h
     d = np.empty_like(y)
     if len(x) == 2:
@@ -135,7 +136,7 @@ def pchip(x, y, xq):
         d[-1] = _pchip_edge(h[-1], h[-2], m[-1], m[-2])
     k = np.clip(np.searchsorted(x, xq, side="right") - 1, 0, len(x) - 2)
     hk = h[k]
-    s = ((xq - x[k]) / hk[:, 0] if y.ndim > 1 else (xq - x[k]) / hk).reshape(hk.shape)
+    s = (xq - x[k]).reshape(column) / hk
     s2, s3 = s * s, s * s * s
     return ((2 * s3 - 3 * s2 + 1) * y[k] + (s3 - 2 * s2 + s) * hk * d[k]
             + (3 * s2 - 2 * s3) * y[k + 1] + (s3 - s2) * hk * d[k + 1])

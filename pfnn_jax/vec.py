@@ -13,6 +13,8 @@ import numpy as np
 
 from pfnn_jax import quat
 
+UP = np.array([0.0, 1.0, 0.0], np.float32)  # world up (Y up)
+
 
 def _xp(*arrays):
     return np if all(isinstance(a, (np.ndarray, np.generic, float, int)) for a in arrays) else jnp

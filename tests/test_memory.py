@@ -74,12 +74,12 @@ def test_host_values_reach_the_device_without_a_compile():
     with counter:
         a = host.to_device(np.arange(6, dtype=np.float64).reshape(2, 3))
         b = host.to_device([1, 2, 3], None)
-        z, f = host.zeros((4, 5)), host.full((3,), -1, np.int32)
+        z = host.zeros((4, 5), np.int32)
         same = host.to_device(a)
     assert counter.n == 0
-    assert a.dtype == jnp.float32 and b.dtype == jnp.int32 and z.dtype == jnp.float32
+    assert a.dtype == jnp.float32 and b.dtype == jnp.int32 and z.dtype == jnp.int32
     np.testing.assert_array_equal(np.asarray(a), np.arange(6).reshape(2, 3))
-    np.testing.assert_array_equal(np.asarray(f), [-1, -1, -1])
+    np.testing.assert_array_equal(np.asarray(z), np.zeros((4, 5)))
     assert same is a
     # the counter does see a compile (so 0 above is a measurement): jnp on a new shape
     with counter:
