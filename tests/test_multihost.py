@@ -27,7 +27,10 @@ SMOKE = ["--preset", "smoke", "--train.log_every", "10", "--train.eval_every", "
 
 def _env():
     env = dict(os.environ, PFNN_JAX_NO_COMPILE_CACHE="1", JAX_PLATFORMS="cpu")
-    env.pop("XLA_FLAGS", None)  # one CPU device per process
+    # one CPU device per process: only the suite's optimisation level (conftest) stays
+    level = [f for f in env.pop("XLA_FLAGS", "").split() if "optimization_level" in f]
+    if level:
+        env["XLA_FLAGS"] = " ".join(level)
     return env
 
 

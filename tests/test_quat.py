@@ -112,15 +112,15 @@ def test_log_is_half_angle_holden():
 
 def test_log_exp_identity_and_180_gradients_finite():
     for q0 in (jnp.array([1.0, 0.0, 0.0, 0.0]), jnp.array([0.0, 0.0, 1.0, 0.0])):
-        g = jax.grad(lambda q: jnp.sum(quat.quat_log(q) ** 2 + quat.quat_log(q)))(q0)
+        g = jax.jit(jax.grad(lambda q: jnp.sum(quat.quat_log(q) ** 2 + quat.quat_log(q))))(q0)
         assert np.all(np.isfinite(g)), g
-    g = jax.grad(lambda l: jnp.sum(quat.quat_exp(l)))(jnp.zeros(3))
+    g = jax.jit(jax.grad(lambda l: jnp.sum(quat.quat_exp(l))))(jnp.zeros(3))
     assert np.all(np.isfinite(g))
     np.testing.assert_allclose(g, [1.0, 1.0, 1.0], atol=1e-6)  # d(sin|l| l/|l|)/dl = 1 at 0
-    check_grads(quat.quat_log, (jnp.array([0.9, 0.1, -0.3, 0.2]) / 1.0,), order=1, modes=["rev"],
+    check_grads(jax.jit(quat.quat_log), (jnp.array([0.9, 0.1, -0.3, 0.2]) / 1.0,), order=1, modes=["rev"],
                 atol=1e-2, rtol=1e-2)
-    check_grads(quat.quat_exp, (jnp.array([0.2, -0.4, 0.1]),), order=2, atol=1e-2, rtol=1e-2)
-    check_grads(quat.quat_exp, (jnp.array([1e-6, 0.0, 0.0]),), order=1, atol=1e-2, rtol=1e-2)
+    check_grads(jax.jit(quat.quat_exp), (jnp.array([0.2, -0.4, 0.1]),), order=2, atol=1e-2, rtol=1e-2)
+    check_grads(jax.jit(quat.quat_exp), (jnp.array([1e-6, 0.0, 0.0]),), order=1, atol=1e-2, rtol=1e-2)
 
 
 def test_axis_angle():
