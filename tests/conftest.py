@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import shutil
 from pathlib import Path
 
 import pytest
@@ -21,7 +22,6 @@ os.environ.setdefault("PFNN_JAX_NO_COMPILE_CACHE", "1")
 # tests). The workers inherit both from the controlling process's environment.
 if "PYTEST_XDIST_WORKER" not in os.environ:
     import atexit
-    import shutil
     import tempfile
 
     _XLA_CACHE = tempfile.mkdtemp(prefix="pfnn-jax-tests-xla-")
@@ -51,11 +51,33 @@ def snapshot(folder: Path) -> dict:
             if p.is_file()}
 
 
+def built_once(tmp_path_factory, name: str, build) -> Path:
+    """A fixture's folder built by one test process and read by all of them.
+
+    Under pytest-xdist every worker runs the session and module fixtures of the tests it
+    is given, so a dataset that a module's tests share would be generated in each worker.
+    This builds ``build(folder)`` once per session, under a file lock in the session's
+    base temporary folder (the workers' common parent), and marks it finished; the other
+    workers wait for the lock and read it. Only for folders the tests read, never write,
+    and whose build is deterministic."""
+    from filelock import FileLock
+
+    root = tmp_path_factory.getbasetemp()
+    if "PYTEST_XDIST_WORKER" in os.environ:
+        root = root.parent
+    folder, done = root / f"built-{name}", root / f"built-{name}.done"
+    with FileLock(str(root / f"built-{name}.lock")):
+        if not done.exists():
+            shutil.rmtree(folder, ignore_errors=True)
+            folder.mkdir()
+            build(folder)
+            done.touch()
+    return folder
+
+
 @pytest.fixture(scope="session")
 def smoke_cache(tmp_path_factory):
     """The smoke preset's embedded dataset (3 minutes), generated once per test session."""
     from experiments import trainer
 
-    c = tmp_path_factory.mktemp("cache")
-    trainer.default_database(c, 3.0, 0)
-    return c
+    return built_once(tmp_path_factory, "smoke-cache", lambda c: trainer.default_database(c, 3.0, 0))

@@ -12,15 +12,18 @@ import pytest
 from data_tools import build_database, synth
 from experiments import trainer
 from experiments.configs.base import DataConfig
+from tests.conftest import built_once
 
 
 @pytest.fixture(scope="module")
 def dbs(tmp_path_factory):
-    tmp = tmp_path_factory.mktemp("subsets")
-    synth.write_dataset(tmp / "clips", minutes=0.75, seed=3, clip_seconds=9.0, skeleton="lafan1")
-    common = {"progress": False, "mirror": True, "skip_bad": True}
-    build_database.build([str(tmp / "clips")], tmp / "all", extend="all", extend_style="both", **common)
-    build_database.build([str(tmp / "clips")], tmp / "off", extend="off", **common)
+    def build(tmp):
+        synth.write_dataset(tmp / "clips", minutes=0.75, seed=3, clip_seconds=9.0, skeleton="lafan1")
+        common = {"progress": False, "mirror": True, "skip_bad": True}
+        build_database.build([str(tmp / "clips")], tmp / "all", extend="all", extend_style="both", **common)
+        build_database.build([str(tmp / "clips")], tmp / "off", extend="off", **common)
+
+    tmp = built_once(tmp_path_factory, "subsets", build)
     return tmp / "all", tmp / "off"
 
 

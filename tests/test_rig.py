@@ -21,7 +21,7 @@ from pfnn_jax.layout import Layout
 from pfnn_jax.rig import CMU31, EFFECTORS, Rig, RigError, from_roles, measure
 from pfnn_jax.skeleton import fk
 from pfnn_jax.terrain import Heightmap, procedural
-from tests.conftest import SHARED, require_shared
+from tests.conftest import SHARED, built_once, require_shared
 from tests.test_controller_core import viewer_draws_in_chromium
 
 # --- Holden's rig and the layout -------------------------------------------------------
@@ -220,10 +220,12 @@ def test_short_clip_gives_rows_only_with_extended_windows(tmp_path):
 
 @pytest.fixture(scope="module")
 def lafan_data(tmp_path_factory):
-    tmp = tmp_path_factory.mktemp("lafan")
-    synth.write_dataset(tmp / "clips", minutes=1.0, seed=0, clip_seconds=30.0, skeleton="lafan1")
-    man = build_database.build([str(tmp / "clips")], tmp / "db", progress=False, mirror=True)
-    return tmp / "clips", man
+    def build(tmp):
+        synth.write_dataset(tmp / "clips", minutes=1.0, seed=0, clip_seconds=30.0, skeleton="lafan1")
+        build_database.build([str(tmp / "clips")], tmp / "db", progress=False, mirror=True)
+
+    tmp = built_once(tmp_path_factory, "lafan", build)
+    return tmp / "clips", json.loads((tmp / "db" / "manifest.json").read_text())
 
 
 def test_lafan_database_carries_its_rig(lafan_data):
@@ -241,14 +243,16 @@ def test_lafan_database_carries_its_rig(lafan_data):
 @pytest.fixture(scope="module")
 def lafan_export(lafan_data, tmp_path_factory):
     clips, _ = lafan_data
-    out = tmp_path_factory.mktemp("lafan-train")
-    cfg = trainer.replace(
-        smoke.get_config(),
-        data={"path": str(clips.parent / "db"), "valid_fraction": 0.2},
-        train={"max_steps": 300, "eval_every": 300, "checkpoint_every": 300},
-    )
-    trainer.train_and_evaluate(cfg, out, progress=False)
-    return out / "export"
+
+    def train(out):
+        cfg = trainer.replace(
+            smoke.get_config(),
+            data={"path": str(clips.parent / "db"), "valid_fraction": 0.2},
+            train={"max_steps": 300, "eval_every": 300, "checkpoint_every": 300},
+        )
+        trainer.train_and_evaluate(cfg, out / "run", progress=False)
+
+    return built_once(tmp_path_factory, "lafan-train", train) / "run" / "export"
 
 
 def test_lafan_export_loads_with_its_rig(lafan_export, tmp_path):
