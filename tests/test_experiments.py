@@ -29,6 +29,17 @@ def test_bench_data_quick(tmp_path):
     assert row["parse_frames_s"] > 0 and row["build_flat_rows_s"] > 0 and row["build_peak_rss_mb"] > 10
 
 
+@pytest.mark.slow  # the controller bench end to end, with its play subprocesses; make test-all runs it
+def test_bench_controller_quick(tmp_path):
+    res = bench.main(["--suite", "controller", "--quick", "--out", str(tmp_path)])
+    s = res["summary"]
+    for k in ("cubic_ms_per_frame_call", "constant_ms_per_frame_call", "constant_call_ms_same_entry",
+              "constant_call_ms_entries_in_turn", "numpy_three_products_ms_same_entry",
+              "numpy_three_products_ms_entries_in_turn", "play_peak_rss_mb"):
+        assert np.isfinite(s[k]) and s[k] > 0, k
+    assert 2.0 < s["table_entry_mb"] < 2.5  # Holden's 342-512-512-311 network, one phase
+
+
 def test_bench_train_quick(tmp_path):
     res = bench.main(["--suite", "train", "--quick", "--out", str(tmp_path)])
     rows = {r["batch"]: r for r in res["train"]}

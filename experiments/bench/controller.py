@@ -54,6 +54,7 @@ def suite_controller(quick=False):
         rows.append({"mode": mode, "foot_ik": use_ik, "ms_per_frame_call": t_call * 1e3,
                      "ms_per_frame_jit_step_call": t_plain * 1e3,
                      "ms_per_frame_scan": t_scan / t_frames * 1e3})
+    entry_cost = _constant_entry_cost(params, norm, terr, ctrl, quick)
     net = {**{k: np.asarray(v, np.float32) for k, v in params.items()},
            **{k: np.asarray(v, np.float32) for k, v in norm.items()}}
     spec = controller.make_spec(params, norm, use_foot_ik=False)
@@ -109,6 +110,7 @@ def suite_controller(quick=False):
                "cubic_no_ik_over_numpy_reference": t_np / ref,
                "cubic_no_ik_scan_over_numpy_reference": t_np / (rows[1]["ms_per_frame_scan"] / 1e3),
                "cubic_with_ik_over_numpy_reference": t_np / per_call[("cubic", True)],
+               **entry_cost,
                "char_frames_s_1024": next(r["char_frames_s"] for r in scale if r["characters"] == 1024),
                "network_gemm_bound_char_frames_s": gemm_bound,
                "play_peak_rss_mb": play["peak_rss_mb"], "play_frames": frames,
@@ -125,3 +127,49 @@ def suite_controller(quick=False):
             "targets": {"cubic_ms_per_frame_call": "<= 0.3", "cubic_over_numpy_reference": ">= 5",
                         "char_frames_s_1024": ">= 30000", "play_peak_rss_mb": "vs 1,237 MB (Unity runtime)",
                         "play_startup_speedup": ">= 3 (second run, persistent compilation cache)"}}
+
+
+def _constant_entry_cost(params, norm, terr, ctrl, quick):
+    """What reading the phase's table entry costs in constant mode. Each frame uses the
+    entry of its phase, 2.4 MB of weights, and the 50 entries (120 MB) do not stay in the
+    caches, so a frame reads its entry from main memory. Timed two ways, each with the same
+    work per call: the ``Stepper``'s jitted frame given the same entry every call (it stays
+    cached) against the entries in turn; and, as a floor for any implementation, numpy's
+    three matrix-vector products alone (``x W0 -> W1 -> W2``, no activations) on one entry
+    against the entries in turn."""
+    from pfnn_jax import controller, phase
+
+    spec = controller.make_spec(params, norm, mode="constant")
+    stepper = controller.Stepper(spec, controller.initial_state(spec), terr)
+    for _ in range(30):
+        stepper(ctrl)
+    fn, call_spec, entries = stepper._fn, stepper._call_spec, stepper._entries  # the frame's parts
+    flat = [stepper._flat]
+    turn = [0]
+
+    def frame(entry):
+        flat[0], pose = fn(call_spec, flat[0], ctrl, terr, entry)
+        np.asarray(pose)
+
+    def next_index():
+        turn[0] = (turn[0] + 1) % len(entries)
+        return turn[0]
+
+    min_time = 0.3 if quick else 1.5
+    t_same = timeit(lambda: frame(entries[0]), min_time=min_time)
+    t_turn = timeit(lambda: frame(entries[next_index()]), min_time=min_time)
+    table = phase.precompute_table({k: np.asarray(v) for k, v in params.items()})
+    W = [np.ascontiguousarray(np.swapaxes(np.asarray(table[f"W{i}"]), -1, -2)) for i in range(3)]
+    x = np.ones((1, W[0].shape[1]), np.float32)
+
+    def products(i):
+        return x @ W[0][i] @ W[1][i] @ W[2][i]
+
+    t_np_same = timeit(lambda: products(0), min_time=min_time)
+    t_np_turn = timeit(lambda: products(next_index()), min_time=min_time)
+    return {"constant_call_ms_same_entry": t_same * 1e3, "constant_call_ms_entries_in_turn": t_turn * 1e3,
+            "constant_entry_read_ms": (t_turn - t_same) * 1e3,
+            "numpy_three_products_ms_same_entry": t_np_same * 1e3,
+            "numpy_three_products_ms_entries_in_turn": t_np_turn * 1e3,
+            "table_entry_mb": sum(w[0].nbytes for w in W) / 2**20}
+
