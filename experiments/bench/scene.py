@@ -41,12 +41,20 @@ def suite_scene(quick=False):
         def run_ctrl(f=c_roll, st=cstates, c=cc):
             jax.block_until_ready(f(cspec, st, c, terrain)[1]["gpos"])
 
-        t_s = timeit(run_scene, min_reps=2, min_time=0.3 if quick else 1.5)
-        t_c = timeit(run_ctrl, min_reps=2, min_time=0.3 if quick else 1.5)
+        # side by side: alternating blocks, so a slower minute of a shared machine slows
+        # both; the ratio is the median of the blocks' ratios, with their range
+        t_s, t_c = [], []
+        for _ in range(2 if quick else 5):
+            t_s.append(timeit(run_scene, min_reps=2, min_time=0.1 if quick else 0.4))
+            t_c.append(timeit(run_ctrl, min_reps=2, min_time=0.1 if quick else 0.4))
+        extra = np.array(t_s) / np.array(t_c) - 1.0
+        extra_range = [round(float(v), 3) for v in (extra.min(), extra.max())]
+        t_s, t_c = float(np.median(t_s)), float(np.median(t_c))
         rows.append({"scenes": n, "scene_ms_per_step": t_s / frames * 1e3,
                      "controller_ms_per_step": t_c / frames * 1e3,
                      "scene_steps_s": n * frames / t_s, "controller_steps_s": n * frames / t_c,
-                     "interaction_layer_extra": t_s / t_c - 1.0})
+                     "interaction_layer_extra": float(np.median(extra)),
+                     "interaction_layer_extra_range": extra_range})
     n_frames = 600 if quick else 3600
     demo = run_command("experiments.demo_scene", ["--frames", str(n_frames)], params, norm, source, "demo")
     cold, warm = startup_twice("experiments.demo_scene", ["--frames", "600"], params, norm, source,
@@ -56,6 +64,7 @@ def suite_scene(quick=False):
                "interaction_layer_extra_1": rows[0]["interaction_layer_extra"],
                f"scene_steps_s_{counts[-1]}": rows[-1]["scene_steps_s"],
                f"interaction_layer_extra_{counts[-1]}": rows[-1]["interaction_layer_extra"],
+               f"interaction_layer_extra_{counts[-1]}_range": rows[-1]["interaction_layer_extra_range"],
                "demo_scene_peak_rss_mb": demo["peak_rss_mb"], "demo_frames": n_frames,
                "demo_ready_s_cold": cold["timing"]["compiled_s"],
                "demo_ready_s_cached": warm["timing"]["compiled_s"],
