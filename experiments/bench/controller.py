@@ -137,7 +137,7 @@ def _constant_entry_cost(params, norm, terr, ctrl, quick):
     cached) against the entries in turn; and, as a floor for any implementation, numpy's
     three matrix-vector products alone (``x W0 -> W1 -> W2``, no activations) on one entry
     against the entries in turn."""
-    from pfnn_jax import controller, phase
+    from pfnn_jax import controller
 
     spec = controller.make_spec(params, norm, mode="constant")
     stepper = controller.Stepper(spec, controller.initial_state(spec), terr)
@@ -158,8 +158,7 @@ def _constant_entry_cost(params, norm, terr, ctrl, quick):
     min_time = 0.3 if quick else 1.5
     t_same = timeit(lambda: frame(entries[0]), min_time=min_time)
     t_turn = timeit(lambda: frame(entries[next_index()]), min_time=min_time)
-    table = phase.precompute_table({k: np.asarray(v) for k, v in params.items()})
-    W = [np.ascontiguousarray(np.swapaxes(np.asarray(table[f"W{i}"]), -1, -2)) for i in range(3)]
+    W = [np.ascontiguousarray(np.swapaxes(np.asarray(spec.table[f"W{i}"]), -1, -2)) for i in range(3)]
     x = np.ones((1, W[0].shape[1]), np.float32)
 
     def products(i):
