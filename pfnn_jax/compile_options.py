@@ -12,6 +12,14 @@ over 65,536 chains) run several times faster with the MLIR emitters. It is one o
 compile options, so it is part of the persistent compilation cache's key, and other
 backends ignore it. Only for top-level programs: JAX refuses compile options on a jit
 that runs inside another (so the library's small jitted helpers stay plain ``jax.jit``).
+
+The training chunk (:data:`TRAIN`) keeps XLA's default emitters and turns on region
+analysis in copy insertion: without it XLA copies the three weight tensors (9.5 MB) at the
+top of every scanned step, because Adam overwrites each in place while the step's products
+still read it; with it the copies go and the results stay bit for bit the same
+(``tests/test_train.py``), 3-10% off a batch-32 step and about 2% at batch 1024 here
+(``bench --suite train``). The controller's programs keep the same number of copies with
+it, so :data:`RUNTIME` leaves it alone.
 """
 
 from __future__ import annotations
@@ -19,6 +27,7 @@ from __future__ import annotations
 import jax
 
 RUNTIME = {"xla_cpu_use_fusion_emitters": False}
+TRAIN = {"xla_cpu_copy_insertion_use_region_analysis": True}
 
 
 def runtime_jit(fun, **kwargs):

@@ -306,3 +306,40 @@ def test_pose_noise_changes_training_and_zero_is_the_noiseless_run(cache, tmp_pa
     assert a != metrics_without_timing(tmp_path / "n")
     cfg = json.loads((tmp_path / "n" / "config.json").read_text())
     assert cfg["train"]["pose_noise"] == 1.0
+
+
+def test_train_chunk_options_drop_the_weight_copies_and_keep_the_numbers():
+    """compile_options.TRAIN (region analysis in copy insertion) removes XLA's copy of the
+    weight tensors at the top of each scanned step; the trained numbers stay bit for bit."""
+    import re
+
+    import optax
+
+    from experiments import trainer
+    from experiments.bench.common import unit_normalisation
+    from experiments.configs.base import Config
+    from pfnn_jax import compile_options
+    from pfnn_jax.rig import CMU31
+
+    lay = CMU31.layout
+    opt = optax.adam(1e-3)
+    fn, _ = trainer.make_functions(Config(), opt, unit_normalisation(lay))
+    rng = np.random.default_rng(0)
+    s, b = 3, 8
+    args = (rng.standard_normal((s, b, lay.x_dim), dtype=np.float32),
+            rng.standard_normal((s, b, lay.y_dim), dtype=np.float32),
+            rng.uniform(0, 2 * np.pi, (s, b)).astype(np.float32), np.arange(s, dtype=np.uint32),
+            jax.random.PRNGKey(1))
+    init = network.init_pfnn(jax.random.PRNGKey(0))
+    lowered = fn.lower(init, opt.init(init), *args)
+    weight_copy = re.compile(r"f32\[4,\d+,\d+\]\{2,1,0\} copy\(")
+    out = {}
+    plain = {k: False for k in compile_options.TRAIN}  # XLA's defaults
+    for name, options in (("plain", plain), ("train", {})):  # the jit's own options
+        compiled = lowered.compile(compiler_options=options)
+        out[name] = (len(weight_copy.findall(compiled.as_text())),
+                     compiled(*jax.tree_util.tree_map(jax.numpy.copy, (init, opt.init(init))), *args))
+    assert out["plain"][0] > 0 and out["train"][0] == 0, out  # XLA copied them without the option
+    for got, want in zip(jax.tree_util.tree_leaves(out["train"][1]),
+                         jax.tree_util.tree_leaves(out["plain"][1]), strict=True):
+        np.testing.assert_array_equal(np.asarray(got), np.asarray(want))

@@ -3,7 +3,8 @@
 Figures (all in one run, interleaved in rounds so that machine noise hits every variant
 alike): our jitted scan step with the paper's dropout drawn by threefry (the default)
 and by the counter generator (``--model.dropout_rng counter``), the same step without
-dropout (to cost the masks), the per-sample-weights formulations at batch 32, the GEMM
+dropout (to cost the masks), the same step with XLA's default copy insertion (to cost
+``compile_options.TRAIN``), the per-sample-weights formulations at batch 32, the GEMM
 bound, and when torch is installed the same recipe in eager PyTorch and the peer port's
 own formulation (``experiments.bench.torch_ref``).
 """
@@ -22,8 +23,12 @@ from experiments.bench.kernels import bench_gemm
 from pfnn_jax import network
 from pfnn_jax.rig import CMU31
 
+XLA_DEFAULT_COPIES = {"xla_cpu_copy_insertion_use_region_analysis": False}
 
-def _ours(cfg, norm, batch, overrides):
+
+def _ours(cfg, norm, batch, overrides, compiler_options=None):
+    """Our training chunk on ``batch``; ``compiler_options`` overrides the chunk's own
+    (``compile_options.TRAIN``)."""
     import optax
 
     from experiments import trainer
@@ -33,6 +38,9 @@ def _ours(cfg, norm, batch, overrides):
     params = network.init_pfnn(jax.random.PRNGKey(0))
     state = [params, opt.init(params)]
     xb, yb, pb, steps = batch
+    if compiler_options is not None:
+        fn = fn.lower(*state, xb, yb, pb, steps, jax.random.PRNGKey(1)).compile(
+            compiler_options=compiler_options)
 
     def call():
         p, o, loss, _ = fn(state[0], state[1], xb, yb, pb, steps, jax.random.PRNGKey(1))
@@ -96,7 +104,9 @@ def suite_train(quick=False):
         batch = (*(jnp.asarray(v) for v in batch_np), jnp.arange(s_steps, dtype=jnp.uint32))
         calls = {"ours": _ours(cfg, norm, batch, {}),
                  "ours_counter": _ours(cfg, norm, batch, {"dropout_rng": "counter"}),
-                 "ours_no_dropout": _ours(cfg, norm, batch, {"keep_prob": 1.0})}
+                 "ours_no_dropout": _ours(cfg, norm, batch, {"keep_prob": 1.0}),
+                 # the same step with XLA's default copy insertion, to cost compile_options.TRAIN
+                 "ours_xla_default_copies": _ours(cfg, norm, batch, {}, XLA_DEFAULT_COPIES)}
         row = {"batch": b}
         if have_torch:
             tcalls, row["torch_recipe_max_rel_err"] = _torch_calls(batch_np, b)
@@ -107,6 +117,7 @@ def suite_train(quick=False):
         row["ours_samples_s"] = b / (ms["ours"] * 1e-3)
         row["dropout_share_threefry"] = 1 - ms["ours_no_dropout"] / ms["ours"]
         row["dropout_share_counter"] = 1 - ms["ours_no_dropout"] / ms["ours_counter"]
+        row["train_options_speedup"] = ms["ours_xla_default_copies"] / ms["ours"]
         if have_torch:
             for ours in ("ours", "ours_counter"):
                 row[f"{ours}_over_peer"] = ms[ours] / ms["torch_peer"]
@@ -129,7 +140,9 @@ def suite_train(quick=False):
                "dropout_share_b1024_threefry": b1024["dropout_share_threefry"],
                "dropout_share_b1024_counter": b1024["dropout_share_counter"],
                "share_of_gemm_bound_b32": b32["share_of_gemm_bound"],
-               "share_of_gemm_bound_b1024": b1024["share_of_gemm_bound"]}
+               "share_of_gemm_bound_b1024": b1024["share_of_gemm_bound"],
+               "train_options_speedup_b32": b32["train_options_speedup"],
+               "train_options_speedup_b1024": b1024["train_options_speedup"]}
     if have_torch:
         for r in rows:
             for ours in ("ours", "ours_counter"):

@@ -9,7 +9,7 @@ import numpy as np
 import optax
 
 from experiments.configs.base import Config
-from pfnn_jax import baselines, network
+from pfnn_jax import baselines, compile_options, network
 
 
 def make_functions(cfg: Config, optimizer, norm, gating_idx=None, noise_scale=None):
@@ -46,7 +46,7 @@ def make_functions(cfg: Config, optimizer, norm, gating_idx=None, noise_scale=No
                                                         (xs_, ys_, ps_, steps))
         return params, opt_state, loss, mse
 
-    chunk_fn = jax.jit(chunk, donate_argnums=(0, 1))
+    chunk_fn = jax.jit(chunk, donate_argnums=(0, 1), compiler_options=compile_options.TRAIN)
 
     @jax.jit
     def eval_fn(params, x, ph, y):
