@@ -32,7 +32,7 @@ from pfnn_jax import compile_options, contacts, controller, host, metrics, scene
 from pfnn_jax.interactions import Interaction, Target, load_clip
 from pfnn_jax.io import atomic, bvh, compile_cache, export, outputs, runinfo
 from pfnn_jax.io.errors import InputError, MissingInput, guard
-from pfnn_jax.io.memory import MemoryLog, peak_rss_mb
+from pfnn_jax.io.memory import MemoryLog, one_malloc_arena, peak_rss_mb
 from pfnn_jax.rig import CMU31, EFFECTORS, REFERENCE_HIP_HEIGHT
 from pfnn_jax.terrain import Heightmap, procedural, to_trimesh
 
@@ -327,4 +327,5 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
+    one_malloc_arena()  # the command's peak memory (see pfnn_jax.io.memory)
     sys.exit(main())

@@ -40,7 +40,7 @@ from pfnn_jax import compile_options, controller, metrics, stick
 from pfnn_jax import terrain as terrain_lib
 from pfnn_jax.io import atomic, bvh, compile_cache, export, outputs, runinfo
 from pfnn_jax.io.errors import guard
-from pfnn_jax.io.memory import MemoryLog, peak_rss_mb
+from pfnn_jax.io.memory import MemoryLog, one_malloc_arena, peak_rss_mb
 
 CHUNK = 300  # frames per jitted scan (progress bar granularity)
 
@@ -173,4 +173,5 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
+    one_malloc_arena()  # the command's peak memory (see pfnn_jax.io.memory)
     sys.exit(main())

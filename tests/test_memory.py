@@ -4,9 +4,13 @@ operations out of the commands (each would compile and stay cached)."""
 from __future__ import annotations
 
 import json
+import platform
+import subprocess
+import sys
 
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from pfnn_jax import terrain
 from pfnn_jax.io import memory
@@ -109,3 +113,38 @@ def test_building_the_demo_scene_compiles_only_its_jitted_steps():
         spec, ost = scene.make_scene(cspec, terr, objects, interactions)
         scene.initial_state(spec, ost, [[45.0, 0.0, 0.0]])
     assert counter.n <= 2, f"{counter.n} programs compiled while building the scene"
+
+
+_HEAPS = """
+import ctypes, sys, tempfile, threading
+import numpy as np
+from pfnn_jax.io import memory
+one = sys.argv[1] == "one"
+if one:
+    assert memory.one_malloc_arena()
+keep = []
+def work():
+    keep.extend(np.ones(1000) for _ in range(50))  # 8 KB blocks: the thread's own heap
+threads = [threading.Thread(target=work) for _ in range(6)]
+for t in threads:
+    t.start()
+for t in threads:
+    t.join()
+libc = ctypes.CDLL("libc.so.6")
+libc.fopen.restype = ctypes.c_void_p
+path = tempfile.mktemp()
+fp = libc.fopen(path.encode(), b"w")
+libc.malloc_info(0, ctypes.c_void_p(fp))
+libc.fclose(ctypes.c_void_p(fp))
+print(open(path).read().count("<heap nr="))
+"""
+
+
+def test_one_malloc_arena_puts_every_thread_on_the_main_heap():
+    """Six threads allocating get heaps of their own by default and share the main heap
+    after ``one_malloc_arena`` (counted by glibc's ``malloc_info``)."""
+    if platform.system() != "Linux" or platform.libc_ver()[0] != "glibc":
+        pytest.skip("glibc's arenas only")
+    heaps = {v: int(subprocess.run([sys.executable, "-c", _HEAPS, v], capture_output=True,
+                                   text=True, check=True).stdout) for v in ("default", "one")}
+    assert heaps["one"] == 1 and heaps["default"] > 1, heaps

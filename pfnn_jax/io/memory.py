@@ -46,6 +46,26 @@ class MemoryLog:
                             "peak_mb": round(peak_rss_mb(), 1)})
 
 
+M_ARENA_MAX = -8  # glibc's mallopt parameter
+
+
+def one_malloc_arena() -> bool:
+    """Make every thread of this process allocate from glibc's main heap
+    (``mallopt(M_ARENA_MAX, 1)``); False where that is not glibc. By default each thread
+    that allocates gets a heap (arena) of its own, up to 8 per core, and memory freed in
+    one cannot be reused by another. XLA compiles on several threads, so a first run of
+    ``demo_scene`` peaked near 600 MiB with its own arenas and near 485 MiB with the one
+    heap, for about 10% more compile time (a run from the compilation cache is as fast
+    either way). Called by the runtime commands (``play``, ``demo_scene``) when run as
+    commands, before JAX starts its threads; a library import never changes the heap."""
+    try:
+        import ctypes
+
+        return bool(ctypes.CDLL("libc.so.6").mallopt(M_ARENA_MAX, 1))
+    except (OSError, AttributeError):
+        return False
+
+
 def trim():
     """Give the C heap's free pages back to the system (glibc's ``malloc_trim``; a no-op
     elsewhere). Large temporaries (50 phase files read to recover the control points,
