@@ -17,6 +17,24 @@ import jax
 import jax.numpy as jnp
 
 
+def reduce_small(op, x, axis=-1):
+    """``op`` (``jnp.add``, ``jnp.maximum``, ``jnp.minimum``) over a short static ``axis``
+    of an array, written out in index order. jax 0.10's CPU backend lowers reductions to
+    YNNPACK calls, which on small (..., 3) or (..., N, 3) arrays cost several times the
+    elementwise fusion this becomes (the scene's contact stage: ``bench --suite scene``).
+    A sum adds in index order, as XLA's own loop does."""
+    parts = [jax.lax.index_in_dim(x, i, axis, keepdims=False) for i in range(x.shape[axis])]
+    out = parts[0]
+    for p in parts[1:]:
+        out = op(out, p)
+    return out
+
+
+def sum_last(x):
+    """``jnp.sum(x, -1)`` for a short last axis (see :func:`reduce_small`)."""
+    return reduce_small(jnp.add, x, -1)
+
+
 def split(v):
     """(..., k) array -> tuple of k (...) arrays."""
     return tuple(v[..., i] for i in range(v.shape[-1]))

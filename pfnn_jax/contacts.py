@@ -21,7 +21,7 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 
-from pfnn_jax import quat
+from pfnn_jax import components, quat
 from pfnn_jax.vec import UP
 
 
@@ -34,7 +34,7 @@ class Contact:
 
 
 def _norm(v):
-    return jnp.sqrt(jnp.maximum(jnp.sum(v * v, -1), 1e-24))
+    return jnp.sqrt(jnp.maximum(components.sum_last(v * v), 1e-24))
 
 
 def _unit(v, fallback):
@@ -78,7 +78,7 @@ def point_box(x, centre, rot, half) -> Contact:
     surf_in = jnp.where(onehot > 0, sign * half, local)
     n_local = jnp.where(outside[..., None], _unit(d_out, n_in), n_in)
     p_local = jnp.where(outside[..., None], clamped, surf_in)
-    dist = jnp.where(outside, _norm(d_out), -jnp.min(gap, axis=-1))
+    dist = jnp.where(outside, _norm(d_out), -components.reduce_small(jnp.minimum, gap, -1))
     return Contact(dist, centre + quat.quat_mul_vec(rot, p_local), quat.quat_mul_vec(rot, n_local))
 
 

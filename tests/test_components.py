@@ -97,3 +97,20 @@ def test_quat_power_is_slerp_from_identity():
     got = np.asarray(C.stack(C.quat_power(C.split(q), t)))
     want = np.asarray(quat.quat_slerp(quat.identity(q.shape[:-1]), q, t))
     np.testing.assert_allclose(got, want, atol=2e-6)
+
+
+def test_reduce_small_equals_numpy_on_every_axis():
+    x = np.random.default_rng(0).normal(size=(4, 5, 3)).astype(np.float32)
+    for axis in (0, 1, 2, -1, -2):
+        np.testing.assert_array_equal(np.asarray(C.reduce_small(jnp.maximum, x, axis)), x.max(axis))
+        np.testing.assert_array_equal(np.asarray(C.reduce_small(jnp.minimum, x, axis)), x.min(axis))
+        # a sum adds in index order
+        parts = np.moveaxis(x, axis, 0)
+        want = parts[0]
+        for p in parts[1:]:
+            want = want + p
+        np.testing.assert_array_equal(np.asarray(C.reduce_small(jnp.add, x, axis)), want)
+    np.testing.assert_array_equal(np.asarray(C.sum_last(x)), (x[..., 0] + x[..., 1]) + x[..., 2])
+    # inside jit and vmap too
+    got = jax.jit(jax.vmap(lambda a: C.reduce_small(jnp.maximum, a, 0)))(x)
+    np.testing.assert_array_equal(np.asarray(got), x.max(1))

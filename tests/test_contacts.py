@@ -113,3 +113,20 @@ def test_terrain_contacts():
     tilt = quat.quat_from_axis_angle(jnp.array([0.0, 0.0, 1.0]), jnp.pi / 4)
     ct = contacts.box_terrain(jnp.array([0.0, 10.0, 0.0]), tilt, jnp.array([5.0, 5.0, 5.0]), flat)
     assert float(ct.distance) == pytest.approx(10 - 5 * np.sqrt(2), abs=1e-4)
+
+
+def test_largest_push_equals_the_array_formulation():
+    """resolve.largest_push (written on the x and z components) against numpy on
+    (B, N, 3): per object, the largest horizontal push each way over its spheres."""
+    from pfnn_jax.scene import resolve
+
+    rng = np.random.default_rng(3)
+    depth = np.maximum(rng.normal(size=(6, 5)), 0.0).astype(np.float32)  # some zero
+    normal = rng.normal(size=(6, 5, 3)).astype(np.float32)
+    normal[0, :, [0, 2]] = 0.0  # vertical normals: |n_h|^2 capped at 0.1
+    n = normal * np.array([1.0, 0.0, 1.0], np.float32)
+    v = depth[..., None] * n / np.maximum((n * n).sum(-1, keepdims=True), 0.1)
+    want = v.max(-2) + v.min(-2)
+    got = np.asarray(resolve.largest_push(jnp.asarray(depth), jnp.asarray(normal)))
+    np.testing.assert_allclose(got, want, rtol=1e-6, atol=1e-7)
+    assert got.shape == (6, 3) and np.all(got[:, 1] == 0.0)

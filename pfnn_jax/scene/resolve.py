@@ -10,7 +10,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from pfnn_jax import contacts, controller
+from pfnn_jax import components, contacts, controller
 from pfnn_jax.vec import yaw_quat
 
 
@@ -31,11 +31,18 @@ def largest_push(depth, normal):
     """Per object (leading axis): the largest horizontal push each way over its spheres,
     summed (so two spheres in one wall push once, not twice). depth (B, N), normal (B, N, 3).
     Pushes are horizontal: characters and boxes move on the ground, never up or down."""
-    n = normal * jnp.array([1.0, 0.0, 1.0])
     # a horizontal move of depth / |n_h|^2 along n_h separates the pair along n (capped
-    # at 10x the depth for steep normals: a knee on a seat top is not thrown sideways)
-    v = depth[..., None] * n / jnp.maximum(jnp.sum(n * n, -1, keepdims=True), 0.1)
-    return jnp.max(v, axis=-2) + jnp.min(v, axis=-2)
+    # at 10x the depth for steep normals: a knee on a seat top is not thrown sideways);
+    # written on the x and z components (small reductions are slow on the CPU: components)
+    nx, nz = normal[..., 0], normal[..., 2]
+    s = jnp.maximum(nx * nx + nz * nz, 0.1)
+
+    def both_ways(v):  # the largest push each way over the spheres (axis -1), summed
+        return (components.reduce_small(jnp.maximum, v, -1)
+                + components.reduce_small(jnp.minimum, v, -1))
+
+    return jnp.stack([both_ways(depth * nx / s), jnp.zeros(depth.shape[:-1], depth.dtype),
+                      both_ways(depth * nz / s)], -1)
 
 
 def resolve(spec, state, gpos_all, exempt):
@@ -70,14 +77,14 @@ def _pushes_of_one_character(spec, state, centres, rad, exempt_box):
         # pushes the character (all of it once the door is at a limit)
         hinge = jnp.stack([spec.box_hinge[:, 0], jnp.zeros(spec.n_boxes), spec.box_hinge[:, 1]], -1)
         r = (ct.point - hinge[:, None]) * flat
-        torque = jnp.sum(jnp.cross(r, -depth[..., None] * ct.normal * flat)[..., 1], -1)
-        lever = jnp.maximum(jnp.max(jnp.sum(r * r, -1), -1), 1.0)
+        torque = components.sum_last(jnp.cross(r, -depth[..., None] * ct.normal * flat)[..., 1])
+        lever = jnp.maximum(components.reduce_small(jnp.maximum, components.sum_last(r * r), -1), 1.0)
         door_push = jnp.where(door, 0.5 * torque / lever, 0.0)
         at_limit = ((state.box_yaw <= spec.box_limits[:, 0] + 1e-3)
                     | (state.box_yaw >= spec.box_limits[:, 1] - 1e-3))
         to_char = jnp.where(door, jnp.where(at_limit, 1.0, 0.5), jnp.where(movable, 1.0 - share, 1.0))
         box_push = jnp.where(movable[:, None], -share[:, None] * push, 0.0)
-        fix = fix + jnp.sum(to_char[:, None] * push, 0)
+        fix = fix + components.reduce_small(jnp.add, to_char[:, None] * push, 0)
     sph_push = jnp.zeros((spec.n_spheres, 3))
     if spec.n_spheres:
         ct = contacts.sphere_sphere(centres[None], rad[None], state.sph_pos[:, None],
