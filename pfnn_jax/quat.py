@@ -22,6 +22,8 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
+from pfnn_jax import components
+
 EPS = 1e-8
 
 _AXES = {"x": 0, "y": 1, "z": 2}
@@ -284,7 +286,7 @@ def quat_slerp(a, b, t, eps=1e-6):
     Falls back to nlerp when a and b are (nearly) equal.
     """
     t = jnp.asarray(t)[..., None]
-    d = jnp.sum(a * b, axis=-1, keepdims=True)
+    d = components.sum_last(a * b)[..., None]  # written out: XLA's small reductions are slow
     b = jnp.where(d < 0.0, -b, b)
     d = jnp.abs(d)
     close = d > 1.0 - eps

@@ -61,7 +61,6 @@ def resolve(spec, state, gpos_all, exempt):
 def _pushes_of_one_character(spec, state, centres, rad, exempt_box):
     """One character's row of the pair table: (its root correction (3,), box pushes (B, 3),
     door angular pushes (B,), sphere pushes (S, 3))."""
-    flat = jnp.array([1.0, 0.0, 1.0])
     m_c = spec.settings.character_mass
     fix = jnp.zeros(3)
     box_push, door_push = jnp.zeros((spec.n_boxes, 3)), jnp.zeros((spec.n_boxes,))
@@ -75,10 +74,13 @@ def _pushes_of_one_character(spec, state, centres, rad, exempt_box):
         push = largest_push(depth, ct.normal)  # (B, 3)
         # doors: half the overlap turns the door (an angular impulse about the hinge), half
         # pushes the character (all of it once the door is at a limit)
-        hinge = jnp.stack([spec.box_hinge[:, 0], jnp.zeros(spec.n_boxes), spec.box_hinge[:, 1]], -1)
-        r = (ct.point - hinge[:, None]) * flat
-        torque = components.sum_last(jnp.cross(r, -depth[..., None] * ct.normal * flat)[..., 1])
-        lever = jnp.maximum(components.reduce_small(jnp.maximum, components.sum_last(r * r), -1), 1.0)
+        # on the horizontal components: the lever r from the hinge, the push f, and the
+        # torque about +Y, (r x f)_y = r_z f_x - r_x f_z
+        rx = ct.point[..., 0] - spec.box_hinge[:, None, 0]
+        rz = ct.point[..., 2] - spec.box_hinge[:, None, 1]
+        fx, fz = -depth * ct.normal[..., 0], -depth * ct.normal[..., 2]
+        torque = components.sum_last(rz * fx - rx * fz)
+        lever = jnp.maximum(components.reduce_small(jnp.maximum, rx * rx + rz * rz, -1), 1.0)
         door_push = jnp.where(door, 0.5 * torque / lever, 0.0)
         at_limit = ((state.box_yaw <= spec.box_limits[:, 0] + 1e-3)
                     | (state.box_yaw >= spec.box_limits[:, 1] - 1e-3))
