@@ -10,6 +10,23 @@ from experiments.bench import torch_ref
 from pfnn_jax.io import outputs
 
 
+def test_paced_calls_once_a_frame_and_times_only_the_call():
+    import time
+
+    from experiments.bench.common import paced
+    calls = []
+
+    def fn():  # 2 ms of work per call
+        calls.append(time.perf_counter())
+        time.sleep(0.002)
+
+    t = paced(fn, fps=100.0, frames=20, warmup=2)
+    gaps = np.diff(calls[2:])
+    assert len(calls) == 22
+    assert 0.0018 < t < 0.009  # the call, not the frame period
+    assert np.median(gaps) > 0.009  # one call per 1/100 s, the rest of the frame asleep
+
+
 def test_bench_kernels_quick(tmp_path):
     res = bench.main(["--suite", "kernels", "--quick", "--out", str(tmp_path)])
     saved = list(tmp_path.glob("kernels-*.json"))
@@ -35,7 +52,9 @@ def test_bench_controller_quick(tmp_path):
     s = res["summary"]
     for k in ("cubic_ms_per_frame_call", "constant_ms_per_frame_call", "constant_call_ms_same_entry",
               "constant_call_ms_entries_in_turn", "numpy_three_products_ms_same_entry",
-              "numpy_three_products_ms_entries_in_turn", "play_peak_rss_mb"):
+              "numpy_three_products_ms_entries_in_turn", "play_peak_rss_mb",
+              "cubic_ms_per_frame_call_paced_60fps", "constant_ms_per_frame_call_paced_60fps",
+              "numpy_reference_ms_per_frame_paced_60fps"):
         assert np.isfinite(s[k]) and s[k] > 0, k
     assert 2.0 < s["table_entry_mb"] < 2.5  # Holden's 342-512-512-311 network, one phase
 

@@ -31,6 +31,24 @@ def timeit(fn, *, min_time=0.3, min_reps=3, max_reps=1000):
     return float(np.median(times))
 
 
+def paced(fn, *, fps=60.0, frames=120, warmup=5):
+    """Median seconds per call of ``fn()`` (which must block) called once every 1/fps s
+    and sleeping in between, as a game loop capped to its frame rate calls a per-frame
+    step: unlike back-to-back calls (:func:`timeit`), each call starts on a CPU that has
+    been idle for most of a frame."""
+    for _ in range(warmup):
+        fn()
+    period, times = 1.0 / fps, []
+    deadline = time.perf_counter()
+    for _ in range(frames):
+        deadline += period
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+        time.sleep(max(0.0, deadline - time.perf_counter()))
+    return float(np.median(times))
+
+
 def pfnn_flops(batch, n_control=4, sizes=LAYERS):
     """Multiply-add FLOPs of the wide formulation (all K control points) per batch."""
     return 2 * batch * n_control * sum(i * o for i, o in zip(sizes[:-1], sizes[1:], strict=True))

@@ -6,7 +6,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from experiments.bench.common import controller_network, pfnn_flops, run_command, startup_twice, timeit
+from experiments.bench.common import controller_network, paced, pfnn_flops, run_command, startup_twice, timeit
 from experiments.bench.kernels import bench_gemm
 from pfnn_jax import reference
 from pfnn_jax.compile_options import runtime_jit
@@ -16,7 +16,9 @@ def suite_controller(quick=False):
     """One character's full ``controller.step`` (jitted; cubic, Holden's table modes, with
     and without foot IK), called once per frame from Python (``controller.Stepper``, and
     the plain jitted ``step`` with its 29 output arrays) and inside a jitted scan
-    (``rollout``, the per-frame cost without Python in the loop);
+    (``rollout``, the per-frame cost without Python in the loop); the same per-frame calls
+    paced at 60 fps (``common.paced``: sleeping between calls, as a frame-capped game loop
+    does);
     Holden's demo step in numpy (``reference.controller_step_numpy``: per-frame weight
     blending as in his C++ cubic mode, float32) in the same run; characters x frames per
     second vmapped over 1, 64, 1,024 and 16,384 characters; and the peak RSS of
@@ -31,7 +33,8 @@ def suite_controller(quick=False):
     modes = [("cubic", True), ("cubic", False), ("constant", True)]
     if not quick:
         modes += [("holden_cubic", True), ("linear", True)]
-    per_call = {}
+    per_call, per_paced = {}, {}
+    paced_frames = 60 if quick else 180
     for mode, use_ik in modes:
         spec = controller.make_spec(params, norm, mode=mode, use_foot_ik=use_ik)
         st = [controller.initial_state(spec)]
@@ -51,7 +54,11 @@ def suite_controller(quick=False):
         t_scan = timeit(lambda roll=roll, spec=spec, st=st, controls=controls: jax.block_until_ready(
             roll(spec, st[0], controls, terr)[1]["gpos"]), min_reps=2, min_time=0.3 if quick else 1.0)
         per_call[(mode, use_ik)] = t_call
+        if use_ik and mode in ("cubic", "constant"):
+            per_paced[mode] = paced(lambda stepper=stepper: stepper(ctrl), frames=paced_frames)
         rows.append({"mode": mode, "foot_ik": use_ik, "ms_per_frame_call": t_call * 1e3,
+                     "ms_per_frame_call_paced_60fps": per_paced.get(mode, float("nan")) * 1e3 if use_ik
+                     else float("nan"),
                      "ms_per_frame_jit_step_call": t_plain * 1e3,
                      "ms_per_frame_scan": t_scan / t_frames * 1e3})
     entry_cost = _constant_entry_cost(params, norm, terr, ctrl, quick)
@@ -61,8 +68,9 @@ def suite_controller(quick=False):
     ns = reference.controller_state_numpy(controller.initial_state(spec))
     t_np = timeit(lambda: reference.controller_step_numpy(net, ns, (0.0, 1.0)), min_reps=5,
                   min_time=0.3 if quick else 1.5)
+    t_np_paced = paced(lambda: reference.controller_step_numpy(net, ns, (0.0, 1.0)), frames=paced_frames)
     rows.append({"mode": "numpy reference (Holden's cubic mode, weights built per frame)",
-                 "foot_ik": False, "ms_per_frame_call": t_np * 1e3,
+                 "foot_ik": False, "ms_per_frame_call": t_np * 1e3, "ms_per_frame_call_paced_60fps": t_np_paced * 1e3,
                  "ms_per_frame_jit_step_call": float("nan"), "ms_per_frame_scan": float("nan")})
 
     # many characters, vmapped, each with its own position and stick
@@ -107,6 +115,10 @@ def suite_controller(quick=False):
                "cubic_ms_per_frame_scan": rows[0]["ms_per_frame_scan"],
                "constant_ms_per_frame_call": per_call[("constant", True)] * 1e3,
                "numpy_reference_ms_per_frame": t_np * 1e3,
+               # the same calls once per 1/60 s, sleeping in between (a frame-capped game loop)
+               "cubic_ms_per_frame_call_paced_60fps": per_paced["cubic"] * 1e3,
+               "constant_ms_per_frame_call_paced_60fps": per_paced["constant"] * 1e3,
+               "numpy_reference_ms_per_frame_paced_60fps": t_np_paced * 1e3,
                "cubic_no_ik_over_numpy_reference": t_np / ref,
                "cubic_no_ik_scan_over_numpy_reference": t_np / (rows[1]["ms_per_frame_scan"] / 1e3),
                "cubic_with_ik_over_numpy_reference": t_np / per_call[("cubic", True)],
