@@ -70,7 +70,8 @@ def suite_controller(quick=False):
                   min_time=0.3 if quick else 1.5)
     t_np_paced = paced(lambda: reference.controller_step_numpy(net, ns, (0.0, 1.0)), frames=paced_frames)
     rows.append({"mode": "numpy reference (Holden's cubic mode, weights built per frame)",
-                 "foot_ik": False, "ms_per_frame_call": t_np * 1e3, "ms_per_frame_call_paced_60fps": t_np_paced * 1e3,
+                 "foot_ik": False, "ms_per_frame_call": t_np * 1e3,
+                 "ms_per_frame_call_paced_60fps": t_np_paced * 1e3,
                  "ms_per_frame_jit_step_call": float("nan"), "ms_per_frame_scan": float("nan")})
 
     # many characters, vmapped, each with its own position and stick
