@@ -91,13 +91,10 @@ def quat_abs(q):
 def quat_mul_vec(q, v):
     """Rotate vectors: q v q^-1. q (..., 4), v (..., 3) -> (..., 3).
 
-    ``v + w t + u x t`` with ``t = 2 u x v``, written on components: the same arithmetic
-    as two ``jnp.cross`` calls, without their slices and concatenations."""
-    w, x, y, z = (q[..., i] for i in range(4))
-    vx, vy, vz = (v[..., i] for i in range(3))
-    tx, ty, tz = 2.0 * (y * vz - z * vy), 2.0 * (z * vx - x * vz), 2.0 * (x * vy - y * vx)
-    return jnp.stack([vx + w * tx + (y * tz - z * ty), vy + w * ty + (z * tx - x * tz),
-                      vz + w * tz + (x * ty - y * tx)], -1)
+    On components (:func:`pfnn_jax.components.quat_mul_vec`, ``v + w t + u x t`` with
+    ``t = 2 u x v``): the same arithmetic as two ``jnp.cross`` calls, without their slices
+    and concatenations."""
+    return components.stack(components.quat_mul_vec(components.split(q), components.split(v)))
 
 
 def quat_inv_mul_vec(q, v):

@@ -55,10 +55,9 @@ def suite_controller(quick=False):
             roll(spec, st[0], controls, terr)[1]["gpos"]), min_reps=2, min_time=0.3 if quick else 1.0)
         per_call[(mode, use_ik)] = t_call
         if use_ik and mode in ("cubic", "constant"):
-            per_paced[mode] = paced(lambda stepper=stepper: stepper(ctrl), frames=paced_frames)
+            per_paced[(mode, use_ik)] = paced(lambda stepper=stepper: stepper(ctrl), frames=paced_frames)
         rows.append({"mode": mode, "foot_ik": use_ik, "ms_per_frame_call": t_call * 1e3,
-                     "ms_per_frame_call_paced_60fps": per_paced.get(mode, float("nan")) * 1e3 if use_ik
-                     else float("nan"),
+                     "ms_per_frame_call_paced_60fps": per_paced.get((mode, use_ik), float("nan")) * 1e3,
                      "ms_per_frame_jit_step_call": t_plain * 1e3,
                      "ms_per_frame_scan": t_scan / t_frames * 1e3})
     entry_cost = _constant_entry_cost(params, norm, terr, ctrl, quick)
@@ -117,8 +116,8 @@ def suite_controller(quick=False):
                "constant_ms_per_frame_call": per_call[("constant", True)] * 1e3,
                "numpy_reference_ms_per_frame": t_np * 1e3,
                # the same calls once per 1/60 s, sleeping in between (a frame-capped game loop)
-               "cubic_ms_per_frame_call_paced_60fps": per_paced["cubic"] * 1e3,
-               "constant_ms_per_frame_call_paced_60fps": per_paced["constant"] * 1e3,
+               "cubic_ms_per_frame_call_paced_60fps": per_paced[("cubic", True)] * 1e3,
+               "constant_ms_per_frame_call_paced_60fps": per_paced[("constant", True)] * 1e3,
                "numpy_reference_ms_per_frame_paced_60fps": t_np_paced * 1e3,
                "cubic_no_ik_over_numpy_reference": t_np / ref,
                "cubic_no_ik_scan_over_numpy_reference": t_np / (rows[1]["ms_per_frame_scan"] / 1e3),
