@@ -20,10 +20,11 @@ import numpy as np
 from experiments.bench import torch_ref
 from experiments.bench.common import LAYERS, pfnn_flops, timeit, unit_normalisation
 from experiments.bench.kernels import bench_gemm
-from pfnn_jax import network
+from pfnn_jax import compile_options, network
 from pfnn_jax.rig import CMU31
 
-XLA_DEFAULT_COPIES = {"xla_cpu_copy_insertion_use_region_analysis": False}
+# XLA's defaults for the training chunk's options (compile_options.TRAIN: region analysis off)
+XLA_DEFAULT_COPIES = {k: False for k in compile_options.TRAIN}
 
 
 def _ours(cfg, norm, batch, overrides, compiler_options=None):

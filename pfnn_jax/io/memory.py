@@ -58,12 +58,8 @@ def one_malloc_arena() -> bool:
     heap, for about 10% more compile time (a run from the compilation cache is as fast
     either way). Called by the runtime commands (``play``, ``demo_scene``) when run as
     commands, before JAX starts its threads; a library import never changes the heap."""
-    try:
-        import ctypes
-
-        return bool(ctypes.CDLL("libc.so.6").mallopt(M_ARENA_MAX, 1))
-    except (OSError, AttributeError):
-        return False
+    libc = _glibc()
+    return libc is not None and bool(libc.mallopt(M_ARENA_MAX, 1))
 
 
 def trim():
@@ -71,9 +67,18 @@ def trim():
     elsewhere). Large temporaries (50 phase files read to recover the control points,
     XLA's compilation) leave free but resident heap pages behind that would otherwise
     count in every later peak."""
-    try:
-        import ctypes
+    libc = _glibc()
+    if libc is not None:
+        libc.malloc_trim(0)
 
-        ctypes.CDLL("libc.so.6").malloc_trim(0)
-    except (OSError, AttributeError):
-        pass
+
+def _glibc():
+    """glibc through ctypes, or None where the C library is not glibc (no ``mallopt`` /
+    ``malloc_trim``)."""
+    import ctypes
+
+    try:
+        libc = ctypes.CDLL("libc.so.6")
+    except OSError:
+        return None
+    return libc if hasattr(libc, "mallopt") and hasattr(libc, "malloc_trim") else None
