@@ -2,7 +2,10 @@
 
 Array convention (the one stated for the whole package):
 
-* leading batch dimensions first; joints on axis -2; components last;
+* leading batch dimensions first; joints on axis -2; components last (the one exception:
+  a stored field named ``*_by_axis`` or ``*_by_kind`` keeps one row per component, as the
+  controller's trajectory does so that a CPU vectorises across its points; each such
+  field has a property in the conventional layout beside it);
 * quaternions are (w, x, y, z), unit length, acting on column vectors;
 * Y is up; the rest pose faces +Z with the character's left at +X (Holden's data);
 * lengths are in the units of the data: Holden's features are in centimetres

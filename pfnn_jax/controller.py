@@ -25,11 +25,29 @@ from pfnn_jax import phase as phase_lib
 from pfnn_jax.compile_options import runtime_jit
 from pfnn_jax.rig import CMU31, Rig
 from pfnn_jax.terrain import Heightmap
-from pfnn_jax.vec import rotate_yaw, with_y, yaw_of
+from pfnn_jax.vec import rotate_yaw, rotate_yaw_xz, yaw_of
 
 LENGTH = 120
 NOW = 60
 WIDTH = 25.0  # side terrain probes, cm
+# b @ _CUMSUM: the running sums of b (..., 59) over its last axis, as one matrix product
+# (jnp.cumsum becomes a slow reduce-window on a CPU)
+_CUMSUM = np.triu(np.ones((LENGTH - NOW - 1,) * 2, np.float32))
+
+
+def _future_from_y():
+    """(7, 59): Y's future points (every 10th frame, from NOW on) -> the 59 future frames,
+    each linear between the two points around it (Holden's post_render)."""
+    i = np.arange(NOW + 1, LENGTH)
+    m = np.mod((i - NOW) / 10.0, 1.0)
+    k = i // 10 - NOW // 10
+    a = np.zeros((NOW // 10 + 1, len(i)))
+    a[k, np.arange(len(i))] = 1 - m
+    a[k + 1, np.arange(len(i))] += m
+    return a.astype(np.float32)
+
+
+_FUTURE_FROM_Y = _future_from_y()  # as one small matrix product: no gathers under vmap
 
 
 @jax.tree_util.register_dataclass
@@ -106,15 +124,21 @@ def make_spec(params, norm, mode="cubic", *, rig: Rig = CMU31, use_foot_ik=True,
 class ControllerState:
     """Per-character dynamic state (all jax arrays).
 
-    traj_pos (120, 3), traj_dir (120, 3) unit horizontal, traj_gait (120, 6) (stand, walk,
-    jog, crouch, jump, bump), traj_height (120,), target_vel (3,), target_dir (3,),
+    The trajectory is kept one row per axis (the array convention's one exception,
+    :mod:`pfnn_jax`): ``traj_pos_by_axis`` (3, 120) x / y / z, ``traj_dir_by_axis`` (3, 120) unit
+    horizontal, ``traj_gait_by_kind`` (6, 120) stand, walk, jog, crouch, jump, bump (as
+    Holden's ``Trajectory`` keeps its gaits), because vmapped over characters a
+    (..., 120, 3) array puts the three components on the minor axis, where a CPU cannot
+    vectorise the step's elementwise work (``bench --suite controller``). The properties
+    ``traj_pos`` (..., 120, 3), ``traj_dir`` and ``traj_gait`` (..., 120, 6) give the
+    conventional layout. traj_height (120,), target_vel (3,), target_dir (3,),
     strafe (), crouch (), phase () radians, joint_pos (J, 3), joint_vel (J, 3) world,
     joint_rot (J, 4) global rotations, foot: the foot-lock state (:class:`FootIKState`).
     """
 
-    traj_pos: jax.Array
-    traj_dir: jax.Array
-    traj_gait: jax.Array
+    traj_pos_by_axis: jax.Array
+    traj_dir_by_axis: jax.Array
+    traj_gait_by_kind: jax.Array
     traj_height: jax.Array
     target_vel: jax.Array
     target_dir: jax.Array
@@ -125,6 +149,21 @@ class ControllerState:
     joint_vel: jax.Array
     joint_rot: jax.Array
     foot: foot_ik.FootIKState
+
+    @property
+    def traj_pos(self) -> jax.Array:
+        """(..., 120, 3) trajectory positions, cm."""
+        return jnp.swapaxes(self.traj_pos_by_axis, -1, -2)
+
+    @property
+    def traj_dir(self) -> jax.Array:
+        """(..., 120, 3) trajectory directions (unit, horizontal)."""
+        return jnp.swapaxes(self.traj_dir_by_axis, -1, -2)
+
+    @property
+    def traj_gait(self) -> jax.Array:
+        """(..., 120, 6) gait weights: stand, walk, jog, crouch, jump, bump."""
+        return jnp.swapaxes(self.traj_gait_by_kind, -1, -2)
 
 
 @jax.tree_util.register_dataclass
@@ -149,13 +188,16 @@ class Control:
         return Control(f(move), f(camera_dir), f(run), f(strafe), f(crouch), f(responsive))
 
 
+def mix_yaws(ax, ay, a):
+    """The yaw ``a`` of the way from ``ax`` to ``ay`` along the shorter arc."""
+    return ax + a * (jnp.mod(ay - ax + jnp.pi, 2 * jnp.pi) - jnp.pi)
+
+
 def mix_directions(x, y, a):
     """Holden's mix_directions: slerp between the yaw rotations of two horizontal
     directions (applied to +Z). A slerp of two rotations about one axis moves the angle
     linearly along the shorter arc, which is what this computes (no quaternions)."""
-    ax = yaw_of(x)
-    d = jnp.mod(yaw_of(y) - ax + jnp.pi, 2 * jnp.pi) - jnp.pi
-    yaw = ax + a * d
+    yaw = mix_yaws(yaw_of(x), yaw_of(y), a)
     return jnp.stack([jnp.sin(yaw), jnp.zeros_like(yaw), jnp.cos(yaw)], -1)
 
 
@@ -171,13 +213,13 @@ def _initial_state(spec, position, terrain):
     pos = position
     if terrain is not None:
         pos = pos.at[1].set(terrain.sample(pos[0], pos[2]))
-    traj_pos = jnp.tile(pos, (LENGTH, 1))
-    traj_dir = jnp.tile(jnp.array([0.0, 0.0, 1.0]), (LENGTH, 1))
-    gait = jnp.zeros((LENGTH, 6)).at[:, 0].set(1.0)
+    traj_pos = jnp.tile(pos[:, None], (1, LENGTH))
+    traj_dir = jnp.tile(jnp.array([0.0, 0.0, 1.0])[:, None], (1, LENGTH))
+    gait = jnp.zeros((6, LENGTH)).at[0].set(1.0)
     lay, J = spec.rig.layout, spec.rig.n_joints
     jp = spec.ymean[lay.y_joint_pos:lay.y_joint_pos + 3 * J].reshape(J, 3) + pos
     return ControllerState(
-        traj_pos=traj_pos, traj_dir=traj_dir, traj_gait=gait,
+        traj_pos_by_axis=traj_pos, traj_dir_by_axis=traj_dir, traj_gait_by_kind=gait,
         traj_height=jnp.full((LENGTH,), pos[1]), target_vel=jnp.zeros(3),
         target_dir=jnp.array([0.0, 0.0, 1.0]), strafe=jnp.float32(0.0),
         crouch=jnp.float32(0.0), phase=jnp.float32(0.0), joint_pos=jp,
@@ -229,50 +271,58 @@ def step(spec: ControllerSpec, state: ControllerState, control: Control, terrain
     g_walk = jnp.array([0.0, 1, 0, 0, 0, 0])
     g_target = jnp.where(vnorm < 0.1, g_stand,
                          jnp.where(crouch > 0.1, g_crouch, jnp.where(control.run > 0, g_jog, g_walk)))
-    g_now = s.traj_gait[NOW] + spec.gait_smooth * (g_target - s.traj_gait[NOW])
+    gait_now = s.traj_gait_by_kind[:, NOW]
+    g_now = gait_now + spec.gait_smooth * (g_target - gait_now)
 
-    # --- future trajectory blend ------------------------------------------------------------
+    # --- future trajectory blend ----------------------------------------------------------
     t = (np.arange(NOW + 1, LENGTH, dtype=np.float32) - NOW) / (LENGTH / 2)
+    log_rest = np.log1p(-t).astype(np.float32)  # (1 - t) ** bias = exp(bias log(1 - t))
     resp = control.responsive > 0.5
     bias_pos = jnp.where(resp, 2.0, 0.5 + 0.5 * strafe)
     bias_dir = jnp.where(resp, 5.0 + (3.0 - 5.0) * strafe, 2.0 + (0.5 - 2.0) * strafe)
-    scale_pos = 1.0 - (1.0 - t) ** bias_pos
-    scale_dir = 1.0 - (1.0 - t) ** bias_dir
-    deltas = s.traj_pos[NOW + 1:] - s.traj_pos[NOW:-1]
-    blended = deltas + scale_pos[:, None] * (target_vel - deltas)
-    fut_pos = s.traj_pos[NOW] + jnp.cumsum(blended, axis=0)
-    fut_dir = mix_directions(s.traj_dir[NOW + 1:], target_dir, scale_dir)
-    traj_pos = jnp.concatenate([s.traj_pos[:NOW + 1], fut_pos])
-    traj_dir = jnp.concatenate([s.traj_dir[:NOW + 1], fut_dir])
-    gait = jnp.concatenate([s.traj_gait[:NOW], jnp.broadcast_to(g_now, (LENGTH - NOW, 6))])
+    scale_pos = 1.0 - jnp.exp(bias_pos * log_rest)
+    scale_dir = 1.0 - jnp.exp(bias_dir * log_rest)
+    px, py, pz = s.traj_pos_by_axis
+    sdx, sdy, sdz = s.traj_dir_by_axis
+    deltas = jnp.stack([px[NOW + 1:] - px[NOW:-1], pz[NOW + 1:] - pz[NOW:-1]])  # (2, 59)
+    blended = deltas + scale_pos * (target_vel[::2, None] - deltas)
+    fut = jnp.stack([px[NOW], pz[NOW]])[:, None] + blended @ _CUMSUM  # running sums
+    yaw_fut = mix_yaws(jnp.arctan2(sdx[NOW + 1:], sdz[NOW + 1:]),
+                       yaw_of(target_dir), scale_dir)
+    pos_x = jnp.concatenate([px[:NOW + 1], fut[0]])
+    pos_z = jnp.concatenate([pz[:NOW + 1], fut[1]])
+    dir_x = jnp.concatenate([sdx[:NOW + 1], jnp.sin(yaw_fut)])
+    dir_z = jnp.concatenate([sdz[:NOW + 1], jnp.cos(yaw_fut)])
 
     # --- heights (one batched terrain query: future points, then side probes) -------------------
-    yaw = yaw_of(traj_dir)
-    idx = np.arange(0, LENGTH, 10)
-    side = rotate_yaw(yaw[idx], jnp.array([WIDTH, 0.0, 0.0]))
-    qx = jnp.concatenate([traj_pos[NOW:, 0], traj_pos[idx, 0] + side[:, 0], traj_pos[idx, 0] - side[:, 0]])
-    qz = jnp.concatenate([traj_pos[NOW:, 2], traj_pos[idx, 2] + side[:, 2], traj_pos[idx, 2] - side[:, 2]])
+    idx = np.arange(0, LENGTH, 10)  # the points the network sees, NOW among them
+    yaw = jnp.arctan2(dir_x[idx], dir_z[idx])
+    side_x, side_z = rotate_yaw_xz(yaw, WIDTH, 0.0)
+    qx = jnp.concatenate([pos_x[NOW:], pos_x[idx] + side_x, pos_x[idx] - side_x])
+    qz = jnp.concatenate([pos_z[NOW:], pos_z[idx] + side_z, pos_z[idx] - side_z])
     hq = terrain.sample(qx, qz)
     n_fut = LENGTH - NOW
-    traj_pos = jnp.concatenate([traj_pos[:NOW], with_y(traj_pos[NOW:], hq[:n_fut])])
-    root_h = jnp.mean(traj_pos[::10, 1])
-    heights = jnp.concatenate([s.traj_height[:NOW], root_h[None], s.traj_height[NOW + 1:]])
-    root_pos = jnp.array([traj_pos[NOW, 0], root_h, traj_pos[NOW, 2]])
-    root_yaw = yaw[NOW]
+    pos_y = jnp.concatenate([py[:NOW], hq[:n_fut]])
+    root_h = jnp.mean(pos_y[::10])
+    root_pos = jnp.array([pos_x[NOW], root_h, pos_z[NOW]])
+    root_yaw = yaw[NOW // 10]
 
     # --- network input ------------------------------------------------------------------------
-    traj_pos_cs = rotate_yaw(-root_yaw, traj_pos[idx] - root_pos)
-    traj_dir_cs = rotate_yaw(-root_yaw, traj_dir[idx])
-    g = gait[idx] * np.array([1, 1, 1, 1, 1, 0], np.float32)  # the demo feeds the bump gait as 0
-    prev_pos = jnp.array([traj_pos[NOW - 1, 0], heights[NOW - 1], traj_pos[NOW - 1, 2]])
-    prev_yaw = yaw[NOW - 1]
+    traj_x_cs, traj_z_cs = rotate_yaw_xz(-root_yaw, pos_x[idx] - root_pos[0], pos_z[idx] - root_pos[2])
+    dir_x_cs, dir_z_cs = rotate_yaw_xz(-root_yaw, dir_x[idx], dir_z[idx])
+    past = idx[idx < NOW]
+    g = jnp.concatenate([s.traj_gait_by_kind[:, past],
+                         jnp.broadcast_to(g_now[:, None], (6, len(idx) - len(past)))], 1)
+    g = g * np.array([1, 1, 1, 1, 1, 0], np.float32)[:, None]  # the demo feeds the bump gait as 0
+    prev_pos = jnp.array([px[NOW - 1], s.traj_height[NOW - 1], pz[NOW - 1]])
+    prev_yaw = jnp.arctan2(sdx[NOW - 1], sdz[NOW - 1])
     joint_pos_cs = rotate_yaw(-prev_yaw, s.joint_pos - prev_pos)
     joint_vel_cs = rotate_yaw(-prev_yaw, s.joint_vel)
     h_r = hq[n_fut:n_fut + len(idx)] - root_h
-    h_c = traj_pos[idx, 1] - root_h
+    h_c = pos_y[idx] - root_h
     h_l = hq[n_fut + len(idx):] - root_h
-    x = jnp.concatenate([traj_pos_cs[:, 0], traj_pos_cs[:, 2], traj_dir_cs[:, 0], traj_dir_cs[:, 2],
-                         g.T.reshape(-1), joint_pos_cs.reshape(-1), joint_vel_cs.reshape(-1),
+    x = jnp.concatenate([traj_x_cs, traj_z_cs, dir_x_cs, dir_z_cs,
+                         g.reshape(-1), joint_pos_cs.reshape(-1), joint_vel_cs.reshape(-1),
                          h_r, h_c, h_l])
     y = _network(spec, x, s.phase)
 
@@ -293,41 +343,39 @@ def step(spec: ControllerSpec, state: ControllerState, control: Control, terrain
                                                facing)
 
     # --- post_render: trajectory and phase update ----------------------------------------------
-    traj_pos = jnp.concatenate([traj_pos[1:NOW + 1], traj_pos[NOW:]], 0)
-    traj_dir = jnp.concatenate([traj_dir[1:NOW + 1], traj_dir[NOW:]], 0)
-    gait = jnp.concatenate([gait[1:NOW + 1], gait[NOW:]], 0)
-    heights = jnp.concatenate([heights[1:NOW + 1], heights[NOW:]], 0)
-    stand_amount = (1.0 - gait[NOW, 0]) ** 0.25
-    update = rotate_yaw(root_yaw, jnp.array([y[lay.y_root_vel], 0.0, y[lay.y_root_vel + 1]]))
-    new_now = traj_pos[NOW] + stand_amount * update
-    new_dir = rotate_yaw(stand_amount * -y[lay.y_root_angvel], traj_dir[NOW])
-    new_yaw = yaw_of(new_dir)
+    # every array moves one point into the past; the future is Y's, from the new root
+    stand_amount = (1.0 - g_now[0]) ** 0.25
+    gait = jnp.concatenate([s.traj_gait_by_kind[:, 1:NOW],
+                            jnp.broadcast_to(g_now[:, None], (6, LENGTH - NOW + 1))], 1)
+    heights = jnp.concatenate([s.traj_height[1:NOW], root_h[None], root_h[None], s.traj_height[NOW + 1:]])
+    ux, uz = rotate_yaw_xz(root_yaw, y[lay.y_root_vel], y[lay.y_root_vel + 1])
+    now_x, now_y, now_z = pos_x[NOW] + stand_amount * ux, pos_y[NOW], pos_z[NOW] + stand_amount * uz
+    now_dx, now_dz = rotate_yaw_xz(stand_amount * -y[lay.y_root_angvel], dir_x[NOW], dir_z[NOW])
+    new_yaw = jnp.arctan2(now_dx, now_dz)
     w = NOW // 10
-    i = np.arange(NOW + 1, LENGTH)  # static indices: constant slices and gathers
-    m = np.mod((i - NOW) / 10.0, 1.0).astype(np.float32)
-    k = i // 10 - w
-    yx, yz, dx, dz = (y[lay.y_future + w * b:] for b in range(4))  # Holden reads one past each block
-    fx = (1 - m) * yx[k] + m * yx[k + 1]
-    fz = (1 - m) * yz[k] + m * yz[k + 1]
-    fdx = (1 - m) * dx[k] + m * dx[k + 1]
-    fdz = (1 - m) * dz[k] + m * dz[k + 1]
-    zeros = jnp.zeros_like(fx)
-    fpos = rotate_yaw(new_yaw, jnp.stack([fx, zeros, fz], -1)) + new_now
-    fdir = rotate_yaw(new_yaw, jnp.stack([fdx, zeros, fdz], -1))
-    fdir = fdir / jnp.maximum(jnp.linalg.norm(fdir, axis=-1, keepdims=True), 1e-8)
-    traj_pos = jnp.concatenate([traj_pos[:NOW], new_now[None], fpos])
-    traj_dir = jnp.concatenate([traj_dir[:NOW], new_dir[None], fdir])
+    yb = jnp.stack([y[lay.y_future + w * b:lay.y_future + w * b + w + 1] for b in range(4)])
+    fut_x, fut_z, fut_dx, fut_dz = yb @ _FUTURE_FROM_Y  # Holden reads one past each block
+    fx, fz = rotate_yaw_xz(new_yaw, fut_x, fut_z)
+    fdx, fdz = rotate_yaw_xz(new_yaw, fut_dx, fut_dz)
+    fdn = jnp.maximum(jnp.sqrt(fdx * fdx + fdz * fdz), 1e-8)
+    zeros = jnp.zeros(LENGTH - NOW - 1, pos_x.dtype)
+    traj_pos = jnp.stack([jnp.concatenate([pos_x[1:NOW + 1], now_x[None], fx + now_x]),
+                          jnp.concatenate([pos_y[1:NOW + 1], now_y[None], zeros + now_y]),
+                          jnp.concatenate([pos_z[1:NOW + 1], now_z[None], fz + now_z])])
+    traj_dir = jnp.stack([jnp.concatenate([dir_x[1:NOW + 1], now_dx[None], fdx / fdn]),
+                          jnp.concatenate([sdy[1:NOW + 1], sdy[NOW:NOW + 1], zeros]),
+                          jnp.concatenate([dir_z[1:NOW + 1], now_dz[None], fdz / fdn])])
     new_phase = jnp.mod(s.phase + (stand_amount * 0.9 + 0.1) * 2 * jnp.pi * y[lay.y_dphase], 2 * jnp.pi)
 
     new_state = ControllerState(
-        traj_pos=traj_pos, traj_dir=traj_dir, traj_gait=gait, traj_height=heights,
+        traj_pos_by_axis=traj_pos, traj_dir_by_axis=traj_dir, traj_gait_by_kind=gait, traj_height=heights,
         target_vel=target_vel, target_dir=target_dir, strafe=strafe, crouch=crouch,
         phase=new_phase, joint_pos=joint_pos, joint_vel=vel, joint_rot=rot, foot=foot)
     parents = np.maximum(np.asarray(rig.parents), 0)
     lrot = jnp.concatenate([out_rot[:1], quat.quat_inv_mul(out_rot[parents[1:]], out_rot[1:])])
     pose = {"gpos": out_pos, "grot": out_rot, "lrot": lrot, "gpos_raw": joint_pos, "grot_raw": rot,
             "contacts": contacts, "lock": foot.lock, "root_pos": root_pos,
-            "root_dir": traj_dir[NOW - 1], "phase": s.phase, "target_vel": target_vel}
+            "root_dir": s.traj_dir_by_axis[:, NOW], "phase": s.phase, "target_vel": target_vel}
     return new_state, pose
 
 

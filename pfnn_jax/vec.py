@@ -11,7 +11,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 import numpy as np
 
-from pfnn_jax import quat
+from pfnn_jax import components, quat
 
 UP = np.array([0.0, 1.0, 0.0], np.float32)  # world up (Y up)
 
@@ -30,6 +30,16 @@ def rotate_yaw(yaw, v):
     return xp.stack([c * vx + s * vz, vy, -s * vx + c * vz], -1)
 
 
+def rotate_yaw_xz(yaw, x, z):
+    """:func:`rotate_yaw` on separate x and z components (the y component does not
+    change): returns (x', z'), the same products in the same order. For code that keeps
+    a batch of points as columns: under vmap a (..., 3) stack puts the three components
+    on the minor axis, where a CPU cannot vectorise the elementwise work."""
+    xp = _xp(yaw, x, z)
+    c, s = xp.cos(yaw), xp.sin(yaw)
+    return c * x + s * z, -s * x + c * z
+
+
 def yaw_of(d):
     """The yaw (radians) of horizontal directions d (..., 3): 0 for +Z."""
     xp = _xp(d)
@@ -43,8 +53,10 @@ def yaw_quat(yaw):
 
 def unit(v, eps: float = 1e-8):
     """v / |v| over the last axis (a zero vector stays near zero)."""
-    xp = _xp(v)
-    return v / xp.maximum(xp.linalg.norm(v, axis=-1, keepdims=True), eps)
+    if _xp(v) is np:
+        return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), eps)
+    n = jnp.sqrt(components.sum_last(v * v))[..., None]  # no YNNPACK call for 3 numbers
+    return v / jnp.maximum(n, eps)
 
 
 def with_y(v, y):
