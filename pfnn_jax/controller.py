@@ -25,7 +25,7 @@ from pfnn_jax import phase as phase_lib
 from pfnn_jax.compile_options import runtime_jit
 from pfnn_jax.rig import CMU31, Rig
 from pfnn_jax.terrain import Heightmap
-from pfnn_jax.vec import rotate_yaw, rotate_yaw_xz, yaw_of
+from pfnn_jax.vec import rotate_cs_xz, rotate_yaw, rotate_yaw_xz, yaw_of
 
 LENGTH = 120
 NOW = 60
@@ -351,12 +351,15 @@ def step(spec: ControllerSpec, state: ControllerState, control: Control, terrain
     ux, uz = rotate_yaw_xz(root_yaw, y[lay.y_root_vel], y[lay.y_root_vel + 1])
     now_x, now_y, now_z = pos_x[NOW] + stand_amount * ux, pos_y[NOW], pos_z[NOW] + stand_amount * uz
     now_dx, now_dz = rotate_yaw_xz(stand_amount * -y[lay.y_root_angvel], dir_x[NOW], dir_z[NOW])
-    new_yaw = jnp.arctan2(now_dx, now_dz)
+    # the new root's yaw as its cosine and sine (no atan2, cos, sin: fused into the 59
+    # future points below, XLA would compute those three once per point)
+    now_len = jnp.maximum(jnp.sqrt(now_dx * now_dx + now_dz * now_dz), 1e-8)
+    new_cos, new_sin = now_dz / now_len, now_dx / now_len
     w = NOW // 10
     yb = jnp.stack([y[lay.y_future + w * b:lay.y_future + w * b + w + 1] for b in range(4)])
     fut_x, fut_z, fut_dx, fut_dz = yb @ _FUTURE_FROM_Y  # Holden reads one past each block
-    fx, fz = rotate_yaw_xz(new_yaw, fut_x, fut_z)
-    fdx, fdz = rotate_yaw_xz(new_yaw, fut_dx, fut_dz)
+    fx, fz = rotate_cs_xz(new_cos, new_sin, fut_x, fut_z)
+    fdx, fdz = rotate_cs_xz(new_cos, new_sin, fut_dx, fut_dz)
     fdn = jnp.maximum(jnp.sqrt(fdx * fdx + fdz * fdz), 1e-8)
     zeros = jnp.zeros(LENGTH - NOW - 1, pos_x.dtype)
     traj_pos = jnp.stack([jnp.concatenate([pos_x[1:NOW + 1], now_x[None], fx + now_x]),

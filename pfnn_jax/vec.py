@@ -36,7 +36,11 @@ def rotate_yaw_xz(yaw, x, z):
     a batch of points as columns: under vmap a (..., 3) stack puts the three components
     on the minor axis, where a CPU cannot vectorise the elementwise work."""
     xp = _xp(yaw, x, z)
-    c, s = xp.cos(yaw), xp.sin(yaw)
+    return rotate_cs_xz(xp.cos(yaw), xp.sin(yaw), x, z)
+
+
+def rotate_cs_xz(c, s, x, z):
+    """:func:`rotate_yaw_xz` by the yaw whose cosine and sine are ``c``, ``s``."""
     return c * x + s * z, -s * x + c * z
 
 
