@@ -50,6 +50,30 @@ def test_step_matches_numpy_reference(random_net):
     assert float(st.phase) == pytest.approx(ns["phase"], abs=1e-4)
 
 
+def test_trajectory_constants_are_running_sums_and_holdens_interpolation():
+    b = np.random.default_rng(0).normal(size=(2, controller.LENGTH - controller.NOW - 1))
+    np.testing.assert_allclose(b @ controller._CUMSUM, np.cumsum(b, -1), atol=1e-12)
+    # post_render's future: frame i between Y's points floor((i - NOW) / 10) and the next
+    y = np.random.default_rng(1).normal(size=controller.NOW // 10 + 1)
+    want = []
+    for i in range(controller.NOW + 1, controller.LENGTH):
+        m, k = ((i - controller.NOW) / 10.0) % 1.0, i // 10 - controller.NOW // 10
+        want.append((1 - m) * y[k] + m * y[k + 1])
+    np.testing.assert_allclose(y @ controller._FUTURE_FROM_Y, want, atol=1e-6)
+
+
+def test_state_keeps_the_trajectory_by_axis_and_gives_it_conventionally(random_net):
+    spec = controller.make_spec(*random_net)
+    st = controller.initial_state(spec, (10.0, 2.0, -3.0))
+    assert st.traj_pos_by_axis.shape == (3, controller.LENGTH)
+    assert st.traj_gait_by_kind.shape == (6, controller.LENGTH)
+    np.testing.assert_array_equal(np.asarray(st.traj_pos), np.tile([10.0, 2.0, -3.0], (controller.LENGTH, 1)))
+    np.testing.assert_array_equal(np.asarray(st.traj_dir)[:, 2], 1.0)
+    np.testing.assert_array_equal(np.asarray(st.traj_gait)[:, 0], 1.0)
+    many = jax.vmap(lambda p: controller.initial_state(spec, p))(jnp.zeros((4, 3)))
+    assert many.traj_pos.shape == (4, controller.LENGTH, 3)  # the properties keep batch axes
+
+
 def test_stepper_equals_step(random_net):
     spec = controller.make_spec(*random_net)
     st = controller.initial_state(spec)

@@ -27,6 +27,22 @@ def test_rotate_yaw_matches_the_matrix_and_keeps_numpy_float64():
     assert np.allclose(vec.yaw_of(vec.rotate_yaw(0.7, np.array([0.0, 0.0, 1.0]))), 0.7)
 
 
+def test_rotate_on_components_matches_the_matrix_and_unit_matches_numpy():
+    rng = np.random.default_rng(1)
+    v, yaw = rng.normal(size=(5, 4, 3)), rng.uniform(-3, 3, (5, 1))
+    want = np.einsum("bij,bkj->bki", np.stack([_rot_y(y) for y in yaw[:, 0]]), v)
+    x, z = vec.rotate_yaw_xz(yaw, v[..., 0], v[..., 2])
+    np.testing.assert_allclose(np.stack([x, z], -1), want[..., ::2], atol=1e-12)
+    x, z = vec.rotate_cs_xz(np.cos(yaw), np.sin(yaw), v[..., 0], v[..., 2])
+    np.testing.assert_allclose(np.stack([x, z], -1), want[..., ::2], atol=1e-12)
+    jx, jz = vec.rotate_yaw_xz(jnp.asarray(yaw, jnp.float32), jnp.asarray(v[..., 0], jnp.float32),
+                               jnp.asarray(v[..., 2], jnp.float32))
+    np.testing.assert_allclose(np.stack([jx, jz], -1), want[..., ::2], atol=1e-5)
+    want_unit = v / np.linalg.norm(v, axis=-1, keepdims=True)
+    np.testing.assert_allclose(np.asarray(vec.unit(jnp.asarray(v, jnp.float32))), want_unit, atol=1e-6)
+    assert np.all(np.asarray(vec.unit(jnp.zeros((2, 3)))) == 0.0)  # a zero vector stays zero
+
+
 def test_clip_frames_match_a_per_frame_loop(tmp_path):
     synth.write_dataset(tmp_path, minutes=0.1, seed=4, clip_seconds=6.0)
     clip = bvh.read_bvh(sorted(tmp_path.glob("*.bvh"))[0], scale=CMU_HOLDEN.scale)
