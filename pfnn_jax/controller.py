@@ -295,7 +295,10 @@ def step(spec: ControllerSpec, state: ControllerState, control: Control, terrain
     dir_z = jnp.concatenate([sdz[:NOW + 1], jnp.cos(yaw_fut)])
 
     # --- heights (one batched terrain query: future points, then side probes) -------------------
-    idx = np.arange(0, LENGTH, 10)  # the points the network sees, NOW among them
+    # the points the network sees, NOW among them: every 10th, taken as strided slices
+    # (an index array becomes a gather whose vmapped layout a CPU cannot vectorise)
+    idx = slice(0, LENGTH, 10)
+    n_idx = len(range(LENGTH)[idx])
     yaw = jnp.arctan2(dir_x[idx], dir_z[idx])
     side_x, side_z = rotate_yaw_xz(yaw, WIDTH, 0.0)
     qx = jnp.concatenate([pos_x[NOW:], pos_x[idx] + side_x, pos_x[idx] - side_x])
@@ -310,17 +313,18 @@ def step(spec: ControllerSpec, state: ControllerState, control: Control, terrain
     # --- network input ------------------------------------------------------------------------
     traj_x_cs, traj_z_cs = rotate_yaw_xz(-root_yaw, pos_x[idx] - root_pos[0], pos_z[idx] - root_pos[2])
     dir_x_cs, dir_z_cs = rotate_yaw_xz(-root_yaw, dir_x[idx], dir_z[idx])
-    past = idx[idx < NOW]
+    past = slice(0, NOW, 10)
+    n_past = len(range(LENGTH)[past])
     g = jnp.concatenate([s.traj_gait_by_kind[:, past],
-                         jnp.broadcast_to(g_now[:, None], (6, len(idx) - len(past)))], 1)
+                         jnp.broadcast_to(g_now[:, None], (6, n_idx - n_past))], 1)
     g = g * np.array([1, 1, 1, 1, 1, 0], np.float32)[:, None]  # the demo feeds the bump gait as 0
     prev_pos = jnp.array([px[NOW - 1], s.traj_height[NOW - 1], pz[NOW - 1]])
     prev_yaw = jnp.arctan2(sdx[NOW - 1], sdz[NOW - 1])
     joint_pos_cs = rotate_yaw(-prev_yaw, s.joint_pos - prev_pos)
     joint_vel_cs = rotate_yaw(-prev_yaw, s.joint_vel)
-    h_r = hq[n_fut:n_fut + len(idx)] - root_h
+    h_r = hq[n_fut:n_fut + n_idx] - root_h
     h_c = pos_y[idx] - root_h
-    h_l = hq[n_fut + len(idx):] - root_h
+    h_l = hq[n_fut + n_idx:] - root_h
     x = jnp.concatenate([traj_x_cs, traj_z_cs, dir_x_cs, dir_z_cs,
                          g.reshape(-1), joint_pos_cs.reshape(-1), joint_vel_cs.reshape(-1),
                          h_r, h_c, h_l])
