@@ -31,11 +31,7 @@ _AXES = {"x": 0, "y": 1, "z": 2}
 
 def safe_norm(v, axis=-1, keepdims=False, eps=EPS):
     """Euclidean norm whose gradient is finite (zero) at v = 0."""
-    if v.shape[axis] <= 4:  # written out: a YNNPACK call costs more than the 3-4 adds
-        sq = components.reduce_small(jnp.add, v * v, axis)
-        sq = jnp.expand_dims(sq, axis) if keepdims else sq
-    else:
-        sq = jnp.sum(v * v, axis=axis, keepdims=keepdims)
+    sq = jnp.sum(v * v, axis=axis, keepdims=keepdims)
     safe = jnp.where(sq > eps * eps, sq, 1.0)
     return jnp.where(sq > eps * eps, jnp.sqrt(safe), 0.0)
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 import numpy as np
 
-from pfnn_jax import components, quat
+from pfnn_jax import quat
 
 UP = np.array([0.0, 1.0, 0.0], np.float32)  # world up (Y up)
 
@@ -57,10 +57,8 @@ def yaw_quat(yaw):
 
 def unit(v, eps: float = 1e-8):
     """v / |v| over the last axis (a zero vector stays near zero)."""
-    if _xp(v) is np:
-        return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), eps)
-    n = jnp.sqrt(components.sum_last(v * v))[..., None]  # no YNNPACK call for 3 numbers
-    return v / jnp.maximum(n, eps)
+    xp = _xp(v)
+    return v / xp.maximum(xp.linalg.norm(v, axis=-1, keepdims=True), eps)
 
 
 def with_y(v, y):
