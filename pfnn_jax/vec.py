@@ -33,8 +33,9 @@ def rotate_yaw(yaw, v):
 def rotate_yaw_xz(yaw, x, z):
     """:func:`rotate_yaw` on separate x and z components (the y component does not
     change): returns (x', z'), the same products in the same order. For code that keeps
-    a batch of points as columns: under vmap a (..., 3) stack puts the three components
-    on the minor axis, where a CPU cannot vectorise the elementwise work."""
+    its points one array per component (the controller's trajectory): under vmap a
+    (..., 3) stack puts the three components on the minor axis, where a CPU cannot
+    vectorise the elementwise work."""
     xp = _xp(yaw, x, z)
     return rotate_cs_xz(xp.cos(yaw), xp.sin(yaw), x, z)
 
