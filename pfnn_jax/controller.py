@@ -25,7 +25,7 @@ from pfnn_jax import phase as phase_lib
 from pfnn_jax.compile_options import runtime_jit
 from pfnn_jax.rig import CMU31, Rig
 from pfnn_jax.terrain import Heightmap
-from pfnn_jax.vec import rotate_cs_xz, rotate_yaw, rotate_yaw_xz, yaw_of
+from pfnn_jax.vec import rotate_cs_xz, rotate_yaw, rotate_yaw_xz, yaw_difference, yaw_of
 
 LENGTH = 120
 NOW = 60
@@ -190,7 +190,7 @@ class Control:
 
 def mix_yaws(ax, ay, a):
     """The yaw ``a`` of the way from ``ax`` to ``ay`` along the shorter arc."""
-    return ax + a * (jnp.mod(ay - ax + jnp.pi, 2 * jnp.pi) - jnp.pi)
+    return ax + a * yaw_difference(ay, ax)
 
 
 def mix_directions(x, y, a):

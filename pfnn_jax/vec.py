@@ -1,6 +1,6 @@
 """Small vector helpers, the one home for each: yaw rotations about +Y, yaw of a direction,
-unit vectors, replacing the height. Vectors are (..., 3) with Y up; yaw is radians about
-+Y with yaw 0 facing +Z (Holden's convention).
+the short-arc turn between two yaws, unit vectors, replacing the height. Vectors are
+(..., 3) with Y up; yaw is radians about +Y with yaw 0 facing +Z (Holden's convention).
 
 Each works on numpy arrays in numpy (the data pipeline keeps float64) and on anything
 else in jax.numpy (inside jit and vmap).
@@ -49,6 +49,12 @@ def yaw_of(d):
     """The yaw (radians) of horizontal directions d (..., 3): 0 for +Z."""
     xp = _xp(d)
     return xp.arctan2(d[..., 0], d[..., 2])
+
+
+def yaw_difference(to, frm):
+    """The turn from yaw ``frm`` to yaw ``to`` along the shorter arc, in [-pi, pi)."""
+    xp = _xp(to, frm)
+    return xp.mod(to - frm + xp.pi, 2 * xp.pi) - xp.pi
 
 
 def yaw_quat(yaw):

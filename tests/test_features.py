@@ -3,6 +3,7 @@ rotation matrices, and the yaw helpers they use (numpy stays float64)."""
 
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from data_tools import features, synth
 from data_tools.profile import CMU_HOLDEN
@@ -41,6 +42,21 @@ def test_rotate_on_components_matches_the_matrix_and_unit_matches_numpy():
     want_unit = v / np.linalg.norm(v, axis=-1, keepdims=True)
     np.testing.assert_allclose(np.asarray(vec.unit(jnp.asarray(v, jnp.float32))), want_unit, atol=1e-6)
     assert np.all(np.asarray(vec.unit(jnp.zeros((2, 3)))) == 0.0)  # a zero vector stays zero
+
+
+def test_yaw_difference_is_the_short_arc_turn():
+    """Against the angle of the complex ratio (an independent formula), across the
+    +-pi seam and several turns away from it, in numpy and in jax."""
+    rng = np.random.default_rng(2)
+    to, frm = rng.uniform(-10, 10, 1000), rng.uniform(-10, 10, 1000)
+    want = np.angle(np.exp(1j * to) / np.exp(1j * frm))
+    d = vec.yaw_difference(to, frm)
+    assert np.all((d >= -np.pi) & (d < np.pi))
+    np.testing.assert_allclose(np.exp(1j * d), np.exp(1j * want), atol=1e-9)  # same turn
+    np.testing.assert_allclose(d[np.abs(want) < 3.1], want[np.abs(want) < 3.1], atol=1e-9)
+    assert vec.yaw_difference(np.pi - 0.1, -np.pi + 0.1) == pytest.approx(-0.2)  # across the seam
+    jd = vec.yaw_difference(jnp.asarray(to, jnp.float32), jnp.asarray(frm, jnp.float32))
+    np.testing.assert_allclose(np.asarray(jd)[np.abs(want) < 3.1], want[np.abs(want) < 3.1], atol=1e-5)
 
 
 def test_clip_frames_match_a_per_frame_loop(tmp_path):

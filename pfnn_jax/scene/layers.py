@@ -12,42 +12,48 @@ from pfnn_jax.rig import EFFECTORS
 from pfnn_jax.scene.rigs import box_frame, limb_ik, pose_fk, spine_ik
 from pfnn_jax.scene.spec import CURVE_SAMPLES
 from pfnn_jax.skeleton import global_to_local
-from pfnn_jax.vec import yaw_quat
+from pfnn_jax.vec import yaw_difference, yaw_quat
 
 
 def apply_layers(spec, state, gpos, grot, a, u, fadew, ik_w, running, facing, root):
     """The active interaction's clip layer, anchor and IK rigs on one character's pose."""
     tb = spec.table
     rig = spec.ctrl.rig
-    # 3. the active interaction's clip layer (additive) and anchor
-    lrot, bones = global_to_local(grot, gpos, rig.parents)
-    delta = blend.sample_rotations(tb["clip_rot"], u, row=a)
-    lrot = blend.additive(lrot, delta, fadew * tb["clip_mask"][a])
-    cur_yaw = jnp.arctan2(facing[0], facing[2])
-    off = blend.sample(tb["clip_root"], u, row=a)
-    bones = bones.at[0].add(fadew * quat.quat_mul_vec(yaw_quat(cur_yaw), off))
-    b = tb["obj"][a]
-    f_pos, f_yaw = box_frame(spec, state, b, closed=jnp.bool_(True))
-    an = tb["anchor"][a]
-    a_pos = f_pos + quat.quat_mul_vec(yaw_quat(f_yaw), jnp.array([an[0], 0.0, an[1]]))
-    dyaw = jnp.mod(f_yaw + an[2] - cur_yaw + jnp.pi, 2 * jnp.pi) - jnp.pi
-    wa = fadew * tb["has_anchor"][a]
-    lrot = lrot.at[0].set(quat.quat_mul(yaw_quat(wa * dyaw), lrot[0]))
-    bones = bones.at[0].add((a_pos - root) * jnp.array([1.0, 0.0, 1.0]) * wa)
-    grot, gpos = pose_fk(rig, lrot, bones, bones[0])
+    # each stage a jax.named_scope (nested in step's "3_5_..."), so a profile splits them
+    with jax.named_scope("3_clip_layer"):  # the active interaction's clip (additive)
+        lrot, bones = global_to_local(grot, gpos, rig.parents)
+        delta = blend.sample_rotations(tb["clip_rot"], u, row=a)
+        lrot = blend.additive(lrot, delta, fadew * tb["clip_mask"][a])
+        cur_yaw = jnp.arctan2(facing[0], facing[2])
+        off = blend.sample(tb["clip_root"], u, row=a)
+        bones = bones.at[0].add(fadew * quat.quat_mul_vec(yaw_quat(cur_yaw), off))
+    with jax.named_scope("3_anchor"):  # the clip's root placed at the object
+        b = tb["obj"][a]
+        f_pos, f_yaw = box_frame(spec, state, b, closed=jnp.bool_(True))
+        an = tb["anchor"][a]
+        a_pos = f_pos + quat.quat_mul_vec(yaw_quat(f_yaw), jnp.array([an[0], 0.0, an[1]]))
+        dyaw = yaw_difference(f_yaw + an[2], cur_yaw)
+        wa = fadew * tb["has_anchor"][a]
+        lrot = lrot.at[0].set(quat.quat_mul(yaw_quat(wa * dyaw), lrot[0]))
+        bones = bones.at[0].add((a_pos - root) * jnp.array([1.0, 0.0, 1.0]) * wa)
+    with jax.named_scope("3_fk"):
+        grot, gpos = pose_fk(rig, lrot, bones, bones[0])
 
     # 4. IK rigs: targets in the object's current frame; hips first, then the limbs
-    o_pos, o_yaw = state.box_pos[b], state.box_yaw[b]
-    targets = o_pos + quat.quat_mul_vec(yaw_quat(o_yaw), tb["target"][a])  # (E, 3)
-    k = jnp.clip(jnp.round(u * (CURVE_SAMPLES - 1)).astype(jnp.int32), 0, CURVE_SAMPLES - 1)
-    tw = jnp.where(running, tb["curve"][a, :, k], 0.0)
-    w = tw * ik_w
-    hip_e = EFFECTORS.index("hips")
-    gpos = gpos + w[hip_e] * (targets[hip_e] - gpos[0])
-    head = EFFECTORS.index("head")
-    gpos, grot = jax.lax.cond(w[head] > 0, lambda g, r: spine_ik(rig, g, r, targets[head], w[head]),
-                              lambda g, r: (g, r), gpos, grot)
-    gpos, grot = limb_ik(rig, gpos, grot, targets, w, facing)
+    with jax.named_scope("4_targets"):
+        o_pos, o_yaw = state.box_pos[b], state.box_yaw[b]
+        targets = o_pos + quat.quat_mul_vec(yaw_quat(o_yaw), tb["target"][a])  # (E, 3)
+        k = jnp.clip(jnp.round(u * (CURVE_SAMPLES - 1)).astype(jnp.int32), 0, CURVE_SAMPLES - 1)
+        tw = jnp.where(running, tb["curve"][a, :, k], 0.0)
+        w = tw * ik_w
+        hip_e = EFFECTORS.index("hips")
+        gpos = gpos + w[hip_e] * (targets[hip_e] - gpos[0])
+    with jax.named_scope("4_spine_ik"):
+        head = EFFECTORS.index("head")
+        gpos, grot = jax.lax.cond(w[head] > 0, lambda g, r: spine_ik(rig, g, r, targets[head], w[head]),
+                                  lambda g, r: (g, r), gpos, grot)
+    with jax.named_scope("4_limb_ik"):
+        gpos, grot = limb_ik(rig, gpos, grot, targets, w, facing)
     return gpos, grot, targets, w
 
 
