@@ -27,6 +27,51 @@ def test_paced_calls_once_a_frame_and_times_only_the_call():
     assert np.median(gaps) > 0.009  # one call per 1/100 s, the rest of the frame asleep
 
 
+_STAGED = """
+import json, sys
+import jax, jax.numpy as jnp
+from experiments.bench.stages import stage_times
+
+def f(x):
+    with jax.named_scope("1_heavy"):  # four 256^3 products
+        y = x
+        for _ in range(4):
+            y = jnp.tanh(y @ x)
+    with jax.named_scope("2_light"):  # one sort of a row (its own kernel)
+        return jnp.sort(y[0] * 2.0)
+
+x = jnp.full((256, 256), 0.01)
+try:
+    print(json.dumps(stage_times(jax.jit(f), (x,), calls=3)))
+except RuntimeError as e:
+    print("error:", e)
+"""
+
+
+@pytest.mark.parametrize("traced", [True, False], ids=["flag", "no_flag"])
+def test_stage_times_split_a_program_by_its_named_scopes(traced):
+    """XLA's own trace, summed per stage: the heavy stage takes most of the time; without
+    the tracing flag the helper says which flag to set."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from experiments.bench.stages import TRACE_FLAG, UNSCOPED, stage_of
+
+    assert stage_of("jit(rollout)/vmap()/while/body/3_5_layers/3_fk/add") == "3_5_layers/3_fk"
+    assert stage_of("jit(f)/dot_general") == UNSCOPED
+    env = {**os.environ, "XLA_FLAGS": TRACE_FLAG if traced else ""}
+    out = subprocess.run([sys.executable, "-c", _STAGED], env=env, capture_output=True, text=True, check=True,
+                         cwd=Path(__file__).resolve().parents[1]).stdout.strip().splitlines()[-1]
+    if not traced:
+        assert out.startswith("error:") and TRACE_FLAG in out
+        return
+    ms = json.loads(out)
+    assert {"1_heavy", "2_light"} <= set(ms), ms
+    assert ms["1_heavy"] > 3 * ms["2_light"] > 0
+
+
 def test_bench_kernels_quick(tmp_path):
     res = bench.main(["--suite", "kernels", "--quick", "--out", str(tmp_path)])
     saved = list(tmp_path.glob("kernels-*.json"))

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -9,11 +12,10 @@ import numpy as np
 from experiments.bench.common import controller_network, run_command, startup_twice, timeit
 
 
-def suite_scene(quick=False):
-    """The scene stepper with the demo playground (door, two chairs, a box, rough ground):
-    ms per scene step for one character (inside a jitted scan) against the controller
-    alone on the same terrain, in the same run; scene steps per second for 256 vmapped
-    scenes against 256 vmapped controllers; the peak RSS of ``experiments.demo_scene``."""
+def setup(n, frames):
+    """The suite's workload: the demo playground (door, two chairs, a box, rough ground),
+    n characters walking forwards from a row of starts, as n vmapped one-character scenes
+    and as n vmapped controllers on the same terrain (states and ``frames`` controls)."""
     from experiments import demo_scene
     from pfnn_jax import controller, scene
 
@@ -22,24 +24,73 @@ def suite_scene(quick=False):
     objects, interactions, _ = demo_scene.playground(terrain)
     cspec = controller.make_spec(params, norm)
     spec, ost = scene.make_scene(cspec, terrain, objects, interactions)
-    frames = 60 if quick else 240
     walk = controller.Control.make(move=(0.0, 1.0))
+
+    def per_frame(*lead):
+        return jax.tree_util.tree_map(lambda a: jnp.broadcast_to(a, (*lead, *a.shape)), walk)
+
+    starts = jnp.asarray(np.c_[np.linspace(-40, 40, n), np.zeros(n), np.zeros(n)], jnp.float32)
+    return {
+        "network": source, "params": params, "norm": norm, "terrain": terrain, "spec": spec,
+        "cspec": cspec,
+        "scene_states": jax.vmap(lambda p: scene.initial_state(spec, ost, p[None]))(starts),
+        "ctrl_states": jax.vmap(lambda p: controller.initial_state(cspec, p, terrain))(starts),
+        "scene_controls": per_frame(n, frames, 1), "ctrl_controls": per_frame(n, frames),
+    }
+
+
+def run_stages(n, frames):
+    """:mod:`experiments.bench.stages` for n scenes, in its own process (XLA's kernel
+    trace needs a flag set before jax starts): a row per stage, ms per frame under the
+    tracer and its share of the scene's own stages (all but the controller), and the
+    controller's kernel time in the scene and alone."""
+    import subprocess
+    import sys
+
+    done = subprocess.run([sys.executable, "-m", "experiments.bench.stages", "--scenes", str(n),
+                           "--frames", str(frames)], capture_output=True, text=True,
+                          cwd=Path(__file__).resolve().parents[2])
+    if done.returncode != 0:
+        tail = (done.stderr.strip().splitlines() or ["(no output)"])[-1]
+        raise RuntimeError(f"python -m experiments.bench.stages failed: {tail}")
+    res = json.loads(done.stdout.strip().splitlines()[-1])
+    ms = res["scene_ms"]
+    ctrl = sum(v for k, v in ms.items() if k.startswith("1_controller"))
+    own = sum(ms.values()) - ctrl
+
+    def share(k, v):
+        return v / own if own > 0 and not k.startswith("1_controller") else float("nan")
+
+    rows = [{"stage": k, "ms_per_frame_traced": v, "share_of_scene_own": share(k, v)}
+            for k, v in sorted(ms.items(), key=lambda kv: -kv[1])]
+    return {"rows": rows, "scene_own_ms": own, "controller_in_scene_ms": ctrl,
+            "controller_alone_ms": res["controller_alone_ms"]}
+
+
+def suite_scene(quick=False):
+    """The scene stepper with the demo playground (door, two chairs, a box, rough ground):
+    ms per scene step for one character (inside a jitted scan) against the controller
+    alone on the same terrain, in the same run; scene steps per second for 256 vmapped
+    scenes against 256 vmapped controllers; where the 256 scenes' time goes, stage by
+    stage (:mod:`experiments.bench.stages`, in its own process); the peak RSS of
+    ``experiments.demo_scene``."""
+    from pfnn_jax import controller, scene
+
+    frames = 60 if quick else 240
     rows = []
     counts = (1, 16) if quick else (1, 256)
     for n in counts:
-        starts = jnp.asarray(np.c_[np.linspace(-40, 40, n), np.zeros(n), np.zeros(n)], jnp.float32)
-        sstates = jax.vmap(lambda p: scene.initial_state(spec, ost, p[None]))(starts)
-        cstates = jax.vmap(lambda p: controller.initial_state(cspec, p, terrain))(starts)
-        sc = jax.tree_util.tree_map(lambda a, n=n: jnp.broadcast_to(a, (n, frames, 1) + a.shape), walk)
-        cc = jax.tree_util.tree_map(lambda a, n=n: jnp.broadcast_to(a, (n, frames) + a.shape), walk)
+        s = setup(n, frames)
+        params, norm, source = s["params"], s["norm"], s["network"]
         s_roll = jax.jit(jax.vmap(scene.rollout, in_axes=(None, 0, 0)))
         c_roll = jax.jit(jax.vmap(controller.rollout, in_axes=(None, 0, 0, None)))
 
-        def run_scene(f=s_roll, st=sstates, c=sc):
-            jax.block_until_ready(f(spec, st, c)[1]["gpos"])
+        def run_scene(f=s_roll, s=s):
+            jax.block_until_ready(f(s["spec"], s["scene_states"], s["scene_controls"])[1]["gpos"])
 
-        def run_ctrl(f=c_roll, st=cstates, c=cc):
-            jax.block_until_ready(f(cspec, st, c, terrain)[1]["gpos"])
+        def run_ctrl(f=c_roll, s=s):
+            out = f(s["cspec"], s["ctrl_states"], s["ctrl_controls"], s["terrain"])
+            jax.block_until_ready(out[1]["gpos"])
 
         # side by side: alternating blocks, so a slower minute of a shared machine slows
         # both; the ratio is the median of the blocks' ratios, with their range
@@ -55,6 +106,7 @@ def suite_scene(quick=False):
                      "scene_steps_s": n * frames / t_s, "controller_steps_s": n * frames / t_c,
                      "interaction_layer_extra": float(np.median(extra)),
                      "interaction_layer_extra_range": extra_range})
+    stages = run_stages(counts[-1], 10 if quick else 60)
     n_frames = 600 if quick else 3600
     demo = run_command("experiments.demo_scene", ["--frames", str(n_frames)], params, norm, source, "demo")
     cold, warm = startup_twice("experiments.demo_scene", ["--frames", "600"], params, norm, source,
@@ -72,6 +124,9 @@ def suite_scene(quick=False):
                "demo_peak_rss_mb_cached": warm["peak_rss_mb"],
                "demo_startup_speedup": cold["timing"]["compiled_s"] / warm["timing"]["compiled_s"],
                "seed_paper_unity_rss_mb": 1237}
-    return {"scene": rows, "summary": summary,
+    summary.update({f"stages_{counts[-1]}_scene_own_ms": stages["scene_own_ms"],
+                    f"stages_{counts[-1]}_controller_in_scene_ms": stages["controller_in_scene_ms"],
+                    f"stages_{counts[-1]}_controller_alone_ms": stages["controller_alone_ms"]})
+    return {"scene": rows, "stages": stages["rows"], "summary": summary,
             "targets": {"interaction_layer_extra": "< 0.5 (50% over the controller alone)",
                         "demo_scene_peak_rss_mb": "vs 1,237 MB (Unity runtime)"}}

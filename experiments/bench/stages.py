@@ -1,0 +1,113 @@
+"""Where a jitted call's time goes, stage by stage, from XLA's own trace.
+
+A stage is a ``jax.named_scope`` whose name starts with a digit (the scene's step is a
+recipe of them: ``1_controller``, ``2_objects``, ``3_5_interactions_layers_ik`` with its
+``3_clip_layer`` .. ``4_limb_ik``, ``6_contacts``, ``7_settle``). Each XLA kernel of the
+compiled program carries the scopes it was traced in (its ``op_name``); the trace's
+per-kernel events (``jax.profiler``, which records them on the CPU only with
+``--xla_cpu_enable_xprof_traceme=true`` in ``XLA_FLAGS`` before jax starts) give the time
+of each, summed here per stage. A kernel that XLA fused across stages counts in the stage
+of its last (root) operation.
+
+``python -m experiments.bench.stages [--scenes 256] [--frames 60]`` prints, as JSON, the
+stages of ``--scenes`` vmapped scenes (the scene suite's playground and walk) and the
+kernel time of as many controllers alone, per frame; ``bench --suite scene`` runs it in
+its own process and prints the table. Times are under the tracer, which adds a little to
+every kernel: compare stages with one another, not with untraced figures.
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import gzip
+import json
+import os
+import re
+import sys
+import tempfile
+from pathlib import Path
+
+TRACE_FLAG = "--xla_cpu_enable_xprof_traceme=true"
+UNSCOPED = "(no stage)"
+_INSTR = re.compile(r"\s*(?:ROOT )?%?([\w.\-]+) = .*?metadata=\{([^}]*)\}")
+_OP_NAME = re.compile(r'op_name="([^"]*)"')
+
+
+def stage_of(op_name: str) -> str:
+    """The stage path of an HLO op_name: its scopes that start with a digit, joined by '/'."""
+    parts = [p for p in op_name.split("/") if re.fullmatch(r"\d+_\w+", p)]
+    return "/".join(parts) or UNSCOPED
+
+
+def stages_of_instructions(hlo_text: str) -> dict[str, str]:
+    """HLO instruction name -> its stage, for every instruction of a compiled module."""
+    out = {}
+    for line in hlo_text.splitlines():
+        m = _INSTR.match(line)
+        if m:
+            op = _OP_NAME.search(m.group(2))
+            out[m.group(1)] = stage_of(op.group(1) if op else "")
+    return out
+
+
+def stage_times(fn, args, *, calls: int = 3, frames: int = 1) -> dict[str, float]:
+    """ms per frame of each stage of the jitted ``fn(*args)`` (``frames`` frames per call),
+    summed over its kernels' trace events across ``calls`` calls after one warm-up."""
+    import jax
+
+    if TRACE_FLAG not in os.environ.get("XLA_FLAGS", ""):
+        raise RuntimeError(f"XLA's CPU kernels are traced only with XLA_FLAGS={TRACE_FLAG} "
+                           "set before jax starts (python -m experiments.bench.stages sets it)")
+    stages = stages_of_instructions(fn.lower(*args).compile().as_text())
+    jax.block_until_ready(fn(*args))
+    with tempfile.TemporaryDirectory() as tmp:
+        with jax.profiler.trace(tmp, create_perfetto_trace=True):
+            for _ in range(calls):
+                jax.block_until_ready(fn(*args))
+        trace = next(Path(tmp).rglob("*perfetto_trace.json.gz"))
+        events = json.loads(gzip.decompress(trace.read_bytes()))
+    events = events["traceEvents"] if isinstance(events, dict) else events
+    total = collections.Counter()
+    for e in events:
+        if e.get("ph") == "X" and e.get("name") in stages:
+            total[stages[e["name"]]] += e["dur"]  # microseconds
+    if not total:
+        raise RuntimeError("the trace holds no events of the program's kernels")
+    return {k: v / 1e3 / (calls * frames) for k, v in sorted(total.items())}
+
+
+def scene_stages(n: int, frames: int) -> dict:
+    """The scene suite's setup (:func:`experiments.bench.scene.setup`) traced: per frame,
+    each stage of n vmapped scenes and the kernel time of n vmapped controllers alone."""
+    import jax
+
+    from experiments.bench.scene import setup
+    from pfnn_jax import controller, scene
+
+    s = setup(n, frames)
+    s_roll = jax.jit(jax.vmap(scene.rollout, in_axes=(None, 0, 0)))
+    c_roll = jax.jit(jax.vmap(controller.rollout, in_axes=(None, 0, 0, None)))
+    scene_ms = stage_times(s_roll, (s["spec"], s["scene_states"], s["scene_controls"]), frames=frames)
+    ctrl_ms = stage_times(c_roll, (s["cspec"], s["ctrl_states"], s["ctrl_controls"], s["terrain"]),
+                          frames=frames)
+    return {"scenes": n, "frames": frames, "network": s["network"], "scene_ms": scene_ms,
+            "controller_alone_ms": sum(ctrl_ms.values())}
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--scenes", type=int, default=256)
+    ap.add_argument("--frames", type=int, default=60)
+    args = ap.parse_args(argv)
+    if args.scenes < 1 or args.frames < 1:
+        raise SystemExit("error: --scenes and --frames must be at least 1")
+    if TRACE_FLAG not in os.environ.get("XLA_FLAGS", ""):  # the flag must be set before jax starts
+        env = {**os.environ, "XLA_FLAGS": f"{os.environ.get('XLA_FLAGS', '')} {TRACE_FLAG}".strip()}
+        argv = sys.argv[1:] if argv is None else list(argv)
+        os.execve(sys.executable, [sys.executable, "-m", "experiments.bench.stages", *argv], env)
+    print(json.dumps(scene_stages(args.scenes, args.frames)))
+
+
+if __name__ == "__main__":
+    main()
