@@ -246,133 +246,144 @@ def step(spec: ControllerSpec, state: ControllerState, control: Control, terrain
     rotations on the rig's hierarchy, ``gpos_raw``/``grot_raw`` the
     network's pose before it, ``contacts`` (4,) Y[4:8] (l heel, l toe, r heel, r toe),
     ``lock`` (2,) foot locks, ``root_pos`` (3,), ``root_dir`` (3,), ``phase`` () the
-    phase the network was evaluated at, ``target_vel`` (3,)."""
+    phase the network was evaluated at, ``target_vel`` (3,). Each block of the frame is a
+    ``jax.named_scope`` (``1_stick`` .. ``9_post_render``), so that a profile
+    (:mod:`experiments.bench.stages`) splits the frame by them."""
     s = state
     rig, lay = spec.rig, spec.rig.layout
     J = rig.n_joints
     # --- targets from the stick (camera frame) ---------------------------------------
-    cam = control.camera_dir * jnp.array([1.0, 0.0, 1.0])
-    cam = cam / jnp.maximum(jnp.linalg.norm(cam), 1e-8)
-    speed = rig.walk_speed + (rig.jog_speed - rig.walk_speed) * control.run
-    vel_new = speed * rotate_yaw(yaw_of(cam), jnp.array([control.move[0], 0.0, control.move[1]]))
-    target_vel = s.target_vel + spec.velocity_smooth * (vel_new - s.target_vel)
-    strafe = s.strafe + spec.strafe_smooth * (control.strafe - s.strafe)
-    vnorm = jnp.linalg.norm(target_vel)
-    vel_dir = jnp.where(vnorm < 1e-5, s.target_dir, target_vel / jnp.maximum(vnorm, 1e-8))
-    dir_new = mix_directions(vel_dir, cam, strafe)
-    target_dir = mix_directions(s.target_dir, dir_new, spec.direction_smooth)
-    crouch = s.crouch + spec.crouch_smooth * (control.crouch - s.crouch)
+    with jax.named_scope("1_stick"):
+        cam = control.camera_dir * jnp.array([1.0, 0.0, 1.0])
+        cam = cam / jnp.maximum(jnp.linalg.norm(cam), 1e-8)
+        speed = rig.walk_speed + (rig.jog_speed - rig.walk_speed) * control.run
+        vel_new = speed * rotate_yaw(yaw_of(cam), jnp.array([control.move[0], 0.0, control.move[1]]))
+        target_vel = s.target_vel + spec.velocity_smooth * (vel_new - s.target_vel)
+        strafe = s.strafe + spec.strafe_smooth * (control.strafe - s.strafe)
+        vnorm = jnp.linalg.norm(target_vel)
+        vel_dir = jnp.where(vnorm < 1e-5, s.target_dir, target_vel / jnp.maximum(vnorm, 1e-8))
+        dir_new = mix_directions(vel_dir, cam, strafe)
+        target_dir = mix_directions(s.target_dir, dir_new, spec.direction_smooth)
+        crouch = s.crouch + spec.crouch_smooth * (control.crouch - s.crouch)
 
     # --- gait at the current point ---------------------------------------------------------
-    stand = 1.0 - jnp.clip(vnorm / 0.1, 0.0, 1.0)
-    g_stand = jnp.array([1.0, 0, 0, 0, 0, 0]) * stand
-    g_crouch = jnp.array([0.0, 0, 0, 1, 0, 0]) * crouch
-    g_jog = jnp.array([0.0, 0, 1, 0, 0, 0])
-    g_walk = jnp.array([0.0, 1, 0, 0, 0, 0])
-    g_target = jnp.where(vnorm < 0.1, g_stand,
-                         jnp.where(crouch > 0.1, g_crouch, jnp.where(control.run > 0, g_jog, g_walk)))
-    gait_now = s.traj_gait_by_kind[:, NOW]
-    g_now = gait_now + spec.gait_smooth * (g_target - gait_now)
+    with jax.named_scope("2_gait"):
+        stand = 1.0 - jnp.clip(vnorm / 0.1, 0.0, 1.0)
+        g_stand = jnp.array([1.0, 0, 0, 0, 0, 0]) * stand
+        g_crouch = jnp.array([0.0, 0, 0, 1, 0, 0]) * crouch
+        g_jog = jnp.array([0.0, 0, 1, 0, 0, 0])
+        g_walk = jnp.array([0.0, 1, 0, 0, 0, 0])
+        g_target = jnp.where(vnorm < 0.1, g_stand,
+                             jnp.where(crouch > 0.1, g_crouch, jnp.where(control.run > 0, g_jog, g_walk)))
+        gait_now = s.traj_gait_by_kind[:, NOW]
+        g_now = gait_now + spec.gait_smooth * (g_target - gait_now)
 
     # --- future trajectory blend ----------------------------------------------------------
-    t = (np.arange(NOW + 1, LENGTH, dtype=np.float32) - NOW) / (LENGTH / 2)
-    log_rest = np.log1p(-t).astype(np.float32)  # (1 - t) ** bias = exp(bias log(1 - t))
-    resp = control.responsive > 0.5
-    bias_pos = jnp.where(resp, 2.0, 0.5 + 0.5 * strafe)
-    bias_dir = jnp.where(resp, 5.0 + (3.0 - 5.0) * strafe, 2.0 + (0.5 - 2.0) * strafe)
-    scale_pos = 1.0 - jnp.exp(bias_pos * log_rest)
-    scale_dir = 1.0 - jnp.exp(bias_dir * log_rest)
-    px, py, pz = s.traj_pos_by_axis
-    sdx, sdy, sdz = s.traj_dir_by_axis
-    deltas = jnp.stack([px[NOW + 1:] - px[NOW:-1], pz[NOW + 1:] - pz[NOW:-1]])  # (2, 59)
-    blended = deltas + scale_pos * (target_vel[::2, None] - deltas)
-    fut = jnp.stack([px[NOW], pz[NOW]])[:, None] + blended @ _CUMSUM  # running sums
-    yaw_fut = mix_yaws(jnp.arctan2(sdx[NOW + 1:], sdz[NOW + 1:]),
-                       yaw_of(target_dir), scale_dir)
-    pos_x = jnp.concatenate([px[:NOW + 1], fut[0]])
-    pos_z = jnp.concatenate([pz[:NOW + 1], fut[1]])
-    dir_x = jnp.concatenate([sdx[:NOW + 1], jnp.sin(yaw_fut)])
-    dir_z = jnp.concatenate([sdz[:NOW + 1], jnp.cos(yaw_fut)])
+    with jax.named_scope("3_future"):
+        t = (np.arange(NOW + 1, LENGTH, dtype=np.float32) - NOW) / (LENGTH / 2)
+        log_rest = np.log1p(-t).astype(np.float32)  # (1 - t) ** bias = exp(bias log(1 - t))
+        resp = control.responsive > 0.5
+        bias_pos = jnp.where(resp, 2.0, 0.5 + 0.5 * strafe)
+        bias_dir = jnp.where(resp, 5.0 + (3.0 - 5.0) * strafe, 2.0 + (0.5 - 2.0) * strafe)
+        scale_pos = 1.0 - jnp.exp(bias_pos * log_rest)
+        scale_dir = 1.0 - jnp.exp(bias_dir * log_rest)
+        px, py, pz = s.traj_pos_by_axis
+        sdx, sdy, sdz = s.traj_dir_by_axis
+        deltas = jnp.stack([px[NOW + 1:] - px[NOW:-1], pz[NOW + 1:] - pz[NOW:-1]])  # (2, 59)
+        blended = deltas + scale_pos * (target_vel[::2, None] - deltas)
+        fut = jnp.stack([px[NOW], pz[NOW]])[:, None] + blended @ _CUMSUM  # running sums
+        yaw_fut = mix_yaws(jnp.arctan2(sdx[NOW + 1:], sdz[NOW + 1:]),
+                           yaw_of(target_dir), scale_dir)
+        pos_x = jnp.concatenate([px[:NOW + 1], fut[0]])
+        pos_z = jnp.concatenate([pz[:NOW + 1], fut[1]])
+        dir_x = jnp.concatenate([sdx[:NOW + 1], jnp.sin(yaw_fut)])
+        dir_z = jnp.concatenate([sdz[:NOW + 1], jnp.cos(yaw_fut)])
 
     # --- heights (one batched terrain query: future points, then side probes) -------------------
-    # the points the network sees, NOW among them: every 10th, taken as strided slices
-    # (an index array becomes a gather whose vmapped layout a CPU cannot vectorise)
-    idx = slice(0, LENGTH, 10)
-    n_idx = len(range(LENGTH)[idx])
-    yaw = jnp.arctan2(dir_x[idx], dir_z[idx])
-    side_x, side_z = rotate_yaw_xz(yaw, WIDTH, 0.0)
-    qx = jnp.concatenate([pos_x[NOW:], pos_x[idx] + side_x, pos_x[idx] - side_x])
-    qz = jnp.concatenate([pos_z[NOW:], pos_z[idx] + side_z, pos_z[idx] - side_z])
-    hq = terrain.sample(qx, qz)
-    n_fut = LENGTH - NOW
-    pos_y = jnp.concatenate([py[:NOW], hq[:n_fut]])
-    root_h = jnp.mean(pos_y[::10])
-    root_pos = jnp.array([pos_x[NOW], root_h, pos_z[NOW]])
-    root_yaw = yaw[NOW // 10]
+    with jax.named_scope("4_heights"):
+        # the points the network sees, NOW among them: every 10th, taken as strided slices
+        # (an index array becomes a gather whose vmapped layout a CPU cannot vectorise)
+        idx = slice(0, LENGTH, 10)
+        n_idx = len(range(LENGTH)[idx])
+        yaw = jnp.arctan2(dir_x[idx], dir_z[idx])
+        side_x, side_z = rotate_yaw_xz(yaw, WIDTH, 0.0)
+        qx = jnp.concatenate([pos_x[NOW:], pos_x[idx] + side_x, pos_x[idx] - side_x])
+        qz = jnp.concatenate([pos_z[NOW:], pos_z[idx] + side_z, pos_z[idx] - side_z])
+        hq = terrain.sample(qx, qz)
+        n_fut = LENGTH - NOW
+        pos_y = jnp.concatenate([py[:NOW], hq[:n_fut]])
+        root_h = jnp.mean(pos_y[::10])
+        root_pos = jnp.array([pos_x[NOW], root_h, pos_z[NOW]])
+        root_yaw = yaw[NOW // 10]
 
     # --- network input ------------------------------------------------------------------------
-    traj_x_cs, traj_z_cs = rotate_yaw_xz(-root_yaw, pos_x[idx] - root_pos[0], pos_z[idx] - root_pos[2])
-    dir_x_cs, dir_z_cs = rotate_yaw_xz(-root_yaw, dir_x[idx], dir_z[idx])
-    past = slice(0, NOW, 10)
-    n_past = len(range(LENGTH)[past])
-    g = jnp.concatenate([s.traj_gait_by_kind[:, past],
-                         jnp.broadcast_to(g_now[:, None], (6, n_idx - n_past))], 1)
-    g = g * np.array([1, 1, 1, 1, 1, 0], np.float32)[:, None]  # the demo feeds the bump gait as 0
-    prev_pos = jnp.array([px[NOW - 1], s.traj_height[NOW - 1], pz[NOW - 1]])
-    prev_yaw = jnp.arctan2(sdx[NOW - 1], sdz[NOW - 1])
-    joint_pos_cs = rotate_yaw(-prev_yaw, s.joint_pos - prev_pos)
-    joint_vel_cs = rotate_yaw(-prev_yaw, s.joint_vel)
-    h_r = hq[n_fut:n_fut + n_idx] - root_h
-    h_c = pos_y[idx] - root_h
-    h_l = hq[n_fut + n_idx:] - root_h
-    x = jnp.concatenate([traj_x_cs, traj_z_cs, dir_x_cs, dir_z_cs,
-                         g.reshape(-1), joint_pos_cs.reshape(-1), joint_vel_cs.reshape(-1),
-                         h_r, h_c, h_l])
-    y = _network(spec, x, s.phase)
+    with jax.named_scope("5_input"):
+        traj_x_cs, traj_z_cs = rotate_yaw_xz(-root_yaw, pos_x[idx] - root_pos[0], pos_z[idx] - root_pos[2])
+        dir_x_cs, dir_z_cs = rotate_yaw_xz(-root_yaw, dir_x[idx], dir_z[idx])
+        past = slice(0, NOW, 10)
+        n_past = len(range(LENGTH)[past])
+        g = jnp.concatenate([s.traj_gait_by_kind[:, past],
+                             jnp.broadcast_to(g_now[:, None], (6, n_idx - n_past))], 1)
+        g = g * np.array([1, 1, 1, 1, 1, 0], np.float32)[:, None]  # the demo feeds the bump gait as 0
+        prev_pos = jnp.array([px[NOW - 1], s.traj_height[NOW - 1], pz[NOW - 1]])
+        prev_yaw = jnp.arctan2(sdx[NOW - 1], sdz[NOW - 1])
+        joint_pos_cs = rotate_yaw(-prev_yaw, s.joint_pos - prev_pos)
+        joint_vel_cs = rotate_yaw(-prev_yaw, s.joint_vel)
+        h_r = hq[n_fut:n_fut + n_idx] - root_h
+        h_c = pos_y[idx] - root_h
+        h_l = hq[n_fut + n_idx:] - root_h
+        x = jnp.concatenate([traj_x_cs, traj_z_cs, dir_x_cs, dir_z_cs,
+                             g.reshape(-1), joint_pos_cs.reshape(-1), joint_vel_cs.reshape(-1),
+                             h_r, h_c, h_l])
+    with jax.named_scope("6_network"):
+        y = _network(spec, x, s.phase)
 
     # --- pose ---------------------------------------------------------------------------------
-    ypos = y[lay.y_joint_pos:lay.y_joint_vel].reshape(J, 3)
-    yvel = y[lay.y_joint_vel:lay.y_joint_rot].reshape(J, 3)
-    yrot = y[lay.y_joint_rot:lay.y_dim].reshape(J, 3)
-    contacts = y[lay.y_contacts:lay.y_contacts + 4]
-    pos = rotate_yaw(root_yaw, ypos) + root_pos
-    vel = rotate_yaw(root_yaw, yvel)
-    root_q = quat.quat_from_axis_angle(jnp.array([0.0, 1.0, 0.0]), root_yaw)
-    rot = quat.quat_mul(root_q, quat.quat_exp(yrot))
-    joint_pos = (s.joint_pos + vel) + spec.joint_smooth * (pos - (s.joint_pos + vel))
-    out_pos, out_rot, foot = joint_pos, rot, s.foot
+    with jax.named_scope("7_pose"):
+        ypos = y[lay.y_joint_pos:lay.y_joint_vel].reshape(J, 3)
+        yvel = y[lay.y_joint_vel:lay.y_joint_rot].reshape(J, 3)
+        yrot = y[lay.y_joint_rot:lay.y_dim].reshape(J, 3)
+        contacts = y[lay.y_contacts:lay.y_contacts + 4]
+        pos = rotate_yaw(root_yaw, ypos) + root_pos
+        vel = rotate_yaw(root_yaw, yvel)
+        root_q = quat.quat_from_axis_angle(jnp.array([0.0, 1.0, 0.0]), root_yaw)
+        rot = quat.quat_mul(root_q, quat.quat_exp(yrot))
+        joint_pos = (s.joint_pos + vel) + spec.joint_smooth * (pos - (s.joint_pos + vel))
+        out_pos, out_rot, foot = joint_pos, rot, s.foot
     if spec.use_foot_ik:
-        facing = rotate_yaw(root_yaw, jnp.array([0.0, 0.0, 1.0]))
-        foot, out_pos, out_rot = foot_ik.solve(spec.ik, s.foot, joint_pos, rot, contacts, terrain,
-                                               facing)
+        with jax.named_scope("8_foot_ik"):
+            facing = rotate_yaw(root_yaw, jnp.array([0.0, 0.0, 1.0]))
+            foot, out_pos, out_rot = foot_ik.solve(spec.ik, s.foot, joint_pos, rot, contacts, terrain,
+                                                   facing)
 
     # --- post_render: trajectory and phase update ----------------------------------------------
-    # every array moves one point into the past; the future is Y's, from the new root
-    stand_amount = (1.0 - g_now[0]) ** 0.25
-    gait = jnp.concatenate([s.traj_gait_by_kind[:, 1:NOW],
-                            jnp.broadcast_to(g_now[:, None], (6, LENGTH - NOW + 1))], 1)
-    heights = jnp.concatenate([s.traj_height[1:NOW], root_h[None], root_h[None], s.traj_height[NOW + 1:]])
-    ux, uz = rotate_yaw_xz(root_yaw, y[lay.y_root_vel], y[lay.y_root_vel + 1])
-    now_x, now_y, now_z = pos_x[NOW] + stand_amount * ux, pos_y[NOW], pos_z[NOW] + stand_amount * uz
-    now_dx, now_dz = rotate_yaw_xz(stand_amount * -y[lay.y_root_angvel], dir_x[NOW], dir_z[NOW])
-    # the new root's yaw as its cosine and sine (no atan2, cos, sin: fused into the 59
-    # future points below, XLA would compute those three once per point)
-    now_len = jnp.maximum(jnp.sqrt(now_dx * now_dx + now_dz * now_dz), 1e-8)
-    new_cos, new_sin = now_dz / now_len, now_dx / now_len
-    w = NOW // 10
-    yb = jnp.stack([y[lay.y_future + w * b:lay.y_future + w * b + w + 1] for b in range(4)])
-    fut_x, fut_z, fut_dx, fut_dz = yb @ _FUTURE_FROM_Y  # Holden reads one past each block
-    fx, fz = rotate_cs_xz(new_cos, new_sin, fut_x, fut_z)
-    fdx, fdz = rotate_cs_xz(new_cos, new_sin, fut_dx, fut_dz)
-    fdn = jnp.maximum(jnp.sqrt(fdx * fdx + fdz * fdz), 1e-8)
-    zeros = jnp.zeros(LENGTH - NOW - 1, pos_x.dtype)
-    traj_pos = jnp.stack([jnp.concatenate([pos_x[1:NOW + 1], now_x[None], fx + now_x]),
-                          jnp.concatenate([pos_y[1:NOW + 1], now_y[None], zeros + now_y]),
-                          jnp.concatenate([pos_z[1:NOW + 1], now_z[None], fz + now_z])])
-    traj_dir = jnp.stack([jnp.concatenate([dir_x[1:NOW + 1], now_dx[None], fdx / fdn]),
-                          jnp.concatenate([sdy[1:NOW + 1], sdy[NOW:NOW + 1], zeros]),
-                          jnp.concatenate([dir_z[1:NOW + 1], now_dz[None], fdz / fdn])])
-    new_phase = jnp.mod(s.phase + (stand_amount * 0.9 + 0.1) * 2 * jnp.pi * y[lay.y_dphase], 2 * jnp.pi)
+    with jax.named_scope("9_post_render"):
+        # every array moves one point into the past; the future is Y's, from the new root
+        stand_amount = (1.0 - g_now[0]) ** 0.25
+        gait = jnp.concatenate([s.traj_gait_by_kind[:, 1:NOW],
+                                jnp.broadcast_to(g_now[:, None], (6, LENGTH - NOW + 1))], 1)
+        heights = jnp.concatenate([s.traj_height[1:NOW], root_h[None], root_h[None], s.traj_height[NOW + 1:]])
+        ux, uz = rotate_yaw_xz(root_yaw, y[lay.y_root_vel], y[lay.y_root_vel + 1])
+        now_x, now_y, now_z = pos_x[NOW] + stand_amount * ux, pos_y[NOW], pos_z[NOW] + stand_amount * uz
+        now_dx, now_dz = rotate_yaw_xz(stand_amount * -y[lay.y_root_angvel], dir_x[NOW], dir_z[NOW])
+        # the new root's yaw as its cosine and sine (no atan2, cos, sin: fused into the 59
+        # future points below, XLA would compute those three once per point)
+        now_len = jnp.maximum(jnp.sqrt(now_dx * now_dx + now_dz * now_dz), 1e-8)
+        new_cos, new_sin = now_dz / now_len, now_dx / now_len
+        w = NOW // 10
+        yb = jnp.stack([y[lay.y_future + w * b:lay.y_future + w * b + w + 1] for b in range(4)])
+        fut_x, fut_z, fut_dx, fut_dz = yb @ _FUTURE_FROM_Y  # Holden reads one past each block
+        fx, fz = rotate_cs_xz(new_cos, new_sin, fut_x, fut_z)
+        fdx, fdz = rotate_cs_xz(new_cos, new_sin, fut_dx, fut_dz)
+        fdn = jnp.maximum(jnp.sqrt(fdx * fdx + fdz * fdz), 1e-8)
+        zeros = jnp.zeros(LENGTH - NOW - 1, pos_x.dtype)
+        traj_pos = jnp.stack([jnp.concatenate([pos_x[1:NOW + 1], now_x[None], fx + now_x]),
+                              jnp.concatenate([pos_y[1:NOW + 1], now_y[None], zeros + now_y]),
+                              jnp.concatenate([pos_z[1:NOW + 1], now_z[None], fz + now_z])])
+        traj_dir = jnp.stack([jnp.concatenate([dir_x[1:NOW + 1], now_dx[None], fdx / fdn]),
+                              jnp.concatenate([sdy[1:NOW + 1], sdy[NOW:NOW + 1], zeros]),
+                              jnp.concatenate([dir_z[1:NOW + 1], now_dz[None], fdz / fdn])])
+        new_phase = jnp.mod(s.phase + (stand_amount * 0.9 + 0.1) * 2 * jnp.pi * y[lay.y_dphase], 2 * jnp.pi)
 
     new_state = ControllerState(
         traj_pos_by_axis=traj_pos, traj_dir_by_axis=traj_dir, traj_gait_by_kind=gait, traj_height=heights,

@@ -6,10 +6,37 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from experiments.bench.common import controller_network, paced, pfnn_flops, run_command, startup_twice, timeit
+from experiments.bench.common import (
+    controller_network,
+    paced,
+    pfnn_flops,
+    run_command,
+    stages_in_own_process,
+    startup_twice,
+    timeit,
+)
 from experiments.bench.kernels import bench_gemm
 from pfnn_jax import reference
 from pfnn_jax.compile_options import runtime_jit
+
+
+def batch_workload(spec, n, frames):
+    """The batched rows' workload: n characters from random starts (seeded by n), each
+    walking its own random direction for ``frames`` frames: (states, controls)."""
+    from pfnn_jax import controller
+
+    rng = np.random.default_rng(n)
+    starts = jnp.asarray(np.c_[rng.uniform(-500, 500, n), np.zeros(n), rng.uniform(-500, 500, n)],
+                         jnp.float32)
+    states = jax.vmap(lambda p: controller.initial_state(spec, p))(starts)
+    ang = jnp.asarray(rng.uniform(0, 2 * np.pi, n), jnp.float32)
+    moves = jnp.stack([jnp.sin(ang), jnp.cos(ang)], -1)
+
+    def script(m):
+        return jax.tree_util.tree_map(lambda a: jnp.broadcast_to(a, (frames, *a.shape)),
+                                      controller.Control.make(move=m))
+
+    return states, jax.vmap(script)(moves)
 
 
 def suite_controller(quick=False):
@@ -80,17 +107,7 @@ def suite_controller(quick=False):
     roll = jax.jit(jax.vmap(controller.rollout, in_axes=(None, 0, 0, None)))
     for n in counts:
         frames = 30 if n <= 1024 else 8
-        rng = np.random.default_rng(n)
-        starts = jnp.asarray(np.c_[rng.uniform(-500, 500, n), np.zeros(n), rng.uniform(-500, 500, n)],
-                             jnp.float32)
-        states = jax.vmap(lambda p: controller.initial_state(spec, p))(starts)
-        ang = jnp.asarray(rng.uniform(0, 2 * np.pi, n), jnp.float32)
-        moves = jnp.stack([jnp.sin(ang), jnp.cos(ang)], -1)
-        def script(m, frames=frames):
-            return jax.tree_util.tree_map(lambda a: jnp.broadcast_to(a, (frames,) + a.shape),
-                                          controller.Control.make(move=m))
-
-        cs = jax.vmap(script)(moves)
+        states, cs = batch_workload(spec, n, frames)
         t = timeit(lambda states=states, cs=cs: jax.block_until_ready(
             roll(spec, states, cs, terr)[1]["gpos"]), min_reps=2, min_time=0.2 if quick else 1.0)
         scale.append({"characters": n, "frames": frames, "char_frames_s": n * frames / t,
@@ -101,6 +118,13 @@ def suite_controller(quick=False):
     g = bench_gemm((1024,), quick)[0]
     gemm_rate = max(v for k, v in g.items() if k.endswith("_gflops")) * 1e9
     gemm_bound = gemm_rate / pfnn_flops(1)
+
+    # where 1,024 characters' frame goes, stage by stage (XLA's kernel trace)
+    n_st = 64 if quick else 1024
+    st_ms = stages_in_own_process("controller", n_st, 5 if quick else 20)["controller_ms"]
+    total = sum(st_ms.values())
+    stages = [{"stage": k, "ms_per_frame_traced": v, "share": v / total}
+              for k, v in sorted(st_ms.items(), key=lambda kv: -kv[1])]
 
     # peak memory of the play command (a separate process, as a user runs it)
     frames = 300 if quick else 1200
@@ -125,6 +149,7 @@ def suite_controller(quick=False):
                **entry_cost,
                "char_frames_s_1024": next(r["char_frames_s"] for r in scale if r["characters"] == 1024),
                "network_gemm_bound_char_frames_s": gemm_bound,
+               f"stages_{n_st}_network_share": sum(r["share"] for r in stages if r["stage"] == "6_network"),
                "play_peak_rss_mb": play["peak_rss_mb"], "play_frames": frames,
                # the start-up pair: the first run fills a fresh cache, the second loads it
                "play_peak_rss_mb_filling_cache": cold["peak_rss_mb"],
@@ -135,7 +160,7 @@ def suite_controller(quick=False):
                "play_startup_speedup": cold["timing"]["first_chunk_ready_s"]
                / warm["timing"]["first_chunk_ready_s"],
                "seed_paper_unity_rss_mb": 1237}
-    return {"controller": rows, "characters": scale, "summary": summary,
+    return {"controller": rows, "characters": scale, "stages": stages, "summary": summary,
             "targets": {"cubic_ms_per_frame_call": "<= 0.3", "cubic_over_numpy_reference": ">= 5",
                         "char_frames_s_1024": ">= 30000", "play_peak_rss_mb": "vs 1,237 MB (Unity runtime)",
                         "play_startup_speedup": ">= 3 (second run, persistent compilation cache)"}}

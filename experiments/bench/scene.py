@@ -2,14 +2,17 @@
 
 from __future__ import annotations
 
-import json
-from pathlib import Path
-
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from experiments.bench.common import controller_network, run_command, startup_twice, timeit
+from experiments.bench.common import (
+    controller_network,
+    run_command,
+    stages_in_own_process,
+    startup_twice,
+    timeit,
+)
 
 
 def setup(n, frames):
@@ -44,16 +47,7 @@ def run_stages(n, frames):
     trace needs a flag set before jax starts): a row per stage, ms per frame under the
     tracer and its share of the scene's own stages (all but the controller), and the
     controller's kernel time in the scene and alone."""
-    import subprocess
-    import sys
-
-    done = subprocess.run([sys.executable, "-m", "experiments.bench.stages", "--scenes", str(n),
-                           "--frames", str(frames)], capture_output=True, text=True,
-                          cwd=Path(__file__).resolve().parents[2])
-    if done.returncode != 0:
-        tail = (done.stderr.strip().splitlines() or ["(no output)"])[-1]
-        raise RuntimeError(f"python -m experiments.bench.stages failed: {tail}")
-    res = json.loads(done.stdout.strip().splitlines()[-1])
+    res = stages_in_own_process("scene", n, frames)
     ms = res["scene_ms"]
     ctrl = sum(v for k, v in ms.items() if k.startswith("1_controller"))
     own = sum(ms.values()) - ctrl
