@@ -1,22 +1,22 @@
 """Where a jitted call's time goes, stage by stage, from XLA's own trace.
 
-A stage is a ``jax.named_scope`` whose name starts with a digit: the controller's frame
-is a recipe of them (``1_stick`` .. ``6_network`` .. ``8_foot_ik``, ``9_post_render``), and
-so is the scene's step (``1_controller``, ``2_objects``, ``3_5_interactions_layers_ik``
-with its ``3_clip_layer`` .. ``4_limb_ik``, ``6_contacts``, ``7_settle``). Each XLA kernel of the
-compiled program carries the scopes it was traced in (its ``op_name``); the trace's
-per-kernel events (``jax.profiler``, which records them on the CPU only with
-``--xla_cpu_enable_xprof_traceme=true`` in ``XLA_FLAGS`` before jax starts) give the time
-of each, summed here per stage. A kernel that XLA fused across stages counts in the stage
-of its last (root) operation.
+A stage is a ``jax.named_scope`` whose name starts with a digit. The controller's frame
+is a recipe of them (``1_stick`` .. ``6_network`` .. ``8_foot_ik``, ``9_post_render``),
+and so is the scene's step (``1_controller``, ``2_objects``,
+``3_5_interactions_layers_ik`` with its ``3_clip_layer`` .. ``4_limb_ik``,
+``6_contacts``, ``7_settle``). Each XLA kernel of the compiled program carries the scopes
+it was traced in (its ``op_name``); the trace's per-kernel events (``jax.profiler``, which
+records them on the CPU only with ``--xla_cpu_enable_xprof_traceme=true`` in
+``XLA_FLAGS`` before jax starts) give the time of each, summed here per stage. A kernel
+that XLA fused across stages counts in the stage of its last (root) operation.
 
 ``python -m experiments.bench.stages [--what scene|controller] [--n 256] [--frames 60]``
 prints, as JSON, per frame: the stages of ``--n`` vmapped scenes (the scene suite's
 playground and walk) and the kernel time of as many controllers alone, or the stages of
-``--n`` vmapped controllers walking on flat ground (the controller suite's batch).
-``bench --suite scene`` and ``--suite controller`` run it in its own process and print
-the table. Times are under the tracer, which adds a little to
-every kernel: compare stages with one another, not with untraced figures.
+``--n`` vmapped controllers (the controller suite's batched workload). ``bench --suite
+scene`` and ``--suite controller`` run it in a process of its own and print the table.
+Times are under the tracer, which adds a little to every kernel: compare stages with one
+another, not with untraced figures.
 """
 
 from __future__ import annotations
@@ -117,13 +117,14 @@ def controller_stages(n: int, frames: int) -> dict:
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(prog="python -m experiments.bench.stages", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--what", choices=("scene", "controller"), default="scene")
     ap.add_argument("--n", type=int, default=256, help="scenes or characters, vmapped")
     ap.add_argument("--frames", type=int, default=60)
     args = ap.parse_args(argv)
     if args.n < 1 or args.frames < 1:
-        raise SystemExit("error: --n and --frames must be at least 1")
+        ap.error("--n and --frames must be at least 1")
     if TRACE_FLAG not in os.environ.get("XLA_FLAGS", ""):  # the flag must be set before jax starts
         env = {**os.environ, "XLA_FLAGS": f"{os.environ.get('XLA_FLAGS', '')} {TRACE_FLAG}".strip()}
         argv = sys.argv[1:] if argv is None else list(argv)
@@ -133,4 +134,6 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
-    main()
+    from pfnn_jax.io.errors import guard
+
+    raise SystemExit(guard("bench.stages", main))
