@@ -35,11 +35,13 @@ TRACE_FLAG = "--xla_cpu_enable_xprof_traceme=true"
 UNSCOPED = "(no stage)"
 _INSTR = re.compile(r"\s*(?:ROOT )?%?([\w.\-]+) = .*?metadata=\{([^}]*)\}")
 _OP_NAME = re.compile(r'op_name="([^"]*)"')
+_STAGE = re.compile(r"(?:\w+\()*(\d+_\w+?)\)*")
 
 
 def stage_of(op_name: str) -> str:
-    """The stage path of an HLO op_name: its scopes that start with a digit, joined by '/'."""
-    parts = [p for p in op_name.split("/") if re.fullmatch(r"\d+_\w+", p)]
+    """The stage path of an HLO op_name: its scopes that start with a digit, joined by '/'
+    (a scope traced inside a transform is written ``vmap(6_network)``: its name counts)."""
+    parts = [m.group(1) for p in op_name.split("/") if (m := _STAGE.fullmatch(p))]
     return "/".join(parts) or UNSCOPED
 
 
