@@ -7,7 +7,9 @@ are printed as a table and saved as JSON (with machine, versions and git hash) u
 
 One module per suite (``kernels``, ``data``, ``train``, ``controller``, ``scene``,
 ``quality``), what they share in ``common`` (the timing helper, the FLOP count, the
-stand-in normalisation and network, the table printer), the command in ``cli``.
+stand-in normalisation and network, the table printer), the command in ``cli``, and in
+``stages`` the stage-by-stage kernel times from XLA's own trace (``python -m
+experiments.bench.stages``), which the controller and scene suites print.
 
 Suite ``kernels`` (issue 2):
   * float32 GEMM rate, numpy and XLA, for the network's wide-GEMM shapes;
