@@ -93,18 +93,6 @@ def controller_network():
     return params, norm, "init_pfnn (../shared absent)"
 
 
-def stages_in_own_process(what, n, frames):
-    """``python -m experiments.bench.stages --what WHAT --n N --frames T`` (XLA's kernel
-    trace needs a flag set before jax starts, so in a process of its own): its JSON."""
-    done = subprocess.run([sys.executable, "-m", "experiments.bench.stages", "--what", what, "--n", str(n),
-                           "--frames", str(frames)], capture_output=True, text=True,
-                          cwd=Path(__file__).resolve().parents[2])
-    if done.returncode != 0:
-        tail = (done.stderr.strip().splitlines() or ["(no output)"])[-1]
-        raise RuntimeError(f"python -m experiments.bench.stages --what {what} failed: {tail}")
-    return json.loads(done.stdout.strip().splitlines()[-1])
-
-
 def run_command(module, args, params, norm, source, out_name, cache_dir=None):
     """Run ``python -m module --weights W args --out TMP/out_name`` as a user would (a
     separate process) and return its metrics.json with ``wall_s``, the process's wall time;

@@ -6,15 +6,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from experiments.bench.common import (
-    controller_network,
-    paced,
-    pfnn_flops,
-    run_command,
-    stages_in_own_process,
-    startup_twice,
-    timeit,
-)
+from experiments.bench import stages as bench_stages
+from experiments.bench.common import controller_network, paced, pfnn_flops, run_command, startup_twice, timeit
 from experiments.bench.kernels import bench_gemm
 from pfnn_jax import reference
 from pfnn_jax.compile_options import runtime_jit
@@ -121,10 +114,8 @@ def suite_controller(quick=False):
 
     # where 1,024 characters' frame goes, stage by stage (XLA's kernel trace)
     n_st = 64 if quick else 1024
-    st_ms = stages_in_own_process("controller", n_st, 5 if quick else 20)["controller_ms"]
-    total = sum(st_ms.values())
-    stages = [{"stage": k, "ms_per_frame_traced": v, "share": v / total}
-              for k, v in sorted(st_ms.items(), key=lambda kv: -kv[1])]
+    st_ms = bench_stages.in_own_process("controller", n_st, 5 if quick else 20)["controller_ms"]
+    stages = bench_stages.stage_rows(st_ms, "share", sum(st_ms.values()))
 
     # peak memory of the play command (a separate process, as a user runs it)
     frames = 300 if quick else 1200

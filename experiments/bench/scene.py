@@ -6,23 +6,19 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from experiments.bench.common import (
-    controller_network,
-    run_command,
-    stages_in_own_process,
-    startup_twice,
-    timeit,
-)
+from experiments.bench import stages as bench_stages
+from experiments.bench.common import controller_network, run_command, startup_twice, timeit
 
 
-def setup(n, frames):
+def setup(n, frames, network=None):
     """The suite's workload: the demo playground (door, two chairs, a box, rough ground),
     n characters walking forwards from a row of starts, as n vmapped one-character scenes
-    and as n vmapped controllers on the same terrain (states and ``frames`` controls)."""
+    and as n vmapped controllers on the same terrain (states and ``frames`` controls).
+    ``network``: (params, norm, source) already loaded, else :func:`controller_network`."""
     from experiments import demo_scene
     from pfnn_jax import controller, scene
 
-    params, norm, source = controller_network()
+    params, norm, source = network or controller_network()
     terrain = demo_scene.rugged_terrain()
     objects, interactions, _ = demo_scene.playground(terrain)
     cspec = controller.make_spec(params, norm)
@@ -47,16 +43,11 @@ def run_stages(n, frames):
     trace needs a flag set before jax starts): a row per stage, ms per frame under the
     tracer and its share of the scene's own stages (all but the controller), and the
     controller's kernel time in the scene and alone."""
-    res = stages_in_own_process("scene", n, frames)
+    res = bench_stages.in_own_process("scene", n, frames)
     ms = res["scene_ms"]
     ctrl = sum(v for k, v in ms.items() if k.startswith("1_controller"))
     own = sum(ms.values()) - ctrl
-
-    def share(k, v):
-        return v / own if own > 0 and not k.startswith("1_controller") else float("nan")
-
-    rows = [{"stage": k, "ms_per_frame_traced": v, "share_of_scene_own": share(k, v)}
-            for k, v in sorted(ms.items(), key=lambda kv: -kv[1])]
+    rows = bench_stages.stage_rows(ms, "share_of_scene_own", own, skip="1_controller")
     return {"rows": rows, "scene_own_ms": own, "controller_in_scene_ms": ctrl,
             "controller_alone_ms": res["controller_alone_ms"]}
 
@@ -73,9 +64,9 @@ def suite_scene(quick=False):
     frames = 60 if quick else 240
     rows = []
     counts = (1, 16) if quick else (1, 256)
+    params, norm, source = controller_network()
     for n in counts:
-        s = setup(n, frames)
-        params, norm, source = s["params"], s["norm"], s["network"]
+        s = setup(n, frames, (params, norm, source))
         s_roll = jax.jit(jax.vmap(scene.rollout, in_axes=(None, 0, 0)))
         c_roll = jax.jit(jax.vmap(controller.rollout, in_axes=(None, 0, 0, None)))
 

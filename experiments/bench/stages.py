@@ -27,6 +27,7 @@ import gzip
 import json
 import os
 import re
+import subprocess
 import sys
 import tempfile
 from pathlib import Path
@@ -80,6 +81,28 @@ def stage_times(fn, args, *, calls: int = 3, frames: int = 1) -> dict[str, float
     if not total:
         raise RuntimeError("the trace holds no events of the program's kernels")
     return {k: v / 1e3 / (calls * frames) for k, v in sorted(total.items())}
+
+
+def in_own_process(what: str, n: int, frames: int) -> dict:
+    """``python -m experiments.bench.stages --what WHAT --n N --frames T`` in a process of
+    its own (the tracing flag must be set before jax starts): its JSON."""
+    done = subprocess.run([sys.executable, "-m", "experiments.bench.stages", "--what", what, "--n", str(n),
+                           "--frames", str(frames)], capture_output=True, text=True,
+                          cwd=Path(__file__).resolve().parents[2])
+    if done.returncode != 0:
+        tail = (done.stderr.strip().splitlines() or ["(no output)"])[-1]
+        raise RuntimeError(f"python -m experiments.bench.stages --what {what} failed: {tail}")
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+def stage_rows(ms: dict[str, float], share_name: str, total: float, skip: str | None = None) -> list[dict]:
+    """Table rows, slowest stage first: its ms per frame and its share of ``total`` (NaN
+    for the stages under ``skip``, which the total leaves out)."""
+    def share(k, v):
+        return float("nan") if (skip and k.startswith(skip)) or total <= 0 else v / total
+
+    return [{"stage": k, "ms_per_frame_traced": v, share_name: share(k, v)}
+            for k, v in sorted(ms.items(), key=lambda kv: -kv[1])]
 
 
 def scene_stages(n: int, frames: int) -> dict:
