@@ -120,3 +120,47 @@ def test_unknown_rng_and_config_list_agree():
         c = dataclasses.replace(cfg, model=dataclasses.replace(cfg.model, dropout_rng=rng))
         bad = [p for p in train_pfnn.validate(c) if "dropout_rng" in p]
         assert bool(bad) == (rng not in dropout.RNGS), (rng, bad)
+
+
+# Threefry-2x32-20 known-answer vectors (Random123's kat_vectors): key, counter -> words
+_THREEFRY_KAT = [((0x00000000, 0x00000000), (0x00000000, 0x00000000), (0x6B200159, 0x99BA4EFE)),
+                 ((0xFFFFFFFF, 0xFFFFFFFF), (0xFFFFFFFF, 0xFFFFFFFF), (0x1CB996FC, 0xBB002BE7)),
+                 ((0x13198A2E, 0x03707344), (0x243F6A88, 0x85A308D3), (0xC4923A9C, 0x483DF7A0))]
+
+
+@pytest.mark.parametrize("key,ctr,want", _THREEFRY_KAT)
+def test_unrolled_threefry_known_answers(key, ctr, want):
+    u = lambda v: jnp.uint32(v)
+    got = dropout.threefry2x32(u(key[0]), u(key[1]), u(ctr[0]), u(ctr[1]))
+    assert tuple(int(g) for g in got) == want
+
+
+def test_threefry_bits_and_masks_are_jax_random_exactly():
+    """The unrolled path gives jax.random's words and bernoulli masks bit for bit, for raw
+    and typed keys, odd shapes, and probabilities whose threshold is exact (0.5) or not."""
+    keys = [jax.random.PRNGKey(0), jax.random.PRNGKey(123456789),
+            jax.random.fold_in(jax.random.PRNGKey(7), 3), jax.random.key(11)]
+    for key in keys:
+        for shape in ((7,), (33, 17), (2, 3, 5), SHAPE):
+            np.testing.assert_array_equal(np.asarray(dropout.threefry_bits(key, shape)),
+                                          np.asarray(jax.random.bits(key, shape)))
+            for keep in (0.7, 0.5, 0.1, 0.9999999):
+                np.testing.assert_array_equal(
+                    np.asarray(dropout.keep_mask(key, shape, keep, "threefry")),
+                    np.asarray(jax.random.bernoulli(key, keep, shape)))
+
+
+def test_threefry_masks_jitted_and_vmapped_equal_eager_bernoulli():
+    keys = jax.random.split(jax.random.PRNGKey(5), 3)
+    got = jax.jit(jax.vmap(lambda k: dropout.keep_mask(k, (64, 342), 0.7)))(keys)
+    want = np.stack([np.asarray(jax.random.bernoulli(k, 0.7, (64, 342))) for k in keys])
+    np.testing.assert_array_equal(np.asarray(got), want)
+
+
+def test_threefry_falls_back_to_jax_for_other_keys():
+    """A key of another generator (rbg) is not threefry's: jax.random.bernoulli decides."""
+    key = jax.random.key(3, impl="rbg")
+    np.testing.assert_array_equal(np.asarray(dropout.keep_mask(key, (40, 9), 0.7)),
+                                  np.asarray(jax.random.bernoulli(key, 0.7, (40, 9))))
+    with pytest.raises(ValueError, match="threefry key"):
+        dropout.threefry_bits(key, (4,))
