@@ -3,9 +3,9 @@
 Array convention (the one stated for the whole package):
 
 * leading batch dimensions first; joints on axis -2; components last (the one exception:
-  a stored field named ``*_by_axis`` or ``*_by_kind`` keeps one row per component, as the
-  controller's trajectory does so that a CPU vectorises across its points; each such
-  field has a property in the conventional layout beside it);
+  the controller's trajectory is stored one array per component, ``traj_x`` .. ``traj_dz``
+  and ``traj_gait_by_kind`` (one row per gait), so that a CPU vectorises across its
+  points; properties give it in the conventional layout);
 * quaternions are (w, x, y, z), unit length, acting on column vectors;
 * Y is up; the rest pose faces +Z with the character's left at +X (Holden's data);
 * lengths are in the units of the data: Holden's features are in centimetres

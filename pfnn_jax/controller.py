@@ -124,20 +124,28 @@ def make_spec(params, norm, mode="cubic", *, rig: Rig = CMU31, use_foot_ik=True,
 class ControllerState:
     """Per-character dynamic state (all jax arrays).
 
-    The trajectory is kept one row per axis (the array convention's one exception,
-    :mod:`pfnn_jax`): ``traj_pos_by_axis`` (3, 120) x / y / z, ``traj_dir_by_axis`` (3, 120) unit
-    horizontal, ``traj_gait_by_kind`` (6, 120) stand, walk, jog, crouch, jump, bump (as
-    Holden's ``Trajectory`` keeps its gaits), because vmapped over characters a
-    (..., 120, 3) array puts the three components on the minor axis, where a CPU cannot
-    vectorise the step's elementwise work (``bench --suite controller``). The properties
-    ``traj_pos`` (..., 120, 3), ``traj_dir`` and ``traj_gait`` (..., 120, 6) give the
-    conventional layout. traj_height (120,), target_vel (3,), target_dir (3,),
+    The trajectory is kept one array per axis (the array convention's one exception,
+    :mod:`pfnn_jax`): ``traj_x`` / ``traj_y`` / ``traj_z`` (120,) positions, ``traj_dx`` /
+    ``traj_dy`` / ``traj_dz`` (120,) unit horizontal directions, ``traj_gait_by_kind``
+    (6, 120) stand, walk, jog, crouch, jump, bump (as Holden's ``Trajectory`` keeps its
+    gaits), because vmapped over characters a (..., 120, 3) array puts the three
+    components on the minor axis, where a CPU cannot vectorise the step's elementwise
+    work, and a (..., 3, 120) one is carried through a scan in a layout of XLA's choosing
+    that every frame's new trajectory is transposed into (about 1 ms of a frame of 1,024
+    characters; ``bench --suite controller``). The properties ``traj_pos`` (..., 120, 3),
+    ``traj_dir`` and ``traj_gait`` (..., 120, 6) give the conventional layout,
+    ``traj_pos_by_axis`` / ``traj_dir_by_axis`` (..., 3, 120) the stacked one.
+    traj_height (120,), target_vel (3,), target_dir (3,),
     strafe (), crouch (), phase () radians, joint_pos (J, 3), joint_vel (J, 3) world,
     joint_rot (J, 4) global rotations, foot: the foot-lock state (:class:`FootIKState`).
     """
 
-    traj_pos_by_axis: jax.Array
-    traj_dir_by_axis: jax.Array
+    traj_x: jax.Array
+    traj_y: jax.Array
+    traj_z: jax.Array
+    traj_dx: jax.Array
+    traj_dy: jax.Array
+    traj_dz: jax.Array
     traj_gait_by_kind: jax.Array
     traj_height: jax.Array
     target_vel: jax.Array
@@ -149,6 +157,16 @@ class ControllerState:
     joint_vel: jax.Array
     joint_rot: jax.Array
     foot: foot_ik.FootIKState
+
+    @property
+    def traj_pos_by_axis(self) -> jax.Array:
+        """(..., 3, 120) trajectory positions x / y / z, cm."""
+        return jnp.stack([self.traj_x, self.traj_y, self.traj_z], -2)
+
+    @property
+    def traj_dir_by_axis(self) -> jax.Array:
+        """(..., 3, 120) trajectory directions x / y / z."""
+        return jnp.stack([self.traj_dx, self.traj_dy, self.traj_dz], -2)
 
     @property
     def traj_pos(self) -> jax.Array:
@@ -219,7 +237,8 @@ def _initial_state(spec, position, terrain):
     lay, J = spec.rig.layout, spec.rig.n_joints
     jp = spec.ymean[lay.y_joint_pos:lay.y_joint_pos + 3 * J].reshape(J, 3) + pos
     return ControllerState(
-        traj_pos_by_axis=traj_pos, traj_dir_by_axis=traj_dir, traj_gait_by_kind=gait,
+        traj_x=traj_pos[0], traj_y=traj_pos[1], traj_z=traj_pos[2], traj_dx=traj_dir[0],
+        traj_dy=traj_dir[1], traj_dz=traj_dir[2], traj_gait_by_kind=gait,
         traj_height=jnp.full((LENGTH,), pos[1]), target_vel=jnp.zeros(3),
         target_dir=jnp.array([0.0, 0.0, 1.0]), strafe=jnp.float32(0.0),
         crouch=jnp.float32(0.0), phase=jnp.float32(0.0), joint_pos=jp,
@@ -287,8 +306,8 @@ def step(spec: ControllerSpec, state: ControllerState, control: Control, terrain
         bias_dir = jnp.where(resp, 5.0 + (3.0 - 5.0) * strafe, 2.0 + (0.5 - 2.0) * strafe)
         scale_pos = 1.0 - jnp.exp(bias_pos * log_rest)
         scale_dir = 1.0 - jnp.exp(bias_dir * log_rest)
-        px, py, pz = s.traj_pos_by_axis
-        sdx, sdy, sdz = s.traj_dir_by_axis
+        px, py, pz = s.traj_x, s.traj_y, s.traj_z
+        sdx, sdy, sdz = s.traj_dx, s.traj_dy, s.traj_dz
         deltas = jnp.stack([px[NOW + 1:] - px[NOW:-1], pz[NOW + 1:] - pz[NOW:-1]])  # (2, 59)
         blended = deltas + scale_pos * (target_vel[::2, None] - deltas)
         fut = jnp.stack([px[NOW], pz[NOW]])[:, None] + blended @ _CUMSUM  # running sums
@@ -377,23 +396,23 @@ def step(spec: ControllerSpec, state: ControllerState, control: Control, terrain
         fdx, fdz = rotate_cs_xz(new_cos, new_sin, fut_dx, fut_dz)
         fdn = jnp.maximum(jnp.sqrt(fdx * fdx + fdz * fdz), 1e-8)
         zeros = jnp.zeros(LENGTH - NOW - 1, pos_x.dtype)
-        traj_pos = jnp.stack([jnp.concatenate([pos_x[1:NOW + 1], now_x[None], fx + now_x]),
-                              jnp.concatenate([pos_y[1:NOW + 1], now_y[None], zeros + now_y]),
-                              jnp.concatenate([pos_z[1:NOW + 1], now_z[None], fz + now_z])])
-        traj_dir = jnp.stack([jnp.concatenate([dir_x[1:NOW + 1], now_dx[None], fdx / fdn]),
-                              jnp.concatenate([sdy[1:NOW + 1], sdy[NOW:NOW + 1], zeros]),
-                              jnp.concatenate([dir_z[1:NOW + 1], now_dz[None], fdz / fdn])])
+        traj = dict(traj_x=jnp.concatenate([pos_x[1:NOW + 1], now_x[None], fx + now_x]),
+                    traj_y=jnp.concatenate([pos_y[1:NOW + 1], now_y[None], zeros + now_y]),
+                    traj_z=jnp.concatenate([pos_z[1:NOW + 1], now_z[None], fz + now_z]),
+                    traj_dx=jnp.concatenate([dir_x[1:NOW + 1], now_dx[None], fdx / fdn]),
+                    traj_dy=jnp.concatenate([sdy[1:NOW + 1], sdy[NOW:NOW + 1], zeros]),
+                    traj_dz=jnp.concatenate([dir_z[1:NOW + 1], now_dz[None], fdz / fdn]))
         new_phase = jnp.mod(s.phase + (stand_amount * 0.9 + 0.1) * 2 * jnp.pi * y[lay.y_dphase], 2 * jnp.pi)
 
     new_state = ControllerState(
-        traj_pos_by_axis=traj_pos, traj_dir_by_axis=traj_dir, traj_gait_by_kind=gait, traj_height=heights,
+        **traj, traj_gait_by_kind=gait, traj_height=heights,
         target_vel=target_vel, target_dir=target_dir, strafe=strafe, crouch=crouch,
         phase=new_phase, joint_pos=joint_pos, joint_vel=vel, joint_rot=rot, foot=foot)
     parents = np.maximum(np.asarray(rig.parents), 0)
     lrot = jnp.concatenate([out_rot[:1], quat.quat_inv_mul(out_rot[parents[1:]], out_rot[1:])])
     pose = {"gpos": out_pos, "grot": out_rot, "lrot": lrot, "gpos_raw": joint_pos, "grot_raw": rot,
             "contacts": contacts, "lock": foot.lock, "root_pos": root_pos,
-            "root_dir": s.traj_dir_by_axis[:, NOW], "phase": s.phase, "target_vel": target_vel}
+            "root_dir": jnp.stack([sdx[NOW], sdy[NOW], sdz[NOW]]), "phase": s.phase, "target_vel": target_vel}
     return new_state, pose
 
 

@@ -65,6 +65,8 @@ def test_trajectory_constants_are_running_sums_and_holdens_interpolation():
 def test_state_keeps_the_trajectory_by_axis_and_gives_it_conventionally(random_net):
     spec = controller.make_spec(*random_net)
     st = controller.initial_state(spec, (10.0, 2.0, -3.0))
+    for axis in (st.traj_x, st.traj_y, st.traj_z, st.traj_dx, st.traj_dy, st.traj_dz):
+        assert axis.shape == (controller.LENGTH,)
     assert st.traj_pos_by_axis.shape == (3, controller.LENGTH)
     assert st.traj_gait_by_kind.shape == (6, controller.LENGTH)
     np.testing.assert_array_equal(np.asarray(st.traj_pos), np.tile([10.0, 2.0, -3.0], (controller.LENGTH, 1)))

@@ -122,5 +122,5 @@ def penetration(spec, state, gpos_all, exempt):
 def shift_character(cs: controller.ControllerState, d):
     """Move a character's whole state (trajectory, joints, foot locks) by d (3,)."""
     foot = dataclasses.replace(cs.foot, heel_pos=cs.foot.heel_pos + d, toe_pos=cs.foot.toe_pos + d)
-    return dataclasses.replace(cs, traj_pos_by_axis=cs.traj_pos_by_axis + d[:, None],
-                               joint_pos=cs.joint_pos + d, foot=foot)
+    return dataclasses.replace(cs, traj_x=cs.traj_x + d[0], traj_y=cs.traj_y + d[1],
+                               traj_z=cs.traj_z + d[2], joint_pos=cs.joint_pos + d, foot=foot)
