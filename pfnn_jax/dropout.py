@@ -42,16 +42,22 @@ def _fmix32(h):
     return h ^ (h >> 16)
 
 
-def counter_words(key, shape):
-    """The ``counter`` generator's uint32 words for an array of ``shape`` (row-major
-    element index i -> fmix32(fmix32(i ^ k0) ^ k1))."""
-    k = jax.random.key_data(key) if jnp.issubdtype(key.dtype, jax.dtypes.prng_key) else key
-    k = k.astype(jnp.uint32)
+def _row_major_index(shape):
+    """(shape) uint32: each element's row-major index (built from iotas, which fuse)."""
     idx = jnp.zeros(shape, jnp.uint32)
     stride = 1
     for ax in reversed(range(len(shape))):
         idx = idx + jax.lax.broadcasted_iota(jnp.uint32, shape, ax) * jnp.uint32(stride)
         stride *= shape[ax]
+    return idx
+
+
+def counter_words(key, shape):
+    """The ``counter`` generator's uint32 words for an array of ``shape`` (row-major
+    element index i -> fmix32(fmix32(i ^ k0) ^ k1))."""
+    k = jax.random.key_data(key) if jnp.issubdtype(key.dtype, jax.dtypes.prng_key) else key
+    k = k.astype(jnp.uint32)
+    idx = _row_major_index(shape)
     return _fmix32(_fmix32(idx ^ k[0]) ^ k[1])
 
 
@@ -99,21 +105,22 @@ def threefry_bits(key, shape):
     if k is None or math.prod(shape) >= 2**32:
         raise ValueError("threefry_bits: a threefry key under jax's partitionable threefry, "
                          "and fewer than 2^32 elements")
-    idx = jnp.zeros(shape, jnp.uint32)
-    stride = 1
-    for ax in reversed(range(len(shape))):
-        idx = idx + jax.lax.broadcasted_iota(jnp.uint32, shape, ax) * jnp.uint32(stride)
-        stride *= shape[ax]
+    idx = _row_major_index(shape)
     hi, lo = threefry2x32(k[0], k[1], jnp.zeros(shape, jnp.uint32), idx)
     return hi ^ lo
 
 
-def _threefry_keep(key, shape, keep_prob):
-    """``jax.random.bernoulli(key, keep_prob, shape)`` exactly: it keeps an element when
-    the float ``(bits >> 9) * 2^-23`` is below float32(keep_prob), that is when
-    ``bits >> 9`` is below ceil(float32(keep_prob) * 2^23)."""
+def keep_from_bits(bits, keep_prob: float):
+    """``jax.random.bernoulli``'s rule on its uint32 words: it keeps an element when the
+    float ``(bits >> 9) * 2^-23`` is below float32(keep_prob), that is when ``bits >> 9``
+    is below ceil(float32(keep_prob) * 2^23)."""
     threshold = math.ceil(float(np.float32(keep_prob)) * 2.0**23)
-    return jax.lax.shift_right_logical(threefry_bits(key, shape), jnp.uint32(9)) < jnp.uint32(threshold)
+    return jax.lax.shift_right_logical(bits, jnp.uint32(9)) < jnp.uint32(threshold)
+
+
+def _threefry_keep(key, shape, keep_prob):
+    """``jax.random.bernoulli(key, keep_prob, shape)`` exactly."""
+    return keep_from_bits(threefry_bits(key, shape), keep_prob)
 
 
 def keep_mask(key, shape, keep_prob: float, rng: str = "threefry"):

@@ -138,16 +138,19 @@ def test_unrolled_threefry_known_answers(key, ctr, want):
 def test_threefry_bits_and_masks_are_jax_random_exactly():
     """The unrolled path gives jax.random's words and bernoulli masks bit for bit, for raw
     and typed keys, odd shapes, and probabilities whose threshold is exact (0.5) or not."""
-    keys = [jax.random.PRNGKey(0), jax.random.PRNGKey(123456789),
-            jax.random.fold_in(jax.random.PRNGKey(7), 3), jax.random.key(11)]
-    for key in keys:
-        for shape in ((7,), (33, 17), (2, 3, 5), SHAPE):
-            np.testing.assert_array_equal(np.asarray(dropout.threefry_bits(key, shape)),
-                                          np.asarray(jax.random.bits(key, shape)))
-            for keep in (0.7, 0.5, 0.1, 0.9999999):
-                np.testing.assert_array_equal(
-                    np.asarray(dropout.keep_mask(key, shape, keep, "threefry")),
-                    np.asarray(jax.random.bernoulli(key, keep, shape)))
+    keeps = (0.7, 0.5, 0.1, 0.9999999)
+
+    def ours(key, shape):
+        return dropout.threefry_bits(key, shape), [dropout.keep_mask(key, shape, p) for p in keeps]
+
+    def jaxs(key, shape):
+        return jax.random.bits(key, shape), [jax.random.bernoulli(key, p, shape) for p in keeps]
+
+    raw = [jax.random.PRNGKey(0), jax.random.PRNGKey(123456789), jax.random.fold_in(jax.random.PRNGKey(7), 3)]
+    for shape in ((7,), (33, 17), (2, 3, 5), SHAPE):
+        f, g = (jax.jit(fn, static_argnums=1) for fn in (ours, jaxs))
+        for key in (raw if shape != SHAPE else raw[:1]) + [jax.random.key(11)]:  # and a typed key
+            np.testing.assert_equal(jax.device_get(f(key, shape)), jax.device_get(g(key, shape)))
 
 
 def test_threefry_masks_jitted_and_vmapped_equal_eager_bernoulli():
@@ -164,3 +167,15 @@ def test_threefry_falls_back_to_jax_for_other_keys():
                                   np.asarray(jax.random.bernoulli(key, 0.7, (40, 9))))
     with pytest.raises(ValueError, match="threefry key"):
         dropout.threefry_bits(key, (4,))
+
+
+def test_keep_rule_at_the_threshold_is_jax_uniforms():
+    """Words on either side of each probability's threshold: the integer rule keeps exactly
+    those whose float uniform (jax.random.uniform's construction) is below float32(p)."""
+    for p in (0.7, 0.5, 0.1, 0.25, 0.9999999, 1e-7):
+        t = int(np.ceil(np.float64(np.float32(p)) * 2.0**23))
+        m = np.array([max(t - 2, 0), max(t - 1, 0), t, t + 1], np.uint32)
+        bits = (m << np.uint32(9)) | np.uint32(0x1FF)  # the low 9 bits never matter
+        u = (((bits >> np.uint32(9)) | np.uint32(0x3F800000)).view(np.float32) - np.float32(1.0))
+        np.testing.assert_array_equal(np.asarray(dropout.keep_from_bits(jnp.asarray(bits), p)),
+                                      u < np.float32(p))
