@@ -256,8 +256,10 @@ def pfnn_forward_reference(params, x, phase):
     k_ctrl = p["W0"].shape[0]
     x = np.asarray(x, np.float64)
     phase = np.asarray(phase, np.float64)
-    out = []
-    for xi, ph in zip(x, phase, strict=True):
+    out = np.empty((len(x), p[f"W{n - 1}"].shape[1]))
+    # the weights are built once per distinct phase and applied to each of its samples
+    phases, which = np.unique(phase, return_inverse=True)
+    for j, ph in enumerate(phases):
         s = (ph % (2 * np.pi)) / (2 * np.pi) * k_ctrl
         mu = s - np.floor(s)
         k1 = int(np.floor(s)) % k_ctrl
@@ -269,10 +271,12 @@ def pfnn_forward_reference(params, x, phase):
                     + mu**2 * (y0 - 2.5 * y1 + 2.0 * y2 - 0.5 * y3)
                     + mu**3 * (1.5 * y1 - 1.5 * y2 + 0.5 * y3 - 0.5 * y0))
 
-        h = xi
-        for i in range(n):
-            h = cubic(p[f"W{i}"]) @ h + cubic(p[f"b{i}"])
-            if i < n - 1:
-                h = np.maximum(h, 0) + np.exp(np.minimum(h, 0)) - 1
-        out.append(h)
-    return np.stack(out)
+        weights = [(cubic(p[f"W{i}"]), cubic(p[f"b{i}"])) for i in range(n)]
+        for r in np.flatnonzero(which.reshape(-1) == j):
+            h = x[r]
+            for i, (w, bias) in enumerate(weights):
+                h = w @ h + bias
+                if i < n - 1:
+                    h = np.maximum(h, 0) + np.exp(np.minimum(h, 0)) - 1
+            out[r] = h
+    return out

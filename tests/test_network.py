@@ -47,6 +47,8 @@ def test_init_shapes_and_bounds(full_params):
 @pytest.mark.parametrize("batch", [1, 7, 1024])
 def test_forward_matches_numpy_reference(full_params, batch):
     x, ph = inputs(batch, seed=batch)
+    if batch > 64:  # a large batch over 24 phases, 6 in each segment (the reference's cost)
+        ph = jnp.asarray(np.resize((np.arange(24) + 0.37) * (TWO_PI / 24), batch), jnp.float32)
     ref = reference.pfnn_forward_reference(full_params, x, ph)
     got = network.pfnn_forward(full_params, x, ph)
     got_jit = jax.jit(network.pfnn_forward)(full_params, x, ph)
