@@ -231,15 +231,14 @@ def _initial_state(spec, position, terrain):
     pos = position
     if terrain is not None:
         pos = pos.at[1].set(terrain.sample(pos[0], pos[2]))
-    traj_pos = jnp.tile(pos[:, None], (1, LENGTH))
-    traj_dir = jnp.tile(jnp.array([0.0, 0.0, 1.0])[:, None], (1, LENGTH))
+    along = lambda v: jnp.full((LENGTH,), v, jnp.float32)  # one trajectory axis, constant
     gait = jnp.zeros((6, LENGTH)).at[0].set(1.0)
     lay, J = spec.rig.layout, spec.rig.n_joints
     jp = spec.ymean[lay.y_joint_pos:lay.y_joint_pos + 3 * J].reshape(J, 3) + pos
     return ControllerState(
-        traj_x=traj_pos[0], traj_y=traj_pos[1], traj_z=traj_pos[2], traj_dx=traj_dir[0],
-        traj_dy=traj_dir[1], traj_dz=traj_dir[2], traj_gait_by_kind=gait,
-        traj_height=jnp.full((LENGTH,), pos[1]), target_vel=jnp.zeros(3),
+        traj_x=along(pos[0]), traj_y=along(pos[1]), traj_z=along(pos[2]), traj_dx=along(0.0),
+        traj_dy=along(0.0), traj_dz=along(1.0), traj_gait_by_kind=gait,
+        traj_height=along(pos[1]), target_vel=jnp.zeros(3),
         target_dir=jnp.array([0.0, 0.0, 1.0]), strafe=jnp.float32(0.0),
         crouch=jnp.float32(0.0), phase=jnp.float32(0.0), joint_pos=jp,
         joint_vel=jnp.zeros((J, 3)), joint_rot=quat.identity((J,)),

@@ -81,10 +81,11 @@ def threefry2x32(k0, k1, x0, x1):
     return x0, x1
 
 
-def _raw_threefry_key(key):
-    """The key's two uint32 words when it is a threefry key that :func:`threefry_bits`
-    reproduces (jax's partitionable threefry), else None."""
-    if not jax.config.jax_threefry_partitionable:
+def _unrolled_key(key, shape):
+    """The key's two uint32 words when :func:`threefry_bits` reproduces
+    ``jax.random.bits(key, shape)``: a threefry key under jax's partitionable threefry and
+    fewer than 2^32 elements (the high counter word 0). Else None."""
+    if not jax.config.jax_threefry_partitionable or math.prod(shape) >= 2**32:
         return None
     if jnp.issubdtype(key.dtype, jax.dtypes.prng_key):
         if str(jax.random.key_impl(key)) != "threefry2x32":
@@ -99,14 +100,12 @@ def _raw_threefry_key(key):
 
 def threefry_bits(key, shape):
     """``jax.random.bits(key, shape)`` (uint32) for a threefry key, computed by the unrolled
-    :func:`threefry2x32` on the element's row-major index (the high counter word is 0:
-    at most 2^32 elements)."""
-    k = _raw_threefry_key(key)
-    if k is None or math.prod(shape) >= 2**32:
+    :func:`threefry2x32` on the element's row-major index."""
+    k = _unrolled_key(key, shape)
+    if k is None:
         raise ValueError("threefry_bits: a threefry key under jax's partitionable threefry, "
                          "and fewer than 2^32 elements")
-    idx = _row_major_index(shape)
-    hi, lo = threefry2x32(k[0], k[1], jnp.zeros(shape, jnp.uint32), idx)
+    hi, lo = threefry2x32(k[0], k[1], jnp.zeros(shape, jnp.uint32), _row_major_index(shape))
     return hi ^ lo
 
 
@@ -118,11 +117,6 @@ def keep_from_bits(bits, keep_prob: float):
     return jax.lax.shift_right_logical(bits, jnp.uint32(9)) < jnp.uint32(threshold)
 
 
-def _threefry_keep(key, shape, keep_prob):
-    """``jax.random.bernoulli(key, keep_prob, shape)`` exactly."""
-    return keep_from_bits(threefry_bits(key, shape), keep_prob)
-
-
 def keep_mask(key, shape, keep_prob: float, rng: str = "threefry"):
     """Bool mask of ``shape``, True with probability ``keep_prob``."""
     if rng not in RNGS:
@@ -132,11 +126,9 @@ def keep_mask(key, shape, keep_prob: float, rng: str = "threefry"):
     if rng == "threefry":
         # jax.random.bernoulli draws float32 uniforms for a Python float (float64 ones,
         # from 64-bit words, under jax_enable_x64): the fast path reproduces the former
-        fast = (isinstance(keep_prob, (int, float)) and 0.0 < keep_prob
-                and not jax.config.jax_enable_x64
-                and _raw_threefry_key(key) is not None and math.prod(shape) < 2**32)
-        if fast:
-            return _threefry_keep(key, shape, keep_prob)
+        if (isinstance(keep_prob, (int, float)) and 0.0 < keep_prob
+                and not jax.config.jax_enable_x64 and _unrolled_key(key, shape) is not None):
+            return keep_from_bits(threefry_bits(key, shape), keep_prob)
         return jax.random.bernoulli(key, keep_prob, shape)
     threshold = min(round(keep_prob * 2.0**32), 2**32 - 1)
     return counter_words(key, shape) < jnp.uint32(threshold)
