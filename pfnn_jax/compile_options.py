@@ -13,6 +13,17 @@ compile options, so it is part of the persistent compilation cache's key, and ot
 backends ignore it. Only for top-level programs: JAX refuses compile options on a jit
 that runs inside another (so the library's small jitted helpers stay plain ``jax.jit``).
 
+Both the runtime programs and the wide elementwise ones (:data:`WIDE`: a vmapped rollout
+over many characters or scenes, IK over many chains) ask LLVM for 512-bit vectors
+(:data:`VECTOR_512`). XLA asks for 256 by default (older AVX-512 processors lowered their
+clock for 512-bit instructions); on the AVX-512 Xeon these figures come from, 512 takes
+two-bone IK over 65,536 chains from 8.0-8.9 to 10.1-11.4 M solves/s, a ``Stepper`` call
+(cubic, foot IK) from 0.53 to 0.48 ms, 256 vmapped scenes and 1,024 controllers 5% faster
+(``bench --suite kernels`` / ``controller`` / ``scene``). It is a preference, not an
+instruction set: without AVX-512 LLVM's vectors stay as wide as the processor's. Results
+can differ from the 256-bit code's in the last bits (about 1e-4 cm after two-bone IK),
+within every test's tolerance.
+
 The training chunk (:data:`TRAIN`) keeps XLA's default emitters and turns on region
 analysis in copy insertion: without it XLA copies the three weight tensors (9.5 MB) at the
 top of every scanned step, because Adam overwrites each in place while the step's products
@@ -26,10 +37,18 @@ from __future__ import annotations
 
 import jax
 
-RUNTIME = {"xla_cpu_use_fusion_emitters": False}
+VECTOR_512 = {"xla_cpu_prefer_vector_width": 512}
+RUNTIME = {"xla_cpu_use_fusion_emitters": False, **VECTOR_512}
+WIDE = dict(VECTOR_512)
 TRAIN = {"xla_cpu_copy_insertion_use_region_analysis": True}
 
 
 def runtime_jit(fun, **kwargs):
     """``jax.jit(fun, **kwargs)`` compiled with the :data:`RUNTIME` options."""
     return jax.jit(fun, compiler_options=RUNTIME, **kwargs)
+
+
+def wide_jit(fun, **kwargs):
+    """``jax.jit(fun, **kwargs)`` compiled with the :data:`WIDE` options: for programs
+    that are wide elementwise loops (many characters, scenes or IK chains at once)."""
+    return jax.jit(fun, compiler_options=WIDE, **kwargs)

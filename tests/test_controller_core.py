@@ -13,6 +13,7 @@ import pytest
 
 from experiments import play
 from pfnn_jax import controller, network, reference, skeleton, stick
+from pfnn_jax.compile_options import runtime_jit
 from pfnn_jax.io import bvh, export
 from pfnn_jax.terrain import Heightmap, procedural
 
@@ -99,7 +100,9 @@ def test_stepper_constant_mode_picks_the_table_entry_on_the_host(random_net):
     spec = controller.make_spec(*random_net, mode="constant")
     st = controller.initial_state(spec)
     s = controller.Stepper(spec, st, Heightmap.flat())
-    step = jax.jit(controller.step)
+    # compiled as the Stepper's program is (compile_options.RUNTIME): over 90 frames of a
+    # random network the last bits that other vector widths give grow past the tolerance
+    step = runtime_jit(controller.step)
     seen = set()
     for t in range(90):
         c = controller.Control.make(move=(0.3, 1.0) if t < 45 else (-0.5, 0.5), run=float(t > 60))

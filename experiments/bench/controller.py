@@ -10,7 +10,7 @@ from experiments.bench import stages as bench_stages
 from experiments.bench.common import controller_network, paced, pfnn_flops, run_command, startup_twice, timeit
 from experiments.bench.kernels import bench_gemm
 from pfnn_jax import reference
-from pfnn_jax.compile_options import runtime_jit
+from pfnn_jax.compile_options import runtime_jit, wide_jit
 
 
 def batch_workload(spec, n, frames):
@@ -97,7 +97,7 @@ def suite_controller(quick=False):
     scale = []
     counts = (1, 64, 1024) if quick else (1, 64, 1024, 16384)
     spec = controller.make_spec(params, norm)
-    roll = jax.jit(jax.vmap(controller.rollout, in_axes=(None, 0, 0, None)))
+    roll = wide_jit(jax.vmap(controller.rollout, in_axes=(None, 0, 0, None)))
     for n in counts:
         frames = 30 if n <= 1024 else 8
         states, cs = batch_workload(spec, n, frames)

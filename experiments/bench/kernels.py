@@ -9,6 +9,7 @@ import numpy as np
 from experiments.bench import torch_ref
 from experiments.bench.common import LAYERS, pfnn_flops, timeit
 from pfnn_jax import ik, network, reference
+from pfnn_jax.compile_options import wide_jit
 from pfnn_jax.reference import fabrik_numpy, two_bone_ik_numpy
 
 
@@ -98,8 +99,9 @@ def _chain_inputs(n, rng, joints=5):
 
 def bench_ik(sizes, quick):
     rng = np.random.default_rng(0)
-    two_bone = jax.jit(ik.two_bone_ik)
-    fab = jax.jit(lambda c, t: ik.fabrik(c, t, iterations=20, tolerance=1e-3))
+    two_bone = wide_jit(ik.two_bone_ik)
+    two_bone_default = jax.jit(ik.two_bone_ik)  # XLA's default options (256-bit vectors)
+    fab = wide_jit(lambda c, t: ik.fabrik(c, t, iterations=20, tolerance=1e-3))
     rows = []
     # numpy loop references, timed on a few chains (per-solve cost does not depend on n)
     a, b, c, t, pole = _two_bone_inputs(200, rng)
@@ -112,10 +114,13 @@ def bench_ik(sizes, quick):
         args = [jnp.asarray(v) for v in _two_bone_inputs(n, rng)]
         tt = timeit(lambda args=args: jax.block_until_ready(two_bone(*args)),
                     min_time=0.1 if quick else 0.5)
+        tt_default = timeit(lambda args=args: jax.block_until_ready(two_bone_default(*args)),
+                            min_time=0.1 if quick else 0.5)
         ch, tg = (jnp.asarray(v) for v in _chain_inputs(n, rng))
         tf = timeit(lambda ch=ch, tg=tg: jax.block_until_ready(fab(ch, tg)),
                     min_time=0.1 if quick else 0.5)
         rows.append({"chains": n, "two_bone_solves_s": n / tt,
+                     "two_bone_solves_s_xla_default_options": n / tt_default,
                      "two_bone_vs_numpy_loop": (n / tt) * t_np2,
                      "fabrik5_solves_s": n / tf, "fabrik5_vs_numpy_loop": (n / tf) * t_npf})
     return rows, {"two_bone_numpy_loop_solves_s": 1 / t_np2, "fabrik5_numpy_loop_solves_s": 1 / t_npf}

@@ -8,6 +8,7 @@ import numpy as np
 
 from experiments.bench import stages as bench_stages
 from experiments.bench.common import controller_network, run_command, startup_twice, timeit
+from pfnn_jax.compile_options import wide_jit
 
 
 def setup(n, frames, network=None):
@@ -67,8 +68,8 @@ def suite_scene(quick=False):
     params, norm, source = controller_network()
     for n in counts:
         s = setup(n, frames, (params, norm, source))
-        s_roll = jax.jit(jax.vmap(scene.rollout, in_axes=(None, 0, 0)))
-        c_roll = jax.jit(jax.vmap(controller.rollout, in_axes=(None, 0, 0, None)))
+        s_roll = wide_jit(jax.vmap(scene.rollout, in_axes=(None, 0, 0)))
+        c_roll = wide_jit(jax.vmap(controller.rollout, in_axes=(None, 0, 0, None)))
 
         def run_scene(f=s_roll, s=s):
             jax.block_until_ready(f(s["spec"], s["scene_states"], s["scene_controls"])[1]["gpos"])

@@ -112,10 +112,11 @@ def scene_stages(n: int, frames: int) -> dict:
 
     from experiments.bench.scene import setup
     from pfnn_jax import controller, scene
+    from pfnn_jax.compile_options import wide_jit
 
     s = setup(n, frames)
-    s_roll = jax.jit(jax.vmap(scene.rollout, in_axes=(None, 0, 0)))
-    c_roll = jax.jit(jax.vmap(controller.rollout, in_axes=(None, 0, 0, None)))
+    s_roll = wide_jit(jax.vmap(scene.rollout, in_axes=(None, 0, 0)))
+    c_roll = wide_jit(jax.vmap(controller.rollout, in_axes=(None, 0, 0, None)))
     scene_ms = stage_times(s_roll, (s["spec"], s["scene_states"], s["scene_controls"]), frames=frames)
     ctrl_ms = stage_times(c_roll, (s["cspec"], s["ctrl_states"], s["ctrl_controls"], s["terrain"]),
                           frames=frames)
@@ -131,12 +132,13 @@ def controller_stages(n: int, frames: int) -> dict:
     from experiments.bench.common import controller_network
     from experiments.bench.controller import batch_workload
     from pfnn_jax import controller
+    from pfnn_jax.compile_options import wide_jit
     from pfnn_jax.terrain import Heightmap
 
     params, norm, source = controller_network()
     spec = controller.make_spec(params, norm)
     states, controls = batch_workload(spec, n, frames)
-    roll = jax.jit(jax.vmap(controller.rollout, in_axes=(None, 0, 0, None)))
+    roll = wide_jit(jax.vmap(controller.rollout, in_axes=(None, 0, 0, None)))
     return {"characters": n, "frames": frames, "network": source,
             "controller_ms": stage_times(roll, (spec, states, controls, Heightmap.flat()), frames=frames)}
 
