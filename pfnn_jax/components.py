@@ -175,6 +175,26 @@ def quat_between(u, v, eps=1e-6):
     return tuple(jnp.where(zero, i, a) for a, i in zip(q, quat_identity_like(w), strict=True))
 
 
+def quat_slerp(a, b, t, eps=1e-6, normalize_eps=1e-8):
+    """Spherical linear interpolation from a to b on the shortest arc (as
+    :func:`pfnn_jax.quat.quat_slerp`, which calls this): nlerp where a and b are within
+    ``eps`` of equal. Three transcendental calls per quaternion (atan2, sin, cos of t theta)
+    instead of four: sin(theta) is sqrt((1 - d)(1 + d)) of the cosine d, and
+    sin((1 - t) theta) = sin(theta) cos(t theta) - cos(theta) sin(t theta)."""
+    d = a[0] * b[0] + a[1] * b[1] + a[2] * b[2] + a[3] * b[3]
+    flip = jnp.where(d < 0.0, -1.0, 1.0)
+    d = jnp.abs(d)
+    close = d > 1.0 - eps
+    c = jnp.where(close, 0.0, jnp.minimum(d, 1.0))
+    s = jnp.sqrt((1.0 - c) * (1.0 + c))  # sin(theta), at least sqrt(eps) where not close
+    theta = jnp.arctan2(s, c)
+    st = jnp.where(close, 1.0, s)
+    sin_t, cos_t = jnp.sin(t * theta), jnp.cos(t * theta)
+    wa = jnp.where(close, 1.0 - t, (s * cos_t - c * sin_t) / st)
+    wb = jnp.where(close, t, sin_t / st) * flip
+    return quat_normalize(tuple(wa * x + wb * y for x, y in zip(a, b, strict=True)), normalize_eps)
+
+
 def quat_power(q, t):
     """slerp(identity, q, t): the rotation of q scaled to t times its angle, on the
     shortest arc (the one transcendental path here: atan2, sin, cos)."""

@@ -284,19 +284,14 @@ def quat_nlerp(a, b, t):
 def quat_slerp(a, b, t, eps=1e-6):
     """Spherical linear interpolation on the shortest arc. t (...) broadcasts.
 
-    Falls back to nlerp when a and b are (nearly) equal.
+    Falls back to nlerp when a and b are (nearly) equal. Computed on components
+    (:func:`pfnn_jax.components.quat_slerp`): XLA fuses it into plain elementwise loops,
+    where the same maths on (..., 4) arrays left (..., 1) intermediates and a reduction
+    of its own (the scene's clip layer: ``bench --suite scene``).
     """
-    t = jnp.asarray(t)[..., None]
-    d = components.sum_last(a * b)[..., None]  # written out: XLA's small reductions are slow
-    b = jnp.where(d < 0.0, -b, b)
-    d = jnp.abs(d)
-    close = d > 1.0 - eps
-    theta = jnp.arccos(jnp.clip(jnp.where(close, 0.0, d), -1.0, 1.0))
-    st = jnp.sin(theta)
-    st = jnp.where(close, 1.0, st)
-    wa = jnp.where(close, 1.0 - t, jnp.sin((1.0 - t) * theta) / st)
-    wb = jnp.where(close, t, jnp.sin(t * theta) / st)
-    return quat_normalize(wa * a + wb * b)
+    a, b, t = jnp.broadcast_arrays(a, b, jnp.asarray(t)[..., None])
+    q = components.quat_slerp(components.split(a), components.split(b), t[..., 0], eps, EPS)
+    return components.stack(q)
 
 
 def quat_unroll(q, axis: int = 0):

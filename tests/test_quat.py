@@ -165,6 +165,62 @@ def test_slerp_nlerp():
     assert np.isfinite(jax.grad(lambda t: jnp.sum(quat.quat_slerp(b, b, t)))(0.3))
 
 
+def _slerp_numpy(a, b, t, flip=True):
+    """Textbook slerp in float64: shortest arc (unless not ``flip``), (sin((1-t) theta) a +
+    sin(t theta) b) / sin theta."""
+    a, b, t = np.asarray(a, np.float64), np.asarray(b, np.float64), np.asarray(t, np.float64)[..., None]
+    d = np.sum(a * b, -1, keepdims=True)
+    b = np.where((d < 0) & flip, -b, b)
+    theta = np.arccos(np.clip(np.abs(d), -1.0, 1.0))
+    st = np.sin(theta)
+    small = st < 1e-9
+    safe = np.where(small, 1.0, st)
+    q = np.where(small, (1 - t) * a + t * b, (np.sin((1 - t) * theta) * a + np.sin(t * theta) * b) / safe)
+    return q / np.linalg.norm(q, axis=-1, keepdims=True)
+
+
+def test_slerp_matches_a_float64_reference():
+    """Random pairs, pairs a few degrees apart, nearly equal, on opposite hemispheres and
+    90 degrees apart (d = 0), each at t in [0, 1]; t broadcasts against (..., 4)."""
+    rng = np.random.default_rng(3)
+    a = rng.normal(size=(400, 4))
+    a /= np.linalg.norm(a, axis=-1, keepdims=True)
+    near = a + rng.normal(size=a.shape) * np.array([0.3, 0.03, 1e-4, 1e-7])[np.arange(400) % 4, None]
+    b = np.concatenate([rng.normal(size=(200, 4)), near[200:]])
+    b[::7] *= -1.0  # the other hemisphere: the same rotations
+    b[5::11] = np.stack([-a[5::11, 1], a[5::11, 0], -a[5::11, 3], a[5::11, 2]], -1)  # a . b = 0
+    b /= np.linalg.norm(b, axis=-1, keepdims=True)
+    t = rng.uniform(0.0, 1.0, 400)
+    t[:5] = (0.0, 1.0, 0.5, 0.0, 1.0)
+    got = np.asarray(quat.quat_slerp(jnp.asarray(a, jnp.float32), jnp.asarray(b, jnp.float32),
+                                     jnp.asarray(t, jnp.float32)))
+    want = _slerp_numpy(a, b, t)
+    # at a . b = 0 both arcs are the shortest (float32 and float64 may round d to either
+    # sign): there the slerp towards the other of b and -b is as right
+    tie = np.abs(np.sum(a * b, -1)) < 1e-6
+    assert tie.sum() >= 30
+    other = np.where(np.sum(a * b, -1, keepdims=True) < 0, b, -b)
+    want = np.where(tie[:, None] & (np.abs(got - want).max(-1, keepdims=True) > 1e-3),
+                    _slerp_numpy(a, other, t, flip=False), want)
+    np.testing.assert_allclose(got, want, atol=2e-6)
+    # one t for every pair, and a batch of pairs against one quaternion
+    np.testing.assert_allclose(np.asarray(quat.quat_slerp(jnp.asarray(a[:3], jnp.float32),
+                                                          jnp.asarray(b[:3], jnp.float32), 0.25)),
+                               _slerp_numpy(a[:3], b[:3], np.full(3, 0.25)), atol=2e-6)
+    np.testing.assert_allclose(np.asarray(quat.quat_slerp(jnp.asarray(a[:3], jnp.float32),
+                                                          jnp.asarray(b[7], jnp.float32), t[:3])),
+                               _slerp_numpy(a[:3], np.broadcast_to(b[7], (3, 4)), t[:3]), atol=2e-6)
+    # d/dt against central differences, away from the nlerp fallback and the ties
+    f = jax.jit(jax.vmap(jax.grad(lambda a, b, t: jnp.sum(quat.quat_slerp(a, b, t) * jnp.arange(1.0, 5.0)),
+                                  argnums=2)))
+    g = np.asarray(f(jnp.asarray(a[:200], jnp.float32), jnp.asarray(b[:200], jnp.float32),
+                     jnp.asarray(t[:200], jnp.float32)))
+    h = 1e-5
+    fd = (np.sum((_slerp_numpy(a[:200], b[:200], t[:200] + h) - _slerp_numpy(a[:200], b[:200], t[:200] - h))
+                 * np.arange(1.0, 5.0), -1) / (2 * h))
+    np.testing.assert_allclose(g[~tie[:200]], fd[~tie[:200]], atol=2e-4, rtol=1e-4)  # one arc at ties
+
+
 def test_unroll():
     t = np.linspace(0, 4 * np.pi, 50, dtype=np.float32)
     q = np.asarray(quat.quat_from_axis_angle(jnp.array([0.0, 1.0, 0.0]), jnp.asarray(t)))
