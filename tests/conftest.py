@@ -19,7 +19,10 @@ os.environ.setdefault("PFNN_JAX_NO_COMPILE_CACHE", "1")
 # on an earlier session), shared by the pytest-xdist workers and the subprocesses, and
 # removed at the end; and XLA compiles at backend optimisation level 0 (LLVM without its
 # optimisation passes: the same arithmetic, about a third less compile time for the scene
-# tests). The workers inherit both from the controlling process's environment.
+# tests). The workers inherit both from the controlling process's environment. Every
+# program is cached, not only those that compile in over a second (JAX's default): most of
+# the suite's programs compile in less, many of them in several tests and subprocesses
+# (15.9 against 20.4 CPU minutes for the whole suite, 8:54 against 10:47 on 2 cores).
 if "PYTEST_XDIST_WORKER" not in os.environ:
     import atexit
     import tempfile
@@ -27,6 +30,7 @@ if "PYTEST_XDIST_WORKER" not in os.environ:
     _XLA_CACHE = tempfile.mkdtemp(prefix="pfnn-jax-tests-xla-")
     atexit.register(shutil.rmtree, _XLA_CACHE, ignore_errors=True)
     os.environ["JAX_COMPILATION_CACHE_DIR"] = _XLA_CACHE
+    os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] = "0"
     if "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
         flags = os.environ.get("XLA_FLAGS", "") + " --xla_backend_optimization_level=0"
         os.environ["XLA_FLAGS"] = flags.strip()
