@@ -16,13 +16,15 @@ that runs inside another (so the library's small jitted helpers stay plain ``jax
 Both the runtime programs and the wide elementwise ones (:data:`WIDE`: a vmapped rollout
 over many characters or scenes, IK over many chains) ask LLVM for 512-bit vectors
 (:data:`VECTOR_512`). XLA asks for 256 by default (older AVX-512 processors lowered their
-clock for 512-bit instructions); on the AVX-512 Xeon these figures come from, 512 takes
-two-bone IK over 65,536 chains from 8.0-8.9 to 10.1-11.4 M solves/s, a ``Stepper`` call
-(cubic, foot IK) from 0.53 to 0.48 ms, 256 vmapped scenes and 1,024 controllers 5% faster
-(``bench --suite kernels`` / ``controller`` / ``scene``). It is a preference, not an
-instruction set: without AVX-512 LLVM's vectors stay as wide as the processor's. Results
-can differ from the 256-bit code's in the last bits (about 1e-4 cm after two-bone IK),
-within every test's tolerance.
+clock for 512-bit instructions). On the AVX-512 Xeon these figures come from, 512 takes
+two-bone IK over 65,536 chains from 8.0-8.9 to 10.1-11.4 M solves/s and a ``Stepper``
+call (cubic, foot IK) from 0.53 to 0.48 ms, and makes 256 vmapped scenes and controllers
+5% faster (1,024 controllers: within the noise), ``bench --suite kernels`` /
+``controller`` / ``scene``. It is a preference, not an instruction set: without AVX-512
+LLVM's vectors stay as wide as the processor's. Results can differ from the 256-bit
+code's in the last bits (about 1e-4 cm after two-bone IK); over many frames of an
+autoregressive rollout such differences grow, so a test comparing the ``Stepper`` with
+the step compiles the step with the same options.
 
 The training chunk (:data:`TRAIN`) keeps XLA's default emitters and turns on region
 analysis in copy insertion: without it XLA copies the three weight tensors (9.5 MB) at the
