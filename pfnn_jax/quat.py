@@ -286,8 +286,8 @@ def quat_slerp(a, b, t, eps=1e-6):
 
     Falls back to nlerp when a and b are (nearly) equal. Computed on components
     (:func:`pfnn_jax.components.quat_slerp`): XLA fuses it into plain elementwise loops,
-    where the same maths on (..., 4) arrays left (..., 1) intermediates and a reduction
-    of its own (the scene's clip layer: ``bench --suite scene``).
+    where the same maths on (..., 4) arrays left (..., 1) intermediates and a small
+    reduction in the normalisation (the scene's clip layer: ``bench --suite scene``).
     """
     a, b, t = jnp.broadcast_arrays(a, b, jnp.asarray(t)[..., None])
     q = components.quat_slerp(components.split(a), components.split(b), t[..., 0], eps, EPS)
