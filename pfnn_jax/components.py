@@ -185,7 +185,7 @@ def quat_slerp(a, b, t, eps=1e-6, normalize_eps=1e-8):
     flip = jnp.where(d < 0.0, -1.0, 1.0)
     d = jnp.abs(d)
     close = d > 1.0 - eps
-    c = jnp.where(close, 0.0, jnp.minimum(d, 1.0))
+    c = jnp.where(close, 0.0, d)  # d <= 1 - eps where not close
     s = jnp.sqrt((1.0 - c) * (1.0 + c))  # sin(theta), at least sqrt(eps) where not close
     theta = jnp.arctan2(s, c)
     st = jnp.where(close, 1.0, s)
