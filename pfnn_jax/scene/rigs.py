@@ -19,27 +19,48 @@ def pose_fk(rig, lrot, bones, root):
     return fk(lrot, bones.at[0].set(root), rig.parents)
 
 
+def rigid_parts(gpos, grot, part_of, q, pivot, new_pivot):
+    """Move rigid parts of a pose, all in one pass over the joints.
+
+    Joint j of part e = ``part_of[j]`` (a static numpy (J,) array; -1: not moved) goes to
+    ``new_pivot[e] + q[e] (gpos[j] - pivot[e])`` and turns by ``q[e]`` (world space).
+    ``q`` (P, 4), ``pivot`` and ``new_pivot`` (P, 3). Each part's values reach its joints
+    through a select on a constant mask (elementwise, fused with the rotation), where a
+    scatter per part would write the whole pose P times and a gather runs element by
+    element on XLA's CPU backend."""
+    part_of = np.asarray(part_of)
+
+    def per_joint(x, rest):  # (P, C) -> (J, C): x[part_of[j]], or ``rest`` where -1
+        out = jnp.broadcast_to(jnp.asarray(rest, x.dtype), (part_of.size, x.shape[-1]))
+        for e in np.unique(part_of[part_of >= 0]):
+            out = jnp.where((part_of == e)[:, None], x[e], out)
+        return out
+
+    q_j = per_joint(q, [1.0, 0.0, 0.0, 0.0])
+    return (per_joint(new_pivot, [0.0] * 3) + quat.quat_mul_vec(q_j, gpos - per_joint(pivot, [0.0] * 3)),
+            quat.quat_mul(q_j, grot))
+
+
+def spine_parts(rig) -> np.ndarray:
+    """(J,) part of each joint for :func:`spine_ik`: spine joint k is part k, a joint
+    hanging off spine joint k (the arms on the chest, anything on the head) part k too,
+    the rest (hips, legs) -1."""
+    spine = list(rig.spine)
+    return np.array([spine.index(x) if x in spine else spine.index(owner(rig, x)) if owner(rig, x) >= 0
+                     else -1 for x in range(rig.n_joints)], np.int32)
+
+
 def spine_ik(rig, gpos, grot, target, w):
     """FABRIK on the rig's spine (the hips' child .. head, its root fixed) pulling the head
-    to ``target`` with weight ``w``; every chain joint turns by the swing of its bone and
-    carries the joints hanging off it (the arms on the chest) rigidly."""
-    SPINE = rig.spine
-    chain = gpos[np.array(SPINE)]
+    to ``target`` with weight ``w``; every chain joint turns by the swing of its bone (the
+    head with the neck) and carries the joints hanging off it (the arms on the chest)
+    rigidly."""
+    chain = gpos[np.array(rig.spine)]
     goal = chain[-1] + w * (target - chain[-1])
     new, _ = ik.fabrik(chain, goal, iterations=16)
-    old_dir = chain[1:] - chain[:-1]
-    new_dir = new[1:] - new[:-1]
-    d = quat.quat_between(old_dir, new_dir)  # (5, 4) world swing of each bone
-    for k, j in enumerate(SPINE[:-1]):  # joint j owns bone k (j -> next joint)
-        hang = np.array([x for x in range(rig.n_joints) if x not in SPINE and owner(rig, x) == j],
-                        np.int32)
-        if hang.size:
-            gpos = gpos.at[hang].set(new[k] + quat.quat_mul_vec(d[k], gpos[hang] - chain[k]))
-            grot = grot.at[hang].set(quat.quat_mul(d[k], grot[hang]))
-        grot = grot.at[j].set(quat.quat_mul(d[k], grot[j]))
-    grot = grot.at[SPINE[-1]].set(quat.quat_mul(d[-1], grot[SPINE[-1]]))  # the head turns with the neck
-    gpos = gpos.at[np.array(SPINE)].set(new)
-    return gpos, grot
+    d = quat.quat_between(chain[1:] - chain[:-1], new[1:] - new[:-1])  # world swing of each bone
+    d = jnp.concatenate([d, d[-1:]])  # the head turns with the bone that ends at it
+    return rigid_parts(gpos, grot, spine_parts(rig), d, chain, new)
 
 
 def owner(rig, x):
@@ -50,9 +71,24 @@ def owner(rig, x):
     return p
 
 
+def limb_parts(rig) -> np.ndarray:
+    """(J,) part of each joint for :func:`limb_ik`, limbs in ``limb_chains`` order: limb
+    k's root joint is part 2k, its middle joint and everything below it part 2k + 1, the
+    rest -1. ValueError if two limbs share a joint (the parts must be disjoint)."""
+    part = np.full(rig.n_joints, -1, np.int32)
+    for k, (ja, jb, _) in enumerate(limb_chains(rig).values()):
+        for j, e in [(ja, 2 * k), *((x, 2 * k + 1) for x in (jb, *rig.descendants(jb)))]:
+            if part[j] >= 0:
+                raise ValueError(f"rig {rig.name!r}: joint {rig.names[j]!r} lies on two IK limbs")
+            part[j] = e
+    return part
+
+
 def limb_ik(rig, gpos, grot, targets, w, facing):
     """Two-bone IK of the four limbs at once (one batched solve): hands bend their
-    elbows down and back, feet their knees forwards. ``targets`` (E, 3), ``w`` (E,)."""
+    elbows down and back, feet their knees forwards. ``targets`` (E, 3), ``w`` (E,).
+    The root joint a turns by qa about itself; the middle joint b and all below it move
+    rigidly, by qa qb about b's new position ``a + qa (b - a)``."""
     chains = limb_chains(rig)
     names = list(chains)
     ch = np.array([chains[n] for n in names])  # (4, 3)
@@ -61,18 +97,10 @@ def limb_ik(rig, gpos, grot, targets, w, facing):
     down = np.array([[0.0, -20.0 if "hand" in n else 0.0, 0.0] for n in names], np.float32)
     a, b, c = gpos[ch[:, 0]], gpos[ch[:, 1]], gpos[ch[:, 2]]
     qa, qb, _ = ik.two_bone_ik_rotations(a, b, c, targets[e], b + sign * facing + down, weight=w[e])
-    qb_w = quat.quat_mul(qa, quat.quat_mul(qb, quat.quat_inv(qa)))
-    for k in range(len(names)):
-        ja, jb = int(ch[k, 0]), int(ch[k, 1])
-        below_a = np.array((jb,) + rig.descendants(jb))
-        below_b = np.array(rig.descendants(jb))
-        gpos = gpos.at[below_a].set(gpos[ja] + quat.quat_mul_vec(qa[k], gpos[below_a] - gpos[ja]))
-        rot_a = np.array((ja,) + tuple(below_a))
-        grot = grot.at[rot_a].set(quat.quat_mul(qa[k], grot[rot_a]))
-        gpos = gpos.at[below_b].set(gpos[jb] + quat.quat_mul_vec(qb_w[k], gpos[below_b] - gpos[jb]))
-        rot_b = np.array((jb,) + tuple(below_b))
-        grot = grot.at[rot_b].set(quat.quat_mul(qb_w[k], grot[rot_b]))
-    return gpos, grot
+    b_new = a + quat.quat_mul_vec(qa, b - a)
+    interleave = lambda x, y: jnp.stack([x, y], 1).reshape(-1, x.shape[-1])  # noqa: E731 (parts 2k, 2k+1)
+    return rigid_parts(gpos, grot, limb_parts(rig), interleave(qa, quat.quat_mul(qa, qb)),
+                       interleave(a, b), interleave(a, b_new))
 
 
 def box_frame(spec, state, b, closed):
