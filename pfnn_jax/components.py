@@ -6,9 +6,11 @@ elementwise loops that XLA's CPU backend vectorises across the batch, where the 
 maths on (..., 3) arrays slices, concatenates and reduces along a 3- or 4-wide minor
 axis (three to five times slower per solve at 65,536 chains, ``bench --suite kernels``).
 
-Nothing here calls a transcendental function: angles are carried as (sin, cos) pairs and
-half angles come from :func:`half_angle`, which is exact in float32 over the whole
-circle (no ``1 - cos`` cancellation), so a kernel needs no atan2, sin or cos at all.
+Angles are carried as (sin, cos) pairs where a kernel allows it, and half angles come
+from :func:`half_angle`, which is exact in float32 over the whole circle (no ``1 - cos``
+cancellation), so most kernels need no atan2, sin or cos at all. Where one must turn an
+angle (slerp), :func:`atan2` and :func:`sincos` are polynomials XLA vectorises, where
+``jnp.arctan2``, ``jnp.sin`` and ``jnp.cos`` are not on the CPU.
 """
 
 from __future__ import annotations
@@ -124,6 +126,61 @@ def half_angle(s, c):
     return jnp.where(ok, hc * inv, 1.0), hs * inv
 
 
+# Cephes' single-precision atanf and sinf / cosf (Moshier), as elementwise polynomials:
+# XLA's CPU backend evaluates jnp.arctan2 at 20-40 ns an element and jnp.sin / cos at 4-7
+# (at 7,936 to 65,536 elements), these at about 1 (``bench --suite kernels``).
+_ATAN = (8.05374449538e-2, -1.38776856032e-1, 1.99777106478e-1, -3.33329491539e-1)
+_SIN = (-1.9515295891e-4, 8.3321608736e-3, -1.6666654611e-1)
+_COS = (2.443315711809948e-5, -1.388731625493765e-3, 4.166664568298827e-2)
+_PIO4_PARTS = (0.78515625, 2.4187564849853515625e-4, 3.77489497744594108e-8)  # pi/4 in 3 parts
+
+
+def _horner(coeffs, z):
+    out = coeffs[0]
+    for c in coeffs[1:]:
+        out = out * z + c
+    return out
+
+
+def atan2(y, x):
+    """``jnp.arctan2`` for finite float32 inputs, within 2.5e-7 rad of the exact angle
+    (XLA's own: 1e-7), signed zeros as IEEE's atan2. The ratio of the smaller to the
+    larger magnitude (in [0, 1]) is reduced to |z| <= tan(pi/8) around 0 or 1 and
+    Cephes' odd polynomial gives atan(z); the octant comes back by selects."""
+    ax, ay = jnp.abs(x), jnp.abs(y)
+    lo, hi = jnp.minimum(ax, ay), jnp.maximum(ax, ay)
+    r = lo / jnp.where(hi > 0.0, hi, 1.0)  # in [0, 1]; (0, 0) gives 0
+    mid = r > 0.41421356237309503  # tan(pi/8): atan(r) = pi/4 + atan((r - 1) / (r + 1))
+    z = jnp.where(mid, (r - 1.0) / (r + 1.0), r)
+    zz = z * z
+    a = jnp.where(mid, 0.7853981633974483, 0.0) + (z + z * zz * _horner(_ATAN, zz))
+    a = jnp.where(ay > ax, 1.5707963267948966 - a, a)
+    a = jnp.where(jnp.signbit(x), 3.141592653589793 - a, a)
+    return jnp.where(jnp.signbit(y), -a, a)
+
+
+def sincos(x):
+    """``(jnp.sin(x), jnp.cos(x))`` from one range reduction, within 1.5e-7 of the exact
+    values for float32 |x| < 8192 (Cephes' domain: beyond it the reduction loses bits).
+    x is reduced by the multiple j of pi/4 nearest below (made even) in three exact
+    parts; the octant picks the sine or the cosine polynomial and the signs."""
+    ax = jnp.abs(x)
+    j = jnp.floor(ax * 1.2732395447351628).astype(jnp.int32)  # 4 / pi
+    j = j + (j & 1)
+    jf = j.astype(x.dtype)
+    z = ((ax - jf * _PIO4_PARTS[0]) - jf * _PIO4_PARTS[1]) - jf * _PIO4_PARTS[2]  # in [-pi/4, pi/4]
+    zz = z * z
+    ps = z + z * zz * _horner(_SIN, zz)
+    pc = 1.0 - 0.5 * zz + zz * zz * _horner(_COS, zz)
+    q = (j >> 1) & 3  # quarter turns: sin, cos of (q pi/2 + z)
+    swap = (q & 1) == 1
+    s = jnp.where(swap, pc, ps)
+    c = jnp.where(swap, ps, pc)
+    s = jnp.where((q >= 2) != jnp.signbit(x), -s, s)  # sin is odd
+    c = jnp.where((q == 1) | (q == 2), -c, c)
+    return s, c
+
+
 def quat_axis_half(axis, ch, sh):
     """The quaternion (cos t/2, sin t/2 axis) for a unit axis."""
     return (ch, sh * axis[0], sh * axis[1], sh * axis[2])
@@ -178,8 +235,8 @@ def quat_between(u, v, eps=1e-6):
 def quat_slerp(a, b, t, eps=1e-6, normalize_eps=1e-8):
     """Spherical linear interpolation from a to b on the shortest arc (as
     :func:`pfnn_jax.quat.quat_slerp`, which calls this): nlerp where a and b are within
-    ``eps`` of equal. Three transcendental calls per quaternion (atan2, sin, cos of t theta)
-    instead of four: sin(theta) is sqrt((1 - d)(1 + d)) of the cosine d, and
+    ``eps`` of equal. An atan2 and one sine-and-cosine of t theta (:func:`atan2`,
+    :func:`sincos`) instead of acos and three sines: sin(theta) is sqrt((1 - d)(1 + d)) and
     sin((1 - t) theta) = sin(theta) cos(t theta) - cos(theta) sin(t theta)."""
     d = a[0] * b[0] + a[1] * b[1] + a[2] * b[2] + a[3] * b[3]
     flip = jnp.where(d < 0.0, -1.0, 1.0)
@@ -187,9 +244,9 @@ def quat_slerp(a, b, t, eps=1e-6, normalize_eps=1e-8):
     close = d > 1.0 - eps
     c = jnp.where(close, 0.0, d)  # d <= 1 - eps where not close
     s = jnp.sqrt((1.0 - c) * (1.0 + c))  # sin(theta), at least sqrt(eps) where not close
-    theta = jnp.arctan2(s, c)
+    theta = atan2(s, c)
     st = jnp.where(close, 1.0, s)
-    sin_t, cos_t = jnp.sin(t * theta), jnp.cos(t * theta)
+    sin_t, cos_t = sincos(t * theta)
     wa = jnp.where(close, 1.0 - t, (s * cos_t - c * sin_t) / st)
     wb = jnp.where(close, t, sin_t / st) * flip
     return quat_normalize(tuple(wa * x + wb * y for x, y in zip(a, b, strict=True)), normalize_eps)
@@ -197,12 +254,13 @@ def quat_slerp(a, b, t, eps=1e-6, normalize_eps=1e-8):
 
 def quat_power(q, t):
     """slerp(identity, q, t): the rotation of q scaled to t times its angle, on the
-    shortest arc (the one transcendental path here: atan2, sin, cos)."""
+    shortest arc (:func:`atan2` of the half angle, :func:`sincos` of t times it)."""
     flip = jnp.where(q[0] < 0.0, -1.0, 1.0)
     w = q[0] * flip
     v = scale(q[1:], flip)
     nv = norm(v)
-    half = jnp.arctan2(nv, w)
+    half = atan2(nv, w)
     small = nv < 1e-6
-    k = jnp.where(small, t, jnp.sin(t * half) / jnp.where(small, 1.0, nv))
-    return quat_normalize((jnp.where(small, 1.0, jnp.cos(t * half)),) + scale(v, k))
+    sin_h, cos_h = sincos(t * half)
+    k = jnp.where(small, t, sin_h / jnp.where(small, 1.0, nv))
+    return quat_normalize((jnp.where(small, 1.0, cos_h),) + scale(v, k))

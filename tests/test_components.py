@@ -114,3 +114,55 @@ def test_reduce_small_equals_numpy_on_every_axis():
     # inside jit and vmap too
     got = jax.jit(jax.vmap(lambda a: C.reduce_small(jnp.maximum, a, 0)))(x)
     np.testing.assert_array_equal(np.asarray(got), x.max(1))
+
+
+def test_atan2_matches_float64_over_every_quadrant_scale_and_signed_zero():
+    """``components.atan2`` (Cephes' polynomial) against float64 arctan2 of the same
+    float32 inputs: random pairs over 12 decades in all quadrants, the octant borders
+    (|y| = |x|, tan(pi/8) on both sides), the axes and every signed zero; gradients
+    against x / (x^2 + y^2) and -y / (x^2 + y^2)."""
+    rng = np.random.default_rng(0)
+    n = 100_000
+    y = (rng.normal(size=n) * 10.0 ** rng.uniform(-6, 6, n)).astype(np.float32)
+    x = (rng.normal(size=n) * 10.0 ** rng.uniform(-6, 6, n)).astype(np.float32)
+    t8 = np.tan(np.pi / 8)
+    r = np.concatenate([np.ones(4), t8 * (1 + np.array([-1e-6, 0.0, 1e-6, 3e-7]))])
+    for sy in (1, -1):
+        for sx in (1, -1):
+            y = np.concatenate([y, sy * r * 3.0, sy * 3.0 / r]).astype(np.float32)
+            x = np.concatenate([x, sx * np.full(8, 3.0), sx * np.full(8, 3.0)]).astype(np.float32)
+    got = np.asarray(jax.jit(C.atan2)(y, x), np.float64)
+    np.testing.assert_allclose(got, np.arctan2(y.astype(np.float64), x.astype(np.float64)), rtol=0, atol=3e-7)
+    zeros = np.array([0.0, -0.0, 1.0, -1.0, 2.5, -2.5], np.float32)
+    yy, xx = np.meshgrid(zeros, zeros)
+    yy, xx = yy.ravel(), xx.ravel()
+    got = np.asarray(C.atan2(jnp.asarray(yy), jnp.asarray(xx)))
+    want = np.arctan2(yy, xx)
+    np.testing.assert_allclose(got, want, atol=3e-7)
+    np.testing.assert_array_equal(np.signbit(got), np.signbit(want))  # -0 stays -0, -pi is -pi
+    gy, gx = jax.vmap(jax.grad(C.atan2, argnums=(0, 1)))(jnp.asarray(y[:1000]), jnp.asarray(x[:1000]))
+    r2 = x[:1000].astype(np.float64) ** 2 + y[:1000].astype(np.float64) ** 2
+    scale = np.sqrt(r2)  # d/dy is 1/|p| at most: compare relative to that
+    np.testing.assert_allclose(np.asarray(gy) * scale, x[:1000] / r2 * scale, atol=2e-5)
+    np.testing.assert_allclose(np.asarray(gx) * scale, -y[:1000] / r2 * scale, atol=2e-5)
+
+
+def test_sincos_matches_float64_over_its_domain_and_at_the_octant_borders():
+    """``components.sincos`` against float64 sin and cos of the same float32 inputs:
+    random angles over |x| < 8,000 (6 decades), the multiples of pi/4 and their float32
+    neighbours, signed zeros; the gradients are (cos, -sin)."""
+    rng = np.random.default_rng(1)
+    n = 200_000
+    x = (rng.uniform(-1, 1, n) * 10.0 ** rng.uniform(-3, 3.9, n)).astype(np.float32)
+    k = (np.arange(-60, 61) * np.pi / 4).astype(np.float32)
+    x = np.concatenate([x, k, np.nextafter(k, np.float32(np.inf)), np.nextafter(k, np.float32(-np.inf)),
+                        np.array([0.0, -0.0], np.float32)])
+    s, c = jax.jit(C.sincos)(x)
+    x64 = x.astype(np.float64)
+    np.testing.assert_allclose(np.asarray(s, np.float64), np.sin(x64), rtol=0, atol=1.5e-7)
+    np.testing.assert_allclose(np.asarray(c, np.float64), np.cos(x64), rtol=0, atol=1.5e-7)
+    assert np.signbit(np.asarray(s)[-1]) and not np.signbit(np.asarray(s)[-2])  # sin(-0) = -0
+    ds = jax.vmap(jax.grad(lambda t: C.sincos(t)[0]))(jnp.asarray(x[:2000]))
+    dc = jax.vmap(jax.grad(lambda t: C.sincos(t)[1]))(jnp.asarray(x[:2000]))
+    np.testing.assert_allclose(np.asarray(ds), np.cos(x64[:2000]), atol=2e-6)
+    np.testing.assert_allclose(np.asarray(dc), -np.sin(x64[:2000]), atol=2e-6)
