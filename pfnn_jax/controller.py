@@ -20,7 +20,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from pfnn_jax import baselines, foot_ik, host, network, quat
+from pfnn_jax import baselines, components, foot_ik, host, network, quat
 from pfnn_jax import phase as phase_lib
 from pfnn_jax.compile_options import runtime_jit
 from pfnn_jax.rig import CMU31, Rig
@@ -310,12 +310,15 @@ def step(spec: ControllerSpec, state: ControllerState, control: Control, terrain
         deltas = jnp.stack([px[NOW + 1:] - px[NOW:-1], pz[NOW + 1:] - pz[NOW:-1]])  # (2, 59)
         blended = deltas + scale_pos * (target_vel[::2, None] - deltas)
         fut = jnp.stack([px[NOW], pz[NOW]])[:, None] + blended @ _CUMSUM  # running sums
-        yaw_fut = mix_yaws(jnp.arctan2(sdx[NOW + 1:], sdz[NOW + 1:]),
+        # the 59 future points' angles on components' polynomials (XLA's CPU atan2, sin
+        # and cos are not vectorised: 10x and 6.5x slower at 65,536 elements)
+        yaw_fut = mix_yaws(components.atan2(sdx[NOW + 1:], sdz[NOW + 1:]),
                            yaw_of(target_dir), scale_dir)
+        sin_fut, cos_fut = components.sincos(yaw_fut)
         pos_x = jnp.concatenate([px[:NOW + 1], fut[0]])
         pos_z = jnp.concatenate([pz[:NOW + 1], fut[1]])
-        dir_x = jnp.concatenate([sdx[:NOW + 1], jnp.sin(yaw_fut)])
-        dir_z = jnp.concatenate([sdz[:NOW + 1], jnp.cos(yaw_fut)])
+        dir_x = jnp.concatenate([sdx[:NOW + 1], sin_fut])
+        dir_z = jnp.concatenate([sdz[:NOW + 1], cos_fut])
 
     # --- heights (one batched terrain query: future points, then side probes) -------------------
     with jax.named_scope("4_heights"):
@@ -323,8 +326,9 @@ def step(spec: ControllerSpec, state: ControllerState, control: Control, terrain
         # (an index array becomes a gather whose vmapped layout a CPU cannot vectorise)
         idx = slice(0, LENGTH, 10)
         n_idx = len(range(LENGTH)[idx])
-        yaw = jnp.arctan2(dir_x[idx], dir_z[idx])
-        side_x, side_z = rotate_yaw_xz(yaw, WIDTH, 0.0)
+        yaw = components.atan2(dir_x[idx], dir_z[idx])
+        sin_yaw, cos_yaw = components.sincos(yaw)
+        side_x, side_z = rotate_cs_xz(cos_yaw, sin_yaw, WIDTH, 0.0)
         qx = jnp.concatenate([pos_x[NOW:], pos_x[idx] + side_x, pos_x[idx] - side_x])
         qz = jnp.concatenate([pos_z[NOW:], pos_z[idx] + side_z, pos_z[idx] - side_z])
         hq = terrain.sample(qx, qz)
