@@ -128,7 +128,7 @@ def half_angle(s, c):
 
 # Cephes' single-precision atanf and sinf / cosf (Moshier), as elementwise polynomials:
 # XLA's CPU backend evaluates jnp.arctan2 at 20-40 ns an element and jnp.sin / cos at 4-7
-# (at 7,936 to 65,536 elements), these at about 1 (``bench --suite kernels``).
+# (at 7,936 to 65,536 elements), these at about 1 to 2 (``bench --suite kernels``, "angles").
 _ATAN = (8.05374449538e-2, -1.38776856032e-1, 1.99777106478e-1, -3.33329491539e-1)
 _SIN = (-1.9515295891e-4, 8.3321608736e-3, -1.6666654611e-1)
 _COS = (2.443315711809948e-5, -1.388731625493765e-3, 4.166664568298827e-2)

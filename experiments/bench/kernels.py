@@ -1,4 +1,5 @@
-"""Suite ``kernels``: GEMM rates, PFNN forward per formulation, IK solves (issue 2)."""
+"""Suite ``kernels``: GEMM rates, PFNN forward per formulation, IK solves (issue 2), atan2 and
+sin / cos (XLA's against :mod:`pfnn_jax.components`')."""
 
 from __future__ import annotations
 
@@ -8,7 +9,7 @@ import numpy as np
 
 from experiments.bench import torch_ref
 from experiments.bench.common import LAYERS, pfnn_flops, timeit
-from pfnn_jax import ik, network, reference
+from pfnn_jax import components, ik, network, reference
 from pfnn_jax.compile_options import wide_jit
 from pfnn_jax.reference import fabrik_numpy, two_bone_ik_numpy
 
@@ -126,11 +127,34 @@ def bench_ik(sizes, quick):
     return rows, {"two_bone_numpy_loop_solves_s": 1 / t_np2, "fabrik5_numpy_loop_solves_s": 1 / t_npf}
 
 
+def bench_angles(sizes, quick):
+    """ns an element of XLA's atan2 and sin + cos against :mod:`pfnn_jax.components`'
+    polynomials, each in a jitted elementwise call on random float32 arrays (the call's
+    fixed cost included, so the smaller size shows it)."""
+    rng = np.random.default_rng(0)
+    rows = []
+    for n in sizes:
+        y, x = (jnp.asarray(rng.uniform(-1.0, 1.0, n), jnp.float32) for _ in range(2))
+        fns = {"atan2_xla": lambda y, x: jnp.arctan2(y, x), "atan2_components": components.atan2,
+               "sincos_xla": lambda y, x: (jnp.sin(4.0 * y), jnp.cos(4.0 * y)),
+               "sincos_components": lambda y, x: components.sincos(4.0 * y)}
+        row = {"elements": n}
+        for name, fn in fns.items():
+            f = wide_jit(fn)
+            row[f"{name}_ns"] = 1e9 / n * timeit(lambda f=f, y=y, x=x: jax.block_until_ready(f(y, x)),
+                                                min_time=0.1 if quick else 0.5)
+        row["atan2_speedup"] = row["atan2_xla_ns"] / row["atan2_components_ns"]
+        row["sincos_speedup"] = row["sincos_xla_ns"] / row["sincos_components_ns"]
+        rows.append(row)
+    return rows
+
+
 def suite_kernels(quick=False):
     batches = (1, 32, 1024)
     gemm = bench_gemm(batches, quick)
     fwd = bench_forward(batches, quick)
     ik_rows, ik_ref = bench_ik((1, 1024, 65536) if not quick else (1, 1024), quick)
+    angles = bench_angles((7936, 65536) if not quick else (7936,), quick)
     summary = {}
     for g, f in zip(gemm, fwd, strict=True):
         b = g["batch"]
@@ -141,8 +165,10 @@ def suite_kernels(quick=False):
     last = ik_rows[-1]
     summary["two_bone_solves_s_max_chains"] = last["two_bone_solves_s"]
     summary["fabrik5_solves_s_max_chains"] = last["fabrik5_solves_s"]
+    summary["atan2_speedup_max_elements"] = angles[-1]["atan2_speedup"]
+    summary["sincos_speedup_max_elements"] = angles[-1]["sincos_speedup"]
     return {"gemm": gemm, "forward": fwd, "ik": ik_rows, "ik_numpy_reference": ik_ref,
-            "summary": summary,
+            "angles": angles, "summary": summary,
             "targets": {"wide_share_of_gemm_rate_b1024": ">= 0.5",
                         "two_bone_solves_s_max_chains": ">= 1e6 at 65,536 chains",
                         "fabrik5_solves_s_max_chains": ">= 1e5 at 65,536 chains"}}
