@@ -84,7 +84,8 @@ def test_bench_kernels_quick(tmp_path):
     assert all(r["wide_samples_s"] > 0 for r in rows.values())
     assert {r["chains"] for r in res["ik"]} == {1, 1024}
     assert [r["elements"] for r in res["angles"]] == [7936]
-    assert all(r[k] > 0 for r in res["angles"] for k in ("atan2_xla_ns", "atan2_components_ns", "sincos_components_ns"))
+    keys = ("atan2_xla_ns", "atan2_components_ns", "sincos_xla_ns", "sincos_components_ns")
+    assert all(r[k] > 0 for r in res["angles"] for k in keys)
 
 
 @pytest.mark.slow  # the data bench end to end (about 20 s); make test-all runs it

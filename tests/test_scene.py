@@ -332,11 +332,15 @@ def test_limb_ik_moves_each_limb_as_a_scatter_per_part_would():
     rotations, joints off the limbs untouched, and the hands and feet on reachable
     targets at weight 1."""
     from pfnn_jax.scene.rigs import limb_ik, limb_parts
+    from pfnn_jax.scene.spec import limb_chains
 
     off = synth.rest_offsets()
+    chains = limb_chains(CMU31)  # the effectors' order: EFFECTORS starts with the four limbs
+    assert list(chains) == list(EFFECTORS[:4])
+    roots = np.array([ch[0] for ch in chains.values()] + [CMU31.hips, CMU31.head])
+    ends = np.array([ch[2] for ch in chains.values()] + [CMU31.hips, CMU31.head])
     for seed in range(4):
         gpos, grot, rng = _random_pose(CMU31, off, seed)
-        roots, ends = np.array([18, 25, 2, 7, 0, 16]), np.array([20, 27, 4, 9, 0, 16])
         # 85% of the way from each limb's root to its end, plus a few cm: within reach
         targets = (gpos[roots] + 0.85 * (gpos[ends] - gpos[roots])
                    + jnp.asarray(rng.normal(size=(6, 3)) * 2, jnp.float32))
@@ -351,7 +355,8 @@ def test_limb_ik_moves_each_limb_as_a_scatter_per_part_would():
         np.testing.assert_array_equal(got[1][off_limbs], grot[off_limbs])
         if seed == 0:  # weight 1: the hands and feet on their targets
             assert float(jnp.abs(got[0][ends[:4]] - targets[:4]).max()) < 1e-3
-    assert (limb_parts(CMU31) >= 0).sum() == 4 * 2 + len(CMU31.descendants(19)) * 2 + 4  # arms, legs
+    # every limb's root, middle joint and what hangs below it, nothing else
+    assert (limb_parts(CMU31) >= 0).sum() == sum(2 + len(CMU31.descendants(ch[1])) for ch in chains.values())
 
 
 def test_spine_ik_carries_what_hangs_off_the_spine_and_the_head():
@@ -384,5 +389,6 @@ def test_spine_ik_carries_what_hangs_off_the_spine_and_the_head():
         assert float(jnp.abs(quat.quat_abs(turn_new) - quat.quat_abs(turn_old)).max()) < 1e-5, names[j]
         want = new_pos[s] + quat.quat_mul_vec(turn_new, gpos[j] - gpos[s])
         np.testing.assert_allclose(new_pos[j], want, atol=1e-3, err_msg=names[j])
-    assert part[names.index("HeadTop")] == len(spine) - 1 and part[names.index("LeftHand")] == 2
+    assert part[names.index("HeadTop")] == len(spine) - 1
+    assert spine[part[rig.arms[0][2]]] == rig.chest  # a wrist hangs off the chest
     assert float(jnp.linalg.norm(new_pos[-1] - gpos[-1])) > 1.0  # the head-top moved with the head

@@ -46,8 +46,8 @@ def spine_parts(rig) -> np.ndarray:
     hanging off spine joint k (the arms on the chest, anything on the head) part k too,
     the rest (hips, legs) -1."""
     spine = list(rig.spine)
-    return np.array([spine.index(x) if x in spine else spine.index(owner(rig, x)) if owner(rig, x) >= 0
-                     else -1 for x in range(rig.n_joints)], np.int32)
+    on = [x if x in spine else owner(rig, x) for x in range(rig.n_joints)]  # a spine joint or -1
+    return np.array([spine.index(s) if s >= 0 else -1 for s in on], np.int32)
 
 
 def spine_ik(rig, gpos, grot, target, w):
@@ -72,12 +72,13 @@ def owner(rig, x):
 
 
 def limb_parts(rig) -> np.ndarray:
-    """(J,) part of each joint for :func:`limb_ik`, limbs in ``limb_chains`` order: limb
-    k's root joint is part 2k, its middle joint and everything below it part 2k + 1, the
-    rest -1. ValueError if two limbs share a joint (the parts must be disjoint)."""
+    """(J,) part of each joint for :func:`limb_ik`, the L limbs in ``limb_chains`` order:
+    limb k's root joint is part k, its middle joint and everything below it part L + k,
+    the rest -1. ValueError if two limbs share a joint (the parts must be disjoint)."""
+    chains = list(limb_chains(rig).values())
     part = np.full(rig.n_joints, -1, np.int32)
-    for k, (ja, jb, _) in enumerate(limb_chains(rig).values()):
-        for j, e in [(ja, 2 * k), *((x, 2 * k + 1) for x in (jb, *rig.descendants(jb)))]:
+    for k, (ja, jb, _) in enumerate(chains):
+        for j, e in [(ja, k), *((x, len(chains) + k) for x in (jb, *rig.descendants(jb)))]:
             if part[j] >= 0:
                 raise ValueError(f"rig {rig.name!r}: joint {rig.names[j]!r} lies on two IK limbs")
             part[j] = e
@@ -98,9 +99,8 @@ def limb_ik(rig, gpos, grot, targets, w, facing):
     a, b, c = gpos[ch[:, 0]], gpos[ch[:, 1]], gpos[ch[:, 2]]
     qa, qb, _ = ik.two_bone_ik_rotations(a, b, c, targets[e], b + sign * facing + down, weight=w[e])
     b_new = a + quat.quat_mul_vec(qa, b - a)
-    interleave = lambda x, y: jnp.stack([x, y], 1).reshape(-1, x.shape[-1])  # noqa: E731 (parts 2k, 2k+1)
-    return rigid_parts(gpos, grot, limb_parts(rig), interleave(qa, quat.quat_mul(qa, qb)),
-                       interleave(a, b), interleave(a, b_new))
+    return rigid_parts(gpos, grot, limb_parts(rig), jnp.concatenate([qa, quat.quat_mul(qa, qb)]),
+                       jnp.concatenate([a, b]), jnp.concatenate([a, b_new]))
 
 
 def box_frame(spec, state, b, closed):
