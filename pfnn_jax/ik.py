@@ -24,6 +24,7 @@ converged are masked), optional per-joint hinge/cone constraints and a pole.
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import jax
 import jax.numpy as jnp
@@ -345,6 +346,7 @@ def _unbend(chain, lengths, dirs, pole):
     return jnp.where(straight[..., None, None], bent, chain)
 
 
+@functools.partial(jax.jit, static_argnames=("iterations",))
 def fabrik(chain, target, *, iterations: int = 32, tolerance: float = 1e-3, pole=None,
            constraints: JointConstraints | None = None):
     """FABRIK on a chain of N >= 2 joint positions, root fixed, bone lengths kept.
@@ -360,6 +362,8 @@ def fabrik(chain, target, *, iterations: int = 32, tolerance: float = 1e-3, pole
       pole: optional (..., 3) point that interior joints bend towards (chains of 3+).
         Meant for unconstrained chains: a hinge already fixes the bend plane.
       constraints: optional :class:`JointConstraints`.
+    Jitted (``iterations`` static): an eager call compiles once per shape instead of
+    dispatching the loop's set-up op by op (0.4 s a call at XLA's optimisation level 0).
     Returns:
       (chain_new (..., N, 3), residual (...)) with residual = |chain_new[-1] - target|.
       Unreachable targets (farther than the chain length) give a straight chain pointing
