@@ -31,9 +31,9 @@ if "PYTEST_XDIST_WORKER" not in os.environ:
     atexit.register(shutil.rmtree, _XLA_CACHE, ignore_errors=True)
     os.environ["JAX_COMPILATION_CACHE_DIR"] = _XLA_CACHE
     os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] = "0"
-    if "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
-        flags = os.environ.get("XLA_FLAGS", "") + " --xla_backend_optimization_level=0"
-        os.environ["XLA_FLAGS"] = flags.strip()
+    for flag in ("xla_backend_optimization_level=0", "xla_cpu_use_fusion_emitters=false"):
+        if flag.split("=")[0] not in os.environ.get("XLA_FLAGS", ""):
+            os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --" + flag).strip()
 SHARED = Path(os.environ.get("PFNN_SHARED", REPO.parent / "shared"))
 RELEASE = SHARED / "pfnn-release"
 NETWORK = RELEASE / "network"
