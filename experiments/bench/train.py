@@ -97,7 +97,7 @@ def suite_train(quick=False):
     have_torch = torch_ref.available()
     rows = []
     for b in (32, 1024):
-        s_steps = 10 if b == 32 else 3
+        s_steps = (10 if b == 32 else 3) if not quick else (2 if b == 32 else 1)
         rng = np.random.default_rng(0)
         batch_np = (rng.standard_normal((s_steps, b, CMU31.layout.x_dim), dtype=np.float32),
                     rng.standard_normal((s_steps, b, CMU31.layout.y_dim), dtype=np.float32),
@@ -112,7 +112,7 @@ def suite_train(quick=False):
         if have_torch:
             tcalls, row["torch_recipe_max_rel_err"] = _torch_calls(batch_np, b)
             calls.update(tcalls)
-        ms = _interleaved(calls, rounds=2 if quick else 5, block_s=0.3 if quick else 2.0)
+        ms = _interleaved(calls, rounds=2 if quick else 5, block_s=0.1 if quick else 2.0)
         for k, v in ms.items():
             row[f"{k}_ms"] = v
         row["ours_samples_s"] = b / (ms["ours"] * 1e-3)
