@@ -89,13 +89,15 @@ def test_interaction_triggers_runs_and_completes(standing):
     active = np.asarray(out["active"][:, 0])
     assert active[0] == 0 and np.all(active[:110] == 0) and np.all(active[130:] == -1)
     assert bool(st2.done[0, 0])
-    hips = np.asarray(out["gpos"][:, 0, 0, 1])
+    hips = np.asarray(out["gpos"][:, 0, CMU31.hips, 1])
     assert hips[60] < hips[0] - 15 and abs(hips[-1] - hips[0]) < 1.0  # dips with the clip, returns
     # the hand reaches its target while the weight is 1 (the target is within reach)
-    w = np.asarray(out["ik_weights"][:, 0, EFFECTORS.index("right_hand")])
+    right = EFFECTORS.index("right_hand")
+    w = np.asarray(out["ik_weights"][:, 0, right])
     on = w > 0.99
     assert on.sum() > 30
-    hand, target = np.asarray(out["gpos"][on, 0, 27]), np.asarray(out["ik_targets"][on, 0, 1])
+    hand = np.asarray(out["gpos"][on, 0, CMU31.joint("RightHand")])
+    target = np.asarray(out["ik_targets"][on, 0, right])
     err = np.linalg.norm(hand - target, axis=-1)
     assert err.max() < 1.0
     # a completed interaction does not trigger again
@@ -118,9 +120,9 @@ def test_anchor_places_the_pose_at_the_object(standing):
     spec, ost = scene.make_scene(standing, terr, [scene.Box("seat", (0, 20, 60), (20, 20, 20))], [it])
     st = scene.initial_state(spec, ost, [[10.0, 0.0, 5.0]])
     _, out = run(spec, st, 70)
-    hips = np.asarray(out["gpos"][60, 0, 0])
+    hips = np.asarray(out["gpos"][60, 0, CMU31.hips])
     np.testing.assert_allclose(hips[[0, 2]], [0.0, 30.0], atol=1.0)  # at the anchor...
-    left = np.asarray(out["gpos"][60, 0, 2] - out["gpos"][60, 0, 0])
+    left = np.asarray(out["gpos"][60, 0, CMU31.joint("LeftUpLeg")] - out["gpos"][60, 0, CMU31.hips])
     assert left[0] < 0  # ...turned to face -Z (its left is now -X)
 
 
@@ -133,8 +135,10 @@ def test_a_new_interaction_is_one_declaration(standing):
     st = scene.initial_state(spec, ost, [[0.0, 0.0, 0.0]])
     st2, out = run(spec, st, 100)
     assert bool(st2.done[0, 0]) and spec.ctrl.xmean.shape == (342,)
-    w = np.asarray(out["ik_weights"][:, 0, 0])
-    err = np.linalg.norm(np.asarray(out["gpos"][:, 0, 20] - out["ik_targets"][:, 0, 0]), axis=-1)
+    left = EFFECTORS.index("left_hand")
+    w = np.asarray(out["ik_weights"][:, 0, left])
+    hand = np.asarray(out["gpos"][:, 0, CMU31.joint("LeftHand")])
+    err = np.linalg.norm(hand - np.asarray(out["ik_targets"][:, 0, left]), axis=-1)
     assert w.max() > 0.99 and err[w > 0.99].max() < 1.0
 
 
@@ -238,15 +242,16 @@ def test_head_target_bends_the_spine_with_fabrik(standing):
     g = np.asarray(out["gpos"][:, 0])
     on = w > 0.999
     assert on.sum() > 10
-    err = np.linalg.norm(g[on, 16] - np.asarray(out["ik_targets"][on, 0, e]), axis=-1)
+    head, chest, shoulder = CMU31.head, CMU31.joint("Spine1"), CMU31.joint("LeftShoulder")
+    err = np.linalg.norm(g[on, head] - np.asarray(out["ik_targets"][on, 0, e]), axis=-1)
     assert err.max() < 1.0
     spine = np.array(CMU31.spine)
     lengths = np.linalg.norm(np.diff(g[:, spine], axis=1), axis=-1)
     np.testing.assert_allclose(lengths, np.broadcast_to(lengths[0], lengths.shape), atol=1e-3)
     # the shoulders stay attached to the chest (Spine1), whatever the bend
-    d = np.linalg.norm(g[:, 17] - g[:, 13], axis=-1)
+    d = np.linalg.norm(g[:, shoulder] - g[:, chest], axis=-1)
     np.testing.assert_allclose(d, d[0], atol=1e-3)
-    assert g[on, 16, 2].mean() > g[0, 16, 2] + 10  # the head went forwards
+    assert g[on, head, 2].mean() > g[0, head, 2] + 10  # the head went forwards
 
 
 def test_movable_sphere_is_pushed_and_rolls_to_rest_on_the_ground(standing):
