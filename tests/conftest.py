@@ -18,8 +18,10 @@ os.environ.setdefault("PFNN_JAX_NO_COMPILE_CACHE", "1")
 # compilation cache in a folder of its own, made fresh for each session (no test depends
 # on an earlier session), shared by the pytest-xdist workers and the subprocesses, and
 # removed at the end; and XLA compiles at backend optimisation level 0 (LLVM without its
-# optimisation passes: the same arithmetic, about a third less compile time for the scene
-# tests). The workers inherit both from the controlling process's environment. Every
+# optimisation passes) with its classic loop emitters (--xla_cpu_use_fusion_emitters=false):
+# the same arithmetic, and a scene rollout compiles in 4.2 s instead of 7.5 (the suite's
+# 370 s instead of 520 on 2 cores). The commands and benches the user runs keep XLA's
+# defaults. The workers inherit both from the controlling process's environment. Every
 # program is cached, not only those that compile in over a second (JAX's default): most of
 # the suite's programs compile in less, many of them in several tests and subprocesses
 # (15.9 against 20.4 CPU minutes for the whole suite, 8:54 against 10:47 on 2 cores).
