@@ -88,6 +88,48 @@ def sphere_box(c, r, centre, rot, half) -> Contact:
     return Contact(pc.distance - r, pc.point, pc.normal)
 
 
+def point_yaw_box(x, centre, cos_yaw, sin_yaw, half) -> Contact:
+    """:func:`point_box` for a box turned about +Y only (the scene's boxes and doors), on
+    components (:mod:`pfnn_jax.components`): ``x``, ``centre`` and ``half`` are (x, y, z)
+    tuples of broadcastable arrays, the box's yaw is given as its cosine and sine, and the
+    Contact's point and normal are (x, y, z) tuples too. The same cases and the same
+    choice of face as :func:`point_box` (the first of the nearest faces, in x, y, z
+    order), with the quaternion rotations replaced by the yaw's 2-D rotation in x-z."""
+    dx, dy, dz = components.sub(x, centre)
+    # into the box's frame: the inverse yaw (rotation by -yaw about +Y)
+    local = (cos_yaw * dx - sin_yaw * dz, dy, sin_yaw * dx + cos_yaw * dz)
+    clamped = tuple(jnp.clip(v, -h, h) for v, h in zip(local, half, strict=True))
+    d_out = components.sub(local, clamped)
+    gap = tuple(h - jnp.abs(v) for v, h in zip(local, half, strict=True))  # >= 0 inside
+    outside = (gap[0] < 0) | (gap[1] < 0) | (gap[2] < 0)
+    # inside: the face of least penetration (argmin's first minimum)
+    first = (gap[0] <= gap[1]) & (gap[0] <= gap[2])
+    second = ~first & (gap[1] <= gap[2])
+    face = (first, second, ~first & ~second)
+    sign = tuple(jnp.where(v >= 0, 1.0, -1.0) for v in local)
+    n_in = tuple(jnp.where(f, sg, 0.0) for f, sg in zip(face, sign, strict=True))
+    surf_in = tuple(jnp.where(f, sg * h, v) for f, sg, h, v in zip(face, sign, half, local, strict=True))
+    n_out = jnp.sqrt(jnp.maximum(components.dot(d_out, d_out), 1e-24))
+    unit_out = tuple(jnp.where(n_out > 1e-9, v / n_out, f)
+                     for v, f in zip(d_out, n_in, strict=True))
+    n_local = components.where(outside, unit_out, n_in)
+    p_local = components.where(outside, clamped, surf_in)
+    inside_depth = jnp.minimum(jnp.minimum(gap[0], gap[1]), gap[2])
+    dist = jnp.where(outside, n_out, -inside_depth)
+
+    def to_world(v):  # the yaw itself
+        return (cos_yaw * v[0] + sin_yaw * v[2], v[1], cos_yaw * v[2] - sin_yaw * v[0])
+
+    return Contact(dist, components.add(centre, to_world(p_local)), to_world(n_local))
+
+
+def sphere_yaw_box(c, r, centre, cos_yaw, sin_yaw, half) -> Contact:
+    """Sphere A (c, r) against a box turned about +Y only, on components: see
+    :func:`point_yaw_box`."""
+    pc = point_yaw_box(c, centre, cos_yaw, sin_yaw, half)
+    return Contact(pc.distance - r, pc.point, pc.normal)
+
+
 def capsule_box(p0, p1, r, centre, rot, half, iters: int = 24) -> Contact:
     """Capsule A (p0-p1, r) against oriented box B. The distance from a point of the
     segment to the (convex) box is convex along the segment, so a golden-section search

@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from pfnn_jax import contacts, quat
+from pfnn_jax import contacts, quat, vec
 from pfnn_jax.terrain import procedural
 
 
@@ -74,6 +74,46 @@ def test_sphere_box_analytic_and_degenerate():
     assert float(ct.distance) == pytest.approx(0.0, abs=1e-6) and np.all(np.isfinite(np.asarray(ct.normal)))
 
 
+f_sphere_yaw_box = jax.jit(contacts.sphere_yaw_box)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_sphere_yaw_box_equals_sphere_box_turned_by_the_yaw(seed):
+    """The components' yaw-only box against the quaternion one, on random spheres and
+    boxes, spheres at box centres (inside, all faces tied), on faces, edges and corners
+    (outside by 0: the choice of face) and just inside a face."""
+    rng = np.random.default_rng(40 + seed)
+    n = 4096
+    centre = (rng.normal(size=(n, 3)) * 10).astype(np.float32)
+    half = rng.uniform(2, 30, (n, 3)).astype(np.float32)
+    yaw = rng.uniform(-4, 4, n).astype(np.float32)
+    yaw[:64] = np.float32(0.0)
+    q = np.asarray(vec.yaw_quat(jnp.asarray(yaw)))
+    local = (rng.normal(size=(n, 3)) * 25).astype(np.float32)
+    local[:200] = 0.0  # at the centre
+    corner = np.sign(rng.normal(size=(200, 3))) * half[200:400]
+    local[200:400] = corner * (rng.integers(0, 2, (200, 3)) | (np.arange(200) % 3 == 0)[:, None])
+    local[400:600] = half[400:600] * np.array([0.0, 0.0, 0.999], np.float32)  # just inside +z
+    c = centre + np.asarray(quat.quat_mul_vec(jnp.asarray(q), jnp.asarray(local)))
+    r = rng.uniform(0, 5, n).astype(np.float32)
+    want = f_sphere_box(*(jnp.asarray(v) for v in (c, r, centre, q, half)))
+    split = lambda v: tuple(jnp.asarray(v[:, i]) for i in range(3))  # noqa: E731
+    got = f_sphere_yaw_box(split(c), jnp.asarray(r), split(centre), jnp.cos(jnp.asarray(yaw)),
+                           jnp.sin(jnp.asarray(yaw)), split(half))
+    tol = 2e-5 * (1 + np.abs(c).max())
+    np.testing.assert_allclose(np.asarray(got.distance), np.asarray(want.distance), atol=tol)
+    np.testing.assert_allclose(np.stack(got.point, -1), np.asarray(want.point), atol=tol)
+    same_face = np.abs(np.asarray(want.distance) + r) > 1e-3  # off the faces' ties
+    np.testing.assert_allclose(np.stack(got.normal, -1)[same_face],
+                               np.asarray(want.normal)[same_face], atol=1e-5)
+    assert np.all(np.isfinite(np.stack(got.normal, -1)))
+    # ties inside pick the first nearest face in x, y, z order, as point_box (argmin) does
+    tie = [contacts.point_yaw_box(tuple(jnp.float32(v) for v in x), (0.0, 0.0, 0.0), 1.0, 0.0,
+                                  (10.0, 5.0, 5.0)) for x in ((0, 2, 2), (8, 1, 8 - 5))]
+    assert [float(c) for c in tie[0].normal] == [0.0, 1.0, 0.0] and float(tie[0].distance) == -3.0
+    assert [float(c) for c in tie[1].normal] == [1.0, 0.0, 0.0] and float(tie[1].distance) == -2.0
+
+
 def test_sphere_sphere_and_capsule_sphere():
     ct = contacts.sphere_sphere(jnp.array([3.0, 0, 0]), 1.0, jnp.zeros(3), 1.0)
     assert float(ct.distance) == pytest.approx(1.0) and np.allclose(ct.point, [1, 0, 0])
@@ -127,6 +167,7 @@ def test_largest_push_equals_the_array_formulation():
     n = normal * np.array([1.0, 0.0, 1.0], np.float32)
     v = depth[..., None] * n / np.maximum((n * n).sum(-1, keepdims=True), 0.1)
     want = v.max(-2) + v.min(-2)
-    got = np.asarray(resolve.largest_push(jnp.asarray(depth), jnp.asarray(normal)))
+    got = np.asarray(resolve.largest_push(jnp.asarray(depth), jnp.asarray(normal[..., 0]),
+                                          jnp.asarray(normal[..., 2])))
     np.testing.assert_allclose(got, want, rtol=1e-6, atol=1e-7)
     assert got.shape == (6, 3) and np.all(got[:, 1] == 0.0)

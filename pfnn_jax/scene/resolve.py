@@ -11,7 +11,6 @@ import jax.numpy as jnp
 import numpy as np
 
 from pfnn_jax import components, contacts, controller
-from pfnn_jax.vec import yaw_quat
 
 
 def body_spheres(spec):
@@ -21,20 +20,24 @@ def body_spheres(spec):
 
 
 def body_box_contacts(spec, state, centres):
-    """Collision spheres (N, 3) against every box: a Contact with (B, N) leaves."""
+    """Collision spheres (N, 3) against every box: a Contact on components (its point and
+    normal (x, y, z) tuples) with (B, N) leaves. The boxes turn about +Y only."""
     _, rad = body_spheres(spec)
-    return contacts.sphere_box(centres[None], rad[None], state.box_pos[:, None],
-                               yaw_quat(state.box_yaw)[:, None], spec.box_half[:, None])
+    sphere = tuple(v[None] for v in components.split(centres))
+    box = tuple(v[:, None] for v in components.split(state.box_pos))
+    half = tuple(v[:, None] for v in components.split(spec.box_half))
+    yaw = state.box_yaw[:, None]
+    return contacts.sphere_yaw_box(sphere, rad[None], box, jnp.cos(yaw), jnp.sin(yaw), half)
 
 
-def largest_push(depth, normal):
+def largest_push(depth, nx, nz):
     """Per object (leading axis): the largest horizontal push each way over its spheres,
-    summed (so two spheres in one wall push once, not twice). depth (B, N), normal (B, N, 3).
+    summed (so two spheres in one wall push once, not twice). depth (B, N), and the
+    contact normals' x and z components nx, nz (B, N).
     Pushes are horizontal: characters and boxes move on the ground, never up or down."""
     # a horizontal move of depth / |n_h|^2 along n_h separates the pair along n (capped
     # at 10x the depth for steep normals: a knee on a seat top is not thrown sideways);
     # written on the x and z components (small reductions are slow on the CPU: components)
-    nx, nz = normal[..., 0], normal[..., 2]
     s = jnp.maximum(nx * nx + nz * nz, 0.1)
 
     def both_ways(v):  # the largest push each way over the spheres (axis -1), summed
@@ -71,14 +74,14 @@ def _pushes_of_one_character(spec, state, centres, rad, exempt_box):
         ct = body_box_contacts(spec, state, centres)
         depth = jnp.maximum(-ct.distance, 0.0)  # (B, N)
         depth = jnp.where((jnp.arange(spec.n_boxes) == exempt_box)[:, None], 0.0, depth)
-        push = largest_push(depth, ct.normal)  # (B, 3)
+        push = largest_push(depth, ct.normal[0], ct.normal[2])  # (B, 3)
         # doors: half the overlap turns the door (an angular impulse about the hinge), half
         # pushes the character (all of it once the door is at a limit)
         # on the horizontal components: the lever r from the hinge, the push f, and the
         # torque about +Y, (r x f)_y = r_z f_x - r_x f_z
-        rx = ct.point[..., 0] - spec.box_hinge[:, None, 0]
-        rz = ct.point[..., 2] - spec.box_hinge[:, None, 1]
-        fx, fz = -depth * ct.normal[..., 0], -depth * ct.normal[..., 2]
+        rx = ct.point[0] - spec.box_hinge[:, None, 0]
+        rz = ct.point[2] - spec.box_hinge[:, None, 1]
+        fx, fz = -depth * ct.normal[0], -depth * ct.normal[2]
         torque = components.sum_last(rz * fx - rx * fz)
         lever = jnp.maximum(components.reduce_small(jnp.maximum, rx * rx + rz * rz, -1), 1.0)
         door_push = jnp.where(door, 0.5 * torque / lever, 0.0)
@@ -91,7 +94,8 @@ def _pushes_of_one_character(spec, state, centres, rad, exempt_box):
     if spec.n_spheres:
         ct = contacts.sphere_sphere(centres[None], rad[None], state.sph_pos[:, None],
                                     spec.sph_radius[:, None])  # (S, N) leaves
-        push = largest_push(jnp.maximum(-ct.distance, 0.0), ct.normal)  # (S, 3)
+        depth = jnp.maximum(-ct.distance, 0.0)
+        push = largest_push(depth, ct.normal[..., 0], ct.normal[..., 2])  # (S, 3)
         mov = (spec.sph_mass > 0)[:, None]
         sh = (m_c / (m_c + jnp.maximum(spec.sph_mass, 1e-6)))[:, None]
         sph_push = jnp.where(mov, -sh * push, 0.0)
