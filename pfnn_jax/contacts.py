@@ -7,6 +7,10 @@ Every function returns a :class:`Contact` with ONE sign convention:
   direction to move A (by ``-distance``) to separate the two;
 * ``point`` (..., 3): the closest point on B's surface (the contact point).
 
+(:func:`point_yaw_box` and :func:`sphere_yaw_box`, for boxes turned about +Y only, take
+and return their vectors on components, as (x, y, z) tuples of arrays: the same
+convention, one array per axis.)
+
 Shapes: a sphere is (centre (..., 3), radius (...)); a capsule is a segment (p0, p1) and a
 radius; a box is (centre (..., 3), rotation quaternion (..., 4) (w, x, y, z), half
 extents (..., 3)). Centimetres, Y up. All functions broadcast, jit, vmap and return

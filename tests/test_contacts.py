@@ -80,8 +80,8 @@ f_sphere_yaw_box = jax.jit(contacts.sphere_yaw_box)
 @pytest.mark.parametrize("seed", range(3))
 def test_sphere_yaw_box_equals_sphere_box_turned_by_the_yaw(seed):
     """The components' yaw-only box against the quaternion one, on random spheres and
-    boxes, spheres at box centres (inside, all faces tied), on faces, edges and corners
-    (outside by 0: the choice of face) and just inside a face."""
+    boxes, spheres at box centres, on faces, edges and corners (the point on the surface,
+    where the faces tie) and just inside a face; then the inside ties exactly."""
     rng = np.random.default_rng(40 + seed)
     n = 4096
     centre = (rng.normal(size=(n, 3)) * 10).astype(np.float32)
@@ -107,9 +107,10 @@ def test_sphere_yaw_box_equals_sphere_box_turned_by_the_yaw(seed):
     np.testing.assert_allclose(np.stack(got.normal, -1)[same_face],
                                np.asarray(want.normal)[same_face], atol=1e-5)
     assert np.all(np.isfinite(np.stack(got.normal, -1)))
-    # ties inside pick the first nearest face in x, y, z order, as point_box (argmin) does
+    # ties inside pick the first nearest face in x, y, z order, as point_box (argmin) does:
+    # in a (10, 5, 5) box, (0, 2, 2) is 3 cm from the y and z faces, (8, 1, 3) 2 from x and z
     tie = [contacts.point_yaw_box(tuple(jnp.float32(v) for v in x), (0.0, 0.0, 0.0), 1.0, 0.0,
-                                  (10.0, 5.0, 5.0)) for x in ((0, 2, 2), (8, 1, 8 - 5))]
+                                  (10.0, 5.0, 5.0)) for x in ((0, 2, 2), (8, 1, 3))]
     assert [float(c) for c in tie[0].normal] == [0.0, 1.0, 0.0] and float(tie[0].distance) == -3.0
     assert [float(c) for c in tie[1].normal] == [1.0, 0.0, 0.0] and float(tie[1].distance) == -2.0
 
