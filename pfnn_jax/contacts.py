@@ -66,24 +66,36 @@ def capsule_sphere(p0, p1, rc, cs, rs) -> Contact:
     return sphere_sphere(closest_point_segment(p0, p1, cs), rc, cs, rs)
 
 
+def _in_box_frame(local, half):
+    """The point ``local`` (x, y, z components, in the box's frame) against the box of
+    half extents ``half``: (signed distance, closest surface point, outward normal), the
+    latter two in the box's frame too. Outside: the clamped point; inside: the face of
+    least penetration (the first of the nearest faces, in x, y, z order, as ``argmin``)."""
+    clamped = tuple(jnp.clip(v, -h, h) for v, h in zip(local, half, strict=True))
+    d_out = components.sub(local, clamped)
+    gap = tuple(h - jnp.abs(v) for v, h in zip(local, half, strict=True))  # >= 0 inside
+    outside = (gap[0] < 0) | (gap[1] < 0) | (gap[2] < 0)
+    first = (gap[0] <= gap[1]) & (gap[0] <= gap[2])
+    second = ~first & (gap[1] <= gap[2])
+    face = (first, second, ~first & ~second)
+    sign = tuple(jnp.where(v >= 0, 1.0, -1.0) for v in local)
+    n_in = tuple(jnp.where(f, sg, 0.0) for f, sg in zip(face, sign, strict=True))
+    surf_in = tuple(jnp.where(f, sg * h, v) for f, sg, h, v in zip(face, sign, half, local, strict=True))
+    n_out = jnp.sqrt(jnp.maximum(components.dot(d_out, d_out), 1e-24))
+    unit_out = tuple(jnp.where(n_out > 1e-9, v / n_out, f) for v, f in zip(d_out, n_in, strict=True))
+    inside_depth = jnp.minimum(jnp.minimum(gap[0], gap[1]), gap[2])
+    return (jnp.where(outside, n_out, -inside_depth), components.where(outside, clamped, surf_in),
+            components.where(outside, unit_out, n_in))
+
+
 def point_box(x, centre, rot, half) -> Contact:
     """A point (radius 0) against box B: signed distance to its surface, the closest
     surface point and the outward normal there (for a point inside: the nearest face)."""
-    local = quat.quat_inv_mul_vec(rot, x - centre)
-    clamped = jnp.clip(local, -half, half)
-    outside = jnp.any(jnp.abs(local) > half, axis=-1)
-    d_out = local - clamped
-    # inside: the face of least penetration
-    gap = half - jnp.abs(local)  # (..., 3) >= 0 inside
-    axis = jnp.argmin(gap, axis=-1)
-    onehot = jax.nn.one_hot(axis, 3, dtype=local.dtype)
-    sign = jnp.where(local >= 0, 1.0, -1.0)
-    n_in = onehot * sign
-    surf_in = jnp.where(onehot > 0, sign * half, local)
-    n_local = jnp.where(outside[..., None], _unit(d_out, n_in), n_in)
-    p_local = jnp.where(outside[..., None], clamped, surf_in)
-    dist = jnp.where(outside, _norm(d_out), -components.reduce_small(jnp.minimum, gap, -1))
-    return Contact(dist, centre + quat.quat_mul_vec(rot, p_local), quat.quat_mul_vec(rot, n_local))
+    q = components.split(rot)
+    local = components.quat_mul_vec((q[0], *(-v for v in q[1:])), components.split(x - centre))
+    dist, p_local, n_local = _in_box_frame(local, components.split(half))
+    return Contact(dist, centre + components.stack(components.quat_mul_vec(q, p_local)),
+                   components.stack(components.quat_mul_vec(q, n_local)))
 
 
 def sphere_box(c, r, centre, rot, half) -> Contact:
@@ -98,28 +110,12 @@ def point_yaw_box(x, centre, cos_yaw, sin_yaw, half) -> Contact:
     tuples of broadcastable arrays, the box's yaw is given as its cosine and sine, and the
     Contact's point and normal are (x, y, z) tuples too. The same cases and the same
     choice of face as :func:`point_box` (the first of the nearest faces, in x, y, z
-    order), with the quaternion rotations replaced by the yaw's 2-D rotation in x-z."""
+    order: both call ``_in_box_frame``), with the quaternion rotations replaced by the
+    yaw's 2-D rotation in x-z."""
     dx, dy, dz = components.sub(x, centre)
     # into the box's frame: the inverse yaw (rotation by -yaw about +Y)
     local = (cos_yaw * dx - sin_yaw * dz, dy, sin_yaw * dx + cos_yaw * dz)
-    clamped = tuple(jnp.clip(v, -h, h) for v, h in zip(local, half, strict=True))
-    d_out = components.sub(local, clamped)
-    gap = tuple(h - jnp.abs(v) for v, h in zip(local, half, strict=True))  # >= 0 inside
-    outside = (gap[0] < 0) | (gap[1] < 0) | (gap[2] < 0)
-    # inside: the face of least penetration (argmin's first minimum)
-    first = (gap[0] <= gap[1]) & (gap[0] <= gap[2])
-    second = ~first & (gap[1] <= gap[2])
-    face = (first, second, ~first & ~second)
-    sign = tuple(jnp.where(v >= 0, 1.0, -1.0) for v in local)
-    n_in = tuple(jnp.where(f, sg, 0.0) for f, sg in zip(face, sign, strict=True))
-    surf_in = tuple(jnp.where(f, sg * h, v) for f, sg, h, v in zip(face, sign, half, local, strict=True))
-    n_out = jnp.sqrt(jnp.maximum(components.dot(d_out, d_out), 1e-24))
-    unit_out = tuple(jnp.where(n_out > 1e-9, v / n_out, f)
-                     for v, f in zip(d_out, n_in, strict=True))
-    n_local = components.where(outside, unit_out, n_in)
-    p_local = components.where(outside, clamped, surf_in)
-    inside_depth = jnp.minimum(jnp.minimum(gap[0], gap[1]), gap[2])
-    dist = jnp.where(outside, n_out, -inside_depth)
+    dist, p_local, n_local = _in_box_frame(local, half)
 
     def to_world(v):  # the yaw itself
         return (cos_yaw * v[0] + sin_yaw * v[2], v[1], cos_yaw * v[2] - sin_yaw * v[0])

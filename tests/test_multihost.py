@@ -28,10 +28,10 @@ SMOKE = ["--preset", "smoke", "--train.log_every", "10", "--train.eval_every", "
 def _env():
     env = dict(os.environ, PFNN_JAX_NO_COMPILE_CACHE="1", JAX_PLATFORMS="cpu")
     # one CPU device per process: only the suite's compile-time flags (conftest) stay
-    level = [f for f in env.pop("XLA_FLAGS", "").split()
+    kept = [f for f in env.pop("XLA_FLAGS", "").split()
              if "optimization_level" in f or "fusion_emitters" in f]
-    if level:
-        env["XLA_FLAGS"] = " ".join(level)
+    if kept:
+        env["XLA_FLAGS"] = " ".join(kept)
     return env
 
 
