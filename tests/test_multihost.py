@@ -29,7 +29,7 @@ def _env():
     env = dict(os.environ, PFNN_JAX_NO_COMPILE_CACHE="1", JAX_PLATFORMS="cpu")
     # one CPU device per process: only the suite's compile-time flags (conftest) stay
     kept = [f for f in env.pop("XLA_FLAGS", "").split()
-             if "optimization_level" in f or "fusion_emitters" in f]
+            if "optimization_level" in f or "fusion_emitters" in f]
     if kept:
         env["XLA_FLAGS"] = " ".join(kept)
     return env
