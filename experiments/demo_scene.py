@@ -27,6 +27,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from experiments.paths import shared_dir
 from experiments.viewer import write_viewer
 from pfnn_jax import compile_options, contacts, controller, host, metrics, scene
 from pfnn_jax.interactions import Interaction, Target, load_clip
@@ -228,15 +229,15 @@ def _main(argv=None):
     args = ap.parse_args(argv)
     weights = args.weights
     if weights is None:
-        defaults = (REPO / "runs" / "default" / "export", REPO.parent / "shared" / "pfnn-release" / "network")
+        defaults = (REPO / "runs" / "default" / "export", shared_dir() / "pfnn-release" / "network")
         for cand in defaults:
             if cand.exists():
                 weights = str(cand)
                 break
         else:
             raise MissingInput("no --weights given and neither runs/default/export (run "
-                               "`python -m experiments.train_pfnn`) nor ../shared/pfnn-release/network "
-                               "exists")
+                               f"`python -m experiments.train_pfnn`) nor {defaults[1]} exists "
+                               "(set PFNN_SHARED to the folder that holds pfnn-release/)")
     if args.frames < 2:
         raise InputError(f"must be at least 2, got {args.frames}", where="--frames")
     out = Path(args.out)

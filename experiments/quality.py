@@ -38,6 +38,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
+from experiments.paths import REPO, shared_dir
 from pfnn_jax import controller, metrics, stick
 from pfnn_jax.compile_options import runtime_jit
 from pfnn_jax.io import compile_cache, export, outputs, runinfo
@@ -45,14 +46,15 @@ from pfnn_jax.io.atomic import write_text
 from pfnn_jax.io.errors import MissingInput, guard
 from pfnn_jax.terrain import Heightmap, procedural
 
-REPO = Path(__file__).resolve().parents[1]
-SHARED = REPO.parent / "shared"
 CONTROLS = ("walk_forward", "jog_forward", "circle", "zigzag", "stop_and_go", "strafe")
 ROUGH = ("walk_forward", "stop_and_go")
-DEFAULT_MODELS = {
-    "holden": SHARED / "pfnn-release" / "network",
-    "bandai": REPO / "runs" / "bandai" / "export",
-}
+
+
+def default_models():
+    """Holden's released weights (in ``../shared`` or ``$PFNN_SHARED``) and the bandai
+    preset's export."""
+    return {"holden": shared_dir() / "pfnn-release" / "network",
+            "bandai": REPO / "runs" / "bandai" / "export"}
 
 
 # --- the data's own floor --------------------------------------------------------------
@@ -93,7 +95,7 @@ def data_floor(name, weights: Path, rig):
             return {"source": str(db), **floor_from_rows(X, Y, rig)}, None
     if rig.name == "cmu31":
         clips = sorted(
-            p for p in (SHARED / "mocap" / "pfnn").glob("*.bvh") if p.with_suffix(".phase").exists()
+            p for p in (shared_dir() / "mocap" / "pfnn").glob("*.bvh") if p.with_suffix(".phase").exists()
         )
         if clips:
             from data_tools import database
@@ -469,7 +471,7 @@ def _main(argv=None):
             ap.error(f"--model {m!r}: expected NAME=DIR")
         k, v = m.split("=", 1)
         models[k] = v
-    _, md = run(models or DEFAULT_MODELS, args.frames, Path(args.out))
+    _, md = run(models or default_models(), args.frames, Path(args.out))
     print(md)
     print(f"wrote {args.out}/quality.md, quality.json, quality.png")
     return 0

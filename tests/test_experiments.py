@@ -153,3 +153,34 @@ def test_sweep_smoke_writes_tables(tmp_path, smoke_cache, capsys):
     assert "1 of 4 runs to do" in said and "the mean of 3 finished run(s)" in said
     assert [r["valid_mse"] for r in again] == [r["valid_mse"] for r in rows]
     assert again[0]["skating"] == rows[0]["skating"]
+
+
+def test_commands_find_shared_through_pfnn_shared(tmp_path, monkeypatch, capsys):
+    """The benches, quality and demo_scene look in $PFNN_SHARED as the tests do, not only
+    in ../shared beside the repository."""
+    import jax
+
+    from experiments import demo_scene, paths, quality
+    from experiments.bench.common import controller_network, unit_normalisation
+    from pfnn_jax import network
+    from pfnn_jax.io import export
+    from pfnn_jax.rig import CMU31
+
+    monkeypatch.setenv("PFNN_SHARED", str(tmp_path / "shared"))
+    assert paths.shared_dir() == tmp_path / "shared"
+    assert quality.default_models()["holden"] == tmp_path / "shared" / "pfnn-release" / "network"
+    _, _, source = controller_network()
+    assert source.startswith("init_pfnn")  # nothing there yet
+    params = jax.tree_util.tree_map(np.asarray, network.init_pfnn(jax.random.PRNGKey(3)))
+    export.export_network(tmp_path / "shared" / "pfnn-release" / "network", params,
+                          unit_normalisation(CMU31.layout), n_table=4)
+    got, _, source = controller_network()
+    assert source == str(tmp_path / "shared" / "pfnn-release" / "network")
+    np.testing.assert_allclose(got["W0"], params["W0"])
+    monkeypatch.setenv("PFNN_SHARED", str(tmp_path / "nowhere"))
+    monkeypatch.chdir(tmp_path)  # no runs/default/export here
+    monkeypatch.setattr(demo_scene, "REPO", tmp_path)
+    assert demo_scene.main(["--out", str(tmp_path / "demo")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and str(tmp_path / "nowhere" / "pfnn-release" / "network") in err
+    assert not (tmp_path / "demo").exists()

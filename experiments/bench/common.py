@@ -78,11 +78,12 @@ def print_table(title, rows):
 
 
 def controller_network():
-    """Holden's released weights when ../shared is there, else a freshly initialised
-    network (the timings do not depend on the weights' values)."""
+    """Holden's released weights when ../shared (or ``$PFNN_SHARED``) has them, else a
+    freshly initialised network (the timings do not depend on the weights' values)."""
+    from experiments.paths import shared_dir
     from pfnn_jax.io import export
 
-    rel = Path(__file__).resolve().parents[3] / "shared" / "pfnn-release" / "network"
+    rel = shared_dir() / "pfnn-release" / "network"
     if rel.exists():
         params, norm, _ = export.load_network(rel)
         return params, norm, str(rel)

@@ -16,10 +16,10 @@ def suite_data(quick=False):
     import resource
 
     from data_tools import build_database, synth
+    from experiments.paths import REPO, shared_dir
     from pfnn_jax.io import bvh
 
-    repo = Path(__file__).resolve().parents[2]
-    src = repo.parent / "shared" / "mocap" / "pfnn"
+    src = shared_dir() / "mocap" / "pfnn"
     tmpdir = Path(tempfile.mkdtemp(prefix="pfnn-bench-data-"))
     try:
         if src.exists():
@@ -47,7 +47,7 @@ def suite_data(quick=False):
         t_fit = time.perf_counter() - t0
         before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
         subprocess.run([sys.executable, "-m", "data_tools.build_database", "--bvh", *clips, "--out",
-                        str(tmpdir / "db2")], check=True, capture_output=True, cwd=repo)
+                        str(tmpdir / "db2")], check=True, capture_output=True, cwd=REPO)
         peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
         rows = [{"clips": len(clips), "frames": frames, "parse_frames_s": frames / t_parse,
                  "db_rows": man["rows"], "build_flat_rows_s": man["rows"] / t_build,

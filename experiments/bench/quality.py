@@ -8,7 +8,7 @@ def suite_quality(quick=False):
     released network and ``runs/bandai/export``); also writes runs/quality/quality.md."""
     from experiments import quality
 
-    results, md = quality.run(quality.DEFAULT_MODELS, frames=600 if quick else 3000)
+    results, md = quality.run(quality.default_models(), frames=600 if quick else 3000)
     print(md)
     rows = [{"model": name, **{k: v for k, v in r.items() if not isinstance(v, (dict, list))}}
             for name, res in results.items() for r in res["rows"]]

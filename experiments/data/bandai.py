@@ -20,6 +20,7 @@ import sys
 import tarfile
 from pathlib import Path
 
+from experiments.paths import shared_dir
 from pfnn_jax.io.errors import MissingInput
 
 REPO = Path(__file__).resolve().parents[2]
@@ -43,8 +44,7 @@ def find_source(source: str = "") -> Path:
         cands.append(Path(source))
     if os.environ.get("PFNN_BANDAI"):
         cands.append(Path(os.environ["PFNN_BANDAI"]))
-    shared = Path(os.environ.get("PFNN_SHARED", REPO.parent / "shared"))
-    cands.append(shared / "mocap" / "bandai-locomotion")
+    cands.append(shared_dir() / "mocap" / "bandai-locomotion")
     for c in cands:
         if c.exists():
             return c
