@@ -252,6 +252,26 @@ def test_two_devices_match_one(cache, tmp_path):
     assert json.loads((tmp_path / "two" / "run.json").read_text())["devices_used"] == 2
 
 
+def test_one_pass_adam_follows_optax_and_run_json_names_it(cache, tmp_path):
+    """The default Adam (one native pass a weight array on a CPU) gives optax's loss
+    curve to float32 tolerance; run.json says which one ran."""
+    from pfnn_jax import native
+
+    if not native.available()[0]:
+        pytest.skip(f"native kernels unavailable: {native.available()[1]}")
+    run(cache, tmp_path / "one_pass", "--max-steps", "100")
+    run(cache, tmp_path / "optax", "--max-steps", "100", "--optim.one_pass", "off")
+    a, b = (metrics_without_timing(tmp_path / n) for n in ("one_pass", "optax"))
+    assert [m["step"] for m in a] == [m["step"] for m in b] and len(a) >= 2
+    for x, y in zip(a, b, strict=True):
+        for k in ("train_loss", "valid_mse"):
+            if k in x:
+                np.testing.assert_allclose(x[k], y[k], rtol=1e-4)
+    info = {n: json.loads((tmp_path / n / "run.json").read_text())["optimizer"]
+            for n in ("one_pass", "optax")}
+    assert info == {"one_pass": "adam, one pass a weight array (pfnn_jax.native.adam)", "optax": "optax adam"}
+
+
 def test_export_of_an_ablation_uses_its_own_interpolation(tmp_path):
     params = {k: np.asarray(v) for k, v in network.init_pfnn(jax.random.PRNGKey(1), (6, 5, 4),
                                                                n_control=2).items()}

@@ -27,15 +27,15 @@ from pfnn_jax.rig import CMU31
 XLA_DEFAULT_COPIES = {k: False for k in compile_options.TRAIN}
 
 
-def _ours(cfg, norm, batch, overrides, compiler_options=None):
-    """Our training chunk on ``batch``; ``compiler_options`` overrides the chunk's own
-    (``compile_options.TRAIN``)."""
-    import optax
-
+def _ours(cfg, norm, batch, overrides, compiler_options=None, optim=None):
+    """Our training chunk on ``batch``, with the trainer's own optimiser (``optim``
+    overrides its config: ``{"one_pass": "off"}`` is optax's Adam); ``compiler_options``
+    overrides the chunk's own (``compile_options.TRAIN``)."""
     from experiments import trainer
 
-    opt = optax.adam(1e-4)
-    fn, _ = trainer.make_functions(trainer.replace(cfg, model=overrides), opt, norm)
+    cfg = trainer.replace(cfg, model=overrides, optim=optim or {})
+    opt = trainer.make_optimizer(cfg, 1)
+    fn, _ = trainer.make_functions(cfg, opt, norm)
     params = network.init_pfnn(jax.random.PRNGKey(0))
     state = [params, opt.init(params)]
     xb, yb, pb, steps = batch
@@ -89,6 +89,7 @@ def _interleaved(calls, rounds, block_s):
 def suite_train(quick=False):
     """Train samples/s (fwd + bwd + Adam, Holden's loss, dropout) of our jitted scan step,
     side by side with eager PyTorch, against the GEMM-rate bound for the same FLOPs."""
+    from experiments import trainer
     from experiments.configs.base import Config
 
     cfg = Config()
@@ -106,6 +107,8 @@ def suite_train(quick=False):
         calls = {"ours": _ours(cfg, norm, batch, {}),
                  "ours_counter": _ours(cfg, norm, batch, {"dropout_rng": "counter"}),
                  "ours_no_dropout": _ours(cfg, norm, batch, {"keep_prob": 1.0}),
+                 # optax's Adam (three passes a weight array) instead of the one-pass kernel
+                 "ours_optax_adam": _ours(cfg, norm, batch, {}, optim={"one_pass": "off"}),
                  # the same step with XLA's default copy insertion, to cost compile_options.TRAIN
                  "ours_xla_default_copies": _ours(cfg, norm, batch, {}, XLA_DEFAULT_COPIES)}
         row = {"batch": b}
@@ -119,6 +122,7 @@ def suite_train(quick=False):
         row["dropout_share_threefry"] = 1 - ms["ours_no_dropout"] / ms["ours"]
         row["dropout_share_counter"] = 1 - ms["ours_no_dropout"] / ms["ours_counter"]
         row["train_options_speedup"] = ms["ours_xla_default_copies"] / ms["ours"]
+        row["one_pass_adam_speedup"] = ms["ours_optax_adam"] / ms["ours"]
         if have_torch:
             for ours in ("ours", "ours_counter"):
                 row[f"{ours}_over_peer"] = ms[ours] / ms["torch_peer"]
@@ -143,7 +147,10 @@ def suite_train(quick=False):
                "share_of_gemm_bound_b32": b32["share_of_gemm_bound"],
                "share_of_gemm_bound_b1024": b1024["share_of_gemm_bound"],
                "train_options_speedup_b32": b32["train_options_speedup"],
-               "train_options_speedup_b1024": b1024["train_options_speedup"]}
+               "train_options_speedup_b1024": b1024["train_options_speedup"],
+               "one_pass_adam_speedup_b32": b32["one_pass_adam_speedup"],
+               "one_pass_adam_speedup_b1024": b1024["one_pass_adam_speedup"],
+               "adam": trainer.optimizer_description(cfg, trainer.make_optimizer(cfg, 1))}
     if have_torch:
         for r in rows:
             for ours in ("ours", "ours_counter"):

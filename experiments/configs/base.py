@@ -46,6 +46,10 @@ class OptimConfig:
     b1: float = 0.9
     b2: float = 0.999
     eps: float = 1e-8
+    # adam only: "auto" updates each weight array in one native pass on a CPU when a C++
+    # compiler is there (pfnn_jax.native.adam: optax's arithmetic, to float32 rounding),
+    # else optax.adam; "on" insists; "off" is optax
+    one_pass: str = "auto"
     weight_decay: float = 0.0025  # adamw_restarts only
     restart_period: int = 10  # epochs, adamw_restarts only (Te)
     restart_mult: int = 2  # adamw_restarts only (Tmult)

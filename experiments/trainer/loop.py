@@ -25,7 +25,7 @@ from experiments.trainer.data import (
     training_subset,
 )
 from experiments.trainer.evaluation import evaluate, valid_mse_in
-from experiments.trainer.optim import make_optimizer
+from experiments.trainer.optim import make_optimizer, optimizer_description
 from experiments.trainer.runlog import config_differences, plot_loss
 from experiments.trainer.steps import make_functions
 from pfnn_jax import baselines
@@ -141,7 +141,8 @@ def _train_locked(cfg, out, db, X, Y, Pr, norm, norm_db, ranges, digest, train_i
                                    "data_sha256": digest, "rows": int(len(X)),
                                    "train_rows": int(len(train_idx)),
                                    "valid_rows": int(len(valid_idx)), "total_steps": total_steps,
-                                   "steps_per_epoch": n_batches, "devices_used": n_dev})
+                                   "steps_per_epoch": n_batches, "devices_used": n_dev,
+                                   "optimizer": optimizer_description(cfg, optimizer)})
 
     def write_metrics():
         if writer:

@@ -39,6 +39,8 @@ def make_functions(cfg: Config, optimizer, norm, gating_idx=None, noise_scale=No
                 nkey = jax.random.fold_in(jax.random.fold_in(base_key, 0x6E6F6973), step)
                 x = x + nscale * jax.random.normal(nkey, x.shape, x.dtype)
             (loss, mse), grads = jax.value_and_grad(loss_fn, has_aux=True)(params, x, ph, y, key)
+            if hasattr(optimizer, "apply"):  # pfnn_jax.native.adam: update and apply in one pass
+                return optimizer.apply(grads, opt_state, params), (loss, mse)
             updates, opt_state = optimizer.update(grads, opt_state, params)
             return (optax.apply_updates(params, updates), opt_state), (loss, mse)
 
