@@ -199,11 +199,24 @@ def pfnn_forward_at(params_at_phase, x):
     return h
 
 
-def l1_regulariser(params, gamma: float = 0.01):
+def l1_regulariser(params, gamma: float = 0.01, abs_sums=None):
     """Holden's L1 term: gamma * sum_l mean|W_l| / (2 * n_layers) (weights only; the
-    division by 6 for 3 layers comes from his sum over six parameter layers)."""
+    division by 6 for 3 layers comes from his sum over six parameter layers).
+    ``abs_sums``: {name: sum |W|} already computed (the one-pass Adam returns them)."""
     n = num_layers(params)
-    return gamma * sum(jnp.mean(jnp.abs(params[f"W{i}"])) for i in range(n)) / (2 * n)
+    if abs_sums is None:
+        means = [jnp.mean(jnp.abs(params[f"W{i}"])) for i in range(n)]
+    else:
+        means = [abs_sums[f"W{i}"] / math.prod(params[f"W{i}"].shape) for i in range(n)]
+    return gamma * sum(means) / (2 * n)
+
+
+def l1_gradients(params, gamma: float = 0.01) -> dict:
+    """{name: c}: the gradient of :func:`l1_regulariser` is ``c sign(W)`` for each weight
+    array (``+c`` at 0, as JAX differentiates ``|W|``), c = gamma / (2 n_layers W.size).
+    What the one-pass Adam folds into its pass (:mod:`pfnn_jax.native.adam`)."""
+    n = num_layers(params)
+    return {f"W{i}": gamma / (2 * n) / math.prod(params[f"W{i}"].shape) for i in range(n)}
 
 
 class PFNN(nnx.Module):

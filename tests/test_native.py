@@ -72,6 +72,55 @@ def test_each_step_matches_optax_moments_exactly_params_to_rounding():
         p, state = p_ref, s_ref  # both start each step from the same state
 
 
+def test_l1_gradients_are_the_gradient_of_holdens_l1_term():
+    params = {k: np.array(v) for k, v in network.init_pfnn(jax.random.PRNGKey(2), (6, 5, 4, 3)).items()}
+    params["W1"][0, 0, :3] = 0.0  # |W| at 0: JAX's derivative is +1 there
+    want = jax.grad(lambda p: network.l1_regulariser(p, 0.03))(params)
+    coeffs = network.l1_gradients(params, 0.03)
+    assert sorted(coeffs) == ["W0", "W1", "W2"]
+    for k in params:
+        got = (np.where(params[k] >= 0, 1.0, -1.0) * coeffs[k]) if k in coeffs else np.zeros_like(params[k])
+        np.testing.assert_allclose(got, np.asarray(want[k]), rtol=1e-6, atol=0)
+
+
+@needs_native
+def test_the_l1_term_folded_into_the_pass_matches_adding_it_to_the_gradient():
+    rng = np.random.default_rng(4)
+    lr = 1e-3
+    ref, fused = optax.adam(lr), one_pass_adam(lr)
+    p = random_tree(rng, 0.05)
+    p["W0"] = p["W0"].at[0, 0, :8].set(0.0)  # sign at 0
+    l1 = {"W0": 3e-3, "chunk_plus_1": 2e-2}  # coefficients above the gradients' scale
+
+    @jax.jit
+    def both(g, state, p):
+        g_l1 = {k: g[k] + (jnp.where(p[k] >= 0, l1[k], -l1[k]) if k in l1 else 0.0) for k in g}
+        u, s_ref = ref.update(g_l1, state, p)
+        return optax.apply_updates(p, u), s_ref, *fused.apply(g, state, p, l1=l1)
+
+    state = ref.init(p)
+    for _ in range(6):
+        g = random_tree(rng, 1e-3)
+        p_ref, s_ref, p_got, s_got = both(g, state, p)
+        for k in SHAPES:
+            np.testing.assert_allclose(np.asarray(s_got[0].mu[k]), np.asarray(s_ref[0].mu[k]), rtol=1e-6)
+            before, want, got = (np.asarray(a[k]) for a in (p, p_ref, p_got))
+            tol = np.spacing(np.maximum(np.abs(before), np.abs(want))) + 4 * np.spacing(np.abs(want - before))
+            assert np.all(np.abs(got - want) <= tol), k
+        p, state = p_ref, s_ref
+    with pytest.raises(ValueError, match="keys of a dict"):
+        fused.apply(g, state, p, l1={"W9": 1.0})
+    # sum |p| of the parameters given, for the L1 term's value (of p before the update)
+    _, _, sums = jax.jit(lambda g, s, p: fused.apply(g, s, p, l1=l1, abs_sums=True))(g, state, p)
+    for k in SHAPES:
+        want = np.sum(np.abs(np.asarray(p[k], np.float64)))
+        np.testing.assert_allclose(float(sums[k]), want, rtol=2e-6)  # float32 lanes
+    net = {k: jnp.asarray(v) for k, v in network.init_pfnn(jax.random.PRNGKey(5), (6, 5, 4, 3)).items()}
+    net_sums = {k: jnp.sum(jnp.abs(v)) for k, v in net.items()}
+    np.testing.assert_allclose(float(network.l1_regulariser(net, 0.01, abs_sums=net_sums)),
+                               float(network.l1_regulariser(net, 0.01)), rtol=1e-6)
+
+
 @needs_native
 def test_a_run_follows_float64_adam_and_is_deterministic():
     rng = np.random.default_rng(1)

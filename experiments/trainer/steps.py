@@ -20,12 +20,15 @@ def make_functions(cfg: Config, optimizer, norm, gating_idx=None, noise_scale=No
     noisy = noise_scale is not None and bool(np.any(np.asarray(noise_scale) > 0))
     nscale = jnp.asarray(noise_scale, jnp.float32) if noisy else None
 
-    def loss_fn(params, x, ph, y, key):
+    def mse_fn(params, x, ph, y, key):
         pred = baselines.forward(m.kind, params, x, ph, dropout_key=key, keep_prob=m.keep_prob,
                                  dropout_rng=m.dropout_rng,
                                  interpolation=m.interpolation, formulation=m.formulation,
                                  gating_idx=gating_idx)
-        mse = jnp.mean((pred - y) ** 2)
+        return jnp.mean((pred - y) ** 2)
+
+    def loss_fn(params, x, ph, y, key):  # Holden's loss: the MSE and his L1 term
+        mse = mse_fn(params, x, ph, y, key)
         return mse + network.l1_regulariser(params, cfg.loss.l1_gamma), mse
 
     def chunk(params, opt_state, xs_, ys_, ps_, steps, base_key):
@@ -38,9 +41,15 @@ def make_functions(cfg: Config, optimizer, norm, gating_idx=None, noise_scale=No
             if noisy:  # its own stream: the dropout keys stay those of a run without noise
                 nkey = jax.random.fold_in(jax.random.fold_in(base_key, 0x6E6F6973), step)
                 x = x + nscale * jax.random.normal(nkey, x.shape, x.dtype)
+            if hasattr(optimizer, "apply"):
+                # pfnn_jax.native.adam: the L1 term's gradient and value, the update and
+                # its application in one pass a weight array
+                mse, grads = jax.value_and_grad(mse_fn)(params, x, ph, y, key)
+                l1 = network.l1_gradients(params, cfg.loss.l1_gamma) if cfg.loss.l1_gamma else None
+                params_, opt_state, sums = optimizer.apply(grads, opt_state, params, l1=l1, abs_sums=True)
+                loss = mse + network.l1_regulariser(params, cfg.loss.l1_gamma, abs_sums=sums)
+                return (params_, opt_state), (loss, mse)
             (loss, mse), grads = jax.value_and_grad(loss_fn, has_aux=True)(params, x, ph, y, key)
-            if hasattr(optimizer, "apply"):  # pfnn_jax.native.adam: update and apply in one pass
-                return optimizer.apply(grads, opt_state, params), (loss, mse)
             updates, opt_state = optimizer.update(grads, opt_state, params)
             return (optax.apply_updates(params, updates), opt_state), (loss, mse)
 

@@ -39,8 +39,15 @@ class OnePassAdam:
     def update(self, grads, state, params=None):
         return self._optax.update(grads, state, params)
 
-    def apply(self, grads, state, params):
-        """(new params, new state): optax's update and ``apply_updates`` in one pass."""
+    def apply(self, grads, state, params, l1=None, abs_sums=False):
+        """(new params, new state): optax's update and ``apply_updates`` in one pass.
+
+        ``l1``: {name: c} adds ``c sign(p)`` (``+c`` at 0, as JAX differentiates ``|p|``)
+        to those arrays' gradients inside the pass (:func:`pfnn_jax.network.l1_gradients`
+        gives Holden's), instead of a pass of its own before it. ``abs_sums``: also return
+        ``sum |p|`` of each given array (a tree like ``params`` of float32 scalars, summed
+        in float64 in a fixed order), the L1 term's value without a reduction pass."""
+        l1 = l1 or {}
         native.load()
         adam, rest = state[0], state[1:]
         count = optax.safe_increment(adam.count)
@@ -53,18 +60,24 @@ class OnePassAdam:
                  "one_minus_b1": np.float32(1 - self.b1), "one_minus_b2": np.float32(1 - self.b2),
                  "eps": np.float32(self.eps)}
 
-        def one(g, p, m, v):
+        def one(g, p, m, v, c):
             if p.dtype != jnp.float32:
                 raise TypeError(f"one_pass_adam: float32 parameters only, got {p.dtype}")
             sd = jax.ShapeDtypeStruct(p.shape, p.dtype)
-            return jax.ffi.ffi_call("pfnn_adam", (sd, sd, sd), input_output_aliases={1: 0, 2: 1, 3: 2})(
-                g, p, m, v, scalars, **attrs)
+            outs = (sd, sd, sd, jax.ShapeDtypeStruct((), jnp.float32))
+            return jax.ffi.ffi_call("pfnn_adam", outs, input_output_aliases={1: 0, 2: 1, 3: 2})(
+                g, p, m, v, scalars, **attrs, l1=np.float32(c))
 
-        out = jax.tree_util.tree_map(one, grads, params, adam.mu, adam.nu)
-        leaves, treedef = jax.tree_util.tree_flatten(params)
+        if l1 and not (isinstance(params, dict) and set(l1) <= set(params)):
+            raise ValueError(f"one_pass_adam: l1 names {sorted(l1)}: keys of a dict of parameters")
+        coeffs = ({k: l1.get(k, 0.0) for k in params} if l1
+                  else jax.tree_util.tree_map(lambda _: 0.0, params))
+        treedef = jax.tree_util.tree_structure(params)
+        out = jax.tree_util.tree_map(one, grads, params, adam.mu, adam.nu, coeffs)
         outs = treedef.flatten_up_to(out)
-        new_p, new_m, new_v = (treedef.unflatten([o[i] for o in outs]) for i in range(3))
-        return new_p, (adam._replace(count=count, mu=new_m, nu=new_v), *rest)
+        new_p, new_m, new_v, sums = (treedef.unflatten([o[i] for o in outs]) for i in range(4))
+        new_state = (adam._replace(count=count, mu=new_m, nu=new_v), *rest)
+        return (new_p, new_state, sums) if abs_sums else (new_p, new_state)
 
 
 def one_pass_adam(learning_rate, b1=0.9, b2=0.999, eps=1e-8) -> OnePassAdam:
