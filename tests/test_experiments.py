@@ -117,6 +117,7 @@ def test_bench_train_quick(tmp_path):
         assert min(r["ours_ms"], r["ours_counter_ms"], r["ours_no_dropout_ms"]) > 0
         assert -1 < r["dropout_share_threefry"] < 1 and -1 < r["dropout_share_counter"] < 1
         assert r["ours_xla_default_copies_ms"] > 0 and r["train_options_speedup"] > 0
+        assert r["ours_optax_adam_ms"] > 0 and r["one_pass_adam_speedup"] > 0
         if torch_ref.available():
             assert r["torch_recipe_max_rel_err"] < 1e-4 and r["torch_peer_ms"] > 0
 

@@ -198,6 +198,21 @@ def test_without_a_compiler_it_says_why_and_the_trainer_falls_back(monkeypatch, 
         trainer.make_optimizer(trainer.replace(cfg, optim={"one_pass": "maybe"}), 1)
 
 
+@pytest.mark.skipif(native._compiler() is None, reason="no C++ compiler")
+def test_builds_from_source_into_an_empty_cache(monkeypatch, tmp_path):
+    """What a fresh machine does on its first training step (the suite's own runs reuse
+    the user's cache): compile adam.cc, once, into the cache's digest folder."""
+    import ctypes
+
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    lib = native._build(native._compiler())
+    assert lib.parent.parent == tmp_path / "pfnn-jax" / "native" and lib.exists()
+    assert [p.name for p in lib.parent.iterdir()] == ["libpfnn_native.so"]  # no temporary left
+    assert hasattr(ctypes.CDLL(str(lib)), "PfnnAdam")
+    mtime = lib.stat().st_mtime_ns
+    assert native._build(native._compiler()) == lib and lib.stat().st_mtime_ns == mtime  # reused
+
+
 def test_a_failed_build_says_so_and_leaves_no_library(monkeypatch, tmp_path):
     fake = tmp_path / "bin" / "g++"
     fake.parent.mkdir()
