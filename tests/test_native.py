@@ -183,6 +183,7 @@ def test_without_a_compiler_it_says_why_and_the_trainer_falls_back(monkeypatch, 
     from pfnn_jax.io.errors import InputError
 
     monkeypatch.setattr(native, "_state", {})
+    monkeypatch.delenv("PFNN_NATIVE", raising=False)
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
     monkeypatch.setenv("CXX", str(tmp_path / "no-such-compiler"))
     monkeypatch.setenv("PATH", str(tmp_path))  # no g++ or c++ either
@@ -219,6 +220,7 @@ def test_a_failed_build_says_so_and_leaves_no_library(monkeypatch, tmp_path):
     fake.write_text("#!/bin/sh\necho 'fatal error: ffi.h: No such file' >&2\nexit 1\n")
     fake.chmod(0o755)
     monkeypatch.setattr(native, "_state", {})
+    monkeypatch.delenv("PFNN_NATIVE", raising=False)
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
     monkeypatch.setenv("CXX", str(fake))
     ok, why = native.available()
