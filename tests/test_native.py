@@ -226,6 +226,11 @@ def test_a_failed_build_says_so_and_leaves_no_library(monkeypatch, tmp_path):
     ok, why = native.available()
     assert not ok and "failed: fatal error: ffi.h: No such file" in why
     assert not list((tmp_path / "cache").rglob("*.so"))
+    # a "compiler" that writes something that is not a library: loading it fails, with why
+    fake.write_text('#!/bin/sh\n[ "$1" = --version ] && exit 0\neval out=\\${$#}\necho junk > "$out"\n')
+    monkeypatch.setattr(native, "_state", {})
+    ok, why = native.available()
+    assert not ok and why.startswith("loading the native kernels failed: OSError")
     monkeypatch.setattr(native, "_state", {})
     monkeypatch.setenv("PFNN_NATIVE", "0")
     assert native.available() == (False, "turned off (PFNN_NATIVE=0)")

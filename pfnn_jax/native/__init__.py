@@ -103,6 +103,8 @@ def load():
             raise NativeUnavailable("turned off (PFNN_NATIVE=0)")
         if jax.default_backend() != "cpu":
             raise NativeUnavailable(f"CPU kernels, and the default backend is {jax.default_backend()}")
+        if not hasattr(jax, "ffi") or not hasattr(jax.ffi, "include_dir"):
+            raise NativeUnavailable(f"jax {jax.__version__} has no jax.ffi (0.4.31 or later)")
         cxx = _compiler()
         if cxx is None:
             raise NativeUnavailable("no C++ compiler found ($CXX, g++ or c++; apt-get install g++)")
@@ -112,8 +114,8 @@ def load():
     except NativeUnavailable as e:
         _state["error"] = str(e)
         raise
-    except OSError as e:  # a library that does not load
-        _state["error"] = f"loading the native kernels failed: {e}"
+    except Exception as e:  # a library that does not load or register: fall back, with why
+        _state["error"] = f"loading the native kernels failed: {type(e).__name__}: {e}"
         raise NativeUnavailable(_state["error"]) from e
     _state["lib"] = lib
     return lib
