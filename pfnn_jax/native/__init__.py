@@ -67,8 +67,8 @@ def _build(cxx: str) -> Path:
     include = jax.ffi.include_dir()
     version = subprocess.run([cxx, "--version"], capture_output=True, text=True).stdout
     h = hashlib.sha256()
-    for part in (*(here / s for s in SOURCES),):
-        h.update(part.read_bytes())
+    for src in SOURCES:
+        h.update((here / src).read_bytes())
     for part in (" ".join(FLAGS), version, jaxlib.__version__, _cpu_flags()):
         h.update(part.encode())
     folder = cache_dir() / h.hexdigest()[:16]
@@ -82,8 +82,9 @@ def _build(cxx: str) -> Path:
         cmd = [cxx, *FLAGS, f"-I{include}", *(str(here / s) for s in SOURCES), "-o", tmp]
         res = subprocess.run(cmd, capture_output=True, text=True)
         if res.returncode != 0:
-            first = (res.stderr.strip().splitlines() or ["(no output)"])[0]
-            raise NativeUnavailable(f"building {SOURCES} with {cxx} failed: {first}")
+            lines = res.stderr.strip().splitlines() or ["(no output)"]
+            first = next((ln for ln in lines if "error" in ln), lines[0]).strip()
+            raise NativeUnavailable(f"building {', '.join(SOURCES)} with {cxx} failed: {first}")
         os.replace(tmp, lib)
     finally:
         if os.path.exists(tmp):
