@@ -154,6 +154,14 @@ def validate(cfg: base.Config) -> list[str]:
         p.append(f"model.hidden {m.hidden} must be >= 1")
     if o.name not in ("adam", "adamw_restarts"):
         p.append(f"optim.name {o.name!r} must be adam or adamw_restarts")
+    if o.one_pass not in ("auto", "on", "off"):
+        p.append(f"optim.one_pass {o.one_pass!r} must be auto, on or off")
+    elif o.one_pass == "on" and o.name == "adam":  # before any output: can it be built here?
+        from pfnn_jax import native
+
+        ok, why = native.available()
+        if not ok:
+            p.append(f"optim.one_pass on: {why}")
     if o.learning_rate <= 0:
         p.append(f"optim.learning_rate {o.learning_rate} must be > 0")
     if not (0.0 < d.valid_fraction < 1.0):

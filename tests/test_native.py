@@ -177,7 +177,7 @@ def test_the_training_chunk_updates_the_weights_in_place():
     assert not re.findall(r"f32\[4,\d+,\d+\]\{2,1,0\} copy\(", text)
 
 
-def test_without_a_compiler_it_says_why_and_the_trainer_falls_back(monkeypatch, tmp_path):
+def test_without_a_compiler_it_says_why_and_the_trainer_falls_back(monkeypatch, tmp_path, capsys):
     from experiments import trainer
     from experiments.configs.base import Config
     from pfnn_jax.io.errors import InputError
@@ -197,6 +197,13 @@ def test_without_a_compiler_it_says_why_and_the_trainer_falls_back(monkeypatch, 
         trainer.make_optimizer(trainer.replace(cfg, optim={"one_pass": "on"}), 1)
     with pytest.raises(InputError, match="optim.one_pass: 'maybe'"):
         trainer.make_optimizer(trainer.replace(cfg, optim={"one_pass": "maybe"}), 1)
+    # the command says so before it writes anything
+    from experiments import train_pfnn
+
+    with pytest.raises(SystemExit):
+        train_pfnn.main(["--preset", "smoke", "--optim.one_pass", "on", "--out", str(tmp_path / "run")])
+    assert "optim.one_pass on: no C++ compiler" in capsys.readouterr().err
+    assert not (tmp_path / "run").exists()
 
 
 @pytest.mark.skipif(native._compiler() is None, reason="no C++ compiler")

@@ -174,6 +174,7 @@ def test_cli_rejects_bad_config(tmp_path, capsys):
                          (["--model.keep_prob", "1.5"], "keep_prob"),
                          (["--train.batch_size", "many"], "expected int"),
                          (["--optim.name", "sgd"], "optim.name"),
+                         (["--optim.one_pass", "maybe"], "optim.one_pass 'maybe' must be auto, on or off"),
                          (["--preset", "nope"], "invalid choice")):
         with pytest.raises(SystemExit):
             train_pfnn.main([*argv, "--out", str(tmp_path)])
