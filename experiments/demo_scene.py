@@ -27,7 +27,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from experiments.paths import shared_dir
+from experiments.paths import REPO, shared_dir
 from experiments.viewer import write_viewer
 from pfnn_jax import compile_options, contacts, controller, host, metrics, scene
 from pfnn_jax.interactions import Interaction, Target, load_clip
@@ -38,7 +38,6 @@ from pfnn_jax.rig import CMU31, EFFECTORS, REFERENCE_HIP_HEIGHT
 from pfnn_jax.terrain import Heightmap, procedural, to_trimesh
 
 CLIPS = Path(__file__).resolve().parent / "clips"
-REPO = Path(__file__).resolve().parents[1]
 
 
 def rugged_terrain(size=512, hscale=3.937007874):

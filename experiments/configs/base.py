@@ -39,6 +39,9 @@ class ModelConfig:
     formulation: str = "wide"  # forward formulation (pfnn_jax.network.FORMULATIONS); wide is fastest
 
 
+ONE_PASS = ("auto", "on", "off")  # OptimConfig.one_pass
+
+
 @dataclasses.dataclass(frozen=True)
 class OptimConfig:
     name: str = "adam"  # adam, or adamw_restarts (AI4Animation's AdamWR)
@@ -49,7 +52,7 @@ class OptimConfig:
     # adam only: "auto" updates each weight array in one native pass on a CPU when a C++
     # compiler is there (pfnn_jax.native.adam: optax's arithmetic, to float32 rounding),
     # else optax.adam; "on" insists; "off" is optax
-    one_pass: str = "auto"
+    one_pass: str = "auto"  # one of ONE_PASS
     weight_decay: float = 0.0025  # adamw_restarts only
     restart_period: int = 10  # epochs, adamw_restarts only (Te)
     restart_mult: int = 2  # adamw_restarts only (Tmult)

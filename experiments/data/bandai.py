@@ -20,10 +20,9 @@ import sys
 import tarfile
 from pathlib import Path
 
-from experiments.paths import shared_dir
+from experiments.paths import REPO, shared_dir
 from pfnn_jax.io.errors import MissingInput
 
-REPO = Path(__file__).resolve().parents[2]
 ARCHIVES = ("bandai-locomotion.tar.xz", "bandai-standing.tar.xz")
 WHERE = (
     "the public Bandai-Namco-Research-Motiondataset (GitHub: BandaiNamcoResearchInc/"

@@ -45,7 +45,7 @@ def make_functions(cfg: Config, optimizer, norm, gating_idx=None, noise_scale=No
                 # pfnn_jax.native.adam: the L1 term's gradient and value, the update and
                 # its application in one pass a weight array
                 mse, grads = jax.value_and_grad(mse_fn)(params, x, ph, y, key)
-                l1 = network.l1_gradients(params, cfg.loss.l1_gamma) if cfg.loss.l1_gamma else None
+                l1 = network.l1_gradients(params, cfg.loss.l1_gamma)  # all 0 without L1: skipped
                 params_, opt_state, sums = optimizer.apply(grads, opt_state, params, l1=l1, abs_sums=True)
                 loss = mse + network.l1_regulariser(params, cfg.loss.l1_gamma, abs_sums=sums)
                 return (params_, opt_state), (loss, mse)

@@ -33,11 +33,16 @@ MAX_EXPORTS = 64
 _enabled: Path | None = None  # the folder :func:`enable` turned on
 
 
+def user_cache(name: str) -> Path:
+    """``$XDG_CACHE_HOME/pfnn-jax/<name>``, ``~/.cache`` without it: the project's folders
+    in the user's cache (this compilation cache, ``pfnn_jax.native``'s builds)."""
+    return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "pfnn-jax" / name
+
+
 def default_dir() -> Path:
     if os.environ.get(ENV_DIR):
         return Path(os.environ[ENV_DIR])
-    base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
-    return base / "pfnn-jax" / "xla"
+    return user_cache("xla")
 
 
 def enable(path=None) -> Path | None:

@@ -26,6 +26,8 @@ from pathlib import Path
 
 import jax
 
+from pfnn_jax.io.compile_cache import user_cache
+
 SOURCES = ("adam.cc",)
 FLAGS = ("-O3", "-march=native", "-mprefer-vector-width=512", "-ffp-contract=off",
          "-fno-math-errno", "-fPIC", "-shared", "-std=c++17", "-w")
@@ -56,8 +58,7 @@ def _cpu_flags() -> str:
 
 
 def cache_dir() -> Path:
-    base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
-    return base / "pfnn-jax" / "native"
+    return user_cache("native")
 
 
 def _build(cxx: str) -> Path:
