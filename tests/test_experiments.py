@@ -106,6 +106,13 @@ def test_bench_controller_quick(tmp_path):
               "numpy_reference_ms_per_frame_paced_60fps"):
         assert np.isfinite(s[k]) and s[k] > 0, k
     assert 2.0 < s["table_entry_mb"] < 2.5  # Holden's 342-512-512-311 network, one phase
+    # the Stepper again in processes of its own, async and inline dispatch
+    assert [r["dispatch"] for r in res["dispatch"]] == ["async (JAX's default)", "inline"]
+    for r in res["dispatch"]:
+        for k in ("cubic_ms_per_frame_call", "constant_ms_per_frame_call",
+                  "cubic_ms_per_frame_call_paced_60fps", "constant_ms_per_frame_call_paced_60fps"):
+            assert np.isfinite(r[k]) and r[k] > 0, (r["dispatch"], k)
+    assert s["cubic_inline_over_async_dispatch"] > 0 and s["constant_inline_over_async_dispatch"] > 0
 
 
 def test_bench_train_quick(tmp_path):

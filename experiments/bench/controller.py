@@ -6,6 +6,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from experiments.bench import dispatch as bench_dispatch
 from experiments.bench import stages as bench_stages
 from experiments.bench.common import controller_network, paced, pfnn_flops, run_command, startup_twice, timeit
 from experiments.bench.kernels import bench_gemm
@@ -38,7 +39,8 @@ def suite_controller(quick=False):
     the plain jitted ``step`` with its 29 output arrays) and inside a jitted scan
     (``rollout``, the per-frame cost without Python in the loop); the same per-frame calls
     paced at 60 fps (``common.paced``: sleeping between calls, as a frame-capped game loop
-    does);
+    does); the ``Stepper`` calls again with JAX's CPU dispatch async and inline
+    (:mod:`experiments.bench.dispatch`, alternating processes);
     Holden's demo step in numpy (``reference.controller_step_numpy``: per-frame weight
     blending as in his C++ cubic mode, float32) in the same run; characters x frames per
     second vmapped over 1, 64, 1,024 and 16,384 characters; and the peak RSS of
@@ -81,6 +83,9 @@ def suite_controller(quick=False):
                      "ms_per_frame_jit_step_call": t_plain * 1e3,
                      "ms_per_frame_scan": t_scan / t_frames * 1e3})
     entry_cost = _constant_entry_cost(params, norm, terr, ctrl, quick)
+    # the same Stepper calls with JAX's CPU dispatch async and inline, alternating processes
+    disp = bench_dispatch.alternating(quick)
+    d_async, d_inline = disp
     net = {**{k: np.asarray(v, np.float32) for k, v in params.items()},
            **{k: np.asarray(v, np.float32) for k, v in norm.items()}}
     spec = controller.make_spec(params, norm, use_foot_ik=False)
@@ -130,6 +135,13 @@ def suite_controller(quick=False):
                "cubic_ms_per_frame_scan": rows[0]["ms_per_frame_scan"],
                "constant_ms_per_frame_call": per_call[("constant", True)] * 1e3,
                "numpy_reference_ms_per_frame": t_np * 1e3,
+               # own processes, alternating: inline dispatch (pfnn_jax.dispatch) against JAX's async
+               "cubic_ms_per_frame_call_inline_dispatch": d_inline["cubic_ms_per_frame_call"],
+               "constant_ms_per_frame_call_inline_dispatch": d_inline["constant_ms_per_frame_call"],
+               "cubic_inline_over_async_dispatch": d_inline["cubic_ms_per_frame_call"]
+               / d_async["cubic_ms_per_frame_call"],
+               "constant_inline_over_async_dispatch": d_inline["constant_ms_per_frame_call"]
+               / d_async["constant_ms_per_frame_call"],
                # the same calls once per 1/60 s, sleeping in between (a frame-capped game loop)
                "cubic_ms_per_frame_call_paced_60fps": per_paced[("cubic", True)] * 1e3,
                "constant_ms_per_frame_call_paced_60fps": per_paced[("constant", True)] * 1e3,
@@ -151,7 +163,7 @@ def suite_controller(quick=False):
                "play_startup_speedup": cold["timing"]["first_chunk_ready_s"]
                / warm["timing"]["first_chunk_ready_s"],
                "seed_paper_unity_rss_mb": 1237}
-    return {"controller": rows, "characters": scale, "stages": stages, "summary": summary,
+    return {"controller": rows, "dispatch": disp, "characters": scale, "stages": stages, "summary": summary,
             "targets": {"cubic_ms_per_frame_call": "<= 0.3", "cubic_over_numpy_reference": ">= 5",
                         "char_frames_s_1024": ">= 30000", "play_peak_rss_mb": "vs 1,237 MB (Unity runtime)",
                         "play_startup_speedup": ">= 3 (second run, persistent compilation cache)"}}

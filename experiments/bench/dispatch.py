@@ -1,0 +1,89 @@
+"""The per-frame ``Stepper`` call with JAX's CPU dispatch async (its default) or inline.
+
+``python -m experiments.bench.dispatch [--inline] [--quick]`` times, in a process of its
+own (the mode is fixed when JAX's backend starts, :mod:`pfnn_jax.dispatch`), one
+character's ``controller.Stepper`` frame with foot IK in cubic and constant mode, called
+back to back and paced at 60 fps (``common.paced``), and prints one JSON line. ``bench
+--suite controller`` runs it in alternating processes, async then inline, and reports
+the median of each mode (rows ``dispatch``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+MODES = ("cubic", "constant")
+
+
+def measure(inline: bool, quick: bool) -> dict:
+    from pfnn_jax import dispatch
+
+    if inline:
+        dispatch.inline_dispatch()  # before the first computation
+
+    from experiments.bench.common import controller_network, paced, timeit
+    from pfnn_jax import controller
+    from pfnn_jax.terrain import Heightmap
+
+    params, norm, source = controller_network()
+    terr, ctrl = Heightmap.flat(), controller.Control.make(move=(0.0, 1.0))
+    out = {"dispatch": "inline" if dispatch.is_inline() else "async", "network": source}
+    for mode in MODES:
+        spec = controller.make_spec(params, norm, mode=mode)
+        stepper = controller.Stepper(spec, controller.initial_state(spec), terr)
+        for _ in range(30):  # settle into walking
+            stepper(ctrl)
+        out[f"{mode}_ms_per_frame_call"] = timeit(lambda s=stepper: s(ctrl), min_time=0.3 if quick else 1.5) * 1e3
+        out[f"{mode}_ms_per_frame_call_paced_60fps"] = paced(lambda s=stepper: s(ctrl),
+                                                             frames=60 if quick else 120) * 1e3
+    return out
+
+
+def in_own_process(inline: bool, quick: bool) -> dict:
+    """:func:`measure` in a fresh process: its JSON."""
+    cmd = [sys.executable, "-m", "experiments.bench.dispatch", *(["--inline"] if inline else []),
+           *(["--quick"] if quick else [])]
+    done = subprocess.run(cmd, capture_output=True, text=True, cwd=Path(__file__).resolve().parents[2])
+    if done.returncode != 0:
+        tail = (done.stderr.strip().splitlines() or ["(no output)"])[-1]
+        raise RuntimeError(f"{' '.join(cmd[1:])} failed: {tail}")
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+def alternating(quick: bool, pairs: int | None = None) -> list[dict]:
+    """Async then inline, ``pairs`` times (2, or 1 with ``quick``), each in its own
+    process: one row per mode with the median of its processes and their range."""
+    import numpy as np
+
+    runs = {False: [], True: []}
+    for _ in range(pairs or (1 if quick else 2)):
+        for inline in (False, True):
+            runs[inline].append(in_own_process(inline, quick))
+    rows = []
+    for inline, rs in runs.items():
+        row = {"dispatch": "inline" if inline else "async (JAX's default)", "processes": len(rs)}
+        for key in (k for k in rs[0] if k.endswith("_ms_per_frame_call") or k.endswith("_paced_60fps")):
+            vals = [r[key] for r in rs]
+            row[key] = float(np.median(vals))
+            row[key + "_range"] = f"{min(vals):.3f}-{max(vals):.3f}"
+        rows.append(row)
+    return rows
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(prog="python -m experiments.bench.dispatch", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--inline", action="store_true", help="inline dispatch (pfnn_jax.dispatch.inline_dispatch)")
+    ap.add_argument("--quick", action="store_true", help="shorter timings")
+    args = ap.parse_args(argv)
+    print(json.dumps(measure(args.inline, args.quick)))
+
+
+if __name__ == "__main__":
+    from pfnn_jax.io.errors import guard
+
+    raise SystemExit(guard("bench.dispatch", main))
