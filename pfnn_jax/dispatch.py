@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import jax
 
+
 def _backend_started() -> bool:
     from jax._src import xla_bridge  # no public way to ask, in jax 0.10
 

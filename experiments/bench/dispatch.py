@@ -37,9 +37,9 @@ def measure(inline: bool, quick: bool) -> dict:
         stepper = controller.Stepper(spec, controller.initial_state(spec), terr)
         for _ in range(30):  # settle into walking
             stepper(ctrl)
-        out[f"{mode}_ms_per_frame_call"] = timeit(lambda s=stepper: s(ctrl), min_time=0.3 if quick else 1.5) * 1e3
-        out[f"{mode}_ms_per_frame_call_paced_60fps"] = paced(lambda s=stepper: s(ctrl),
-                                                             frames=60 if quick else 120) * 1e3
+        call = lambda s=stepper: s(ctrl)  # noqa: E731
+        out[f"{mode}_ms_per_frame_call"] = timeit(call, min_time=0.3 if quick else 1.5) * 1e3
+        out[f"{mode}_ms_per_frame_call_paced_60fps"] = paced(call, frames=60 if quick else 120) * 1e3
     return out
 
 
@@ -77,7 +77,7 @@ def alternating(quick: bool, pairs: int | None = None) -> list[dict]:
 def main(argv=None):
     ap = argparse.ArgumentParser(prog="python -m experiments.bench.dispatch", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--inline", action="store_true", help="inline dispatch (pfnn_jax.dispatch.inline_dispatch)")
+    ap.add_argument("--inline", action="store_true", help="inline dispatch (pfnn_jax.dispatch)")
     ap.add_argument("--quick", action="store_true", help="shorter timings")
     args = ap.parse_args(argv)
     print(json.dumps(measure(args.inline, args.quick)))
