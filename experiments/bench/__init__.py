@@ -21,6 +21,14 @@ Suite ``kernels`` (issue 2):
 
 from __future__ import annotations
 
-from experiments.bench.cli import SUITES, main
-
 __all__ = ["SUITES", "main"]
+
+
+def __getattr__(name):
+    # imported on first use, so that ``python -m experiments.bench.stages`` (or
+    # ``.dispatch``) does not import every suite, and itself, before it runs
+    if name in __all__:
+        from experiments.bench import cli
+
+        return getattr(cli, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
