@@ -4,9 +4,8 @@ same numbers. Each case runs in a fresh process: the test process's backend has 
 import json
 import subprocess
 import sys
-from pathlib import Path
 
-REPO = Path(__file__).resolve().parents[1]
+from tests.conftest import REPO
 
 _CASE = """
 import json, sys

@@ -15,8 +15,6 @@ import numpy as np
 from pfnn_jax.io.errors import InputError, MissingInput
 from pfnn_jax.rig import CMU31
 
-REPO = Path(__file__).resolve().parents[2]
-
 
 def default_database(cache: Path, minutes: float, seed: int = 0) -> Path:
     """The embedded default dataset's database, generated and built on first use."""

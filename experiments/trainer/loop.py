@@ -14,8 +14,8 @@ from jax.sharding import NamedSharding
 from jax.sharding import PartitionSpec as P
 
 from experiments.configs.base import Config, to_dict
+from experiments.paths import REPO
 from experiments.trainer.data import (
-    REPO,
     batch_rows,
     database_rig,
     default_database,
