@@ -115,6 +115,7 @@ def test_bench_controller_quick(tmp_path):
     assert s["cubic_inline_over_async_dispatch"] > 0 and s["constant_inline_over_async_dispatch"] > 0
 
 
+@pytest.mark.slow  # the train bench end to end with its torch peer (about 50 s); make test-all runs it
 def test_bench_train_quick(tmp_path):
     res = bench.main(["--suite", "train", "--quick", "--out", str(tmp_path)])
     rows = {r["batch"]: r for r in res["train"]}
