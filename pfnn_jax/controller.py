@@ -441,7 +441,7 @@ class Stepper:
     In an interactive loop, call :func:`pfnn_jax.dispatch.inline_dispatch` before the
     process's first JAX computation: each call then runs on the calling thread instead of
     waking one of JAX's (on these 2-vCPU machines 0.8 against 1.1-1.2 ms a cubic frame,
-    0.6 against 1.2 in constant mode, in some hours; level in others).
+    0.6 against 1.1-1.3 in constant mode, in some hours; level in others).
     """
 
     def __init__(self, spec: ControllerSpec, state: ControllerState, terrain: Heightmap):
