@@ -164,8 +164,9 @@ def suite_controller(quick=False):
                / warm["timing"]["first_chunk_ready_s"],
                "seed_paper_unity_rss_mb": 1237}
     return {"controller": rows, "dispatch": disp, "characters": scale, "stages": stages, "summary": summary,
-            "targets": {"cubic_ms_per_frame_call": "<= 0.3", "cubic_over_numpy_reference": ">= 5",
-                        "char_frames_s_1024": ">= 30000", "play_peak_rss_mb": "vs 1,237 MB (Unity runtime)",
+            "targets": {"cubic_ms_per_frame_call": "<= 0.3", "constant_ms_per_frame_call": "<= 0.2",
+                        "cubic_over_numpy_reference": ">= 5", "char_frames_s_1024": ">= 50000 (issue 12)",
+                        "play_peak_rss_mb": "vs 1,237 MB (Unity runtime)",
                         "play_startup_speedup": ">= 3 (second run, persistent compilation cache)"}}
 
 
