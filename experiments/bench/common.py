@@ -94,6 +94,17 @@ def controller_network():
     return params, norm, "init_pfnn (../shared absent)"
 
 
+def module_json(module: str, args: list[str]) -> dict:
+    """``python -m module args`` in a process of its own, from the repository root: the
+    JSON of its last line of output; a failure raises with its last line of errors."""
+    cmd = [sys.executable, "-m", module, *args]
+    done = subprocess.run(cmd, capture_output=True, text=True, cwd=Path(__file__).resolve().parents[2])
+    if done.returncode != 0:
+        tail = (done.stderr.strip().splitlines() or ["(no output)"])[-1]
+        raise RuntimeError(f"python -m {module} {' '.join(args)} failed: {tail}")
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
 def run_command(module, args, params, norm, source, out_name, cache_dir=None):
     """Run ``python -m module --weights W args --out TMP/out_name`` as a user would (a
     separate process) and return its metrics.json with ``wall_s``, the process's wall time;

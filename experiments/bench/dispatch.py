@@ -12,9 +12,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import subprocess
-import sys
-from pathlib import Path
 
 MODES = ("cubic", "constant")
 
@@ -45,13 +42,10 @@ def measure(inline: bool, quick: bool) -> dict:
 
 def in_own_process(inline: bool, quick: bool) -> dict:
     """:func:`measure` in a fresh process: its JSON."""
-    cmd = [sys.executable, "-m", "experiments.bench.dispatch", *(["--inline"] if inline else []),
-           *(["--quick"] if quick else [])]
-    done = subprocess.run(cmd, capture_output=True, text=True, cwd=Path(__file__).resolve().parents[2])
-    if done.returncode != 0:
-        tail = (done.stderr.strip().splitlines() or ["(no output)"])[-1]
-        raise RuntimeError(f"{' '.join(cmd[1:])} failed: {tail}")
-    return json.loads(done.stdout.strip().splitlines()[-1])
+    from experiments.bench.common import module_json
+
+    return module_json("experiments.bench.dispatch", [*(["--inline"] if inline else []),
+                                                      *(["--quick"] if quick else [])])
 
 
 def alternating(quick: bool, pairs: int | None = None) -> list[dict]:

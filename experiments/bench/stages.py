@@ -27,7 +27,6 @@ import gzip
 import json
 import os
 import re
-import subprocess
 import sys
 import tempfile
 from pathlib import Path
@@ -86,13 +85,9 @@ def stage_times(fn, args, *, calls: int = 3, frames: int = 1) -> dict[str, float
 def in_own_process(what: str, n: int, frames: int) -> dict:
     """``python -m experiments.bench.stages --what WHAT --n N --frames T`` in a process of
     its own (the tracing flag must be set before jax starts): its JSON."""
-    done = subprocess.run([sys.executable, "-m", "experiments.bench.stages", "--what", what, "--n", str(n),
-                           "--frames", str(frames)], capture_output=True, text=True,
-                          cwd=Path(__file__).resolve().parents[2])
-    if done.returncode != 0:
-        tail = (done.stderr.strip().splitlines() or ["(no output)"])[-1]
-        raise RuntimeError(f"python -m experiments.bench.stages --what {what} failed: {tail}")
-    return json.loads(done.stdout.strip().splitlines()[-1])
+    from experiments.bench.common import module_json
+
+    return module_json("experiments.bench.stages", ["--what", what, "--n", str(n), "--frames", str(frames)])
 
 
 def stage_rows(ms: dict[str, float], share_name: str, total: float, skip: str | None = None) -> list[dict]:
