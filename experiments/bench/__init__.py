@@ -6,7 +6,8 @@ are printed as a table and saved as JSON (with machine, versions and git hash) u
 ``--out`` (default ``bench_results/``).
 
 One module per suite (``kernels``, ``data``, ``train``, ``controller``, ``scene``,
-``quality``), what they share in ``common`` (the timing helper, the FLOP count, the
+``quality``, and ``targets``: the first four in one run and the performance issue's
+scoreboard), what they share in ``common`` (the timing helper, the FLOP count, the
 stand-in normalisation and network, the table printer), the command in ``cli``, and in
 ``stages`` the stage-by-stage kernel times from XLA's own trace (``python -m
 experiments.bench.stages``), which the controller and scene suites print.

@@ -13,11 +13,13 @@ from experiments.bench.data import suite_data
 from experiments.bench.kernels import suite_kernels
 from experiments.bench.quality import suite_quality
 from experiments.bench.scene import suite_scene
+from experiments.bench.targets import suite_targets
 from experiments.bench.train import suite_train
 from pfnn_jax.io import atomic, runinfo
 
 SUITES = {"kernels": suite_kernels, "data": suite_data, "train": suite_train,
-          "controller": suite_controller, "scene": suite_scene, "quality": suite_quality}
+          "controller": suite_controller, "scene": suite_scene, "quality": suite_quality,
+          "targets": suite_targets}
 
 
 def main(argv=None):

@@ -166,7 +166,7 @@ def suite_controller(quick=False):
     return {"controller": rows, "dispatch": disp, "characters": scale, "stages": stages, "summary": summary,
             "targets": {"cubic_ms_per_frame_call": "<= 0.3", "constant_ms_per_frame_call": "<= 0.2",
                         "cubic_over_numpy_reference": ">= 5", "char_frames_s_1024": ">= 50000 (issue 12)",
-                        "play_peak_rss_mb": "vs 1,237 MB (Unity runtime)",
+                        "play_peak_rss_mb": "<= 400 (issue 12; Unity runtime 1,237 MB)",
                         "play_startup_speedup": ">= 3 (second run, persistent compilation cache)"}}
 
 

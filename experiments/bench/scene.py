@@ -114,5 +114,6 @@ def suite_scene(quick=False):
                     f"stages_{counts[-1]}_controller_in_scene_ms": stages["controller_in_scene_ms"],
                     f"stages_{counts[-1]}_controller_alone_ms": stages["controller_alone_ms"]})
     return {"scene": rows, "stages": stages["rows"], "summary": summary,
-            "targets": {"interaction_layer_extra": "< 0.5 (50% over the controller alone)",
-                        "demo_scene_peak_rss_mb": "vs 1,237 MB (Unity runtime)"}}
+            "targets": {"interaction_layer_extra_256": "<= 0.2 over the controllers alone (issue 12)",
+                        "demo_scene_peak_rss_mb": "<= 600 (issue 12; Unity runtime 1,237 MB)",
+                        "demo_startup_speedup": ">= 3 (issue 12)"}}
