@@ -10,7 +10,7 @@ from experiments.bench.targets import scoreboard
 
 def _results(b1024=74.0, b32=5.0, peer1024=100.0, peer32=10.0, dropout=0.05, cubic=(0.5, 0.28),
              constant=(0.25, 0.21), chars=51_000.0, extra=0.19, ik=10.5e6, rss=(390, 610),
-             startup=(3.2, 7.0)):
+             startup=(3.2, 7.0), net=(0.2, 0.09)):
     train = [{"batch": 32, "ours_ms": b32, "torch_peer_ms": peer32},
              {"batch": 1024, "ours_ms": b1024, "torch_peer_ms": peer1024}]
     controller = {"cubic_ms_per_frame_call": cubic[0], "cubic_ms_per_frame_call_inline_dispatch": cubic[1],
@@ -23,13 +23,15 @@ def _results(b1024=74.0, b32=5.0, peer1024=100.0, peer32=10.0, dropout=0.05, cub
              "interaction_layer_extra_256": extra,
              "interaction_layer_extra_256_range": [extra - 0.1, extra + 0.1]}
     return {"train": {"train": train, "summary": {"dropout_share_b1024_threefry": dropout}},
-            "controller": {"summary": controller,
+            "controller": {"summary": controller, "dispatch": _net(*net),
                            "characters": [{"characters": 16384, "char_frames_s": 1e5}]},
             "scene": {"summary": scene, "scene": [{"scenes": 1}, {"scenes": 256}]},
             "kernels": {"summary": {"two_bone_solves_s_max_chains": ik}, "ik": [{"chains": 65536}]}}
 
 
-NET = {"network_call_over_scan_ms": 0.09, "network_ms_per_call": 0.3, "network_ms_per_frame_scan": 0.21}
+def _net(async_, inline):
+    return [{"dispatch": d, "network_call_over_scan_ms": v, "network_ms_per_frame_scan": 0.2}
+            for d, v in (("async", async_), ("inline", inline))]
 
 
 def _met(rows):
@@ -37,13 +39,14 @@ def _met(rows):
 
 
 def test_each_row_is_met_exactly_inside_its_bound():
-    rows = scoreboard(_results(), NET, ["cpu:cpu"], (True, 60.0))
+    rows = scoreboard(_results(), ["cpu:cpu"], (True, 60.0))
     # all in bounds but demo_scene's RSS (610 > 600) and constant mode (0.21 > 0.2)
     assert _met(rows) == [(1, "yes"), (1, "yes"), (1, "yes"), (2, "yes"), (2, "no"), (2, "yes"), (3, "no"),
                           (4, "yes"), (5, "yes"), (5, "yes"), (6, "yes"), (7, "yes"), (8, "not lent")]
     rows = scoreboard(_results(b1024=76.0, b32=5.1, dropout=0.11, cubic=(0.31, 0.35), constant=(0.3, 0.2),
-                               chars=49_999.0, extra=0.21, ik=9.9e6, rss=(401, 600), startup=(2.9, 9.0)),
-                      {**NET, "network_call_over_scan_ms": 0.11}, ["cpu:cpu"], (True, 130.0))
+                               chars=49_999.0, extra=0.21, ik=9.9e6, rss=(401, 600), startup=(2.9, 9.0),
+                               net=(0.11, 0.12)),
+                      ["cpu:cpu"], (True, 130.0))
     assert _met(rows) == [(1, "no"), (1, "no"), (1, "no"), (2, "no"), (2, "yes"), (2, "no"), (3, "no"),
                           (4, "no"), (5, "no"), (5, "no"), (6, "no"), (7, "no"), (8, "not lent")]
     assert "0.760x" in rows[0]["ours"] and "100.00 ms" in rows[0]["peer (same run)"]
@@ -53,9 +56,9 @@ def test_rows_say_what_was_not_measured():
     r = _results()
     for row in r["train"]["train"]:
         del row["torch_peer_ms"]
-    rows = scoreboard(r, NET, ["cpu:cpu", "gpu:NVIDIA H100"], None)
+    rows = scoreboard(r, ["cpu:cpu", "gpu:NVIDIA H100"], None)
     assert rows[0]["met"] == "no" and rows[0]["peer (same run)"] == "torch not installed"
     assert rows[-2]["met"] == "not run"
     assert rows[-1]["met"].startswith("partly") and "16,384 characters" in rows[-1]["ours"]
     with pytest.raises(KeyError):  # a suite that lost a key is an error, not a silent "met"
-        scoreboard({**r, "kernels": {"summary": {}, "ik": []}}, NET, ["cpu:cpu"], None)
+        scoreboard({**r, "kernels": {"summary": {}, "ik": []}}, ["cpu:cpu"], None)

@@ -110,8 +110,10 @@ def test_bench_controller_quick(tmp_path):
     assert [r["dispatch"] for r in res["dispatch"]] == ["async (JAX's default)", "inline"]
     for r in res["dispatch"]:
         for k in ("cubic_ms_per_frame_call", "constant_ms_per_frame_call",
-                  "cubic_ms_per_frame_call_paced_60fps", "constant_ms_per_frame_call_paced_60fps"):
+                  "cubic_ms_per_frame_call_paced_60fps", "constant_ms_per_frame_call_paced_60fps",
+                  "network_ms_per_call", "network_ms_per_frame_scan"):
             assert np.isfinite(r[k]) and r[k] > 0, (r["dispatch"], k)
+        assert np.isfinite(r["network_call_over_scan_ms"])
     assert s["cubic_inline_over_async_dispatch"] > 0 and s["constant_inline_over_async_dispatch"] > 0
 
 

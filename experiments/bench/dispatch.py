@@ -37,7 +37,41 @@ def measure(inline: bool, quick: bool) -> dict:
         call = lambda s=stepper: s(ctrl)  # noqa: E731
         out[f"{mode}_ms_per_frame_call"] = timeit(call, min_time=0.3 if quick else 1.5) * 1e3
         out[f"{mode}_ms_per_frame_call_paced_60fps"] = paced(call, frames=60 if quick else 120) * 1e3
+    out.update(network_call_over_scan(params, quick))
     return out
+
+
+def network_call_over_scan(params, quick=False):
+    """The exact-cubic network at batch 1 (as the controller's cubic mode calls it):
+    one jitted call per frame from Python against the same forward pass inside a jitted
+    scan over ``frames`` inputs (ms per frame each, and their difference)."""
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    from experiments.bench.common import timeit
+    from pfnn_jax import network
+    from pfnn_jax.compile_options import runtime_jit
+
+    params = jax.tree_util.tree_map(jnp.asarray, params)
+    frames = 60 if quick else 240
+    rng = np.random.default_rng(0)
+    x_dim = params["W0"].shape[-1]
+    xs = jnp.asarray(rng.standard_normal((frames, x_dim), dtype=np.float32))
+    phs = jnp.asarray(rng.uniform(0, 2 * np.pi, frames).astype(np.float32))
+
+    def one(p, x, ph):
+        return network.pfnn_forward(p, x[None], ph[None])[0]
+
+    call = runtime_jit(one)
+    scan = runtime_jit(lambda p, xs, phs: jax.lax.scan(lambda c, a: (c, one(p, *a)), 0, (xs, phs))[1])
+    x0, ph0 = xs[0], phs[0]
+    min_time = 0.3 if quick else 1.5
+    t_call = timeit(lambda: jax.block_until_ready(call(params, x0, ph0)), min_time=min_time)
+    t_scan = timeit(lambda: jax.block_until_ready(scan(params, xs, phs)), min_reps=3,
+                    min_time=min_time) / frames
+    return {"network_ms_per_call": t_call * 1e3, "network_ms_per_frame_scan": t_scan * 1e3,
+            "network_call_over_scan_ms": (t_call - t_scan) * 1e3}
 
 
 def in_own_process(inline: bool, quick: bool) -> dict:
@@ -60,7 +94,8 @@ def alternating(quick: bool, pairs: int | None = None) -> list[dict]:
     rows = []
     for inline, rs in runs.items():
         row = {"dispatch": "inline" if inline else "async (JAX's default)", "processes": len(rs)}
-        for key in (k for k in rs[0] if k.endswith("_ms_per_frame_call") or k.endswith("_paced_60fps")):
+        for key in (k for k in rs[0] if k.endswith(("_ms_per_frame_call", "_paced_60fps"))
+                    or k.startswith("network_")):
             vals = [r[key] for r in rs]
             row[key] = float(np.median(vals))
             row[key + "_range"] = f"{min(vals):.3f}-{max(vals):.3f}"

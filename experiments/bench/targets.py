@@ -1,55 +1,22 @@
 """Suite ``targets``: every target of the performance issue (issue 12), in one run.
 
 Runs the ``kernels``, ``train``, ``controller`` and ``scene`` suites one after the other
-in this process, times the network's batch-1 call against the same call inside a scan,
-and prints one scoreboard: each target with our figure, the peer's where one is timed
-in the same run, the target and whether it is met. Every suite's own tables are in the
-result too (prefixed with the suite's name), so the scoreboard's figures can be traced
-to the rows they come from. About half an hour on 2 cores.
+in this process and ``tests/test_multihost.py``, and prints one scoreboard: each target
+with our figure, the peer's where one is timed in the same run, the target and whether
+it is met. Every suite's own tables are in the result too (prefixed with the suite's
+name), so the scoreboard's figures can be traced to the rows they come from. About 16
+minutes on 2 cores.
 """
 
 from __future__ import annotations
 
-import jax
-import jax.numpy as jnp
-import numpy as np
-
-from experiments.bench.common import controller_network, timeit
 from experiments.bench.controller import suite_controller
 from experiments.bench.kernels import suite_kernels
 from experiments.bench.scene import suite_scene
 from experiments.bench.train import suite_train
-from pfnn_jax import network
-from pfnn_jax.compile_options import runtime_jit
 
 SUITES = {"kernels": suite_kernels, "train": suite_train, "controller": suite_controller,
           "scene": suite_scene}
-
-
-def network_call_over_scan(quick=False):
-    """The exact-cubic network at batch 1 (as the controller's cubic mode calls it):
-    one jitted call per frame from Python against the same forward pass inside a jitted
-    scan over ``frames`` inputs (ms per frame each, and their difference)."""
-    params, _, _ = controller_network()
-    params = jax.tree_util.tree_map(jnp.asarray, params)
-    frames = 60 if quick else 240
-    rng = np.random.default_rng(0)
-    x_dim = params["W0"].shape[-1]
-    xs = jnp.asarray(rng.standard_normal((frames, x_dim), dtype=np.float32))
-    phs = jnp.asarray(rng.uniform(0, 2 * np.pi, frames).astype(np.float32))
-
-    def one(p, x, ph):
-        return network.pfnn_forward(p, x[None], ph[None])[0]
-
-    call = runtime_jit(one)
-    scan = runtime_jit(lambda p, xs, phs: jax.lax.scan(lambda c, a: (c, one(p, *a)), 0, (xs, phs))[1])
-    x0, ph0 = xs[0], phs[0]
-    min_time = 0.3 if quick else 1.5
-    t_call = timeit(lambda: jax.block_until_ready(call(params, x0, ph0)), min_time=min_time)
-    t_scan = timeit(lambda: jax.block_until_ready(scan(params, xs, phs)), min_reps=3,
-                    min_time=min_time) / frames
-    return {"network_ms_per_call": t_call * 1e3, "network_ms_per_frame_scan": t_scan * 1e3,
-            "network_call_over_scan_ms": (t_call - t_scan) * 1e3}
 
 
 def _row(n, target, ours, peer, wanted, met):
@@ -78,10 +45,9 @@ def multihost_check(quick=False):
     return done.returncode == 0, time.perf_counter() - t0
 
 
-def scoreboard(r, net, devices, multihost):
+def scoreboard(r, devices, multihost):
     """One row per target of issue 12, from the suites' results ``r`` (suite -> result),
-    the network's call against its scan (:func:`network_call_over_scan`), the devices and
-    :func:`multihost_check`'s result."""
+    the devices and :func:`multihost_check`'s result."""
     tr, co, sc, ke = (r[k]["summary"] for k in ("train", "controller", "scene", "kernels"))
     rows_tr = {row["batch"]: row for row in r["train"]["train"]}
     rows = []
@@ -104,10 +70,12 @@ def scoreboard(r, net, devices, multihost):
         a, i = co[f"{mode}_ms_per_frame_call"], co[f"{mode}_ms_per_frame_call_inline_dispatch"]
         rows.append(_row(2, f"Stepper call, {mode} + foot IK (async / inline dispatch)",
                          f"{a:.3f} / {i:.3f} ms", peer, f"<= {want} ms", min(a, i) <= want))
-    d = net["network_call_over_scan_ms"]
-    rows.append(_row(2, "network alone: a call over its per-frame cost in a scan",
-                     f"+{d:.3f} ms ({net['network_ms_per_call']:.3f} against "
-                     f"{net['network_ms_per_frame_scan']:.3f})", "", "<= 0.1 ms", d <= 0.1))
+    da, di = r["controller"]["dispatch"]  # own processes: async, inline
+    d = {k: v["network_call_over_scan_ms"] for k, v in (("async", da), ("inline", di))}
+    rows.append(_row(2, "network alone: a call over its per-frame cost in a scan (async / inline)",
+                     f"+{d['async']:.3f} / +{d['inline']:.3f} ms "
+                     f"(scan {di['network_ms_per_frame_scan']:.3f})",
+                     "", "<= 0.1 ms", min(d.values()) <= 0.1))
     rows.append(_row(3, "peak RSS: play / demo_scene",
                      f"{co['play_peak_rss_mb']:.0f} / {sc['demo_scene_peak_rss_mb']:.0f} MiB",
                      "Unity runtime of the seed paper 1,237 MB", "<= 400 / 600 MiB",
@@ -157,14 +125,13 @@ def suite_targets(quick=False):
     for name, fn in SUITES.items():
         print(f"bench targets: suite {name} ...", flush=True)
         results[name] = fn(quick=quick)
-    net = network_call_over_scan(quick)
     print("bench targets: tests/test_multihost.py ...", flush=True)
-    board = scoreboard(results, net, runinfo.collect()["devices"], multihost_check(quick))
+    board = scoreboard(results, runinfo.collect()["devices"], multihost_check(quick))
     out = {"scoreboard": board}
     for name, res in results.items():
         for key, rows in res.items():
             if isinstance(rows, list):
                 out[f"{name}.{key}"] = rows
         out[f"{name}.summary"] = [res["summary"]]
-    out["summary"] = {"targets_met": sum(r["met"] == "yes" for r in board), "targets": len(board), **net}
+    out["summary"] = {"targets_met": sum(r["met"] == "yes" for r in board), "targets": len(board)}
     return out
