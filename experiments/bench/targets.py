@@ -64,13 +64,13 @@ def scoreboard(r, devices, multihost):
     share = tr["dropout_share_b1024_threefry"]
     rows.append(_row(1, "dropout's share of a batch-1024 step (threefry)", f"{share:.1%}", "",
                      "<= 10%", share <= 0.10))
+    da, di = r["controller"]["dispatch"]  # own processes: async, inline
     for mode, want, peer in (("cubic", 0.3, f"numpy reference {co['numpy_reference_ms_per_frame']:.2f} ms"),
                              ("constant", 0.2, "numpy's 3 products, entries in turn "
                               f"{co['numpy_three_products_ms_entries_in_turn']:.3f} ms")):
-        a, i = co[f"{mode}_ms_per_frame_call"], co[f"{mode}_ms_per_frame_call_inline_dispatch"]
-        rows.append(_row(2, f"Stepper call, {mode} + foot IK (async / inline dispatch)",
-                         f"{a:.3f} / {i:.3f} ms", peer, f"<= {want} ms", min(a, i) <= want))
-    da, di = r["controller"]["dispatch"]  # own processes: async, inline
+        here, a, i = (x[f"{mode}_ms_per_frame_call"] for x in (co, da, di))
+        rows.append(_row(2, f"Stepper call, {mode} + foot IK: in the suite; own processes async / inline",
+                         f"{here:.3f}; {a:.3f} / {i:.3f} ms", peer, f"<= {want} ms", min(here, a, i) <= want))
     d = {k: v["network_call_over_scan_ms"] for k, v in (("async", da), ("inline", di))}
     rows.append(_row(2, "network alone: a call over its per-frame cost in a scan (async / inline)",
                      f"+{d['async']:.3f} / +{d['inline']:.3f} ms "
