@@ -41,7 +41,7 @@ def _met(rows):
 
 
 def test_each_row_is_met_exactly_inside_its_bound():
-    rows = scoreboard(_results(), ["cpu:cpu"], (True, 60.0))
+    rows = scoreboard(_results(), ["cpu:cpu"], (True, 60.0, "1 passed"))
     # all in bounds but demo_scene's RSS (610 > 600) and constant mode (0.21 > 0.2); the
     # Stepper's row is met by its best figure (cubic inline 0.28)
     assert _met(rows) == [(1, "yes"), (1, "yes"), (1, "yes"), (2, "yes"), (2, "no"), (2, "yes"), (3, "no"),
@@ -50,11 +50,13 @@ def test_each_row_is_met_exactly_inside_its_bound():
                                constant=(0.3, 0.25, 0.2),
                                chars=49_999.0, extra=0.21, ik=9.9e6, rss=(401, 600), startup=(2.9, 9.0),
                                net=(0.11, 0.12)),
-                      ["cpu:cpu"], (True, 130.0))
+                      ["cpu:cpu"], (True, 130.0, "1 passed"))
     assert _met(rows) == [(1, "no"), (1, "no"), (1, "no"), (2, "no"), (2, "yes"), (2, "no"), (3, "no"),
                           (4, "no"), (5, "no"), (5, "no"), (6, "no"), (7, "no"), (8, "not lent")]
     assert "0.760x" in rows[0]["ours"] and "100.00 ms" in rows[0]["peer (same run)"]
     assert rows[3]["ours"] == "0.310; 0.350 / 0.320 ms"
+    rows = scoreboard(_results(), ["cpu:cpu"], (False, 40.0, "1 failed in 39.8s"))
+    assert rows[-2]["met"] == "no" and rows[-2]["ours"] == "FAILED in 40 s: 1 failed in 39.8s"
 
 
 def test_rows_say_what_was_not_measured():

@@ -27,8 +27,9 @@ def _row(n, target, ours, peer, wanted, met):
 
 def multihost_check(quick=False):
     """Target 7 is a test: ``tests/test_multihost.py`` (two ``train_pfnn`` processes on this
-    machine against one). Runs it with pytest; returns (passed, seconds), or None without
-    the tests folder or pytest (an installed package), and None in ``quick`` mode."""
+    machine against one). Runs it with pytest; returns (passed, seconds, pytest's last
+    line), or None without the tests folder or pytest (an installed package), and None in
+    ``quick`` mode."""
     import importlib.util
     import subprocess
     import sys
@@ -42,7 +43,8 @@ def multihost_check(quick=False):
     t0 = time.perf_counter()
     done = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", str(test)],
                           cwd=repo, capture_output=True, text=True)
-    return done.returncode == 0, time.perf_counter() - t0
+    last = (done.stdout.strip().splitlines() or ["(no output)"])[-1]
+    return done.returncode == 0, time.perf_counter() - t0, last
 
 
 def scoreboard(r, devices, multihost):
@@ -100,9 +102,10 @@ def scoreboard(r, devices, multihost):
         rows.append(_row(7, "two processes reproduce one (tests/test_multihost.py)", "not run here",
                          "", "passes, <= 120 s", "not run"))
     else:
-        ok, secs = multihost
+        ok, secs, last = multihost
         rows.append(_row(7, "two processes reproduce one (tests/test_multihost.py)",
-                         f"{'passed' if ok else 'FAILED'} in {secs:.0f} s", "", "passes, <= 120 s",
+                         f"passed in {secs:.0f} s" if ok else f"FAILED in {secs:.0f} s: {last}", "",
+                         "passes, <= 120 s",
                          ok and secs <= 120))
     gpu = [d for d in devices if not d.startswith("cpu")]
     if gpu:
