@@ -3,9 +3,10 @@
 ``python -m experiments.bench.dispatch [--inline] [--quick]`` times, in a process of its
 own (the mode is fixed when JAX's backend starts, :mod:`pfnn_jax.dispatch`), one
 character's ``controller.Stepper`` frame with foot IK in cubic and constant mode, called
-back to back and paced at 60 fps (``common.paced``), and prints one JSON line. ``bench
---suite controller`` runs it in alternating processes, async then inline, and reports
-the median of each mode (rows ``dispatch``).
+back to back and paced at 60 fps (``common.paced``), and the network alone called once a
+frame against the same network inside a scan (:func:`network_call_over_scan`), and
+prints one JSON line. ``bench --suite controller`` runs it in alternating processes,
+async then inline, and reports the median of each mode (rows ``dispatch``).
 """
 
 from __future__ import annotations
