@@ -56,7 +56,9 @@ class ControllerSpec:
     """Static model: network parameters (control points), normalisation, phase mode,
     the :class:`pfnn_jax.rig.Rig` (joints, roles, X / Y layout, stance heights, the stick's
     walk and jog speeds) and Holden's constants. ``table`` holds the 50 precomputed
-    phases for the table modes."""
+    phases for the table modes and, under ``coefficients``, each entry's coefficients over
+    the control points (vmapped characters multiply through those:
+    :func:`pfnn_jax.network.table_forward`)."""
 
     params: dict
     xmean: jax.Array
@@ -107,11 +109,13 @@ def make_spec(params, norm, mode="cubic", *, rig: Rig = CMU31, use_foot_ik=True,
         raise ValueError(f"controller: normalisation sizes {np.shape(norm['Xmean'])} / "
                          f"{np.shape(norm['Ymean'])} do not fit rig {rig.name!r}")
     p = {k: host.to_device(v) for k, v in params.items()}
-    table = phase_lib.precompute_table(p) if mode in ("linear", "constant") else None
-    if mode == "holden_cubic":  # Holden's cubic mode: files 0, 12, 25, 37 as control points
-        table = phase_lib.precompute_table(p)
     if mode not in ("cubic", "linear", "constant", "holden_cubic"):
         raise ValueError(f"unknown phase mode {mode!r}: cubic, holden_cubic, linear or constant")
+    table = None
+    if mode != "cubic":  # Holden's 50 phases (holden_cubic: files 0, 12, 25, 37 as control points)
+        table = phase_lib.precompute_table(p)
+        k = jax.tree_util.tree_leaves(p)[0].shape[0]
+        table["coefficients"] = phase_lib.table_coefficients(phase_lib.HOLDEN_TABLE_SIZE, k)
     f = lambda k: host.to_device(norm[k])
     return ControllerSpec(p, f("Xmean"), f("Xstd"), f("Ymean"), f("Ystd"), table, mode,
                           use_foot_ik=use_foot_ik, ik=foot_ik.config_for(rig, ik), rig=rig,
@@ -254,7 +258,7 @@ def _network(spec: ControllerSpec, x, ph):
         y = network.pfnn_forward(spec.params, xn[None], ph[None])[0]
     else:
         mode = "cubic" if spec.mode == "holden_cubic" else spec.mode
-        y = network.pfnn_forward_at(phase_lib.table_lookup(spec.table, ph, mode), xn)
+        y = network.table_forward(spec.params, spec.table, xn, ph, mode)
     return y * spec.ystd + spec.ymean
 
 
@@ -459,7 +463,7 @@ class Stepper:
         self._entries = None
         if spec.mode == "constant" and spec.table is not None:
             n = jax.tree_util.tree_leaves(spec.table)[0].shape[0]
-            self._entries = [jax.tree_util.tree_map(lambda a, i=i: a[i:i + 1], spec.table)
+            self._entries = [{k: a[i:i + 1] for k, a in spec.table.items() if k != "coefficients"}
                              for i in range(n)]
             self._idx = int(phase_lib.table_interpolation(state.phase, "constant", n)[0][0])
             self._call_spec = dataclasses.replace(spec, table=None)

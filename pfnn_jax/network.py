@@ -27,6 +27,7 @@ import math
 import jax
 import jax.numpy as jnp
 from flax import nnx
+from jax.custom_batching import custom_vmap
 
 from pfnn_jax import dropout
 from pfnn_jax import phase as phase_lib
@@ -197,6 +198,56 @@ def pfnn_forward_at(params_at_phase, x):
         if i < n - 1:
             h = elu(h)
     return h
+
+
+def _table_forward(params, table, x, phase, mode):
+    if jnp.ndim(phase) == 0 or "coefficients" not in table:  # multiply by the entries
+        entries = {k: v for k, v in table.items() if k != "coefficients"}
+        return pfnn_forward_at(phase_lib.table_lookup(entries, phase, mode), x)
+    c = phase_lib.table_lookup({"c": table["coefficients"]}, jnp.reshape(phase, (-1,)), mode)["c"]
+    y = blend_forward(params, x.reshape(-1, x.shape[-1]), c.astype(x.dtype))
+    return y.reshape(*x.shape[:-1], y.shape[-1])
+
+
+def _table_forward_for(mode):
+    def raw(params, table, x, phase):
+        return _table_forward(params, table, x, phase, mode)
+
+    one = custom_vmap(raw)
+
+    @one.def_vmap
+    def batched(axis_size, in_batched, params, table, x, phase):
+        p_b, t_b, x_b, ph_b = in_batched
+        if any(jax.tree_util.tree_leaves((p_b, t_b))):  # a network per sample: no shared GEMM
+            axes = jax.tree_util.tree_map(lambda b: 0 if b else None, tuple(in_batched))
+            return jax.vmap(raw, in_axes=axes)(params, table, x, phase), True
+        x = x if x_b else jnp.broadcast_to(x, (axis_size, *x.shape))
+        phase = phase if ph_b else jnp.broadcast_to(phase, (axis_size, *jnp.shape(phase)))
+        return _table_forward(params, table, x, phase, mode), True
+
+    return one
+
+
+_TABLE_FORWARD = {m: _table_forward_for(m) for m in phase_lib.TABLE_MODES}
+
+
+def table_forward(params, table, x, phase, mode: str = "constant"):
+    """The network at ``phase`` in one of Holden's table modes (``constant``, ``linear``,
+    ``cubic`` over entries 0/12/25/37: :func:`pfnn_jax.phase.table_interpolation`).
+
+    One sample (x (n_in,), phase ()) multiplies by the 1, 2 or 4 table entries it needs,
+    as his C++ runtime does. A batch, or the same call vmapped (many characters), cannot
+    afford a 2.4 MB entry per sample (8.5x slower than the exact cubic at 256 characters):
+    it evaluates the same function through the control points, since a table mode's
+    parameters are ``sum_m w_m entry_m = sum_k c_k a_k`` with ``c`` the entries'
+    Catmull-Rom coefficients (``table["coefficients"]``, :func:`pfnn_jax.phase.table_coefficients`)
+    looked up with the same weights: one wide GEMM as :func:`blend_forward`, equal to the
+    table's products to float32 rounding. Without ``coefficients`` a batch gathers entries.
+    ``params``: the control points the table was computed from.
+    """
+    if mode not in _TABLE_FORWARD:
+        raise ValueError(f"unknown table mode {mode!r}; expected one of {phase_lib.TABLE_MODES}")
+    return _TABLE_FORWARD[mode](params, table, x, phase)
 
 
 def l1_regulariser(params, gamma: float = 0.01, abs_sums=None):

@@ -143,6 +143,14 @@ def precompute_table(control_points, n_table: int = HOLDEN_TABLE_SIZE):
     return phase_function(control_points, table_phases(n_table))
 
 
+def table_coefficients(n_table: int = HOLDEN_TABLE_SIZE, n_control: int = 4):
+    """(n_table, K): each table entry's Catmull-Rom coefficients over the control points
+    (entry i of :func:`precompute_table` is ``sum_k C[i, k] a_k``). Looked up like the
+    entries, they give any table mode's phase function as coefficients over the control
+    points (what :func:`pfnn_jax.network.table_forward` multiplies a batch with)."""
+    return catmull_rom_weights(table_phases(n_table), n_control)
+
+
 def table_interpolation(phase, mode: str = "constant", n_table: int = HOLDEN_TABLE_SIZE):
     """Table entries and weights Holden's C++ runtime blends at ``phase`` (radians).
 

@@ -9,8 +9,8 @@ from experiments.bench.targets import scoreboard
 
 
 def _results(b1024=74.0, b32=5.0, peer1024=100.0, peer32=10.0, dropout=0.05, cubic=(0.5, 0.6, 0.28),
-             constant=(0.25, 0.3, 0.21), chars=51_000.0, extra=0.19, ik=10.5e6, rss=(390, 610),
-             startup=(3.2, 7.0), net=(0.2, 0.09)):
+             constant=(0.25, 0.3, 0.21), chars=51_000.0, chars_constant=30_000.0, extra=0.19, ik=10.5e6,
+             rss=(390, 610), startup=(3.2, 7.0), net=(0.2, 0.09)):
     """Suite results as the scoreboard reads them; ``cubic`` and ``constant`` are the
     Stepper's call in the suite, in its own async process and in its own inline one."""
     train = [{"batch": 32, "ours_ms": b32, "torch_peer_ms": peer32},
@@ -18,7 +18,7 @@ def _results(b1024=74.0, b32=5.0, peer1024=100.0, peer32=10.0, dropout=0.05, cub
     controller = {"cubic_ms_per_frame_call": cubic[0], "constant_ms_per_frame_call": constant[0],
                   "numpy_reference_ms_per_frame": 10.0, "numpy_three_products_ms_entries_in_turn": 0.2,
                   "play_peak_rss_mb": rss[0], "play_startup_speedup": startup[0], "char_frames_s_1024": chars,
-                  "network_gemm_bound_char_frames_s": 60_000.0}
+                  "char_frames_s_1024_constant": chars_constant, "network_gemm_bound_char_frames_s": 60_000.0}
     scene = {"demo_scene_peak_rss_mb": rss[1], "demo_startup_speedup": startup[1],
              "interaction_layer_extra_256": extra,
              "interaction_layer_extra_256_range": [extra - 0.1, extra + 0.1]}
@@ -55,6 +55,9 @@ def test_each_row_is_met_exactly_inside_its_bound():
                           (4, "no"), (5, "no"), (5, "no"), (6, "no"), (7, "no"), (8, "not lent")]
     assert "0.760x" in rows[0]["ours"] and "100.00 ms" in rows[0]["peer (same run)"]
     assert rows[3]["ours"] == "0.310; 0.350 / 0.320 ms"
+    # 1,024 characters: met by either mode's figure
+    rows = scoreboard(_results(chars=49_999.0, chars_constant=50_000.0), ["cpu:cpu"], None)
+    assert rows[8]["met"] == "yes" and rows[8]["ours"].startswith("49,999; 50,000 char-frames/s")
     rows = scoreboard(_results(), ["cpu:cpu"], (False, 40.0, "1 failed in 39.8s"))
     assert rows[-2]["met"] == "no" and rows[-2]["ours"] == "FAILED in 40 s: 1 failed in 39.8s"
 

@@ -115,8 +115,11 @@ def test_stepper_constant_mode_picks_the_table_entry_on_the_host(random_net):
     np.testing.assert_allclose(np.asarray(s.state.phase), np.asarray(st.phase), atol=1e-5)
 
 
-def test_rollout_vmaps_over_characters_with_own_controls(random_net):
-    spec = controller.make_spec(*random_net)
+@pytest.mark.parametrize("mode", ["cubic", "constant", "linear"])
+def test_rollout_vmaps_over_characters_with_own_controls(random_net, mode):
+    """Vmapped characters each move as they would alone; in the table modes the batch goes
+    through the entries' coefficients (network.table_forward), one character reads entries."""
+    spec = controller.make_spec(*random_net, mode=mode)
     starts = jnp.array([[0.0, 0, 0], [300.0, 0, 0]])
     states = jax.vmap(lambda p: controller.initial_state(spec, p))(starts)
     ctrls = jax.tree_util.tree_map(lambda a, b: jnp.stack([a, b]), stick.walk_forward(20), stick.strafe(20))

@@ -145,6 +145,50 @@ def test_pfnn_forward_at_table():
                                atol=1e-4)
 
 
+def test_table_coefficients_give_the_table():
+    small = network.init_pfnn(jax.random.PRNGKey(4), (12, 8, 8, 5))
+    table = phase.precompute_table(small)
+    c = phase.table_coefficients(50, 4)
+    for k, v in small.items():
+        np.testing.assert_allclose(np.tensordot(np.asarray(c), np.asarray(v), 1), table[k], atol=1e-6)
+
+
+def _out_shapes(jaxpr):
+    """Shapes of every value a (flat) jaxpr computes."""
+    return {v.aval.shape for eqn in jaxpr.eqns for v in eqn.outvars}
+
+
+def test_table_forward_batched_equals_each_samples_entries():
+    """A batch (direct or vmapped, nested too) gives what each sample's own table entries
+    give, without building a weight matrix per sample; one sample reads its entries."""
+    small = network.init_pfnn(jax.random.PRNGKey(9), (342, 32, 32, 311))
+    small["b1"] = small["b1"] + 0.2
+    x, ph = inputs(6, seed=8)
+    ph = ph.at[0].set(TWO_PI * 13 / 50).at[1].set(TWO_PI * 0.999999)  # an entry, the wrap
+    table = {**phase.precompute_table(small), "coefficients": phase.table_coefficients(50, 4)}
+    for mode in ("constant", "linear", "cubic"):
+        ref = np.stack([network.pfnn_forward_at(phase.table_lookup(
+            {k: v for k, v in table.items() if k != "coefficients"}, ph[i], mode), x[i])
+            for i in range(6)])
+        one = [network.table_forward(small, table, x[i], ph[i], mode) for i in range(6)]
+        np.testing.assert_allclose(np.stack(one), ref, atol=1e-5, err_msg=mode)
+        f = lambda x, p, mode=mode: network.table_forward(small, table, x, p, mode)
+        np.testing.assert_allclose(jax.jit(jax.vmap(f))(x, ph), ref, atol=2e-4, err_msg=mode)
+        np.testing.assert_allclose(f(x, ph), ref, atol=2e-4, err_msg=mode)
+        nested = jax.jit(jax.vmap(jax.vmap(f)))(x.reshape(2, 3, -1), ph.reshape(2, 3))
+        np.testing.assert_allclose(nested.reshape(6, -1), ref, atol=2e-4, err_msg=mode)
+        shapes = _out_shapes(jax.make_jaxpr(jax.vmap(f))(x, ph).jaxpr)  # (the gather's: (6, 32, 342))
+        assert (6, 32, 342) not in shapes and (6, 1, 32, 342) not in shapes, mode
+    # a table per sample (networks batched too) still works, through each sample's entries
+    tables = jax.tree_util.tree_map(lambda a: jnp.stack([a, 2 * a]), table)
+    both = jax.vmap(lambda t, x, p: network.table_forward(small, t, x, p, "constant"))(
+        tables, x[:2], ph[:2])
+    np.testing.assert_allclose(both[0], network.table_forward(small, table, x[0], ph[0], "constant"),
+                               atol=1e-5)
+    with pytest.raises(ValueError, match="table mode"):
+        network.table_forward(small, table, x[0], ph[0], "nearest")
+
+
 def test_nnx_module_matches_functional():
     m = network.PFNN((10, 16, 16, 7), rngs=nnx.Rngs(params=0, dropout=1))
     x, ph = inputs(4, n_in=10, seed=7)

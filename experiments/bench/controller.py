@@ -43,7 +43,8 @@ def suite_controller(quick=False):
     (:mod:`experiments.bench.dispatch`, alternating processes);
     Holden's demo step in numpy (``reference.controller_step_numpy``: per-frame weight
     blending as in his C++ cubic mode, float32) in the same run; characters x frames per
-    second vmapped over 1, 64, 1,024 and 16,384 characters; and the peak RSS of
+    second vmapped over 1, 64, 1,024 and 16,384 characters (and in constant mode at 64 and
+    1,024); and the peak RSS of
     ``experiments.play``."""
     from pfnn_jax import controller
     from pfnn_jax.terrain import Heightmap
@@ -101,14 +102,16 @@ def suite_controller(quick=False):
     # many characters, vmapped, each with its own position and stick
     scale = []
     counts = (1, 64, 1024) if quick else (1, 64, 1024, 16384)
-    spec = controller.make_spec(params, norm)
+    # (cubic at every count; Holden's constant mode at 64 and 1,024: a batch multiplies
+    # through the table entries' coefficients, network.table_forward)
     roll = wide_jit(jax.vmap(controller.rollout, in_axes=(None, 0, 0, None)))
-    for n in counts:
+    for mode, n in [("cubic", n) for n in counts] + [("constant", 64), ("constant", 1024)]:
+        spec = controller.make_spec(params, norm, mode=mode)
         frames = 30 if n <= 1024 else 8
         states, cs = batch_workload(spec, n, frames)
-        t = timeit(lambda states=states, cs=cs: jax.block_until_ready(
+        t = timeit(lambda spec=spec, states=states, cs=cs: jax.block_until_ready(
             roll(spec, states, cs, terr)[1]["gpos"]), min_reps=2, min_time=0.2 if quick else 1.0)
-        scale.append({"characters": n, "frames": frames, "char_frames_s": n * frames / t,
+        scale.append({"mode": mode, "characters": n, "frames": frames, "char_frames_s": n * frames / t,
                       "ms_per_frame": t / frames * 1e3})
 
     # the network alone bounds the batched controller: every character-frame is one
@@ -150,7 +153,10 @@ def suite_controller(quick=False):
                "cubic_no_ik_scan_over_numpy_reference": t_np / (rows[1]["ms_per_frame_scan"] / 1e3),
                "cubic_with_ik_over_numpy_reference": t_np / per_call[("cubic", True)],
                **entry_cost,
-               "char_frames_s_1024": next(r["char_frames_s"] for r in scale if r["characters"] == 1024),
+               "char_frames_s_1024": next(r["char_frames_s"] for r in scale
+                                          if r["characters"] == 1024 and r["mode"] == "cubic"),
+               "char_frames_s_1024_constant": next(r["char_frames_s"] for r in scale
+                                                   if r["characters"] == 1024 and r["mode"] == "constant"),
                "network_gemm_bound_char_frames_s": gemm_bound,
                f"stages_{n_st}_network_share": sum(r["share"] for r in stages if r["stage"] == "6_network"),
                "play_peak_rss_mb": play["peak_rss_mb"], "play_frames": frames,
