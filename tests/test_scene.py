@@ -105,6 +105,31 @@ def test_interaction_triggers_runs_and_completes(standing):
     assert np.all(np.asarray(out2["active"]) == -1)
 
 
+def test_vmapped_scenes_each_run_as_alone(standing):
+    """Scenes vmapped skip the clip layer and IK in the frames where none of them runs an
+    interaction, and run it on a gathered half of the batch when at most half do
+    (pfnn_jax.cond): each scene's frames are still what it gives alone."""
+    terr = procedural("flat", size=128)
+    it = sit_like(targets=(Target("RightHand", (-25.0, 95.0, -30.0),
+                                  ((0, 0), (0.2, 1), (0.8, 1), (1, 0))),))
+    spec, ost = scene.make_scene(standing, terr, [scene.Box("seat", (0, 20, 60), (20, 20, 20))], [it])
+    inside, outside = [0.0, 0.0, 0.0], [300.0, 0.0, 0.0]
+    alone = {k: run(spec, scene.initial_state(spec, ost, [p]), 150)[1] for k, p in
+             (("in", inside), ("out", outside))}
+    ctrl = jax.tree_util.tree_map(lambda a: jnp.broadcast_to(a, (4, 150) + a.shape), still(1))
+    roll = jax.jit(jax.vmap(scene.rollout, in_axes=(None, 0, 0)))
+    for layout in (["in", "out", "out", "out"], ["in", "in", "in", "out"]):  # a quarter, three quarters
+        states = [scene.initial_state(spec, ost, [inside if k == "in" else outside]) for k in layout]
+        st = jax.tree_util.tree_map(lambda *a: jnp.stack(a), *states)
+        _, out = roll(spec, st, ctrl)
+        for i, k in enumerate(layout):
+            np.testing.assert_array_equal(out["active"][i], alone[k]["active"])
+            for key in ("gpos", "ik_targets", "ik_weights", "root_pos"):
+                np.testing.assert_allclose(out[key][i], alone[k][key], atol=1e-3,
+                                           err_msg=f"{layout} {i} {key}")
+    assert np.any(np.asarray(alone["in"]["active"]) == 0) and np.all(np.asarray(alone["out"]["active"]) == -1)
+
+
 def test_trigger_needs_the_facing(standing):
     terr = procedural("flat", size=128)
     it = sit_like(facing=(0.0, -1.0), max_angle=45.0)  # must face away from the seat

@@ -8,6 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from pfnn_jax import blend, quat
+from pfnn_jax.cond import cond
 from pfnn_jax.rig import EFFECTORS
 from pfnn_jax.scene.rigs import box_frame, limb_ik, pose_fk, spine_ik
 from pfnn_jax.scene.spec import CURVE_SAMPLES
@@ -93,15 +94,16 @@ def character_layers(spec, state, c, pose):
     fadew = blend.crossfade(t, 0.0, length, fade) * running
 
     layer_args = (gpos, grot, a, u, fadew, ik_w, running, facing, root)
-    # skipped (lax.cond) while no interaction runs and the IK weights are zero: on one
-    # scene most frames pay nothing for the layer (under vmap both branches run)
-    def idle(x):
+    # skipped while no interaction runs and the IK weights are zero: most frames pay
+    # nothing for the layer, and vmapped scenes skip it in frames where none of them
+    # needs it (pfnn_jax.cond; a plain lax.cond would run both branches under vmap)
+    def idle(spec, state, x):
         return x[0], x[1], jnp.zeros((len(EFFECTORS), 3)), jnp.zeros(len(EFFECTORS))
 
     if n_int:
-        gpos, grot, targets, w = jax.lax.cond(running | (ik_w > 0), lambda x: apply_layers(spec, state, *x),
-                                              idle, layer_args)
+        gpos, grot, targets, w = cond(running | (ik_w > 0), lambda sp, st, x: apply_layers(sp, st, *x),
+                                      idle, spec, state, layer_args)
     else:  # no interactions declared: nothing to layer
-        gpos, grot, targets, w = idle(layer_args)
+        gpos, grot, targets, w = idle(spec, state, layer_args)
     active = jnp.where(finished, -1, active)
     return active, t, ik_w, done, gpos, grot, targets, w
