@@ -57,7 +57,8 @@ def suite_scene(quick=False):
     """The scene stepper with the demo playground (door, two chairs, a box, rough ground):
     ms per scene step for one character (inside a jitted scan) against the controller
     alone on the same terrain, in the same run; scene steps per second for 256 vmapped
-    scenes against 256 vmapped controllers; where the 256 scenes' time goes, stage by
+    scenes against 256 vmapped controllers, with the share of the workload that runs the
+    interaction layer (the rest skips it, :mod:`pfnn_jax.cond`); where the 256 scenes' time goes, stage by
     stage (:mod:`experiments.bench.stages`, in its own process); the peak RSS of
     ``experiments.demo_scene``."""
     from pfnn_jax import controller, scene
@@ -87,11 +88,17 @@ def suite_scene(quick=False):
         extra = np.array(t_s) / np.array(t_c) - 1.0
         extra_range = [round(float(v), 3) for v in (extra.min(), extra.max())]
         t_s, t_c = float(np.median(t_s)), float(np.median(t_c))
+        # how much of the workload runs the interaction layer (the rest skips it: a batch
+        # of scenes pays for it only in frames where some scene needs it, pfnn_jax.cond)
+        out = s_roll(s["spec"], s["scene_states"], s["scene_controls"])[1]
+        layer_on = (np.asarray(out["active"]) >= 0) | np.any(np.asarray(out["ik_weights"]) > 0, -1)
         rows.append({"scenes": n, "scene_ms_per_step": t_s / frames * 1e3,
                      "controller_ms_per_step": t_c / frames * 1e3,
                      "scene_steps_s": n * frames / t_s, "controller_steps_s": n * frames / t_c,
                      "interaction_layer_extra": float(np.median(extra)),
-                     "interaction_layer_extra_range": extra_range})
+                     "interaction_layer_extra_range": extra_range,
+                     "scene_frames_in_interaction": float(layer_on.mean()),
+                     "frames_with_a_scene_in_interaction": float(layer_on.any(axis=(0, 2)).mean())})
     stages = run_stages(counts[-1], 10 if quick else 60)
     n_frames = 600 if quick else 3600
     demo = run_command("experiments.demo_scene", ["--frames", str(n_frames)], params, norm, source, "demo")
