@@ -99,7 +99,7 @@ def suite_scene(quick=False):
                      "interaction_layer_extra_range": extra_range,
                      "scene_frames_in_interaction": float(layer_on.mean()),
                      "frames_with_a_scene_in_interaction": float(layer_on.any(axis=(0, 2)).mean())})
-    stages = run_stages(counts[-1], 10 if quick else 60)
+    stages = run_stages(counts[-1], frames)  # the timed workload: the layer runs in part of it
     n_frames = 600 if quick else 3600
     demo = run_command("experiments.demo_scene", ["--frames", str(n_frames)], params, norm, source, "demo")
     cold, warm = startup_twice("experiments.demo_scene", ["--frames", "600"], params, norm, source,
