@@ -58,6 +58,9 @@ def test_each_row_is_met_exactly_inside_its_bound():
     # 1,024 characters: met by either mode's figure
     rows = scoreboard(_results(chars=49_999.0, chars_constant=50_000.0), ["cpu:cpu"], None)
     assert rows[8]["met"] == "yes" and rows[8]["ours"].startswith("49,999; 50,000 char-frames/s")
+    # a negative dropout share (the step without dropout timed slower) is not a figure
+    rows = scoreboard(_results(dropout=-0.05), ["cpu:cpu"], None)
+    assert rows[2]["met"] == "below the noise" and rows[2]["ours"].startswith("-5.0%")
     rows = scoreboard(_results(), ["cpu:cpu"], (False, 40.0, "1 failed in 39.8s"))
     assert rows[-2]["met"] == "no" and rows[-2]["ours"] == "FAILED in 40 s: 1 failed in 39.8s"
 
