@@ -103,8 +103,10 @@ def test_bench_controller_quick(tmp_path):
               "constant_call_ms_entries_in_turn", "numpy_three_products_ms_same_entry",
               "numpy_three_products_ms_entries_in_turn", "play_peak_rss_mb",
               "cubic_ms_per_frame_call_paced_60fps", "constant_ms_per_frame_call_paced_60fps",
-              "numpy_reference_ms_per_frame_paced_60fps"):
+              "numpy_reference_ms_per_frame_paced_60fps", "char_frames_s_1024",
+              "char_frames_s_1024_constant"):
         assert np.isfinite(s[k]) and s[k] > 0, k
+    assert {(r["mode"], r["characters"]) for r in res["characters"]} >= {("cubic", 1024), ("constant", 1024)}
     assert 2.0 < s["table_entry_mb"] < 2.5  # Holden's 342-512-512-311 network, one phase
     # the Stepper again in processes of its own, async and inline dispatch
     assert [r["dispatch"] for r in res["dispatch"]] == ["async (JAX's default)", "inline"]
