@@ -47,8 +47,11 @@ def cond(pred, true_fun, false_fun, *operands, tiers=(2,)):
         def run(fun, ops, size=axis_size):
             return jax.vmap(lambda *o: fun(*o), in_axes=axes, axis_size=size)(*ops)
 
+        def idle(*o):
+            return run(false_fun, o)
+
         if not pred_b:  # one predicate for the whole batch: an ordinary cond
-            out = jax.lax.cond(pred, lambda *o: run(true_fun, o), lambda *o: run(false_fun, o), *operands)
+            out = jax.lax.cond(pred, lambda *o: run(true_fun, o), idle, *operands)
             return out, jax.tree_util.tree_map(lambda _: True, out)
 
         def select(p, t, f):
@@ -57,14 +60,14 @@ def cond(pred, true_fun, false_fun, *operands, tiers=(2,)):
             return jax.tree_util.tree_map(one_leaf, t, f)
 
         def both(*o):
-            return select(pred, run(true_fun, o), run(false_fun, o))
+            return select(pred, run(true_fun, o), idle(*o))
 
         def compacted(size):
             def branch(*o):
                 rows = jnp.argsort(~pred, stable=True)[:size]  # the true elements first
                 sub = jax.tree_util.tree_map(lambda x, ax: x if ax is None else x[rows], o, axes,
                                              is_leaf=lambda x: x is None)
-                f = run(false_fun, o)
+                f = idle(*o)
                 t = run(true_fun, sub, size)
                 kept = select(pred[rows], t, jax.tree_util.tree_map(lambda a: a[rows], f))
                 return jax.tree_util.tree_map(lambda a, b: a.at[rows].set(b, unique_indices=True), f, kept)
@@ -72,7 +75,7 @@ def cond(pred, true_fun, false_fun, *operands, tiers=(2,)):
 
         sizes = sorted({axis_size // d for d in tiers if 1 <= axis_size // d < axis_size})
         n_true = jnp.sum(pred.astype(jnp.int32))
-        branches = [lambda *o: run(false_fun, o)] + [compacted(s) for s in sizes] + [both]
+        branches = [idle] + [compacted(s) for s in sizes] + [both]
         which = jnp.where(n_true == 0, 0, 1 + jnp.searchsorted(jnp.array(sizes, jnp.int32), n_true))
         out = jax.lax.switch(which, branches, *operands)
         return out, jax.tree_util.tree_map(lambda _: True, out)

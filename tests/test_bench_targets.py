@@ -24,7 +24,7 @@ def _results(b1024=74.0, b32=5.0, peer1024=100.0, peer32=10.0, dropout=0.05, cub
              "interaction_layer_extra_256_range": [extra - 0.1, extra + 0.1]}
     return {"train": {"train": train, "summary": {"dropout_share_b1024_threefry": dropout}},
             "controller": {"summary": controller, "dispatch": _dispatch_rows(net, cubic, constant),
-                           "characters": [{"characters": 16384, "char_frames_s": 1e5}]},
+                           "characters": [{"mode": "cubic", "characters": 16384, "char_frames_s": 1e5}]},
             "scene": {"summary": scene, "scene": [{"scenes": 1}, {"scenes": 256}]},
             "kernels": {"summary": {"two_bone_solves_s_max_chains": ik}, "ik": [{"chains": 65536}]}}
 

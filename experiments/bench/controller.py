@@ -105,14 +105,17 @@ def suite_controller(quick=False):
     # (cubic at every count; Holden's constant mode at 64 and 1,024: a batch multiplies
     # through the table entries' coefficients, network.table_forward)
     roll = wide_jit(jax.vmap(controller.rollout, in_axes=(None, 0, 0, None)))
+    specs = {m: controller.make_spec(params, norm, mode=m) for m in ("cubic", "constant")}
     for mode, n in [("cubic", n) for n in counts] + [("constant", 64), ("constant", 1024)]:
-        spec = controller.make_spec(params, norm, mode=mode)
+        spec = specs[mode]
         frames = 30 if n <= 1024 else 8
         states, cs = batch_workload(spec, n, frames)
         t = timeit(lambda spec=spec, states=states, cs=cs: jax.block_until_ready(
             roll(spec, states, cs, terr)[1]["gpos"]), min_reps=2, min_time=0.2 if quick else 1.0)
         scale.append({"mode": mode, "characters": n, "frames": frames, "char_frames_s": n * frames / t,
                       "ms_per_frame": t / frames * 1e3})
+
+    rate = {(r["mode"], r["characters"]): r["char_frames_s"] for r in scale}
 
     # the network alone bounds the batched controller: every character-frame is one
     # sample of the wide forward pass (pfnn_flops(1) FLOPs), at the measured GEMM rate
@@ -153,10 +156,8 @@ def suite_controller(quick=False):
                "cubic_no_ik_scan_over_numpy_reference": t_np / (rows[1]["ms_per_frame_scan"] / 1e3),
                "cubic_with_ik_over_numpy_reference": t_np / per_call[("cubic", True)],
                **entry_cost,
-               "char_frames_s_1024": next(r["char_frames_s"] for r in scale
-                                          if r["characters"] == 1024 and r["mode"] == "cubic"),
-               "char_frames_s_1024_constant": next(r["char_frames_s"] for r in scale
-                                                   if r["characters"] == 1024 and r["mode"] == "constant"),
+               "char_frames_s_1024": rate[("cubic", 1024)],
+               "char_frames_s_1024_constant": rate[("constant", 1024)],
                "network_gemm_bound_char_frames_s": gemm_bound,
                f"stages_{n_st}_network_share": sum(r["share"] for r in stages if r["stage"] == "6_network"),
                "play_peak_rss_mb": play["peak_rss_mb"], "play_frames": frames,

@@ -64,13 +64,10 @@ def scoreboard(r, devices, multihost):
             rows.append(_row(1, f"train step, batch {b}", f"{row['ours_ms']:.2f} ms", "torch not installed",
                              f"<= {want}x", False))
     share = tr["dropout_share_b1024_threefry"]
-    if share < 0:  # the step without dropout timed slower: this run cannot resolve the cost
-        rows.append(_row(1, "dropout's share of a batch-1024 step (threefry)",
-                         f"{share:.1%} (the step without dropout timed slower)", "", "<= 10%",
-                         "below the noise"))
-    else:
-        rows.append(_row(1, "dropout's share of a batch-1024 step (threefry)", f"{share:.1%}", "",
-                         "<= 10%", share <= 0.10))
+    noise = share < 0  # the step without dropout timed slower: this run cannot resolve the cost
+    rows.append(_row(1, "dropout's share of a batch-1024 step (threefry)",
+                     f"{share:.1%}" + (" (the step without dropout timed slower)" if noise else ""), "",
+                     "<= 10%", "below the noise" if noise else share <= 0.10))
     da, di = r["controller"]["dispatch"]  # own processes: async, inline
     for mode, want, peer in (("cubic", 0.3, f"numpy reference {co['numpy_reference_ms_per_frame']:.2f} ms"),
                              ("constant", 0.2, "numpy's 3 products, entries in turn "
@@ -115,7 +112,7 @@ def scoreboard(r, devices, multihost):
                          ok and secs <= 120))
     gpu = [d for d in devices if not d.startswith("cpu")]
     if gpu:
-        big = max((k for k in r["controller"]["characters"] if k.get("mode", "cubic") == "cubic"),
+        big = max((k for k in r["controller"]["characters"] if k["mode"] == "cubic"),
                   key=lambda k: k["characters"])
         rows.append(_row(8, f"GPU ({gpu[0]}): train, many characters",
                          f"train b32 {rows_tr[32]['ours_ms']:.2f} ms, "
