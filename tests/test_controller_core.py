@@ -13,6 +13,7 @@ import pytest
 
 from experiments import play
 from pfnn_jax import controller, network, reference, skeleton, stick
+from pfnn_jax import phase as phase_lib
 from pfnn_jax.compile_options import runtime_jit
 from pfnn_jax.io import bvh, export
 from pfnn_jax.terrain import Heightmap, procedural
@@ -35,20 +36,25 @@ def test_step_matches_numpy_reference(random_net):
     params, norm = random_net
     spec = controller.make_spec(params, norm, use_foot_ik=False)
     st = controller.initial_state(spec)
-    ns = reference.controller_state_numpy(st)
     net = {**{k: np.asarray(v, np.float64) for k, v in params.items()},
            **{k: np.asarray(v, np.float64) for k, v in norm.items()}}
     terr = procedural("slope", size=256)
     step = jax.jit(controller.step)
+    # Every frame starts the reference from the jitted step's own state: the two agree
+    # within one frame's float32 rounding, and the check does not depend on how that
+    # rounding (which varies with the CPU's vector width) grows over frames of a random net.
     for t in range(40):
         move = (0.0, 1.0) if t < 20 else (0.7, -0.7)
         run = 1.0 if t >= 30 else 0.0
+        ns = reference.controller_state_numpy(st)
         st, pose = step(spec, st, controller.Control.make(move=move, run=run), terr)
         gp, _ = reference.controller_step_numpy(net, ns, move, run=run,
                                                 heights=lambda x, z: 0.1 * z)
         np.testing.assert_allclose(np.asarray(pose["gpos"]), gp, atol=2e-3, err_msg=f"frame {t}")
-    np.testing.assert_allclose(np.asarray(st.traj_pos), ns["pos"], atol=2e-3)
-    assert float(st.phase) == pytest.approx(ns["phase"], abs=1e-4)
+        np.testing.assert_allclose(np.asarray(st.traj_pos), ns["pos"], atol=2e-3, err_msg=f"frame {t}")
+        np.testing.assert_allclose(np.asarray(st.traj_dir), ns["dir"], atol=1e-4, err_msg=f"frame {t}")
+        np.testing.assert_allclose(np.asarray(st.joint_pos), ns["joint_pos"], atol=2e-3, err_msg=f"frame {t}")
+        assert float(st.phase) == pytest.approx(ns["phase"], abs=1e-4), f"frame {t}"
 
 
 def test_trajectory_constants_are_running_sums_and_holdens_interpolation():
@@ -83,7 +89,8 @@ def test_stepper_equals_step(random_net):
     s = controller.Stepper(spec, st, Heightmap.flat())
     step = jax.jit(controller.step)
     c = controller.Control.make(move=(0.3, 1.0))
-    for _ in range(5):
+    for _ in range(5):  # each frame from the Stepper's own state (see the constant-mode test)
+        st = s.state
         p1 = s(c)
         st, p2 = step(spec, st, c, Heightmap.flat())
     for k in p2:
@@ -95,24 +102,34 @@ def test_stepper_equals_step(random_net):
 
 
 def test_stepper_constant_mode_picks_the_table_entry_on_the_host(random_net):
-    """In constant mode the Stepper passes the phase's table entry in itself; over frames
-    that cross many entries it gives the jitted step's poses and state."""
+    """In constant mode the Stepper passes the phase's table entry in itself. Every frame of
+    a 90-frame run that crosses many entries: the entry it passes is the one the phase of
+    its own state selects, and one jitted ``step`` from that same state gives the same pose
+    and state within float32 rounding.
+
+    Each frame starts both programs from ONE state, so the check does not depend on how
+    the last bits of two differently compiled programs (which vary with the CPU's vector
+    width) grow over many frames of a random network."""
     spec = controller.make_spec(*random_net, mode="constant")
-    st = controller.initial_state(spec)
-    s = controller.Stepper(spec, st, Heightmap.flat())
-    # compiled as the Stepper's program is (compile_options.RUNTIME): over 90 frames of a
-    # random network the last bits that other vector widths give grow past the tolerance
+    n_entries = jax.tree_util.tree_leaves(spec.table)[0].shape[0]
+    s = controller.Stepper(spec, controller.initial_state(spec), Heightmap.flat())
     step = runtime_jit(controller.step)
     seen = set()
     for t in range(90):
         c = controller.Control.make(move=(0.3, 1.0) if t < 45 else (-0.5, 0.5), run=float(t > 60))
-        p1 = s(c)
-        st, p2 = step(spec, st, c, Heightmap.flat())
+        before = s.state
+        want_idx = int(phase_lib.table_interpolation(before.phase, "constant", n_entries)[0][0])
+        assert s._idx == want_idx, f"frame {t}: the Stepper passes entry {s._idx}, the phase selects {want_idx}"
         seen.add(s._idx)
+        p1 = s(c)
+        st, p2 = step(spec, before, c, Heightmap.flat())
         for k in ("gpos", "root_pos", "phase"):
-            np.testing.assert_allclose(p1[k], np.asarray(p2[k]), atol=1e-4, err_msg=f"{k}, frame {t}")
+            np.testing.assert_allclose(p1[k], np.asarray(p2[k]), rtol=1e-5, atol=1e-4, err_msg=f"{k}, frame {t}")
+        np.testing.assert_allclose(np.asarray(s.state.phase), np.asarray(st.phase), atol=1e-6,
+                                   err_msg=f"phase state, frame {t}")
+        np.testing.assert_allclose(np.asarray(s.state.traj_pos), np.asarray(st.traj_pos), rtol=1e-5,
+                                   atol=1e-4, err_msg=f"trajectory state, frame {t}")
     assert len(seen) >= 10  # the phase moved through the table
-    np.testing.assert_allclose(np.asarray(s.state.phase), np.asarray(st.phase), atol=1e-5)
 
 
 @pytest.mark.parametrize("mode", ["cubic", "constant", "linear"])

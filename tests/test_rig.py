@@ -282,18 +282,20 @@ def test_lafan_controller_matches_numpy_reference(lafan_export):
     rig = info["rig"]
     spec = controller.make_spec(params, norm, rig=rig, use_foot_ik=False)
     st = controller.initial_state(spec)
-    ns = reference.controller_state_numpy(st)
     net = {
         **{k: np.asarray(v, np.float64) for k, v in params.items()},
         **{k: np.asarray(v, np.float64) for k, v in norm.items()},
     }
     step = jax.jit(controller.step)
     terr = procedural("slope", size=256)
-    for t in range(30):
+    for t in range(30):  # each frame from one state (see test_step_matches_numpy_reference)
         move, run = ((0.0, 1.0), 0.0) if t < 15 else ((0.6, 0.8), 1.0)
+        ns = reference.controller_state_numpy(st)
         st, pose = step(spec, st, controller.Control.make(move=move, run=run), terr)
         gp, _ = reference.controller_step_numpy(net, ns, move, run=run, heights=lambda x, z: 0.1 * z, rig=rig)
         np.testing.assert_allclose(np.asarray(pose["gpos"]), gp, atol=5e-3, err_msg=f"frame {t}")
+        np.testing.assert_allclose(np.asarray(st.traj_pos), ns["pos"], atol=5e-3, err_msg=f"frame {t}")
+        assert float(st.phase) == pytest.approx(ns["phase"], abs=1e-4), f"frame {t}"
     assert pose["gpos"].shape == (22, 3)
     assert np.linalg.norm(np.asarray(st.target_vel)) == pytest.approx(rig.jog_speed, rel=0.05)
 
