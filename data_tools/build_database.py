@@ -121,7 +121,8 @@ def build(bvh_paths, out, *, profile=None, mirror=False, terrain="flat", workers
         jobs_in += [(str(c), True) for c in clips]
     out = Path(out)
     inputs = [*bvh_paths, *([heightmaps] if heightmaps else [])]
-    outputs.claim(out, "build_database", inputs, recognise=is_database, create=False)
+    outputs.claim(out, "build_database", inputs, recognise=is_database, create=False,
+                  expect=DATABASE_FILES)
     with outputs.lock_beside(out, "build_database"):
         return _build_locked(out, inputs, clips, jobs_in, profile, terrain, workers, skip_bad,
                              progress, heightmaps, n_patches, extend, extend_style, mirror)
@@ -131,6 +132,12 @@ def _failure(path: str, mirrored: bool, err: str) -> str:
     """One failed clip's line; the error already names the file (and line) when it can."""
     tag = " (mirror)" if mirrored else ""
     return f"  {err}{tag}" if err.startswith(path) else f"  {path}{tag}: {err}"
+
+
+# what a database folder holds (to tell the user's own files in one written before the
+# marker listed them)
+DATABASE_FILES = ("manifest.json", "rig.json", "database.npz", "X.npy", "Y.npy", "P.npy", "E.npy",
+                  "Xmean.bin", "Xstd.bin", "Ymean.bin", "Ystd.bin")
 
 
 def is_database(folder: Path) -> bool:
@@ -236,7 +243,7 @@ def _build_locked(out, inputs, clips, jobs_in, profile, terrain, workers, skip_b
         os.chmod(tmp, 0o755)
         del X, Y, P
         outputs.claim(out, "build_database", inputs, recognise=is_database, create=False)
-        outputs.swap_in(tmp, out)
+        outputs.swap_in(tmp, out, "build_database", recognise=is_database)
         return manifest
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)

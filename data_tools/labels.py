@@ -32,9 +32,12 @@ class Footstep:
 
 
 def label_paths(bvh_path) -> dict:
+    """The hand-label files beside a clip: ``walk.001.bvh`` -> ``walk.001.phase``,
+    ``walk.001.gait``, ``walk.001_footsteps.txt``, ``walk.001_gait.txt`` (only the last
+    suffix, ``.bvh``, is dropped: a take name may hold dots)."""
     p = Path(bvh_path)
-    stem = p.with_suffix("")
-    return {"phase": stem.with_suffix(".phase"), "gait": stem.with_suffix(".gait"),
+    stem = str(p.with_suffix(""))
+    return {"phase": Path(stem + ".phase"), "gait": Path(stem + ".gait"),
             "footsteps": Path(f"{stem}_footsteps.txt"), "gait_keys": Path(f"{stem}_gait.txt")}
 
 

@@ -89,6 +89,13 @@ def _main(argv=None):
     if dst.is_dir():
         print(f"mirror: error: {dst}: a folder; DST is the mirrored .bvh file", file=sys.stderr)
         return 2
+    ins = {p.resolve() for p in (src, *labels.label_paths(src).values())}
+    outs = [dst, *labels.label_paths(dst).values()]
+    clash = next((p for p in outs if p.resolve() in ins), None)
+    if clash is not None:
+        print(f"mirror: error: {clash}: an output would replace the input's own file; choose "
+              f"another DST", file=sys.stderr)
+        return 2
     if not a.overwrite:
         existing = [p for p in (dst, *labels.label_paths(dst).values()) if p.exists()]
         if existing:

@@ -38,7 +38,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from pfnn_jax import ik, quat
-from pfnn_jax.io import atomic, bvh
+from pfnn_jax.io import atomic, bvh, outputs
 from pfnn_jax.io.errors import InputError, guard
 from pfnn_jax.skeleton import CMU31_NAMES, CMU31_PARENTS, fk
 from pfnn_jax.vec import rotate_yaw
@@ -353,8 +353,11 @@ def write_dataset(out, minutes=10.0, seed=0, clip_seconds=60.0, skeleton="cmu31"
     22-joint skeleton (centimetres). Returns the summary."""
     if skeleton not in SKELETONS:
         raise InputError(f"skeleton: one of {SKELETONS}, got {skeleton!r}")
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    with outputs.staged(Path(out), "synth", recognise=lambda p: (p / "synth.json").is_file()) as tmp:
+        return _write_dataset(tmp, minutes, seed, clip_seconds, skeleton)
+
+
+def _write_dataset(out: Path, minutes, seed, clip_seconds, skeleton):
     rng = np.random.default_rng(seed)
     n_clips = max(1, math.ceil(minutes * 60 / clip_seconds))
     rest = rest_offsets()

@@ -98,9 +98,11 @@ def test_play_and_demo_scene_refuse_a_folder_they_did_not_make(tmp_path, capsys)
     mine = tmp_path / "mine"
     mine.mkdir()
     (mine / "notes.txt").write_text("mine")
-    assert play.main(["--weights", str(tmp_path), "--out", str(mine), "--frames", "10", "--quiet"]) == 2
+    weights = tmp_path / "weights"  # not a network: the folder is refused before it is read
+    weights.mkdir()
+    assert play.main(["--weights", str(weights), "--out", str(mine), "--frames", "10", "--quiet"]) == 2
     assert "notes.txt" in capsys.readouterr().err
-    assert demo_scene.main(["--weights", str(tmp_path), "--out", str(mine), "--frames", "10"]) == 2
+    assert demo_scene.main(["--weights", str(weights), "--out", str(mine), "--frames", "10"]) == 2
     assert "notes.txt" in capsys.readouterr().err
     assert snapshot(mine) == {"notes.txt": b"mine"}
 
@@ -217,3 +219,175 @@ def test_a_killed_build_leaves_the_previous_database_and_its_leftovers_are_remov
     assert build_database.main(["--bvh", str(two_clips), "--out", str(db)]) == 0
     assert not list(tmp_path.glob(".db.tmp-*"))
     assert sorted(p.name for p in tmp_path.iterdir()) == ["clips", "db"]
+
+
+# ---- round 2: a command replaces only what it made -------------------------------------
+
+def test_swap_refuses_a_folder_with_the_users_files_in_it(tmp_path):
+    out = tmp_path / "run"
+    with outputs.staged(out, "play") as tmp:
+        (tmp / "a.txt").write_text("first")
+        (tmp / "sub").mkdir()
+        (tmp / "sub" / "b.txt").write_text("first")
+    assert set(json.loads((out / outputs.MARKER).read_text())["files"]) == {"a.txt", "sub/b.txt"}
+    (out / "notes.txt").write_text("mine")
+    (out / "sub" / "screenshot.png").write_bytes(b"png")
+    before = snapshot(out)
+    with pytest.raises(outputs.OutputError, match=r"did not write \(notes.txt, sub/screenshot.png\)"):
+        with outputs.staged(out, "play") as tmp:
+            (tmp / "a.txt").write_text("second")
+    assert snapshot(out) == before and sorted(p.name for p in tmp_path.iterdir()) == ["run"]
+    (out / "notes.txt").unlink()
+    (out / "sub" / "screenshot.png").unlink()
+    with outputs.staged(out, "play") as tmp:  # only its own files: replaced whole
+        (tmp / "a.txt").write_text("third")
+    assert (out / "a.txt").read_text() == "third" and not (out / "sub").exists()
+
+
+def test_an_older_output_without_a_file_list_is_replaced_only_by_the_same_names(tmp_path):
+    old = tmp_path / "old"  # written before the marker listed its files
+    old.mkdir()
+    (old / "metrics.json").write_text("{}")
+    (old / "trace.npz").write_text("x")
+    recognise = lambda p: (p / "metrics.json").exists()
+    (old / "notes.txt").write_text("mine")
+    with pytest.raises(outputs.OutputError, match=r"did not write \(notes.txt\)"):
+        with outputs.staged(old, "play", recognise=recognise) as tmp:
+            (tmp / "metrics.json").write_text("{}")
+            (tmp / "trace.npz").write_text("y")
+    assert (old / "notes.txt").read_text() == "mine" and (old / "trace.npz").read_text() == "x"
+    (old / "notes.txt").unlink()
+    with outputs.staged(old, "play", recognise=recognise) as tmp:
+        (tmp / "metrics.json").write_text("{}")
+        (tmp / "trace.npz").write_text("y")
+    assert (old / "trace.npz").read_text() == "y"
+
+
+def test_an_output_inside_an_input_folder_or_above_the_current_one_is_refused(tmp_path, monkeypatch):
+    data = tmp_path / "db"
+    data.mkdir()
+    with pytest.raises(outputs.OutputError, match="inside the input folder"):
+        outputs.claim(data / "run", "train_pfnn", [data])
+    assert not (data / "run").exists()
+    monkeypatch.chdir(data)
+    for out in (".", "..", str(data)):
+        with pytest.raises(outputs.OutputError, match="the current folder or one above it"):
+            outputs.claim(out, "play")
+
+
+def played_into(tmp_path, out):
+    """``play`` with a small random network into ``out``; returns its exit code."""
+    import jax
+    import numpy as np
+
+    from pfnn_jax import network
+    from pfnn_jax.io import export
+
+    net = tmp_path / "net"
+    if not net.exists():
+        params = jax.tree_util.tree_map(np.asarray, network.init_pfnn(jax.random.PRNGKey(0)))
+        norm = {"Xmean": np.zeros(342, np.float32), "Xstd": np.full(342, 100.0, np.float32),
+                "Ymean": np.zeros(311, np.float32), "Ystd": np.ones(311, np.float32)}
+        export.export_network(net, params, norm)
+    return play.main(["--weights", str(net), "--out", str(out), "--frames", "20", "--quiet"])
+
+
+def test_replaying_into_an_output_keeps_the_users_files(tmp_path, capsys):
+    out = tmp_path / "play"
+    assert played_into(tmp_path, out) == 0
+    assert played_into(tmp_path, out) == 0  # its own output: replaced
+    (out / "notes.txt").write_text("mine")
+    (out / "screenshot.png").write_bytes(b"\x89PNG")
+    before = snapshot(out)
+    assert played_into(tmp_path, out) == 2
+    err = capsys.readouterr().err
+    assert "notes.txt" in err and "screenshot.png" in err and len(err.strip().splitlines()) == 1
+    assert snapshot(out) == before
+    assert played_into(tmp_path, tmp_path / "net" / "play") == 2  # inside its input
+    assert "inside the input folder" in capsys.readouterr().err
+    assert not (tmp_path / "net" / "play").exists()
+
+
+def test_an_export_keeps_the_users_files_and_replaces_its_own(tmp_path):
+    import numpy as np
+
+    from pfnn_jax.io import export
+
+    params = {k: np.zeros(s, np.float32) for k, s in
+              (("W0", (4, 3, 6)), ("b0", (4, 3)), ("W1", (4, 3, 3)), ("b1", (4, 3)), ("W2", (4, 5, 3)),
+               ("b2", (4, 5)))}
+    norm = {"Xmean": np.zeros(6), "Xstd": np.ones(6), "Ymean": np.zeros(5), "Ystd": np.ones(5)}
+    f = export.export_network(tmp_path / "export", params, norm)
+    export.export_network(f, params, norm)  # its own: replaced
+    (f / "notes.txt").write_text("mine")
+    before = snapshot(f)
+    with pytest.raises(outputs.OutputError, match="notes.txt"):
+        export.export_network(f, params, norm)
+    assert snapshot(f) == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["export"]
+
+
+def test_synth_refuses_a_folder_with_the_users_clips(tmp_path, capsys):
+    from data_tools import synth
+
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "clip000.bvh").write_text("my own capture")
+    assert synth.main(["--out", str(mine), "--minutes", "0.1", "--clip-seconds", "6"]) == 2
+    assert "clip000.bvh" in capsys.readouterr().err
+    assert snapshot(mine) == {"clip000.bvh": b"my own capture"}
+    out = tmp_path / "synth"
+    assert synth.main(["--out", str(out), "--minutes", "0.1", "--clip-seconds", "6"]) == 0
+    assert synth.main(["--out", str(out), "--minutes", "0.1", "--clip-seconds", "6"]) == 0  # its own
+
+
+def test_mirror_of_a_dotted_name_writes_its_own_labels_never_the_sources(tmp_path, capsys):
+    from data_tools import mirror, synth
+
+    synth.write_dataset(tmp_path / "clips", minutes=0.1, seed=0, clip_seconds=6.0)
+    src = tmp_path / "clips"
+    walk = tmp_path / "walk.bvh"
+    walk.write_bytes((src / "clip000.bvh").read_bytes())
+    for ext in (".phase", ".gait"):
+        (tmp_path / f"walk{ext}").write_bytes((src / f"clip000{ext}").read_bytes())
+    (tmp_path / "walk_footsteps.txt").write_bytes((src / "clip000_footsteps.txt").read_bytes())
+    before = {p.name: p.read_bytes() for p in tmp_path.iterdir() if p.is_file()}
+    assert mirror.main([str(walk), str(tmp_path / "walk.mirror.bvh"), "--overwrite"]) == 0
+    for name, data in before.items():
+        assert (tmp_path / name).read_bytes() == data, name
+    for name in ("walk.mirror.bvh", "walk.mirror.phase", "walk.mirror.gait", "walk.mirror_footsteps.txt"):
+        assert (tmp_path / name).is_file(), name
+    # an output named so that its label files are the source's: refused before writing
+    odd = tmp_path / "odd"
+    odd.mkdir()
+    (odd / "w.bvh").write_bytes(walk.read_bytes())
+    (odd / "w.phase").write_bytes((tmp_path / "walk.phase").read_bytes())
+    assert mirror.main([str(odd / "w.bvh"), str(odd / "w"), "--overwrite"]) == 2
+    assert "the input's own file" in capsys.readouterr().err
+    assert sorted(p.name for p in odd.iterdir()) == ["w.bvh", "w.phase"]
+
+
+def test_rebuilding_a_database_keeps_a_run_and_notes_inside_it(two_clips, tmp_path, capsys):
+    from data_tools import build_database
+
+    db = tmp_path / "db"
+    assert build_database.main(["--bvh", str(two_clips), "--out", str(db)]) == 0
+    assert set(outputs.files_below(db)) == set(build_database.DATABASE_FILES)
+    assert train_pfnn.cli(["--data", str(db), "--out", str(db / "run"), "--max-steps", "1"]) == 2
+    assert "inside the input folder" in capsys.readouterr().err and not (db / "run").exists()
+    (db / "run").mkdir()
+    (db / "run" / "config.json").write_text("{}")
+    (db / "notes.txt").write_text("mine")
+    before = snapshot(db)
+    assert build_database.main(["--bvh", str(two_clips), "--out", str(db)]) == 2
+    err = capsys.readouterr().err
+    assert "notes.txt" in err and "run/config.json" in err
+    assert snapshot(db) == before
+    legacy = tmp_path / "legacy"  # a database written before the marker: checked before the build
+    assert build_database.main(["--bvh", str(two_clips), "--out", str(legacy)]) == 0
+    (legacy / outputs.MARKER).unlink()
+    (legacy / "notes.txt").write_text("mine")
+    assert build_database.main(["--bvh", str(two_clips), "--out", str(legacy)]) == 2
+    assert "notes.txt" in capsys.readouterr().err and (legacy / "notes.txt").read_text() == "mine"
+    (legacy / "notes.txt").unlink()
+    assert build_database.main(["--bvh", str(two_clips), "--out", str(legacy)]) == 0

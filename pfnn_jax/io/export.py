@@ -17,12 +17,13 @@ files are present, see :mod:`pfnn_jax.io.holden_format`).
 
 from __future__ import annotations
 
+import shutil
 import zipfile
 from pathlib import Path
 
 import numpy as np
 
-from pfnn_jax.io import atomic, holden_format
+from pfnn_jax.io import atomic, holden_format, outputs
 from pfnn_jax.io.errors import InputError, MissingInput
 
 N_TABLE = 50
@@ -53,9 +54,22 @@ def export_network(folder, params, norm, *, n_table: int = N_TABLE, extra: dict 
     if rig is not None:
         rig.check_dims(params["W0"].shape[-1], params["W2"].shape[-2], f"export {folder}")
     table = _table(params, n_table, interpolation)
-    folder = holden_format.write_holden_network(folder, table, norm)
-    with atomic.replacing(folder / "control_points.npz") as tmp:
-        np.savez(tmp, **params)
+    folder = Path(folder)
+    command, recognise = holden_format.EXPORT_COMMAND, holden_format.is_export
+    outputs.claim(folder, command, recognise=recognise, create=False)
+    tmp = outputs.temporary_beside(folder)
+    try:
+        _write_export(tmp, params, norm, table, n_table, interpolation, extra, rig)
+        outputs.swap_in(tmp, folder, command, recognise=recognise)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return folder
+
+
+def _write_export(folder, params, norm, table, n_table, interpolation, extra, rig):
+    holden_format.write_holden_files(folder, table, norm)
+    np.savez(folder / "control_points.npz", **params)
     manifest = {
         "format": "pfnn-jax export v1",
         "layout": "W{l}_{i:03d}.bin = W_l(phase i/50): raw little-endian float32, row-major (out, in); "
@@ -72,7 +86,6 @@ def export_network(folder, params, norm, *, n_table: int = N_TABLE, extra: dict 
         rig.save(folder / "rig.json")
         manifest["rig"] = rig.name
     atomic.write_json(folder / "manifest.json", manifest)
-    return folder
 
 
 def load_rig(folder):

@@ -10,6 +10,7 @@ exactly this format (atomically: a temporary folder, then a rename).
 
 from __future__ import annotations
 
+import json
 import os
 import re
 import shutil
@@ -154,25 +155,39 @@ def write_holden_network(folder, table: dict[str, np.ndarray], norm: dict[str, n
     Written into a temporary sibling folder and renamed into place, so an interrupted
     export never leaves a half-written folder; an existing folder is replaced.
     """
+    from pfnn_jax.io import outputs
+
     folder = Path(folder)
-    folder.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{folder.name}.", dir=folder.parent))
+    outputs.claim(folder, EXPORT_COMMAND, recognise=is_export, create=False)
+    tmp = outputs.temporary_beside(folder)
     try:
-        for name, a in table.items():
-            a = np.asarray(a, "<f4")
-            for i in range(a.shape[0]):
-                np.ascontiguousarray(a[i]).tofile(tmp / f"{name}_{i:03d}.bin")
-        for name, v in norm.items():
-            np.ascontiguousarray(np.asarray(v, "<f4")).tofile(tmp / f"{name}.bin")
-        if folder.exists():  # set aside under a fresh name of ours (never a user's FOLDER.old)
-            old = Path(tempfile.mkdtemp(prefix=f".{folder.name}.old.", dir=folder.parent))
-            old.rmdir()
-            folder.rename(old)
-            tmp.rename(folder)
-            shutil.rmtree(old)
-        else:
-            tmp.rename(folder)
+        write_holden_files(tmp, table, norm)
+        outputs.swap_in(tmp, folder, EXPORT_COMMAND, recognise=is_export)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     return folder
+
+
+EXPORT_COMMAND = "export"
+
+
+def is_export(folder) -> bool:
+    """A network folder written by this project before its marker listed its files (its
+    manifest names the export format)."""
+    try:
+        fmt = json.loads((Path(folder) / "manifest.json").read_text()).get("format", "")
+    except (OSError, ValueError, AttributeError):
+        return False
+    return isinstance(fmt, str) and fmt.startswith("pfnn-jax export")
+
+
+def write_holden_files(folder, table: dict[str, np.ndarray], norm: dict[str, np.ndarray]) -> None:
+    """Write the table's phase files and the normalisation into the existing ``folder``."""
+    folder = Path(folder)
+    for name, a in table.items():
+        a = np.asarray(a, "<f4")
+        for i in range(a.shape[0]):
+            np.ascontiguousarray(a[i]).tofile(folder / f"{name}_{i:03d}.bin")
+    for name, v in norm.items():
+        np.ascontiguousarray(np.asarray(v, "<f4")).tofile(folder / f"{name}.bin")

@@ -2,10 +2,17 @@
 
 Every command that writes a folder goes through here:
 
-* :func:`claim` refuses an ``--out`` that is a file, that is (or holds, or lies inside) one
-  of the command's inputs, or that holds anything other than an earlier output of the
-  same command (recognised by the marker file this module writes, or by the manifest the
-  command names); then creates the folder and marks it.
+* :func:`claim` refuses an ``--out`` that is a file, the current folder or one above it,
+  that is (or holds, or lies inside) one of the command's inputs, or that holds anything
+  other than an earlier output of the same command; then creates the folder and marks it.
+
+The rule: **a command replaces only what it made.** The marker file this module writes
+(``.pfnn-jax-output.json``) names the command and, for a folder written whole, every
+file it wrote. A folder is replaced (swapped) only while it holds nothing but those files;
+a file the user put there (``notes.txt``, a training run inside a database folder) makes
+the command refuse with one line naming it, and nothing is changed. A folder written
+before the marker listed its files (recognised by the command's own manifest) counts as
+the command's while every file in it has a name that the new output also writes.
 * :class:`FolderLock` holds ``OUT/.lock`` (the process id and host) while a command
   writes; a second command is refused with the other process's id; a lock whose process
   is gone is taken over.
@@ -52,56 +59,126 @@ def _pid_alive(pid: int) -> bool:
 
 
 def check_not_input(out: Path, inputs: Iterable, what: str = "--out") -> None:
-    """Refuse an output that is one of the inputs or holds one."""
-    out = Path(out).resolve()
+    """Refuse an output that is one of the inputs, holds one, or lies inside an input
+    folder (a training run written into its own database folder, say)."""
+    given = Path(out)
+    out = given.resolve()
+    if Path.cwd().resolve().is_relative_to(out):
+        raise OutputError(f"{what} {given}: the current folder or one above it; choose a new "
+                          "folder below it")
     for p in inputs:
         p = Path(p).resolve()
         if p.is_relative_to(out):
             raise OutputError(f"{what} {out}: it {'is' if p == out else 'holds'} the input {p}; "
                               "choose another folder")
+        if p.is_dir() and out.is_relative_to(p):
+            raise OutputError(f"{what} {out}: inside the input folder {p}; choose a folder "
+                              "outside it")
+
+
+def _marker(out: Path) -> dict | None:
+    m = out / MARKER
+    if not m.is_file():
+        return None
+    try:
+        d = json.loads(m.read_text())
+    except (OSError, ValueError):
+        return {}
+    return d if isinstance(d, dict) else {}
 
 
 def _own_files(out: Path, command: str, recognise) -> bool:
-    m = out / MARKER
-    if m.is_file():
-        try:
-            return json.loads(m.read_text()).get("command") == command
-        except (OSError, ValueError):
-            return False
+    d = _marker(out)
+    if d is not None:
+        return d.get("command") == command
     return recognise is not None and bool(recognise(out))
 
 
+def files_below(folder: Path) -> list[str]:
+    """Every file and empty folder below ``folder`` as relative POSIX paths (not the marker
+    or the lock)."""
+    folder = Path(folder)
+    found = []
+    for root, dirs, files in os.walk(folder):
+        r = Path(root)
+        for f in files:
+            rel = (r / f).relative_to(folder).as_posix()
+            if rel not in (MARKER, LOCK):
+                found.append(rel)
+        if not dirs and not files and r != folder:
+            found.append(r.relative_to(folder).as_posix() + "/")
+    return sorted(found)
+
+
+def foreign_files(out, command: str, recognise=None, new_names: Iterable[str] | None = None) -> list[str]:
+    """The files in ``out`` that ``command`` did not write (relative paths, sorted).
+
+    Its own: those its marker lists; for a folder whose marker lists none (written before
+    the list existed) but that is the command's (marker or ``recognise``), those whose
+    path is among ``new_names`` (what the new output writes; ``None``: not known yet, so
+    every file counts as its own until the swap checks again). Everything in a folder
+    that is not the command's is foreign."""
+    out = Path(out)
+    if not out.is_dir():
+        return []
+    present = files_below(out)
+    if not present:
+        return []
+    if not _own_files(out, command, recognise):
+        return present
+    listed = (_marker(out) or {}).get("files")
+    if isinstance(listed, list):
+        own = set(listed)
+    elif new_names is None:
+        return []
+    else:
+        own = set(new_names)
+    return [p for p in present if p not in own]
+
+
+def _refuse_foreign(out: Path, foreign: list[str], what: str = "--out") -> None:
+    if foreign:
+        names = ", ".join(foreign[:3])
+        raise OutputError(f"{what} {out}: holds files this command did not write ({names}"
+                          f"{f', and {len(foreign) - 3} more' if len(foreign) > 3 else ''}); "
+                          "move them or choose an empty or new folder")
+
+
 def claim(out, command: str, inputs: Iterable = (), *, recognise=None,
-          create: bool = True) -> Path:
+          create: bool = True, expect: Iterable[str] | None = None) -> Path:
     """Check that ``command`` may write the folder ``out`` and (``create``) make and mark it.
 
     Allowed: ``out`` does not exist, is an empty folder, or holds an earlier output of the
     same ``command`` (its marker file, or ``recognise(out)`` is true: for folders written
     before the marker existed, recognised by the command's own manifest).
-    Refused with :class:`OutputError`: a file; a folder with other contents; a folder that
-    is, holds or lies inside one of ``inputs``."""
+    Refused with :class:`OutputError`: a file; a folder with other contents (see
+    :func:`foreign_files`; ``expect``: the paths the command will write, to check an
+    older output of it before the work rather than at the swap); a folder that is, holds
+    or lies inside one of ``inputs``."""
     out = Path(out)
     what = "--out"
     if out.exists() and not out.is_dir():
         raise OutputError(f"{what} {out}: a file is there, not a folder; choose another --out")
     check_not_input(out, inputs, what)
-    if out.is_dir():
-        entries = [p for p in out.iterdir() if p.name not in (MARKER, LOCK)]
-        if entries and not _own_files(out, command, recognise):
-            names = ", ".join(sorted(p.name for p in entries)[:3])
-            raise OutputError(f"{what} {out}: holds files this command did not write ({names}"
-                              f"{', ...' if len(entries) > 3 else ''}); choose an empty or new folder")
+    _refuse_foreign(out, foreign_files(out, command, recognise, new_names=expect), what)
     if create:
         out.mkdir(parents=True, exist_ok=True)
         mark(out, command)
     return out
 
 
-def mark(folder, command: str) -> None:
+def mark(folder, command: str, files: list[str] | None = None) -> None:
+    """Write the marker of ``command`` in ``folder`` (kept if there); ``files``: the
+    complete list of what the command wrote there (a folder written whole), replacing any
+    earlier list."""
     folder = Path(folder)
     m = folder / MARKER
-    if not m.exists():
-        write_text(m, json.dumps({"command": command, "created": time.strftime("%Y-%m-%dT%H:%M:%S")}))
+    if files is None and m.exists():
+        return
+    d = {"command": command, "created": time.strftime("%Y-%m-%dT%H:%M:%S")}
+    if files is not None:
+        d["files"] = sorted(files)
+    write_text(m, json.dumps(d))
 
 
 class FolderLock:
@@ -192,12 +269,17 @@ def temporary_beside(out) -> Path:
     return tmp
 
 
-def swap_in(tmp: Path, out: Path) -> None:
-    """Replace the folder ``out`` (if any) by ``tmp``: out moves aside under a temporary
-    name of this process, tmp takes its place, the old one is removed. A crash between
-    the two renames leaves the old folder under ``.{name}.tmp-{pid}.old``, which the next
-    run's :func:`remove_stale` removes."""
+def swap_in(tmp: Path, out: Path, command: str, recognise=None) -> None:
+    """Replace the folder ``out`` (if any) by ``tmp``, written whole by ``command``: tmp's
+    marker lists its files; ``out`` must hold nothing but the command's own files (see
+    :func:`foreign_files`), else :class:`OutputError` and nothing moves. out moves aside
+    under a temporary name of this process, tmp takes its place, the old one is removed. A
+    crash between the two renames leaves the old folder under ``.{name}.tmp-{pid}.old``,
+    which the next run's :func:`remove_stale` removes."""
     tmp, out = Path(tmp), Path(out)
+    new_files = files_below(tmp)
+    _refuse_foreign(out, foreign_files(out, command, recognise, new_names=new_files))
+    mark(tmp, command, files=new_files)
     if out.exists():
         old = out.with_name(f".{out.name}{_TMP}{os.getpid()}.old")
         if old.exists():
@@ -223,7 +305,7 @@ def staged(out, command: str, inputs: Iterable = (), *, recognise=None):
         mark(tmp, command)
         yield tmp
         claim(out, command, inputs, recognise=recognise, create=False)  # still ours after the (long) work
-        swap_in(tmp, out)
+        swap_in(tmp, out, command, recognise)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
