@@ -58,18 +58,58 @@ from pfnn_jax.io.errors import InputError, MissingInput, guard
 
 
 def expand_inputs(paths):
-    out = []
+    """The clips of the ``--bvh`` arguments: files as given, folders' ``*.bvh`` files (any
+    case: ``.BVH`` too), sorted, each once."""
+    out, seen = [], set()
     for p in paths:
         p = Path(p)
         if p.is_dir():
-            out += sorted(p.glob("*.bvh"))
+            found = sorted(q for q in p.iterdir() if q.suffix.lower() == ".bvh" and q.is_file())
         elif p.exists():
-            out.append(p)
+            found = [p]
         else:
             raise MissingInput(f"--bvh: no such file or folder: {p}")
+        for q in found:
+            if q.resolve() not in seen:
+                seen.add(q.resolve())
+                out.append(q)
     if not out:
-        raise MissingInput(f"--bvh: no .bvh files found in {paths}")
+        raise MissingInput(f"--bvh: no .bvh files found in {', '.join(map(str, paths))}")
     return out
+
+
+def check_one_skeleton(clips):
+    """Refuse clips whose hierarchy differs from the first readable clip's: one database
+    holds one skeleton with its joints in one order (the same joints listed in another
+    order would put other joints' values in the same columns). Unreadable clips are left
+    to the build, which reports them. Returns (path, names, parents) of the first readable
+    clip, or None."""
+    first = None
+    for c in clips:
+        try:
+            names, parents = bvh.read_hierarchy(c)
+        except InputError:
+            continue
+        if first is None:
+            first = (c, names, parents)
+            continue
+        f, fn, fp = first
+        if names == fn and parents == fp:
+            continue
+        if sorted(names) == sorted(fn):
+            k = next((i for i, (a, b) in enumerate(zip(names, fn, strict=True)) if a != b), None)
+            if k is None:
+                raise InputError(f"{c}: the joints of {f} with other parents; one database takes "
+                                 "one skeleton")
+            raise InputError(f"{c}: the joints of {f} in another order (joint {k} is {names[k]!r} "
+                             f"there {fn[k]!r}); one database takes one joint order: re-export the "
+                             "clip in the first clip's order or build it into its own database")
+        extra, missing = sorted(set(names) - set(fn)), sorted(set(fn) - set(names))
+        raise InputError(f"{c}: another skeleton than {f} ({len(names)} against {len(fn)} joints"
+                         + (f"; not in {Path(f).name}: {extra[:4]}" if extra else "")
+                         + (f"; missing: {missing[:4]}" if missing else "")
+                         + "); one database takes one skeleton")
+    return first
 
 
 def write_npz_streaming(path, arrays, chunk=65536):
@@ -114,6 +154,12 @@ def build(bvh_paths, out, *, profile=None, mirror=False, terrain="flat", workers
     if workers < 1:
         raise InputError(f"--workers {workers}: at least 1")
     clips = expand_inputs(bvh_paths)
+    first = check_one_skeleton(clips)
+    if profile is not None and first is not None:
+        unknown = sorted(set(dict(profile.joint_weights)) - set(first[1]))
+        if unknown:
+            raise InputError(f"--profile {profile.name}: joint_weights names joint(s) {unknown} that "
+                             f"the skeleton of {first[0]} does not have")
     if terrain == "fit" and heightmaps is not None and not sorted(Path(heightmaps).glob("*.txt")):
         raise MissingInput(f"--heightmaps {heightmaps}: no *.txt heightmaps")
     jobs_in = [(str(c), False) for c in clips]
@@ -253,7 +299,8 @@ def _build_locked(out, inputs, clips, jobs_in, profile, terrain, workers, skip_b
 def _main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--bvh", nargs="+", required=True, help="BVH files or folders")
+    ap.add_argument("--bvh", nargs="+", action="extend", required=True,
+                    help="BVH files or folders (repeatable: --bvh a.bvh --bvh b.bvh)")
     ap.add_argument("--out", required=True, help="output folder (replaced atomically)")
     ap.add_argument("--profile", help="skeleton profile JSON (default: detect from joint names)")
     ap.add_argument("--mirror", action="store_true", help="also add each clip mirrored left/right")

@@ -391,3 +391,32 @@ def test_rebuilding_a_database_keeps_a_run_and_notes_inside_it(two_clips, tmp_pa
     assert "notes.txt" in capsys.readouterr().err and (legacy / "notes.txt").read_text() == "mine"
     (legacy / "notes.txt").unlink()
     assert build_database.main(["--bvh", str(two_clips), "--out", str(legacy)]) == 0
+
+
+def test_a_lock_from_another_host_is_taken_over_once_its_heartbeat_stops(tmp_path, capsys):
+    import time
+
+    lock = tmp_path / outputs.LOCK
+    lock.write_text(json.dumps({"pid": 1, "host": "a-stopped-container", "command": "train_pfnn"}))
+    with pytest.raises(outputs.OutputError, match="a-stopped-container.*taken over once"):
+        outputs.FolderLock(tmp_path, "train_pfnn").acquire()
+    old = time.time() - outputs.FolderLock.STALE_S - 5
+    os.utime(lock, (old, old))  # no heartbeat for longer than STALE_S: its process is gone
+    with outputs.FolderLock(tmp_path, "train_pfnn"):
+        assert json.loads(lock.read_text())["pid"] == os.getpid()
+    assert "taking over the lock of process 1 on a-stopped-container" in capsys.readouterr().err
+    assert not lock.exists()
+
+
+def test_a_held_lock_is_touched_by_its_heartbeat(tmp_path, monkeypatch):
+    import time
+
+    monkeypatch.setattr(outputs.FolderLock, "HEARTBEAT_S", 0.05)
+    with outputs.FolderLock(tmp_path, "train_pfnn"):
+        lock = tmp_path / outputs.LOCK
+        old = time.time() - 1000
+        os.utime(lock, (old, old))
+        deadline = time.time() + 10
+        while lock.stat().st_mtime < old + 500 and time.time() < deadline:
+            time.sleep(0.02)
+        assert lock.stat().st_mtime > old + 500

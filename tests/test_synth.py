@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from data_tools import build_database, database, features, labels, synth
-from pfnn_jax.io import bvh
+from pfnn_jax.io import bvh, outputs
 
 
 @pytest.fixture(scope="module")
@@ -15,9 +15,11 @@ def synth_dir(tmp_path_factory):
 
 
 def digest(folder):
+    """The dataset's files (not the output marker, which records when it was written)."""
     h = hashlib.sha256()
     for p in sorted(folder.iterdir()):
-        h.update(p.name.encode() + p.read_bytes())
+        if p.name != outputs.MARKER:
+            h.update(p.name.encode() + p.read_bytes())
     return h.hexdigest()
 
 

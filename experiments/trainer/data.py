@@ -87,12 +87,16 @@ def load_database(path: Path):
         except (OSError, ValueError, EOFError, zipfile.BadZipFile) as e:
             raise DataError(f"{path}: unreadable ({type(e).__name__}: {e})") from None
         side = {k: path.with_name(f"{k}.bin") for k in ("Xmean", "Xstd", "Ymean", "Ystd")}
+        rig = database_rig(path)
+        if rig is None:
+            check_holden_widths(path, X.shape[1], Y.shape[1])
         if all(p.exists() for p in side.values()):
             norm = {k: np.fromfile(p, "<f4") for k, p in side.items()}
         else:
             from data_tools.database import normalisation
 
-            norm = normalisation(X, Y, CMU31.joint_weights, CMU31.layout)
+            rig = rig or CMU31
+            norm = normalisation(X, Y, rig.joint_weights, rig.layout)
         n = len(X)  # no clip boundaries in Holden's file: 10 contiguous blocks stand in
         ranges = [(i * n // 10, (i + 1) * n // 10) for i in range(10)]
         groups = None
@@ -122,11 +126,23 @@ def scan_rows(path, X, Y, P, chunk: int = 65_536) -> str:
 
 
 def database_rig(db: Path):
-    """The database's Rig (``rig.json``), or None (Holden's database.npz: the CMU rig)."""
+    """The database's Rig: the folder's ``rig.json``, or for a ``database.npz`` the
+    ``rig.json`` beside it (a build_database folder's file); None for Holden's own
+    ``database.npz`` (the CMU rig), whose widths must then be the CMU layout's."""
     from pfnn_jax.rig import Rig
 
-    p = Path(db) / "rig.json"
-    return Rig.load(p) if Path(db).is_dir() and p.exists() else None
+    db = Path(db)
+    p = db / "rig.json" if db.is_dir() else db.with_name("rig.json")
+    return Rig.load(p) if p.is_file() else None
+
+
+def check_holden_widths(db: Path, x_dim: int, y_dim: int) -> None:
+    """A ``database.npz`` with no ``rig.json`` beside it is read as Holden's CMU layout."""
+    lay = CMU31.layout
+    if (x_dim, y_dim) != (lay.x_dim, lay.y_dim):
+        raise DataError(f"--data {db}: no rig.json beside it, so it is read as Holden's CMU database "
+                        f"({lay.x_dim} / {lay.y_dim} columns), but it has {x_dim} / {y_dim}; give "
+                        "its build_database folder instead")
 
 
 def split_by_clip(ranges, fraction, seed, groups=None):

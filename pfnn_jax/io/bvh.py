@@ -227,6 +227,35 @@ def bucket(n, size=256):
     return max(size, 1 << (int(n) - 1).bit_length())
 
 
+def read_hierarchy(path) -> tuple[tuple[str, ...], tuple[int, ...]]:
+    """The joint names and parents of a BVH file, reading only its HIERARCHY block (fast
+    on a long clip). Raises :class:`BvhError` as :func:`read_bvh` does."""
+    path = Path(path)
+    head = bytearray()
+    try:
+        with open(path, "rb") as f:
+            while True:
+                chunk = f.read(1 << 16)
+                head += chunk
+                at = head.upper().find(b"MOTION")
+                if at >= 0 or not chunk:
+                    break
+    except OSError as e:
+        raise BvhError(path, 0, f"cannot read: {e}") from None
+    if at >= 0:
+        head = head[:at + len("MOTION")]
+    if head.startswith(b"\xef\xbb\xbf"):
+        head = head[3:]
+    try:
+        text = head.decode("utf-8")
+    except UnicodeDecodeError as e:
+        line = head[:e.start].count(b"\n") + 1
+        raise BvhError(path, line, f"byte 0x{head[e.start]:02x} is not UTF-8 text "
+                                   "(re-save the file as UTF-8)") from None
+    names, parents, *_ = _parse_hierarchy(text.splitlines(), path)
+    return tuple(names), tuple(parents)
+
+
 def read_bvh(path, *, scale: float = 1.0) -> BvhClip:
     """Parse a BVH file. ``scale`` multiplies offsets and positions (CMU units -> cm: 5.6444)."""
     path = Path(path)

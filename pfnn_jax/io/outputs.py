@@ -185,14 +185,26 @@ class FolderLock:
     """``with FolderLock(out, "train_pfnn"):`` holds ``out/.lock`` while writing.
 
     A lock held by a live process is refused with an :class:`OutputError` naming it; a lock
-    left by a process that no longer runs (on this host) is taken over. ``name``: the lock
-    file's name in ``folder`` (a folder that is swapped whole locks ``.{name}.lock`` beside
-    it instead, see :func:`lock_beside`)."""
+    left by a process that no longer runs (on this host) is taken over. The holder touches
+    the lock every ``HEARTBEAT_S`` seconds, so a lock from another host (a container that
+    was stopped, whose process cannot be checked from here) is taken over, with a warning,
+    once it has not been touched for ``STALE_S`` seconds: the same command run again after
+    that resumes. ``name``: the lock file's name in ``folder`` (a folder that is swapped
+    whole locks ``.{name}.lock`` beside it instead, see :func:`lock_beside`)."""
+
+    HEARTBEAT_S = 20.0
+    STALE_S = 120.0
 
     def __init__(self, folder, command: str, name: str = LOCK):
         self.path = Path(folder) / name
         self.command = command
         self._held = False
+        self._stop = None
+
+    def _heartbeat(self, stop):
+        while not stop.wait(self.HEARTBEAT_S):
+            with contextlib.suppress(OSError):
+                os.utime(self.path)
 
     def acquire(self):
         self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -206,22 +218,46 @@ class FolderLock:
                     other = json.loads(self.path.read_text() or "{}")
                 except (OSError, ValueError):
                     other = {}
-                pid, host = int(other.get("pid", -1)), other.get("host")
-                if host not in (None, socket.gethostname()) or _pid_alive(pid):
+                try:
+                    pid = int(other.get("pid", -1))
+                except (TypeError, ValueError):
+                    pid = -1
+                host = other.get("host")
+                try:
+                    age = time.time() - self.path.stat().st_mtime
+                except FileNotFoundError:
+                    continue
+                elsewhere = host not in (None, socket.gethostname())
+                if (elsewhere and age < self.STALE_S) or (not elsewhere and _pid_alive(pid)):
+                    hint = (f"; if that host is gone, the lock is taken over once it is {self.STALE_S:.0f} s "
+                            f"old (now {age:.0f} s)" if elsewhere else "")
                     raise OutputError(
                         f"{self.path.parent}: in use by {other.get('command', 'another command')} "
                         f"(process {pid} on {host}, since {other.get('since', '?')}); wait for it "
-                        f"or choose another --out") from None
+                        f"or choose another --out{hint}") from None
+                if elsewhere:
+                    import sys
+
+                    print(f"{self.command}: taking over the lock of process {pid} on {host} "
+                          f"(untouched for {age:.0f} s)", file=sys.stderr)
                 with contextlib.suppress(FileNotFoundError):  # stale: take it over
                     self.path.unlink()
                 continue
             with os.fdopen(fd, "w") as f:
                 f.write(me)
             self._held = True
+            import threading
+
+            self._stop = threading.Event()
+            threading.Thread(target=self._heartbeat, args=(self._stop,), daemon=True,
+                             name="pfnn-jax-lock-heartbeat").start()
             return self
         raise OutputError(f"{self.path}: could not take the lock")
 
     def release(self):
+        if self._stop is not None:
+            self._stop.set()
+            self._stop = None
         if self._held:
             with contextlib.suppress(FileNotFoundError):
                 self.path.unlink()
