@@ -112,6 +112,35 @@ def check_one_skeleton(clips):
     return first
 
 
+def disk_full(e: OSError, folder: Path) -> bool:
+    """Whether ``e`` comes from a full disk (numpy's short writes carry no errno)."""
+    import errno
+
+    if e.errno == errno.ENOSPC:
+        return True
+    try:
+        return shutil.disk_usage(folder).free < (16 << 20)
+    except OSError:
+        return False
+
+
+def reserved_memmap(path: Path, shape) -> np.memmap:
+    """A float32 ``.npy`` memory map whose disk blocks are reserved up front: on a full disk
+    this raises ``OSError`` (ENOSPC, one line from the guard) instead of the process dying
+    of SIGBUS when a page of a sparse file cannot be written."""
+    a = np.lib.format.open_memmap(path, "w+", np.float32, shape)
+    fd = os.open(path, os.O_RDWR)
+    try:
+        os.posix_fallocate(fd, 0, os.fstat(fd).st_size)
+    except OSError as e:
+        del a
+        raise OSError(e.errno, f"cannot reserve {os.path.getsize(path):,} bytes for the database "
+                      f"({e.strerror}); free some space", str(path)) from None
+    finally:
+        os.close(fd)
+    return a
+
+
 def write_npz_streaming(path, arrays, chunk=65536):
     """``np.savez``-compatible file written chunk by chunk from (memory-mapped) arrays, so
     Holden's ``database.npz`` can be made for a database larger than RAM."""
@@ -151,8 +180,12 @@ def build(bvh_paths, out, *, profile=None, mirror=False, terrain="flat", workers
     """Build the database into ``out``; returns the manifest dict. See the module docstring."""
     if terrain == "fit" and n_patches < 1:
         raise InputError(f"--patches {n_patches}: --terrain fit needs at least 1 patch")
-    if workers < 1:
-        raise InputError(f"--workers {workers}: at least 1")
+    if not (1 <= workers <= MAX_WORKERS):
+        raise InputError(f"--workers {workers}: in [1, {MAX_WORKERS}] (one process each, about "
+                         "1-2 GB of memory each on long clips)")
+    if n_patches > MAX_PATCHES:
+        raise InputError(f"--patches {n_patches}: at most {MAX_PATCHES:,} (Holden cut about 400; "
+                         "each patch is fitted against every cycle, and the patches stay in memory)")
     clips = expand_inputs(bvh_paths)
     first = check_one_skeleton(clips)
     if profile is not None and first is not None:
@@ -170,8 +203,17 @@ def build(bvh_paths, out, *, profile=None, mirror=False, terrain="flat", workers
     outputs.claim(out, "build_database", inputs, recognise=is_database, create=False,
                   expect=DATABASE_FILES)
     with outputs.lock_beside(out, "build_database"):
-        return _build_locked(out, inputs, clips, jobs_in, profile, terrain, workers, skip_bad,
-                             progress, heightmaps, n_patches, extend, extend_style, mirror)
+        try:
+            return _build_locked(out, inputs, clips, jobs_in, profile, terrain, workers, skip_bad,
+                                 progress, heightmaps, n_patches, extend, extend_style, mirror)
+        except OSError as e:
+            if isinstance(e, InputError) or not disk_full(e, out.parent):
+                raise
+            import errno
+
+            raise OSError(errno.ENOSPC, "no space left on the device for the database (nothing of "
+                          "it was kept; an earlier database there is whole); free some space",
+                          str(out)) from None
 
 
 def _failure(path: str, mirrored: bool, err: str) -> str:
@@ -180,6 +222,8 @@ def _failure(path: str, mirrored: bool, err: str) -> str:
     return f"  {err}{tag}" if err.startswith(path) else f"  {path}{tag}: {err}"
 
 
+MAX_WORKERS = 64
+MAX_PATCHES = 20_000
 # what a database folder holds (to tell the user's own files in one written before the
 # marker listed them)
 DATABASE_FILES = ("manifest.json", "rig.json", "database.npz", "X.npy", "Y.npy", "P.npy", "E.npy",
@@ -212,7 +256,7 @@ def _build_locked(out, inputs, clips, jobs_in, profile, terrain, workers, skip_b
                    file=sys.stderr)
         if workers > 1:
             ctx = mp.get_context("spawn")  # JAX is not fork-safe
-            with ctx.Pool(workers) as pool:
+            with ctx.Pool(min(workers, len(jobs))) as pool:
                 for k, rep, err in pool.imap_unordered(_job, jobs):
                     results[k] = (rep, err)
                     bar.update()
@@ -235,9 +279,9 @@ def _build_locked(out, inputs, clips, jobs_in, profile, terrain, workers, skip_b
         first = np.load(parts / f"part{good[0]:05d}_X.npy", mmap_mode="r")
         nx = first.shape[1]
         ny = np.load(parts / f"part{good[0]:05d}_Y.npy", mmap_mode="r").shape[1]
-        X = np.lib.format.open_memmap(tmp / "X.npy", "w+", np.float32, (n, nx))
-        Y = np.lib.format.open_memmap(tmp / "Y.npy", "w+", np.float32, (n, ny))
-        P = np.lib.format.open_memmap(tmp / "P.npy", "w+", np.float32, (n,))
+        X = reserved_memmap(tmp / "X.npy", (n, nx))
+        Y = reserved_memmap(tmp / "Y.npy", (n, ny))
+        P = reserved_memmap(tmp / "P.npy", (n,))
         E = np.zeros(n, bool)
         row = 0
         clips_manifest = []

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pfnn_jax.io.errors import InputError
+from pfnn_jax.io.errors import InputError, read_text
 
 GAIT_NAMES8 = ("stand", "walk", "jog", "run", "crouch", "jump", "crawl", "unknown")
 GAIT_NAMES6 = ("stand", "walk", "jog", "crouch", "jump", "bump")
@@ -43,7 +43,7 @@ def label_paths(bvh_path) -> dict:
 
 def _loadtxt(path, ncols=None):
     rows = []
-    for lineno, line in enumerate(Path(path).read_text().splitlines(), 1):
+    for lineno, line in enumerate(read_text(path, "the label file").splitlines(), 1):
         s = line.strip()
         if not s:
             continue
@@ -56,7 +56,7 @@ def _loadtxt(path, ncols=None):
         if not np.all(np.isfinite(vals)):
             raise InputError(f"{path}:{lineno}: NaN or infinite label")
         rows.append(vals)
-    return np.asarray(rows, np.float64)
+    return np.asarray(rows, np.float64).reshape(len(rows), -1 if rows else (ncols or 0))
 
 
 def read_phase(path, n_frames):
@@ -85,7 +85,7 @@ def read_footsteps(path):
     The list stops at the first line without two numbers (Holden's ``len(next) < 2``).
     """
     out = []
-    for lineno, line in enumerate(Path(path).read_text().splitlines(), 1):
+    for lineno, line in enumerate(read_text(path, "the label file").splitlines(), 1):
         parts = line.split()
         if not parts:
             continue
@@ -93,8 +93,11 @@ def read_footsteps(path):
         nums = [p.rstrip("*") for p in parts[:2]]
         try:
             vals = [int(float(v)) for v in nums if v]
-        except ValueError:
-            raise InputError(f"{path}:{lineno}: bad footstep line {line.strip()!r}") from None
+        except (ValueError, OverflowError):
+            vals = []
+        if not vals:
+            raise InputError(f"{path}:{lineno}: bad footstep line {line.strip()!r} (expected "
+                             "'first_frame [second_frame] [*]')")
         out.append((vals[0], vals[1] if len(vals) > 1 else None, excluded))
     return out
 
@@ -102,7 +105,7 @@ def read_footsteps(path):
 def read_gait_keys(path):
     """``frame name`` keyframes of a ``_gait.txt`` file -> [(frame, name)]."""
     keys = []
-    for lineno, line in enumerate(Path(path).read_text().splitlines(), 1):
+    for lineno, line in enumerate(read_text(path, "the label file").splitlines(), 1):
         parts = line.split()
         if not parts:
             continue

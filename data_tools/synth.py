@@ -337,6 +337,7 @@ LAFAN1_FROM_CMU = (
     ("RightShoulder", 11, "RightShoulder"), ("RightArm", 18, "RightArm"),
     ("RightForeArm", 19, "RightForeArm"), ("RightHand", 20, "RightHand"))
 SKELETONS = ("cmu31", "lafan1")
+MAX_MINUTES = 600
 
 
 def _to_lafan1(lrot, lpos):
@@ -407,8 +408,9 @@ def _main(argv=None):
     ap.add_argument("--clip-seconds", type=float, default=60.0)
     ap.add_argument("--skeleton", default="cmu31", choices=SKELETONS)
     a = ap.parse_args(argv)
-    if not (0 < a.minutes <= 10_000) or not (5 <= a.clip_seconds <= 3600):
-        ap.error("--minutes must be in (0, 10000] and --clip-seconds in [5, 3600]")
+    if not (0 < a.minutes <= MAX_MINUTES) or not (5 <= a.clip_seconds <= 3600):
+        ap.error(f"--minutes must be in (0, {MAX_MINUTES}] (about 10 s of generation a minute on "
+                 "2 cores) and --clip-seconds in [5, 3600]")
     s = write_dataset(a.out, a.minutes, a.seed, a.clip_seconds, a.skeleton)
     print(f"wrote {len(s['clips'])} clips ({a.minutes} min at 60 fps) to {a.out}")
 

@@ -43,6 +43,7 @@ from pfnn_jax.io.errors import guard
 from pfnn_jax.io.memory import MemoryLog, one_malloc_arena, peak_rss_mb
 
 CHUNK = 300  # frames per jitted scan (progress bar granularity)
+MAX_FRAMES = 216_000  # an hour at 60 fps: the bound of what a typo may cost
 
 
 def parse_args(argv=None):
@@ -59,8 +60,9 @@ def parse_args(argv=None):
     ap.add_argument("--no-ik", action="store_true", help="show the network's pose without foot IK")
     ap.add_argument("--quiet", action="store_true", help="no progress bar")
     args = ap.parse_args(argv)
-    if args.frames < 2:
-        ap.error(f"--frames must be at least 2, got {args.frames}")
+    if not (2 <= args.frames <= MAX_FRAMES):
+        ap.error(f"--frames must be in [2, {MAX_FRAMES:,}] (an hour at 60 fps; the trace keeps every "
+                 f"frame in memory), got {args.frames}")
     return args
 
 

@@ -30,6 +30,8 @@ from experiments.configs import base
 from pfnn_jax.io.errors import InputError
 
 PRESETS = ("default", "smoke", "paper", "neuranimation", "bandai")
+MAX_HIDDEN = 8192  # bounds of what a typo may cost (see check_config)
+MAX_SYNTH_MINUTES = 600
 
 
 def load_preset(name: str) -> base.Config:
@@ -150,8 +152,12 @@ def validate(cfg: base.Config) -> list[str]:
         p.append(f"model.kind {m.kind!r} must be pfnn, mlp, mlp_phase or mann")
     if d.normalisation not in ("holden", "plain"):
         p.append(f"data.normalisation {d.normalisation!r} must be holden or plain")
-    if m.hidden < 1:
-        p.append(f"model.hidden {m.hidden} must be >= 1")
+    if not (1 <= m.hidden <= MAX_HIDDEN):
+        p.append(f"model.hidden {m.hidden} must be in [1, {MAX_HIDDEN}] (Holden's is 512; "
+                 f"{MAX_HIDDEN} units already take {m.n_control * 4 * MAX_HIDDEN ** 2 / 2 ** 30:.1f} GiB "
+                 "of weights alone)")
+    if t.seed < 0 or t.seed >= 2 ** 32:
+        p.append(f"train.seed {t.seed} must be in [0, 2^32)")
     if o.name not in ("adam", "adamw_restarts"):
         p.append(f"optim.name {o.name!r} must be adam or adamw_restarts")
     if (problem := base.one_pass_problem(o.one_pass)) is not None:
@@ -171,8 +177,10 @@ def validate(cfg: base.Config) -> list[str]:
                  f"{o.restart_horizon} >= 1")
     if not (0.0 < d.clip_fraction <= 1.0):
         p.append(f"data.clip_fraction {d.clip_fraction} must be in (0, 1]")
-    if d.synth_minutes <= 0:
-        p.append(f"data.synth_minutes {d.synth_minutes} must be > 0")
+    if not (0 < d.synth_minutes <= MAX_SYNTH_MINUTES):
+        p.append(f"data.synth_minutes {d.synth_minutes} must be in (0, {MAX_SYNTH_MINUTES}] (the "
+                 "embedded dataset takes about 10 s a minute of motion to generate on 2 cores, "
+                 "before its database is built)")
     return p
 
 

@@ -27,7 +27,6 @@ frame become the layer).
 from __future__ import annotations
 
 import dataclasses
-import json
 from pathlib import Path
 
 import jax
@@ -35,7 +34,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from pfnn_jax import quat
-from pfnn_jax.io.errors import InputError
+from pfnn_jax.io.errors import InputError, read_json
 from pfnn_jax.rig import CMU31, EFFECTORS, Rig, RigError
 
 # effector names of earlier releases (Holden's CMU joint names) -> the rig roles
@@ -105,6 +104,11 @@ def _number(v) -> float:
     return float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) else float("nan")
 
 
+def _finite3(v) -> bool:
+    """A JSON list of 3 finite numbers."""
+    return isinstance(v, list) and len(v) == 3 and all(np.isfinite(_number(x)) for x in v)
+
+
 def _pchip_edge(h0, h1, m0, m1):
     """One-sided three-point end slope, kept monotone (Fritsch and Carlson's rule)."""
     d = ((2.0 * h0 + h1) * m0 - h0 * m1) / (h0 + h1)
@@ -153,6 +157,8 @@ def _xyz_radians_to_quat(eul):
 def clip_from_keys(spec: dict, *, rig: Rig = CMU31, frames: int = 121, where: str = "clip") -> Clip:
     """Build a :class:`Clip` on ``rig`` from a keyframe dict (the JSON format above); joints
     are named as :func:`clip_joint` resolves them."""
+    if not isinstance(spec, dict):
+        raise InputError(f"{where}: a clip is a JSON object with 'duration' and 'keys'")
     unknown = set(spec) - {"name", "duration", "interpolation", "mask", "keys"}
     if unknown:
         raise InputError(f"{where}: unknown field(s) {sorted(unknown)}")
@@ -176,6 +182,8 @@ def clip_from_keys(spec: dict, *, rig: Rig = CMU31, frames: int = 121, where: st
     times, vals = [], []
     for i, key in enumerate(keys):
         kw = f"{where}: keys[{i}]"
+        if not isinstance(key, dict):
+            raise InputError(f"{kw}: each key is an object with a time 't'")
         bad = set(key) - {"t", "root", "rotations"}
         if bad:
             raise InputError(f"{kw}: unknown field(s) {sorted(bad)}")
@@ -186,12 +194,15 @@ def clip_from_keys(spec: dict, *, rig: Rig = CMU31, frames: int = 121, where: st
             raise InputError(f"{kw}: normalised times must run 0 .. 1, increasing (t={t})")
         v = np.zeros(3 + 3 * j)
         root = key.get("root", [0, 0, 0])
-        if np.shape(root) != (3,) or not all(np.isfinite(_number(r)) for r in root):
+        if not _finite3(root):
             raise InputError(f"{kw}: 'root' must be [x, y, z] cm")
         v[:3] = root
-        for name, eul in key.get("rotations", {}).items():
+        rotations = key.get("rotations", {})
+        if not isinstance(rotations, dict):
+            raise InputError(f"{kw}: 'rotations' must map joint names to [x, y, z] degrees")
+        for name, eul in rotations.items():
             ji = jidx(name, kw)
-            if np.shape(eul) != (3,) or not all(np.isfinite(_number(e)) for e in eul):
+            if not _finite3(eul):
                 raise InputError(f"{kw}: rotation of {name!r} must be [x, y, z] degrees")
             v[3 + 3 * ji:6 + 3 * ji] += eul
         times.append(t)
@@ -206,6 +217,8 @@ def clip_from_keys(spec: dict, *, rig: Rig = CMU31, frames: int = 121, where: st
     rot = np.asarray(_xyz_radians_to_quat(eul.astype(np.float32)))
     mask = np.ones(j, np.float32)
     if "mask" in spec:
+        if not (isinstance(spec["mask"], list) and all(isinstance(n, str) for n in spec["mask"])):
+            raise InputError(f"{where}: 'mask' must list joint names")
         mask = np.zeros(j, np.float32)
         mask[[jidx(n, f"{where}: mask") for n in spec["mask"]]] = 1.0
     return Clip(str(spec.get("name", where)), duration, rot.astype(np.float32),
@@ -215,10 +228,7 @@ def clip_from_keys(spec: dict, *, rig: Rig = CMU31, frames: int = 121, where: st
 def load_clip(path, **kw) -> Clip:  # kw: rig, frames
     """A keyframe clip file (JSON, format in the module docstring)."""
     path = Path(path)
-    try:
-        spec = json.loads(path.read_text())
-    except json.JSONDecodeError as e:
-        raise InputError(f"{path}:{e.lineno}: not valid JSON: {e.msg}") from None
+    spec = read_json(path, "the clip file")
     return clip_from_keys(spec, where=str(path), **kw)
 
 

@@ -20,13 +20,12 @@ key leaves out keeps its previous value. Unknown fields are errors naming the ke
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
 
 from pfnn_jax.controller import Control
-from pfnn_jax.io.errors import InputError
+from pfnn_jax.io.errors import InputError, read_json
 
 FPS = 60
 FIELDS = ("move", "run", "strafe", "crouch", "responsive", "camera")
@@ -94,10 +93,7 @@ RANGES = {"move": (-1.0, 1.0), "run": (0.0, 1.0), "strafe": (0.0, 1.0), "crouch"
 def from_json(path, frames):
     """Timed stick values from a JSON file (format in the module docstring)."""
     path = Path(path)
-    try:
-        spec = json.loads(path.read_text())
-    except json.JSONDecodeError as e:
-        raise InputError(f"{path}:{e.lineno}: not valid JSON: {e.msg}") from None
+    spec = read_json(path, "the control file")
     if not isinstance(spec, dict) or not isinstance(spec.get("keys"), list) or not spec["keys"]:
         raise InputError(f"{path}: expected an object with a non-empty list 'keys'")
     unknown = set(spec) - {"fps", "interpolate", "keys"}

@@ -119,12 +119,13 @@ def test_stepper_constant_mode_picks_the_table_entry_on_the_host(random_net):
         c = controller.Control.make(move=(0.3, 1.0) if t < 45 else (-0.5, 0.5), run=float(t > 60))
         before = s.state
         want_idx = int(phase_lib.table_interpolation(before.phase, "constant", n_entries)[0][0])
-        assert s._idx == want_idx, f"frame {t}: the Stepper passes entry {s._idx}, the phase selects {want_idx}"
+        assert s._idx == want_idx, f"frame {t}: the Stepper passes entry {s._idx}, the phase {want_idx}"
         seen.add(s._idx)
         p1 = s(c)
         st, p2 = step(spec, before, c, Heightmap.flat())
         for k in ("gpos", "root_pos", "phase"):
-            np.testing.assert_allclose(p1[k], np.asarray(p2[k]), rtol=1e-5, atol=1e-4, err_msg=f"{k}, frame {t}")
+            np.testing.assert_allclose(p1[k], np.asarray(p2[k]), rtol=1e-5, atol=1e-4,
+                                       err_msg=f"{k}, frame {t}")
         np.testing.assert_allclose(np.asarray(s.state.phase), np.asarray(st.phase), atol=1e-6,
                                    err_msg=f"phase state, frame {t}")
         np.testing.assert_allclose(np.asarray(s.state.traj_pos), np.asarray(st.traj_pos), rtol=1e-5,

@@ -85,6 +85,11 @@ def train_and_evaluate(cfg: Config, out, *, cache=None, progress=None):
                              valid_idx, n_batches, total_steps, t_start, progress)
 
 
+class Diverged(InputError, FloatingPointError):
+    """A non-finite loss: the run's settings (most often the learning rate) diverge on
+    this data. One line naming the step and the last good checkpoint."""
+
+
 def _train_locked(cfg, out, db, X, Y, Pr, norm, norm_db, ranges, digest, train_idx, valid_idx,
                   n_batches, total_steps, t_start, progress):
     tcfg = cfg.train
@@ -176,9 +181,10 @@ def _train_locked(cfg, out, db, X, Y, Pr, norm, norm_db, ranges, digest, train_i
         if not np.all(np.isfinite(loss)):
             bad = int(np.argmax(~np.isfinite(loss)))
             where = f"checkpoint at step {last_ckpt}" if last_ckpt is not None else "no checkpoint yet"
-            raise FloatingPointError(
-                f"non-finite loss {loss[bad]} at step {step + bad} (batch rows "
-                f"{rows[bad][:8].tolist()}...); last good: {where} in {ckdir}")
+            raise Diverged(
+                f"training diverged: non-finite loss {loss[bad]} at step {step + bad} (batch rows "
+                f"{rows[bad][:8].tolist()}...; optim.learning_rate {cfg.optim.learning_rate:g}: try "
+                f"a smaller one); last good: {where} in {ckdir}")
         mse = np.asarray(mse)
         step += n
         steps_done += n

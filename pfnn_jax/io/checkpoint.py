@@ -11,6 +11,7 @@ so what ``save`` returns is on disk.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import warnings
@@ -66,8 +67,22 @@ def save(directory, step: int, tree, keep: int = 3, extra: dict | None = None):
 
             shutil.rmtree(d / str(step), ignore_errors=True)
         mgr.reload()
-    mgr.save(step, args=ocp.args.StandardSave(tree), force=True)
-    mgr.wait_until_finished()
+    try:
+        mgr.save(step, args=ocp.args.StandardSave(tree), force=True)
+        mgr.wait_until_finished()
+    except Exception as e:
+        if not _no_space(e, d):
+            raise
+        import errno
+        import shutil
+
+        with contextlib.suppress(Exception):
+            mgr.close()
+        for half in (d / str(step), *d.glob(f"{step}.orbax-checkpoint-tmp*")):
+            shutil.rmtree(half, ignore_errors=True)
+        raise OSError(errno.ENOSPC, f"no space left on the device for checkpoint {step} (the earlier "
+                      "checkpoints are kept; free some space and run the same command again)",
+                      str(d)) from None
     meta = {"step": step, "sha256": _digest(d / str(step)), **(extra or {})}
     atomic.write_json(d / f"sha256_{step}.json", meta, indent=None)
     kept = set(mgr.all_steps())
@@ -76,6 +91,23 @@ def save(directory, step: int, tree, keep: int = 3, extra: dict | None = None):
         if int(side.stem.split("_")[1]) not in kept:
             side.unlink(missing_ok=True)
     return d / str(step)
+
+
+def _no_space(e: BaseException, folder: Path) -> bool:
+    """Whether ``e`` (orbax wraps the OS error in its own) comes from a full disk."""
+    import errno
+    import shutil
+
+    seen = set()
+    while e is not None and id(e) not in seen:
+        seen.add(id(e))
+        if (isinstance(e, OSError) and e.errno == errno.ENOSPC) or "No space left" in str(e):
+            return True
+        e = e.__cause__ or e.__context__
+    try:
+        return shutil.disk_usage(folder).free < (1 << 20)
+    except OSError:
+        return False
 
 
 def list_steps(directory):

@@ -53,8 +53,17 @@ def enable(path=None) -> Path | None:
         return None
     folder = Path(path) if path else default_dir()
     try:
-        folder.mkdir(parents=True, exist_ok=True)
+        folder.mkdir(parents=True, exist_ok=True, mode=0o700)
+        (folder / "exported").mkdir(exist_ok=True, mode=0o700)
     except OSError:
+        return None
+    unsafe = writable_by_others(folder) or writable_by_others(folder / "exported")
+    if unsafe:
+        import sys
+
+        print(f"pfnn-jax: not using the compilation cache {folder}: {unsafe} (its saved programs are "
+              "unpickled, so only you may write it: chmod go-w, or set "
+              f"{ENV_DIR}); compiling as usual", file=sys.stderr)
         return None
     import jax
     from jax.experimental.compilation_cache import compilation_cache
@@ -72,6 +81,19 @@ def enable(path=None) -> Path | None:
     global _enabled
     _enabled = folder
     return folder
+
+
+def writable_by_others(folder: Path) -> str | None:
+    """Why another user could write ``folder`` (owned by someone else, or group / other
+    write permission), or None."""
+    import stat
+
+    st = folder.stat()
+    if hasattr(os, "getuid") and st.st_uid != os.getuid():
+        return f"owned by user {st.st_uid}, not by you ({os.getuid()})"
+    if st.st_mode & (stat.S_IWGRP | stat.S_IWOTH):
+        return f"writable by {'others' if st.st_mode & stat.S_IWOTH else 'its group'} (mode {stat.filemode(st.st_mode)})"
+    return None
 
 
 def _source_digest(fun) -> str:

@@ -29,13 +29,49 @@ class MissingInput(InputError, FileNotFoundError):
     """An input file or folder that is not there."""
 
 
-def read_json(path, what: str, error: type[InputError] | None = None):
-    """The JSON value in ``path``; an unreadable file or invalid JSON is one ``error``
-    (default :class:`InputError`) ``"{path}: cannot read {what}: {reason}"``."""
+_BOMS = ((b"\xef\xbb\xbf", "utf-8-sig"), (b"\xff\xfe\x00\x00", "utf-32"), (b"\x00\x00\xfe\xff", "utf-32"),
+         (b"\xff\xfe", "utf-16"), (b"\xfe\xff", "utf-16"))
+MAX_JSON_BYTES = 64 << 20  # a control, scene, clip, profile or rig file is far smaller
+
+
+def read_text(path, what: str, error: type[InputError] | None = None,
+              max_bytes: int = MAX_JSON_BYTES) -> str:
+    """The text of ``path``: UTF-8, or UTF-16 / UTF-32 / UTF-8 with a byte-order mark (as
+    Windows editors and PowerShell save it). Unreadable, too large or undecodable: one
+    ``error`` naming the file."""
+    err = error or InputError
+    path = Path(path)
     try:
-        return json.loads(Path(path).read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
-        raise (error or InputError)(f"{path}: cannot read {what}: {e}") from None
+        size = path.stat().st_size
+        if size > max_bytes:
+            raise err(f"{path}: {size:,} bytes is too large for {what} (at most {max_bytes:,})")
+        data = path.read_bytes()
+    except OSError as e:
+        raise err(f"{path}: cannot read {what}: {e.strerror or e}") from None
+    enc = next((e for bom, e in _BOMS if data.startswith(bom)), "utf-8")
+    try:
+        return data.decode(enc)
+    except UnicodeDecodeError as e:
+        line = data[:e.start].count(b"\n") + 1
+        raise err(f"{path}:{line}: {what} is not UTF-8 (or UTF-16 with a byte-order mark) text; "
+                  "re-save it as UTF-8") from None
+
+
+def loads_json(text: str, where: str, what: str, error: type[InputError] | None = None):
+    """``json.loads`` whose every failure is one ``error`` naming ``where`` and the line."""
+    err = error or InputError
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as e:
+        raise err(f"{where}:{e.lineno}: {what} is not valid JSON: {e.msg}") from None
+    except RecursionError:
+        raise err(f"{where}: {what} is nested too deeply") from None
+
+
+def read_json(path, what: str, error: type[InputError] | None = None):
+    """The JSON value in ``path`` (see :func:`read_text`); an unreadable file or invalid
+    JSON is one ``error`` (default :class:`InputError`) naming the file (and line)."""
+    return loads_json(read_text(path, what, error), str(path), what, error)
 
 
 def guard(name: str, main: Callable[[], object]) -> int:

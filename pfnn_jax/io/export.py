@@ -88,6 +88,28 @@ def _write_export(folder, params, norm, table, n_table, interpolation, extra, ri
     atomic.write_json(folder / "manifest.json", manifest)
 
 
+def check_shapes(params: dict, where: str) -> None:
+    """The control points form one network: ``W{l}`` (K, out, in) and ``b{l}`` (K, out)
+    with the same K, each layer's input the previous one's output, floating point."""
+    n_layers = sum(1 for k in params if k.startswith("W"))
+    k_ctrl = None
+    for layer in range(n_layers):
+        w, b = params.get(f"W{layer}"), params.get(f"b{layer}")
+        if w is None or b is None:
+            raise InputError(f"{where}: layer {layer} needs both W{layer} and b{layer}")
+        if w.ndim != 3 or b.ndim != 2 or not (np.issubdtype(w.dtype, np.floating)
+                                              and np.issubdtype(b.dtype, np.floating)):
+            raise InputError(f"{where}: W{layer} {w.shape} {w.dtype} and b{layer} {b.shape} {b.dtype} "
+                             "must be floating point (K, out, in) and (K, out)")
+        k_ctrl = w.shape[0] if k_ctrl is None else k_ctrl
+        if w.shape[0] != k_ctrl or b.shape != (k_ctrl, w.shape[1]):
+            raise InputError(f"{where}: W{layer} {w.shape} and b{layer} {b.shape} do not fit "
+                             f"{k_ctrl} control points of {w.shape[1]} outputs")
+        if layer > 0 and w.shape[2] != params[f"W{layer - 1}"].shape[1]:
+            raise InputError(f"{where}: W{layer} takes {w.shape[2]} inputs but W{layer - 1} gives "
+                             f"{params[f'W{layer - 1}'].shape[1]}")
+
+
 def load_rig(folder):
     """The folder's ``rig.json``, or Holden's CMU rig for a folder without one."""
     from pfnn_jax.rig import CMU31, Rig
@@ -118,6 +140,7 @@ def load_network(folder):
         missing = sorted({"W0", "b0", "W1", "b1", "W2", "b2"} - set(params))
         if missing:
             raise InputError(f"{cp}: missing tensors {missing}")
+        check_shapes(params, str(cp))
         rig.check_dims(params["W0"].shape[-1], params["W2"].shape[-2], str(cp))
         bad = sorted(k for k, v in params.items() if not np.all(np.isfinite(v)))
         if bad:
