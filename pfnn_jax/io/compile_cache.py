@@ -92,7 +92,8 @@ def writable_by_others(folder: Path) -> str | None:
     if hasattr(os, "getuid") and st.st_uid != os.getuid():
         return f"owned by user {st.st_uid}, not by you ({os.getuid()})"
     if st.st_mode & (stat.S_IWGRP | stat.S_IWOTH):
-        return f"writable by {'others' if st.st_mode & stat.S_IWOTH else 'its group'} (mode {stat.filemode(st.st_mode)})"
+        who = "others" if st.st_mode & stat.S_IWOTH else "its group"
+        return f"writable by {who} (mode {stat.filemode(st.st_mode)})"
     return None
 
 
