@@ -238,8 +238,10 @@ def _main(argv=None):
             raise MissingInput("no --weights given and neither runs/default/export (run "
                                f"`python -m experiments.train_pfnn`) nor {defaults[1]} exists "
                                "(set PFNN_SHARED to the folder that holds pfnn-release/)")
-    if not (2 <= args.frames <= play.MAX_FRAMES):
-        raise InputError(f"must be in [2, {play.MAX_FRAMES:,}] (an hour at 60 fps), got {args.frames}",
+    if args.frames < 2:
+        raise InputError(f"must be at least 2, got {args.frames}", where="--frames")
+    if args.frames > play.MAX_FRAMES:
+        raise InputError(f"must be at most {play.MAX_FRAMES:,} (an hour at 60 fps), got {args.frames}",
                          where="--frames")
     out = Path(args.out)
     outputs.claim(out, "demo_scene", [weights], recognise=_earlier_demo, create=False)

@@ -60,8 +60,10 @@ def parse_args(argv=None):
     ap.add_argument("--no-ik", action="store_true", help="show the network's pose without foot IK")
     ap.add_argument("--quiet", action="store_true", help="no progress bar")
     args = ap.parse_args(argv)
-    if not (2 <= args.frames <= MAX_FRAMES):
-        ap.error(f"--frames must be in [2, {MAX_FRAMES:,}] (an hour at 60 fps; the trace keeps every "
+    if args.frames < 2:
+        ap.error(f"--frames must be at least 2, got {args.frames}")
+    if args.frames > MAX_FRAMES:
+        ap.error(f"--frames must be at most {MAX_FRAMES:,} (an hour at 60 fps; the trace keeps every "
                  f"frame in memory), got {args.frames}")
     return args
 

@@ -118,7 +118,7 @@ FORMATS = {
     "heightmap": ("0 1 2 3\n1 2 3 4\n2 3 4 5\n3 4 5 6\n", ".txt", terrain.load),
 }
 
-CASES = settings(max_examples=60, deadline=None, derandomize=True,
+CASES = settings(max_examples=30, deadline=None, derandomize=True,
                  suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
 
 

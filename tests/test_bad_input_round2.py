@@ -33,7 +33,7 @@ def one_line_exit_2(argv, needle, tmp_path):
 
 @pytest.mark.parametrize("argv, needle", [
     (["experiments.play", "--weights", "net", "--frames", "100000000000"],
-     "--frames must be in [2, 216,000]"),
+     "--frames must be at most 216,000"),
     (["experiments.train_pfnn", "--seed", "-3", "--out", "r"], "train.seed -3"),
     (["experiments.train_pfnn", "--model.hidden", "100000000", "--out", "r"], "model.hidden 100000000"),
     (["experiments.train_pfnn", "--data.synth_minutes", "100000", "--out", "r"], "data.synth_minutes"),

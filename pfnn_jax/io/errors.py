@@ -63,7 +63,8 @@ def loads_json(text: str, where: str, what: str, error: type[InputError] | None 
     try:
         return json.loads(text)
     except json.JSONDecodeError as e:
-        raise err(f"{where}:{e.lineno}: {what} is not valid JSON: {e.msg}") from None
+        raise err(f"{where}: cannot read {what}: not valid JSON: {e.msg} (line {e.lineno}, "
+                  f"column {e.colno})") from None
     except RecursionError:
         raise err(f"{where}: {what} is nested too deeply") from None
 
