@@ -89,7 +89,16 @@ def test_a_full_disk_during_a_checkpoint_is_an_os_error_naming_it(tiny_disk):
         big = np.random.default_rng(0).random(2_000_000).astype(np.float32)  # 8 MB on a 3 MB disk
         checkpoint.save(d, 50, {"w": big})
     assert e.value.filename == str(d)
-    assert checkpoint.list_steps(d) == [0] and sorted(p.name for p in d.iterdir()) == ["0", "sha256_0.json"]
+    assert checkpoint.list_steps(d) == [0]
+    assert sorted(p.name for p in d.iterdir()) == ["0", "sha256_0.json"]
+    code = ("import sys, numpy as np; from pfnn_jax.io import checkpoint; from pfnn_jax.io.errors import guard\n"
+            "big = np.random.default_rng(0).random(2_000_000).astype(np.float32)\n"
+            "sys.exit(guard('train_pfnn', lambda: checkpoint.save(sys.argv[1], 50, {'w': big})))")
+    r = subprocess.run([sys.executable, "-c", code, str(d)], cwd=REPO, capture_output=True, text=True,
+                       timeout=120)
+    assert r.returncode == 2 and r.stderr.strip().splitlines() == [
+        f"train_pfnn: error: {d}: no space left on the device for checkpoint 50 (the earlier checkpoints "
+        "are kept; free some space and run the same command again)"], r.stderr[-3000:]
 
 
 def test_a_compile_cache_others_can_write_is_not_used(tmp_path, capsys, monkeypatch):

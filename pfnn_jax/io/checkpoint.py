@@ -67,6 +67,13 @@ def save(directory, step: int, tree, keep: int = 3, extra: dict | None = None):
 
             shutil.rmtree(d / str(step), ignore_errors=True)
         mgr.reload()
+    import logging
+
+    # orbax logs its worker threads' failures with their tracebacks; the error itself is
+    # raised here (one line for a full disk, a traceback for a bug)
+    absl_log = logging.getLogger("absl")
+    level = absl_log.level
+    absl_log.setLevel(logging.CRITICAL)
     try:
         mgr.save(step, args=ocp.args.StandardSave(tree), force=True)
         mgr.wait_until_finished()
@@ -83,6 +90,8 @@ def save(directory, step: int, tree, keep: int = 3, extra: dict | None = None):
         raise OSError(errno.ENOSPC, f"no space left on the device for checkpoint {step} (the earlier "
                       "checkpoints are kept; free some space and run the same command again)",
                       str(d)) from None
+    finally:
+        absl_log.setLevel(level)
     meta = {"step": step, "sha256": _digest(d / str(step)), **(extra or {})}
     atomic.write_json(d / f"sha256_{step}.json", meta, indent=None)
     kept = set(mgr.all_steps())
