@@ -91,7 +91,8 @@ def test_a_full_disk_during_a_checkpoint_is_an_os_error_naming_it(tiny_disk):
     assert e.value.filename == str(d)
     assert checkpoint.list_steps(d) == [0]
     assert sorted(p.name for p in d.iterdir()) == ["0", "sha256_0.json"]
-    code = ("import sys, numpy as np; from pfnn_jax.io import checkpoint; from pfnn_jax.io.errors import guard\n"
+    code = ("import sys, numpy as np\nfrom pfnn_jax.io import checkpoint\n"
+            "from pfnn_jax.io.errors import guard\n"
             "big = np.random.default_rng(0).random(2_000_000).astype(np.float32)\n"
             "sys.exit(guard('train_pfnn', lambda: checkpoint.save(sys.argv[1], 50, {'w': big})))")
     r = subprocess.run([sys.executable, "-c", code, str(d)], cwd=REPO, capture_output=True, text=True,
