@@ -1,0 +1,153 @@
+"""Drive a trained character live in the browser:
+``python -m experiments.playground --weights DIR [--scene demo|flat] [--terrain NAME|FILE]
+[--port 8000] [--host 127.0.0.1] [--crowd N]``.
+
+It serves a page on http://127.0.0.1:PORT/ (three.js, installed by ``make setup`` from
+npm) where the keyboard or a gamepad drives the character through the same scene
+stepper as ``demo_scene``: WASD or the arrows move it relative to the camera, Shift
+runs, Q strafes (faces where the camera looks), C crouches, E interacts (the door, a
+chair, the box, when the page says it is in reach), R resets, and a mouse drag orbits.
+A gamepad's left stick moves, its right stick turns the camera, the right trigger runs,
+the left trigger strafes and A interacts, as in Holden's demo. Each page (browser tab)
+drives its own character in the one shared scene; ``--crowd N`` adds N characters
+walking circles around the chairs.
+
+Modules: :mod:`~experiments.playground.protocol` (the messages),
+:mod:`~experiments.playground.world` (the scene and its slots),
+:mod:`~experiments.playground.server` (the page, the socket, the 60 fps loop).
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import signal
+import sys
+from pathlib import Path
+
+from pfnn_jax.io.errors import InputError, guard
+
+DEFAULT_PORT = 8000
+
+
+def parse_args(argv=None):
+    ap = argparse.ArgumentParser(prog="python -m experiments.playground", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--weights", required=True, help="an export folder (train_pfnn's export/ or "
+                                                     "Holden's network)")
+    ap.add_argument("--scene", default="demo", choices=("demo", "flat"))
+    ap.add_argument("--terrain", default=None, help="flat, slope, steps, noise or Holden's text "
+                                                    "heightmap (default: the demo's ground)")
+    ap.add_argument("--port", type=int, default=DEFAULT_PORT)
+    ap.add_argument("--host", default="127.0.0.1", help="address to listen on (default: this "
+                                                        "machine only)")
+    ap.add_argument("--crowd", type=int, default=0, help="autonomous characters (0-256)")
+    ap.add_argument("--players", type=int, default=4, help="pages that may drive at once (1-16)")
+    ap.add_argument("--max-seconds", type=float, default=None, help="stop after this long")
+    a = ap.parse_args(argv)
+    if not (0 <= a.crowd <= 256):
+        ap.error(f"--crowd must be in [0, 256], got {a.crowd}")
+    if not (1 <= a.players <= 16):
+        ap.error(f"--players must be in [1, 16], got {a.players}")
+    if not (0 <= a.port <= 65535):
+        ap.error(f"--port must be in [0, 65535], got {a.port}")
+    return a
+
+
+def build(args):
+    """(Playground, a description line) from the command line's arguments."""
+    from experiments.demo_scene import rugged_terrain
+    from experiments.playground.server import Playground
+    from experiments.playground.world import World, build_scene
+    from pfnn_jax import controller
+    from pfnn_jax import terrain as terrain_lib
+    from pfnn_jax.io import export
+
+    params, norm, info = export.load_network(args.weights)
+    rig = info["rig"]
+    cspec = controller.make_spec(params, norm, rig=rig)
+    if args.terrain is not None:
+        terr = terrain_lib.load(args.terrain)
+    else:
+        terr = rugged_terrain() if args.scene == "demo" else terrain_lib.procedural("flat", size=512)
+    objects, interactions = build_scene(args.scene, cspec, terr)
+    world = World(cspec, terr, objects, interactions, players=args.players, crowd=args.crowd)
+    model = Path(args.weights).resolve().name
+    if model == "export":
+        model = Path(args.weights).resolve().parent.name
+    return Playground(world, model=model, rig_name=rig.name)
+
+
+async def serve(pg, host: str, port: int, *, max_seconds=None, ready=None):
+    """Serve until Ctrl-C, SIGTERM, ``pg.stop`` or ``max_seconds``."""
+    from aiohttp import web
+
+    from experiments.playground.server import make_app
+
+    runner = web.AppRunner(make_app(pg), access_log=None, handle_signals=False)
+    await runner.setup()
+    site = web.TCPSite(runner, host, port)
+    try:
+        await site.start()
+    except OSError as e:
+        await runner.cleanup()
+        raise InputError(f"--port {port}: cannot listen on {host}:{port} ({e.strerror or e}); "
+                         "choose another --port") from None
+    bound = site._server.sockets[0].getsockname()[1] if port == 0 else port
+    loop = asyncio.get_running_loop()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        try:
+            loop.add_signal_handler(sig, pg.stop.set)
+        except (NotImplementedError, RuntimeError):
+            pass
+    if ready is not None:
+        ready(bound)
+    stepping = asyncio.create_task(pg.run())
+    try:
+        if max_seconds is None:
+            await pg.stop.wait()
+        else:
+            try:
+                await asyncio.wait_for(pg.stop.wait(), max_seconds)
+            except TimeoutError:
+                pass
+    finally:
+        pg.stop.set()
+        await stepping
+        for ws in list(pg.pages):
+            await ws.close()
+        await runner.cleanup()
+    return bound
+
+
+def _main(argv=None):
+    from experiments.playground.server import three_installed
+
+    args = parse_args(argv)
+    if not three_installed():
+        raise InputError("three.js is not installed (experiments/playground/web/node_modules): run "
+                         "`make setup`, which installs it with npm")
+    if args.host not in ("127.0.0.1", "localhost", "::1"):
+        print(f"playground: warning: listening on {args.host}: other machines can reach this server",
+              file=sys.stderr)
+    from pfnn_jax.io import compile_cache
+
+    compile_cache.enable()
+    pg = build(args)
+    print("playground: compiling the scene step (once per model; cached after)...", flush=True)
+    pg.world.step()
+
+    def ready(port):
+        print(f"playground: {pg.model} on rig {pg.rig_name}, scene {args.scene}, "
+              f"{pg.world.players} player slots, crowd {pg.world.crowd}: open "
+              f"http://{args.host}:{port}/  (Ctrl-C stops)", flush=True)
+
+    asyncio.run(serve(pg, args.host, args.port, max_seconds=args.max_seconds, ready=ready))
+    print(f"playground: stopped after {pg.frames} frames ({pg.late} late), "
+          f"{sum(pg.refused.values())} messages refused", flush=True)
+    return 0
+
+
+def main(argv=None) -> int:
+    """The command: bad input is one line on stderr and exit code 2."""
+    return guard("playground", lambda: _main(argv))

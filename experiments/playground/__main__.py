@@ -1,0 +1,3 @@
+from experiments.playground import main
+
+raise SystemExit(main())

@@ -1,0 +1,83 @@
+"""The playground's socket messages: what a page may send, checked before it reaches the
+step. Anything else is refused (and counted by the server), never raised past it.
+
+A page sends JSON text messages, each one object with a ``type``:
+
+* ``{"type": "input", "move": [x, y], "camera": [x, z], "run": r, "strafe": s,
+  "crouch": c, "interact": bool}``: the stick of this page's character. ``move`` in
+  [-1, 1] each (x right, y forward, in the camera's frame; its length is the speed, at
+  most 1), ``camera`` the camera's horizontal forward direction (non-zero, any length),
+  ``run`` / ``strafe`` / ``crouch`` in [0, 1]. Every field but ``type`` may be left out
+  (it keeps its last value).
+* ``{"type": "reset"}``: put this page's character back at its start.
+
+The server sends ``{"type": "hello", ...}`` once (the character id, the scene's objects,
+the terrain, the rig's bones) and then ``{"type": "frame", ...}`` every frame.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+
+MAX_BYTES = 4096  # a valid message is under 200 bytes
+FIELDS = {"type", "move", "camera", "run", "strafe", "crouch", "interact"}
+
+
+class ProtocolError(ValueError):
+    """A message the server does not take (one line saying why)."""
+
+
+def _number(v, name, lo, hi):
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or not lo <= v <= hi:
+        raise ProtocolError(f"{name} must be a finite number in [{lo:g}, {hi:g}], got {v!r}"[:200])
+    return float(v)
+
+
+def _pair(v, name, lo, hi):
+    if not (isinstance(v, list) and len(v) == 2):
+        raise ProtocolError(f"{name} must be a list of 2 numbers, got {v!r}"[:200])
+    return [_number(x, name, lo, hi) for x in v]
+
+
+def parse(text) -> dict:
+    """The checked message as a dict (``type`` and the fields it gave), or ProtocolError."""
+    if not isinstance(text, str):
+        raise ProtocolError("messages are JSON text")
+    if len(text) > MAX_BYTES:
+        raise ProtocolError(f"{len(text):,} bytes: a message is at most {MAX_BYTES:,}")
+    try:
+        msg = json.loads(text)
+    except (ValueError, RecursionError) as e:
+        raise ProtocolError(f"not JSON ({type(e).__name__})") from None
+    if not isinstance(msg, dict):
+        raise ProtocolError("a message is a JSON object")
+    kind = msg.get("type")
+    if kind == "reset":
+        if set(msg) != {"type"}:
+            raise ProtocolError("reset takes no fields")
+        return {"type": "reset"}
+    if kind != "input":
+        raise ProtocolError(f"unknown message type {kind!r}"[:100])
+    unknown = set(msg) - FIELDS
+    if unknown:
+        raise ProtocolError(f"unknown field(s) {sorted(unknown)[:5]}"[:200])
+    out = {"type": "input"}
+    if "move" in msg:
+        move = _pair(msg["move"], "move", -1.0, 1.0)
+        n = math.hypot(*move)
+        out["move"] = [m / n for m in move] if n > 1.0 else move
+    if "camera" in msg:
+        cam = _pair(msg["camera"], "camera", -1e6, 1e6)
+        n = math.hypot(*cam)
+        if n < 1e-6:
+            raise ProtocolError("camera must be a non-zero direction [x, z]")
+        out["camera"] = [cam[0] / n, cam[1] / n]
+    for k in ("run", "strafe", "crouch"):
+        if k in msg:
+            out[k] = _number(msg[k], k, 0.0, 1.0)
+    if "interact" in msg:
+        if not isinstance(msg["interact"], bool):
+            raise ProtocolError("interact must be true or false")
+        out["interact"] = msg["interact"]
+    return out

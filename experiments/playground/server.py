@@ -1,0 +1,218 @@
+"""The playground's server: an aiohttp application that serves the page and three.js,
+and a WebSocket at ``/ws`` through which each page drives one character; a task steps
+the :class:`~experiments.playground.world.World` at 60 frames a second and sends every
+page its frame.
+
+Messages are those of :mod:`experiments.playground.protocol`; anything else (malformed
+JSON, unknown types, out-of-range or non-finite values, a message over 4 KB, more than
+``RATE`` messages a second from one page) is refused, counted and logged in one line,
+and never reaches the step. A page that disconnects frees its character.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import collections
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+from aiohttp import WSMsgType, web
+
+from experiments.playground import protocol
+from experiments.playground.world import World
+from pfnn_jax import controller
+from pfnn_jax.io.memory import peak_rss_mb
+from pfnn_jax.terrain import grid_xz
+
+WEB = Path(__file__).resolve().parent / "web"
+THREE = WEB / "node_modules" / "three"
+FPS = 60.0
+RATE = 240  # messages a second one page may send (a page sends one a frame)
+LATE_S = 1.5 / FPS  # a frame later than this after its due time is late
+MAX_FRAME_BYTES = 64 << 10  # a larger WebSocket message closes that page's socket (counted)
+MAX_UNANSWERED = 3  # frames in flight to a page (its input after each frame answers one)
+
+
+def three_installed() -> bool:
+    return (THREE / "build" / "three.module.js").is_file()
+
+
+class Playground:
+    """The server's state: the world, the pages (WebSocket -> slot) and the counters."""
+
+    def __init__(self, world: World, *, model: str, rig_name: str, log=None):
+        self.world, self.model, self.rig_name = world, model, rig_name
+        self.pages: dict = {}
+        self.unanswered: dict = {}  # page -> frames sent since its last input message
+        self.free = list(range(world.players))
+        self.refused = collections.Counter()
+        self.log = log or (lambda line: print(line, file=sys.stderr, flush=True))
+        self.frames = self.late = 0
+        self.step_ms = 0.0
+        self.intervals = collections.deque(maxlen=600)
+        self.last = None  # the newest frame's outputs
+        self.stop = asyncio.Event()
+
+    # --- the step loop ---------------------------------------------------------------
+    async def run(self, max_frames: int | None = None):
+        t0 = time.perf_counter()
+        prev = None
+        while not self.stop.is_set():
+            due = t0 + self.frames / FPS
+            now = time.perf_counter()
+            if now < due:
+                await asyncio.sleep(due - now)
+            now = time.perf_counter()
+            if now - due > LATE_S:
+                self.late += 1
+                if now - due > 0.25:  # far behind (a stall): start the clock again
+                    t0 = now - self.frames / FPS
+            if prev is not None:
+                self.intervals.append(now - prev)
+            prev = now
+            s = time.perf_counter()
+            self.last = self.world.step()
+            self.step_ms = 1000.0 * (time.perf_counter() - s)
+            self.frames += 1
+            await self.broadcast()
+            if max_frames is not None and self.frames >= max_frames:
+                break
+
+    def hud(self) -> dict:
+        iv = np.asarray(self.intervals) if self.intervals else np.asarray([1.0 / FPS])
+        return {"step_ms": round(self.step_ms, 2), "fps": round(float(1.0 / np.mean(iv)), 1),
+                "p99_interval_ms": round(float(np.percentile(iv, 99) * 1000), 1), "late": self.late,
+                "frames": self.frames, "peak_mb": round(peak_rss_mb()), "refused": sum(self.refused.values()),
+                "resets": self.world.resets, "model": self.model, "rig": self.rig_name,
+                "characters": len(self.shown())}
+
+    def shown(self) -> list[int]:
+        """The slots on screen: the driven ones and the crowd."""
+        w = self.world
+        return sorted(self.pages.values()) + list(range(w.players, w.n))
+
+    def frame_message(self, slot: int | None) -> str:
+        out, w = self.last, self.world
+        chars = [{"id": i, "gpos": np.round(out["gpos"][i].astype(np.float64), 1).ravel().tolist(),
+                  "contacts": np.round(out["contacts"][i].astype(np.float64), 2).tolist(),
+                  "phase": round(float(out["phase"][i]), 3)}
+                 for i in self.shown()]
+        msg = {"type": "frame", "frame": self.frames, "you": slot, "chars": chars,
+               "boxes": {"pos": np.round(out["box_pos"].astype(np.float64), 1).ravel().tolist(),
+                         "yaw": np.round(out["box_yaw"].astype(np.float64), 4).tolist()},
+               "hud": self.hud()}
+        if slot is not None:
+            names = [it.name for it in w.spec.interactions]
+            a = int(out["active"][slot])
+            tr = w.trajectory(slot)
+            gait = np.asarray(w.state.chars.traj_gait[slot, controller.NOW])
+            msg.update(reach=[n for n, r in zip(names, out["reach"][slot], strict=True) if r],
+                       active=names[a] if a >= 0 else None,
+                       traj={"pos": np.round(tr["pos"].astype(np.float64), 1).ravel().tolist(),
+                             "dir": np.round(tr["dir"].astype(np.float64), 3).ravel().tolist()},
+                       root=np.round(out["root_pos"][slot].astype(np.float64), 1).tolist(),
+                       gait=["stand", "walk", "jog", "crouch", "jump", "bump"][int(np.argmax(gait))])
+        return json.dumps(msg, allow_nan=False)
+
+    async def broadcast(self):
+        for ws, slot in list(self.pages.items()):
+            if ws.closed:
+                continue
+            if self.unanswered.get(ws, 0) >= MAX_UNANSWERED and self.frames % 30:
+                continue  # a page that draws slower than 60 fps gets the newest frames only
+                # (and one every half second whatever it answers, so a page never stalls)
+            self.unanswered[ws] = self.unanswered.get(ws, 0) + 1
+            try:
+                await ws.send_str(self.frame_message(slot))
+            except (ConnectionError, RuntimeError):
+                pass
+
+    def hello(self, slot: int) -> dict:
+        w, rig = self.world, self.world.cspec.rig
+        x, z = grid_xz(w.terrain)
+        k = max(1, int(math.ceil(len(x) / 128)))
+        h = np.asarray(w.terrain.heights, np.float64)[::k, ::k]
+        lh, lt, rh, rt = rig.contact_joints
+        return {"type": "hello", "you": slot, "parents": [int(p) for p in rig.parents],
+                "names": list(rig.names), "feet": [int(lh), int(lt), int(rh), int(rt)],
+                "boxes": {"names": list(w.spec.names[:w.spec.n_boxes]),
+                          "half": np.round(np.asarray(w.spec.box_half, np.float64), 1).tolist()},
+                "interactions": [it.name for it in w.spec.interactions],
+                "terrain": {"x": np.round(x[::k], 1).tolist(), "z": np.round(z[::k], 1).tolist(),
+                            "h": np.round(h, 1).ravel().tolist()},
+                "model": self.model, "rig": self.rig_name, "fps": FPS}
+
+    # --- the pages -------------------------------------------------------------------
+    def refuse(self, why: str, page: str):
+        self.refused[why.split(" ")[0]] += 1
+        self.log(f"playground: refused a message from {page}: {why}")
+
+    async def socket(self, request):
+        ws = web.WebSocketResponse(max_msg_size=MAX_FRAME_BYTES, heartbeat=20.0)
+        await ws.prepare(request)
+        page = request.remote or "?"
+        if not self.free:
+            await ws.send_str(json.dumps({"type": "full", "players": self.world.players}))
+            await ws.close()
+            return ws
+        slot = self.free.pop(0)
+        self.world.reset(slot)
+        self.pages[ws] = slot
+        window, count = time.monotonic(), 0
+        try:
+            try:
+                await ws.send_str(json.dumps(self.hello(slot)))
+            except ConnectionError:
+                return ws
+            async for msg in ws:
+                now = time.monotonic()
+                if now - window >= 1.0:
+                    window, count = now, 0
+                count += 1
+                if count > RATE:
+                    if count == RATE + 1:
+                        self.refuse(f"rate: more than {RATE} messages a second", page)
+                    else:
+                        self.refused["rate"] += 1
+                    continue
+                if msg.type != WSMsgType.TEXT:
+                    if msg.type in (WSMsgType.BINARY,):
+                        self.refuse("binary: messages are JSON text", page)
+                    continue
+                try:
+                    m = protocol.parse(msg.data)
+                except protocol.ProtocolError as e:
+                    self.refuse(str(e), page)
+                    continue
+                self.unanswered[ws] = 0
+                if m["type"] == "reset":
+                    self.world.reset(slot)
+                else:
+                    self.world.sticks[slot].update(m)
+            if ws.exception() is not None:
+                self.refuse(f"closed: {type(ws.exception()).__name__}: {ws.exception()}"[:200], page)
+        finally:
+            self.pages.pop(ws, None)
+            self.unanswered.pop(ws, None)
+            self.world.reset(slot)
+            self.free.append(slot)
+            self.free.sort()
+        return ws
+
+
+async def _index(request):
+    return web.FileResponse(WEB / "index.html")
+
+
+def make_app(pg: Playground) -> web.Application:
+    app = web.Application()
+    app.router.add_get("/", _index)
+    app.router.add_get("/ws", pg.socket)
+    app.router.add_static("/web/", WEB, follow_symlinks=False)
+    if three_installed():
+        app.router.add_static("/three/", THREE, follow_symlinks=False)
+    return app

@@ -1,0 +1,180 @@
+"""The playground's world: one scene (the demo's door, chairs and box, or flat ground)
+with a slot for every driven character and every crowd character, stepped one 60 fps
+frame at a time by the same :func:`pfnn_jax.scene.step` as the scripted runs (one
+vmapped step for all of them).
+
+The host side only turns inputs into the step's :class:`~pfnn_jax.controller.Control`
+and keeps three things the step does not know: which slot a page drives, the
+interactions a player has asked for (an interaction starts only while its player holds
+the interact key in reach: the other interactions are marked done for that frame), and a
+reset for a character whose state stops being finite (counted, never shown).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from pfnn_jax import controller, host, scene
+from pfnn_jax.io.errors import InputError
+
+ARM_SECONDS = 1.0  # an interact press keeps the interactions in reach armed this long
+
+
+@dataclasses.dataclass
+class Stick:
+    """One slot's latest input (the protocol's ``input`` fields)."""
+
+    move: tuple = (0.0, 0.0)
+    camera: tuple = (0.0, 1.0)
+    run: float = 0.0
+    strafe: float = 0.0
+    crouch: float = 0.0
+    interact: bool = False
+
+    def update(self, msg: dict) -> None:
+        for k in ("move", "camera", "run", "strafe", "crouch", "interact"):
+            if k in msg:
+                setattr(self, k, tuple(msg[k]) if isinstance(msg[k], list) else msg[k])
+
+
+def build_scene(kind: str, cspec, terrain):
+    """(objects, interactions, starts of the driven slots) of a scene kind: ``demo`` (the
+    door, two chairs and a box of ``demo_scene``) or ``flat`` (no objects)."""
+    from experiments.demo_scene import playground
+
+    if kind == "demo":
+        objects, interactions, _ = playground(terrain, cspec.rig)
+        return objects, interactions
+    if kind == "flat":
+        return [], []
+    raise InputError(f"--scene {kind!r}: demo or flat")
+
+
+class World:
+    """``World(cspec, terrain, objects, interactions, players=4, crowd=0)``; ``step()``
+    advances one frame and returns the frame's arrays (numpy)."""
+
+    def __init__(self, cspec, terrain, objects, interactions, *, players: int = 4, crowd: int = 0,
+                 centre=(0.0, 600.0)):
+        if players < 1 or crowd < 0 or players + crowd > 1024:
+            raise InputError(f"--crowd {crowd}: 0 to {1024 - players}")
+        self.cspec, self.terrain = cspec, terrain
+        self.spec, ost = scene.make_scene(cspec, terrain, objects, interactions)
+        self.players, self.crowd = players, crowd
+        self.n = players + crowd
+        self.centre = np.asarray(centre, np.float64)
+        ring = [(self.centre[0] + r * math.sin(a), self.centre[1] + r * math.cos(a))
+                for r, a in self._crowd_paths()]
+        self.starts = np.array([[45.0 + 120.0 * i, 0.0, 0.0] for i in range(players)]
+                               + [[x, 0.0, z] for x, z in ring], np.float32).reshape(-1, 3)
+        self.state = scene.initial_state(self.spec, ost, self.starts)
+        self._fresh = self.state
+        self.sticks = [Stick() for _ in range(self.n)]
+        n_i = len(self.spec.interactions)
+        self.armed_until = np.zeros((self.n, n_i))
+        self.time = 0.0
+        self.resets = 0
+        self._step = jax.jit(scene.step)
+        self._reset = jax.jit(_reset_slots)
+        self._zones = _zones(self.spec)
+        self.last_gpos = np.broadcast_to(self.starts[:, None, :], (self.n, cspec.rig.n_joints, 3)).copy()
+
+    def _crowd_paths(self):
+        """(radius, start angle) of each crowd character's circle around the centre."""
+        return [(250.0 + 90.0 * (k % 4), 2 * math.pi * k / max(self.crowd, 1)) for k in range(self.crowd)]
+
+    def controls(self) -> controller.Control:
+        """The step's controls (leading axis: the slots)."""
+        move = np.zeros((self.n, 2), np.float32)
+        cam = np.zeros((self.n, 3), np.float32)
+        run, strafe, crouch = (np.zeros(self.n, np.float32) for _ in range(3))
+        for i, s in enumerate(self.sticks[:self.players]):
+            move[i], cam[i] = s.move, (s.camera[0], 0.0, s.camera[1])
+            run[i], strafe[i], crouch[i] = s.run, s.strafe, s.crouch
+        if self.crowd:
+            root = np.asarray(self.state.chars.traj_pos[self.players:, controller.NOW])
+            d = root[:, [0, 2]] - self.centre
+            r = np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-3)
+            want = np.array([p[0] for p in self._crowd_paths()])[:, None]
+            tangent = np.stack([d[:, 1], -d[:, 0]], 1) / r
+            heading = tangent + 0.01 * (want - r) * d / r  # along the circle, back onto it
+            heading /= np.linalg.norm(heading, axis=1, keepdims=True)
+            cam[self.players:] = np.stack([heading[:, 0], np.zeros(self.crowd), heading[:, 1]], 1)
+            move[self.players:] = (0.0, 0.6)
+        f = host.to_device
+        responsive = np.zeros(self.n, np.float32)
+        return controller.Control(f(move), f(cam), f(run), f(strafe), f(crouch), f(responsive))
+
+    def in_reach(self, out_root) -> np.ndarray:
+        """(slots, interactions) whether each character stands in each interaction's zone."""
+        if not len(self._zones["radius"]):
+            return np.zeros((self.n, 0), bool)
+        box_pos, box_yaw = np.asarray(self.state.box_pos), np.asarray(self.state.box_yaw)
+        ob = self._zones["obj"]
+        c, s = np.cos(box_yaw[ob]), np.sin(box_yaw[ob])
+        zx, zz = self._zones["zone"][:, 0], self._zones["zone"][:, 1]
+        centre = box_pos[ob][:, [0, 2]] + np.stack([c * zx + s * zz, -s * zx + c * zz], 1)
+        dist = np.linalg.norm(out_root[:, None, [0, 2]] - centre[None], axis=-1)
+        return dist < self._zones["radius"][None]
+
+    def step(self) -> dict:
+        """One frame for every slot; returns the frame's outputs as numpy arrays, with
+        ``reach`` (slots, interactions) and ``reset`` (slots,) the characters reset."""
+        root_before = np.asarray(self.state.chars.traj_pos[:, controller.NOW])
+        reach = self.in_reach(root_before)
+        for i, s in enumerate(self.sticks[:self.players]):
+            if s.interact:
+                self.armed_until[i][reach[i]] = self.time + ARM_SECONDS
+        armed = self.armed_until > self.time
+        armed[self.players:] = False
+        state = dataclasses.replace(self.state, done=jnp.asarray(~armed))
+        new, out = self._step(self.spec, state, self.controls())
+        out = jax.device_get(out)
+        active = np.asarray(out["active"])
+        self.armed_until[active >= 0] = 0.0  # started (or running): armed no longer
+        bad = ~np.all(np.isfinite(out["gpos"].reshape(self.n, -1)), axis=1)
+        if bad.any():  # never shown: the frame keeps the slot's last finite pose
+            self.resets += int(bad.sum())
+            new = self._reset(new, self._fresh, jnp.asarray(bad))
+            out["gpos"] = np.array(out["gpos"])
+            out["gpos"][bad] = self.last_gpos[bad]
+        self.last_gpos = np.array(out["gpos"])
+        self.state = new
+        self.time += scene.DT
+        out["reach"], out["reset"] = reach, bad
+        return out
+
+    def reset(self, slot: int) -> None:
+        mask = np.zeros(self.n, bool)
+        mask[slot] = True
+        self.state = self._reset(self.state, self._fresh, jnp.asarray(mask))
+        self.sticks[slot] = Stick()
+
+    def trajectory(self, slot: int) -> dict:
+        """Slot's trajectory as the network sees it: every 10th point, past and future."""
+        pos = np.asarray(self.state.chars.traj_pos[slot])[::10]
+        d = np.asarray(self.state.chars.traj_dir[slot])[::10]
+        return {"pos": pos, "dir": d}
+
+
+def _reset_slots(state, fresh, mask):
+    """``state`` with the characters under ``mask`` (C,) put back to ``fresh``'s."""
+    def pick(a, b):
+        m = mask.reshape((-1,) + (1,) * (a.ndim - 1))
+        return jnp.where(m, b, a)
+
+    chars = jax.tree_util.tree_map(pick, state.chars, fresh.chars)
+    return dataclasses.replace(state, chars=chars, active=jnp.where(mask, -1, state.active),
+                               t=jnp.where(mask, 0.0, state.t), ik_w=jnp.where(mask, 0.0, state.ik_w))
+
+
+def _zones(spec) -> dict:
+    n = len(spec.interactions)
+    tb = spec.table
+    return {"obj": np.asarray(tb["obj"])[:n], "zone": np.asarray(tb["zone"])[:n],
+            "radius": np.asarray(tb["radius"])[:n]}

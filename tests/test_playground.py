@@ -1,0 +1,313 @@
+"""The live playground: its messages (protocol), its world (one scene step for every
+slot, resets of non-finite characters), the server over a real WebSocket (hello, frames,
+driving, interactions, refused messages, several pages), the command's errors, and the
+page in headless Chromium (it draws; the keyboard drives the character)."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import math
+import socket
+import threading
+import time
+
+import jax
+import numpy as np
+import pytest
+
+from experiments import playground
+from experiments.playground import protocol, server
+from experiments.playground.world import World, build_scene
+from pfnn_jax import controller
+from pfnn_jax.io import export
+from pfnn_jax.terrain import procedural
+from tests.conftest import NETWORK, require_shared
+
+# --- protocol ---------------------------------------------------------------------
+
+def test_protocol_takes_the_documented_messages():
+    m = protocol.parse(json.dumps({"type": "input", "move": [0.6, 0.8], "camera": [0, 2], "run": 1,
+                                   "strafe": 0.5, "crouch": 0, "interact": True}))
+    assert m == {"type": "input", "move": [0.6, 0.8], "camera": [0.0, 1.0], "run": 1.0, "strafe": 0.5,
+                 "crouch": 0.0, "interact": True}
+    assert protocol.parse('{"type": "input"}') == {"type": "input"}
+    assert protocol.parse('{"type": "reset"}') == {"type": "reset"}
+    long = protocol.parse('{"type": "input", "move": [1, 1]}')["move"]
+    assert math.hypot(*long) == pytest.approx(1.0)  # a diagonal is not faster
+
+
+@pytest.mark.parametrize("text, why", [
+    ("{", "not JSON"), ("[1]", "a JSON object"), ('{"type": "fly"}', "unknown message type"),
+    ('{"type": "input", "speed": 3}', "unknown field"), ('{"type": "input", "move": [0, NaN]}', "finite"),
+    ('{"type": "input", "move": [0, 2]}', "[-1, 1]"), ('{"type": "input", "run": true}', "finite number"),
+    ('{"type": "input", "move": [0]}', "list of 2"), ('{"type": "input", "camera": [0, 0]}', "non-zero"),
+    ('{"type": "input", "interact": 1}', "true or false"), ('{"type": "reset", "x": 1}', "no fields"),
+    ("[" * 5000, "bytes"), ('{"type": "input", "crouch": 1e400}', "finite"),
+])
+def test_protocol_refuses_everything_else(text, why):
+    with pytest.raises(protocol.ProtocolError, match=__import__("re").escape(why)):
+        protocol.parse(text)
+
+
+# --- the world ----------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def holden():
+    require_shared(NETWORK)
+    params, norm, info = export.load_network(NETWORK)
+    return controller.make_spec(params, norm, rig=info["rig"])
+
+
+@pytest.fixture(scope="module")
+def random_spec():
+    from pfnn_jax import network
+
+    params = jax.tree_util.tree_map(np.asarray, network.init_pfnn(jax.random.PRNGKey(3)))
+    norm = {"Xmean": np.zeros(342, np.float32), "Xstd": np.full(342, 20.0, np.float32),
+            "Ymean": np.zeros(311, np.float32), "Ystd": np.ones(311, np.float32)}
+    pose = np.zeros((31, 3), np.float32)
+    pose[:, 1] = np.linspace(95, 5, 31)
+    norm["Ymean"][32:32 + 93] = pose.ravel()
+    return controller.make_spec(params, norm)
+
+
+def test_a_non_finite_character_is_reset_counted_and_never_shown(random_spec):
+    terr = procedural("flat", size=128)
+    w = World(random_spec, terr, [], [], players=2, crowd=1)
+    w.step()
+    good = w.last_gpos.copy()
+    import dataclasses
+
+    bad_chars = jax.tree_util.tree_map(lambda a: a.at[1].set(np.nan) if a.dtype.kind == "f" else a,
+                                       w.state.chars)
+    w.state = dataclasses.replace(w.state, chars=bad_chars)
+    out = w.step()
+    assert w.resets >= 1 and bool(out["reset"][1]) and not out["reset"][0]
+    assert np.all(np.isfinite(out["gpos"])) and np.allclose(out["gpos"][1], good[1])
+    out = w.step()  # the reset character stands at its start again
+    assert np.all(np.isfinite(out["gpos"])) and not out["reset"].any()
+    assert np.linalg.norm(out["root_pos"][1][[0, 2]] - w.starts[1][[0, 2]]) < 5.0
+
+
+# --- the server over a real socket ----------------------------------------------------
+
+class Running:
+    """A playground served on a free port in a thread of its own."""
+
+    def __init__(self, pg):
+        self.pg, self.port = pg, None
+        ready = threading.Event()
+
+        def go():
+            self.loop = asyncio.new_event_loop()
+            asyncio.set_event_loop(self.loop)
+            self.loop.run_until_complete(playground.serve(
+                pg, "127.0.0.1", 0, ready=lambda p: (setattr(self, "port", p), ready.set())))
+
+        self.thread = threading.Thread(target=go, daemon=True)
+        self.thread.start()
+        assert ready.wait(120), "the playground did not start"
+
+    def close(self):
+        self.loop.call_soon_threadsafe(self.pg.stop.set)
+        self.thread.join(30)
+
+
+@pytest.fixture(scope="module")
+def demo(holden):
+    from experiments.demo_scene import rugged_terrain
+
+    terr = rugged_terrain()
+    objects, interactions = build_scene("demo", holden, terr)
+    pg = server.Playground(World(holden, terr, objects, interactions, players=3, crowd=2),
+                           model="network", rig_name="cmu31", log=lambda line: None)
+    pg.world.step()  # compiled before the clock starts
+    r = Running(pg)
+    yield r
+    r.close()
+
+
+async def _client(port):
+    import aiohttp
+
+    session = aiohttp.ClientSession()
+    ws = await session.ws_connect(f"http://127.0.0.1:{port}/ws", max_msg_size=1 << 24)
+    hello = json.loads((await ws.receive()).data)
+    return session, ws, hello
+
+
+async def _frame(ws):
+    while True:
+        m = await asyncio.wait_for(ws.receive(), 10)
+        d = json.loads(m.data)
+        if d["type"] == "frame":
+            return d
+
+
+async def _drive(ws, seconds, **stick):
+    """Answer every frame with this stick for ``seconds`` of server frames; the last frame."""
+    f = await _frame(ws)
+    end = f["frame"] + int(seconds * 60)
+    while f["frame"] < end:
+        await ws.send_str(json.dumps({"type": "input", **stick}))
+        f = await _frame(ws)
+    return f
+
+
+def run(coro):
+    return asyncio.new_event_loop().run_until_complete(coro)
+
+
+def test_hello_then_frames_and_the_stick_moves_the_character(demo):
+    async def go():
+        session, ws, hello = await _client(demo.port)
+        try:
+            assert hello["type"] == "hello" and len(hello["parents"]) == 31
+            assert "door" in hello["boxes"]["names"]
+            assert hello["interactions"] == ["open_door", "sit_chair_a", "sit_chair_b", "push_box"]
+            start = await _drive(ws, 0.3, move=[0, 0], camera=[0, 1])
+            walked = await _drive(ws, 2.0, move=[0, 1], camera=[0, 1])
+            d = np.subtract(walked["root"], start["root"])
+            assert d[2] > 100.0 and abs(d[0]) < 0.5 * d[2], d  # > 1 m along the camera (+z)
+            stopped = await _drive(ws, 1.0, move=[0, 0], camera=[0, 1])
+            later = await _drive(ws, 0.25, move=[0, 0], camera=[0, 1])
+            rest = np.linalg.norm(np.subtract(later["root"], stopped["root"])[[0, 2]]) / 0.25
+            assert rest < 20.0, rest  # cm/s: at rest within a second of the release
+            right = await _drive(ws, 1.5, move=[0, 1], camera=[1, 0])  # the camera turned to +x
+            d = np.subtract(right["root"], later["root"])
+            assert d[0] > 60.0 and abs(d[2]) < d[0], d
+            assert walked["gait"] in ("walk", "jog")
+            assert {c["id"] for c in walked["chars"]} >= {hello["you"], 3, 4}  # the crowd's slots 3, 4
+        finally:
+            await ws.close()
+            await session.close()
+
+    run(go())
+
+
+def test_the_interact_key_in_reach_of_the_door_opens_it(demo):
+    async def go():
+        session, ws, hello = await _client(demo.port)
+        door = hello["boxes"]["names"].index("door")
+        try:
+            await ws.send_str(json.dumps({"type": "reset"}))
+            f = await _drive(ws, 0.2, move=[0, 0], camera=[0, 1])
+            steps = 0
+            while "open_door" not in f["reach"] and steps < 60 * 8:  # walk up to the door
+                dz = 225.0 - f["root"][2]
+                f = await _drive(ws, 1 / 60, move=[0, float(np.clip(dz / 80.0, 0.25, 1.0))], camera=[0, 1])
+                steps += 1
+            assert "open_door" in f["reach"], f["root"]
+            f = await _drive(ws, 0.5, move=[0, 0], camera=[0, 1])  # stand: nothing starts by itself
+            assert f["active"] is None and abs(f["boxes"]["yaw"][door]) < 0.05
+            f = await _drive(ws, 0.1, move=[0, 0], camera=[0, 1], interact=True)
+            assert f["active"] == "open_door"
+            f = await _drive(ws, 3.0, move=[0, 0], camera=[0, 1], interact=False)
+            assert f["boxes"]["yaw"][door] < -1.0  # swung open
+        finally:
+            await ws.close()
+            await session.close()
+
+    run(go())
+
+
+def test_bad_messages_are_refused_counted_and_the_server_keeps_stepping(demo):
+    async def go():
+        session, ws, _ = await _client(demo.port)
+        s2, other, hello2 = await _client(demo.port)  # a second page: its own character
+        try:
+            before = sum(demo.pg.refused.values())
+            for text in ("{", '{"type": "fly"}', '{"type": "input", "move": [NaN, 0]}', "x" * 5000,
+                         '{"type": "input", "run": 7}'):
+                await ws.send_str(text)
+            await ws.send_bytes(b"\x00\x01")
+            f0 = await _frame(ws)
+            for _ in range(1000):  # a flood: a second's worth is refused past the rate
+                await ws.send_str('{"type": "input"}')
+            await asyncio.sleep(0.5)
+            f1 = await _drive(ws, 0.5, move=[0, 0])
+            assert f1["frame"] > f0["frame"]
+            refused = sum(demo.pg.refused.values()) - before
+            assert refused >= 6 + (1000 - server.RATE) - 5, dict(demo.pg.refused)
+            assert hello2["you"] != f1["you"]
+            await ws.send_str("y" * (server.MAX_FRAME_BYTES + 10))  # over the socket's limit: closed
+            m = await asyncio.wait_for(ws.receive(), 10)
+            while m.type.name == "TEXT":
+                m = await asyncio.wait_for(ws.receive(), 10)
+            assert m.type.name in ("CLOSE", "CLOSED", "CLOSING")
+            g0 = await _drive(other, 0.1, move=[0, 0])  # the other page still runs
+            g = await _drive(other, 0.5, move=[0, 0])
+            assert g["frame"] >= g0["frame"] + 30 and g["you"] == hello2["you"]
+            assert demo.pg.refused["closed:"] >= 1
+        finally:
+            await ws.close()
+            await other.close()
+            await session.close()
+            await s2.close()
+
+    run(go())
+
+
+# --- the command's errors ------------------------------------------------------------
+
+def test_the_command_refuses_missing_weights_and_a_port_in_use(tmp_path, capsys, monkeypatch):
+    monkeypatch.setattr(server, "three_installed", lambda: True)
+    assert playground.main(["--weights", str(tmp_path / "nothing")]) == 2
+    assert "no such network folder" in capsys.readouterr().err
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        port = s.getsockname()[1]
+
+        async def go():
+            pg = server.Playground.__new__(server.Playground)
+            pg.stop = asyncio.Event()
+            return await playground.serve(pg, "127.0.0.1", port)
+
+        from pfnn_jax.io.errors import InputError
+        with pytest.raises(InputError, match=f"--port {port}: cannot listen"):
+            run(go())
+
+
+# --- the page in a real browser --------------------------------------------------------
+
+@pytest.fixture
+def browser():
+    from experiments.playground.browser import Browser, chromium_path
+
+    if chromium_path() is None:
+        pytest.skip("needs Chromium for the playground's page (Debian: apt-get install chromium)")
+    if not server.three_installed():
+        pytest.skip("needs three.js in experiments/playground/web/node_modules (make setup, with npm)")
+    with Browser(width=800, height=450) as b:
+        yield b
+
+
+def test_the_page_draws_and_the_keyboard_drives_the_character(demo, browser, tmp_path):
+    from PIL import Image
+
+    b = browser
+    b.open(f"http://127.0.0.1:{demo.port}/")
+    b.wait_for("window.playground && window.playground.frame && window.playground.frame.root", 90)
+    root = lambda: np.array(b.evaluate("window.playground.frame.root"))
+    b.wait_for("window.playground.frames > 5", 30)
+    time.sleep(1.0)
+    shot = b.screenshot(tmp_path / "page.png")
+    img = np.asarray(Image.open(shot).convert("RGB"), np.float64)
+    assert img.std() > 10  # not blank
+    near = lambda rgb: np.all(np.abs(img - rgb) < 40, axis=-1).sum()
+    assert near([242, 184, 128]) > 30, near([242, 184, 128])  # the driven character (capsules)
+    assert near([107, 75, 45]) > 500, near([107, 75, 45])  # the door, shaded
+    time.sleep(1.0)
+    r0 = root()
+    b.key("KeyW", True)
+    time.sleep(2.0)
+    b.key("KeyW", False)
+    time.sleep(1.5)
+    r1 = root()
+    assert r1[2] - r0[2] > 100.0, (r0, r1)  # more than 1 m in the camera's direction (+z)
+    time.sleep(0.5)
+    assert np.linalg.norm((root() - r1)[[0, 2]]) < 15.0  # at rest
+    hud = b.evaluate("document.getElementById('hud').textContent")
+    assert "fps" in hud and "network (rig cmu31)" in hud
