@@ -11,6 +11,7 @@ from experiments.bench.common import print_table
 from experiments.bench.controller import suite_controller
 from experiments.bench.data import suite_data
 from experiments.bench.kernels import suite_kernels
+from experiments.bench.playground import suite_playground
 from experiments.bench.quality import suite_quality
 from experiments.bench.scene import suite_scene
 from experiments.bench.targets import suite_targets
@@ -19,7 +20,7 @@ from pfnn_jax.io import atomic, runinfo
 
 SUITES = {"kernels": suite_kernels, "data": suite_data, "train": suite_train,
           "controller": suite_controller, "scene": suite_scene, "quality": suite_quality,
-          "targets": suite_targets}
+          "targets": suite_targets, "playground": suite_playground}
 
 
 def main(argv=None):

@@ -1,0 +1,148 @@
+"""``bench --suite playground``: the live playground's server under load, with a headless
+Chromium page on the same machine.
+
+Two runs of ``python -m experiments.playground`` (a process of its own each, Holden's
+network from ``../shared`` or the default run's export):
+
+* ``crowd``: one page in Chromium, one Python client driving a character, and
+  ``--crowd 63`` (64 characters in the scene). From the server's own counters: steps a
+  second, the p99 interval between steps, the share of late frames (over 1.5 frame
+  periods after their due time), peak RSS; the latency from a stick press arriving at
+  the server to the character's root velocity turning towards it (the client presses,
+  waits for the frames to show the turn, releases; the median of ``presses``).
+* ``one``: a single driven character and no crowd: the server's CPU use (cores, from
+  /proc) over the run.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import os
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from experiments.paths import REPO, shared_dir
+
+
+def _weights() -> Path:
+    for p in (shared_dir() / "pfnn-release" / "network", REPO / "runs" / "default" / "export"):
+        if p.exists():
+            return p
+    raise FileNotFoundError("needs ../shared/pfnn-release/network or runs/default/export")
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _cpu_seconds(pid: int) -> float:
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def _start(crowd: int, seconds: float):
+    port = _free_port()
+    proc = subprocess.Popen([sys.executable, "-m", "experiments.playground", "--weights", str(_weights()),
+                             "--port", str(port), "--crowd", str(crowd), "--max-seconds", str(seconds)],
+                            cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    for line in proc.stdout:
+        if "open http" in line:
+            return proc, port
+    raise RuntimeError(f"the playground did not start: {proc.wait()}")
+
+
+async def _drive(port: int, seconds: float, presses: int):
+    import aiohttp
+
+    latencies, last = [], None
+    async with aiohttp.ClientSession() as s, s.ws_connect(f"http://127.0.0.1:{port}/ws",
+                                                          max_msg_size=1 << 24) as ws:
+        await ws.receive()  # hello
+
+        async def frame():
+            while True:
+                d = json.loads((await ws.receive()).data)
+                if d["type"] == "frame":
+                    return d
+
+        async def hold(move, cam, frames):
+            f = None
+            for _ in range(frames):
+                f = await frame()
+                await ws.send_str(json.dumps({"type": "input", "move": move, "camera": cam}))
+            return f
+
+        t_end = time.perf_counter() + seconds
+        k = 0
+        while time.perf_counter() < t_end:
+            if k < presses:
+                cam = [float(np.cos(k)), float(np.sin(k))]  # a new direction each press
+                f = await hold([0, 0], cam, 90)  # stand
+                prev = np.asarray(f["root"])
+                t0 = time.perf_counter()
+                await ws.send_str(json.dumps({"type": "input", "move": [0, 1], "camera": cam}))
+                want = np.array([cam[0], cam[1]])
+                while True:
+                    f = await frame()
+                    await ws.send_str(json.dumps({"type": "input", "move": [0, 1], "camera": cam}))
+                    v = (np.asarray(f["root"]) - prev)[[0, 2]]
+                    prev = np.asarray(f["root"])
+                    if np.linalg.norm(v) > 0.3 and v @ want > 0.9 * np.linalg.norm(v):
+                        latencies.append(time.perf_counter() - t0)
+                        break
+                    if time.perf_counter() - t0 > 3:
+                        latencies.append(float("nan"))
+                        break
+                k += 1
+            else:
+                last = await hold([0, 0.5], [0, 1], 30)
+        last = last or await frame()
+    return latencies, last["hud"]
+
+
+def _run(crowd: int, seconds: float, presses: int, page: bool):
+    from experiments.playground.browser import Browser, chromium_path
+
+    proc, port = _start(crowd, seconds + 30)
+    browser = Browser(width=800, height=450) if page and chromium_path() else None
+    try:
+        if browser is not None:
+            browser.open(f"http://127.0.0.1:{port}/")
+            browser.wait_for("window.playground && window.playground.frame", 60)
+        c0, t0 = _cpu_seconds(proc.pid), time.perf_counter()
+        lat, hud = asyncio.run(_drive(port, seconds, presses))
+        cores = (_cpu_seconds(proc.pid) - c0) / (time.perf_counter() - t0)
+    finally:
+        if browser is not None:
+            browser.close()
+        proc.terminate()
+        proc.wait(30)
+    return {"characters": hud["characters"], "seconds": seconds, "frames": hud["frames"],
+            "steps_per_s": round(hud["fps"], 1), "p99_interval_ms": hud["p99_interval_ms"],
+            "late_pct": round(100.0 * hud["late"] / max(hud["frames"], 1), 2), "peak_rss_mb": hud["peak_mb"],
+            "server_cores": round(cores, 3), "step_ms": hud["step_ms"],
+            "press_to_turn_ms_median": round(1000 * float(np.nanmedian(lat)), 1) if lat else None,
+            "press_to_turn_ms_max": round(1000 * float(np.nanmax(lat)), 1) if lat else None,
+            "presses": len(lat), "page": browser is not None}
+
+
+def suite_playground(quick: bool = False) -> dict:
+    secs = 20.0 if quick else 300.0
+    crowd = _run(63, secs, 5 if quick else 20, page=True)
+    one = _run(0, 15.0 if quick else 60.0, 3, page=False)
+    rows = [{"run": "1 driven + crowd 63, page in Chromium", **crowd},
+            {"run": "1 driven, no crowd, no page", **one}]
+    targets = {"60 steps/s": crowd["steps_per_s"] >= 59.0, "p99 <= 20 ms": crowd["p99_interval_ms"] <= 20.0,
+               "late < 0.5%": crowd["late_pct"] < 0.5,
+               "press to turn <= 100 ms": (crowd["press_to_turn_ms_median"] or 1e9) <= 100.0,
+               "RSS <= 600 MiB": crowd["peak_rss_mb"] <= 600, "one driven <= 0.5 core": one["server_cores"] <= 0.5}
+    return {"playground": rows, "summary": {"met": sum(targets.values()), "of": len(targets)},
+            "targets": targets}
