@@ -143,6 +143,7 @@ def suite_playground(quick: bool = False) -> dict:
     targets = {"60 steps/s": crowd["steps_per_s"] >= 59.0, "p99 <= 20 ms": crowd["p99_interval_ms"] <= 20.0,
                "late < 0.5%": crowd["late_pct"] < 0.5,
                "press to turn <= 100 ms": (crowd["press_to_turn_ms_median"] or 1e9) <= 100.0,
-               "RSS <= 600 MiB": crowd["peak_rss_mb"] <= 600, "one driven <= 0.5 core": one["server_cores"] <= 0.5}
+               "RSS <= 600 MiB": crowd["peak_rss_mb"] <= 600,
+               "one driven <= 0.5 core": one["server_cores"] <= 0.5}
     return {"playground": rows, "summary": {"met": sum(targets.values()), "of": len(targets)},
             "targets": targets}
