@@ -1,7 +1,8 @@
 """The live playground: its messages (protocol), its world (one scene step for every
 slot, resets of non-finite characters), the server over a real WebSocket (hello, frames,
 driving, interactions, refused messages, several pages), the command's errors, and the
-page in headless Chromium (it draws; the keyboard drives the character)."""
+page in headless Chromium (it draws; the keyboard drives the character). The tests that
+walk keep away from the door, which the door test needs closed."""
 
 from __future__ import annotations
 
@@ -166,12 +167,13 @@ def test_hello_then_frames_and_the_stick_moves_the_character(demo):
             assert hello["type"] == "hello" and len(hello["parents"]) == 31
             assert "door" in hello["boxes"]["names"]
             assert hello["interactions"] == ["open_door", "sit_chair_a", "sit_chair_b", "push_box"]
-            start = await _drive(ws, 0.3, move=[0, 0], camera=[0, 1])
-            walked = await _drive(ws, 2.0, move=[0, 1], camera=[0, 1])
+            # away from the door (+z), which the door test needs closed
+            start = await _drive(ws, 0.3, move=[0, 0], camera=[0, -1])
+            walked = await _drive(ws, 2.0, move=[0, 1], camera=[0, -1])
             d = np.subtract(walked["root"], start["root"])
-            assert d[2] > 100.0 and abs(d[0]) < 0.5 * d[2], d  # > 1 m along the camera (+z)
-            stopped = await _drive(ws, 1.0, move=[0, 0], camera=[0, 1])
-            later = await _drive(ws, 0.25, move=[0, 0], camera=[0, 1])
+            assert -d[2] > 100.0 and abs(d[0]) < -0.5 * d[2], d  # > 1 m along the camera (-z)
+            stopped = await _drive(ws, 1.0, move=[0, 0], camera=[0, -1])
+            later = await _drive(ws, 0.25, move=[0, 0], camera=[0, -1])
             rest = np.linalg.norm(np.subtract(later["root"], stopped["root"])[[0, 2]]) / 0.25
             assert rest < 20.0, rest  # cm/s: at rest within a second of the release
             right = await _drive(ws, 1.5, move=[0, 1], camera=[1, 0])  # the camera turned to +x
@@ -301,12 +303,12 @@ def test_the_page_draws_and_the_keyboard_drives_the_character(demo, browser, tmp
     assert near([107, 75, 45]) > 500, near([107, 75, 45])  # the door, shaded
     time.sleep(1.0)
     r0 = root()
-    b.key("KeyW", True)
+    b.key("KeyS", True)  # backwards, away from the door (the camera looks along +z)
     time.sleep(2.0)
-    b.key("KeyW", False)
+    b.key("KeyS", False)
     time.sleep(1.5)
     r1 = root()
-    assert r1[2] - r0[2] > 100.0, (r0, r1)  # more than 1 m in the camera's direction (+z)
+    assert r0[2] - r1[2] > 100.0, (r0, r1)  # more than 1 m against the camera's direction
     time.sleep(0.5)
     assert np.linalg.norm((root() - r1)[[0, 2]]) < 15.0  # at rest
     hud = b.evaluate("document.getElementById('hud').textContent")

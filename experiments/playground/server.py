@@ -24,7 +24,6 @@ from aiohttp import WSMsgType, web
 
 from experiments.playground import protocol
 from experiments.playground.world import World
-from pfnn_jax import controller
 from pfnn_jax.io.memory import peak_rss_mb
 from pfnn_jax.terrain import grid_xz
 
@@ -109,7 +108,7 @@ class Playground:
             names = [it.name for it in w.spec.interactions]
             a = int(out["active"][slot])
             tr = w.trajectory(slot)
-            gait = np.asarray(w.state.chars.traj_gait[slot, controller.NOW])
+            gait = w.gait(slot)
             msg.update(reach=[n for n, r in zip(names, out["reach"][slot], strict=True) if r],
                        active=names[a] if a >= 0 else None,
                        traj={"pos": np.round(tr["pos"].astype(np.float64), 1).ravel().tolist(),

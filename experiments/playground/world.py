@@ -13,6 +13,7 @@ reset for a character whose state stops being finite (counted, never shown).
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 
 import jax
@@ -20,6 +21,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from pfnn_jax import controller, host, scene
+from pfnn_jax.compile_options import runtime_jit
 from pfnn_jax.io.errors import InputError
 
 ARM_SECONDS = 1.0  # an interact press keeps the interactions in reach armed this long
@@ -79,8 +81,13 @@ class World:
         self.armed_until = np.zeros((self.n, n_i))
         self.time = 0.0
         self.resets = 0
-        self._step = jax.jit(scene.step)
+        self.root = self.starts.copy()  # each slot's root (the trajectory's now point), cm
         self._reset = jax.jit(_reset_slots)
+        done0 = jnp.zeros((self.n, n_i), bool)
+        shapes = jax.eval_shape(_outputs, self.spec, self.state, self._packed_controls(), done0)[1]
+        self._layout = [(k, v.shape, int(np.prod(v.shape))) for k, v in sorted(shapes.items())]
+        self._step = runtime_jit(functools.partial(_packed_step, layout=tuple(k for k, _, _ in self._layout)))
+
         self._zones = _zones(self.spec)
         self.last_gpos = np.broadcast_to(self.starts[:, None, :], (self.n, cspec.rig.n_joints, 3)).copy()
 
@@ -88,8 +95,18 @@ class World:
         """(radius, start angle) of each crowd character's circle around the centre."""
         return [(250.0 + 90.0 * (k % 4), 2 * math.pi * k / max(self.crowd, 1)) for k in range(self.crowd)]
 
+    def _packed_controls(self) -> jax.Array:
+        """The controls as one (slots, 10) array: move 2, camera 3, run, strafe, crouch,
+        responsive (one transfer a frame instead of six)."""
+        c = self.controls_numpy()
+        return host.to_device(np.concatenate([c[0], c[1], np.stack(c[2:], 1)], 1).astype(np.float32))
+
     def controls(self) -> controller.Control:
         """The step's controls (leading axis: the slots)."""
+        return _unpack_controls(self._packed_controls())
+
+    def controls_numpy(self):
+        """(move, camera, run, strafe, crouch, responsive) numpy arrays, one row a slot."""
         move = np.zeros((self.n, 2), np.float32)
         cam = np.zeros((self.n, 3), np.float32)
         run, strafe, crouch = (np.zeros(self.n, np.float32) for _ in range(3))
@@ -97,7 +114,7 @@ class World:
             move[i], cam[i] = s.move, (s.camera[0], 0.0, s.camera[1])
             run[i], strafe[i], crouch[i] = s.run, s.strafe, s.crouch
         if self.crowd:
-            root = np.asarray(self.state.chars.traj_pos[self.players:, controller.NOW])
+            root = self.root[self.players:]
             d = root[:, [0, 2]] - self.centre
             r = np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-3)
             want = np.array([p[0] for p in self._crowd_paths()])[:, None]
@@ -106,9 +123,7 @@ class World:
             heading /= np.linalg.norm(heading, axis=1, keepdims=True)
             cam[self.players:] = np.stack([heading[:, 0], np.zeros(self.crowd), heading[:, 1]], 1)
             move[self.players:] = (0.0, 0.6)
-        f = host.to_device
-        responsive = np.zeros(self.n, np.float32)
-        return controller.Control(f(move), f(cam), f(run), f(strafe), f(crouch), f(responsive))
+        return move, cam, run, strafe, crouch, np.zeros(self.n, np.float32)
 
     def in_reach(self, out_root) -> np.ndarray:
         """(slots, interactions) whether each character stands in each interaction's zone."""
@@ -125,16 +140,19 @@ class World:
     def step(self) -> dict:
         """One frame for every slot; returns the frame's outputs as numpy arrays, with
         ``reach`` (slots, interactions) and ``reset`` (slots,) the characters reset."""
-        root_before = np.asarray(self.state.chars.traj_pos[:, controller.NOW])
-        reach = self.in_reach(root_before)
+        reach = self.in_reach(self.root)
         for i, s in enumerate(self.sticks[:self.players]):
             if s.interact:
                 self.armed_until[i][reach[i]] = self.time + ARM_SECONDS
         armed = self.armed_until > self.time
         armed[self.players:] = False
-        state = dataclasses.replace(self.state, done=jnp.asarray(~armed))
-        new, out = self._step(self.spec, state, self.controls())
-        out = jax.device_get(out)
+        new, flat = self._step(self.spec, self.state, self._packed_controls(), jnp.asarray(~armed))
+        flat = np.asarray(flat)
+        out, o = {}, 0
+        for k, shape, size in self._layout:
+            out[k] = flat[o:o + size].reshape(shape)
+            o += size
+        out["active"] = out["active"].astype(np.int32)
         active = np.asarray(out["active"])
         self.armed_until[active >= 0] = 0.0  # started (or running): armed no longer
         bad = ~np.all(np.isfinite(out["gpos"].reshape(self.n, -1)), axis=1)
@@ -144,6 +162,8 @@ class World:
             out["gpos"] = np.array(out["gpos"])
             out["gpos"][bad] = self.last_gpos[bad]
         self.last_gpos = np.array(out["gpos"])
+        self.root = np.where(bad[:, None], self.starts, out["root_now"])
+        self.last = out
         self.state = new
         self.time += scene.DT
         out["reach"], out["reset"] = reach, bad
@@ -156,10 +176,33 @@ class World:
         self.sticks[slot] = Stick()
 
     def trajectory(self, slot: int) -> dict:
-        """Slot's trajectory as the network sees it: every 10th point, past and future."""
-        pos = np.asarray(self.state.chars.traj_pos[slot])[::10]
-        d = np.asarray(self.state.chars.traj_dir[slot])[::10]
-        return {"pos": pos, "dir": d}
+        """Slot's trajectory as the network sees it (after the last step): every 10th
+        point, past and future."""
+        return {"pos": self.last["traj_pos"][slot], "dir": self.last["traj_dir"][slot]}
+
+    def gait(self, slot: int) -> np.ndarray:
+        """Slot's gait weights now (stand, walk, jog, crouch, jump, bump)."""
+        return self.last["gait_now"][slot]
+
+
+def _unpack_controls(c) -> controller.Control:
+    return controller.Control(c[:, 0:2], c[:, 2:5], c[:, 5], c[:, 6], c[:, 7], c[:, 8])
+
+
+def _outputs(spec, state, controls, done):
+    """One scene step and what the server shows of it: (new state, {name: array})."""
+    new, out = scene.step(spec, dataclasses.replace(state, done=done), _unpack_controls(controls))
+    chars = new.chars
+    out = {**out, "traj_pos": chars.traj_pos[:, ::10], "traj_dir": chars.traj_dir[:, ::10],
+           "gait_now": chars.traj_gait[:, controller.NOW], "root_now": chars.traj_pos[:, controller.NOW]}
+    return new, out
+
+
+def _packed_step(spec, state, controls, done, *, layout):
+    """:func:`_outputs` with the outputs as ONE float32 array (in ``layout``'s order):
+    every output array of a jitted call crosses to the host on its own."""
+    new, out = _outputs(spec, state, controls, done)
+    return new, jnp.concatenate([jnp.ravel(out[k]).astype(jnp.float32) for k in layout])
 
 
 def _reset_slots(state, fresh, mask):
