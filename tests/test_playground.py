@@ -251,6 +251,80 @@ def test_bad_messages_are_refused_counted_and_the_server_keeps_stepping(demo):
     run(go())
 
 
+def test_the_record_message_writes_bvh_trace_and_metrics(demo, tmp_path):
+    from pfnn_jax.io import bvh
+
+    demo.pg.record_dir = tmp_path / "recordings"
+
+    async def go():
+        session, ws, hello = await _client(demo.port)
+        try:
+            await _drive(ws, 2.5, move=[0, 1], camera=[0, -1])
+            await ws.send_str('{"type": "record"}')
+            while True:
+                m = json.loads((await asyncio.wait_for(ws.receive(), 30)).data)
+                if m["type"] == "recorded":
+                    return m
+                await ws.send_str('{"type": "input", "move": [0, 0]}')
+        finally:
+            await ws.close()
+            await session.close()
+
+    m = run(go())
+    assert "error" not in m and m["frames"] >= 150, m
+    folder = tmp_path / "recordings" / m["path"].split("/")[-1]
+    tr = np.load(folder / "trace.npz")
+    assert tr["gpos"].shape == (m["frames"], 31, 3) and tr["root_pos"].shape == (m["frames"], 3)
+    clip = bvh.read_bvh(folder / "motion.bvh")
+    assert clip.num_frames == m["frames"]
+    met = json.loads((folder / "metrics.json").read_text())
+    assert met["frames"] == m["frames"] and met["non_finite_frames"] == 0
+    assert "foot_skating_cm_per_frame" in met
+    assert met["speed_tracking"]["along_target_cm_per_frame"] > 0.5  # it walked
+
+
+def test_record_dir_is_written_when_the_server_stops_on_sigterm(tmp_path):
+    import os
+    import signal
+    import subprocess
+    import sys
+
+    require_shared(NETWORK)
+    if not server.three_installed():
+        pytest.skip("needs three.js in experiments/playground/web/node_modules (make setup, with npm)")
+    from tests.conftest import REPO
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    out = tmp_path / "session"
+    proc = subprocess.Popen([sys.executable, "-m", "experiments.playground", "--weights", str(NETWORK),
+                             "--scene", "flat", "--port", str(port), "--record", str(out)], cwd=REPO,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            env={**os.environ, "PYTHONPATH": str(REPO)})
+    try:
+        for line in proc.stdout:
+            if "open http" in line:
+                break
+
+        async def go():
+            session, ws, _ = await _client(port)
+            await _drive(ws, 0.5, move=[0, 1], camera=[0, 1])
+            await ws.close()
+            await session.close()
+
+        run(go())
+        t0 = time.time()
+        proc.send_signal(signal.SIGTERM)
+        rest = proc.communicate(timeout=60)[0]
+        assert proc.returncode == 0 and time.time() - t0 < 10, rest
+    finally:
+        proc.kill()
+    assert sorted(p.name for p in (out / "slot0").iterdir() if not p.name.startswith(".")) == [
+        "metrics.json", "motion.bvh", "trace.npz"]
+    assert "wrote" in rest and "slot0" in rest
+
+
 # --- the command's errors ------------------------------------------------------------
 
 def test_the_command_refuses_missing_weights_and_a_port_in_use(tmp_path, capsys, monkeypatch):

@@ -6,7 +6,8 @@ It serves a page on http://127.0.0.1:PORT/ (three.js, installed by ``make setup`
 npm) where the keyboard or a gamepad drives the character through the same scene
 stepper as ``demo_scene``: WASD or the arrows move it relative to the camera, Shift
 runs, Q strafes (faces where the camera looks), C crouches, E interacts (the door, a
-chair, the box, when the page says it is in reach), R resets, and a mouse drag orbits.
+chair, the box, when the page says it is in reach), R resets, F9 records what the
+character did since the last F9 (into ``--record-dir``), and a mouse drag orbits.
 A gamepad's left stick moves, its right stick turns the camera, the right trigger runs,
 the left trigger strafes and A interacts, as in Holden's demo. Each page (browser tab)
 drives its own character in the one shared scene; ``--crowd N`` adds N characters
@@ -44,6 +45,11 @@ def parse_args(argv=None):
     ap.add_argument("--crowd", type=int, default=0, help="autonomous characters (0-256)")
     ap.add_argument("--players", type=int, default=4, help="pages that may drive at once (1-16)")
     ap.add_argument("--max-seconds", type=float, default=None, help="stop after this long")
+    ap.add_argument("--record", default=None, metavar="DIR",
+                    help="write every driven character's whole session into DIR/slot<k>/ "
+                         "(motion.bvh, trace.npz, metrics.json) when the server stops")
+    ap.add_argument("--record-dir", default="runs/playground-recordings",
+                    help="where the page's record button (F9) writes its folders")
     a = ap.parse_args(argv)
     if not (0 <= a.crowd <= 256):
         ap.error(f"--crowd must be in [0, 256], got {a.crowd}")
@@ -75,7 +81,8 @@ def build(args):
     model = Path(args.weights).resolve().name
     if model == "export":
         model = Path(args.weights).resolve().parent.name
-    return Playground(world, model=model, rig_name=rig.name)
+    return Playground(world, model=model, rig_name=rig.name, record_dir=args.record_dir,
+                      record_all=args.record)
 
 
 async def serve(pg, host: str, port: int, *, max_seconds=None, ready=None):
@@ -133,6 +140,10 @@ def _main(argv=None):
     from pfnn_jax.io import compile_cache
 
     compile_cache.enable()
+    if args.record is not None:
+        from pfnn_jax.io import outputs
+
+        outputs.claim(args.record, "playground", [args.weights], create=False)  # refused before serving
     pg = build(args)
     print("playground: compiling the scene step (once per model; cached after)...", flush=True)
     pg.world.step()
@@ -145,6 +156,9 @@ def _main(argv=None):
     asyncio.run(serve(pg, args.host, args.port, max_seconds=args.max_seconds, ready=ready))
     print(f"playground: stopped after {pg.frames} frames ({pg.late} late), "
           f"{sum(pg.refused.values())} messages refused", flush=True)
+    if args.record is not None:
+        for path in pg.save_sessions():
+            print(f"playground: wrote {path}/ (motion.bvh, trace.npz, metrics.json)", flush=True)
     return 0
 
 

@@ -10,6 +10,9 @@ A page sends JSON text messages, each one object with a ``type``:
   ``run`` / ``strafe`` / ``crouch`` in [0, 1]. Every field but ``type`` may be left out
   (it keeps its last value).
 * ``{"type": "reset"}``: put this page's character back at its start.
+* ``{"type": "record"}``: write what this page's character did since it connected (or
+  since its last ``record``, at most the last 10 minutes) into a new folder; the server
+  answers ``{"type": "recorded", "path": ...}`` (or ``"error"``).
 
 The server sends ``{"type": "hello", ...}`` once (the character id, the scene's objects,
 the terrain, the rig's bones) and then ``{"type": "frame", ...}`` every frame.
@@ -53,10 +56,10 @@ def parse(text) -> dict:
     if not isinstance(msg, dict):
         raise ProtocolError("a message is a JSON object")
     kind = msg.get("type")
-    if kind == "reset":
+    if kind in ("reset", "record"):
         if set(msg) != {"type"}:
-            raise ProtocolError("reset takes no fields")
-        return {"type": "reset"}
+            raise ProtocolError(f"{kind} takes no fields")
+        return {"type": kind}
     if kind != "input":
         raise ProtocolError(f"unknown message type {kind!r}"[:100])
     unknown = set(msg) - FIELDS

@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 from aiohttp import WSMsgType, web
 
-from experiments.playground import protocol
+from experiments.playground import protocol, record
 from experiments.playground.world import World
 from pfnn_jax.io.memory import peak_rss_mb
 from pfnn_jax.terrain import grid_xz
@@ -43,7 +43,8 @@ def three_installed() -> bool:
 class Playground:
     """The server's state: the world, the pages (WebSocket -> slot) and the counters."""
 
-    def __init__(self, world: World, *, model: str, rig_name: str, log=None):
+    def __init__(self, world: World, *, model: str, rig_name: str, log=None, record_dir=None,
+                 record_all=None):
         self.world, self.model, self.rig_name = world, model, rig_name
         self.pages: dict = {}
         self.unanswered: dict = {}  # page -> frames sent since its last input message
@@ -55,6 +56,12 @@ class Playground:
         self.intervals = collections.deque(maxlen=600)
         self.last = None  # the newest frame's outputs
         self.stop = asyncio.Event()
+        # the record button's folders (record_dir/<time>-slot<k>), and --record's: every
+        # slot's whole session, written into record_all/slot<k> when the server stops
+        self.record_dir = Path(record_dir) if record_dir else Path("runs") / "playground-recordings"
+        self.record_all = Path(record_all) if record_all else None
+        self.recordings: dict[int, record.Recording] = {}
+        self.sessions: dict[int, record.Recording] = {}
 
     # --- the step loop ---------------------------------------------------------------
     async def run(self, max_frames: int | None = None):
@@ -76,6 +83,10 @@ class Playground:
             s = time.perf_counter()
             self.last = self.world.step()
             self.step_ms = 1000.0 * (time.perf_counter() - s)
+            for slot in self.pages.values():
+                self.recordings[slot].add(self.last, slot)
+                if self.record_all is not None:
+                    self.sessions.setdefault(slot, record.Recording()).add(self.last, slot)
             self.frames += 1
             await self.broadcast()
             if max_frames is not None and self.frames >= max_frames:
@@ -130,6 +141,31 @@ class Playground:
             except (ConnectionError, RuntimeError):
                 pass
 
+    def info(self) -> dict:
+        return {"model": self.model, "scene": [it.name for it in self.world.spec.interactions]}
+
+    def save(self, slot: int) -> dict:
+        """The record button: the slot's frames since it connected or last recorded."""
+        rec = self.recordings.get(slot)
+        folder = self.record_dir / f"{time.strftime('%Y%m%d-%H%M%S')}-slot{slot}"
+        try:
+            path = record.write(folder, rec, self.world.cspec.rig, self.world.terrain, self.info())
+        except (ValueError, OSError) as e:  # nothing yet, a full disk, a folder not ours
+            self.log(f"playground: could not record slot {slot}: {e}")
+            return {"type": "recorded", "error": str(e)[:300]}
+        self.recordings[slot] = record.Recording()
+        self.log(f"playground: recorded slot {slot} ({len(rec.frames)} frames) in {path}")
+        return {"type": "recorded", "path": str(path), "frames": len(rec.frames)}
+
+    def save_sessions(self) -> list[Path]:
+        """``--record DIR``: every slot's whole session into DIR/slot<k> (at the stop)."""
+        written = []
+        for slot, rec in sorted(self.sessions.items()):
+            if rec.frames:
+                written.append(record.write(self.record_all / f"slot{slot}", rec, self.world.cspec.rig,
+                                            self.world.terrain, self.info()))
+        return written
+
     def hello(self, slot: int) -> dict:
         w, rig = self.world, self.world.cspec.rig
         x, z = grid_xz(w.terrain)
@@ -161,6 +197,7 @@ class Playground:
         slot = self.free.pop(0)
         self.world.reset(slot)
         self.pages[ws] = slot
+        self.recordings[slot] = record.Recording()
         window, count = time.monotonic(), 0
         try:
             try:
@@ -190,6 +227,8 @@ class Playground:
                 self.unanswered[ws] = 0
                 if m["type"] == "reset":
                     self.world.reset(slot)
+                elif m["type"] == "record":
+                    await ws.send_str(json.dumps(self.save(slot)))
                 else:
                     self.world.sticks[slot].update(m)
             if ws.exception() is not None:

@@ -194,7 +194,8 @@ def _outputs(spec, state, controls, done):
     new, out = scene.step(spec, dataclasses.replace(state, done=done), _unpack_controls(controls))
     chars = new.chars
     out = {**out, "traj_pos": chars.traj_pos[:, ::10], "traj_dir": chars.traj_dir[:, ::10],
-           "gait_now": chars.traj_gait[:, controller.NOW], "root_now": chars.traj_pos[:, controller.NOW]}
+           "gait_now": chars.traj_gait[:, controller.NOW], "root_now": chars.traj_pos[:, controller.NOW],
+           "facing": chars.traj_dir[:, controller.NOW], "target_vel": chars.target_vel}
     return new, out
 
 

@@ -148,6 +148,9 @@ ws.onmessage = (ev) => {
     state.you = m.you;
     buildTerrain(m.terrain);
     buildBoxes(m.boxes);
+  } else if (m.type === "recorded") {
+    state.recorded = m;
+    state.recordedUntil = performance.now() + 4000;
   } else if (m.type === "full") {
     hudEl.textContent = `the playground is full (${m.players} players)`;
   } else if (m.type === "frame" && state.hello) {
@@ -188,7 +191,11 @@ function showHud(m) {
     `peak memory ${h.peak_mb} MB   refused ${h.refused}   resets ${h.resets}`,
     you ? `phase ${you.phase.toFixed(2)}   gait ${m.gait}${m.active ? "   doing: " + m.active : ""}` : "",
   ].join("\n");
-  if (m.reach && m.reach.length && !m.active) {
+  if (state.recorded && performance.now() < state.recordedUntil) {
+    const r = state.recorded;
+    reachEl.style.display = "block";
+    reachEl.textContent = r.error ? `not recorded: ${r.error}` : `recorded ${r.frames} frames in ${r.path}`;
+  } else if (m.reach && m.reach.length && !m.active) {
     reachEl.style.display = "block";
     reachEl.textContent = `E: ${m.reach.join(", ").replaceAll("_", " ")}`;
   } else reachEl.style.display = "none";
@@ -200,6 +207,7 @@ window.addEventListener("keydown", (e) => {
   keys.add(e.code);
   if (e.code === "KeyE") interactPressed = true;
   if (e.code === "KeyR" && ws.readyState === 1) ws.send(JSON.stringify({ type: "reset" }));
+  if (e.code === "F9" && ws.readyState === 1) { ws.send(JSON.stringify({ type: "record" })); e.preventDefault(); }
   if (e.code.startsWith("Arrow") || e.code === "Space") e.preventDefault();
 });
 window.addEventListener("keyup", (e) => keys.delete(e.code));
