@@ -20,32 +20,12 @@ from pfnn_jax import interactions, stick, terrain
 from pfnn_jax.io import bvh, export
 from pfnn_jax.io.errors import InputError
 from pfnn_jax.rig import CMU31
+from tests.test_bvh import SIMPLE
 
 ODD = ["nan", "inf", "-inf", "1e400", "-1", "0", "x", "{", "}", "[", "]", '"', ",", ":", "*", "",
        "99999999999999999999", "-0", "1e-400", "\x00", "é", "Zrotation", "JOINT", "End", "MOTION"]
 
-SMALL_BVH = """HIERARCHY
-ROOT Hips
-{
-\tOFFSET 0 90 0
-\tCHANNELS 6 Xposition Yposition Zposition Zrotation Yrotation Xrotation
-\tJOINT LeftUpLeg
-\t{
-\t\tOFFSET 10 0 0
-\t\tCHANNELS 3 Zrotation Yrotation Xrotation
-\t\tEnd Site
-\t\t{
-\t\t\tOFFSET 0 -40 0
-\t\t}
-\t}
-}
-MOTION
-Frames: 3
-Frame Time: 0.0166667
-0 90 0 0 0 0 0 0 0
-1 90 0 5 0 0 10 0 0
-2 90 0 10 0 0 20 0 0
-"""
+SMALL_BVH = SIMPLE  # a two-joint clip (tests/test_bvh.py)
 
 CONTROL = json.dumps({"fps": 60, "interpolate": "linear", "keys": [
     {"t": 0, "move": [0, 1], "run": 0}, {"t": 1.5, "move": [0.5, 0.5], "strafe": 1, "camera": [0, 1]},

@@ -244,16 +244,20 @@ def read_hierarchy(path) -> tuple[tuple[str, ...], tuple[int, ...]]:
         raise BvhError(path, 0, f"cannot read: {e}") from None
     if at >= 0:
         head = head[:at + len("MOTION")]
-    if head.startswith(b"\xef\xbb\xbf"):
-        head = head[3:]
-    try:
-        text = head.decode("utf-8")
-    except UnicodeDecodeError as e:
-        line = head[:e.start].count(b"\n") + 1
-        raise BvhError(path, line, f"byte 0x{head[e.start]:02x} is not UTF-8 text "
-                                   "(re-save the file as UTF-8)") from None
-    names, parents, *_ = _parse_hierarchy(text.splitlines(), path)
+    names, parents, *_ = _parse_hierarchy(_text(bytes(head), path).splitlines(), path)
     return tuple(names), tuple(parents)
+
+
+def _text(data: bytes, path) -> str:
+    """BVH bytes as text: UTF-8, with or without a byte-order mark (some Windows exporters)."""
+    if data.startswith(b"\xef\xbb\xbf"):
+        data = data[3:]
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as e:
+        line = data[:e.start].count(b"\n") + 1
+        raise BvhError(path, line, f"byte 0x{data[e.start]:02x} is not UTF-8 text "
+                                   "(re-save the file as UTF-8)") from None
 
 
 def read_bvh(path, *, scale: float = 1.0) -> BvhClip:
@@ -263,15 +267,7 @@ def read_bvh(path, *, scale: float = 1.0) -> BvhClip:
         data = path.read_bytes()
     except OSError as e:
         raise BvhError(path, 0, f"cannot read: {e}") from None
-    if data.startswith(b"\xef\xbb\xbf"):  # a UTF-8 byte-order mark (some Windows exporters)
-        data = data[3:]
-    try:
-        text = data.decode("utf-8")
-    except UnicodeDecodeError as e:
-        line = data[:e.start].count(b"\n") + 1
-        raise BvhError(path, line, f"byte 0x{data[e.start]:02x} is not UTF-8 text "
-                                   "(re-save the file as UTF-8)") from None
-    lines = text.splitlines()
+    lines = _text(data, path).splitlines()
     names, parents, offsets, channels, end_sites, m = _parse_hierarchy(lines, path)
     for j, off in enumerate(offsets):
         if off is None:
