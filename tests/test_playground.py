@@ -214,6 +214,72 @@ def test_the_interact_key_in_reach_of_the_door_opens_it(demo):
     run(go())
 
 
+async def _walk_to(ws, x, z, f, *, near=20.0, seconds=20.0):
+    """Steer towards (x, z) (the camera along the way, the stick forward) until within
+    ``near`` cm; the last frame."""
+    for _ in range(int(seconds * 60)):
+        d = np.array([x, z]) - np.asarray(f["root"])[[0, 2]]
+        dist = float(np.linalg.norm(d))
+        if dist < near:
+            return f
+        f = await _drive(ws, 1 / 60, move=[0, float(np.clip(dist / 80.0, 0.3, 1.0))],
+                         camera=(d / max(dist, 1e-6)).tolist())
+    raise AssertionError(f"did not reach ({x}, {z}): at {f['root']}")
+
+
+def test_a_player_sits_on_a_chair_and_pushes_the_box(demo):
+    """Round the wall (not through the door, which the door test needs closed), sit on
+    chair_a, then push the box: each starts when the interact key is pressed in reach."""
+    async def go():
+        session, ws, hello = await _client(demo.port)
+        box = hello["boxes"]["names"].index("box")
+        try:
+            await ws.send_str(json.dumps({"type": "reset"}))
+            f = await _drive(ws, 0.2, move=[0, 0], camera=[0, 1])
+            for x, z in ((330.0, 150.0), (330.0, 470.0), (160.0, 550.0)):
+                f = await _walk_to(ws, x, z, f)
+            f = await _drive(ws, 0.4, move=[0, 0], camera=[0, 1])
+            assert "sit_chair_a" in f["reach"] and f["active"] is None, (f["reach"], f["root"])
+            f = await _drive(ws, 0.1, move=[0, 0], camera=[0, 1], interact=True)
+            assert f["active"] == "sit_chair_a"
+            low = 1e9
+            for _ in range(90):
+                f = await _drive(ws, 1 / 60, move=[0, 0], interact=False)
+                me = next(c for c in f["chars"] if c["id"] == f["you"])
+                low = min(low, me["gpos"][1])  # the hips' height
+            assert low < 80.0, low  # the hips went down onto the seat
+            for _ in range(60 * 8):  # the clip holds, then the character stands again
+                f = await _drive(ws, 1 / 60, move=[0, 0])
+                if f["active"] is None:
+                    break
+            assert f["active"] is None
+            f = await _walk_to(ws, 160.0, 470.0, f)
+
+            def approach(f):  # the push zone: 75 cm in front of the box, in the box's frame
+                pos, yaw = f["boxes"]["pos"][3 * box:3 * box + 3], f["boxes"]["yaw"][box]
+                bx, bz = pos[0], pos[2]
+                fwd = np.array([np.sin(yaw), np.cos(yaw)])
+                return np.array([bx, bz]) - 75.0 * fwd, fwd
+
+            (x, z), fwd = approach(f)
+            f = await _walk_to(ws, *(np.array([x, z]) - 60.0 * fwd), f)
+            (x, z), fwd = approach(f)
+            f = await _walk_to(ws, x, z, f, near=15.0)
+            f = await _drive(ws, 0.5, move=[0, 0], camera=fwd.tolist())
+            assert "push_box" in f["reach"], (f["reach"], f["root"], f["boxes"]["pos"][3 * box:3 * box + 3])
+            box0 = np.array(f["boxes"]["pos"][3 * box:3 * box + 3])
+            f = await _drive(ws, 0.1, move=[0, 0.3], camera=fwd.tolist(), interact=True)
+            assert f["active"] == "push_box"
+            f = await _drive(ws, 2.0, move=[0, 0.5], camera=fwd.tolist(), interact=False)
+            moved = (np.array(f["boxes"]["pos"][3 * box:3 * box + 3]) - box0)[[0, 2]] @ fwd
+            assert moved > 10.0, moved  # pushed away from the character
+        finally:
+            await ws.close()
+            await session.close()
+
+    run(go())
+
+
 def test_bad_messages_are_refused_counted_and_the_server_keeps_stepping(demo):
     async def go():
         session, ws, _ = await _client(demo.port)

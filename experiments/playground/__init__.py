@@ -11,7 +11,7 @@ character did since the last F9 (into ``--record-dir``), and a mouse drag orbits
 A gamepad's left stick moves, its right stick turns the camera, the right trigger runs,
 the left trigger strafes and A interacts, as in Holden's demo. Each page (browser tab)
 drives its own character in the one shared scene; ``--crowd N`` adds N characters
-walking circles around the chairs.
+walking circles beside the scene.
 
 Modules: :mod:`~experiments.playground.protocol` (the messages),
 :mod:`~experiments.playground.world` (the scene and its slots),

@@ -59,10 +59,12 @@ def build_scene(kind: str, cspec, terrain):
 
 class World:
     """``World(cspec, terrain, objects, interactions, players=4, crowd=0)``; ``step()``
-    advances one frame and returns the frame's arrays (numpy)."""
+    advances one frame and returns the frame's arrays (numpy). The crowd walks circles of
+    1.5 to 3.3 m around ``centre`` (cm), beside the demo's objects (it leaves the box
+    and the doors to the players)."""
 
     def __init__(self, cspec, terrain, objects, interactions, *, players: int = 4, crowd: int = 0,
-                 centre=(0.0, 600.0)):
+                 centre=(-650.0, 600.0)):
         if players < 1 or crowd < 0 or players + crowd > 1024:
             raise InputError(f"--crowd {crowd}: 0 to {1024 - players}")
         self.cspec, self.terrain = cspec, terrain
@@ -93,7 +95,7 @@ class World:
 
     def _crowd_paths(self):
         """(radius, start angle) of each crowd character's circle around the centre."""
-        return [(250.0 + 90.0 * (k % 4), 2 * math.pi * k / max(self.crowd, 1)) for k in range(self.crowd)]
+        return [(150.0 + 60.0 * (k % 4), 2 * math.pi * k / max(self.crowd, 1)) for k in range(self.crowd)]
 
     def _packed_controls(self) -> jax.Array:
         """The controls as one (slots, 10) array: move 2, camera 3, run, strafe, crouch,
