@@ -227,9 +227,12 @@ async def _walk_to(ws, x, z, f, *, near=20.0, seconds=20.0):
     raise AssertionError(f"did not reach ({x}, {z}): at {f['root']}")
 
 
+@pytest.mark.slow  # about 45 s of walking in real time: `make test-all` or `pytest -m slow`
 def test_a_player_sits_on_a_chair_and_pushes_the_box(demo):
     """Round the wall (not through the door, which the door test needs closed), sit on
-    chair_a, then push the box: each starts when the interact key is pressed in reach."""
+    chair_a, then push the box: each starts when the interact key is pressed in reach.
+    The walk stops short of the zone's centre, so that an overshoot under load never
+    touches the box."""
     async def go():
         session, ws, hello = await _client(demo.port)
         box = hello["boxes"]["names"].index("box")
@@ -264,7 +267,7 @@ def test_a_player_sits_on_a_chair_and_pushes_the_box(demo):
             (x, z), fwd = approach(f)
             f = await _walk_to(ws, *(np.array([x, z]) - 60.0 * fwd), f)
             (x, z), fwd = approach(f)
-            f = await _walk_to(ws, x, z, f, near=15.0)
+            f = await _walk_to(ws, *(np.array([x, z]) - 25.0 * fwd), f, near=15.0)
             f = await _drive(ws, 0.5, move=[0, 0], camera=fwd.tolist())
             assert "push_box" in f["reach"], (f["reach"], f["root"], f["boxes"]["pos"][3 * box:3 * box + 3])
             box0 = np.array(f["boxes"]["pos"][3 * box:3 * box + 3])
