@@ -268,10 +268,14 @@ def test_a_player_sits_on_a_chair_and_pushes_the_box(demo):
             f = await _walk_to(ws, *(np.array([x, z]) - 60.0 * fwd), f)
             (x, z), fwd = approach(f)
             f = await _walk_to(ws, *(np.array([x, z]) - 25.0 * fwd), f, near=15.0)
-            f = await _drive(ws, 0.5, move=[0, 0], camera=fwd.tolist())
+            f = await _drive(ws, 0.8, move=[0, 0], camera=fwd.tolist(), strafe=1.0)  # face the box
             assert "push_box" in f["reach"], (f["reach"], f["root"], f["boxes"]["pos"][3 * box:3 * box + 3])
             box0 = np.array(f["boxes"]["pos"][3 * box:3 * box + 3])
-            f = await _drive(ws, 0.1, move=[0, 0.3], camera=fwd.tolist(), interact=True)
+            f = await _drive(ws, 0.1, move=[0, 0], camera=fwd.tolist(), strafe=1.0, interact=True)
+            for _ in range(60):  # armed for a second
+                if f["active"] == "push_box":
+                    break
+                f = await _drive(ws, 1 / 60, move=[0, 0], camera=fwd.tolist(), strafe=1.0, interact=False)
             assert f["active"] == "push_box"
             f = await _drive(ws, 2.0, move=[0, 0.5], camera=fwd.tolist(), interact=False)
             moved = (np.array(f["boxes"]["pos"][3 * box:3 * box + 3]) - box0)[[0, 2]] @ fwd
