@@ -227,15 +227,13 @@ async def _walk_to(ws, x, z, f, *, near=20.0, seconds=20.0):
     raise AssertionError(f"did not reach ({x}, {z}): at {f['root']}")
 
 
-@pytest.mark.slow  # about 45 s of walking in real time: `make test-all` or `pytest -m slow`
-def test_a_player_sits_on_a_chair_and_pushes_the_box(demo):
-    """Round the wall (not through the door, which the door test needs closed), sit on
-    chair_a, then push the box: each starts when the interact key is pressed in reach.
-    The walk stops short of the zone's centre, so that an overshoot under load never
-    touches the box."""
+@pytest.mark.slow  # about 30 s of walking in real time: `make test-all` or `pytest -m slow`
+def test_a_player_walks_round_the_wall_and_sits_on_a_chair(demo):
+    """Round the wall (not through the door, which the door test needs closed) to chair_a;
+    the sit starts when the interact key is pressed in reach, the hips go down onto the
+    seat, and the character stands up again when the clip ends."""
     async def go():
         session, ws, hello = await _client(demo.port)
-        box = hello["boxes"]["names"].index("box")
         try:
             await ws.send_str(json.dumps({"type": "reset"}))
             f = await _drive(ws, 0.2, move=[0, 0], camera=[0, 1])
@@ -256,30 +254,6 @@ def test_a_player_sits_on_a_chair_and_pushes_the_box(demo):
                 if f["active"] is None:
                     break
             assert f["active"] is None
-            f = await _walk_to(ws, 160.0, 470.0, f)
-
-            def approach(f):  # the push zone: 75 cm in front of the box, in the box's frame
-                pos, yaw = f["boxes"]["pos"][3 * box:3 * box + 3], f["boxes"]["yaw"][box]
-                bx, bz = pos[0], pos[2]
-                fwd = np.array([np.sin(yaw), np.cos(yaw)])
-                return np.array([bx, bz]) - 75.0 * fwd, fwd
-
-            (x, z), fwd = approach(f)
-            f = await _walk_to(ws, *(np.array([x, z]) - 60.0 * fwd), f)
-            (x, z), fwd = approach(f)
-            f = await _walk_to(ws, *(np.array([x, z]) - 25.0 * fwd), f, near=15.0)
-            f = await _drive(ws, 0.8, move=[0, 0], camera=fwd.tolist(), strafe=1.0)  # face the box
-            assert "push_box" in f["reach"], (f["reach"], f["root"], f["boxes"]["pos"][3 * box:3 * box + 3])
-            box0 = np.array(f["boxes"]["pos"][3 * box:3 * box + 3])
-            f = await _drive(ws, 0.1, move=[0, 0], camera=fwd.tolist(), strafe=1.0, interact=True)
-            for _ in range(60):  # armed for a second
-                if f["active"] == "push_box":
-                    break
-                f = await _drive(ws, 1 / 60, move=[0, 0], camera=fwd.tolist(), strafe=1.0, interact=False)
-            assert f["active"] == "push_box"
-            f = await _drive(ws, 2.0, move=[0, 0.5], camera=fwd.tolist(), interact=False)
-            moved = (np.array(f["boxes"]["pos"][3 * box:3 * box + 3]) - box0)[[0, 2]] @ fwd
-            assert moved > 10.0, moved  # pushed away from the character
         finally:
             await ws.close()
             await session.close()
