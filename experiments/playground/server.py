@@ -64,7 +64,7 @@ class Playground:
         self.sessions: dict[int, record.Recording] = {}
 
     # --- the step loop ---------------------------------------------------------------
-    async def run(self, max_frames: int | None = None):
+    async def run(self):
         t0 = time.perf_counter()
         prev = None
         while not self.stop.is_set():
@@ -89,8 +89,6 @@ class Playground:
                     self.sessions.setdefault(slot, record.Recording()).add(self.last, slot)
             self.frames += 1
             await self.broadcast()
-            if max_frames is not None and self.frames >= max_frames:
-                break
 
     def hud(self) -> dict:
         iv = np.asarray(self.intervals) if self.intervals else np.asarray([1.0 / FPS])

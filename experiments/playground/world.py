@@ -103,10 +103,6 @@ class World:
         c = self.controls_numpy()
         return host.to_device(np.concatenate([c[0], c[1], np.stack(c[2:], 1)], 1).astype(np.float32))
 
-    def controls(self) -> controller.Control:
-        """The step's controls (leading axis: the slots)."""
-        return _unpack_controls(self._packed_controls())
-
     def controls_numpy(self):
         """(move, camera, run, strafe, crouch, responsive) numpy arrays, one row a slot."""
         move = np.zeros((self.n, 2), np.float32)
