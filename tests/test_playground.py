@@ -91,6 +91,51 @@ def test_a_non_finite_character_is_reset_counted_and_never_shown(random_spec):
     assert np.linalg.norm(out["root_pos"][1][[0, 2]] - w.starts[1][[0, 2]]) < 5.0
 
 
+def _world_walk(w, x, z, *, near=15.0, frames=1500):
+    """Steer slot 0 of a World towards (x, z) until within ``near`` cm."""
+    for _ in range(frames):
+        d = np.array([x, z]) - w.root[0, [0, 2]]
+        dist = float(np.linalg.norm(d))
+        if dist < near:
+            return
+        w.sticks[0].move, w.sticks[0].camera = (0.0, float(np.clip(dist / 80, 0.3, 1.0))), tuple(d / dist)
+        w.step()
+    raise AssertionError(f"did not reach ({x}, {z}): at {w.root[0]}")
+
+
+def test_in_reach_of_the_box_the_interact_key_starts_the_push_and_walking_on_pushes_it(holden):
+    """Round the wall to the box's zone; standing there nothing starts; E starts
+    ``push_box`` (its hands' IK weights rise); walking on moves the box forward, and the
+    character walks on alone when the clip ends."""
+    from experiments.demo_scene import rugged_terrain
+
+    terr = rugged_terrain()
+    objects, interactions = build_scene("demo", holden, terr)
+    w = World(holden, terr, objects, interactions, players=1, crowd=0)
+    push = [i.name for i in w.spec.interactions].index("push_box")
+    box = [o.name for o in objects].index("box")
+    for x, z in ((330.0, 150.0), (330.0, 700.0), (0.0, 760.0), (0.0, 825.0)):
+        _world_walk(w, x, z)
+    w.sticks[0].move, w.sticks[0].camera = (0.0, 0.0), (0.0, 1.0)
+    for _ in range(40):
+        out = w.step()
+    assert out["reach"][0, push] and out["active"][0] == -1, (out["reach"][0], w.root[0])
+    box0 = np.asarray(w.state.box_pos)[box].copy()
+    w.sticks[0].interact = True
+    out = w.step()
+    assert out["active"][0] == push
+    w.sticks[0].interact, w.sticks[0].move = False, (0.0, 0.6)
+    hands = 0.0
+    for _ in range(300):
+        out = w.step()
+        hands = max(hands, float(out["ik_weights"][0].max()))
+        if out["active"][0] == -1:
+            break
+    assert out["active"][0] == -1, "the push did not end"
+    moved = np.asarray(w.state.box_pos)[box] - box0
+    assert hands > 0.9 and moved[2] > 30.0, (hands, moved)
+
+
 # --- the server over a real socket ----------------------------------------------------
 
 class Running:
@@ -228,10 +273,11 @@ async def _walk_to(ws, x, z, f, *, near=20.0, seconds=20.0):
 
 
 @pytest.mark.slow  # about 30 s of walking in real time: `make test-all` or `pytest -m slow`
-def test_a_player_walks_round_the_wall_and_sits_on_a_chair(demo):
+def test_a_player_walks_round_the_wall_sits_on_a_chair_and_pushes_the_box(demo):
     """Round the wall (not through the door, which the door test needs closed) to chair_a;
     the sit starts when the interact key is pressed in reach, the hips go down onto the
-    seat, and the character stands up again when the clip ends."""
+    seat, and the character stands up again when the clip ends; then on to the box,
+    whose push starts with the interact key and moves it as the character walks on."""
     async def go():
         session, ws, hello = await _client(demo.port)
         try:
@@ -254,6 +300,17 @@ def test_a_player_walks_round_the_wall_and_sits_on_a_chair(demo):
                 if f["active"] is None:
                     break
             assert f["active"] is None
+            # on to the box: E in its zone starts the push, walking on pushes it
+            for x, z in ((300.0, 700.0), (0.0, 760.0), (0.0, 825.0)):
+                f = await _walk_to(ws, x, z, f, near=15.0)
+            f = await _drive(ws, 0.5, move=[0, 0], camera=[0, 1])
+            assert "push_box" in f["reach"] and f["active"] is None, (f["reach"], f["root"])
+            box = hello["boxes"]["names"].index("box")
+            z0 = f["boxes"]["pos"][3 * box + 2]
+            f = await _drive(ws, 0.1, move=[0, 0], camera=[0, 1], interact=True)
+            assert f["active"] == "push_box"
+            f = await _drive(ws, 3.5, move=[0, 0.6], camera=[0, 1], interact=False)
+            assert f["boxes"]["pos"][3 * box + 2] - z0 > 30.0, (z0, f["boxes"]["pos"][3 * box:3 * box + 3])
         finally:
             await ws.close()
             await session.close()
