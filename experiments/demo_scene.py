@@ -31,14 +31,14 @@ from experiments import play
 from experiments.paths import REPO, shared_dir
 from experiments.viewer import write_viewer
 from pfnn_jax import compile_options, contacts, controller, host, metrics, scene
-from pfnn_jax.interactions import Interaction, Target, load_clip
 from pfnn_jax.io import atomic, bvh, compile_cache, export, outputs, runinfo
 from pfnn_jax.io.errors import InputError, MissingInput, guard
 from pfnn_jax.io.memory import MemoryLog, one_malloc_arena, peak_rss_mb
-from pfnn_jax.rig import CMU31, EFFECTORS, REFERENCE_HIP_HEIGHT
+from pfnn_jax.rig import EFFECTORS
+from pfnn_jax.scene.file import load_scene
 from pfnn_jax.terrain import Heightmap, procedural, to_trimesh
 
-CLIPS = Path(__file__).resolve().parent / "clips"
+DEMO_SCENE = Path(__file__).resolve().parent / "scenes" / "demo.json"
 
 
 def rugged_terrain(size=512, hscale=3.937007874):
@@ -51,51 +51,12 @@ def rugged_terrain(size=512, hscale=3.937007874):
     return Heightmap(host.to_device(base + w * rough), hscale)
 
 
-def playground(terrain, rig=CMU31):
-    """Objects, interactions and the waypoint script of the demo, for a character on
-    ``rig``: its clips map to the rig's joints, the targets are named by role and their
-    heights scale with the rig's hips height (Holden's character: 93 cm)."""
-    h = lambda x, z: float(terrain.sample(np.asarray(x, np.float32), np.asarray(z, np.float32)))
-    k = rig.hip_height / REFERENCE_HIP_HEIGHT
-    sit = load_clip(CLIPS / "sit.json", rig=rig)
-    door_clip = load_clip(CLIPS / "open_door.json", rig=rig)
-    push_clip = load_clip(CLIPS / "push.json", rig=rig)
-    objects = [
-        scene.Box("wall_left", (-160, h(-160, 300) + 110, 300), (110, 110, 8)),
-        scene.Box("wall_right", (160, h(160, 300) + 110, 300), (110, 110, 8)),
-        scene.Box("door", (0, h(0, 300) + 100, 300), (48, 100, 3), hinge=(-50.0, 300.0),
-                  limits=(-1.6, 0.0)),
-    ]
-    chairs = [("chair_a", 160.0, 600.0), ("chair_b", -160.0, 600.0)]
-    for name, x, z in chairs:
-        g = max(h(x + dx, z + dz) for dx in (-25, 25) for dz in (-25, 25))
-        objects.append(scene.Box(name, (x, g + 22.0, z), (24, 22, 24)))
-        objects.append(scene.Box(name + "_back", (x, g + 70.0, z + 22.0), (24, 26, 3)))
-    objects.append(scene.Box("box", (0, h(0, 900) + 50, 900), (30, 50, 30), mass=25.0, friction=0.6))
-    interactions = [
-        Interaction("open_door", "door", zone=(45.0, -70.0), radius=45.0, facing=(0.0, 1.0),
-                    max_angle=60.0, clip=door_clip, hold=True, anchor=(40.0, -32.0, 0.0),
-                    targets=(Target("right_hand", (40.0, 10.0 * k, -5.0),
-                                    ((0.0, 0.0), (0.15, 1.0), (0.42, 1.0), (0.52, 0.0), (1.0, 0.0))),),
-                    drive=((0.0, 0.0), (0.2, 0.0), (0.45, -0.22), (0.8, -1.5), (1.0, -1.5))),
-    ]
-    for name, _, _ in chairs:
-        interactions.append(Interaction(
-            "sit_" + name, name, zone=(0.0, -50.0), radius=40.0, clip=sit, hold=True,
-            anchor=(0.0, -8.0, np.pi), fade=0.6, collide=False,
-            targets=(Target("hips", (0.0, 38.0 + 55.0 * (k - 1.0), 2.0),
-                            ((0.0, 0.0), (0.25, 1.0), (0.75, 1.0), (1.0, 0.0))),)))
-    interactions.append(Interaction(
-        "push_box", "box", zone=(0.0, -75.0), radius=45.0, facing=(0.0, 1.0), max_angle=50.0,
-        clip=push_clip,
-        targets=(Target("left_hand", (-14.0, 42.0 + 100.0 * (k - 1.0), -31.0),
-                        ((0.0, 0.0), (0.1, 1.0), (0.9, 1.0), (1.0, 0.0))),
-                 Target("right_hand", (14.0, 42.0 + 100.0 * (k - 1.0), -31.0),
-                        ((0.0, 0.0), (0.1, 1.0), (0.9, 1.0), (1.0, 0.0))))))
-    # (x, z, wait seconds after arriving)
-    waypoints = [(45, 225, 3.5), (0, 330, 0), (0, 420, 0), (160, 545, 6.0), (-160, 545, 6.0), (0, 800, 0),
-                 (0, 1060, 0), (300, 1100, 0), (380, 1300, 0)]
-    return objects, interactions, waypoints
+def playground(terrain, rig):
+    """Objects, interactions and the waypoint script of the demo (``experiments/scenes/
+    demo.json``, see :mod:`pfnn_jax.scene.file`), for a character on ``rig``: its clips
+    map to the rig's joints, the targets are named by role and their heights scale with
+    the rig's hips height (Holden's character: 93 cm)."""
+    return load_scene(DEMO_SCENE, terrain, rig)
 
 
 def follow(state: scene.SceneState, leg, wait, waypoints, arrive=25.0):

@@ -34,6 +34,9 @@ def test_protocol_takes_the_documented_messages():
                  "crouch": 0.0, "interact": True}
     assert protocol.parse('{"type": "input"}') == {"type": "input"}
     assert protocol.parse('{"type": "reset"}') == {"type": "reset"}
+    assert protocol.parse('{"type": "switch", "model": 1}') == {"type": "switch", "model": 1}
+    assert protocol.parse('{"type": "switch", "terrain": 2, "model": 0}') == {"type": "switch", "model": 0,
+                                                                               "terrain": 2}
     long = protocol.parse('{"type": "input", "move": [1, 1]}')["move"]
     assert math.hypot(*long) == pytest.approx(1.0)  # a diagonal is not faster
 
@@ -45,6 +48,9 @@ def test_protocol_takes_the_documented_messages():
     ('{"type": "input", "move": [0]}', "list of 2"), ('{"type": "input", "camera": [0, 0]}', "non-zero"),
     ('{"type": "input", "interact": 1}', "true or false"), ('{"type": "reset", "x": 1}', "no fields"),
     ("[" * 5000, "bytes"), ('{"type": "input", "crouch": 1e400}', "finite"),
+    ('{"type": "switch"}', "a model and / or a terrain"), ('{"type": "switch", "model": -1}', "index in [0, 64)"),
+    ('{"type": "switch", "model": true}', "index"), ('{"type": "switch", "terrain": 1.5}', "index"),
+    ('{"type": "switch", "model": 0, "rig": 1}', "a model and / or a terrain"),
 ])
 def test_protocol_refuses_everything_else(text, why):
     with pytest.raises(protocol.ProtocolError, match=__import__("re").escape(why)):
@@ -89,6 +95,17 @@ def test_a_non_finite_character_is_reset_counted_and_never_shown(random_spec):
     out = w.step()  # the reset character stands at its start again
     assert np.all(np.isfinite(out["gpos"])) and not out["reset"].any()
     assert np.linalg.norm(out["root_pos"][1][[0, 2]] - w.starts[1][[0, 2]]) < 5.0
+
+
+def test_crouch_reaches_the_step_only_for_a_network_whose_data_crouched(holden, random_spec):
+    from experiments.playground.world import crouches
+
+    terr = procedural("flat", size=128)
+    assert crouches(holden) and not crouches(random_spec)  # Holden's data: 7.5% crouched; zeros: none
+    for spec, passed in ((holden, 1.0), (random_spec, 0.0)):
+        w = World(spec, terr, [], [], players=1)
+        w.sticks[0].crouch = 1.0
+        assert w.controls_numpy()[4][0] == passed
 
 
 def _world_walk(w, x, z, *, near=15.0, frames=1500):
@@ -318,6 +335,83 @@ def test_a_player_walks_round_the_wall_sits_on_a_chair_and_pushes_the_box(demo):
     run(go())
 
 
+@pytest.fixture(scope="module")
+def switching(holden, random_spec):
+    """A playground offering two models (Holden's, a random one) and two terrains."""
+    from experiments.playground.world import Choices
+
+    terrains = [("flat", lambda: procedural("flat", size=128)), ("slope", lambda: procedural("slope", size=128))]
+    choices = Choices([("network", holden), ("random", random_spec)], terrains, scene="flat", players=2)
+    pg = server.Playground(choices.world(0, 0), model="network", rig_name="cmu31", log=lambda line: None,
+                           choices=choices)
+    pg.world.step()
+    r = Running(pg)
+    yield r
+    r.close()
+
+
+def test_a_page_switches_the_model_and_the_terrain_and_gets_a_new_hello(switching, random_spec):
+    """Two models, two terrains: a switch builds the next world while this one steps,
+    then every page gets a new hello (the world's number, the model, the terrain) and
+    frames of the new world; a second page is switched too; an index out of range
+    refuses the message."""
+    r, pg = switching, switching.pg
+
+    async def go():
+        session, ws, hello = await _client(r.port)
+        s2, other, hello2 = await _client(r.port)
+        try:
+            assert hello["models"] == ["network", "random"] and hello["terrains"] == ["flat", "slope"]
+            assert hello["world"] == 0 and hello["choice"] == {"model": 0, "terrain": 0}
+            await _drive(ws, 0.2, move=[0, 0])
+            before = sum(pg.refused.values())
+            await ws.send_str(json.dumps({"type": "switch", "model": 5}))
+            await ws.send_str(json.dumps({"type": "switch", "model": 1, "terrain": 1}))
+            stepped, new = 0, None
+            while new is None:  # frames keep coming while the next world compiles
+                m = json.loads((await asyncio.wait_for(ws.receive(), 120)).data)
+                if m["type"] == "hello":
+                    new = m
+                elif m["type"] == "frame":
+                    stepped += 1
+                    await ws.send_str(json.dumps({"type": "input"}))
+            assert stepped > 10 and sum(pg.refused.values()) == before + 1
+            assert new["world"] == 1 and new["choice"] == {"model": 1, "terrain": 1} and new["you"] == hello["you"]
+            h = np.asarray(new["terrain"]["h"])
+            assert h.max() - h.min() > 30.0  # the slope (10% over 5 m), not the flat ground
+            f = await _frame(ws)
+            while f.get("world") != 1:
+                f = await _frame(ws)
+            assert f["hud"]["model"] == "random" and pg.world.cspec is random_spec
+            m = json.loads((await asyncio.wait_for(other.receive(), 60)).data)
+            while m["type"] != "hello":
+                m = json.loads((await asyncio.wait_for(other.receive(), 60)).data)
+            assert m["world"] == 1 and m["you"] == hello2["you"]
+        finally:
+            await ws.close()
+            await other.close()
+            await session.close()
+            await s2.close()
+
+    run(go())
+
+
+def test_a_server_with_one_model_refuses_a_switch(demo):
+    async def go():
+        session, ws, hello = await _client(demo.port)
+        try:
+            assert hello["models"] == ["network"] and hello["terrains"] == []
+            before = demo.pg.refused["switch:"]
+            await ws.send_str(json.dumps({"type": "switch", "model": 0, "terrain": 1}))
+            f = await _drive(ws, 0.2, move=[0, 0])
+            assert demo.pg.refused["switch:"] == before + 1 and f["world"] == 0
+        finally:
+            await ws.close()
+            await session.close()
+
+    run(go())
+
+
 def test_bad_messages_are_refused_counted_and_the_server_keeps_stepping(demo):
     async def go():
         session, ws, _ = await _client(demo.port)
@@ -491,3 +585,28 @@ def test_the_page_draws_and_the_keyboard_drives_the_character(demo, browser, tmp
     assert np.linalg.norm((root() - r1)[[0, 2]]) < 15.0  # at rest
     hud = b.evaluate("document.getElementById('hud').textContent")
     assert "fps" in hud and "network (rig cmu31)" in hud
+
+
+def test_in_the_page_t_switches_the_terrain_and_the_page_rebuilds_its_world(switching, browser, tmp_path):
+    from PIL import Image
+
+    b = browser
+    b.open(f"http://127.0.0.1:{switching.port}/")
+    b.wait_for("window.playground && window.playground.frame && window.playground.frame.root", 90)
+    w0, t0 = b.evaluate("[window.playground.hello.world, window.playground.hello.choice.terrain]")
+    assert "T terrain" in b.evaluate("document.getElementById('hud').textContent")
+    relief = ("(g => { g.computeBoundingBox(); return g.boundingBox.max.y - g.boundingBox.min.y; })"
+              "(window.playground.ground[0].geometry)")
+    r0 = b.evaluate(relief)
+    b.key("KeyT", True)
+    b.key("KeyT", False)
+    b.wait_for(f"window.playground.hello.world === {w0 + 1} && window.playground.frame.world === {w0 + 1}", 120)
+    assert b.evaluate("window.playground.hello.choice.terrain") == (t0 + 1) % 2
+    b.wait_for("window.playground.chars.size >= 1", 10)
+    r1 = b.evaluate(relief)
+    assert abs(r1 - r0) > 30.0, (r0, r1)  # flat <-> the 10% slope: the ground mesh was rebuilt
+    joints = b.evaluate("[...window.playground.chars.values()][0].joints.length")
+    assert joints == len(b.evaluate("window.playground.hello.parents"))
+    time.sleep(0.5)
+    img = np.asarray(Image.open(b.screenshot(tmp_path / "switched.png")).convert("RGB"), np.float64)
+    assert img.std() > 10

@@ -18,11 +18,12 @@ def setup(n, frames, network=None):
     ``network``: (params, norm, source) already loaded, else :func:`controller_network`."""
     from experiments import demo_scene
     from pfnn_jax import controller, scene
+    from pfnn_jax.rig import CMU31
 
     params, norm, source = network or controller_network()
     terrain = demo_scene.rugged_terrain()
-    objects, interactions, _ = demo_scene.playground(terrain)
-    cspec = controller.make_spec(params, norm)
+    objects, interactions, _ = demo_scene.playground(terrain, CMU31)  # controller_network's rig
+    cspec = controller.make_spec(params, norm, rig=CMU31)
     spec, ost = scene.make_scene(cspec, terrain, objects, interactions)
     walk = controller.Control.make(move=(0.0, 1.0))
 

@@ -1,5 +1,5 @@
 """Drive a trained character live in the browser:
-``python -m experiments.playground --weights DIR [--scene demo|flat] [--terrain NAME|FILE]
+``python -m experiments.playground --weights DIR [--scene demo|flat|FILE] [--terrain NAME|FILE]
 [--port 8000] [--host 127.0.0.1] [--crowd N]``.
 
 It serves a page on http://127.0.0.1:PORT/ (three.js, installed by ``make setup`` from
@@ -34,11 +34,15 @@ DEFAULT_PORT = 8000
 def parse_args(argv=None):
     ap = argparse.ArgumentParser(prog="python -m experiments.playground", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--weights", required=True, help="an export folder (train_pfnn's export/ or "
-                                                     "Holden's network)")
-    ap.add_argument("--scene", default="demo", choices=("demo", "flat"))
+    ap.add_argument("--weights", required=True, action="append",
+                    help="an export folder (train_pfnn's export/ or Holden's network); repeat it "
+                         "to switch between several from the page (M)")
+    ap.add_argument("--scene", default="demo", help="demo (the door, two chairs, the box), flat "
+                                                    "(no objects) or a scene file (JSON, "
+                                                    "pfnn_jax/scene/file.py)")
     ap.add_argument("--terrain", default=None, help="flat, slope, steps, noise or Holden's text "
-                                                    "heightmap (default: the demo's ground)")
+                                                    "heightmap (default: the demo's ground); the "
+                                                    "page switches between these (T)")
     ap.add_argument("--port", type=int, default=DEFAULT_PORT)
     ap.add_argument("--host", default="127.0.0.1", help="address to listen on (default: this "
                                                         "machine only)")
@@ -60,29 +64,44 @@ def parse_args(argv=None):
     return a
 
 
+def model_name(folder) -> str:
+    """A network's name on the page: its folder's, or its run's for an ``export/``."""
+    p = Path(folder).resolve()
+    return p.parent.name if p.name == "export" else p.name
+
+
 def build(args):
-    """(Playground, a description line) from the command line's arguments."""
+    """(Playground) from the command line's arguments: every ``--weights`` loaded (the
+    first is stepped), the terrains the page may switch to (the ``--terrain`` given or the
+    scene's ground first, then the procedural ones)."""
     from experiments.demo_scene import rugged_terrain
     from experiments.playground.server import Playground
-    from experiments.playground.world import World, build_scene
+    from experiments.playground.world import Choices
     from pfnn_jax import controller
     from pfnn_jax import terrain as terrain_lib
     from pfnn_jax.io import export
 
-    params, norm, info = export.load_network(args.weights)
-    rig = info["rig"]
-    cspec = controller.make_spec(params, norm, rig=rig)
+    models = []
+    for folder in args.weights:
+        params, norm, info = export.load_network(folder)
+        models.append((model_name(folder), controller.make_spec(params, norm, rig=info["rig"])))
+    names = [n for n, _ in models]
+    for i, n in enumerate(names):  # two folders of one name: the page tells them apart
+        if names.count(n) > 1:
+            models[i] = (f"{n} ({i + 1})", models[i][1])
+    terrains = []
     if args.terrain is not None:
-        terr = terrain_lib.load(args.terrain)
-    else:
-        terr = rugged_terrain() if args.scene == "demo" else terrain_lib.procedural("flat", size=512)
-    objects, interactions = build_scene(args.scene, cspec, terr)
-    world = World(cspec, terr, objects, interactions, players=args.players, crowd=args.crowd)
-    model = Path(args.weights).resolve().name
-    if model == "export":
-        model = Path(args.weights).resolve().parent.name
-    return Playground(world, model=model, rig_name=rig.name, record_dir=args.record_dir,
-                      record_all=args.record)
+        first = terrain_lib.load(args.terrain)  # a bad file: one line before serving
+        terrains.append((Path(args.terrain).name, lambda: first))
+    if args.scene == "demo" and args.terrain is None:
+        terrains.append(("demo ground", rugged_terrain))
+    for name in terrain_lib.PROCEDURAL:
+        if name != args.terrain:
+            terrains.append((name, lambda name=name: terrain_lib.procedural(name, size=512)))
+    choices = Choices(models, terrains, scene=args.scene, players=args.players, crowd=args.crowd)
+    world = choices.world(0, 0)
+    return Playground(world, model=models[0][0], rig_name=world.cspec.rig.name, record_dir=args.record_dir,
+                      record_all=args.record, choices=choices)
 
 
 async def serve(pg, host: str, port: int, *, max_seconds=None, ready=None):
@@ -143,7 +162,7 @@ def _main(argv=None):
     if args.record is not None:
         from pfnn_jax.io import outputs
 
-        outputs.claim(args.record, "playground", [args.weights], create=False)  # refused before serving
+        outputs.claim(args.record, "playground", args.weights, create=False)  # refused before serving
     pg = build(args)
     print("playground: compiling the scene step (once per model; cached after)...", flush=True)
     pg.world.step()

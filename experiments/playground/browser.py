@@ -20,7 +20,8 @@ import urllib.request
 from pathlib import Path
 
 KEYS = {"KeyW": ("w", 87), "KeyA": ("a", 65), "KeyS": ("s", 83), "KeyD": ("d", 68), "KeyE": ("e", 69),
-        "KeyQ": ("q", 81), "KeyR": ("r", 82), "ShiftLeft": ("Shift", 16), "ArrowUp": ("ArrowUp", 38)}
+        "KeyQ": ("q", 81), "KeyR": ("r", 82), "KeyC": ("c", 67), "KeyM": ("m", 77), "KeyT": ("t", 84),
+        "ShiftLeft": ("Shift", 16), "ArrowUp": ("ArrowUp", 38)}
 
 
 def chromium_path() -> str | None:

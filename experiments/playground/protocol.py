@@ -13,6 +13,11 @@ A page sends JSON text messages, each one object with a ``type``:
 * ``{"type": "record"}``: write what this page's character did since it connected (or
   since its last ``record``, at most the last 10 minutes) into a new folder; the server
   answers ``{"type": "recorded", "path": ...}`` (or ``"error"``).
+* ``{"type": "switch", "model": i}`` or ``{"type": "switch", "terrain": i}`` (or both):
+  the scene goes on with the ``i``-th of the hello's ``models`` (the ``--weights``
+  folders) or ``terrains``, for every page (one shared scene). The server builds it
+  while the old one keeps stepping, then sends every page a new hello and resets the
+  characters to their starts; an index out of range is refused.
 
 The server sends ``{"type": "hello", ...}`` once (the character id, the scene's objects,
 the terrain, the rig's bones) and then ``{"type": "frame", ...}`` every frame.
@@ -43,6 +48,22 @@ def _pair(v, name, lo, hi):
     return [_number(x, name, lo, hi) for x in v]
 
 
+MAX_CHOICES = 64  # models or terrains a server may offer
+
+
+def _switch(msg) -> dict:
+    keys = set(msg) - {"type"}
+    if not keys or keys - {"model", "terrain"}:
+        raise ProtocolError("switch takes a model and / or a terrain index"[:200])
+    out = {"type": "switch"}
+    for k in sorted(keys):
+        v = msg[k]
+        if isinstance(v, bool) or not isinstance(v, int) or not 0 <= v < MAX_CHOICES:
+            raise ProtocolError(f"switch {k} must be an index in [0, {MAX_CHOICES}), got {v!r}"[:200])
+        out[k] = v
+    return out
+
+
 def parse(text) -> dict:
     """The checked message as a dict (``type`` and the fields it gave), or ProtocolError."""
     if not isinstance(text, str):
@@ -60,6 +81,8 @@ def parse(text) -> dict:
         if set(msg) != {"type"}:
             raise ProtocolError(f"{kind} takes no fields")
         return {"type": kind}
+    if kind == "switch":
+        return _switch(msg)
     if kind != "input":
         raise ProtocolError(f"unknown message type {kind!r}"[:100])
     unknown = set(msg) - FIELDS

@@ -24,6 +24,7 @@ from aiohttp import WSMsgType, web
 
 from experiments.playground import protocol, record
 from experiments.playground.world import World
+from pfnn_jax.io.errors import InputError
 from pfnn_jax.io.memory import peak_rss_mb
 from pfnn_jax.terrain import grid_xz
 
@@ -44,8 +45,11 @@ class Playground:
     """The server's state: the world, the pages (WebSocket -> slot) and the counters."""
 
     def __init__(self, world: World, *, model: str, rig_name: str, log=None, record_dir=None,
-                 record_all=None):
+                 record_all=None, choices=None):
         self.world, self.model, self.rig_name = world, model, rig_name
+        self.choices = choices  # a world.Choices: the models and terrains a page may switch to
+        self.switching = None  # the task building the next world, while this one steps
+        self.segment = 0  # worlds switched to so far (--record writes one folder a world)
         self.pages: dict = {}
         self.unanswered: dict = {}  # page -> frames sent since its last input message
         self.free = list(range(world.players))
@@ -55,6 +59,8 @@ class Playground:
         self.step_ms = 0.0
         self.intervals = collections.deque(maxlen=600)
         self.last = None  # the newest frame's outputs
+        self.last_world = world  # and the world that stepped it
+        self.generation = self.last_generation = 0  # worlds switched to: hello and frames carry it
         self.stop = asyncio.Event()
         # the record button's folders (record_dir/<time>-slot<k>), and --record's: every
         # slot's whole session, written into record_all/slot<k> when the server stops
@@ -81,7 +87,9 @@ class Playground:
                 self.intervals.append(now - prev)
             prev = now
             s = time.perf_counter()
-            self.last = self.world.step()
+            self.last_world = self.world  # the frame's world (a switch may swap self.world)
+            self.last_generation = self.generation
+            self.last = self.last_world.step()
             self.step_ms = 1000.0 * (time.perf_counter() - s)
             for slot in self.pages.values():
                 self.recordings[slot].add(self.last, slot)
@@ -96,20 +104,21 @@ class Playground:
                 "p99_interval_ms": round(float(np.percentile(iv, 99) * 1000), 1), "late": self.late,
                 "frames": self.frames, "peak_mb": round(peak_rss_mb()), "refused": sum(self.refused.values()),
                 "resets": self.world.resets, "model": self.model, "rig": self.rig_name,
-                "characters": len(self.shown())}
+                "characters": len(self.shown()), "switching": self.switching is not None}
 
     def shown(self) -> list[int]:
         """The slots on screen: the driven ones and the crowd."""
-        w = self.world
+        w = self.last_world if self.last is not None else self.world
         return sorted(self.pages.values()) + list(range(w.players, w.n))
 
     def frame_message(self, slot: int | None) -> str:
-        out, w = self.last, self.world
+        out, w = self.last, self.last_world
         chars = [{"id": i, "gpos": np.round(out["gpos"][i].astype(np.float64), 1).ravel().tolist(),
                   "contacts": np.round(out["contacts"][i].astype(np.float64), 2).tolist(),
                   "phase": round(float(out["phase"][i]), 3)}
                  for i in self.shown()]
-        msg = {"type": "frame", "frame": self.frames, "you": slot, "chars": chars,
+        msg = {"type": "frame", "frame": self.frames, "world": self.last_generation, "you": slot,
+               "chars": chars,
                "boxes": {"pos": np.round(out["box_pos"].astype(np.float64), 1).ravel().tolist(),
                          "yaw": np.round(out["box_yaw"].astype(np.float64), 4).tolist()},
                "hud": self.hud()}
@@ -160,9 +169,59 @@ class Playground:
         written = []
         for slot, rec in sorted(self.sessions.items()):
             if rec.frames:
-                written.append(record.write(self.record_all / f"slot{slot}", rec, self.world.cspec.rig,
+                name = f"slot{slot}" if self.segment == 0 else f"slot{slot}-{self.segment + 1}"
+                written.append(record.write(self.record_all / name, rec, self.world.cspec.rig,
                                             self.world.terrain, self.info()))
         return written
+
+    # --- switching the model or the terrain ----------------------------------------------
+    def switch(self, m: dict, page: str) -> None:
+        """Start building the world a ``switch`` message asks for (the old one steps on)."""
+        c = self.choices
+        if c is None:
+            return self.refuse("switch: this server has one model and one terrain", page)
+        if self.switching is not None:
+            return self.refuse("switch: a switch is already under way", page)
+        model, terrain = m.get("model", c.model), m.get("terrain", c.terrain)
+        if model >= len(c.models) or terrain >= len(c.terrains):
+            return self.refuse(f"switch: index out of range ({len(c.models)} models, "
+                               f"{len(c.terrains)} terrains)", page)
+        if (model, terrain) == (c.model, c.terrain):
+            return None
+        self.log(f"playground: switching to {c.models[model][0]} on {c.terrains[terrain][0]} ...")
+        self.switching = asyncio.get_running_loop().create_task(self._switch(model, terrain))
+        return None
+
+    async def _switch(self, model: int, terrain: int) -> None:
+        c = self.choices
+        try:
+            def build():
+                w = c.world(model, terrain)
+                w.step()  # compiled here, not in the step loop
+                return w
+            world = await asyncio.to_thread(build)
+        except (InputError, ValueError) as e:
+            self.log(f"playground: could not switch: {e}")
+            self.switching = None
+            return
+        if self.record_all is not None:  # the session so far belongs to the old world
+            self.save_sessions()
+            self.sessions.clear()
+            self.segment += 1
+        c.model, c.terrain = model, terrain
+        self.world = world
+        self.generation += 1
+        self.model, self.rig_name = c.models[model][0], world.cspec.rig.name
+        for slot in self.pages.values():
+            world.reset(slot)
+            self.recordings[slot] = record.Recording()
+        self.switching = None
+        self.log(f"playground: now {self.model} (rig {self.rig_name}) on {c.terrains[terrain][0]}")
+        for ws, slot in list(self.pages.items()):
+            try:
+                await ws.send_str(json.dumps(self.hello(slot)))
+            except (ConnectionError, RuntimeError):
+                pass
 
     def hello(self, slot: int) -> dict:
         w, rig = self.world, self.world.cspec.rig
@@ -170,14 +229,17 @@ class Playground:
         k = max(1, int(math.ceil(len(x) / 128)))
         h = np.asarray(w.terrain.heights, np.float64)[::k, ::k]
         lh, lt, rh, rt = rig.contact_joints
-        return {"type": "hello", "you": slot, "parents": [int(p) for p in rig.parents],
+        return {"type": "hello", "world": self.generation, "you": slot,
+                "parents": [int(p) for p in rig.parents],
                 "names": list(rig.names), "feet": [int(lh), int(lt), int(rh), int(rt)],
                 "boxes": {"names": list(w.spec.names[:w.spec.n_boxes]),
                           "half": np.round(np.asarray(w.spec.box_half, np.float64), 1).tolist()},
-                "interactions": [it.name for it in w.spec.interactions],
+                "interactions": [it.name for it in w.spec.interactions], "crouch": w.can_crouch,
                 "terrain": {"x": np.round(x[::k], 1).tolist(), "z": np.round(z[::k], 1).tolist(),
                             "h": np.round(h, 1).ravel().tolist()},
-                "model": self.model, "rig": self.rig_name, "fps": FPS}
+                "model": self.model, "rig": self.rig_name, "fps": FPS,
+                **(self.choices.names() if self.choices is not None else
+                   {"models": [self.model], "terrains": [], "choice": {"model": 0, "terrain": 0}})}
 
     # --- the pages -------------------------------------------------------------------
     def refuse(self, why: str, page: str):
@@ -227,6 +289,8 @@ class Playground:
                     self.world.reset(slot)
                 elif m["type"] == "record":
                     await ws.send_str(json.dumps(self.save(slot)))
+                elif m["type"] == "switch":
+                    self.switch(m, page)
                 else:
                     self.world.sticks[slot].update(m)
             if ws.exception() is not None:

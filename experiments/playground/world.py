@@ -25,6 +25,16 @@ from pfnn_jax.compile_options import runtime_jit
 from pfnn_jax.io.errors import InputError
 
 ARM_SECONDS = 1.0  # an interact press keeps the interactions in reach armed this long
+CROUCH_GAIT = 3  # the layout's gaits: stand, walk, jog, crouch, jump, bump
+CROUCH_SHARE = 0.005  # a network whose data crouched in fewer frames than this cannot crouch
+
+
+def crouches(cspec) -> bool:
+    """Whether the network's training data had crouching: its crouch label's mean (the
+    share of crouched frames, Xmean at the current frame's crouch column) is at least
+    ``CROUCH_SHARE``. Holden's data: 7.5%; data without crouching: 0."""
+    lay = cspec.rig.layout
+    return float(np.asarray(cspec.xmean)[lay.x_gait(CROUCH_GAIT)]) >= CROUCH_SHARE
 
 
 @dataclasses.dataclass
@@ -45,16 +55,48 @@ class Stick:
 
 
 def build_scene(kind: str, cspec, terrain):
-    """(objects, interactions, starts of the driven slots) of a scene kind: ``demo`` (the
-    door, two chairs and a box of ``demo_scene``) or ``flat`` (no objects)."""
-    from experiments.demo_scene import playground
+    """(objects, interactions) of a scene: ``demo`` (the door, two chairs and the box of
+    ``demo_scene``), ``flat`` (no objects) or a scene file (:mod:`pfnn_jax.scene.file`),
+    for the character's rig on ``terrain``."""
+    from pathlib import Path
 
-    if kind == "demo":
-        objects, interactions, _ = playground(terrain, cspec.rig)
-        return objects, interactions
+    from experiments.demo_scene import DEMO_SCENE
+    from pfnn_jax.io.errors import MissingInput
+    from pfnn_jax.scene.file import load_scene
+
     if kind == "flat":
         return [], []
-    raise InputError(f"--scene {kind!r}: demo or flat")
+    path = DEMO_SCENE if kind == "demo" else Path(kind)
+    if not path.is_file():
+        raise MissingInput(f"--scene {kind}: no such scene file (or demo, flat)")
+    objects, interactions, _ = load_scene(path, terrain, cspec.rig)
+    return objects, interactions
+
+
+@dataclasses.dataclass
+class Choices:
+    """What the page may switch between: ``models`` [(name, controller spec)] (the
+    ``--weights`` folders), ``terrains`` [(name, a function making the Heightmap)], the scene (``demo``, ``flat``
+    or a scene file, placed on each terrain for each model's rig) and the slots. ``model``
+    and ``terrain`` index the world being stepped."""
+
+    models: list
+    terrains: list
+    scene: str = "demo"
+    players: int = 4
+    crowd: int = 0
+    model: int = 0
+    terrain: int = 0
+
+    def world(self, model: int, terrain: int) -> World:
+        """The world of the ``model``-th network on the ``terrain``-th terrain."""
+        cspec, terr = self.models[model][1], self.terrains[terrain][1]()
+        objects, interactions = build_scene(self.scene, cspec, terr)
+        return World(cspec, terr, objects, interactions, players=self.players, crowd=self.crowd)
+
+    def names(self) -> dict:
+        return {"models": [n for n, _ in self.models], "terrains": [n for n, _ in self.terrains],
+                "choice": {"model": self.model, "terrain": self.terrain}}
 
 
 class World:
@@ -68,6 +110,7 @@ class World:
         if players < 1 or crowd < 0 or players + crowd > 1024:
             raise InputError(f"--crowd {crowd}: 0 to {1024 - players}")
         self.cspec, self.terrain = cspec, terrain
+        self.can_crouch = crouches(cspec)  # else the crouch input is ignored
         self.spec, ost = scene.make_scene(cspec, terrain, objects, interactions)
         self.players, self.crowd = players, crowd
         self.n = players + crowd
@@ -110,7 +153,7 @@ class World:
         run, strafe, crouch = (np.zeros(self.n, np.float32) for _ in range(3))
         for i, s in enumerate(self.sticks[:self.players]):
             move[i], cam[i] = s.move, (s.camera[0], 0.0, s.camera[1])
-            run[i], strafe[i], crouch[i] = s.run, s.strafe, s.crouch
+            run[i], strafe[i], crouch[i] = s.run, s.strafe, s.crouch if self.can_crouch else 0.0
         if self.crowd:
             root = self.root[self.players:]
             d = root[:, [0, 2]] - self.centre

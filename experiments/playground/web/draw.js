@@ -1,0 +1,220 @@
+// The drawing code shared by the live playground (playground.js) and the recorded
+// viewer.html of `play` / `demo_scene` (viewer.js): a three.js stage with the terrain as
+// a mesh, shaded boxes, capsule characters (their locked feet in red), the trajectory
+// (past blue, future green, with facing arrows), IK targets, a shadow-casting sun and an
+// orbit camera. Units: cm, Y up; poses are flat [x, y, z, ...] joint positions.
+import * as THREE from "three";
+
+const BOX_COLOURS = { door: 0x9b6b43, box: 0xc98a3c, wall_left: 0xb9b2a6, wall_right: 0xb9b2a6 };
+const unit = new THREE.CylinderGeometry(1, 1, 1, 10);
+const ball = new THREE.SphereGeometry(1, 12, 8);
+const up = new THREE.Vector3(0, 1, 0), tmpA = new THREE.Vector3(), tmpB = new THREE.Vector3();
+
+export class Stage {
+  constructor(canvas) {
+    this.canvas = canvas;
+    const r = (this.renderer = new THREE.WebGLRenderer({ canvas, antialias: true, preserveDrawingBuffer: true }));
+    r.setPixelRatio(Math.min(window.devicePixelRatio, 2));
+    r.shadowMap.enabled = true;
+    r.shadowMap.type = THREE.PCFShadowMap;
+    const scene = (this.scene = new THREE.Scene());
+    scene.background = new THREE.Color(0xcfd8e3);
+    scene.fog = new THREE.Fog(0xcfd8e3, 1500, 4000);
+    this.camera = new THREE.PerspectiveCamera(50, 1, 5, 10000);
+    scene.add(new THREE.HemisphereLight(0xffffff, 0x667788, 1.2));
+    const sun = (this.sun = new THREE.DirectionalLight(0xffffff, 2.2));
+    sun.position.set(300, 800, -200);
+    sun.castShadow = true;
+    sun.shadow.mapSize.set(2048, 2048);
+    Object.assign(sun.shadow.camera, { left: -600, right: 600, top: 600, bottom: -600, near: 10, far: 2500 });
+    scene.add(sun, sun.target);
+    this.view = { yaw: Math.PI, pitch: 0.35, dist: 520, target: new THREE.Vector3(0, 90, 0) };
+    this.ground = [];
+    this.boxes = [];
+    this.materials = {
+      bone: new THREE.MeshStandardMaterial({ color: 0xe8e2d8, roughness: 0.55 }),
+      you: new THREE.MeshStandardMaterial({ color: 0xf2b880, roughness: 0.5 }),
+      lock: new THREE.MeshStandardMaterial({ color: 0xe0403a, roughness: 0.4 }),
+      past: new THREE.MeshBasicMaterial({ color: 0x3060c0 }),
+      future: new THREE.MeshBasicMaterial({ color: 0x20a050 }),
+      target: new THREE.MeshBasicMaterial({ color: 0xff3030 }),
+    };
+    this.trajGroup = new THREE.Group();
+    this.trajMarks = [];
+    this.targetMarks = [];
+    scene.add(this.trajGroup);
+    this.resize();
+    window.addEventListener("resize", () => this.resize());
+  }
+
+  resize() {
+    const w = window.innerWidth, h = window.innerHeight;
+    this.renderer.setSize(w, h, false);
+    this.camera.aspect = w / h;
+    this.camera.updateProjectionMatrix();
+  }
+
+  // the terrain: {x: [nx], z: [nz], h: [nz * nx]} sample centres and heights (cm)
+  buildTerrain(t) {
+    const nx = t.x.length, nz = t.z.length;
+    const geo = new THREE.PlaneGeometry(1, 1, nx - 1, nz - 1);
+    const pos = geo.attributes.position;
+    for (let iz = 0; iz < nz; iz++) for (let ix = 0; ix < nx; ix++) {
+      const k = iz * nx + ix;
+      pos.setXYZ(k, t.x[ix], t.h[k], t.z[iz]);
+    }
+    geo.computeVertexNormals();
+    const mesh = new THREE.Mesh(geo, new THREE.MeshStandardMaterial({ color: 0x9aa88a, roughness: 0.95,
+      side: THREE.DoubleSide }));
+    mesh.receiveShadow = true;
+    const grid = new THREE.GridHelper(4000, 40, 0x6b7a60, 0x7f8d74);
+    grid.position.y = Math.min(...t.h) - 0.5;
+    this.scene.add(mesh, grid);
+    this.ground = [mesh, grid];
+  }
+
+  // boxes: {names: [B], half: [[hx, hy, hz], ...]}; placed each frame by setBoxes
+  buildBoxes(b) {
+    this.boxes = b.half.map((half, i) => {
+      const [hx, hy, hz] = half, name = b.names ? b.names[i] : "";
+      const colour = BOX_COLOURS[name] ?? (name.startsWith("chair") ? 0x5f7fa6 : 0xaaaaaa);
+      const m = new THREE.Mesh(new THREE.BoxGeometry(2 * hx, 2 * hy, 2 * hz),
+        new THREE.MeshStandardMaterial({ color: colour, roughness: 0.7 }));
+      m.castShadow = m.receiveShadow = true;
+      this.scene.add(m);
+      return m;
+    });
+  }
+
+  // centres: flat [x, y, z] per box; yaws: [B] radians about +Y
+  setBoxes(centres, yaws) {
+    yaws.forEach((yaw, i) => {
+      const b = this.boxes[i];
+      if (!b) return;
+      b.position.set(centres[3 * i], centres[3 * i + 1], centres[3 * i + 2]);
+      b.rotation.set(0, yaw, 0);
+    });
+  }
+
+  // everything a world built: the ground, the objects (characters are the caller's)
+  clear() {
+    const drop = (o) => { this.scene.remove(o); o.geometry?.dispose?.(); };
+    this.ground.forEach(drop);
+    this.boxes.forEach(drop);
+    this.ground = [];
+    this.boxes = [];
+  }
+
+  // a capsule character of a rig: parents [J], feet [heel, toe, heel, toe] joint indices
+  makeCharacter(parents, feet, mine) {
+    const group = new THREE.Group(), bones = [], joints = [];
+    const mat = mine ? this.materials.you : this.materials.bone;
+    for (let j = 0; j < parents.length; j++) {
+      const jm = new THREE.Mesh(ball, mat);
+      jm.scale.setScalar(3.2);
+      jm.castShadow = true;
+      group.add(jm);
+      joints.push(jm);
+      if (parents[j] >= 0) {
+        const bm = new THREE.Mesh(unit, mat);
+        bm.castShadow = true;
+        group.add(bm);
+        bones.push([j, parents[j], bm]);
+      }
+    }
+    this.scene.add(group);
+    return { group, bones, joints, feet, mat };
+  }
+
+  removeCharacter(c) { this.scene.remove(c.group); }
+
+  // gpos: flat joint positions; contacts: [4] foot contact weights (locked > 0.5)
+  poseCharacter(c, gpos, contacts) {
+    const p = (j, v) => v.set(gpos[3 * j], gpos[3 * j + 1], gpos[3 * j + 2]);
+    c.joints.forEach((m, j) => p(j, m.position));
+    for (const [j, k, m] of c.bones) {
+      p(j, tmpA); p(k, tmpB);
+      const len = tmpA.distanceTo(tmpB);
+      m.position.copy(tmpA).add(tmpB).multiplyScalar(0.5);
+      m.scale.set(2.6, Math.max(len, 0.01), 2.6);
+      m.quaternion.setFromUnitVectors(up, tmpA.sub(tmpB).normalize());
+    }
+    c.feet.forEach((j, i) => {
+      const locked = contacts[i] > 0.5;
+      c.joints[j].material = locked ? this.materials.lock : c.mat;
+      c.joints[j].scale.setScalar(locked ? 5 : 3.2);
+    });
+  }
+
+  // a trajectory: {pos: flat [x, y, z] points, dir: flat facing vectors or null};
+  // the first `past` points are drawn blue, the rest green
+  drawTrajectory(tr, past = tr.pos.length / 6) {
+    const n = tr.pos.length / 3;
+    while (this.trajMarks.length < n) {
+      const m = new THREE.Mesh(ball, this.materials.past);
+      m.scale.setScalar(3);
+      const arrow = new THREE.ArrowHelper(new THREE.Vector3(0, 0, 1), new THREE.Vector3(), 18, 0x3060c0, 6, 4);
+      this.trajGroup.add(m, arrow);
+      this.trajMarks.push([m, arrow]);
+    }
+    this.trajMarks.forEach(([m, arrow], i) => {
+      m.visible = arrow.visible = i < n;
+      if (i >= n) return;
+      const isPast = i < past;
+      m.material = isPast ? this.materials.past : this.materials.future;
+      arrow.setColor(isPast ? 0x3060c0 : 0x20a050);
+      m.position.set(tr.pos[3 * i], tr.pos[3 * i + 1] + 1, tr.pos[3 * i + 2]);
+      arrow.position.copy(m.position);
+      if (tr.dir) arrow.setDirection(tmpA.set(tr.dir[3 * i], 0, tr.dir[3 * i + 2]).normalize());
+      arrow.visible = !!tr.dir;
+    });
+  }
+
+  // IK targets: flat [x, y, z] per effector, weights [E]; shown while the weight is > 0
+  drawTargets(pos, w) {
+    while (this.targetMarks.length < w.length) {
+      const m = new THREE.Mesh(ball, this.materials.target);
+      this.scene.add(m);
+      this.targetMarks.push(m);
+    }
+    this.targetMarks.forEach((m, e) => {
+      m.visible = e < w.length && w[e] > 0;
+      if (!m.visible) return;
+      m.position.set(pos[3 * e], pos[3 * e + 1], pos[3 * e + 2]);
+      m.scale.setScalar(2 + 4 * w[e]);
+    });
+  }
+
+  // the camera and the sun follow a root [x, y, z] (eased by `ease` in [0, 1])
+  follow(root, ease = 0.15) {
+    this.view.target.lerp(new THREE.Vector3(root[0], root[1] + 90, root[2]), ease);
+    this.sun.position.set(root[0] + 300, 800, root[2] - 200);
+    this.sun.target.position.set(root[0], 0, root[2]);
+  }
+
+  // mouse drag orbits, the wheel zooms
+  orbitWithMouse() {
+    let drag = null;
+    const v = this.view, cv = this.canvas;
+    cv.addEventListener("pointerdown", (e) => { drag = [e.clientX, e.clientY]; cv.setPointerCapture(e.pointerId); });
+    cv.addEventListener("pointerup", () => { drag = null; });
+    cv.addEventListener("pointermove", (e) => {
+      if (!drag) return;
+      v.yaw -= (e.clientX - drag[0]) * 0.006;
+      v.pitch = Math.min(1.3, Math.max(0.05, v.pitch + (e.clientY - drag[1]) * 0.004));
+      drag = [e.clientX, e.clientY];
+    });
+    cv.addEventListener("wheel", (e) => { v.dist = Math.min(2500, Math.max(150, v.dist * Math.exp(e.deltaY * 0.001))); });
+  }
+
+  // the camera's horizontal forward direction [x, z]
+  forward() { return [-Math.sin(this.view.yaw), -Math.cos(this.view.yaw)]; }
+
+  render() {
+    const v = this.view, t = v.target;
+    this.camera.position.set(t.x + v.dist * Math.sin(v.yaw) * Math.cos(v.pitch),
+      t.y + v.dist * Math.sin(v.pitch), t.z + v.dist * Math.cos(v.yaw) * Math.cos(v.pitch));
+    this.camera.lookAt(t);
+    this.renderer.render(this.scene, this.camera);
+  }
+}
