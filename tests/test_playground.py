@@ -48,7 +48,8 @@ def test_protocol_takes_the_documented_messages():
     ('{"type": "input", "move": [0]}', "list of 2"), ('{"type": "input", "camera": [0, 0]}', "non-zero"),
     ('{"type": "input", "interact": 1}', "true or false"), ('{"type": "reset", "x": 1}', "no fields"),
     ("[" * 5000, "bytes"), ('{"type": "input", "crouch": 1e400}', "finite"),
-    ('{"type": "switch"}', "a model and / or a terrain"), ('{"type": "switch", "model": -1}', "index in [0, 64)"),
+    ('{"type": "switch"}', "a model and / or a terrain"),
+    ('{"type": "switch", "model": -1}', "index in [0, 64)"),
     ('{"type": "switch", "model": true}', "index"), ('{"type": "switch", "terrain": 1.5}', "index"),
     ('{"type": "switch", "model": 0, "rig": 1}', "a model and / or a terrain"),
 ])
@@ -340,7 +341,8 @@ def switching(holden, random_spec):
     """A playground offering two models (Holden's, a random one) and two terrains."""
     from experiments.playground.world import Choices
 
-    terrains = [("flat", lambda: procedural("flat", size=128)), ("slope", lambda: procedural("slope", size=128))]
+    terrains = [("flat", lambda: procedural("flat", size=128)),
+                ("slope", lambda: procedural("slope", size=128))]
     choices = Choices([("network", holden), ("random", random_spec)], terrains, scene="flat", players=2)
     pg = server.Playground(choices.world(0, 0), model="network", rig_name="cmu31", log=lambda line: None,
                            choices=choices)
@@ -376,7 +378,8 @@ def test_a_page_switches_the_model_and_the_terrain_and_gets_a_new_hello(switchin
                     stepped += 1
                     await ws.send_str(json.dumps({"type": "input"}))
             assert stepped > 10 and sum(pg.refused.values()) == before + 1
-            assert new["world"] == 1 and new["choice"] == {"model": 1, "terrain": 1} and new["you"] == hello["you"]
+            assert new["world"] == 1 and new["choice"] == {"model": 1, "terrain": 1}
+            assert new["you"] == hello["you"]
             h = np.asarray(new["terrain"]["h"])
             assert h.max() - h.min() > 30.0  # the slope (10% over 5 m), not the flat ground
             f = await _frame(ws)
@@ -600,7 +603,8 @@ def test_in_the_page_t_switches_the_terrain_and_the_page_rebuilds_its_world(swit
     r0 = b.evaluate(relief)
     b.key("KeyT", True)
     b.key("KeyT", False)
-    b.wait_for(f"window.playground.hello.world === {w0 + 1} && window.playground.frame.world === {w0 + 1}", 120)
+    b.wait_for(f"window.playground.hello.world === {w0 + 1} && "
+               f"window.playground.frame.world === {w0 + 1}", 120)
     assert b.evaluate("window.playground.hello.choice.terrain") == (t0 + 1) % 2
     b.wait_for("window.playground.chars.size >= 1", 10)
     r1 = b.evaluate(relief)

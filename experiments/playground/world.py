@@ -76,7 +76,8 @@ def build_scene(kind: str, cspec, terrain):
 @dataclasses.dataclass
 class Choices:
     """What the page may switch between: ``models`` [(name, controller spec)] (the
-    ``--weights`` folders), ``terrains`` [(name, a function making the Heightmap)], the scene (``demo``, ``flat``
+    ``--weights`` folders), ``terrains`` [(name, a function making the Heightmap)], the
+    scene (``demo``, ``flat``
     or a scene file, placed on each terrain for each model's rig) and the slots. ``model``
     and ``terrain`` index the world being stepped."""
 
