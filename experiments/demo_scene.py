@@ -277,7 +277,8 @@ def _write_outputs(out, args, weights, spec, state, final, legs, outs, interacti
     m["run"] = {"weights": weights, "rig": rig.name, "joints": rig.n_joints, "frames": args.frames,
                 **runinfo.collect()}
     atomic.write_text(out / "metrics.json", json.dumps(m, indent=2, default=float) + "\n")
-    boxes = {"centre": outs["box_pos"], "yaw": outs["box_yaw"], "half": np.asarray(spec.box_half)}
+    boxes = {"centre": outs["box_pos"], "yaw": outs["box_yaw"], "half": np.asarray(spec.box_half),
+             "names": list(spec.names[:spec.n_boxes])}
     write_viewer(out / "viewer.html", gpos=g[:max(n_ok, 1)], rig=rig,
                  root_pos=outs["root_pos"][:max(n_ok, 1), 0], contacts=outs["contacts"][:, 0],
                  lock=np.zeros((len(g), 2)), phase=outs["phase"][:, 0], terrain=terrain,

@@ -1,21 +1,78 @@
-"""A self-contained HTML viewer of a run: the skeleton over the terrain with its path.
+"""A self-contained HTML viewer of a run: the character over the terrain with its path.
 
-One file, no network access: the data is embedded as JSON and drawn on a 2D canvas with
-a small perspective camera that follows the character (drag to orbit, wheel to zoom).
-Play/pause, a frame slider and a speed menu; feet turn orange while locked; objects as
-wireframe boxes and IK targets as red crosses when given. ``viewer.html#f=120`` opens
-paused at frame 120. After its first draw the page sets ``<body data-frames-drawn="N">``
-(tests read it back).
+One file, no network access. With three.js installed (``make setup``), the page draws
+with the playground's own stage (``experiments/playground/web/draw.js`` and
+``viewer.js``, inlined with three.js and loaded as modules from blob URLs): shaded
+capsules, the terrain as a mesh, shaded moving objects, shadows, the path a second back
+and ahead (Holden's trajectory, every 10th frame), locked feet in red, IK targets as red
+spheres. Without three.js it falls back to a 2D canvas drawing of the same data (a note
+on the page says so). Play/pause, a frame slider and a speed menu; drag to orbit, wheel
+to zoom; ``viewer.html#f=120`` opens paused at frame 120. After each draw the page sets
+``<body data-frames-drawn="N">`` (tests read it back).
 """
 
 from __future__ import annotations
 
+import functools
 import json
+from pathlib import Path
 
 import numpy as np
 
 from pfnn_jax.io.atomic import write_text
 from pfnn_jax.terrain import grid_xz
+
+WEB = Path(__file__).resolve().parent / "playground" / "web"
+THREE_BUILD = WEB / "node_modules" / "three" / "build"
+
+PAGE_3D = """<!DOCTYPE html>
+<html lang="en"><head><meta charset="utf-8"><title>__TITLE__</title>
+<style>
+html,body{margin:0;height:100%;overflow:hidden;background:#cfd8e3;font:13px system-ui,sans-serif}
+#view{position:absolute;inset:0;width:100%;height:100%}
+#bar{position:fixed;left:0;right:0;bottom:0;padding:8px;background:#0008;display:flex;gap:10px;
+align-items:center;color:#eef}
+#slider{flex:1}#info{position:fixed;left:10px;top:10px;padding:8px 10px;white-space:pre;color:#e8eef6;
+background:rgba(20,24,32,.72);border-radius:6px;pointer-events:none}
+button,select{font:13px system-ui,sans-serif}
+</style></head>
+<body data-frames-drawn="0">
+<canvas id="view"></canvas>
+<div id="info">loading...</div>
+<div id="bar"><button id="play">Pause</button>
+<input id="slider" type="range" min="0" value="0"><span id="fno"></span>
+<select id="speed"><option value="0.25">0.25x</option><option value="0.5">0.5x</option>
+<option value="1" selected>1x</option><option value="2">2x</option></select></div>
+<script>
+const D = __DATA__;
+window.VIEWER_DATA = D;
+</script>
+<script>const SRC = __SOURCES__;</script>
+<script type="module">
+// three.js, the stage and the viewer inlined above, loaded as modules from blob URLs
+const u = (t) => URL.createObjectURL(new Blob([t], { type: "text/javascript" }));
+try {
+  const core = u(SRC.core);
+  const three = u(SRC.three.replaceAll("./three.core.js", core));
+  const draw = u(SRC.draw.replace('from "three"', `from "${three}"`));
+  await import(u(SRC.viewer.replace('from "./draw.js"', `from "${draw}"`)));
+} catch (e) {
+  document.getElementById("info").textContent = `cannot draw: ${e.message} (needs WebGL)`;
+}
+</script></body></html>
+"""
+
+
+@functools.lru_cache(maxsize=1)
+def three_sources() -> dict | None:
+    """The inlined sources of the 3D page (three.js, draw.js, viewer.js), or None when
+    three.js is not installed."""
+    core, module = THREE_BUILD / "three.core.js", THREE_BUILD / "three.module.js"
+    if not (core.is_file() and module.is_file()):
+        return None
+    return {"core": core.read_text(), "three": module.read_text(),
+            "draw": (WEB / "draw.js").read_text(), "viewer": (WEB / "viewer.js").read_text()}
+
 
 PAGE = """<!DOCTYPE html>
 <html lang="en"><head><meta charset="utf-8"><title>__TITLE__</title>
@@ -27,6 +84,7 @@ canvas{display:block}body{margin:0;overflow:hidden;background:#1d2126;color:#dde
 <body data-frames-drawn="0">
 <canvas id="view"></canvas>
 <div id="info"></div>
+<div style="position:fixed;right:8px;top:6px;color:#99a">2D view: three.js is not installed (make setup)</div>
 <div id="bar"><button id="play">Pause</button>
 <input id="slider" type="range" min="0" value="0"><span id="fno"></span>
 <select id="speed"><option value="0.25">0.25x</option><option value="0.5">0.5x</option>
@@ -165,14 +223,20 @@ def terrain_patch(terrain, root_pos, margin=300.0, max_lines=60):
             "hmin": float(h.min()), "hmax": float(h.max())}
 
 
+def _script_json(value) -> str:
+    """JSON safe inside a <script> element: every "<" escaped (no "</script>" or "<!--")."""
+    return json.dumps(value, separators=(",", ":")).replace("<", "\\u003c")
+
+
 def write_viewer(path, *, gpos, rig, root_pos, contacts, lock, phase, terrain, title="pfnn-jax",
-                 fps=60.0, boxes=None, targets=None):
+                 fps=60.0, boxes=None, targets=None, three=True):
     """Write the viewer page for a run (arrays as in ``trace.npz``) of a character on
     ``rig`` (its bones, and its heel/toe joints coloured while locked); atomic.
 
-    ``boxes``: optional {"centre": (T, B, 3), "yaw": (T, B), "half": (B, 3)} drawn as
-    moving wireframe boxes; ``targets``: optional {"pos": (T, E, 3), "w": (T, E)} IK
-    targets drawn as crosses while their weight is > 0."""
+    ``boxes``: optional {"centre": (T, B, 3), "yaw": (T, B), "half": (B, 3), "names": [B]
+    (optional, for their colours)} drawn as moving shaded boxes; ``targets``: optional
+    {"pos": (T, E, 3), "w": (T, E)} IK targets drawn while their weight is > 0.
+    ``three=False`` (or three.js not installed) writes the 2D canvas page."""
     gpos = np.asarray(gpos, np.float64)
     root_pos = np.asarray(root_pos, np.float64)
     parents = rig.parents
@@ -189,12 +253,16 @@ def write_viewer(path, *, gpos, rig, root_pos, contacts, lock, phase, terrain, t
         "boxes": None if boxes is None else {
             "centre": np.round(np.asarray(boxes["centre"], np.float64), 1).ravel().tolist(),
             "yaw": np.round(np.asarray(boxes["yaw"], np.float64), 3).ravel().tolist(),
-            "half": np.asarray(boxes["half"], np.float64).tolist()},
+            "half": np.asarray(boxes["half"], np.float64).tolist(),
+            "names": [str(n) for n in boxes.get("names", [])] or None},
         "targets": None if targets is None else {
             "pos": np.round(np.asarray(targets["pos"], np.float64), 1).ravel().tolist(),
             "w": np.round(np.asarray(targets["w"], np.float64), 2).ravel().tolist(),
             "n": int(np.asarray(targets["w"]).shape[-1])},
     }
-    html = PAGE.replace("__TITLE__", title.replace("<", "&lt;")).replace(
-        "__DATA__", json.dumps(data, separators=(",", ":")).replace("</", "<\\/"))
+    sources = three_sources() if three else None
+    page = PAGE if sources is None else PAGE_3D.replace(
+        "__SOURCES__", _script_json(sources))
+    html = page.replace("__TITLE__", title.replace("&", "&amp;").replace("<", "&lt;"), 1).replace(
+        "__DATA__", _script_json(data), 1)
     return write_text(path, html)

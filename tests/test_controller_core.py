@@ -3,6 +3,7 @@ a freshly initialised network (no ../shared needed), the per-frame Stepper, and 
 command's outputs (BVH, trace, metrics, HTML viewer in headless Chromium)."""
 
 import json
+import re
 import shutil
 import subprocess
 
@@ -183,7 +184,9 @@ def test_play_writes_bvh_trace_metrics_viewer(played):
     err = np.linalg.norm(np.asarray(gp) - tr["gpos"], axis=-1)
     assert np.median(err) < 2.0  # one rest skeleton for poses whose bones stretch a little
     html = (out / "viewer.html").read_text()
-    assert "<canvas" in html and "http" not in html.split("<script>")[1]  # self-contained
+    assert "const SRC = " in html  # three.js and the stage inlined: self-contained
+    page = re.sub(r"<script>const SRC = .*?</script>", "", html, flags=re.S)  # the page around them
+    assert "<canvas" in page and not re.search(r"""(src|href)\s*=|<link|import\s*\(\s*["']|https?:""", page)
 
 
 def test_play_viewer_draws_in_headless_chromium(played, tmp_path):
@@ -192,7 +195,8 @@ def test_play_viewer_draws_in_headless_chromium(played, tmp_path):
 
 def chromium_flags(tmp_path):
     """Headless Chromium on this closed network (no background connections), fresh profile."""
-    return [chromium(), "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+    return [chromium(), "--headless", "--no-sandbox", "--disable-gpu", "--use-angle=swiftshader",
+            "--enable-unsafe-swiftshader", "--disable-quic", "--no-first-run",
             "--disable-background-networking", "--disable-component-update", "--disable-sync",
             f"--user-data-dir={tmp_path / 'profile'}", "--virtual-time-budget=1500"]
 

@@ -482,6 +482,10 @@ def test_the_record_message_writes_bvh_trace_and_metrics(demo, tmp_path):
     assert met["frames"] == m["frames"] and met["non_finite_frames"] == 0
     assert "foot_skating_cm_per_frame" in met
     assert met["speed_tracking"]["along_target_cm_per_frame"] > 0.5  # it walked
+    html = (folder / "viewer.html").read_text()  # the recorded viewer: the walk and the scene's boxes
+    data = json.loads(html.split("const D = ")[1].split(";\n")[0])
+    assert data["frames"] == m["frames"] and "door" in data["boxes"]["names"]
+    assert len(data["boxes"]["yaw"]) == m["frames"] * len(data["boxes"]["names"])
 
 
 def test_record_dir_is_written_when_the_server_stops_on_sigterm(tmp_path):
@@ -522,7 +526,7 @@ def test_record_dir_is_written_when_the_server_stops_on_sigterm(tmp_path):
     finally:
         proc.kill()
     assert sorted(p.name for p in (out / "slot0").iterdir() if not p.name.startswith(".")) == [
-        "metrics.json", "motion.bvh", "trace.npz"]
+        "metrics.json", "motion.bvh", "trace.npz", "viewer.html"]
     assert "wrote" in rest and "slot0" in rest
 
 

@@ -177,7 +177,7 @@ def _main(argv=None):
           f"{sum(pg.refused.values())} messages refused", flush=True)
     if args.record is not None:
         for path in pg.save_sessions():
-            print(f"playground: wrote {path}/ (motion.bvh, trace.npz, metrics.json)", flush=True)
+            print(f"playground: wrote {path}/ (motion.bvh, trace.npz, metrics.json, viewer.html)", flush=True)
     return 0
 
 

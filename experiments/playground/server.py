@@ -148,6 +148,10 @@ class Playground:
             except (ConnectionError, RuntimeError):
                 pass
 
+    def box_info(self) -> dict:
+        spec = self.world.spec
+        return {"half": np.asarray(spec.box_half), "names": list(spec.names[:spec.n_boxes])}
+
     def info(self) -> dict:
         return {"model": self.model, "scene": [it.name for it in self.world.spec.interactions]}
 
@@ -156,7 +160,8 @@ class Playground:
         rec = self.recordings.get(slot)
         folder = self.record_dir / f"{time.strftime('%Y%m%d-%H%M%S')}-slot{slot}"
         try:
-            path = record.write(folder, rec, self.world.cspec.rig, self.world.terrain, self.info())
+            path = record.write(folder, rec, self.world.cspec.rig, self.world.terrain, self.info(),
+                                self.box_info())
         except (ValueError, OSError) as e:  # nothing yet, a full disk, a folder not ours
             self.log(f"playground: could not record slot {slot}: {e}")
             return {"type": "recorded", "error": str(e)[:300]}
@@ -171,7 +176,7 @@ class Playground:
             if rec.frames:
                 name = f"slot{slot}" if self.segment == 0 else f"slot{slot}-{self.segment + 1}"
                 written.append(record.write(self.record_all / name, rec, self.world.cspec.rig,
-                                            self.world.terrain, self.info()))
+                                            self.world.terrain, self.info(), self.box_info()))
         return written
 
     # --- switching the model or the terrain ----------------------------------------------
