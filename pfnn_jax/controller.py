@@ -23,7 +23,7 @@ import numpy as np
 from pfnn_jax import baselines, components, foot_ik, host, network, quat
 from pfnn_jax import phase as phase_lib
 from pfnn_jax.compile_options import runtime_jit
-from pfnn_jax.rig import CMU31, Rig
+from pfnn_jax.rig import Rig
 from pfnn_jax.terrain import Heightmap
 from pfnn_jax.vec import rotate_cs_xz, rotate_yaw, rotate_yaw_xz, yaw_difference, yaw_of
 
@@ -76,7 +76,7 @@ class ControllerSpec:
     use_foot_ik: bool = dataclasses.field(default=True, metadata={"static": True})
     ik: foot_ik.FootIKConfig = dataclasses.field(default=foot_ik.FootIKConfig(),
                                                  metadata={"static": True})
-    rig: Rig = dataclasses.field(default=CMU31, metadata={"static": True})
+    rig: Rig = dataclasses.field(default=None, metadata={"static": True})  # make_spec sets it
     # the network: a PFNN (exact cubic, or Holden's table modes above) or any model of
     # pfnn_jax.baselines, evaluated exactly with its own interpolation
     kind: str = dataclasses.field(default="pfnn", metadata={"static": True})
@@ -84,7 +84,7 @@ class ControllerSpec:
     gating_idx: tuple | None = dataclasses.field(default=None, metadata={"static": True})
 
 
-def make_spec(params, norm, mode="cubic", *, rig: Rig = CMU31, use_foot_ik=True,
+def make_spec(params, norm, mode="cubic", *, rig: Rig, use_foot_ik=True,
               ik: foot_ik.FootIKConfig | None = None, kind="pfnn", interpolation="cubic",
               gating_idx=None):
     """A spec from control points and Holden's four normalisation vectors.
@@ -92,10 +92,11 @@ def make_spec(params, norm, mode="cubic", *, rig: Rig = CMU31, use_foot_ik=True,
     ``mode``: ``cubic`` (exact Catmull-Rom over the 4 control points, the training
     function), ``holden_cubic`` (his cubic mode: cubic over the table entries 0/12/25/37),
     ``linear`` (10 table entries) or ``constant`` (50). ``rig``: the network's rig
-    (``load_network``'s ``info["rig"]``; Holden's CMU rig by default); its sizes must fit
-    the weights. ``use_foot_ik`` toggles the demo's foot IK (its Start button; on by
-    default, as in the demo); ``ik`` its constants (the rig's legs and stance heights are
-    filled in, :func:`pfnn_jax.foot_ik.config_for`). ``kind`` / ``interpolation``: a network
+    (``load_network``'s ``info["rig"]``: a network is always made for one rig, so
+    there is no default); its sizes must fit the weights. ``use_foot_ik`` toggles the
+    demo's foot IK (its Start button; on by default, as in the demo); ``ik`` its
+    constants (the rig's legs and stance heights are filled in,
+    :func:`pfnn_jax.foot_ik.config_for`). ``kind`` / ``interpolation``: a network
     trained as another model of :mod:`pfnn_jax.baselines` or with another phase
     interpolation (the ablations), evaluated exactly (``mode`` cubic); ``gating_idx``:
     MANN's gating columns."""

@@ -154,7 +154,7 @@ def _xyz_radians_to_quat(eul):
     return quat.quat_from_euler(eul[..., ::-1], "zyx")
 
 
-def clip_from_keys(spec: dict, *, rig: Rig = CMU31, frames: int = 121, where: str = "clip") -> Clip:
+def clip_from_keys(spec: dict, *, rig: Rig, frames: int = 121, where: str = "clip") -> Clip:
     """Build a :class:`Clip` on ``rig`` from a keyframe dict (the JSON format above); joints
     are named as :func:`clip_joint` resolves them."""
     if not isinstance(spec, dict):
@@ -232,7 +232,7 @@ def load_clip(path, **kw) -> Clip:  # kw: rig, frames
     return clip_from_keys(spec, where=str(path), **kw)
 
 
-def clip_from_bvh(path, rig: Rig = CMU31, frames: int = 121) -> Clip:
+def clip_from_bvh(path, rig: Rig, frames: int = 121) -> Clip:
     """A BVH clip as an additive layer: each joint's rotation relative to its first frame
     (joints matched by name; the others stay still), root motion in its first frame's
     heading frame."""

@@ -30,7 +30,7 @@ def constant(ctrl, t):
 
 
 def test_walk_forward_speed_cadence_contacts_finite(released):
-    spec = controller.make_spec(*released)
+    spec = controller.make_spec(*released, rig=CMU31)
     _, poses = run(spec, constant(controller.Control.make(move=(0.0, 1.0)), 3000))
     g = np.asarray(poses["gpos"])
     assert np.all(np.isfinite(g))
@@ -49,7 +49,7 @@ def test_walk_forward_speed_cadence_contacts_finite(released):
 
 
 def test_stop_and_go(released):
-    spec = controller.make_spec(*released)
+    spec = controller.make_spec(*released, rig=CMU31)
     _, poses = run(spec, stick.stop_and_go(1200))  # walk 5 s, stand 5 s, walk, stand
     root = np.asarray(poses["root_pos"])
     speed = np.linalg.norm(np.diff(root[:, [0, 2]], axis=0), axis=-1)
@@ -63,7 +63,7 @@ def test_stop_and_go(released):
 
 @pytest.mark.slow
 def test_gaits_jog_crouch_strafe(released):
-    spec = controller.make_spec(*released)
+    spec = controller.make_spec(*released, rig=CMU31)
     out = {}
     for name in ("walk_forward", "jog_forward", "crouch_walk", "strafe"):
         _, p = run(spec, stick.get(name, 600))
@@ -84,7 +84,7 @@ def test_feet_stay_on_holdens_terrain(released):
     height above it), with the foot IK; the network's own feet do not."""
     path = require_shared(RELEASE / "heightmaps" / "hmap_001_smooth.txt")
     terr = Heightmap.from_holden_text(path)
-    spec = controller.make_spec(*released)
+    spec = controller.make_spec(*released, rig=CMU31)
     _, poses = run(spec, stick.circle(1200, period_s=20.0), terr,
                    controller.initial_state(spec, terrain=terr))
     p = jax.tree_util.tree_map(np.asarray, poses)
@@ -105,7 +105,7 @@ def test_modes_agree(released):
     ctrl = constant(controller.Control.make(move=(0.0, 1.0)), 600)
     speeds = {}
     for mode in ("cubic", "holden_cubic", "linear", "constant"):
-        _, poses = run(controller.make_spec(*released, mode=mode), ctrl)
+        _, poses = run(controller.make_spec(*released, mode=mode, rig=CMU31), ctrl)
         root = np.asarray(poses["root_pos"])
         speeds[mode] = np.linalg.norm(np.diff(root[:, [0, 2]], axis=0), axis=-1)[120:].mean()
     for v in speeds.values():
@@ -114,7 +114,7 @@ def test_modes_agree(released):
 
 @pytest.mark.slow
 def test_vmap_over_characters(released):
-    spec = controller.make_spec(*released)
+    spec = controller.make_spec(*released, rig=CMU31)
     states = jax.vmap(lambda p: controller.initial_state(spec, p))(
         jnp.array([[0.0, 0, 0], [500.0, 0, 0], [0, 0, 500.0]]))
     moves = jnp.array([[0.0, 1.0], [1.0, 0.0], [0.0, 0.0]])

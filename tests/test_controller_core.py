@@ -17,6 +17,7 @@ from pfnn_jax import controller, network, reference, skeleton, stick
 from pfnn_jax import phase as phase_lib
 from pfnn_jax.compile_options import runtime_jit
 from pfnn_jax.io import bvh, export
+from pfnn_jax.rig import CMU31
 from pfnn_jax.terrain import Heightmap, procedural
 
 
@@ -35,7 +36,7 @@ def random_net():
 
 def test_step_matches_numpy_reference(random_net):
     params, norm = random_net
-    spec = controller.make_spec(params, norm, use_foot_ik=False)
+    spec = controller.make_spec(params, norm, use_foot_ik=False, rig=CMU31)
     st = controller.initial_state(spec)
     net = {**{k: np.asarray(v, np.float64) for k, v in params.items()},
            **{k: np.asarray(v, np.float64) for k, v in norm.items()}}
@@ -71,7 +72,7 @@ def test_trajectory_constants_are_running_sums_and_holdens_interpolation():
 
 
 def test_state_keeps_the_trajectory_by_axis_and_gives_it_conventionally(random_net):
-    spec = controller.make_spec(*random_net)
+    spec = controller.make_spec(*random_net, rig=CMU31)
     st = controller.initial_state(spec, (10.0, 2.0, -3.0))
     for axis in (st.traj_x, st.traj_y, st.traj_z, st.traj_dx, st.traj_dy, st.traj_dz):
         assert axis.shape == (controller.LENGTH,)
@@ -85,7 +86,7 @@ def test_state_keeps_the_trajectory_by_axis_and_gives_it_conventionally(random_n
 
 
 def test_stepper_equals_step(random_net):
-    spec = controller.make_spec(*random_net)
+    spec = controller.make_spec(*random_net, rig=CMU31)
     st = controller.initial_state(spec)
     s = controller.Stepper(spec, st, Heightmap.flat())
     step = jax.jit(controller.step)
@@ -111,7 +112,7 @@ def test_stepper_constant_mode_picks_the_table_entry_on_the_host(random_net):
     Each frame starts both programs from ONE state, so the check does not depend on how
     the last bits of two differently compiled programs (which vary with the CPU's vector
     width) grow over many frames of a random network."""
-    spec = controller.make_spec(*random_net, mode="constant")
+    spec = controller.make_spec(*random_net, mode="constant", rig=CMU31)
     n_entries = jax.tree_util.tree_leaves(spec.table)[0].shape[0]
     s = controller.Stepper(spec, controller.initial_state(spec), Heightmap.flat())
     step = runtime_jit(controller.step)
@@ -138,7 +139,7 @@ def test_stepper_constant_mode_picks_the_table_entry_on_the_host(random_net):
 def test_rollout_vmaps_over_characters_with_own_controls(random_net, mode):
     """Vmapped characters each move as they would alone; in the table modes the batch goes
     through the entries' coefficients (network.table_forward), one character reads entries."""
-    spec = controller.make_spec(*random_net, mode=mode)
+    spec = controller.make_spec(*random_net, mode=mode, rig=CMU31)
     starts = jnp.array([[0.0, 0, 0], [300.0, 0, 0]])
     states = jax.vmap(lambda p: controller.initial_state(spec, p))(starts)
     ctrls = jax.tree_util.tree_map(lambda a, b: jnp.stack([a, b]), stick.walk_forward(20), stick.strafe(20))
@@ -245,14 +246,14 @@ def test_controller_drives_baseline_models_through_their_own_forward(random_net)
     def run(spec):
         return np.asarray(roll(spec, controller.initial_state(spec), ctl, terr)[1]["gpos"])
 
-    a = run(controller.make_spec(mlp, norm, kind="mlp"))
-    b = run(controller.make_spec(tiled, norm))
+    a = run(controller.make_spec(mlp, norm, kind="mlp", rig=CMU31))
+    b = run(controller.make_spec(tiled, norm, rig=CMU31))
     np.testing.assert_allclose(a, b, atol=2e-3)
     assert np.ptp(a[:, 0, 2]) > 10  # it moved
     mann = jax.tree_util.tree_map(np.asarray, baselines.init("mann", jax.random.PRNGKey(6), sizes))
-    spec = controller.make_spec(mann, norm, kind="mann", gating_idx=baselines.gating_indices())
+    spec = controller.make_spec(mann, norm, kind="mann", gating_idx=baselines.gating_indices(), rig=CMU31)
     assert np.isfinite(run(spec)).all()
     lin = jax.tree_util.tree_map(np.asarray, network.init_pfnn(jax.random.PRNGKey(7), sizes))
-    assert np.isfinite(run(controller.make_spec(lin, norm, interpolation="linear"))).all()
+    assert np.isfinite(run(controller.make_spec(lin, norm, interpolation="linear", rig=CMU31))).all()
     with pytest.raises(ValueError, match="evaluated exactly"):
-        controller.make_spec(lin, norm, mode="constant", interpolation="linear")
+        controller.make_spec(lin, norm, mode="constant", interpolation="linear", rig=CMU31)

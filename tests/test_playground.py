@@ -22,6 +22,7 @@ from experiments.playground import protocol, server
 from experiments.playground.world import World, build_scene
 from pfnn_jax import controller
 from pfnn_jax.io import export
+from pfnn_jax.rig import CMU31
 from pfnn_jax.terrain import procedural
 from tests.conftest import NETWORK, require_shared
 
@@ -77,7 +78,7 @@ def random_spec():
     pose = np.zeros((31, 3), np.float32)
     pose[:, 1] = np.linspace(95, 5, 31)
     norm["Ymean"][32:32 + 93] = pose.ravel()
-    return controller.make_spec(params, norm)
+    return controller.make_spec(params, norm, rig=CMU31)
 
 
 def test_a_non_finite_character_is_reset_counted_and_never_shown(random_spec):

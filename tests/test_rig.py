@@ -400,7 +400,8 @@ def test_scene_targets_and_clips_resolve_on_the_rig(lafan_export):
                     "a",
                     (0, 0),
                     1.0,
-                    clip=clip_from_keys({"name": "x", "duration": 1, "keys": [{"t": 0}, {"t": 1}]}),
+                    clip=clip_from_keys({"name": "x", "duration": 1, "keys": [{"t": 0}, {"t": 1}]},
+                                        rig=CMU31),  # a 31-joint clip
                 )
             ],
         )

@@ -28,7 +28,7 @@ def standing():
     norm = {"Xmean": np.zeros(342, np.float32), "Xstd": np.full(342, 100.0, np.float32),
             "Ymean": np.zeros(311, np.float32), "Ystd": np.ones(311, np.float32)}
     norm["Ymean"][32:32 + 93] = np.asarray(gpos).ravel()
-    return controller.make_spec(params, norm, use_foot_ik=False)
+    return controller.make_spec(params, norm, use_foot_ik=False, rig=CMU31)
 
 
 def still(c=1):
@@ -75,7 +75,8 @@ def test_objects_walls_crates_stacks_doors(standing):
 
 def sit_like(obj="seat", **kw):
     clip = clip_from_keys({"name": "dip", "duration": 2.0, "keys": [
-        {"t": 0}, {"t": 0.5, "root": [0, -20, 0], "rotations": {"LeftLeg": [60, 0, 0]}}, {"t": 1}]})
+        {"t": 0}, {"t": 0.5, "root": [0, -20, 0], "rotations": {"LeftLeg": [60, 0, 0]}}, {"t": 1}]},
+        rig=CMU31)
     return Interaction("use_" + obj, obj, zone=(0.0, -60.0), radius=30.0, clip=clip, hold=True, **kw)
 
 
@@ -228,11 +229,11 @@ def test_blend_helpers():
 def test_clip_files(tmp_path):
     root = __import__("pathlib").Path(__file__).resolve().parents[1] / "experiments" / "clips"
     for name in ("sit", "open_door", "push"):
-        c = load_clip(root / f"{name}.json")
+        c = load_clip(root / f"{name}.json", rig=CMU31)
         assert c.rot.shape == (121, 31, 4) and np.all(np.isfinite(c.rot)) and c.duration > 0
         np.testing.assert_allclose(np.abs(c.rot[0, :, 0]), 1.0, atol=1e-6)  # starts and ends at rest
         np.testing.assert_allclose(np.abs(c.rot[-1, :, 0]), 1.0, atol=1e-6)
-    sit = load_clip(root / "sit.json")
+    sit = load_clip(root / "sit.json", rig=CMU31)
     assert sit.root[60, 1] == pytest.approx(-36.0, abs=0.5)
     bad = [({"duration": 1, "keys": [{"t": 0}]}, "at least 2 keys"),
            ({"duration": 0, "keys": [{"t": 0}, {"t": 1}]}, "'duration' must be > 0"),
@@ -244,7 +245,7 @@ def test_clip_files(tmp_path):
         p = tmp_path / "c.json"
         p.write_text(json.dumps(spec))
         with pytest.raises(ValueError) as e:
-            load_clip(p)
+            load_clip(p, rig=CMU31)
         assert msg in str(e.value) and "c.json" in str(e.value)
 
 
@@ -334,7 +335,7 @@ def test_clip_from_bvh(tmp_path):
                              if p < 0 else ("Zrotation", "Yrotation", "Xrotation") for p in CMU31_PARENTS),
                        {}, 1 / 30, lrot, lpos)
     bvh.write_bvh(tmp_path / "bend.bvh", clip)
-    c = clip_from_bvh(tmp_path / "bend.bvh")
+    c = clip_from_bvh(tmp_path / "bend.bvh", rig=CMU31)
     assert c.duration == pytest.approx(1.0) and c.rot.shape == (121, 31, 4)
     np.testing.assert_allclose(np.abs(c.rot[0, :, 0]), 1.0, atol=1e-5)  # relative to its first frame
     assert 2 * np.arccos(abs(c.rot[-1, 3, 0])) == pytest.approx(1.0, abs=1e-3)
@@ -342,7 +343,7 @@ def test_clip_from_bvh(tmp_path):
     with pytest.raises(ValueError, match="at least 2 frames"):
         clip1 = clip.replace(lrot=lrot[:1], lpos=lpos[:1])
         bvh.write_bvh(tmp_path / "one.bvh", clip1)
-        clip_from_bvh(tmp_path / "one.bvh")
+        clip_from_bvh(tmp_path / "one.bvh", rig=CMU31)
 
 
 def _random_pose(rig, offsets, seed):

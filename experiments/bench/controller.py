@@ -20,6 +20,7 @@ from experiments.bench.common import (
 from experiments.bench.kernels import bench_gemm
 from pfnn_jax import reference
 from pfnn_jax.compile_options import runtime_jit, wide_jit
+from pfnn_jax.rig import CMU31
 
 
 def batch_workload(spec, n, frames):
@@ -67,7 +68,7 @@ def suite_controller(quick=False):
     per_call, per_paced = {}, {}
     paced_frames = 60 if quick else 180
     for mode, use_ik in modes:
-        spec = controller.make_spec(params, norm, mode=mode, use_foot_ik=use_ik)
+        spec = controller.make_spec(params, norm, mode=mode, use_foot_ik=use_ik, rig=CMU31)
         st = [controller.initial_state(spec)]
         step = jax.jit(controller.step)
         for _ in range(30):  # settle into walking
@@ -97,7 +98,7 @@ def suite_controller(quick=False):
     d_async, d_inline = disp
     net = {**{k: np.asarray(v, np.float32) for k, v in params.items()},
            **{k: np.asarray(v, np.float32) for k, v in norm.items()}}
-    spec = controller.make_spec(params, norm, use_foot_ik=False)
+    spec = controller.make_spec(params, norm, use_foot_ik=False, rig=CMU31)
     ns = reference.controller_state_numpy(controller.initial_state(spec))
     t_np = timeit(lambda: reference.controller_step_numpy(net, ns, (0.0, 1.0)), min_reps=5,
                   min_time=0.3 if quick else 1.5)
@@ -113,7 +114,7 @@ def suite_controller(quick=False):
     # (cubic at every count; Holden's constant mode at 64 and 1,024: a batch multiplies
     # through the table entries' coefficients, network.table_forward)
     roll = wide_jit(jax.vmap(controller.rollout, in_axes=(None, 0, 0, None)))
-    specs = {m: controller.make_spec(params, norm, mode=m) for m in ("cubic", "constant")}
+    specs = {m: controller.make_spec(params, norm, mode=m, rig=CMU31) for m in ("cubic", "constant")}
     # the two modes at the same count are timed side by side (alternating blocks)
     for n in counts:
         frames = 30 if n <= 1024 else 8
@@ -200,7 +201,7 @@ def _constant_entry_cost(params, norm, terr, ctrl, quick):
     against the entries in turn."""
     from pfnn_jax import controller
 
-    spec = controller.make_spec(params, norm, mode="constant")
+    spec = controller.make_spec(params, norm, mode="constant", rig=CMU31)
     stepper = controller.Stepper(spec, controller.initial_state(spec), terr)
     for _ in range(30):
         stepper(ctrl)

@@ -25,13 +25,14 @@ def measure(inline: bool, quick: bool) -> dict:
 
     from experiments.bench.common import controller_network, paced, timeit
     from pfnn_jax import controller
+    from pfnn_jax.rig import CMU31  # controller_network's rig
     from pfnn_jax.terrain import Heightmap
 
     params, norm, source = controller_network()
     terr, ctrl = Heightmap.flat(), controller.Control.make(move=(0.0, 1.0))
     out = {"dispatch": "inline" if dispatch.is_inline() else "async", "network": source}
     for mode in MODES:
-        spec = controller.make_spec(params, norm, mode=mode)
+        spec = controller.make_spec(params, norm, mode=mode, rig=CMU31)
         stepper = controller.Stepper(spec, controller.initial_state(spec), terr)
         for _ in range(30):  # settle into walking
             stepper(ctrl)

@@ -128,10 +128,11 @@ def controller_stages(n: int, frames: int) -> dict:
     from experiments.bench.controller import batch_workload
     from pfnn_jax import controller
     from pfnn_jax.compile_options import wide_jit
+    from pfnn_jax.rig import CMU31  # controller_network's rig
     from pfnn_jax.terrain import Heightmap
 
     params, norm, source = controller_network()
-    spec = controller.make_spec(params, norm)
+    spec = controller.make_spec(params, norm, rig=CMU31)
     states, controls = batch_workload(spec, n, frames)
     roll = wide_jit(jax.vmap(controller.rollout, in_axes=(None, 0, 0, None)))
     return {"characters": n, "frames": frames, "network": source,
