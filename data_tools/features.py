@@ -50,6 +50,19 @@ def _root_space_logs(yaw, grot):
     return quat.quat_log(quat.quat_mul(q[:, None], grot))
 
 
+def root_space_logs(yaw, grot):
+    """(T, J, 3) float64 logs of the root-space global rotations (T padded to a bucket,
+    as :func:`global_pose`, so clips of many lengths share a few compiles)."""
+    t = yaw.shape[0]
+    pad = bvh_bucket(t)
+    y = np.zeros(pad, np.float32)
+    y[:t] = yaw
+    g = np.zeros((pad, *grot.shape[1:]), np.float32)
+    g[..., 0] = 1.0
+    g[:t] = grot
+    return np.asarray(_root_space_logs(jnp.asarray(y), jnp.asarray(g)), np.float64)[:t]
+
+
 def global_pose(lrot, lpos, parents):
     """FK of a (T, J) clip through one jitted call (T padded to a bucket to reuse compiles)."""
     t = lrot.shape[0]
@@ -98,8 +111,7 @@ def clip_frames(lrot, lpos, parents, idx, contact_speed: float = VELFACTOR ** 0.
     rel[:, :, 2] -= gpos[:, hips : hips + 1, 2]
     local_pos = rotate_yaw(yaw[:-1, None], rel[:-1])
     local_vel = rotate_yaw(yaw[:-1, None], gpos[1:] - gpos[:-1])
-    local_rot = np.asarray(_root_space_logs(jnp.asarray(yaw[:-1], jnp.float32),
-                                            jnp.asarray(grot[:-1])), np.float64)
+    local_rot = root_space_logs(yaw[:-1], grot[:-1])
     root_vel = rotate_yaw(yaw[:-1], gpos[1:, hips] - gpos[:-1, hips])
     # Pivots.from_quaternions(R_{t+1} * -R_t): the yaw difference, wrapped to (-pi, pi]
     d = yaw[1:] - yaw[:-1]

@@ -198,22 +198,24 @@ def mirror_map(names) -> np.ndarray:
 
 
 def mirror_vectors(v, axis: int = 0):
-    """Reflect vectors (..., 3) across the plane normal to ``axis`` (default x = 0)."""
+    """Reflect vectors (..., 3) across the plane normal to ``axis`` (default x = 0). A
+    numpy array stays numpy (a sign flip is exact either way; a jnp multiply would
+    compile once per shape, once per clip of a database build)."""
     s = np.ones(3, np.float32)
     s[axis] = -1.0
-    return v * jnp.asarray(s)
+    return v * s if isinstance(v, np.ndarray) else v * jnp.asarray(s)
 
 
 def mirror_quats(q, axis: int = 0):
     """Conjugate rotations (..., 4) by the reflection across the plane normal to ``axis``.
 
     For the x = 0 plane, (w, x, y, z) -> (w, x, -y, -z): the rotation axis is reflected
-    as a pseudo-vector.
+    as a pseudo-vector. A numpy array stays numpy (as :func:`mirror_vectors`).
     """
     s = -np.ones(4, np.float32)
     s[0] = 1.0
     s[1 + axis] = 1.0
-    return q * jnp.asarray(s)
+    return q * s if isinstance(q, np.ndarray) else q * jnp.asarray(s)
 
 
 def mirror_pose(lrot, lpos, mirror_index, axis: int = 0):

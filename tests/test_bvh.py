@@ -219,3 +219,73 @@ def test_mirror_twice_is_identity_on_real_clip():
     r2, p2 = mirror_pose(r1, p1, m)
     np.testing.assert_array_equal(np.asarray(r2), c.lrot)
     np.testing.assert_array_equal(np.asarray(p2), c.lpos)
+
+
+def _two_frame_clip(q0, q1, frames=2, fps=30.0):
+    """A one-joint clip alternating between the rotations q0 and q1 at ``fps``."""
+    from pfnn_jax.io.bvh import BvhClip
+
+    q = np.array([q0, q1] * (frames // 2 + 1), np.float32)[:frames, None, :]
+    return BvhClip(names=("Hips",), parents=(-1,), offsets=np.zeros((1, 3), np.float32),
+                   channels=(("Xposition", "Yposition", "Zposition", "Zrotation", "Yrotation", "Xrotation"),),
+                   end_sites={}, frame_time=1.0 / fps, lrot=q, lpos=np.zeros((frames, 1, 3), np.float32))
+
+
+# a pair whose dot is 1 - 9.5e-7 (two frames of a real Bandai clip): XLA's MLIR fusion
+# emitters (jax 0.10.2's default jit) got the w component of its slerp 0.13 wrong
+NEAR_EQUAL = ([0.54870653, -0.36912322, -0.4186899, -0.62238884],
+              [0.5482815, -0.36822206, -0.41862914, -0.62333745])
+
+
+def test_resample_slerps_a_near_equal_pair_right_with_the_default_xla_emitters(tmp_path):
+    """The suite compiles with XLA's classic emitters (conftest), which hide the
+    miscompile; so a process of its own, with XLA's defaults, resamples the pair."""
+    import os
+    import subprocess
+    import sys
+
+    from tests.conftest import REPO
+
+    # (not importing the tests, whose conftest would set the suite's XLA flags)
+    script = ("import numpy as np, json\n"
+              "from pfnn_jax.io.bvh import BvhClip, resample\n"
+              f"q = np.array({list(NEAR_EQUAL)!r}, np.float32)[:, None, :]\n"
+              "c = BvhClip(('Hips',), (-1,), np.zeros((1, 3), np.float32), (('Zrotation',),), {}, 1 / 30, q,\n"
+              "            np.zeros((2, 1, 3), np.float32))\n"
+              "print(json.dumps(resample(c, 60.0).lrot[1, 0].tolist()))\n")
+    env = {k: v for k, v in os.environ.items() if k not in ("XLA_FLAGS", "JAX_COMPILATION_CACHE_DIR")}
+    out = subprocess.run([sys.executable, "-c", script], cwd=REPO, env={**env, "PYTHONPATH": str(REPO)},
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr[-2000:]
+    mid = np.array(__import__("json").loads(out.stdout.strip().splitlines()[-1]))
+    a, b = (np.array(q, np.float64) for q in NEAR_EQUAL)
+    nlerp = (a + b) / np.linalg.norm(a + b)  # the midpoint of an arc of 0.08 degrees
+    np.testing.assert_allclose(mid, nlerp, atol=2e-6)
+
+
+def test_resample_compiles_once_per_length_bucket():
+    """Clips of many lengths share one compiled slerp a length bucket (each length
+    compiling its own was most of a database build's time, and its memory)."""
+    from pfnn_jax.io import bvh
+
+    rng = np.random.default_rng(0)
+    q = rng.normal(size=(2, 4)).astype(np.float32)
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    bvh.resample(_two_frame_clip(q[0], q[1], frames=40), 60.0)
+    before = bvh._slerp._cache_size()
+    for frames in (41, 57, 90, 101, 127):  # 81 to 253 frames at 60 fps: one bucket
+        up = bvh.resample(_two_frame_clip(q[0], q[1], frames=frames), 60.0)
+        assert up.num_frames == 2 * frames - 1 and np.all(np.isfinite(up.lrot))
+    assert bvh._slerp._cache_size() == before
+
+
+def test_mirroring_a_numpy_pose_stays_numpy_and_matches_jax():
+    import jax.numpy as jnp
+
+    from pfnn_jax.skeleton import mirror_quats, mirror_vectors
+
+    rng = np.random.default_rng(1)
+    q, v = rng.normal(size=(5, 3, 4)).astype(np.float32), rng.normal(size=(5, 3, 3)).astype(np.float32)
+    assert isinstance(mirror_quats(q), np.ndarray) and isinstance(mirror_vectors(v), np.ndarray)
+    np.testing.assert_array_equal(mirror_quats(q), np.asarray(mirror_quats(jnp.asarray(q))))
+    np.testing.assert_array_equal(mirror_vectors(v, 2), np.asarray(mirror_vectors(jnp.asarray(v), 2)))

@@ -29,6 +29,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from pfnn_jax import quat
+from pfnn_jax.compile_options import runtime_jit
 from pfnn_jax.io import atomic
 from pfnn_jax.io.errors import InputError
 from pfnn_jax.skeleton import Skeleton, global_to_local
@@ -434,9 +435,22 @@ def resample(clip: BvhClip, fps: float = 60.0) -> BvhClip:
     i1 = np.clip(i0 + 1, 0, clip.num_frames - 1)
     w = (src - i0).astype(np.float32)
     lpos = clip.lpos[i0] * (1 - w)[:, None, None] + clip.lpos[i1] * w[:, None, None]
-    lrot = np.asarray(quat.quat_slerp(jnp.asarray(clip.lrot[i0]), jnp.asarray(clip.lrot[i1]),
-                                      jnp.asarray(w)[:, None]))
+    # one compiled slerp per length bucket (each clip length compiling its own, eagerly
+    # op by op, was most of a database build's time), with XLA's classic emitters: its
+    # MLIR fusion emitters (jax 0.10.2's default) get the w component of this slerp wrong
+    # for near-equal pairs (0.13 off for a dot of 1 - 9.5e-7; tests/test_bvh.py)
+    pad = bucket(n)
+    a = np.zeros((pad, *clip.lrot.shape[1:]), np.float32)
+    a[..., 0] = 1.0
+    b = a.copy()
+    a[:n], b[:n] = clip.lrot[i0], clip.lrot[i1]
+    wp = np.zeros((pad, 1), np.float32)
+    wp[:n, 0] = w
+    lrot = np.asarray(_slerp(a, b, wp))[:n]
     return clip.replace(lrot=lrot, lpos=lpos.astype(np.float32), frame_time=1.0 / fps)
+
+
+_slerp = runtime_jit(lambda a, b, w: quat.quat_slerp(a, b, w))
 
 
 # one compiled computation (eagerly, each of its operations would compile and stay cached)
