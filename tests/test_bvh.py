@@ -250,8 +250,8 @@ def test_resample_slerps_a_near_equal_pair_right_with_the_default_xla_emitters(t
     script = ("import numpy as np, json\n"
               "from pfnn_jax.io.bvh import BvhClip, resample\n"
               f"q = np.array({list(NEAR_EQUAL)!r}, np.float32)[:, None, :]\n"
-              "c = BvhClip(('Hips',), (-1,), np.zeros((1, 3), np.float32), (('Zrotation',),), {}, 1 / 30, q,\n"
-              "            np.zeros((2, 1, 3), np.float32))\n"
+              "c = BvhClip(('Hips',), (-1,), np.zeros((1, 3), np.float32), (('Zrotation',),), {},\n"
+              "            1 / 30, q, np.zeros((2, 1, 3), np.float32))\n"
               "print(json.dumps(resample(c, 60.0).lrot[1, 0].tolist()))\n")
     env = {k: v for k, v in os.environ.items() if k not in ("XLA_FLAGS", "JAX_COMPILATION_CACHE_DIR")}
     out = subprocess.run([sys.executable, "-c", script], cwd=REPO, env={**env, "PYTHONPATH": str(REPO)},
