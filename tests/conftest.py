@@ -87,3 +87,20 @@ def smoke_cache(tmp_path_factory):
     from experiments import trainer
 
     return built_once(tmp_path_factory, "smoke-cache", lambda c: trainer.default_database(c, 3.0, 0))
+
+
+@pytest.fixture(scope="module")
+def lafan_data(tmp_path_factory):
+    """A LAFAN1-style 22-joint dataset (1 minute of synthetic clips, mirrored) and its
+    database's manifest, built once per session (read by the pipeline and feature tests)."""
+    import json
+
+    from data_tools import build_database, synth
+
+    def build(tmp):
+        synth.write_dataset(tmp / "clips", minutes=1.0, seed=0, clip_seconds=30.0, skeleton="lafan1")
+        build_database.build([str(tmp / "clips")], tmp / "db", progress=False, mirror=True)
+
+    tmp = built_once(tmp_path_factory, "lafan", build)
+    return tmp / "clips", json.loads((tmp / "db" / "manifest.json").read_text())
+

@@ -196,3 +196,28 @@ def test_bad_heightmaps_name_the_file_and_row(tmp_path, text, msg):
     from pfnn_jax import terrain as terrain_lib
 
     assert_error_names_file(terrain_lib.load, tmp_path / "hm.txt", text, msg)
+
+
+def test_time_to_stop_and_start_on_a_known_trace():
+    """A root that walks at 2 cm/frame, decelerates linearly over 30 frames after the
+    release, stands, and reaches half speed 12 frames after the next press."""
+    from experiments.quality import time_to_start
+
+    target = np.zeros((300, 3))
+    target[:100, 2] = 2.0
+    target[200:, 2] = 2.0
+    speed = np.zeros(299)
+    speed[:100] = 2.0
+    speed[100:130] = np.linspace(2.0, 0.0, 30)
+    speed[200:] = np.minimum(2.0, np.arange(99) / 12.0)
+    root = np.zeros((300, 3))
+    root[1:, 2] = np.cumsum(speed)
+    stops = metrics.time_to_stop(root, target)
+    assert len(stops) == 1 and stops[0] == pytest.approx(28 / 60, abs=1 / 60)
+    starts = time_to_start(root, target)
+    # one press (frame 200; the walk from frame 0 is no press); displacement 212 -> 213 is
+    # the first at half speed, counted from the step 199 -> 200 into the press
+    assert len(starts) == 1 and starts[0] == pytest.approx(13 / 60, abs=1 / 60)
+    never = root.copy()
+    never[1:, 2] = np.cumsum(np.full(299, 2.0))  # never slows down
+    assert metrics.time_to_stop(never, target) == [None] or np.isnan(metrics.time_to_stop(never, target)[0])
