@@ -1,7 +1,7 @@
 """Issue 14's bad inputs and failure conditions, run against the real commands as a user
 would (one process per case), classified, and counted:
 
-    python -m tests.audit_bad_input [--code DIR] [--json FILE]
+    python -m experiments.audit_bad_input [--code DIR] [--json FILE]
 
 ``--code`` is the checkout whose commands are run (default: this one), so the same cases
 can be run against an older commit (``git worktree add /tmp/old 267f2eb``) for a
