@@ -72,6 +72,48 @@ def test_each_step_matches_optax_moments_exactly_params_to_rounding():
         p, state = p_ref, s_ref  # both start each step from the same state
 
 
+@needs_native
+def test_a_scheduled_rate_follows_optax_adam_with_the_same_schedule():
+    """``optim.schedule cosine``: the pass reads the rate at the schedule's own count (as
+    optax's scale_by_schedule) and steps that count; optax's state and rates to float32
+    rounding, over the warm-up and the decay."""
+    sched = optax.warmup_cosine_decay_schedule(0.0, 1e-2, 4, 30, end_value=1e-4)
+    ref, fused = optax.adam(sched), one_pass_adam(sched)
+    rng = np.random.default_rng(2)
+    p = {"W0": jnp.asarray(rng.standard_normal((4, 64, 34)) * 0.05, jnp.float32)}
+    s_ref = s_got = ref.init(p)
+    p_ref = p_got = p
+    apply = jax.jit(fused.apply)
+    for step in range(30):
+        g = {"W0": jnp.asarray(rng.standard_normal((4, 64, 34)), jnp.float32)}
+        u, s_ref = ref.update(g, s_ref, p_ref)
+        p_ref = optax.apply_updates(p_ref, u)
+        p_got, s_got = apply(g, s_got, p_got)
+        assert int(s_got[1].count) == int(s_ref[1].count) == step + 1
+    np.testing.assert_allclose(np.asarray(p_got["W0"]), np.asarray(p_ref["W0"]), atol=2e-6)
+    assert float(jnp.abs(p_got["W0"] - p["W0"]).max()) > 1e-2  # it moved
+
+
+def test_the_trainers_schedule_is_holdens_constant_rate_or_a_warm_cosine_to_a_floor():
+    from experiments import trainer
+    from experiments.configs import default
+    from experiments.trainer.optim import learning_rate_schedule
+    from pfnn_jax.io.errors import InputError
+
+    cfg = default.get_config()
+    assert learning_rate_schedule(cfg, 100) == cfg.optim.learning_rate  # a float: Holden's
+    cos = trainer.replace(cfg, optim={"schedule": "cosine", "warmup_steps": 10, "lr_floor": 0.1,
+                                      "learning_rate": 1e-3}, train={"max_steps": 110})
+    f = learning_rate_schedule(cos, 100)
+    assert float(f(0)) == 0.0 and float(f(10)) == pytest.approx(1e-3)
+    assert float(f(60)) == pytest.approx(1e-4 + 0.5 * 9e-4, rel=1e-5)
+    assert float(f(110)) == pytest.approx(1e-4)
+    for bad, msg in (({"schedule": "step"}, "optim.schedule 'step'"), ({"lr_floor": 2.0}, "optim.lr_floor"),
+                     ({"schedule": "cosine", "warmup_steps": 500}, "fewer than the run's 110 steps")):
+        with pytest.raises(InputError, match=re.escape(msg)):
+            learning_rate_schedule(trainer.replace(cos, optim=bad), 100)
+
+
 def test_l1_gradients_are_the_gradient_of_holdens_l1_term():
     params = {k: np.array(v) for k, v in network.init_pfnn(jax.random.PRNGKey(2), (6, 5, 4, 3)).items()}
     params["W1"][0, 0, :3] = 0.0  # |W| at 0: JAX's derivative is +1 there

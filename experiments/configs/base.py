@@ -55,6 +55,12 @@ def one_pass_problem(value) -> str | None:
 class OptimConfig:
     name: str = "adam"  # adam, or adamw_restarts (AI4Animation's AdamWR)
     learning_rate: float = 1e-4
+    # adam only: "constant" (Holden) or "cosine": a linear warm-up over warmup_steps, then a
+    # cosine decay to lr_floor x the rate at the run's last step (train.max_steps, or the
+    # epochs' steps)
+    schedule: str = "constant"
+    warmup_steps: int = 0
+    lr_floor: float = 0.0
     b1: float = 0.9
     b2: float = 0.999
     eps: float = 1e-8

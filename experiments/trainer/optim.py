@@ -2,6 +2,8 @@
 
 Adam is optax's; on a CPU, by default, each weight array is updated in one native pass
 (``optim.one_pass``, :mod:`pfnn_jax.native.adam`), with the same arithmetic and state.
+Its rate is constant (Holden's) or, with ``optim.schedule cosine``, warms up linearly and
+decays on a cosine to a floor at the run's last step (:func:`learning_rate_schedule`).
 """
 
 from __future__ import annotations
@@ -17,18 +19,50 @@ from pfnn_jax.native import NativeUnavailable
 from pfnn_jax.native.adam import one_pass_adam
 
 
+SCHEDULES = ("constant", "cosine")
+
+
+def total_steps(cfg: Config, steps_per_epoch: int) -> int:
+    """The run's number of steps: ``train.max_steps``, else its epochs' steps."""
+    t = cfg.train
+    return int(t.max_steps) if t.max_steps > 0 else max(1, int(math.ceil(t.epochs * steps_per_epoch)))
+
+
+def learning_rate_schedule(cfg: Config, steps_per_epoch: int):
+    """Adam's rate: the float ``optim.learning_rate`` (``constant``), or for ``cosine`` a
+    schedule (step -> rate) rising linearly from 0 over ``warmup_steps`` and falling on a
+    cosine to ``lr_floor`` x the rate at the last step."""
+    o = cfg.optim
+    if o.schedule not in SCHEDULES:
+        raise InputError(f"optim.schedule {o.schedule!r}: one of {', '.join(SCHEDULES)}")
+    if not (0.0 <= o.lr_floor <= 1.0):
+        raise InputError(f"optim.lr_floor {o.lr_floor}: a share of the rate, in [0, 1]")
+    if o.warmup_steps < 0:
+        raise InputError(f"optim.warmup_steps {o.warmup_steps}: at least 0")
+    if o.schedule == "constant":
+        return o.learning_rate
+    n = total_steps(cfg, steps_per_epoch)
+    if o.warmup_steps >= n:
+        raise InputError(f"optim.warmup_steps {o.warmup_steps}: fewer than the run's {n} steps")
+    return optax.warmup_cosine_decay_schedule(0.0, o.learning_rate, o.warmup_steps, n,
+                                              end_value=o.learning_rate * o.lr_floor)
+
+
 def make_optimizer(cfg: Config, steps_per_epoch: int):
     o = cfg.optim
     if o.name == "adam":
         if (problem := one_pass_problem(o.one_pass)) is not None:
             raise InputError(problem)
+        lr = learning_rate_schedule(cfg, steps_per_epoch)
         if o.one_pass != "off":
             try:
-                return one_pass_adam(o.learning_rate, b1=o.b1, b2=o.b2, eps=o.eps)
+                return one_pass_adam(lr, b1=o.b1, b2=o.b2, eps=o.eps)
             except NativeUnavailable as e:
                 if o.one_pass == "on":
                     raise InputError(f"optim.one_pass on: {e}") from None
-        return optax.adam(o.learning_rate, b1=o.b1, b2=o.b2, eps=o.eps)
+        return optax.adam(lr, b1=o.b1, b2=o.b2, eps=o.eps)
+    if o.schedule != "constant":
+        raise InputError(f"optim.schedule {o.schedule!r}: for adam (adamw_restarts has its own)")
     if o.name == "adamw_restarts":
         # AI4Animation's AdamWR: cosine warm restarts every Te epochs (x Tmult), weight decay
         # normalised by sqrt(batches * Te); periods are laid out up to restart_horizon epochs

@@ -24,7 +24,7 @@ from pfnn_jax import native
 
 @dataclasses.dataclass(frozen=True)
 class OnePassAdam:
-    learning_rate: float
+    learning_rate: float | object  # a float, or an optax schedule (step -> rate)
     b1: float = 0.9
     b2: float = 0.999
     eps: float = 1e-8
@@ -54,8 +54,13 @@ class OnePassAdam:
         # as optax computes them (XLA turns its divisions by these into products)
         r1 = 1 / (1 - self.b1 ** count)
         r2 = 1 / (1 - self.b2 ** count)
-        scalars = jnp.stack([jnp.float32(-self.learning_rate), r1.astype(jnp.float32),
-                             r2.astype(jnp.float32)])
+        if callable(self.learning_rate):  # optax's scale_by_schedule: the rate at its count
+            sched = rest[0]
+            lr = -jnp.asarray(self.learning_rate(sched.count), jnp.float32)
+            rest = (sched._replace(count=optax.safe_increment(sched.count)), *rest[1:])
+        else:
+            lr = jnp.float32(-self.learning_rate)
+        scalars = jnp.stack([lr, r1.astype(jnp.float32), r2.astype(jnp.float32)])
         attrs = {"b1": np.float32(self.b1), "b2": np.float32(self.b2),
                  "one_minus_b1": np.float32(1 - self.b1), "one_minus_b2": np.float32(1 - self.b2),
                  "eps": np.float32(self.eps)}
@@ -85,4 +90,5 @@ def one_pass_adam(learning_rate, b1=0.9, b2=0.999, eps=1e-8) -> OnePassAdam:
     :class:`pfnn_jax.native.NativeUnavailable` (with the reason) where the kernel cannot be
     built or used."""
     native.load()
-    return OnePassAdam(float(learning_rate), float(b1), float(b2), float(eps))
+    lr = learning_rate if callable(learning_rate) else float(learning_rate)
+    return OnePassAdam(lr, float(b1), float(b2), float(eps))
