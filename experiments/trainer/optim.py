@@ -18,7 +18,6 @@ from pfnn_jax.io.errors import InputError
 from pfnn_jax.native import NativeUnavailable
 from pfnn_jax.native.adam import one_pass_adam
 
-
 SCHEDULES = ("constant", "cosine")
 
 
