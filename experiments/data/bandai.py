@@ -123,7 +123,7 @@ def database(cache: Path, source: str = "", *, extend: str = "all", extend_style
         return db
     print(
         f"building the Bandai database into {db} (mirrored, extend={extend}, style {extend_style}; "
-        "about 15 minutes on 2 cores) ...",
+        "about a minute on 2 cores) ...",
         flush=True,
     )
     man = build_database.build(
