@@ -136,8 +136,8 @@ class ControllerState:
     gaits), because vmapped over characters a (..., 120, 3) array puts the three
     components on the minor axis, where a CPU cannot vectorise the step's elementwise
     work, and a (..., 3, 120) one is carried through a scan in a layout of XLA's choosing
-    that every frame's new trajectory is transposed into (about 1 ms of a frame of 1,024
-    characters; ``bench --suite controller``). The properties ``traj_pos`` (..., 120, 3),
+    that every frame's new trajectory is transposed into (``bench --suite controller``
+    measures it; docs/performance.md). The properties ``traj_pos`` (..., 120, 3),
     ``traj_dir`` and ``traj_gait`` (..., 120, 6) give the conventional layout,
     ``traj_pos_by_axis`` / ``traj_dir_by_axis`` (..., 3, 120) the stacked one.
     traj_height (120,), target_vel (3,), target_dir (3,),
@@ -227,7 +227,7 @@ def mix_directions(x, y, a):
 def initial_state(spec: ControllerSpec, position=(0.0, 0.0, 0.0), terrain: Heightmap | None = None):
     """Holden's reset: every trajectory point at ``position`` facing +Z, standing, phase 0,
     the pose of Ymean placed at the root. One jitted computation: run eagerly, its few
-    dozen operations would each compile and keep an executable (about 70 MB)."""
+    dozen operations would each compile and keep an executable resident."""
     return _initial_state(spec, host.to_device(position), terrain)
 
 
@@ -445,8 +445,8 @@ class Stepper:
 
     In an interactive loop, call :func:`pfnn_jax.dispatch.inline_dispatch` before the
     process's first JAX computation: each call then runs on the calling thread instead of
-    waking one of JAX's (on these 2-vCPU machines 0.8 against 1.1-1.2 ms a cubic frame,
-    0.6 against 1.1-1.3 in constant mode, in some hours; level in others).
+    waking one of JAX's, which is faster for a frame this small on a CPU
+    (:mod:`pfnn_jax.dispatch`).
     """
 
     def __init__(self, spec: ControllerSpec, state: ControllerState, terrain: Heightmap):
@@ -460,7 +460,7 @@ class Stepper:
         # Holden's constant mode: the host picks the phase's table entry (the call returns
         # the next frame's index) and passes it in as a one-entry table, so the network
         # multiplies by it in place instead of first copying it out of the 50-entry table
-        # (2.4 MB, 0.25-0.3 ms a frame). The Stepper keeps one device array per entry.
+        # (2.4 MB a frame). The Stepper keeps one device array per entry.
         self._entries = None
         if spec.mode == "constant" and spec.table is not None:
             n = jax.tree_util.tree_leaves(spec.table)[0].shape[0]

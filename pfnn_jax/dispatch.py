@@ -4,12 +4,9 @@ async dispatch) or inline on the calling thread.
 By default JAX's CPU client runs each computation on a worker thread and returns at
 once; the caller then waits for the result (``np.asarray``). That overlap is what a
 training loop or a chunked rollout wants. A per-frame loop (``controller.Stepper``)
-waits for every call, and on the 2-vCPU virtual machines these figures come from waking
-a sleeping thread costs about 0.1-0.2 ms each way: the network alone (as three scratch
-FFI kernels that timed themselves, 0.41-0.45 ms of work) took 0.87-0.91 ms a call
-waiting that way, 0.48 with the caller spinning on ``is_ready()`` and 0.50-0.53 inline.
-A ``Stepper`` frame, alternating processes (``bench --suite controller``, rows
-``dispatch``): see the README.
+waits for every call, and waking a sleeping worker thread and waking the caller again
+costs a sizeable share of a small frame, so inline dispatch is faster there (measured by
+``bench --suite controller``, rows ``dispatch``; figures in docs/performance.md).
 
 The setting belongs to the CPU client and is fixed when JAX's backend starts, so a
 process chooses once, before its first computation: :func:`inline_dispatch` (or

@@ -2,10 +2,10 @@
 
 Outside a trace, jax 0.10's ``jnp.asarray(numpy_array)`` and ``jnp.zeros(shape)`` each
 compile a tiny XLA program for every new shape and dtype (``jit(stage)``,
-``jit(broadcast_in_dim)``), and every compiled program stays resident: about 1.4 MB
-each on this CPU (20 shapes: +27 MB). Building the demo scene made about 40 of them,
-some 50 MB of the command's peak. ``jax.device_put`` of a numpy array copies it and
-compiles nothing. Inside a trace (a tracer argument) these fall back to ``jnp``.
+``jit(broadcast_in_dim)``), and every compiled program stays resident, so a command
+that builds many shapes (the demo scene) grows by one executable each.
+``jax.device_put`` of a numpy array copies it and compiles nothing. Inside a trace (a
+tracer argument) these fall back to ``jnp``.
 """
 
 from __future__ import annotations

@@ -122,7 +122,7 @@ def pchip(x, y, xq):
     strictly increasing, y (n, ...), xq (m,) -> (m, ...); outside [x0, x_n-1] the end
     cubics extrapolate. Slopes: 0 at a local extremum or flat segment, else the weighted
     harmonic mean of the neighbouring secants; one-sided at the ends (linear for n = 2).
-    In numpy because importing scipy.interpolate alone costs a command about 37 MB.
+    In numpy because importing scipy.interpolate would add to every command's memory.
     """
     x, y, xq = np.asarray(x, np.float64), np.asarray(y, np.float64), np.asarray(xq, np.float64)
     column = (-1,) + (1,) * (y.ndim - 1)  # x-like values broadcast against y's rows

@@ -237,7 +237,7 @@ def table_forward(params, table, x, phase, mode: str = "constant"):
 
     One sample (x (n_in,), phase ()) multiplies by the 1, 2 or 4 table entries it needs,
     as his C++ runtime does. A batch, or the same call vmapped (many characters), cannot
-    afford a 2.4 MB entry per sample (8.5x slower than the exact cubic at 256 characters):
+    afford a 2.4 MB entry per sample (several times slower than the exact cubic):
     it evaluates the same function through the control points, since a table mode's
     parameters are ``sum_m w_m entry_m = sum_k c_k a_k`` with ``c`` the entries'
     Catmull-Rom coefficients (``table["coefficients"]``, :func:`pfnn_jax.phase.table_coefficients`)

@@ -139,8 +139,8 @@ def jit_exported(fun, args, *, static=(), compiler_options=None, compile_now=Fal
     includes this package's source and only this package writes the folder.
     ``drop_caches_after_export``: when the program had to be traced and exported, clear
     JAX's in-memory caches (``jax.clear_caches``) before compiling it, so that the trace
-    of a large program does not stay resident through its compile (20-35 MB of the
-    demo's first-run peak). Every program compiled before is dropped too and would be
+    of a large program does not stay resident through its compile (part of a command's
+    first-run peak). Every program compiled before is dropped too and would be
     compiled (or loaded) again if called: for a command's one big program, after set-up.
     """
     import pickle
