@@ -26,7 +26,6 @@ from experiments import quality, trainer
 from pfnn_jax import baselines, controller
 from pfnn_jax.io import export
 from pfnn_jax.layout import N_FUT
-from pfnn_jax.rig import CMU31
 
 PLAN = [(c, t) for t in ("flat", "noise") for c in ("walk_forward", "circle", "stop_and_go", "jog_forward")]
 TRACKED = ("walk_forward", "circle", "jog_forward")  # controls whose speed is judged
@@ -37,7 +36,7 @@ def load_run(run_dir: Path):
     run_dir = Path(run_dir)
     cfg = json.loads((run_dir / "config.json").read_text())
     db = Path(cfg["resolved_data"])
-    rig = trainer.database_rig(db) or CMU31
+    rig = trainer.rig_of_database(db)
     if cfg["model"]["kind"] == "pfnn":
         params, norm, _ = export.load_network(run_dir / "export")
     else:

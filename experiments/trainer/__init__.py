@@ -28,6 +28,7 @@ from experiments.trainer.data import (
                                       default_database,
                                       load_database,
                                       pose_noise_scale,
+                                      rig_of_database,
                                       scan_rows,
                                       split_by_clip,
                                       training_subset,
@@ -39,6 +40,7 @@ from experiments.trainer.runlog import config_differences, plot_loss
 from experiments.trainer.steps import make_functions
 
 __all__ = ["DataError", "batch_rows", "config_differences", "database_rig", "default_database",
+           "rig_of_database",
            "evaluate", "load_database", "make_functions", "make_optimizer", "optimizer_description",
            "plot_loss", "pose_noise_scale", "replace", "scan_rows", "split_by_clip", "train_and_evaluate",
            "training_subset", "valid_mse_in"]

@@ -95,7 +95,7 @@ def load_database(path: Path):
         else:
             from data_tools.database import normalisation
 
-            rig = rig or CMU31
+            rig = rig_of_database(path)
             norm = normalisation(X, Y, rig.joint_weights, rig.layout)
         n = len(X)  # no clip boundaries in Holden's file: 10 contiguous blocks stand in
         ranges = [(i * n // 10, (i + 1) * n // 10) for i in range(10)]
@@ -134,6 +134,14 @@ def database_rig(db: Path):
     db = Path(db)
     p = db / "rig.json" if db.is_dir() else db.with_name("rig.json")
     return Rig.load(p) if p.is_file() else None
+
+
+def rig_of_database(db: Path):
+    """The Rig the database's rows were built on: its ``rig.json`` (:func:`database_rig`),
+    or Holden's CMU rig for his own ``database.npz``, whose format carries none (the one
+    place the trainer says so, as :func:`pfnn_jax.io.export.load_rig` does for his
+    network folders)."""
+    return database_rig(db) or CMU31
 
 
 def check_holden_widths(db: Path, x_dim: int, y_dim: int) -> None:

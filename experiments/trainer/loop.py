@@ -21,6 +21,7 @@ from experiments.trainer.data import (
     default_database,
     load_database,
     pose_noise_scale,
+    rig_of_database,
     split_by_clip,
     training_subset,
 )
@@ -31,7 +32,6 @@ from experiments.trainer.steps import make_functions
 from pfnn_jax import baselines
 from pfnn_jax.io import atomic, checkpoint, export, outputs, runinfo
 from pfnn_jax.io.errors import InputError
-from pfnn_jax.rig import CMU31
 
 
 def train_and_evaluate(cfg: Config, out, *, cache=None, progress=None):
@@ -117,7 +117,7 @@ def _train_locked(cfg, out, db, X, Y, Pr, norm, norm_db, ranges, digest, train_i
     rig = database_rig(db)
     if rig is not None:
         rig.check_dims(X.shape[1], Y.shape[1], f"--data {db}")
-    gating_idx = baselines.gating_indices(rig)
+    gating_idx = baselines.gating_indices(rig_of_database(db))
     params = baselines.init(cfg.model.kind, jax.random.PRNGKey(tcfg.seed), sizes,
                             cfg.model.n_control, cfg.model.n_experts, n_gating_in=len(gating_idx))
     optimizer = make_optimizer(cfg, n_batches)
@@ -135,7 +135,7 @@ def _train_locked(cfg, out, db, X, Y, Pr, norm, norm_db, ranges, digest, train_i
         say(f"resuming from checkpoint at step {step}", flush=True)
     params = jax.device_put(params, rep)
     opt_state = jax.device_put(opt_state, rep)
-    layout = rig.layout if rig is not None else CMU31.layout
+    layout = rig_of_database(db).layout
     noise_scale = pose_noise_scale(X, train_idx, norm, layout, tcfg.pose_noise)
     chunk_fn, eval_fn = make_functions(cfg, optimizer, norm, gating_idx, noise_scale)
     base_key = jax.random.PRNGKey(tcfg.seed + 1)
