@@ -3,6 +3,7 @@ stages, clips, anchors, IK targets), extensibility, blending helpers and clip fi
 tests use a freshly initialised network standing in a T-pose (no ../shared); the demo
 scene with Holden's weights is tested at the end (skipped without ../shared)."""
 
+import dataclasses
 import json
 
 import jax
@@ -131,13 +132,11 @@ def test_vmapped_scenes_each_run_as_alone(standing):
     assert np.any(np.asarray(alone["in"]["active"]) == 0) and np.all(np.asarray(alone["out"]["active"]) == -1)
 
 
-def test_many_characters_in_one_scene_take_the_vmapped_layers_with_the_same_frames(standing, monkeypatch):
-    """Past ``UNROLL_CHARACTERS`` the layers are vmapped over the characters; the frames
-    are those of the unrolled layers (two characters in the seats' zones, one outside).
-    The vmapped path is forced here with the limit at 0, so the test compiles small."""
-    import importlib
-
-    scene_step = importlib.import_module("pfnn_jax.scene.step")  # the module, not its step()
+def test_many_characters_in_one_scene_take_the_vmapped_layers_with_the_same_frames(standing):
+    """Past ``SceneSettings.unroll_characters`` the layers are vmapped over the
+    characters; the frames are those of the unrolled layers (two characters in the seats'
+    zones, one outside). The vmapped path is forced here with the limit at 0, so the test
+    compiles small."""
     terr = procedural("flat", size=128)
     it = sit_like(targets=(Target("RightHand", (-25.0, 95.0, -30.0), ((0, 0), (0.2, 1), (0.8, 1), (1, 0))),))
     spec, ost = scene.make_scene(standing, terr, [scene.Box("seat", (0, 20, 60), (20, 20, 20)),
@@ -145,11 +144,10 @@ def test_many_characters_in_one_scene_take_the_vmapped_layers_with_the_same_fram
                                  [it, sit_like("seat2")])
     st = scene.initial_state(spec, ost, [[0.0, 0.0, 0.0], [300.0, 0.0, 0.0], [-400.0, 0.0, 0.0]])
     ctrl = jax.tree_util.tree_map(lambda a: jnp.broadcast_to(a, (90,) + a.shape), still(3))
-    assert scene_step.UNROLL_CHARACTERS >= 3
+    assert spec.settings.unroll_characters >= 3
     un = jax.device_get(jax.jit(scene.rollout)(spec, st, ctrl)[1])
-    monkeypatch.setattr(scene_step, "UNROLL_CHARACTERS", 0)
-    jax.clear_caches()  # trace again: the limit is read at trace time
-    vm = jax.device_get(jax.jit(scene.rollout)(spec, st, ctrl)[1])
+    vspec = dataclasses.replace(spec, settings=dataclasses.replace(spec.settings, unroll_characters=0))
+    vm = jax.device_get(jax.jit(scene.rollout)(vspec, st, ctrl)[1])
     np.testing.assert_array_equal(vm["active"], un["active"])
     assert set(np.unique(un["active"][:, 0])) >= {0} and set(np.unique(un["active"][:, 1])) >= {1}
     assert np.all(un["active"][:, 2] == -1)

@@ -112,7 +112,10 @@ class World:
             raise InputError(f"--crowd {crowd}: 0 to {1024 - players}")
         self.cspec, self.terrain = cspec, terrain
         self.can_crouch = crouches(cspec)  # else the crouch input is ignored
-        self.spec, ost = scene.make_scene(cspec, terrain, objects, interactions)
+        # the layers vmapped whatever the number of slots: one copy compiles and steps
+        # faster than one a slot (docs/playground.md)
+        self.spec, ost = scene.make_scene(cspec, terrain, objects, interactions,
+                                          settings=scene.SceneSettings(unroll_characters=0))
         self.players, self.crowd = players, crowd
         self.n = players + crowd
         self.centre = np.asarray(centre, np.float64)

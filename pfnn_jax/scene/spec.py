@@ -26,6 +26,9 @@ class SceneSettings:
     ik_rate: float = 2.5  # IK target weights ramp at this rate per second (the seed paper's)
     character_mass: float = 70.0  # kg: a push splits between character and object by mass
     door_damping: float = 4.0  # 1/s: a door's angular velocity decays as exp(-damping t)
+    # up to this many characters, each gets its own copy of the interaction layers; past
+    # it they are vmapped over the characters (one copy: smaller and faster to compile)
+    unroll_characters: int = 8
 
 
 DEFAULTS = SceneSettings()

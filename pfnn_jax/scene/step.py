@@ -38,16 +38,14 @@ def _drive_hinges(spec, state):
     return dataclasses.replace(state, box_yaw=yaw, door_vel=dvel)
 
 
-UNROLL_CHARACTERS = 8  # up to this many characters in one scene, one copy of the layers each
-
-
 def _interactions_and_ik(spec, state, poses):
     """Per character: trigger / stage, the clip layer and anchor, the IK rigs. Each
     character's layers read the shared state and write only their own row, so past
-    ``UNROLL_CHARACTERS`` they are vmapped over the characters: one copy of the program
-    instead of one a character (a crowd of 64 compiles in seconds, not minutes)."""
+    ``spec.settings.unroll_characters`` they are vmapped over the characters: one copy of
+    the program instead of one a character (a crowd of 64 compiles in seconds, not
+    minutes)."""
     n = poses["gpos"].shape[0]
-    if n > UNROLL_CHARACTERS:
+    if n > spec.settings.unroll_characters:
         return jax.vmap(lambda c, pose: character_layers(spec, state, c, pose))(jnp.arange(n), poses)
     outs = [character_layers(spec, state, c, jax.tree_util.tree_map(lambda x, c=c: x[c], poses))
             for c in range(n)]
