@@ -52,7 +52,7 @@ import jax
 import jax.numpy as jnp
 
 from pfnn_jax import ik, quat
-from pfnn_jax.rig import CMU31, Rig
+from pfnn_jax.rig import Rig
 from pfnn_jax.terrain import Heightmap
 from pfnn_jax.vec import UP, unit, with_y
 
@@ -76,10 +76,11 @@ class FootIKConfig:
     reach_margin: float = 1.0
     toe_stance: float = 4.0
     foot_length: float = 15.0
-    hips: tuple[int, int] = (CMU31.legs[0][0], CMU31.legs[1][0])  # up-legs
-    knees: tuple[int, int] = (CMU31.legs[0][1], CMU31.legs[1][1])
-    heels: tuple[int, int] = (CMU31.legs[0][2], CMU31.legs[1][2])
-    toes: tuple[int, int] = (CMU31.legs[0][3], CMU31.legs[1][3])
+    # the legs' joints (left, right): the rig's, filled in by config_for (no default rig)
+    hips: tuple[int, int] | None = None  # up-legs
+    knees: tuple[int, int] | None = None
+    heels: tuple[int, int] | None = None
+    toes: tuple[int, int] | None = None
     toe_contacts: tuple[int, int] = (1, 3)  # columns of the 4 contacts (l heel, l toe, r heel, r toe)
 
 

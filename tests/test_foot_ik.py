@@ -1,6 +1,8 @@
 """Foot IK and contact locking (pfnn_jax.foot_ik) on synthetic legs, and Holden's
 two-joint solver against the numpy two-bone reference."""
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -8,9 +10,10 @@ import pytest
 
 from pfnn_jax import foot_ik, ik, quat
 from pfnn_jax.reference import two_bone_ik_numpy
+from pfnn_jax.rig import CMU31
 from pfnn_jax.terrain import Heightmap, procedural
 
-CFG = foot_ik.FootIKConfig()
+CFG = foot_ik.config_for(CMU31)  # the demo's constants on Holden's legs
 FACING = jnp.array([0.0, 0.0, 1.0])
 
 
@@ -80,7 +83,7 @@ def test_lock_holds_then_fades_at_holdens_rate():
 
 
 def test_demo_mode_only_lifts_feet_and_never_below_ground():
-    cfg = foot_ik.FootIKConfig(pin_to_ground=False)
+    cfg = dataclasses.replace(CFG, pin_to_ground=False)
     g, r = leg_pose(heel_y=2.0)  # heel below the 5 cm minimum
     st = foot_ik.initial_state(cfg, g)
     _, g2, _ = jax.jit(foot_ik.solve, static_argnums=0)(cfg, st, g, r, jnp.zeros(4),

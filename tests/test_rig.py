@@ -3,6 +3,7 @@ indices and sizes, rig.json round trips and refuses bad files, roles derive the 
 measuring recovers known proportions, rerooting folds a static root away. The rig end to
 end on other skeletons: tests/test_pipeline_lafan.py and tests/test_pipeline_bandai.py."""
 
+import dataclasses
 import json
 
 import jax.numpy as jnp
@@ -30,7 +31,10 @@ def test_cmu_rig_is_holdens_runtime():
     assert (r.walk_speed, r.jog_speed, r.heel_stance, r.toe_stance) == (2.5, 7.5, 8.0, 4.0)
     assert sum(w < 1e-5 for w in r.joint_weights) == 12  # Holden's masked joints
     cfg = foot_ik.config_for(r)
-    assert cfg == foot_ik.FootIKConfig()  # every foot IK constant is the demo's
+    legs = {"hips": (2, 7), "knees": (3, 8), "heels": (4, 9), "toes": (5, 10)}  # Holden's joints
+    assert {k: getattr(cfg, k) for k in legs} == legs
+    # every other foot IK constant is the demo's
+    assert dataclasses.replace(cfg, **dict.fromkeys(legs)) == foot_ik.FootIKConfig()
     assert [j for j, _ in r.body_spheres()] == [
         r.names.index(n) for n in ("Hips", "Spine1", "Head", "LeftLeg", "RightLeg")
     ]
