@@ -8,7 +8,7 @@ Data:       bandai-locomotion.tar.xz (1,039 clips) + bandai-standing.tar.xz (210
             extended cycle once going on at its end velocity and once from / to rest (--data.extend_style
             both: the data records no start or stop);
             built once into .cache/bandai-db-<hash> (then reused): 2,415 of 2,498 clips with mirrors,
-            996,716 rows of 282 inputs / 221 outputs (21-joint rig), 15.5% stand / 68.8% walk /
+            996,714 rows of 282 inputs / 221 outputs (21-joint rig), 15.5% stand / 68.8% walk /
             15.8% jog.
             10% of the clips (a clip and its mirror together) held out for validation, by a
             fixed split (data.split_seed 0) that does not depend on the training seed.
@@ -17,13 +17,14 @@ Recipe:     Holden's full-size PFNN (hidden 512, 4 control points, dropout keep 
             2-core CPU), batch 32, 120,000 steps, and Gaussian noise on the joint position /
             velocity inputs (train.pose_noise 0.5 of each feature's std; not in Holden's
             recipe: without it the character walks backwards when asked to walk forwards,
-            see README "Real data").
-Expected:   27 min 5 s on this 2-core CPU from a cold cache (database build about 14 min,
-            training about 13 min at 4,700 samples/s); validation MSE 1.546 -> 0.203. Quality
-            (python -m experiments.quality): walk 1.75 / 1.85 cm/frame, jog 4.18 / 4.58, circle
-            2.30 / 1.85 (+25%), at rest 0.78 s after a release, 4 / 4 restarts, 0 non-finite
-            frames; skating before IK 0.35 cm/frame walking (Holden's network 0.20, the data
-            0.062); demo_scene 4 / 4 interactions.
+            see docs/results/bandai.md).
+Expected:   16 min 27 s on a 2-core AMD EPYC from a cold cache, clips unpacked (2026-12-23: database
+            build 70 s, training 978 s at 4,100-4,800 samples/s); validation MSE 1.546 -> 0.205.
+            Quality (python -m experiments.quality) of that run: walk 2.68 / 1.85 cm/frame (+45%),
+            jog 4.11 / 4.58, circle 1.86 / 1.85, at rest 0.95 s after a release, 4 / 4 restarts,
+            0 non-finite frames; skating before IK 0.32 cm/frame walking (Holden's network 0.20,
+            the data 0.062). One seed: the run before it, on a database 2 rows different, walked
+            at 1.75 (docs/results/bandai.md).
 """
 
 from experiments.configs.base import Config, DataConfig, OptimConfig, TrainConfig
