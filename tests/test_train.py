@@ -191,7 +191,10 @@ def test_presets_match_their_recipes():
     assert (neur.optim.learning_rate, neur.loss.l1_gamma, neur.train.epochs) == (1e-3, 0.0, 10.0)
     bandai = train_pfnn.load_preset("bandai")
     assert (bandai.data.extend, bandai.data.extend_style, bandai.data.split_seed,
-            bandai.train.pose_noise, bandai.train.max_steps) == ("all", "both", 0, 0.5, 120_000)
+            bandai.train.pose_noise, bandai.train.max_steps) == ("all", "both", 0, 0.5, 240_000)
+    assert (bandai.optim.learning_rate, bandai.optim.schedule, bandai.optim.warmup_steps,
+            bandai.optim.lr_floor) == (5e-4, "cosine", 2000, 0.02)
+    assert paper.optim.schedule == "constant"  # Holden's
     for name in train_pfnn.PRESETS:
         doc = __import__(f"experiments.configs.{name}", fromlist=["x"]).__doc__
         assert "Reproduce:" in doc and "Expected:" in doc
