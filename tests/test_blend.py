@@ -1,10 +1,11 @@
 """pfnn_jax.blend against independent numpy formulas: slerp by angles, Hamilton products,
 linear sampling, the smoothstep crossfade and the rate-limited ramp."""
 
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from pfnn_jax import blend
+from pfnn_jax import blend, quat
 
 
 def _axis_angle(axis, angle):
@@ -103,3 +104,18 @@ def test_ramp_is_rate_limited_and_stops_at_the_target():
     assert seen[-1] == pytest.approx(1.0) and seen[22] < 1.0  # 24 steps of 2.5/60 reach it
     assert float(blend.ramp(0.99, 1.0, 2.5, 1 / 60)) == pytest.approx(1.0)
     assert float(blend.ramp(0.5, 0.0, 2.5, 1.0)) == 0.0
+
+
+def test_blend_helpers():
+    a = quat.identity((3,))
+    b = -quat.quat_from_axis_angle(jnp.array([0.0, 1.0, 0.0]), jnp.full(3, 0.5))  # other hemisphere
+    r, _ = blend.blend_poses(a, jnp.zeros((3, 3)), b, jnp.ones((3, 3)), jnp.array([0.0, 0.5, 1.0]))
+    ang = 2 * np.arccos(np.clip(np.abs(np.asarray(r[:, 0])), 0, 1))
+    np.testing.assert_allclose(ang, [0.0, 0.25, 0.5], atol=1e-5)  # shortest arc, not the long way
+    frames = jnp.arange(5.0)[:, None]
+    assert float(blend.sample(frames, 0.5)[0]) == 2.0 and float(blend.sample(frames, 7.0)[0]) == 4.0
+    assert float(blend.sample(frames, -1.0)[0]) == 0.0 and float(blend.sample(frames[:1], 0.3)[0]) == 0.0
+    w = blend.crossfade(jnp.array([0.0, 0.2, 1.0, 1.9, 2.0]), 0.0, 2.0, 0.4)
+    np.testing.assert_allclose(np.asarray(w), [0.0, 0.5, 1.0, 0.156, 0.0], atol=1e-3)
+    assert float(blend.ramp(0.0, 1.0, 2.5, 0.1)) == pytest.approx(0.25)
+    np.testing.assert_allclose(np.asarray(blend.additive(a, b, 0.0)), np.asarray(a), atol=1e-6)

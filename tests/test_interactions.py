@@ -1,12 +1,17 @@
 """Interaction clips from keyframes: the samples against numpy interpolation of the keys,
 rotations against axis-angle quaternions, and every bad field named."""
 
+import json
+
 import numpy as np
 import pytest
 
+from data_tools import synth
 from pfnn_jax import interactions
+from pfnn_jax.interactions import load_clip
 from pfnn_jax.io.errors import InputError
 from pfnn_jax.rig import CMU31
+from pfnn_jax.skeleton import CMU31_PARENTS
 
 
 def _spec(**kw):
@@ -82,3 +87,53 @@ def test_pchip_equals_scipy_and_keeps_monotone_data_monotone():
     f = interactions.pchip(x, y, q)
     assert np.all(np.diff(f) >= -1e-12) and f.max() <= 11.0 + 1e-12
     np.testing.assert_allclose(interactions.pchip(x, y, x), y, atol=1e-12)
+
+
+def test_clip_files(tmp_path):
+    root = __import__("pathlib").Path(__file__).resolve().parents[1] / "experiments" / "clips"
+    for name in ("sit", "open_door", "push"):
+        c = load_clip(root / f"{name}.json", rig=CMU31)
+        assert c.rot.shape == (121, 31, 4) and np.all(np.isfinite(c.rot)) and c.duration > 0
+        np.testing.assert_allclose(np.abs(c.rot[0, :, 0]), 1.0, atol=1e-6)  # starts and ends at rest
+        np.testing.assert_allclose(np.abs(c.rot[-1, :, 0]), 1.0, atol=1e-6)
+    sit = load_clip(root / "sit.json", rig=CMU31)
+    assert sit.root[60, 1] == pytest.approx(-36.0, abs=0.5)
+    bad = [({"duration": 1, "keys": [{"t": 0}]}, "at least 2 keys"),
+           ({"duration": 0, "keys": [{"t": 0}, {"t": 1}]}, "'duration' must be > 0"),
+           ({"duration": 1, "keys": [{"t": 0}, {"t": 0.5}]}, "keys[1]: normalised times must run 0 .. 1"),
+           ({"duration": 1, "keys": [{"t": 0, "rotations": {"Tail": [0, 0, 0]}}, {"t": 1}]},
+            "unknown joint 'Tail'"),
+           ({"duration": 1, "speed": 2, "keys": [{"t": 0}, {"t": 1}]}, "unknown field(s) ['speed']")]
+    for spec, msg in bad:
+        p = tmp_path / "c.json"
+        p.write_text(json.dumps(spec))
+        with pytest.raises(ValueError) as e:
+            load_clip(p, rig=CMU31)
+        assert msg in str(e.value) and "c.json" in str(e.value)
+
+
+def test_clip_from_bvh(tmp_path):
+    from pfnn_jax.interactions import clip_from_bvh
+    from pfnn_jax.io import bvh
+    from pfnn_jax.skeleton import CMU31_NAMES
+
+    t = 31
+    lrot = np.tile(np.float32([1, 0, 0, 0]), (t, 31, 1))
+    ang = np.linspace(0, 1.0, t)
+    lrot[:, 3] = np.stack([np.cos(ang / 2), np.sin(ang / 2), np.zeros(t), np.zeros(t)], -1)  # a knee bends
+    lpos = np.tile(synth.rest_offsets(), (t, 1, 1))
+    lpos[:, 0, 2] = np.linspace(0, 30, t)
+    clip = bvh.BvhClip(CMU31_NAMES, CMU31_PARENTS, synth.rest_offsets(),
+                       tuple(("Xposition", "Yposition", "Zposition", "Zrotation", "Yrotation", "Xrotation")
+                             if p < 0 else ("Zrotation", "Yrotation", "Xrotation") for p in CMU31_PARENTS),
+                       {}, 1 / 30, lrot, lpos)
+    bvh.write_bvh(tmp_path / "bend.bvh", clip)
+    c = clip_from_bvh(tmp_path / "bend.bvh", rig=CMU31)
+    assert c.duration == pytest.approx(1.0) and c.rot.shape == (121, 31, 4)
+    np.testing.assert_allclose(np.abs(c.rot[0, :, 0]), 1.0, atol=1e-5)  # relative to its first frame
+    assert 2 * np.arccos(abs(c.rot[-1, 3, 0])) == pytest.approx(1.0, abs=1e-3)
+    assert c.root[-1, 2] == pytest.approx(30.0, abs=1e-3)
+    with pytest.raises(ValueError, match="at least 2 frames"):
+        clip1 = clip.replace(lrot=lrot[:1], lpos=lpos[:1])
+        bvh.write_bvh(tmp_path / "one.bvh", clip1)
+        clip_from_bvh(tmp_path / "one.bvh", rig=CMU31)

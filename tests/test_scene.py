@@ -1,5 +1,6 @@
 """The scene stepper: contact resolution, movable objects, doors, interactions (triggers,
-stages, clips, anchors, IK targets), extensibility, blending helpers and clip files. Core
+stages, clips, anchors, IK targets), extensibility (the blend helpers are tested in
+test_blend.py, the clip files in test_interactions.py). Core
 tests use a freshly initialised network standing in a T-pose (no ../shared); the demo
 scene with Holden's weights is tested at the end (skipped without ../shared)."""
 
@@ -12,8 +13,8 @@ import numpy as np
 import pytest
 
 from data_tools import synth
-from pfnn_jax import blend, controller, network, quat, scene
-from pfnn_jax.interactions import EFFECTORS, Interaction, Target, clip_from_keys, load_clip
+from pfnn_jax import controller, network, quat, scene
+from pfnn_jax.interactions import EFFECTORS, Interaction, Target, clip_from_keys
 from pfnn_jax.rig import CMU31
 from pfnn_jax.skeleton import CMU31_PARENTS, fk
 from pfnn_jax.terrain import procedural
@@ -209,44 +210,6 @@ def test_scene_validation_errors(standing):
         Target("", (0, 0, 0))
 
 
-def test_blend_helpers():
-    a = quat.identity((3,))
-    b = -quat.quat_from_axis_angle(jnp.array([0.0, 1.0, 0.0]), jnp.full(3, 0.5))  # other hemisphere
-    r, _ = blend.blend_poses(a, jnp.zeros((3, 3)), b, jnp.ones((3, 3)), jnp.array([0.0, 0.5, 1.0]))
-    ang = 2 * np.arccos(np.clip(np.abs(np.asarray(r[:, 0])), 0, 1))
-    np.testing.assert_allclose(ang, [0.0, 0.25, 0.5], atol=1e-5)  # shortest arc, not the long way
-    frames = jnp.arange(5.0)[:, None]
-    assert float(blend.sample(frames, 0.5)[0]) == 2.0 and float(blend.sample(frames, 7.0)[0]) == 4.0
-    assert float(blend.sample(frames, -1.0)[0]) == 0.0 and float(blend.sample(frames[:1], 0.3)[0]) == 0.0
-    w = blend.crossfade(jnp.array([0.0, 0.2, 1.0, 1.9, 2.0]), 0.0, 2.0, 0.4)
-    np.testing.assert_allclose(np.asarray(w), [0.0, 0.5, 1.0, 0.156, 0.0], atol=1e-3)
-    assert float(blend.ramp(0.0, 1.0, 2.5, 0.1)) == pytest.approx(0.25)
-    np.testing.assert_allclose(np.asarray(blend.additive(a, b, 0.0)), np.asarray(a), atol=1e-6)
-
-
-def test_clip_files(tmp_path):
-    root = __import__("pathlib").Path(__file__).resolve().parents[1] / "experiments" / "clips"
-    for name in ("sit", "open_door", "push"):
-        c = load_clip(root / f"{name}.json", rig=CMU31)
-        assert c.rot.shape == (121, 31, 4) and np.all(np.isfinite(c.rot)) and c.duration > 0
-        np.testing.assert_allclose(np.abs(c.rot[0, :, 0]), 1.0, atol=1e-6)  # starts and ends at rest
-        np.testing.assert_allclose(np.abs(c.rot[-1, :, 0]), 1.0, atol=1e-6)
-    sit = load_clip(root / "sit.json", rig=CMU31)
-    assert sit.root[60, 1] == pytest.approx(-36.0, abs=0.5)
-    bad = [({"duration": 1, "keys": [{"t": 0}]}, "at least 2 keys"),
-           ({"duration": 0, "keys": [{"t": 0}, {"t": 1}]}, "'duration' must be > 0"),
-           ({"duration": 1, "keys": [{"t": 0}, {"t": 0.5}]}, "keys[1]: normalised times must run 0 .. 1"),
-           ({"duration": 1, "keys": [{"t": 0, "rotations": {"Tail": [0, 0, 0]}}, {"t": 1}]},
-            "unknown joint 'Tail'"),
-           ({"duration": 1, "speed": 2, "keys": [{"t": 0}, {"t": 1}]}, "unknown field(s) ['speed']")]
-    for spec, msg in bad:
-        p = tmp_path / "c.json"
-        p.write_text(json.dumps(spec))
-        with pytest.raises(ValueError) as e:
-            load_clip(p, rig=CMU31)
-        assert msg in str(e.value) and "c.json" in str(e.value)
-
-
 def test_demo_scene_with_holdens_weights(tmp_path):
     require_shared(NETWORK)
     from experiments import demo_scene
@@ -315,33 +278,6 @@ def test_movable_sphere_is_pushed_and_rolls_to_rest_on_the_ground(standing):
     assert p[-1, 2] > 40.0 and abs(p[-1, 2] - p[-10, 2]) < 1e-3  # pushed, then at rest
     np.testing.assert_allclose(p[:, 1], 40.0 + 0.1 * p[:, 2], atol=1e-3)
     assert float(jnp.max(out["penetration"][5:])) < 1.0
-
-
-def test_clip_from_bvh(tmp_path):
-    from pfnn_jax.interactions import clip_from_bvh
-    from pfnn_jax.io import bvh
-    from pfnn_jax.skeleton import CMU31_NAMES
-
-    t = 31
-    lrot = np.tile(np.float32([1, 0, 0, 0]), (t, 31, 1))
-    ang = np.linspace(0, 1.0, t)
-    lrot[:, 3] = np.stack([np.cos(ang / 2), np.sin(ang / 2), np.zeros(t), np.zeros(t)], -1)  # a knee bends
-    lpos = np.tile(synth.rest_offsets(), (t, 1, 1))
-    lpos[:, 0, 2] = np.linspace(0, 30, t)
-    clip = bvh.BvhClip(CMU31_NAMES, CMU31_PARENTS, synth.rest_offsets(),
-                       tuple(("Xposition", "Yposition", "Zposition", "Zrotation", "Yrotation", "Xrotation")
-                             if p < 0 else ("Zrotation", "Yrotation", "Xrotation") for p in CMU31_PARENTS),
-                       {}, 1 / 30, lrot, lpos)
-    bvh.write_bvh(tmp_path / "bend.bvh", clip)
-    c = clip_from_bvh(tmp_path / "bend.bvh", rig=CMU31)
-    assert c.duration == pytest.approx(1.0) and c.rot.shape == (121, 31, 4)
-    np.testing.assert_allclose(np.abs(c.rot[0, :, 0]), 1.0, atol=1e-5)  # relative to its first frame
-    assert 2 * np.arccos(abs(c.rot[-1, 3, 0])) == pytest.approx(1.0, abs=1e-3)
-    assert c.root[-1, 2] == pytest.approx(30.0, abs=1e-3)
-    with pytest.raises(ValueError, match="at least 2 frames"):
-        clip1 = clip.replace(lrot=lrot[:1], lpos=lpos[:1])
-        bvh.write_bvh(tmp_path / "one.bvh", clip1)
-        clip_from_bvh(tmp_path / "one.bvh", rig=CMU31)
 
 
 def _random_pose(rig, offsets, seed):
