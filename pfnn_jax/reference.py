@@ -95,7 +95,7 @@ def _quat_matrix_numpy(q):
 
 
 def controller_step_numpy(net, s, move, run=0.0, strafe_target=0.0, crouch_target=0.0,
-                          responsive=False, heights=None, rig=None):
+                          responsive=False, heights=None, *, rig):
     """One frame of Holden's demo loop written as his C++ is (loops over points and joints,
     float64), the network evaluated the way his cubic mode does: the four control points'
     weights blended into full matrices EVERY frame, then three matrix-vector products.
@@ -105,14 +105,11 @@ def controller_step_numpy(net, s, move, run=0.0, strafe_target=0.0, crouch_targe
     ``heights`` (120,), ``target_vel``, ``target_dir``, ``strafe``, ``crouch``, ``phase``,
     ``joint_pos``/``joint_vel`` (J, 3)), updated in place. ``move`` (2,) the stick in
     the +Z camera frame; ``heights(x, z)`` the terrain (default flat 0); ``rig`` the
-    network's :class:`pfnn_jax.rig.Rig` (J joints, the stick's walk / jog speeds; Holden's
-    CMU rig by default). Returns the (J, 3) joint positions and (J, 3, 3) global rotation
+    network's :class:`pfnn_jax.rig.Rig` (J joints, the stick's walk / jog speeds; no
+    default). Returns the (J, 3) joint positions and (J, 3, 3) global rotation
     matrices of the frame. Offsets into X / Y are computed here from J, as Holden's C++
     does, independently of :mod:`pfnn_jax.layout`.
     """
-    from pfnn_jax.rig import CMU31
-
-    rig = rig or CMU31
     L, N, J = 120, 60, rig.n_joints
     h_of = heights or (lambda x, z: 0.0)
     # targets

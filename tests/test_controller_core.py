@@ -51,7 +51,7 @@ def test_step_matches_numpy_reference(random_net):
         ns = reference.controller_state_numpy(st)
         st, pose = step(spec, st, controller.Control.make(move=move, run=run), terr)
         gp, _ = reference.controller_step_numpy(net, ns, move, run=run,
-                                                heights=lambda x, z: 0.1 * z)
+                                                heights=lambda x, z: 0.1 * z, rig=CMU31)
         np.testing.assert_allclose(np.asarray(pose["gpos"]), gp, atol=2e-3, err_msg=f"frame {t}")
         np.testing.assert_allclose(np.asarray(st.traj_pos), ns["pos"], atol=2e-3, err_msg=f"frame {t}")
         np.testing.assert_allclose(np.asarray(st.traj_dir), ns["dir"], atol=1e-4, err_msg=f"frame {t}")

@@ -100,9 +100,10 @@ def suite_controller(quick=False):
            **{k: np.asarray(v, np.float32) for k, v in norm.items()}}
     spec = controller.make_spec(params, norm, use_foot_ik=False, rig=CMU31)
     ns = reference.controller_state_numpy(controller.initial_state(spec))
-    t_np = timeit(lambda: reference.controller_step_numpy(net, ns, (0.0, 1.0)), min_reps=5,
+    t_np = timeit(lambda: reference.controller_step_numpy(net, ns, (0.0, 1.0), rig=CMU31), min_reps=5,
                   min_time=0.3 if quick else 1.5)
-    t_np_paced = paced(lambda: reference.controller_step_numpy(net, ns, (0.0, 1.0)), frames=paced_frames)
+    t_np_paced = paced(lambda: reference.controller_step_numpy(net, ns, (0.0, 1.0), rig=CMU31),
+                       frames=paced_frames)
     rows.append({"mode": "numpy reference (Holden's cubic mode, weights built per frame)",
                  "foot_ik": False, "ms_per_frame_call": t_np * 1e3,
                  "ms_per_frame_call_paced_60fps": t_np_paced * 1e3,
