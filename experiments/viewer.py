@@ -23,6 +23,11 @@ from pfnn_jax.io.atomic import write_text
 from pfnn_jax.terrain import grid_xz
 
 WEB = Path(__file__).resolve().parent / "playground" / "web"
+# the playback controls, the same in the 3D and the 2D page (viewer.js / the 2D script read them)
+BAR = """<div id="bar"><button id="play">Pause</button>
+<input id="slider" type="range" min="0" value="0"><span id="fno"></span>
+<select id="speed"><option value="0.25">0.25x</option><option value="0.5">0.5x</option>
+<option value="1" selected>1x</option><option value="2">2x</option></select></div>"""
 THREE_BUILD = WEB / "node_modules" / "three" / "build"
 
 PAGE_3D = """<!DOCTYPE html>
@@ -39,10 +44,7 @@ button,select{font:13px system-ui,sans-serif}
 <body data-frames-drawn="0">
 <canvas id="view"></canvas>
 <div id="info">loading...</div>
-<div id="bar"><button id="play">Pause</button>
-<input id="slider" type="range" min="0" value="0"><span id="fno"></span>
-<select id="speed"><option value="0.25">0.25x</option><option value="0.5">0.5x</option>
-<option value="1" selected>1x</option><option value="2">2x</option></select></div>
+__BAR__
 <script>
 const D = __DATA__;
 window.VIEWER_DATA = D;
@@ -85,10 +87,7 @@ canvas{display:block}body{margin:0;overflow:hidden;background:#1d2126;color:#dde
 <canvas id="view"></canvas>
 <div id="info"></div>
 <div style="position:fixed;right:8px;top:6px;color:#99a">2D view: three.js is not installed (make setup)</div>
-<div id="bar"><button id="play">Pause</button>
-<input id="slider" type="range" min="0" value="0"><span id="fno"></span>
-<select id="speed"><option value="0.25">0.25x</option><option value="0.5">0.5x</option>
-<option value="1" selected>1x</option><option value="2">2x</option></select></div>
+__BAR__
 <script>
 const D = __DATA__;
 const cv = document.getElementById('view'), cx = cv.getContext('2d');
@@ -263,6 +262,7 @@ def write_viewer(path, *, gpos, rig, root_pos, contacts, lock, phase, terrain, t
     sources = three_sources() if three else None
     page = PAGE if sources is None else PAGE_3D.replace(
         "__SOURCES__", _script_json(sources))
+    page = page.replace("__BAR__", BAR, 1)
     html = page.replace("__TITLE__", title.replace("&", "&amp;").replace("<", "&lt;"), 1).replace(
         "__DATA__", _script_json(data), 1)
     return write_text(path, html)
