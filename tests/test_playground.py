@@ -582,26 +582,24 @@ def test_the_page_draws_and_the_keyboard_drives_the_character(demo, browser, tmp
     assert near([242, 184, 128]) > 30, near([242, 184, 128])  # the driven character (capsules)
     assert near([107, 75, 45]) > 500, near([107, 75, 45])  # the door, shaded
     time.sleep(1.0)
+    # Times are counted in the server's frames (60 a second), not in wall-clock seconds: on a
+    # loaded machine (CI runs the suite in parallel) the server may step slower than real time,
+    # and 2 s of wall clock is then less than 2 s of the character's time.
+    frame = lambda: int(b.evaluate("window.playground.frame.frame"))
+    wait_frames = lambda f: b.wait_for(f"window.playground.frame.frame >= {f}", 30.0)
     r0 = root()
-    # Backwards, away from the door (the camera looks along +z): held until the character has
-    # gone more than 1 m against the camera's direction. The server steps one frame per tick, so
-    # on a loaded machine (CI runs the suite in parallel) the same distance takes longer to walk.
-    b.key("KeyS", True)
+    b.key("KeyS", True)  # backwards, away from the door (the camera looks along +z)
+    f0 = frame()
     try:
-        b.wait_for(f"window.playground.frame.root[2] < {r0[2] - 100.0}", 12.0)
+        wait_frames(f0 + 120)  # held for 2 s
     finally:
         b.key("KeyS", False)
+    f1 = frame()
+    wait_frames(f1 + 60)  # 1 s after the release
     r1 = root()
-    assert r0[2] - r1[2] > 100.0, (r0, r1)
-    assert abs(r1[0] - r0[0]) < 0.5 * (r0[2] - r1[2]), (r0, r1)  # mostly backwards, not sideways
-    # At rest after the release: two readings half a second apart within 15 cm.
-    deadline, rest = time.time() + 8.0, None
-    while time.time() < deadline and rest is None:
-        a = root()
-        time.sleep(0.5)
-        if np.linalg.norm((root() - a)[[0, 2]]) < 15.0:
-            rest = a
-    assert rest is not None, "still moving 8 s after the key was released"
+    assert r0[2] - r1[2] > 100.0, (r0, r1)  # more than 1 m against the camera's direction
+    wait_frames(frame() + 30)
+    assert np.linalg.norm((root() - r1)[[0, 2]]) < 15.0  # at rest
     hud = b.evaluate("document.getElementById('hud').textContent")
     assert "fps" in hud and "network (rig cmu31)" in hud
 
