@@ -17,7 +17,7 @@ previous DIR untouched):
 * ``database.npz`` with ``Xun``, ``Yun``, ``Pun`` as Holden's ``generate_database.py``;
 * ``Xmean.bin``, ``Xstd.bin``, ``Ymean.bin``, ``Ystd.bin``: Holden's block-wise
   normalisation with joint weighting (raw float32);
-* ``rig.json``: the :class:`pfnn_jax.rig.Rig` (skeleton, roles, proportions and speeds
+* ``rig.json``: the :class:`pfnn_jax.body.rig.Rig` (skeleton, roles, proportions and speeds
   measured from the rows); the export of a network trained on DIR carries it;
 * ``manifest.json``: clips, frame ranges, fps, scale, profile, labels, rows per clip
   (and how many came from extended windows), trimmed frames, skipped clips, the rig,
@@ -52,9 +52,10 @@ from tqdm import tqdm
 
 from data_tools import database
 from data_tools.profile import detect_profile, load_profile
-from pfnn_jax import rig as rig_lib
-from pfnn_jax.io import bvh, outputs, runinfo
-from pfnn_jax.io.errors import InputError, MissingInput, guard
+from pfnn_jax.base.errors import InputError, MissingInput, guard
+from pfnn_jax.body import rig as rig_lib
+from pfnn_jax.io import bvh, outputs
+from pfnn_jax.runtime import runinfo
 
 
 def expand_inputs(paths):

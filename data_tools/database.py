@@ -17,11 +17,11 @@ import numpy as np
 
 from data_tools import features, labels
 from data_tools.profile import Profile, detect_profile
-from pfnn_jax import quat
+from pfnn_jax.base.errors import InputError
+from pfnn_jax.body.layout import Layout
+from pfnn_jax.body.skeleton import mirror_map, mirror_pose
+from pfnn_jax.geometry import quat
 from pfnn_jax.io import bvh
-from pfnn_jax.io.errors import InputError
-from pfnn_jax.layout import Layout
-from pfnn_jax.skeleton import mirror_map, mirror_pose
 
 TELEPORT_CM = 30.0  # hips displacement per 60 fps frame (18 m/s) that counts as a teleport
 FROZEN_CM = 1e-3  # max joint motion per frame of a frozen (placeholder) frame

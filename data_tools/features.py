@@ -2,7 +2,7 @@
 
 Reproduces ``process_data`` of Holden's ``generate_database.py`` (see
 ../shared/docs/pfnn-reference.md sections 1.2 to 1.5) for any skeleton of J joints; the
-X / Y layout is :class:`pfnn_jax.layout.Layout` (the one definition).
+X / Y layout is :class:`pfnn_jax.body.layout.Layout` (the one definition).
 
 Joint heights (y) and terrain heights are made relative to ``hmean`` per cycle by
 :func:`apply_heights`. Units: centimetres, per 60 fps frame, radians.
@@ -25,11 +25,11 @@ import jax.numpy as jnp
 import numpy as np
 from scipy.ndimage import gaussian_filter1d
 
-from pfnn_jax import quat
+from pfnn_jax.body.layout import N_GAITS, STEP, WINDOW, Layout
+from pfnn_jax.body.skeleton import fk
+from pfnn_jax.geometry import quat
+from pfnn_jax.geometry.vec import rotate_yaw, unit
 from pfnn_jax.io.bvh import bucket as bvh_bucket
-from pfnn_jax.layout import N_GAITS, STEP, WINDOW, Layout
-from pfnn_jax.skeleton import fk
-from pfnn_jax.vec import rotate_yaw
 
 TERRAIN_WIDTH = 25.0  # cm, the side probes
 VELFACTOR = 0.02  # squared cm/frame: contact threshold (Holden's velfactor)
@@ -99,10 +99,10 @@ def clip_frames(lrot, lpos, parents, idx, contact_speed: float = VELFACTOR ** 0.
     sl, sr = idx["shoulders"]
     hl, hr = idx["up_legs"]
     across = (gpos[:, sl] - gpos[:, sr]) + (gpos[:, hl] - gpos[:, hr])
-    across = across / np.maximum(np.linalg.norm(across, axis=-1, keepdims=True), 1e-8)
+    across = unit(across)
     forward = np.cross(across, np.array([[0.0, 1.0, 0.0]]))
     forward = gaussian_filter1d(forward, FACING_SIGMA, axis=0, mode="nearest")
-    forward = forward / np.maximum(np.linalg.norm(forward, axis=-1, keepdims=True), 1e-8)
+    forward = unit(forward)
     # root_rotation = between(forward, +Z): a yaw of -atan2(fx, fz)
     yaw = -np.arctan2(forward[:, 0], forward[:, 2])
 
@@ -155,7 +155,7 @@ def window_frames(t: int, extend: bool):
 
 
 def windows(cf: ClipFrames, phase, gait, hips: int, extend: bool = False, style: str = "velocity"):
-    """X (without terrain) and Y rows, Holden's loop (see :class:`pfnn_jax.layout.Layout`).
+    """X (without terrain) and Y rows, Holden's loop (see :class:`pfnn_jax.body.layout.Layout`).
 
     phase (T,) in cycles [0, 1); gait (T, 6). Returns (frames (N,), P (N,), X (N, 120 +
     6 J), Y (N, 32 + 9 J), extended (N,) bool: the window reaches past an end of the

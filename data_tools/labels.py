@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pfnn_jax.io.errors import InputError, read_text
+from pfnn_jax.base.errors import InputError, read_text
 
 GAIT_NAMES8 = ("stand", "walk", "jog", "run", "crouch", "jump", "crawl", "unknown")
 GAIT_NAMES6 = ("stand", "walk", "jog", "crouch", "jump", "bump")

@@ -20,9 +20,10 @@ from pathlib import Path
 import numpy as np
 
 from data_tools import labels
-from pfnn_jax.io import atomic, bvh
-from pfnn_jax.io.errors import InputError, guard
-from pfnn_jax.skeleton import mirror_map, mirror_pose
+from pfnn_jax.base import atomic
+from pfnn_jax.base.errors import InputError, guard
+from pfnn_jax.body.skeleton import mirror_map, mirror_pose
+from pfnn_jax.io import bvh
 
 
 def mirror_clip(clip: bvh.BvhClip) -> bvh.BvhClip:

@@ -14,9 +14,9 @@ import numpy as np
 
 from data_tools import features
 from data_tools.profile import detect_profile
+from pfnn_jax.base.errors import guard
+from pfnn_jax.geometry.vec import rotate_yaw
 from pfnn_jax.io import bvh
-from pfnn_jax.io.errors import guard
-from pfnn_jax.vec import rotate_yaw
 
 
 def render(path, out, start=0, every=10, count=12, scale=None):

@@ -29,8 +29,8 @@ from __future__ import annotations
 import dataclasses
 from pathlib import Path
 
-from pfnn_jax.io.errors import InputError, read_json
-from pfnn_jax.rig import HOLDEN_MASKED
+from pfnn_jax.base.errors import InputError, read_json
+from pfnn_jax.body.rig import HOLDEN_MASKED
 
 
 @dataclasses.dataclass(frozen=True)
@@ -70,8 +70,8 @@ class Profile:
                 "head": ix(self.head)}
 
     def to_rig(self, names, parents, **proportions):
-        """The :class:`pfnn_jax.rig.Rig` of this profile on a (rerooted) skeleton."""
-        from pfnn_jax import rig
+        """The :class:`pfnn_jax.body.rig.Rig` of this profile on a (rerooted) skeleton."""
+        from pfnn_jax.body import rig
 
         return rig.from_roles(self.name, names, parents, hips=self.hips, shoulders=self.shoulders,
                               up_legs=self.up_legs, feet=(self.feet_left, self.feet_right),

@@ -17,7 +17,7 @@ How a clip is made (all in the character's own units, cm and 60 fps frames):
    left at 0.5 (the order of Holden's ``_footsteps.txt``);
 3. footprints on the terrain at each touch-down, planted during stance and carried on
    an arc during swing, with the hips following the terrain under the feet;
-4. the legs solved with the project's own two-bone IK (``pfnn_jax.ik``) as corrections
+4. the legs solved with the project's own two-bone IK (``pfnn_jax.solvers.ik``) as corrections
    to local rotations, the feet aligned to the facing, the spine, arms and head animated
    from the phase (arm swing opposite to the legs, lean with speed and crouch).
 
@@ -37,15 +37,18 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from pfnn_jax import ik, quat
-from pfnn_jax.io import atomic, bvh, outputs
-from pfnn_jax.io.errors import InputError, guard
-from pfnn_jax.skeleton import CMU31_NAMES, CMU31_PARENTS, fk
-from pfnn_jax.vec import rotate_yaw
+from pfnn_jax.base import atomic
+from pfnn_jax.base.errors import InputError, guard
+from pfnn_jax.body.skeleton import CMU31_NAMES, CMU31_PARENTS, fk
+from pfnn_jax.geometry import quat
+from pfnn_jax.geometry.terrain import HOLDEN_HSCALE, bilinear
+from pfnn_jax.geometry.vec import rotate_yaw
+from pfnn_jax.io import bvh, outputs
+from pfnn_jax.solvers import ik
 
 CM_PER_UNIT = 5.6444  # Holden's to_meters: CMU units -> centimetres
 FPS = 60.0
-HSCALE = 3.937007874  # cm per heightmap sample (Holden's hscale)
+HSCALE = HOLDEN_HSCALE  # cm per heightmap sample (Holden's hscale)
 
 # Rest offsets in cm: a 175 cm character facing +Z, left at +X, arms in a T-pose.
 _OFF = {
@@ -139,14 +142,11 @@ def make_terrain(rng, kind, size=256):
 
 
 def terrain_height(hmap, x, z):
-    """Bilinear height at world x, z (cm); the map is centred on the origin."""
+    """Bilinear height at world x, z (cm); the map is centred on the origin, sample (i, j)
+    at ((j - n / 2) HSCALE, (i - n / 2) HSCALE): half a sample from the runtime
+    :class:`~pfnn_jax.geometry.terrain.Heightmap`'s centres, as this data has always been made."""
     n = hmap.shape[0]
-    u = np.clip(x / HSCALE + n / 2, 0, n - 1.001)
-    v = np.clip(z / HSCALE + n / 2, 0, n - 1.001)
-    i, j = np.floor(v).astype(int), np.floor(u).astype(int)
-    fu, fv = u - j, v - i
-    return ((1 - fv) * ((1 - fu) * hmap[i, j] + fu * hmap[i, j + 1])
-            + fv * ((1 - fu) * hmap[i + 1, j] + fu * hmap[i + 1, j + 1]))
+    return bilinear(hmap, x / HSCALE + n / 2, z / HSCALE + n / 2)
 
 
 @functools.partial(jax.jit, static_argnums=())

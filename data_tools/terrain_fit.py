@@ -25,9 +25,10 @@ from pathlib import Path
 import numpy as np
 from scipy.interpolate import RBFInterpolator
 
-from pfnn_jax.io.errors import InputError, MissingInput
+from pfnn_jax.base.errors import InputError, MissingInput
+from pfnn_jax.geometry.terrain import HOLDEN_HSCALE, bilinear
 
-HSCALE = 3.937007874  # cm per heightmap sample
+HSCALE = HOLDEN_HSCALE  # cm per heightmap sample
 VSCALE = 3.0  # height multiplier
 PATCH = 128
 N_BEST = 10
@@ -125,14 +126,7 @@ def sample_patches(patches, xz):
     """Heights (N, M) of every patch at world points xz (M, 2), patch centred at 0."""
     u = xz[:, 0] / HSCALE + PATCH / 2 - 0.5
     v = xz[:, 1] / HSCALE + PATCH / 2 - 0.5
-    u = np.clip(u, 0, PATCH - 1.001)
-    v = np.clip(v, 0, PATCH - 1.001)
-    j0, i0 = np.floor(u).astype(int), np.floor(v).astype(int)
-    fu, fv = u - j0, v - i0
-    p = patches
-    h = ((1 - fv) * ((1 - fu) * p[:, i0, j0] + fu * p[:, i0, j0 + 1])
-         + fv * ((1 - fu) * p[:, i0 + 1, j0] + fu * p[:, i0 + 1, j0 + 1]))
-    return VSCALE * h
+    return VSCALE * bilinear(patches, u, v)
 
 
 def fit_cycle(patches, down, up, probes, jumpy=False, n_best=N_BEST):

@@ -186,8 +186,8 @@ def make_world(w: Path):
     good = w / "net_good"
     good.mkdir()
     rng = np.random.default_rng(0)
+    from pfnn_jax.body.rig import CMU31
     from pfnn_jax.io import holden_format
-    from pfnn_jax.rig import CMU31
 
     nx, ny = CMU31.layout.x_dim, CMU31.layout.y_dim
     shapes = {k: (4, *v) for k, v in holden_format.network_shapes(nx, 8, ny).items()}

@@ -30,23 +30,28 @@ import numpy as np
 from experiments import play
 from experiments.paths import REPO, shared_dir
 from experiments.viewer import write_viewer
-from pfnn_jax import compile_options, contacts, controller, host, metrics, scene
-from pfnn_jax.io import atomic, bvh, compile_cache, export, outputs, runinfo
-from pfnn_jax.io.errors import InputError, MissingInput, guard
-from pfnn_jax.io.memory import MemoryLog, one_malloc_arena, peak_rss_mb
-from pfnn_jax.rig import EFFECTORS
+from pfnn_jax import controller, scene
+from pfnn_jax.base import atomic, compile_options, host
+from pfnn_jax.base.errors import InputError, MissingInput, guard
+from pfnn_jax.body.rig import EFFECTORS
+from pfnn_jax.controller import metrics
+from pfnn_jax.geometry.terrain import HOLDEN_HSCALE, Heightmap, grid_xz, procedural, to_trimesh
+from pfnn_jax.io import bvh, export, outputs
+from pfnn_jax.runtime import compile_cache, runinfo
+from pfnn_jax.runtime.memory import MemoryLog, one_malloc_arena, peak_rss_mb
 from pfnn_jax.scene.file import load_scene
-from pfnn_jax.terrain import Heightmap, procedural, to_trimesh
+from pfnn_jax.solvers import contacts
 
 DEMO_SCENE = Path(__file__).resolve().parent / "scenes" / "demo.json"
 
 
-def rugged_terrain(size=512, hscale=3.937007874):
+def rugged_terrain(size=512, hscale=HOLDEN_HSCALE):
     """Mildly uneven ground (std 2 cm) with a rough patch (std 7 cm) around (300, 1100)."""
-    base = np.asarray(procedural("noise", size, hscale, seed=1).heights) * 0.2
+    noise = procedural("noise", size, hscale, seed=1)
+    base = np.asarray(noise.heights) * 0.2
     rough = np.asarray(procedural("noise", size, hscale, seed=2).heights) * 0.7
-    x = (np.arange(size) - size / 2 + 0.5) * hscale
-    zz, xx = np.meshgrid(x, x, indexing="ij")
+    x, z = grid_xz(noise)
+    zz, xx = np.meshgrid(z, x, indexing="ij")
     w = np.exp(-(((xx - 300.0) / 150.0) ** 2 + ((zz - 1100.0) / 150.0) ** 2))
     return Heightmap(host.to_device(base + w * rough), hscale)
 
@@ -293,5 +298,5 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    one_malloc_arena()  # the command's peak memory (see pfnn_jax.io.memory)
+    one_malloc_arena()  # the command's peak memory (see pfnn_jax.runtime.memory)
     sys.exit(main())

@@ -9,7 +9,7 @@
    time to stop, jitter, and how many rollouts diverge (a non-finite frame, or the root
    moving more than 90 degrees away from the target's direction for more than 2 s).
 
-Any model of :mod:`pfnn_jax.baselines` is driven (the controller evaluates it exactly,
+Any model of :mod:`pfnn_jax.models.baselines` is driven (the controller evaluates it exactly,
 with its own phase interpolation).
 """
 
@@ -23,9 +23,10 @@ import jax.numpy as jnp
 import numpy as np
 
 from experiments import quality, trainer
-from pfnn_jax import baselines, controller
+from pfnn_jax import controller
+from pfnn_jax.body.layout import N_FUT
 from pfnn_jax.io import export
-from pfnn_jax.layout import N_FUT
+from pfnn_jax.models import baselines
 
 PLAN = [(c, t) for t in ("flat", "noise") for c in ("walk_forward", "circle", "stop_and_go", "jog_forward")]
 TRACKED = ("walk_forward", "circle", "jog_forward")  # controls whose speed is judged

@@ -7,7 +7,7 @@
 ``--weights`` is an export folder of ``experiments.train_pfnn`` (``<out>/export``) or a
 folder of Holden's binaries (``W0_000.bin``..., ``Xmean.bin``...). ``--control`` is one
 of walk_forward, jog_forward, circle, zigzag, stop_and_go, crouch_walk, strafe, or a
-JSON file of timed stick values (format: ``pfnn_jax/stick.py``).
+JSON file of timed stick values (format: ``pfnn_jax/controller/stick.py``).
 
 Writes into ``--out``:
 
@@ -36,11 +36,14 @@ import numpy as np
 from tqdm import tqdm
 
 from experiments.viewer import write_viewer
-from pfnn_jax import compile_options, controller, metrics, stick
-from pfnn_jax import terrain as terrain_lib
-from pfnn_jax.io import atomic, bvh, compile_cache, export, outputs, runinfo
-from pfnn_jax.io.errors import guard
-from pfnn_jax.io.memory import MemoryLog, one_malloc_arena, peak_rss_mb
+from pfnn_jax import controller
+from pfnn_jax.base import atomic, compile_options
+from pfnn_jax.base.errors import guard
+from pfnn_jax.controller import metrics, stick
+from pfnn_jax.geometry import terrain as terrain_lib
+from pfnn_jax.io import bvh, export, outputs
+from pfnn_jax.runtime import compile_cache, runinfo
+from pfnn_jax.runtime.memory import MemoryLog, one_malloc_arena, peak_rss_mb
 
 CHUNK = 300  # frames per jitted scan (progress bar granularity)
 MAX_FRAMES = 216_000  # an hour at 60 fps: the bound of what a typo may cost
@@ -177,5 +180,5 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    one_malloc_arena()  # the command's peak memory (see pfnn_jax.io.memory)
+    one_malloc_arena()  # the command's peak memory (see pfnn_jax.runtime.memory)
     sys.exit(main())

@@ -12,7 +12,7 @@ one is skipped with the reason. Each runs ``walk_forward``, ``jog_forward``, ``c
 ``zigzag``, ``stop_and_go`` and ``strafe`` for ``--frames`` frames (60 fps) on flat
 ground, and ``walk_forward`` and ``stop_and_go`` on the ``noise`` terrain, through the
 controller with foot IK (cubic phase function), and is measured with
-:mod:`pfnn_jax.metrics`: speed achieved / target (after 1 s), cadence, foot skating
+:mod:`pfnn_jax.controller.metrics`: speed achieved / target (after 1 s), cadence, foot skating
 before and after IK, contact height error, bone-length error, jitter, time to stop (root
 < 0.2 cm/frame after each release of the stick) and to start again (root at half the
 target speed after each press), non-finite frames.
@@ -39,12 +39,14 @@ import jax
 import numpy as np
 
 from experiments.paths import REPO, shared_dir
-from pfnn_jax import controller, metrics, stick
-from pfnn_jax.compile_options import runtime_jit
-from pfnn_jax.io import compile_cache, export, outputs, runinfo
-from pfnn_jax.io.atomic import write_text
-from pfnn_jax.io.errors import MissingInput, guard
-from pfnn_jax.terrain import Heightmap, procedural
+from pfnn_jax import controller
+from pfnn_jax.base.atomic import write_text
+from pfnn_jax.base.compile_options import runtime_jit
+from pfnn_jax.base.errors import MissingInput, guard
+from pfnn_jax.controller import metrics, stick
+from pfnn_jax.geometry.terrain import Heightmap, procedural
+from pfnn_jax.io import export, outputs
+from pfnn_jax.runtime import compile_cache, runinfo
 
 CONTROLS = ("walk_forward", "jog_forward", "circle", "zigzag", "stop_and_go", "strafe")
 ROUGH = ("walk_forward", "stop_and_go")

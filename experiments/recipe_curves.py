@@ -14,7 +14,7 @@ import argparse
 import json
 from pathlib import Path
 
-from pfnn_jax.io.errors import InputError, guard
+from pfnn_jax.base.errors import InputError, guard
 
 
 def curve(run: Path) -> tuple[list[float], list[float]]:
@@ -49,7 +49,7 @@ def _main(argv=None):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from pfnn_jax.io import atomic
+    from pfnn_jax.base import atomic
 
     fig, ax = plt.subplots(figsize=(7, 4))
     for spec in a.run:

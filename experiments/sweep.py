@@ -32,9 +32,10 @@ import numpy as np
 
 from experiments import train_pfnn
 from experiments.configs.sweeps import SWEEPS
-from pfnn_jax.io import atomic, outputs
-from pfnn_jax.io.atomic import write_text
-from pfnn_jax.io.errors import InputError, guard
+from pfnn_jax.base import atomic
+from pfnn_jax.base.atomic import write_text
+from pfnn_jax.base.errors import InputError, guard
+from pfnn_jax.io import outputs
 
 
 def inference_ms(kind, params, n_in, interpolation="cubic", reps=200):
@@ -42,7 +43,7 @@ def inference_ms(kind, params, n_in, interpolation="cubic", reps=200):
     import jax
     import jax.numpy as jnp
 
-    from pfnn_jax import baselines
+    from pfnn_jax.models import baselines
 
     f = jax.jit(lambda p, x, ph: baselines.forward(kind, p, x, ph, interpolation=interpolation))
     p = jax.tree_util.tree_map(jnp.asarray, params)

@@ -27,7 +27,7 @@ import sys
 import typing
 
 from experiments.configs import base
-from pfnn_jax.io.errors import InputError
+from pfnn_jax.base.errors import InputError
 
 PRESETS = ("default", "smoke", "paper", "neuranimation", "bandai")
 MAX_HIDDEN = 8192  # bounds of what a typo may cost (see check_config)
@@ -135,7 +135,7 @@ def validate(cfg: base.Config) -> list[str]:
     for k in ("log_every", "eval_every", "checkpoint_every", "eval_batch"):
         if getattr(t, k) < 1:
             p.append(f"train.{k} must be >= 1")
-    rngs = ("threefry", "counter")  # pfnn_jax.dropout.RNGS (tests check they agree), without jax
+    rngs = ("threefry", "counter")  # pfnn_jax.models.dropout.RNGS (tests check they agree), without jax
     if m.dropout_rng not in rngs:
         p.append(f"model.dropout_rng {m.dropout_rng!r} must be one of {', '.join(rngs)}")
     if not (0.0 < m.keep_prob <= 1.0):
@@ -144,7 +144,7 @@ def validate(cfg: base.Config) -> list[str]:
         p.append(f"model.n_control {m.n_control}: the cubic needs >= 4")
     if m.interpolation not in ("cubic", "linear", "constant"):
         p.append(f"model.interpolation {m.interpolation!r} must be cubic, linear or constant")
-    from pfnn_jax.network import FORMULATIONS
+    from pfnn_jax.models.network import FORMULATIONS
 
     if m.formulation not in FORMULATIONS:
         p.append(f"model.formulation {m.formulation!r} must be one of {sorted(FORMULATIONS)}")
@@ -163,7 +163,7 @@ def validate(cfg: base.Config) -> list[str]:
     if (problem := base.one_pass_problem(o.one_pass)) is not None:
         p.append(problem)
     elif o.one_pass == "on" and o.name == "adam":  # before any output: can it be built here?
-        from pfnn_jax import native
+        from pfnn_jax.models import native
 
         ok, why = native.available()
         if not ok:
@@ -199,7 +199,7 @@ def main(argv=None):
 
 def cli(argv=None) -> int:
     """``main`` for the shell: bad input is one line on stderr and exit code 2."""
-    from pfnn_jax.io.errors import guard
+    from pfnn_jax.base.errors import guard
 
     return guard("train_pfnn", lambda: main(argv))
 

@@ -19,8 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
-from pfnn_jax.io.atomic import write_text
-from pfnn_jax.terrain import grid_xz
+from pfnn_jax.base.atomic import write_text
+from pfnn_jax.geometry.terrain import grid_xz
 
 WEB = Path(__file__).resolve().parent / "playground" / "web"
 # the playback controls, the same in the 3D and the 2D page (viewer.js / the 2D script read them)

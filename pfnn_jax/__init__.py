@@ -17,16 +17,19 @@ Array convention (the one stated for the whole package):
 
 Layers (each imports only from those above it):
 
-1. math: :mod:`pfnn_jax.quat`, :mod:`pfnn_jax.skeleton`, :mod:`pfnn_jax.phase`;
-2. models and solvers: :mod:`pfnn_jax.network`, :mod:`pfnn_jax.ik`;
+1. math: :mod:`pfnn_jax.geometry.quat`, :mod:`pfnn_jax.body.skeleton`, :mod:`pfnn_jax.models.phase`;
+2. models and solvers: :mod:`pfnn_jax.models.network`, :mod:`pfnn_jax.solvers.ik`;
 3. I/O corner: :mod:`pfnn_jax.io` (Holden's weight format).
 """
 
-from pfnn_jax import ik, network, phase, quat, skeleton
-from pfnn_jax.ik import fabrik, two_bone_ik, two_bone_ik_rotations, two_bone_local_corrections
-from pfnn_jax.network import PFNN, init_pfnn, pfnn_forward
-from pfnn_jax.phase import catmull_rom_weights, phase_function
-from pfnn_jax.skeleton import Skeleton, fk, global_to_local, mirror_map
+from pfnn_jax.body import skeleton
+from pfnn_jax.body.skeleton import Skeleton, fk, global_to_local, mirror_map
+from pfnn_jax.geometry import quat
+from pfnn_jax.models import network, phase
+from pfnn_jax.models.network import PFNN, init_pfnn, pfnn_forward
+from pfnn_jax.models.phase import catmull_rom_weights, phase_function
+from pfnn_jax.solvers import ik
+from pfnn_jax.solvers.ik import fabrik, two_bone_ik, two_bone_ik_rotations, two_bone_local_corrections
 
 __all__ = [
     "PFNN", "Skeleton", "catmull_rom_weights", "fabrik", "fk", "global_to_local", "ik",

@@ -16,10 +16,12 @@ from hypothesis import strategies as st
 
 from data_tools import labels
 from data_tools.profile import CMU_HOLDEN, load_profile
-from pfnn_jax import interactions, stick, terrain
+from pfnn_jax.base.errors import InputError
+from pfnn_jax.body.rig import CMU31
+from pfnn_jax.controller import stick
+from pfnn_jax.geometry import terrain
 from pfnn_jax.io import bvh, export
-from pfnn_jax.io.errors import InputError
-from pfnn_jax.rig import CMU31
+from pfnn_jax.scene import interactions
 from tests.test_bvh import SIMPLE
 
 ODD = ["nan", "inf", "-inf", "1e400", "-1", "0", "x", "{", "}", "[", "]", '"', ",", ":", "*", "",

@@ -13,7 +13,8 @@ import pytest
 
 from data_tools import build_database, synth
 from experiments import train_pfnn
-from pfnn_jax.io import checkpoint, compile_cache
+from pfnn_jax.io import checkpoint
+from pfnn_jax.runtime import compile_cache
 from tests.conftest import REPO, snapshot
 from tests.test_bvh import SIMPLE
 
@@ -92,7 +93,7 @@ def test_a_full_disk_during_a_checkpoint_is_an_os_error_naming_it(tiny_disk):
     assert checkpoint.list_steps(d) == [0]
     assert sorted(p.name for p in d.iterdir()) == ["0", "sha256_0.json"]
     code = ("import sys, numpy as np\nfrom pfnn_jax.io import checkpoint\n"
-            "from pfnn_jax.io.errors import guard\n"
+            "from pfnn_jax.base.errors import guard\n"
             "big = np.random.default_rng(0).random(2_000_000).astype(np.float32)\n"
             "sys.exit(guard('train_pfnn', lambda: checkpoint.save(sys.argv[1], 50, {'w': big})))")
     r = subprocess.run([sys.executable, "-c", code, str(d)], cwd=REPO, capture_output=True, text=True,

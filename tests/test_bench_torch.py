@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from experiments.bench import torch_ref
-from pfnn_jax import network, phase
+from pfnn_jax.models import network, phase
 
 torch = pytest.importorskip("torch", reason=f"torch not installed: {torch_ref.INSTALL}")
 

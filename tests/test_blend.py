@@ -1,11 +1,12 @@
-"""pfnn_jax.blend against independent numpy formulas: slerp by angles, Hamilton products,
+"""pfnn_jax.solvers.blend against independent numpy formulas: slerp by angles, Hamilton products,
 linear sampling, the smoothstep crossfade and the rate-limited ramp."""
 
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from pfnn_jax import blend, quat
+from pfnn_jax.geometry import quat
+from pfnn_jax.solvers import blend
 
 
 def _axis_angle(axis, angle):

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from data_tools.features import global_pose
+from pfnn_jax.body.skeleton import mirror_map, mirror_pose
 from pfnn_jax.io.bvh import BvhError, read_bvh, resample, write_bvh
-from pfnn_jax.skeleton import mirror_map, mirror_pose
 from tests.conftest import SHARED, require_shared
 
 MOCAP = SHARED / "mocap"
@@ -282,7 +282,7 @@ def test_resample_compiles_once_per_length_bucket():
 def test_mirroring_a_numpy_pose_stays_numpy_and_matches_jax():
     import jax.numpy as jnp
 
-    from pfnn_jax.skeleton import mirror_quats, mirror_vectors
+    from pfnn_jax.body.skeleton import mirror_quats, mirror_vectors
 
     rng = np.random.default_rng(1)
     q, v = rng.normal(size=(5, 3, 4)).astype(np.float32), rng.normal(size=(5, 3, 3)).astype(np.float32)

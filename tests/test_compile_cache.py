@@ -6,13 +6,13 @@ import subprocess
 import sys
 from pathlib import Path
 
-from pfnn_jax.io import compile_cache
+from pfnn_jax.runtime import compile_cache
 
 REPO = Path(__file__).resolve().parents[1]
 SCRIPT = """
 import logging, sys
 logging.basicConfig(level=logging.DEBUG, stream=sys.stdout)
-from pfnn_jax.io import compile_cache
+from pfnn_jax.runtime import compile_cache
 print("CACHE", compile_cache.enable())
 import jax, jax.numpy as jnp
 jax.jit(lambda x: jnp.sin(x) * {k} + 1)(jnp.ones(5)).block_until_ready()
@@ -52,7 +52,7 @@ import logging, sys
 logging.basicConfig(level=logging.WARNING, stream=sys.stdout)
 import dataclasses
 import jax, jax.numpy as jnp, numpy as np
-from pfnn_jax.io import compile_cache
+from pfnn_jax.runtime import compile_cache
 print("CACHE", compile_cache.enable())
 jax.config.update("jax_log_compiles", True)
 exports = []

@@ -1,11 +1,11 @@
-"""The component-form (structure of arrays) kernels against numpy and pfnn_jax.quat."""
+"""The component-form (structure of arrays) kernels against numpy and pfnn_jax.geometry.quat."""
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from pfnn_jax import components as C
-from pfnn_jax import quat
+from pfnn_jax.geometry import components as C
+from pfnn_jax.geometry import quat
 
 
 def _vec(rng, n, scale=1.0):

@@ -1,4 +1,4 @@
-"""pfnn_jax.cond against jax.lax.cond: element by element the same results, vmapped at
+"""pfnn_jax.base.cond against jax.lax.cond: element by element the same results, vmapped at
 every share of true predicates (none, a few, each tier's size, more, all), with batched
 and unbatched operands, pytrees, inside a scan and nested vmaps; the batched rule runs
 the true branch on as few elements as its tier allows."""
@@ -8,7 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from pfnn_jax.cond import cond
+from pfnn_jax.base.cond import cond
 
 
 def expensive(x, y, s):

@@ -5,8 +5,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from pfnn_jax import contacts, quat, vec
-from pfnn_jax.terrain import procedural
+from pfnn_jax.geometry import quat, vec
+from pfnn_jax.geometry.terrain import procedural
+from pfnn_jax.solvers import contacts
 
 
 def rand_rot(rng):

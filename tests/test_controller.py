@@ -5,10 +5,11 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from pfnn_jax import controller, metrics, stick
+from pfnn_jax import controller
+from pfnn_jax.body.rig import CMU31
+from pfnn_jax.controller import metrics, stick
+from pfnn_jax.geometry.terrain import Heightmap
 from pfnn_jax.io import export
-from pfnn_jax.rig import CMU31
-from pfnn_jax.terrain import Heightmap
 from tests.conftest import NETWORK, RELEASE, require_shared
 
 

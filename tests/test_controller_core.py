@@ -13,12 +13,15 @@ import numpy as np
 import pytest
 
 from experiments import play
-from pfnn_jax import controller, network, reference, skeleton, stick
-from pfnn_jax import phase as phase_lib
-from pfnn_jax.compile_options import runtime_jit
+from pfnn_jax import controller
+from pfnn_jax.base.compile_options import runtime_jit
+from pfnn_jax.body import skeleton
+from pfnn_jax.body.rig import CMU31
+from pfnn_jax.controller import frame, reference, stick
+from pfnn_jax.geometry.terrain import Heightmap, procedural
 from pfnn_jax.io import bvh, export
-from pfnn_jax.rig import CMU31
-from pfnn_jax.terrain import Heightmap, procedural
+from pfnn_jax.models import network
+from pfnn_jax.models import phase as phase_lib
 
 
 @pytest.fixture(scope="module")
@@ -61,14 +64,14 @@ def test_step_matches_numpy_reference(random_net):
 
 def test_trajectory_constants_are_running_sums_and_holdens_interpolation():
     b = np.random.default_rng(0).normal(size=(2, controller.LENGTH - controller.NOW - 1))
-    np.testing.assert_allclose(b @ controller._CUMSUM, np.cumsum(b, -1), atol=1e-12)
+    np.testing.assert_allclose(b @ frame.CUMSUM, np.cumsum(b, -1), atol=1e-12)
     # post_render's future: frame i between Y's points floor((i - NOW) / 10) and the next
     y = np.random.default_rng(1).normal(size=controller.NOW // 10 + 1)
     want = []
     for i in range(controller.NOW + 1, controller.LENGTH):
         m, k = ((i - controller.NOW) / 10.0) % 1.0, i // 10 - controller.NOW // 10
         want.append((1 - m) * y[k] + m * y[k + 1])
-    np.testing.assert_allclose(y @ controller._FUTURE_FROM_Y, want, atol=1e-6)
+    np.testing.assert_allclose(y @ frame.FUTURE_FROM_Y, want, atol=1e-6)
 
 
 def test_state_keeps_the_trajectory_by_axis_and_gives_it_conventionally(random_net):
@@ -233,7 +236,7 @@ def test_controller_drives_baseline_models_through_their_own_forward(random_net)
     """An MLP (one control point) driven as kind "mlp" moves exactly like a PFNN whose 4
     control points are that MLP's weights (the cubic through 4 equal points is the point):
     the two evaluation routes of the controller agree. MANN and linear PFNNs run finite."""
-    from pfnn_jax import baselines
+    from pfnn_jax.models import baselines
 
     _, norm = random_net
     sizes = (342, 64, 64, 311)
@@ -250,8 +253,10 @@ def test_controller_drives_baseline_models_through_their_own_forward(random_net)
     b = run(controller.make_spec(tiled, norm, rig=CMU31))
     np.testing.assert_allclose(a, b, atol=2e-3)
     assert np.ptp(a[:, 0, 2]) > 10  # it moved
-    mann = jax.tree_util.tree_map(np.asarray, baselines.init("mann", jax.random.PRNGKey(6), sizes))
-    spec = controller.make_spec(mann, norm, kind="mann", gating_idx=baselines.gating_indices(), rig=CMU31)
+    gating = baselines.gating_indices(CMU31)
+    mann = jax.tree_util.tree_map(np.asarray, baselines.init("mann", jax.random.PRNGKey(6), sizes,
+                                                             n_gating_in=len(gating)))
+    spec = controller.make_spec(mann, norm, kind="mann", gating_idx=gating, rig=CMU31)
     assert np.isfinite(run(spec)).all()
     lin = jax.tree_util.tree_map(np.asarray, network.init_pfnn(jax.random.PRNGKey(7), sizes))
     assert np.isfinite(run(controller.make_spec(lin, norm, interpolation="linear", rig=CMU31))).all()

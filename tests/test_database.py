@@ -5,8 +5,8 @@ import pytest
 
 from data_tools import build_database, database, features, labels
 from data_tools.profile import CMU_HOLDEN, detect_profile, load_profile
-from pfnn_jax.layout import Layout
-from pfnn_jax.skeleton import CMU31_NAMES
+from pfnn_jax.body.layout import Layout
+from pfnn_jax.body.skeleton import CMU31_NAMES
 from tests.conftest import NETWORK, SHARED, require_shared
 
 PFNN = SHARED / "mocap" / "pfnn"

@@ -1,4 +1,4 @@
-"""pfnn_jax.dispatch: inline dispatch is chosen before the backend starts, and computes the
+"""pfnn_jax.base.dispatch: inline dispatch is chosen before the backend starts, and computes the
 same numbers. Each case runs in a fresh process: the test process's backend has started."""
 
 import json
@@ -10,7 +10,7 @@ from tests.conftest import REPO
 _CASE = """
 import json, sys
 import numpy as np
-from pfnn_jax import dispatch
+from pfnn_jax.base import dispatch
 import jax, jax.numpy as jnp
 out = {"before": dispatch.is_inline()}
 if sys.argv[1] == "inline":

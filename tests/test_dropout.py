@@ -1,4 +1,4 @@
-"""Dropout masks (pfnn_jax.dropout): the threefry path is exactly jax.random.bernoulli (the
+"""Dropout masks (pfnn_jax.models.dropout): the threefry path is exactly jax.random.bernoulli (the
 README's runs), the counter generator matches an independent numpy version bit for bit and
 passes statistical checks at the training step's sizes."""
 
@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from pfnn_jax import dropout
+from pfnn_jax.models import dropout
 
 SHAPE = (1024, 512)  # one hidden layer's input at batch 1024
 

@@ -198,9 +198,9 @@ def test_commands_find_shared_through_pfnn_shared(tmp_path, monkeypatch, capsys)
 
     from experiments import demo_scene, paths, quality
     from experiments.bench.common import controller_network, unit_normalisation
-    from pfnn_jax import network
+    from pfnn_jax.body.rig import CMU31
     from pfnn_jax.io import export
-    from pfnn_jax.rig import CMU31
+    from pfnn_jax.models import network
 
     monkeypatch.setenv("PFNN_SHARED", str(tmp_path / "shared"))
     assert paths.shared_dir() == tmp_path / "shared"

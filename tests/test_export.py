@@ -6,10 +6,10 @@ import json
 import numpy as np
 import pytest
 
-from pfnn_jax import network
+from pfnn_jax.base.errors import InputError
+from pfnn_jax.body.rig import CMU31
 from pfnn_jax.io import export, holden_format
-from pfnn_jax.io.errors import InputError
-from pfnn_jax.rig import CMU31
+from pfnn_jax.models import network
 
 NX, NY = CMU31.layout.x_dim, CMU31.layout.y_dim  # Holden's CMU rig (342 in, 311 out)
 

@@ -7,7 +7,7 @@ import pytest
 
 from data_tools import database, features, synth
 from data_tools.profile import CMU_HOLDEN
-from pfnn_jax import vec
+from pfnn_jax.geometry import vec
 from pfnn_jax.io import bvh
 
 

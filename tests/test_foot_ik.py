@@ -1,4 +1,4 @@
-"""Foot IK and contact locking (pfnn_jax.foot_ik) on synthetic legs, and Holden's
+"""Foot IK and contact locking (pfnn_jax.solvers.foot_ik) on synthetic legs, and Holden's
 two-joint solver against the numpy two-bone reference."""
 
 import dataclasses
@@ -8,10 +8,11 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from pfnn_jax import foot_ik, ik, quat
-from pfnn_jax.reference import two_bone_ik_numpy
-from pfnn_jax.rig import CMU31
-from pfnn_jax.terrain import Heightmap, procedural
+from pfnn_jax.body.rig import CMU31
+from pfnn_jax.controller.reference import two_bone_ik_numpy
+from pfnn_jax.geometry import quat
+from pfnn_jax.geometry.terrain import Heightmap, procedural
+from pfnn_jax.solvers import foot_ik, ik
 
 CFG = foot_ik.config_for(CMU31)  # the demo's constants on Holden's legs
 FACING = jnp.array([0.0, 0.0, 1.0])

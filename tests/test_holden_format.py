@@ -4,9 +4,9 @@ well-conditioned subset of phase files, against an independent numpy cubic."""
 import numpy as np
 import pytest
 
+from pfnn_jax.base.errors import InputError
+from pfnn_jax.body.rig import CMU31
 from pfnn_jax.io import holden_format
-from pfnn_jax.io.errors import InputError
-from pfnn_jax.rig import CMU31
 
 NX, NY = CMU31.layout.x_dim, CMU31.layout.y_dim  # Holden's CMU rig (342 in, 311 out)
 SHAPES = holden_format.network_shapes(NX, 8, NY)

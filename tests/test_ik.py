@@ -5,8 +5,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from pfnn_jax import ik, quat
-from pfnn_jax.skeleton import fk
+from pfnn_jax.body.skeleton import fk
+from pfnn_jax.geometry import quat
+from pfnn_jax.solvers import ik
 
 seeds = st.integers(0, 2**31 - 1)
 two_bone = jax.jit(ik.two_bone_ik)  # compiled once: eager op-by-op dispatch is slow
@@ -298,7 +299,7 @@ def test_fabrik_hinge_and_cone_constraints():
 
 
 def test_two_bone_matches_numpy_reference():
-    from pfnn_jax.reference import two_bone_ik_numpy
+    from pfnn_jax.controller.reference import two_bone_ik_numpy
 
     for seed in range(30):
         for reachable in (True, False):
@@ -310,7 +311,7 @@ def test_two_bone_matches_numpy_reference():
 
 
 def test_fabrik_matches_numpy_reference_iterate_for_iterate():
-    from pfnn_jax.reference import fabrik_numpy
+    from pfnn_jax.controller.reference import fabrik_numpy
 
     rng = np.random.default_rng(11)
     solve = jax.jit(ik.fabrik, static_argnames=("iterations", "tolerance"))

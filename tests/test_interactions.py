@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 
 from data_tools import synth
-from pfnn_jax import interactions
-from pfnn_jax.interactions import load_clip
-from pfnn_jax.io.errors import InputError
-from pfnn_jax.rig import CMU31
-from pfnn_jax.skeleton import CMU31_PARENTS
+from pfnn_jax.base.errors import InputError
+from pfnn_jax.body.rig import CMU31
+from pfnn_jax.body.skeleton import CMU31_PARENTS
+from pfnn_jax.scene import interactions
+from pfnn_jax.scene.interactions import load_clip
 
 
 def _spec(**kw):
@@ -113,9 +113,9 @@ def test_clip_files(tmp_path):
 
 
 def test_clip_from_bvh(tmp_path):
-    from pfnn_jax.interactions import clip_from_bvh
+    from pfnn_jax.body.skeleton import CMU31_NAMES
     from pfnn_jax.io import bvh
-    from pfnn_jax.skeleton import CMU31_NAMES
+    from pfnn_jax.scene.interactions import clip_from_bvh
 
     t = 31
     lrot = np.tile(np.float32([1, 0, 0, 0]), (t, 31, 1))

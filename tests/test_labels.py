@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from data_tools import build_database, database, features, labels
+from pfnn_jax.body.layout import Layout
 from pfnn_jax.io import bvh
-from pfnn_jax.layout import Layout
 from tests.conftest import SHARED, require_shared
 
 MOCAP = SHARED / "mocap"

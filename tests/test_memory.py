@@ -1,4 +1,4 @@
-"""pfnn_jax.io.memory (the commands' memory log) and the numpy paths that keep eager JAX
+"""pfnn_jax.runtime.memory (the commands' memory log) and the numpy paths that keep eager JAX
 operations out of the commands (each would compile and stay cached)."""
 
 from __future__ import annotations
@@ -12,8 +12,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from pfnn_jax import terrain
-from pfnn_jax.io import memory
+from pfnn_jax.geometry import terrain
+from pfnn_jax.runtime import memory
 
 
 def test_rss_and_peak_and_log():
@@ -72,7 +72,7 @@ class _Compiles:
 
 
 def test_host_values_reach_the_device_without_a_compile():
-    from pfnn_jax import host
+    from pfnn_jax.base import host
 
     counter = _Compiles()
     with counter:
@@ -99,8 +99,8 @@ def test_building_the_demo_scene_compiles_only_its_jitted_steps():
 
     from experiments import demo_scene
     from pfnn_jax import controller, scene
-    from pfnn_jax.network import init_pfnn
-    from pfnn_jax.rig import CMU31
+    from pfnn_jax.body.rig import CMU31
+    from pfnn_jax.models.network import init_pfnn
 
     params = {k: np.asarray(v) for k, v in init_pfnn(jax.random.PRNGKey(0), (342, 8, 8, 311)).items()}
     norm = {"Xmean": np.zeros(342, np.float32), "Xstd": np.ones(342, np.float32),
@@ -118,7 +118,7 @@ def test_building_the_demo_scene_compiles_only_its_jitted_steps():
 _HEAPS = """
 import ctypes, sys, tempfile, threading
 import numpy as np
-from pfnn_jax.io import memory
+from pfnn_jax.runtime import memory
 one = sys.argv[1] == "one"
 if one:
     assert memory.one_malloc_arena()

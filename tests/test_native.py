@@ -1,4 +1,4 @@
-"""The native one-pass Adam (pfnn_jax.native.adam) against optax.adam and a float64
+"""The native one-pass Adam (pfnn_jax.models.native.adam) against optax.adam and a float64
 textbook Adam; its build's failure modes; the trainer's use of it."""
 
 import re
@@ -9,8 +9,8 @@ import numpy as np
 import optax
 import pytest
 
-from pfnn_jax import native, network
-from pfnn_jax.native.adam import one_pass_adam
+from pfnn_jax.models import native, network
+from pfnn_jax.models.native.adam import one_pass_adam
 
 ok, why = native.available()
 needs_native = pytest.mark.skipif(not ok, reason=f"native kernels unavailable: {why}")
@@ -98,7 +98,7 @@ def test_the_trainers_schedule_is_holdens_constant_rate_or_a_warm_cosine_to_a_fl
     from experiments import trainer
     from experiments.configs import default
     from experiments.trainer.optim import learning_rate_schedule
-    from pfnn_jax.io.errors import InputError
+    from pfnn_jax.base.errors import InputError
 
     cfg = default.get_config()
     assert learning_rate_schedule(cfg, 100) == cfg.optim.learning_rate  # a float: Holden's
@@ -204,7 +204,7 @@ def test_the_training_chunk_updates_the_weights_in_place():
     from experiments import trainer
     from experiments.bench.common import unit_normalisation
     from experiments.configs.base import Config
-    from pfnn_jax.rig import CMU31
+    from pfnn_jax.body.rig import CMU31
 
     lay = CMU31.layout
     opt = trainer.make_optimizer(Config(), 1)
@@ -222,7 +222,7 @@ def test_the_training_chunk_updates_the_weights_in_place():
 def test_without_a_compiler_it_says_why_and_the_trainer_falls_back(monkeypatch, tmp_path, capsys):
     from experiments import trainer
     from experiments.configs.base import Config
-    from pfnn_jax.io.errors import InputError
+    from pfnn_jax.base.errors import InputError
 
     monkeypatch.setattr(native, "_state", {})
     monkeypatch.delenv("PFNN_NATIVE", raising=False)

@@ -5,8 +5,9 @@ import pytest
 from flax import nnx
 from jax.test_util import check_grads
 
-from pfnn_jax import network, phase, reference
+from pfnn_jax.controller import reference
 from pfnn_jax.io import holden_format
+from pfnn_jax.models import network, phase
 from tests.conftest import NETWORK, require_shared
 
 TWO_PI = 2 * np.pi

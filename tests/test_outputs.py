@@ -280,8 +280,8 @@ def played_into(tmp_path, out):
     import jax
     import numpy as np
 
-    from pfnn_jax import network
     from pfnn_jax.io import export
+    from pfnn_jax.models import network
 
     net = tmp_path / "net"
     if not net.exists():

@@ -3,8 +3,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from pfnn_jax import phase
 from pfnn_jax.io import holden_format
+from pfnn_jax.models import phase
 from tests.conftest import NETWORK, require_shared
 
 TWO_PI = 2 * np.pi

@@ -11,9 +11,9 @@ import pytest
 from data_tools import build_database, database, synth
 from data_tools.profile import BANDAI
 from experiments import demo_scene, play
-from pfnn_jax import network
+from pfnn_jax.body.rig import measure
 from pfnn_jax.io import export
-from pfnn_jax.rig import measure
+from pfnn_jax.models import network
 from tests.conftest import SHARED, require_shared
 from tests.test_controller_core import viewer_draws_in_chromium
 

@@ -12,11 +12,12 @@ import pytest
 from data_tools import synth
 from experiments import demo_scene, play, trainer
 from experiments.configs import smoke
-from pfnn_jax import controller, metrics, reference, scene, stick
-from pfnn_jax.interactions import Interaction, Target, clip_from_keys, clip_joint, effector_slot
+from pfnn_jax import controller, scene
+from pfnn_jax.body.rig import CMU31, EFFECTORS, Rig
+from pfnn_jax.controller import metrics, reference, stick
+from pfnn_jax.geometry.terrain import Heightmap, procedural
 from pfnn_jax.io import bvh, export
-from pfnn_jax.rig import CMU31, EFFECTORS, Rig
-from pfnn_jax.terrain import Heightmap, procedural
+from pfnn_jax.scene.interactions import Interaction, Target, clip_from_keys, clip_joint, effector_slot
 from tests.conftest import built_once
 from tests.test_controller_core import viewer_draws_in_chromium
 

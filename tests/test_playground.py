@@ -21,9 +21,9 @@ from experiments import playground
 from experiments.playground import protocol, server
 from experiments.playground.world import World, build_scene
 from pfnn_jax import controller
+from pfnn_jax.body.rig import CMU31
+from pfnn_jax.geometry.terrain import procedural
 from pfnn_jax.io import export
-from pfnn_jax.rig import CMU31
-from pfnn_jax.terrain import procedural
 from tests.conftest import NETWORK, require_shared
 
 # --- protocol ---------------------------------------------------------------------
@@ -70,7 +70,7 @@ def holden():
 
 @pytest.fixture(scope="module")
 def random_spec():
-    from pfnn_jax import network
+    from pfnn_jax.models import network
 
     params = jax.tree_util.tree_map(np.asarray, network.init_pfnn(jax.random.PRNGKey(3)))
     norm = {"Xmean": np.zeros(342, np.float32), "Xstd": np.full(342, 20.0, np.float32),
@@ -547,7 +547,7 @@ def test_the_command_refuses_missing_weights_and_a_port_in_use(tmp_path, capsys,
             pg.stop = asyncio.Event()
             return await playground.serve(pg, "127.0.0.1", port)
 
-        from pfnn_jax.io.errors import InputError
+        from pfnn_jax.base.errors import InputError
         with pytest.raises(InputError, match=f"--port {port}: cannot listen"):
             run(go())
 

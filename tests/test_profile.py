@@ -7,7 +7,7 @@ import re
 import pytest
 
 from data_tools import profile
-from pfnn_jax.io.errors import InputError
+from pfnn_jax.base.errors import InputError
 
 
 def test_detect_each_builtin_from_its_own_joints():

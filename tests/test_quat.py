@@ -10,7 +10,7 @@ from hypothesis.extra.numpy import arrays
 from jax.test_util import check_grads
 from scipy.spatial.transform import Rotation
 
-from pfnn_jax import quat
+from pfnn_jax.geometry import quat
 
 ORDERS = ["".join(p) for p in itertools.permutations("xyz")]
 floats = st.floats(-1.0, 1.0, allow_nan=False, width=32)

@@ -1,4 +1,4 @@
-"""The Rig (pfnn_jax.rig) and its layout: Holden's CMU rig reproduces his runtime's joint
+"""The Rig (pfnn_jax.body.rig) and its layout: Holden's CMU rig reproduces his runtime's joint
 indices and sizes, rig.json round trips and refuses bad files, roles derive the rest,
 measuring recovers known proportions, rerooting folds a static root away. The rig end to
 end on other skeletons: tests/test_pipeline_lafan.py and tests/test_pipeline_bandai.py."""
@@ -12,11 +12,12 @@ import pytest
 
 from data_tools import database, features, synth
 from data_tools.profile import LAFAN1
-from pfnn_jax import foot_ik, quat
+from pfnn_jax.body.layout import Layout
+from pfnn_jax.body.rig import CMU31, Rig, RigError, from_roles, measure
+from pfnn_jax.body.skeleton import fk
+from pfnn_jax.geometry import quat
 from pfnn_jax.io import bvh
-from pfnn_jax.layout import Layout
-from pfnn_jax.rig import CMU31, Rig, RigError, from_roles, measure
-from pfnn_jax.skeleton import fk
+from pfnn_jax.solvers import foot_ik
 
 # --- Holden's rig and the layout -------------------------------------------------------
 

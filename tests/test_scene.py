@@ -13,11 +13,13 @@ import numpy as np
 import pytest
 
 from data_tools import synth
-from pfnn_jax import controller, network, quat, scene
-from pfnn_jax.interactions import EFFECTORS, Interaction, Target, clip_from_keys
-from pfnn_jax.rig import CMU31
-from pfnn_jax.skeleton import CMU31_PARENTS, fk
-from pfnn_jax.terrain import procedural
+from pfnn_jax import controller, scene
+from pfnn_jax.body.rig import CMU31
+from pfnn_jax.body.skeleton import CMU31_PARENTS, fk
+from pfnn_jax.geometry import quat
+from pfnn_jax.geometry.terrain import procedural
+from pfnn_jax.models import network
+from pfnn_jax.scene.interactions import EFFECTORS, Interaction, Target, clip_from_keys
 from tests.conftest import NETWORK, require_shared
 
 
@@ -111,7 +113,7 @@ def test_interaction_triggers_runs_and_completes(standing):
 def test_vmapped_scenes_each_run_as_alone(standing):
     """Scenes vmapped skip the clip layer and IK in the frames where none of them runs an
     interaction, and run it on a gathered half of the batch when at most half do
-    (pfnn_jax.cond): each scene's frames are still what it gives alone."""
+    (pfnn_jax.base.cond): each scene's frames are still what it gives alone."""
     terr = procedural("flat", size=128)
     it = sit_like(targets=(Target("RightHand", (-25.0, 95.0, -30.0),
                                   ((0, 0), (0.2, 1), (0.8, 1), (1, 0))),))
@@ -292,8 +294,8 @@ def _limb_ik_a_scatter_per_part(rig, gpos, grot, targets, w, facing):
     """The IK rigs' limbs as first written: per limb, a scatter turning the root's subtree
     by qa about the root, then one turning the middle joint's subtree by qa qb qa^-1
     about the middle joint's new position (the reference for ``rigs.limb_ik``)."""
-    from pfnn_jax import ik
     from pfnn_jax.scene.spec import limb_chains
+    from pfnn_jax.solvers import ik
 
     chains = limb_chains(rig)
     names = list(chains)
@@ -354,7 +356,7 @@ def test_spine_ik_carries_what_hangs_off_the_spine_and_the_head():
     """``rigs.spine_ik``: every joint hanging off a spine joint (the arms on the chest, a
     head-top joint added to Holden's rig) keeps its offset in that joint's frame, the
     hips and legs stay, and the head reaches a reachable target at weight 1."""
-    from pfnn_jax.rig import from_roles
+    from pfnn_jax.body.rig import from_roles
     from pfnn_jax.scene.rigs import spine_ik, spine_parts
 
     names = CMU31.names + ("HeadTop",)

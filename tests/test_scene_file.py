@@ -15,11 +15,11 @@ import pytest
 
 from experiments.demo_scene import DEMO_SCENE
 from pfnn_jax import scene
-from pfnn_jax.interactions import Target, load_clip
-from pfnn_jax.io.errors import InputError
-from pfnn_jax.rig import CMU31
+from pfnn_jax.base.errors import InputError
+from pfnn_jax.body.rig import CMU31
+from pfnn_jax.geometry.terrain import Heightmap
 from pfnn_jax.scene.file import load_scene
-from pfnn_jax.terrain import Heightmap
+from pfnn_jax.scene.interactions import Target, load_clip
 
 CLIPS = Path(DEMO_SCENE).parent.parent / "clips"
 
@@ -90,7 +90,8 @@ def _controller_spec(rig):
     """A freshly initialised network on ``rig`` standing at the rig's hips height."""
     import jax
 
-    from pfnn_jax import controller, network
+    from pfnn_jax import controller
+    from pfnn_jax.models import network
 
     lay = rig.layout
     params = jax.tree_util.tree_map(np.asarray, network.init_pfnn(

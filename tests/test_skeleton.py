@@ -3,8 +3,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from pfnn_jax import quat
-from pfnn_jax.skeleton import (
+from pfnn_jax.body.skeleton import (
     CMU31_NAMES,
     CMU31_PARENTS,
     Skeleton,
@@ -15,6 +14,7 @@ from pfnn_jax.skeleton import (
     mirror_quats,
     mirror_vectors,
 )
+from pfnn_jax.geometry import quat
 from tests.conftest import RELEASE, require_shared
 
 

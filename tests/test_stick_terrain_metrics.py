@@ -7,9 +7,11 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from pfnn_jax import metrics, quat, skeleton, stick, terrain
+from pfnn_jax.body import skeleton
+from pfnn_jax.body.rig import CMU31
+from pfnn_jax.controller import metrics, stick
+from pfnn_jax.geometry import quat, terrain
 from pfnn_jax.io import bvh
-from pfnn_jax.rig import CMU31
 
 
 @pytest.mark.parametrize("name", sorted(stick.SCRIPTS))
@@ -193,7 +195,7 @@ def test_speed_along_the_target_catches_walking_backwards():
     ("1 2\nx 3\n", "not a text heightmap"),
 ])
 def test_bad_heightmaps_name_the_file_and_row(tmp_path, text, msg):
-    from pfnn_jax import terrain as terrain_lib
+    from pfnn_jax.geometry import terrain as terrain_lib
 
     assert_error_names_file(terrain_lib.load, tmp_path / "hm.txt", text, msg)
 

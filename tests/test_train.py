@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 
 from experiments import train_pfnn
-from pfnn_jax import network
 from pfnn_jax.io import checkpoint, export, holden_format
+from pfnn_jax.models import network
 from tests.conftest import NETWORK, REPO, require_shared
 
 SMALL = ["--preset", "smoke", "--model.hidden", "32", "--train.steps_per_call", "25",
@@ -215,7 +215,7 @@ def test_export_matches_holden_layout_and_round_trips(tmp_path):
     # file i is the cubic at phase i/50
     import jax.numpy as jnp
 
-    from pfnn_jax import phase
+    from pfnn_jax.models import phase
 
     w13 = np.fromfile(folder / "W0_013.bin", "<f4").reshape(512, 342)
     np.testing.assert_allclose(w13, phase.phase_function(jnp.asarray(params["W0"]),
@@ -259,7 +259,7 @@ def test_two_devices_match_one(cache, tmp_path):
 def test_one_pass_adam_follows_optax_and_run_json_names_it(cache, tmp_path):
     """The default Adam (one native pass a weight array on a CPU) gives optax's loss
     curve to float32 tolerance; run.json says which one ran."""
-    from pfnn_jax import native
+    from pfnn_jax.models import native
 
     if not native.available()[0]:
         pytest.skip(f"native kernels unavailable: {native.available()[1]}")
@@ -273,7 +273,8 @@ def test_one_pass_adam_follows_optax_and_run_json_names_it(cache, tmp_path):
                 np.testing.assert_allclose(x[k], y[k], rtol=1e-4)
     info = {n: json.loads((tmp_path / n / "run.json").read_text())["optimizer"]
             for n in ("one_pass", "optax")}
-    assert info == {"one_pass": "adam, one pass a weight array (pfnn_jax.native.adam)", "optax": "optax adam"}
+    assert info == {"one_pass": "adam, one pass a weight array (pfnn_jax.models.native.adam)",
+                    "optax": "optax adam"}
 
 
 def test_export_of_an_ablation_uses_its_own_interpolation(tmp_path):
@@ -307,7 +308,7 @@ def test_a_step_left_without_its_hash_is_rewritten(tmp_path):
 
 def test_pose_noise_scale_covers_only_the_joint_inputs():
     from experiments import trainer
-    from pfnn_jax.rig import CMU31
+    from pfnn_jax.body.rig import CMU31
 
     lay = CMU31.layout
     rng = np.random.default_rng(0)
@@ -342,8 +343,8 @@ def test_train_chunk_options_drop_the_weight_copies_and_keep_the_numbers():
     from experiments import trainer
     from experiments.bench.common import unit_normalisation
     from experiments.configs.base import Config
-    from pfnn_jax import compile_options
-    from pfnn_jax.rig import CMU31
+    from pfnn_jax.base import compile_options
+    from pfnn_jax.body.rig import CMU31
 
     lay = CMU31.layout
     opt = optax.adam(1e-3)

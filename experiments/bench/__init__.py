@@ -17,7 +17,7 @@ Suite ``kernels`` (issue 2):
   * PFNN forward samples/s at batch 1, 32, 1024 for each formulation, the kept one's
     ratio over the per-sample blended-weights reference and its share of the GEMM rate;
   * two-bone and 5-joint FABRIK solves/s for 1, 1,024 and 65,536 chains and the ratio
-    over a plain numpy loop (pfnn_jax.reference).
+    over a plain numpy loop (pfnn_jax.controller.reference).
 """
 
 from __future__ import annotations

@@ -16,7 +16,8 @@ from experiments.bench.quality import suite_quality
 from experiments.bench.scene import suite_scene
 from experiments.bench.targets import suite_targets
 from experiments.bench.train import suite_train
-from pfnn_jax.io import atomic, runinfo
+from pfnn_jax.base import atomic
+from pfnn_jax.runtime import runinfo
 
 SUITES = {"kernels": suite_kernels, "data": suite_data, "train": suite_train,
           "controller": suite_controller, "scene": suite_scene, "quality": suite_quality,

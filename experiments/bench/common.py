@@ -13,8 +13,8 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from pfnn_jax import network
-from pfnn_jax.rig import CMU31
+from pfnn_jax.body.rig import CMU31
+from pfnn_jax.models import network
 
 LAYERS = network.HOLDEN_LAYER_SIZES
 
@@ -141,7 +141,7 @@ def run_command(module, args, params, norm, source, out_name, cache_dir=None):
     import os
     import time
 
-    from pfnn_jax.io import compile_cache
+    from pfnn_jax.runtime import compile_cache
 
     env = dict(os.environ)
     if cache_dir is None:

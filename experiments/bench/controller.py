@@ -18,9 +18,9 @@ from experiments.bench.common import (
     timeit,
 )
 from experiments.bench.kernels import bench_gemm
-from pfnn_jax import reference
-from pfnn_jax.compile_options import runtime_jit, wide_jit
-from pfnn_jax.rig import CMU31
+from pfnn_jax.base.compile_options import runtime_jit, wide_jit
+from pfnn_jax.body.rig import CMU31
+from pfnn_jax.controller import reference
 
 
 def batch_workload(spec, n, frames):
@@ -56,7 +56,7 @@ def suite_controller(quick=False):
     1,024, alternating blocks with the cubic at the same count); and the peak RSS of
     ``experiments.play``."""
     from pfnn_jax import controller
-    from pfnn_jax.terrain import Heightmap
+    from pfnn_jax.geometry.terrain import Heightmap
 
     params, norm, source = controller_network()
     terr = Heightmap.flat()
@@ -156,7 +156,7 @@ def suite_controller(quick=False):
                "cubic_ms_per_frame_scan": rows[0]["ms_per_frame_scan"],
                "constant_ms_per_frame_call": per_call[("constant", True)] * 1e3,
                "numpy_reference_ms_per_frame": t_np * 1e3,
-               # own processes, alternating: inline dispatch (pfnn_jax.dispatch) against JAX's async
+               # own processes, alternating: inline dispatch (pfnn_jax.base.dispatch) against JAX's async
                "cubic_ms_per_frame_call_inline_dispatch": d_inline["cubic_ms_per_frame_call"],
                "constant_ms_per_frame_call_inline_dispatch": d_inline["constant_ms_per_frame_call"],
                "cubic_inline_over_async_dispatch": d_inline["cubic_ms_per_frame_call"]

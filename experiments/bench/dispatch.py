@@ -1,7 +1,7 @@
 """The per-frame ``Stepper`` call with JAX's CPU dispatch async (its default) or inline.
 
 ``python -m experiments.bench.dispatch [--inline] [--quick]`` times, in a process of its
-own (the mode is fixed when JAX's backend starts, :mod:`pfnn_jax.dispatch`), one
+own (the mode is fixed when JAX's backend starts, :mod:`pfnn_jax.base.dispatch`), one
 character's ``controller.Stepper`` frame with foot IK in cubic and constant mode, called
 back to back and paced at 60 fps (``common.paced``), and the network alone called once a
 frame against the same network inside a scan (:func:`network_call_over_scan`), and
@@ -18,15 +18,15 @@ MODES = ("cubic", "constant")
 
 
 def measure(inline: bool, quick: bool) -> dict:
-    from pfnn_jax import dispatch
+    from pfnn_jax.base import dispatch
 
     if inline:
         dispatch.inline_dispatch()  # before the first computation
 
     from experiments.bench.common import controller_network, paced, timeit
     from pfnn_jax import controller
-    from pfnn_jax.rig import CMU31  # controller_network's rig
-    from pfnn_jax.terrain import Heightmap
+    from pfnn_jax.body.rig import CMU31  # controller_network's rig
+    from pfnn_jax.geometry.terrain import Heightmap
 
     params, norm, source = controller_network()
     terr, ctrl = Heightmap.flat(), controller.Control.make(move=(0.0, 1.0))
@@ -52,8 +52,8 @@ def network_call_over_scan(params, quick=False):
     import numpy as np
 
     from experiments.bench.common import timeit
-    from pfnn_jax import network
-    from pfnn_jax.compile_options import runtime_jit
+    from pfnn_jax.base.compile_options import runtime_jit
+    from pfnn_jax.models import network
 
     params = jax.tree_util.tree_map(jnp.asarray, params)
     frames = 60 if quick else 240
@@ -108,13 +108,13 @@ def alternating(quick: bool, pairs: int | None = None) -> list[dict]:
 def main(argv=None):
     ap = argparse.ArgumentParser(prog="python -m experiments.bench.dispatch", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--inline", action="store_true", help="inline dispatch (pfnn_jax.dispatch)")
+    ap.add_argument("--inline", action="store_true", help="inline dispatch (pfnn_jax.base.dispatch)")
     ap.add_argument("--quick", action="store_true", help="shorter timings")
     args = ap.parse_args(argv)
     print(json.dumps(measure(args.inline, args.quick)))
 
 
 if __name__ == "__main__":
-    from pfnn_jax.io.errors import guard
+    from pfnn_jax.base.errors import guard
 
     raise SystemExit(guard("bench.dispatch", main))

@@ -1,5 +1,5 @@
 """Suite ``kernels``: GEMM rates, PFNN forward per formulation, IK solves (issue 2), atan2 and
-sin / cos (XLA's against :mod:`pfnn_jax.components`')."""
+sin / cos (XLA's against :mod:`pfnn_jax.geometry.components`')."""
 
 from __future__ import annotations
 
@@ -9,9 +9,12 @@ import numpy as np
 
 from experiments.bench import torch_ref
 from experiments.bench.common import LAYERS, pfnn_flops, timeit
-from pfnn_jax import components, ik, network, reference
-from pfnn_jax.compile_options import wide_jit
-from pfnn_jax.reference import fabrik_numpy, two_bone_ik_numpy
+from pfnn_jax.base.compile_options import wide_jit
+from pfnn_jax.controller import reference
+from pfnn_jax.controller.reference import fabrik_numpy, two_bone_ik_numpy
+from pfnn_jax.geometry import components
+from pfnn_jax.models import network
+from pfnn_jax.solvers import ik
 
 
 def bench_gemm(batches, quick):
@@ -128,7 +131,7 @@ def bench_ik(sizes, quick):
 
 
 def bench_angles(sizes, quick):
-    """ns an element of XLA's atan2 and sin + cos against :mod:`pfnn_jax.components`'
+    """ns an element of XLA's atan2 and sin + cos against :mod:`pfnn_jax.geometry.components`'
     polynomials, each in a jitted elementwise call on random float32 arrays (the call's
     fixed cost included, so the smaller size shows it)."""
     rng = np.random.default_rng(0)

@@ -8,7 +8,7 @@ import numpy as np
 
 from experiments.bench import stages as bench_stages
 from experiments.bench.common import controller_network, run_command, startup_twice, timeit
-from pfnn_jax.compile_options import wide_jit
+from pfnn_jax.base.compile_options import wide_jit
 
 
 def setup(n, frames, network=None):
@@ -18,7 +18,7 @@ def setup(n, frames, network=None):
     ``network``: (params, norm, source) already loaded, else :func:`controller_network`."""
     from experiments import demo_scene
     from pfnn_jax import controller, scene
-    from pfnn_jax.rig import CMU31
+    from pfnn_jax.body.rig import CMU31
 
     params, norm, source = network or controller_network()
     terrain = demo_scene.rugged_terrain()
@@ -59,8 +59,8 @@ def suite_scene(quick=False):
     ms per scene step for one character (inside a jitted scan) against the controller
     alone on the same terrain, in the same run; scene steps per second for 256 vmapped
     scenes against 256 vmapped controllers, with the share of the workload that runs the
-    interaction layer (the rest skips it, :mod:`pfnn_jax.cond`); where the 256 scenes' time goes, stage by
-    stage (:mod:`experiments.bench.stages`, in its own process); the peak RSS of
+    interaction layer (the rest skips it, :mod:`pfnn_jax.base.cond`); where the 256 scenes'
+    time goes, stage by stage (:mod:`experiments.bench.stages`, in its own process); the peak RSS of
     ``experiments.demo_scene``."""
     from pfnn_jax import controller, scene
 
@@ -90,7 +90,7 @@ def suite_scene(quick=False):
         extra_range = [round(float(v), 3) for v in (extra.min(), extra.max())]
         t_s, t_c = float(np.median(t_s)), float(np.median(t_c))
         # how much of the workload runs the interaction layer (the rest skips it: a batch
-        # of scenes pays for it only in frames where some scene needs it, pfnn_jax.cond)
+        # of scenes pays for it only in frames where some scene needs it, pfnn_jax.base.cond)
         out = s_roll(s["spec"], s["scene_states"], s["scene_controls"])[1]
         layer_on = (np.asarray(out["active"]) >= 0) | np.any(np.asarray(out["ik_weights"]) > 0, -1)
         rows.append({"scenes": n, "scene_ms_per_step": t_s / frames * 1e3,

@@ -107,7 +107,7 @@ def scene_stages(n: int, frames: int) -> dict:
 
     from experiments.bench.scene import setup
     from pfnn_jax import controller, scene
-    from pfnn_jax.compile_options import wide_jit
+    from pfnn_jax.base.compile_options import wide_jit
 
     s = setup(n, frames)
     s_roll = wide_jit(jax.vmap(scene.rollout, in_axes=(None, 0, 0)))
@@ -127,9 +127,9 @@ def controller_stages(n: int, frames: int) -> dict:
     from experiments.bench.common import controller_network
     from experiments.bench.controller import batch_workload
     from pfnn_jax import controller
-    from pfnn_jax.compile_options import wide_jit
-    from pfnn_jax.rig import CMU31  # controller_network's rig
-    from pfnn_jax.terrain import Heightmap
+    from pfnn_jax.base.compile_options import wide_jit
+    from pfnn_jax.body.rig import CMU31  # controller_network's rig
+    from pfnn_jax.geometry.terrain import Heightmap
 
     params, norm, source = controller_network()
     spec = controller.make_spec(params, norm, rig=CMU31)
@@ -157,6 +157,6 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
-    from pfnn_jax.io.errors import guard
+    from pfnn_jax.base.errors import guard
 
     raise SystemExit(guard("bench.stages", main))

@@ -128,7 +128,7 @@ def scoreboard(r, devices, multihost):
 
 
 def suite_targets(quick=False):
-    from pfnn_jax.io import runinfo
+    from pfnn_jax.runtime import runinfo
 
     results = {}
     for name, fn in SUITES.items():

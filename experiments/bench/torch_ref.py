@@ -10,7 +10,7 @@ Two formulations, both written here from their descriptions:
   sample by the cyclic Catmull-Rom coefficients of the phase, one wide GEMM per layer
   over the stacked control points, ELU, loss = MSE + Holden's L1 term
   (gamma * sum_l mean|W_l| / 6), Adam (lr 1e-4). :func:`recipe_forward` equals
-  ``pfnn_jax.network.pfnn_forward`` on the same weights (checked by the suite and by
+  ``pfnn_jax.models.network.pfnn_forward`` on the same weights (checked by the suite and by
   ``tests/test_bench_torch.py``).
 * :func:`peer_step`: the formulation of the fastest public PyTorch port
   (tomcatmew/PFNN_pytorch), re-implemented from its structure: four ``nn.Linear`` per
@@ -38,7 +38,7 @@ def available():
 
 
 def _cubic_coefficients(torch, phase, k=4):
-    """Dense (B, K) Catmull-Rom coefficients of phases in radians (pfnn_jax.phase's)."""
+    """Dense (B, K) Catmull-Rom coefficients of phases in radians (pfnn_jax.models.phase's)."""
     s = phase * (k / (2 * math.pi))
     fl = torch.floor(s)
     mu = (s - fl).unsqueeze(-1)

@@ -18,8 +18,9 @@ import numpy as np
 from experiments.bench import torch_ref
 from experiments.bench.common import LAYERS, interleaved, pfnn_flops, timeit, unit_normalisation
 from experiments.bench.kernels import bench_gemm
-from pfnn_jax import compile_options, network
-from pfnn_jax.rig import CMU31
+from pfnn_jax.base import compile_options
+from pfnn_jax.body.rig import CMU31
+from pfnn_jax.models import network
 
 # XLA's defaults for the training chunk's options (compile_options.TRAIN: region analysis off)
 XLA_DEFAULT_COPIES = {k: False for k in compile_options.TRAIN}

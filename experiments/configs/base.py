@@ -29,14 +29,14 @@ class DataConfig:
 
 @dataclasses.dataclass(frozen=True)
 class ModelConfig:
-    kind: str = "pfnn"  # pfnn, or the baselines mlp, mlp_phase, mann (pfnn_jax.baselines)
+    kind: str = "pfnn"  # pfnn, or the baselines mlp, mlp_phase, mann (pfnn_jax.models.baselines)
     n_experts: int = 4  # mann only
     hidden: int = 512
     n_control: int = 4
     interpolation: str = "cubic"  # cubic (paper), linear or constant (ablations)
     keep_prob: float = 0.7  # dropout KEEP probability before each layer
-    dropout_rng: str = "threefry"  # the masks' random bits: threefry, or counter (pfnn_jax.dropout)
-    formulation: str = "wide"  # forward formulation (pfnn_jax.network.FORMULATIONS); wide is fastest
+    dropout_rng: str = "threefry"  # the masks' random bits: threefry, or counter (pfnn_jax.models.dropout)
+    formulation: str = "wide"  # forward formulation (pfnn_jax.models.network.FORMULATIONS); wide is fastest
 
 
 ONE_PASS = ("auto", "on", "off")  # OptimConfig.one_pass
@@ -65,7 +65,7 @@ class OptimConfig:
     b2: float = 0.999
     eps: float = 1e-8
     # adam only: "auto" updates each weight array in one native pass on a CPU when a C++
-    # compiler is there (pfnn_jax.native.adam: optax's arithmetic, to float32 rounding),
+    # compiler is there (pfnn_jax.models.native.adam: optax's arithmetic, to float32 rounding),
     # else optax.adam; "on" insists; "off" is optax
     one_pass: str = "auto"  # one of ONE_PASS
     weight_decay: float = 0.0025  # adamw_restarts only

@@ -21,7 +21,7 @@ import tarfile
 from pathlib import Path
 
 from experiments.paths import REPO, shared_dir
-from pfnn_jax.io.errors import MissingInput
+from pfnn_jax.base.errors import MissingInput
 
 ARCHIVES = ("bandai-locomotion.tar.xz", "bandai-standing.tar.xz")
 WHERE = (

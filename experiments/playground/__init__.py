@@ -26,7 +26,7 @@ import signal
 import sys
 from pathlib import Path
 
-from pfnn_jax.io.errors import InputError, guard
+from pfnn_jax.base.errors import InputError, guard
 
 DEFAULT_PORT = 8000
 
@@ -78,7 +78,7 @@ def build(args):
     from experiments.playground.server import Playground
     from experiments.playground.world import Choices
     from pfnn_jax import controller
-    from pfnn_jax import terrain as terrain_lib
+    from pfnn_jax.geometry import terrain as terrain_lib
     from pfnn_jax.io import export
 
     models = []
@@ -156,7 +156,7 @@ def _main(argv=None):
     if args.host not in ("127.0.0.1", "localhost", "::1"):
         print(f"playground: warning: listening on {args.host}: other machines can reach this server",
               file=sys.stderr)
-    from pfnn_jax.io import compile_cache
+    from pfnn_jax.runtime import compile_cache
 
     compile_cache.enable()
     if args.record is not None:

@@ -1,7 +1,7 @@
 """What a driven character did, kept frame by frame and written as ``play`` writes a run:
 ``motion.bvh`` (importable in Blender, replayable), ``trace.npz`` (``root_pos``,
 ``facing``, ``phase``, ``contacts``, ``gpos``, ``target_vel``), ``metrics.json`` (the
-same metrics as ``play``'s, :func:`pfnn_jax.metrics.summarize`) and ``viewer.html`` (the
+same metrics as ``play``'s, :func:`pfnn_jax.controller.metrics.summarize`) and ``viewer.html`` (the
 recorded viewer of ``play``, drawn with the playground's stage, the objects moving as
 they did), into a folder that appears whole or not at all
 (:func:`pfnn_jax.io.outputs.staged`)."""
@@ -15,8 +15,10 @@ from pathlib import Path
 
 import numpy as np
 
-from pfnn_jax import metrics
-from pfnn_jax.io import atomic, bvh, outputs, runinfo
+from pfnn_jax.base import atomic
+from pfnn_jax.controller import metrics
+from pfnn_jax.io import bvh, outputs
+from pfnn_jax.runtime import runinfo
 
 MAX_FRAMES = 36_000  # ten minutes at 60 fps a character (about 60 MB)
 KEYS = ("gpos", "grot", "root_pos", "facing", "phase", "contacts", "target_vel")

@@ -24,9 +24,9 @@ from aiohttp import WSMsgType, web
 
 from experiments.playground import protocol, record
 from experiments.playground.world import World
-from pfnn_jax.io.errors import InputError
-from pfnn_jax.io.memory import peak_rss_mb
-from pfnn_jax.terrain import grid_xz
+from pfnn_jax.base.errors import InputError
+from pfnn_jax.geometry.terrain import grid_xz
+from pfnn_jax.runtime.memory import peak_rss_mb
 
 WEB = Path(__file__).resolve().parent / "web"
 THREE = WEB / "node_modules" / "three"

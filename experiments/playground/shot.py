@@ -11,7 +11,7 @@ import threading
 import time
 from pathlib import Path
 
-from pfnn_jax.io.errors import guard
+from pfnn_jax.base.errors import guard
 
 
 def _main(argv=None):

@@ -20,9 +20,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from pfnn_jax import controller, host, scene
-from pfnn_jax.compile_options import runtime_jit
-from pfnn_jax.io.errors import InputError
+from pfnn_jax import controller, scene
+from pfnn_jax.base import host
+from pfnn_jax.base.compile_options import runtime_jit
+from pfnn_jax.base.errors import InputError
 
 ARM_SECONDS = 1.0  # an interact press keeps the interactions in reach armed this long
 CROUCH_GAIT = 3  # the layout's gaits: stand, walk, jog, crouch, jump, bump
@@ -61,7 +62,7 @@ def build_scene(kind: str, cspec, terrain):
     from pathlib import Path
 
     from experiments.demo_scene import DEMO_SCENE
-    from pfnn_jax.io.errors import MissingInput
+    from pfnn_jax.base.errors import MissingInput
     from pfnn_jax.scene.file import load_scene
 
     if kind == "flat":

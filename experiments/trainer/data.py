@@ -12,8 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
-from pfnn_jax.io.errors import InputError, MissingInput
-from pfnn_jax.rig import CMU31
+from pfnn_jax.base.errors import InputError, MissingInput
+from pfnn_jax.body.rig import CMU31
 
 
 def default_database(cache: Path, minutes: float, seed: int = 0) -> Path:
@@ -129,7 +129,7 @@ def database_rig(db: Path):
     """The database's Rig: the folder's ``rig.json``, or for a ``database.npz`` the
     ``rig.json`` beside it (a build_database folder's file); None for Holden's own
     ``database.npz`` (the CMU rig), whose widths must then be the CMU layout's."""
-    from pfnn_jax.rig import Rig
+    from pfnn_jax.body.rig import Rig
 
     db = Path(db)
     p = db / "rig.json" if db.is_dir() else db.with_name("rig.json")

@@ -5,7 +5,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from pfnn_jax import baselines
+from pfnn_jax.models import baselines
 
 
 def mean_over_rows(row_sum, params, X, Y, Pr, idx, batch):

@@ -29,9 +29,11 @@ from experiments.trainer.evaluation import evaluate, valid_mse_in
 from experiments.trainer.optim import make_optimizer, optimizer_description
 from experiments.trainer.runlog import config_differences, plot_loss
 from experiments.trainer.steps import make_functions
-from pfnn_jax import baselines
-from pfnn_jax.io import atomic, checkpoint, export, outputs, runinfo
-from pfnn_jax.io.errors import InputError
+from pfnn_jax.base import atomic
+from pfnn_jax.base.errors import InputError
+from pfnn_jax.io import checkpoint, export, outputs
+from pfnn_jax.models import baselines
+from pfnn_jax.runtime import runinfo
 
 
 def train_and_evaluate(cfg: Config, out, *, cache=None, progress=None):

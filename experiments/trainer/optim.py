@@ -1,7 +1,7 @@
 """The optimisers: Holden's Adam and AI4Animation's AdamWR (cosine warm restarts).
 
 Adam is optax's; on a CPU, by default, each weight array is updated in one native pass
-(``optim.one_pass``, :mod:`pfnn_jax.native.adam`), with the same arithmetic and state.
+(``optim.one_pass``, :mod:`pfnn_jax.models.native.adam`), with the same arithmetic and state.
 Its rate is constant (Holden's) or, with ``optim.schedule cosine``, warms up linearly and
 decays on a cosine to a floor at the run's last step (:func:`learning_rate_schedule`).
 """
@@ -14,9 +14,9 @@ import numpy as np
 import optax
 
 from experiments.configs.base import Config, one_pass_problem
-from pfnn_jax.io.errors import InputError
-from pfnn_jax.native import NativeUnavailable
-from pfnn_jax.native.adam import one_pass_adam
+from pfnn_jax.base.errors import InputError
+from pfnn_jax.models.native import NativeUnavailable
+from pfnn_jax.models.native.adam import one_pass_adam
 
 SCHEDULES = ("constant", "cosine")
 
@@ -81,9 +81,9 @@ def make_optimizer(cfg: Config, steps_per_epoch: int):
 def optimizer_description(cfg: Config, optimizer) -> str:
     """What ran, for run.json: the one-pass Adam, or optax's (and why, when it was asked)."""
     if hasattr(optimizer, "apply"):
-        return "adam, one pass a weight array (pfnn_jax.native.adam)"
+        return "adam, one pass a weight array (pfnn_jax.models.native.adam)"
     if cfg.optim.name == "adam" and cfg.optim.one_pass == "auto":
-        from pfnn_jax import native
+        from pfnn_jax.models import native
 
         return f"optax.adam (one-pass kernel unavailable: {native.available()[1]})"
     return f"optax {cfg.optim.name}"

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from pfnn_jax.io import atomic
+from pfnn_jax.base import atomic
 
 
 def plot_loss(metrics, path):

@@ -9,7 +9,8 @@ import numpy as np
 import optax
 
 from experiments.configs.base import Config
-from pfnn_jax import baselines, compile_options, network
+from pfnn_jax.base import compile_options
+from pfnn_jax.models import baselines, network
 
 
 def make_functions(cfg: Config, optimizer, norm, gating_idx=None, noise_scale=None):
@@ -42,7 +43,7 @@ def make_functions(cfg: Config, optimizer, norm, gating_idx=None, noise_scale=No
                 nkey = jax.random.fold_in(jax.random.fold_in(base_key, 0x6E6F6973), step)
                 x = x + nscale * jax.random.normal(nkey, x.shape, x.dtype)
             if hasattr(optimizer, "apply"):
-                # pfnn_jax.native.adam: the L1 term's gradient and value, the update and
+                # pfnn_jax.models.native.adam: the L1 term's gradient and value, the update and
                 # its application in one pass a weight array
                 mse, grads = jax.value_and_grad(mse_fn)(params, x, ph, y, key)
                 l1 = network.l1_gradients(params, cfg.loss.l1_gamma)  # all 0 without L1: skipped

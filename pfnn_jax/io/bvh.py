@@ -28,11 +28,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from pfnn_jax import quat
-from pfnn_jax.compile_options import runtime_jit
-from pfnn_jax.io import atomic
-from pfnn_jax.io.errors import InputError
-from pfnn_jax.skeleton import Skeleton, global_to_local
+from pfnn_jax.base import atomic
+from pfnn_jax.base.compile_options import runtime_jit
+from pfnn_jax.base.errors import InputError
+from pfnn_jax.body.skeleton import Skeleton, global_to_local
+from pfnn_jax.geometry import quat
 
 _POS = {"Xposition": 0, "Yposition": 1, "Zposition": 2}
 _ROT = {"Xrotation": "x", "Yrotation": "y", "Zrotation": "z"}

@@ -20,7 +20,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from pfnn_jax.io import atomic
+from pfnn_jax.base import atomic
 
 
 def _manager(directory, keep):

@@ -23,8 +23,10 @@ from pathlib import Path
 
 import numpy as np
 
-from pfnn_jax.io import atomic, holden_format, outputs
-from pfnn_jax.io.errors import InputError, MissingInput
+from pfnn_jax.base import atomic
+from pfnn_jax.base.errors import InputError, MissingInput
+from pfnn_jax.io import holden_format, outputs
+from pfnn_jax.models import phase as phase_lib
 
 N_TABLE = 50
 
@@ -34,10 +36,8 @@ def _table(params, n_table, interpolation="cubic"):
     k = params["W0"].shape[0]
     phases = np.arange(n_table) * (2 * np.pi / n_table)
     if interpolation == "cubic":
-        A = holden_format._catmull_rom_matrix(phases, k)  # (n_table, K)
+        A = phase_lib.catmull_rom_matrix(phases, k)  # (n_table, K)
     else:  # the ablations' linear / constant interpolation of the control points
-        from pfnn_jax import phase as phase_lib
-
         A = np.asarray(phase_lib.phase_weights(phases.astype(np.float32), k, interpolation),
                        np.float64)
     return {name: np.tensordot(A, np.asarray(v, np.float64), axes=(1, 0)).astype("<f4")
@@ -112,7 +112,7 @@ def check_shapes(params: dict, where: str) -> None:
 
 def load_rig(folder):
     """The folder's ``rig.json``, or Holden's CMU rig for a folder without one."""
-    from pfnn_jax.rig import CMU31, Rig
+    from pfnn_jax.body.rig import CMU31, Rig
 
     p = Path(folder) / "rig.json"
     return Rig.load(p) if p.exists() else CMU31

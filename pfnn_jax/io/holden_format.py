@@ -18,9 +18,9 @@ from pathlib import Path
 
 import numpy as np
 
-from pfnn_jax import phase as phase_lib
-from pfnn_jax.io.errors import InputError, MissingInput
-from pfnn_jax.rig import CMU31
+from pfnn_jax.base.errors import InputError, MissingInput
+from pfnn_jax.body.rig import CMU31
+from pfnn_jax.models import phase as phase_lib
 
 _X, _Y = CMU31.layout.x_dim, CMU31.layout.y_dim  # Holden's 342 / 311
 HOLDEN_SHAPES = {"W0": (512, _X), "b0": (512,), "W1": (512, 512), "b1": (512,),
@@ -96,18 +96,6 @@ def load_normalisation(folder, x_dim: int = _X, y_dim: int = _Y, why: str = "") 
     return out
 
 
-def _catmull_rom_matrix(phases, n_control):
-    """(n, K) float64 Catmull-Rom coefficients (:func:`pfnn_jax.phase.catmull_rom_basis`)."""
-    s = np.mod(phases / (2 * np.pi), 1.0) * n_control
-    k1 = np.floor(s).astype(int) % n_control
-    mu = s - np.floor(s)
-    basis = phase_lib.catmull_rom_basis(mu)
-    A = np.zeros((len(phases), n_control))
-    for j, d in enumerate((-1, 0, 1, 2)):
-        np.add.at(A, (np.arange(len(phases)), (k1 + d) % n_control), basis[:, j])
-    return A
-
-
 def recover_control_points(phase_sets: dict[int, dict[str, np.ndarray]], n_control: int = 4,
                            n_table: int = phase_lib.HOLDEN_TABLE_SIZE, max_cond: float = 1e3):
     """Least-squares control points from tensors evaluated at phases i / n_table.
@@ -122,7 +110,7 @@ def recover_control_points(phase_sets: dict[int, dict[str, np.ndarray]], n_contr
     """
     idx = sorted(phase_sets)
     phases = np.array(idx, np.float64) * (2 * np.pi / n_table)
-    A = _catmull_rom_matrix(phases, n_control)
+    A = phase_lib.catmull_rom_matrix(phases, n_control)
     if len(idx) < n_control or np.linalg.cond(A) > max_cond:
         raise InputError(f"phase files {idx} do not determine {n_control} control points "
                          f"(condition number {np.linalg.cond(A) if len(idx) >= n_control else 'inf'})")
@@ -140,7 +128,7 @@ def load_holden_network(folder, n_control: int = 4):
     """Control points and normalisation from a Holden-format folder (full or partial).
 
     Returns (params, norm, info) where params is the PFNN dict of
-    :mod:`pfnn_jax.network`, norm the four normalisation vectors, and info
+    :mod:`pfnn_jax.models.network`, norm the four normalisation vectors, and info
     {"indices": phase files used, "residual": max misfit}.
     """
     sets = load_phase_files(folder)

@@ -34,8 +34,8 @@ import time
 from collections.abc import Iterable
 from pathlib import Path
 
-from pfnn_jax.io.atomic import write_text
-from pfnn_jax.io.errors import InputError
+from pfnn_jax.base.atomic import write_text
+from pfnn_jax.base.errors import InputError
 
 MARKER = ".pfnn-jax-output.json"
 LOCK = ".lock"

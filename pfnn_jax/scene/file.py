@@ -27,14 +27,14 @@ the object frame is the object's centre turned by its yaw; x right, z forward)::
   centre, or the highest terrain under the four corners of ``ground`` (x, z, half x,
   half z: a chair's legs; a chair's back names its seat's). The scene thus sits on any
   terrain.
-* ``clip`` is a keyframe clip file (:func:`pfnn_jax.interactions.load_clip`), relative to
+* ``clip`` is a keyframe clip file (:func:`pfnn_jax.scene.interactions.load_clip`), relative to
   the scene file; its joints are mapped to the character's rig.
 * A target's ``position[1]`` grows by ``height_scale`` x (rig hips height / 93 cm - 1):
   the heights scale with a character taller or shorter than Holden's (93 cm hips).
 * ``anchor`` is (x, z, yaw degrees); ``waypoints`` (x, z, seconds to wait on arriving)
   are the scripted walk ``demo_scene`` follows.
 
-Every mistake is one :class:`~pfnn_jax.io.errors.InputError` naming the file and field
+Every mistake is one :class:`~pfnn_jax.base.errors.InputError` naming the file and field
 (``scene.json: interactions[1].radius: ...``).
 """
 
@@ -45,9 +45,9 @@ from pathlib import Path
 
 import numpy as np
 
-from pfnn_jax.interactions import Interaction, Target, load_clip
-from pfnn_jax.io.errors import InputError, read_json
-from pfnn_jax.rig import REFERENCE_HIP_HEIGHT, Rig
+from pfnn_jax.base.errors import InputError, read_json
+from pfnn_jax.body.rig import REFERENCE_HIP_HEIGHT, Rig
+from pfnn_jax.scene.interactions import Interaction, Target, load_clip
 from pfnn_jax.scene.spec import Box, Sphere
 
 MAX_OBJECTS = 256

@@ -7,13 +7,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from pfnn_jax import blend, quat
-from pfnn_jax.cond import cond
-from pfnn_jax.rig import EFFECTORS
+from pfnn_jax.base.cond import cond
+from pfnn_jax.body.rig import EFFECTORS
+from pfnn_jax.body.skeleton import global_to_local
+from pfnn_jax.geometry import quat
+from pfnn_jax.geometry.vec import yaw_difference, yaw_quat
 from pfnn_jax.scene.rigs import box_frame, limb_ik, pose_fk, spine_ik
 from pfnn_jax.scene.spec import CURVE_SAMPLES
-from pfnn_jax.skeleton import global_to_local
-from pfnn_jax.vec import yaw_difference, yaw_quat
+from pfnn_jax.solvers import blend
 
 
 def apply_layers(spec, state, gpos, grot, a, u, fadew, ik_w, running, facing, root):
@@ -96,7 +97,7 @@ def character_layers(spec, state, c, pose):
     layer_args = (gpos, grot, a, u, fadew, ik_w, running, facing, root)
     # skipped while no interaction runs and the IK weights are zero: most frames pay
     # nothing for the layer, and vmapped scenes skip it in frames where none of them
-    # needs it (pfnn_jax.cond; a plain lax.cond would run both branches under vmap)
+    # needs it (pfnn_jax.base.cond; a plain lax.cond would run both branches under vmap)
     def idle(spec, state, x):
         return x[0], x[1], jnp.zeros((len(EFFECTORS), 3)), jnp.zeros(len(EFFECTORS))
 

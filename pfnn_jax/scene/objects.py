@@ -8,8 +8,9 @@ import dataclasses
 import jax.numpy as jnp
 import numpy as np
 
-from pfnn_jax import contacts, quat
-from pfnn_jax.vec import yaw_quat
+from pfnn_jax.geometry import quat
+from pfnn_jax.geometry.vec import yaw_quat
+from pfnn_jax.solvers import contacts
 
 
 def support_height(spec, state, b):

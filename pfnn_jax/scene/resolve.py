@@ -10,7 +10,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from pfnn_jax import components, contacts, controller
+from pfnn_jax import controller
+from pfnn_jax.geometry import components
+from pfnn_jax.solvers import contacts
 
 
 def body_spheres(spec):

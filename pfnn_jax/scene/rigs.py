@@ -6,12 +6,13 @@ from __future__ import annotations
 import jax.numpy as jnp
 import numpy as np
 
-from pfnn_jax import ik, quat
-from pfnn_jax.rig import EFFECTORS
+from pfnn_jax.body.rig import EFFECTORS
+from pfnn_jax.body.skeleton import fk
+from pfnn_jax.geometry import quat
+from pfnn_jax.geometry.vec import with_y
 from pfnn_jax.scene.objects import door_pose
 from pfnn_jax.scene.spec import limb_chains
-from pfnn_jax.skeleton import fk
-from pfnn_jax.vec import with_y
+from pfnn_jax.solvers import ik
 
 
 def pose_fk(rig, lrot, bones, root):

@@ -10,11 +10,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from pfnn_jax import controller, host, quat
-from pfnn_jax.interactions import effector_slot
-from pfnn_jax.io.errors import InputError
-from pfnn_jax.rig import EFFECTORS, Rig
-from pfnn_jax.terrain import Heightmap
+from pfnn_jax import controller
+from pfnn_jax.base import host
+from pfnn_jax.base.errors import InputError
+from pfnn_jax.body.rig import EFFECTORS, Rig
+from pfnn_jax.geometry import quat
+from pfnn_jax.geometry.terrain import Heightmap
+from pfnn_jax.scene.interactions import effector_slot
 
 
 @dataclasses.dataclass(frozen=True)
@@ -33,7 +35,7 @@ class SceneSettings:
 
 DEFAULTS = SceneSettings()
 DT = DEFAULTS.dt  # the default frame time (the controller's 60 fps)
-# The character's parts come from the controller's rig (pfnn_jax.rig): the collision body
+# The character's parts come from the controller's rig (pfnn_jax.body.rig): the collision body
 # (``Rig.body_spheres``: hips, chest, head and knees; hands and feet are left to the IK and
 # the terrain), the limb chains of the four limb effectors (upper arm, elbow, wrist; up-leg,
 # knee, heel) and the spine (the FABRIK chain of a head target).

@@ -1,0 +1,96 @@
+"""Holden's X / Y feature layout for a skeleton of J joints: the ONE definition.
+
+Every reader and writer of X / Y (the database builder, the normalisation, the trainer,
+the baselines' gating columns, the controller's input and output, the export, the
+metrics and the numpy references) takes its offsets from :class:`Layout`, usually as
+``rig.layout`` (:class:`pfnn_jax.body.rig.Rig`). Holden's 342 / 311 is the layout of his
+31-joint CMU skeleton.
+
+X (120 + 6 J + 36):  trajectory positions x (12), z (12), directions x (12), z (12) at
+  frames i-60, i-50, ..., i+50 in the root frame of i; 6 gaits x 12 (stand, walk, jog,
+  crouch, jump, bump); joint positions (3 J) and velocities (3 J) of frame i-1 in the
+  root frame of i-1; terrain heights at the 3 probes (right, centre, left) x 12.
+Y (32 + 9 J):  root velocity x, z and angular velocity (frame i -> i+1), phase change,
+  4 foot contacts (left heel, left toe, right heel, right toe), future trajectory
+  positions x (6), z (6), directions x (6), z (6) at i+1, i+11, ..., i+51 in the root
+  frame of i+1; joint positions, velocities (frame i) and root-space rotation logs.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+WINDOW = 60  # frames either side of the current one (60 fps)
+STEP = 10  # trajectory sample spacing (frames)
+N_TRAJ = 2 * WINDOW // STEP  # 12 trajectory samples
+N_FUT = WINDOW // STEP  # 6 future samples in Y
+N_GAITS = 6
+N_CONTACTS = 4
+
+
+@dataclasses.dataclass(frozen=True)
+class Layout:
+    """Offsets of every block of X and Y for ``n_joints`` joints (static, hashable)."""
+
+    n_joints: int
+
+    def __post_init__(self):
+        if not (isinstance(self.n_joints, int) and self.n_joints >= 1):
+            raise ValueError(f"layout: n_joints must be a positive integer, got {self.n_joints!r}")
+
+    # --- X: block starts and the width, from x_blocks ------------------------------------
+    x_joint_pos = property(lambda self: self.x_blocks()["joint_pos"][0])
+    x_joint_vel = property(lambda self: self.x_blocks()["joint_vel"][0])
+    x_terrain = property(lambda self: self.x_blocks()["terrain"][0])
+    x_dim = property(lambda self: self.x_blocks()["terrain"][1])
+
+    def x_gait(self, g: int, sample: int = N_TRAJ // 2) -> int:
+        """Column of gait ``g`` at trajectory sample ``sample`` (6 = the current frame)."""
+        return 4 * N_TRAJ + N_TRAJ * g + sample
+
+    # --- Y ---------------------------------------------------------------------------
+    y_root_vel = 0
+    y_root_angvel = 2
+    y_dphase = 3
+    y_contacts = 4
+    y_future = 8  # positions x (6), z (6), directions x (6), z (6)
+    y_joint_pos = property(lambda self: self.y_blocks()["joint_pos"][0])
+    y_joint_vel = property(lambda self: self.y_blocks()["joint_vel"][0])
+    y_joint_rot = property(lambda self: self.y_blocks()["joint_rot"][0])
+    y_dim = property(lambda self: self.y_blocks()["joint_rot"][1])
+
+    def x_blocks(self) -> dict[str, tuple[int, int]]:
+        """Named (start, stop) slices of X."""
+        j3 = 3 * self.n_joints
+        blocks = _contiguous([("traj_pos_x", N_TRAJ), ("traj_pos_z", N_TRAJ), ("traj_dir_x", N_TRAJ),
+                              ("traj_dir_z", N_TRAJ), ("gaits", 6 * N_TRAJ), ("joint_pos", j3),
+                              ("joint_vel", j3), ("terrain", 3 * N_TRAJ)])
+        return blocks
+
+    def y_blocks(self) -> dict[str, tuple[int, int]]:
+        """Named (start, stop) slices of Y."""
+        j3 = 3 * self.n_joints
+        blocks = _contiguous([("root_vel", 2), ("root_angvel", 1), ("dphase", 1), ("contacts", 4),
+                              ("future_pos", 2 * N_FUT), ("future_dir", 2 * N_FUT), ("joint_pos", j3),
+                              ("joint_vel", j3), ("joint_rot", j3)])
+        return blocks
+
+    @staticmethod
+    def from_dims(x_dim: int, y_dim: int, where: str = "network") -> Layout:
+        """The layout whose X / Y widths are (x_dim, y_dim); an error naming both otherwise."""
+        j, r = divmod(x_dim - 156, 6)
+        if r or j < 1 or Layout(j).y_dim != y_dim:
+            raise ValueError(
+                f"{where}: X width {x_dim} and Y width {y_dim} are not Holden's layout "
+                "for any joint count (X = 156 + 6 J, Y = 32 + 9 J)"
+            )
+        return Layout(j)
+
+
+def _contiguous(widths):
+    """{name: (start, stop)} of consecutive blocks of the given widths."""
+    out, at = {}, 0
+    for name, w in widths:
+        out[name] = (at, at + w)
+        at += w
+    return out

@@ -1,0 +1,411 @@
+"""The Rig: one skeleton with the roles and proportions the features and the runtime need.
+
+A :class:`Rig` is static (hashable tuples), carried in the controller's and the scene's
+spec, saved beside a database (``rig.json``) and an export, and read back by
+:func:`pfnn_jax.io.export.load_network`. Nothing outside a rig's own definition names a
+joint, counts joints or indexes one: the database builder, the controller, the foot IK,
+the scene's IK rigs and collision body, the metrics, the viewer and the BVH writer all
+ask the rig.
+
+Roles (joint indices): ``hips`` (the trajectory root, joint 0), per side ``legs``
+(up-leg, knee, heel, toe) and ``arms`` (upper arm, elbow, wrist), ``spine`` (the path
+from the hips' child to the head: the FABRIK chain of a head target), ``chest`` (where
+the arms hang), ``head``; the facing joints are the upper arms and up-legs; the contact
+order is (left heel, left toe, right heel, right toe).
+
+Proportions, measured from the clips by :func:`measure` (``data_tools.build_database``
+does it) or, for Holden's CMU rig, his runtime constants: the in-contact heel and toe
+heights (``heel_stance``/``toe_stance``, cm above the ground), the foot length, the hips
+height, the data's walk and jog speeds (cm per 60 fps frame; the stick's run button goes
+from one to the other, Holden's 2.5 + 5 run), the source clips' frame rate, and
+``frames``: per joint, the root-space rotation of the data's mean pose (additive clip
+layers written in the character frame are turned into each joint's own frame with it;
+identity for rigs whose rest frames are the character frame, like Holden's CMU).
+
+Units: centimetres, per 60 fps frame; quaternions (w, x, y, z); Y up, facing +Z.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+import numpy as np
+
+from pfnn_jax.base.errors import InputError, read_json
+from pfnn_jax.body.layout import Layout
+
+SIDES = ("left", "right")
+EFFECTORS = ("left_hand", "right_hand", "left_foot", "right_foot", "hips", "head")
+# collision body of the scene: (role, radius cm at Holden's 93 cm hips height)
+BODY_ROLES = (("hips", 16.0), ("chest", 16.0), ("head", 11.0), ("left_knee", 7.0), ("right_knee", 7.0))
+REFERENCE_HIP_HEIGHT = 93.0  # cm, Holden's data (the body radii above are for it)
+PROPORTIONS = ("heel_stance", "toe_stance", "foot_length", "hip_height", "walk_speed", "jog_speed",
+               "source_fps")  # the measured scalar fields of a Rig
+
+
+class RigError(InputError):
+    """A rig that does not fit: the message names the file or field."""
+
+
+def _path(parents, a, b):
+    """Joint indices from a (exclusive) down to b (inclusive); RigError if b is not below a."""
+    out, j = [], b
+    while j != a:
+        if j < 0:
+            raise RigError(f"joint {b} is not below joint {a}")
+        out.append(j)
+        j = parents[j]
+    return tuple(reversed(out))
+
+
+def _children(parents, j):
+    return [c for c, p in enumerate(parents) if p == j]
+
+
+@dataclasses.dataclass(frozen=True)
+class Rig:
+    """Static skeleton + roles + measured proportions (see the module docstring)."""
+
+    name: str
+    names: tuple[str, ...]
+    parents: tuple[int, ...]
+    legs: tuple[tuple[int, int, int, int], tuple[int, int, int, int]]  # up-leg, knee, heel, toe
+    arms: tuple[tuple[int, int, int], tuple[int, int, int]]  # upper arm, elbow, wrist
+    spine: tuple[int, ...]  # hips' child .. head
+    chest: int
+    joint_weights: tuple[float, ...]  # Holden's input joint weights (1e-10 masks a joint)
+    heel_stance: float = 8.0
+    toe_stance: float = 4.0
+    foot_length: float = 15.0
+    hip_height: float = 93.0
+    walk_speed: float = 2.5  # cm per 60 fps frame: the stick at full tilt
+    jog_speed: float = 7.5  # ... with the run button held
+    source_fps: float = 60.0
+    frames: tuple[tuple[float, float, float, float], ...] | None = None
+
+    def __post_init__(self):
+        from pfnn_jax.body.skeleton import Skeleton
+
+        j = len(self.names)
+        if len(self.joint_weights) != j:
+            raise RigError(f"rig {self.name!r}: {j} names, {len(self.joint_weights)} joint weights")
+        try:  # names unique, parents depth-first with one root: the Skeleton's own checks
+            Skeleton(self.names, self.parents, np.zeros((j, 3)) if len(self.parents) == j else np.zeros(0))
+        except ValueError as e:
+            raise RigError(f"rig {self.name!r}: {e}") from None
+        idx = [*sum(self.legs, ()), *sum(self.arms, ()), *self.spine, self.chest]
+        if any(not (0 <= k < j) for k in idx):
+            raise RigError(f"rig {self.name!r}: a role names a joint index outside 0..{j - 1}")
+        if self.frames is not None and len(self.frames) != j:
+            raise RigError(f"rig {self.name!r}: {len(self.frames)} joint frames for {j} joints")
+        for f in PROPORTIONS:
+            v = getattr(self, f)
+            if not (np.isfinite(v) and (v >= 0 if f.endswith("stance") else v > 0)):
+                raise RigError(f"rig {self.name!r}: {f} must be a finite positive number, got {v!r}")
+
+    # --- roles -----------------------------------------------------------------------
+    @property
+    def n_joints(self) -> int:
+        return len(self.names)
+
+    @property
+    def layout(self) -> Layout:
+        return Layout(self.n_joints)
+
+    @property
+    def hips(self) -> int:
+        return 0
+
+    @property
+    def head(self) -> int:
+        return self.spine[-1]
+
+    @property
+    def contact_joints(self) -> tuple[int, int, int, int]:
+        """(left heel, left toe, right heel, right toe): the order of Y's 4 contacts."""
+        (_, _, lh, lt), (_, _, rh, rt) = self.legs
+        return (lh, lt, rh, rt)
+
+    @property
+    def facing_joints(self) -> tuple[int, int, int, int]:
+        """(left upper arm, right upper arm, left up-leg, right up-leg)."""
+        return (self.arms[0][0], self.arms[1][0], self.legs[0][0], self.legs[1][0])
+
+    @property
+    def contact_stance(self) -> tuple[float, float, float, float]:
+        return (self.heel_stance, self.toe_stance, self.heel_stance, self.toe_stance)
+
+    def roles(self) -> dict[str, int]:
+        """Every named role -> joint index."""
+        r = {"hips": 0, "chest": self.chest, "head": self.head}
+        for s, side in enumerate(SIDES):
+            up, knee, heel, toe = self.legs[s]
+            sh, el, wr = self.arms[s]
+            r.update(
+                {
+                    f"{side}_up_leg": up,
+                    f"{side}_knee": knee,
+                    f"{side}_heel": heel,
+                    f"{side}_foot": heel,
+                    f"{side}_toe": toe,
+                    f"{side}_shoulder": sh,
+                    f"{side}_elbow": el,
+                    f"{side}_wrist": wr,
+                    f"{side}_hand": wr,
+                }
+            )
+        r["spine_base"] = self.spine[0]
+        return r
+
+    def joint(self, name: str, where: str = "rig") -> int:
+        """A joint by role (``left_hand``) or by joint name; RigError naming both lists."""
+        roles = self.roles()
+        if name in roles:
+            return roles[name]
+        if name in self.names:
+            return self.names.index(name)
+        raise RigError(
+            f"{where}: rig {self.name!r} has no joint or role {name!r} "
+            f"(roles: {sorted(roles)}; joints: {list(self.names)})"
+        )
+
+    def body_spheres(self) -> tuple[tuple[int, float], ...]:
+        """The scene's collision body: (joint, radius cm), radii scaled to this rig's height."""
+        s = self.hip_height / REFERENCE_HIP_HEIGHT
+        roles = self.roles()
+        return tuple((roles[r], rad * s) for r, rad in BODY_ROLES)
+
+    def descendants(self, j: int) -> tuple[int, ...]:
+        out, frontier = [], [j]
+        while frontier:
+            k = frontier.pop()
+            kids = _children(self.parents, k)
+            out += kids
+            frontier += kids
+        return tuple(sorted(out))
+
+    def joint_frames(self) -> np.ndarray:
+        """(J, 4) per-joint root-space frame rotations (identity when not measured)."""
+        if self.frames is None:
+            q = np.zeros((self.n_joints, 4), np.float32)
+            q[:, 0] = 1.0
+            return q
+        return np.asarray(self.frames, np.float32)
+
+    def replace(self, **kw) -> Rig:
+        return dataclasses.replace(self, **kw)
+
+    def check_dims(self, x_dim: int, y_dim: int, where: str) -> None:
+        lay = self.layout
+        if (x_dim, y_dim) != (lay.x_dim, lay.y_dim):
+            raise RigError(
+                f"{where}: rig {self.name!r} ({self.n_joints} joints) needs X {lay.x_dim} / "
+                f"Y {lay.y_dim}, but the network has X {x_dim} / Y {y_dim}"
+            )
+
+    # --- files -----------------------------------------------------------------------
+    def to_json(self) -> dict:
+        d = dataclasses.asdict(self)
+        d["format"] = "pfnn-jax rig v1"
+        d["roles"] = {k: self.names[v] for k, v in self.roles().items()}  # for people to read
+        return d
+
+    @staticmethod
+    def from_json(d: dict, where: str = "rig.json") -> Rig:
+        if not isinstance(d, dict) or d.get("format") != "pfnn-jax rig v1":
+            raise RigError(f'{where}: not a pfnn-jax rig (expected "format": "pfnn-jax rig v1")')
+        fields = {f.name for f in dataclasses.fields(Rig)}
+        kw = {k: v for k, v in d.items() if k in fields}
+        missing = sorted(
+            fields
+            - set(kw)
+            - {f.name for f in dataclasses.fields(Rig) if f.default is not dataclasses.MISSING}
+        )
+        if missing:
+            raise RigError(f"{where}: missing field(s) {missing}")
+        try:
+            kw["names"] = tuple(str(n) for n in kw["names"])
+            kw["parents"] = tuple(int(p) for p in kw["parents"])
+            kw["legs"] = tuple(tuple(int(x) for x in leg) for leg in kw["legs"])
+            kw["arms"] = tuple(tuple(int(x) for x in arm) for arm in kw["arms"])
+            kw["spine"] = tuple(int(x) for x in kw["spine"])
+            kw["chest"] = int(kw["chest"])
+            kw["joint_weights"] = tuple(float(w) for w in kw["joint_weights"])
+            if kw.get("frames") is not None:
+                kw["frames"] = tuple(tuple(float(x) for x in q) for q in kw["frames"])
+            for f in PROPORTIONS:
+                if f in kw:
+                    kw[f] = float(kw[f])
+            if len(kw["legs"]) != 2 or any(len(x) != 4 for x in kw["legs"]):
+                raise RigError(f"{where}: 'legs' must be two [up_leg, knee, heel, toe] lists")
+            if len(kw["arms"]) != 2 or any(len(x) != 3 for x in kw["arms"]):
+                raise RigError(f"{where}: 'arms' must be two [upper_arm, elbow, wrist] lists")
+        except (TypeError, ValueError, KeyError) as e:
+            if isinstance(e, RigError):
+                raise
+            raise RigError(f"{where}: malformed rig field: {e}") from None
+        return Rig(**kw)
+
+    def save(self, path) -> Path:
+        from pfnn_jax.base.atomic import write_text
+
+        return write_text(Path(path), json.dumps(self.to_json(), indent=1))
+
+    @staticmethod
+    def load(path) -> Rig:
+        return Rig.from_json(read_json(path, "the rig", RigError), str(path))
+
+
+def from_roles(
+    name, names, parents, *, hips, shoulders, up_legs, feet, head, joint_weights=None, **proportions
+) -> Rig:
+    """A Rig from joint NAMES of its roles (a profile's view): ``shoulders`` and
+    ``up_legs`` (left, right), ``feet`` ((left heel, left toe), (right heel, right toe)).
+    Knees are the heels' parents, elbows and wrists the first joints below the upper arms,
+    the chest the lowest common ancestor of both upper arms. ``hips`` must be joint 0."""
+    names = tuple(names)
+    parents = tuple(int(p) for p in parents)
+    where = f"rig {name!r}"
+
+    def ix(n):
+        if n not in names:
+            raise RigError(f"{where}: joint {n!r} not in the skeleton ({list(names)})")
+        return names.index(n)
+
+    if ix(hips) != 0:
+        raise RigError(
+            f"{where}: the hips {hips!r} must be the root (joint 0); "
+            "fold the joints above them away first (data_tools.database.reroot)"
+        )
+    legs, arms = [], []
+    for s in range(2):
+        up, heel, toe = ix(up_legs[s]), ix(feet[s][0]), ix(feet[s][1])
+        knee = parents[heel]
+        if knee <= 0 or up not in (parents[knee], *(_path(parents, 0, knee))):
+            raise RigError(
+                f"{where}: the {SIDES[s]} heel {feet[s][0]!r} does not hang from "
+                f"the up-leg {up_legs[s]!r} through a knee"
+            )
+        if parents[knee] != up:  # a leg with extra joints: the IK's hip is the knee's parent
+            up = parents[knee]
+        if toe not in _path(parents, heel, toe):
+            raise RigError(f"{where}: the {SIDES[s]} toe {feet[s][1]!r} is not below the heel")
+        legs.append((up, knee, heel, toe))
+        sh = ix(shoulders[s])
+        kids = _children(parents, sh)
+        if not kids or not _children(parents, kids[0]):
+            raise RigError(
+                f"{where}: the {SIDES[s]} upper arm {shoulders[s]!r} needs an elbow and a wrist below it"
+            )
+        el = kids[0]
+        arms.append((sh, el, _children(parents, el)[0]))
+    spine = _path(parents, 0, ix(head))
+    a = set(_path(parents, 0, arms[0][0]))
+    common = [j for j in _path(parents, 0, arms[1][0]) if j in a]
+    chest = common[-1] if common else spine[0]
+    w = dict(joint_weights or {})
+    return Rig(
+        name=name,
+        names=names,
+        parents=parents,
+        legs=tuple(legs),
+        arms=tuple(arms),
+        spine=spine,
+        chest=chest,
+        joint_weights=tuple(float(w.get(n, 1.0)) for n in names),
+        **proportions,
+    )
+
+
+# --- Holden's CMU rig -------------------------------------------------------------------
+
+HOLDEN_MASKED = (
+    "LHipJoint",
+    "RHipJoint",
+    "LowerBack",
+    "Neck",
+    "LeftShoulder",
+    "LeftFingerBase",
+    "LeftHandIndex1",
+    "LThumb",
+    "RightShoulder",
+    "RightFingerBase",
+    "RightHandIndex1",
+    "RThumb",
+)
+
+
+def cmu31() -> Rig:
+    """Holden's 31-joint CMU rig with his runtime constants (stance heights 8 / 4 cm
+    measured from his data, walk 2.5 and jog 7.5 cm/frame: ``2.5 + 5 run``)."""
+    from pfnn_jax.body.skeleton import CMU31_NAMES, CMU31_PARENTS
+
+    return from_roles(
+        "cmu31",
+        CMU31_NAMES,
+        CMU31_PARENTS,
+        hips="Hips",
+        shoulders=("LeftArm", "RightArm"),
+        up_legs=("LeftUpLeg", "RightUpLeg"),
+        feet=(("LeftFoot", "LeftToeBase"), ("RightFoot", "RightToeBase")),
+        head="Head",
+        joint_weights={n: 1e-10 for n in HOLDEN_MASKED},
+        source_fps=120.0,
+    )
+
+
+CMU31 = cmu31()
+
+
+# --- measuring a rig from its database ---------------------------------------------------
+
+
+def measure(rig: Rig, X, Y, *, max_rows: int = 200_000, seed: int = 0) -> Rig:
+    """The rig with its proportions measured from database rows (heights relative to the
+    cycle's ground, as the database stores them): stance heights = median heel / toe
+    height while in contact; foot length = median heel-toe distance; hips height = median;
+    walk / jog speeds = median root speed over rows whose current gait is walk / jog
+    (without 100 walk rows, over the rows that move; without those, the rig's own; the
+    jog speed falls back to 3x walk without jog rows); frames = the normalised mean
+    of each joint's root-space rotation."""
+    from pfnn_jax.geometry import quat
+
+    lay = rig.layout
+    n = X.shape[0]
+    rows = np.sort(np.random.default_rng(seed).choice(n, min(n, max_rows), replace=False))
+    x = np.asarray(X[rows], np.float64)
+    y = np.asarray(Y[rows], np.float64)
+    J = rig.n_joints
+    pos = y[:, lay.y_joint_pos : lay.y_joint_pos + 3 * J].reshape(-1, J, 3)
+    c = y[:, lay.y_contacts : lay.y_contacts + 4] > 0.5
+    cj = rig.contact_joints
+    h = pos[:, cj, 1]
+    heel = np.concatenate([h[c[:, 0], 0], h[c[:, 2], 2]])
+    toe = np.concatenate([h[c[:, 1], 1], h[c[:, 3], 3]])
+    foot = np.linalg.norm(pos[:, [cj[0], cj[2]]] - pos[:, [cj[1], cj[3]]], axis=-1)
+    speed = np.linalg.norm(y[:, lay.y_root_vel : lay.y_root_vel + 2], axis=-1)
+    walk = x[:, lay.x_gait(1)] > 0.5
+    jog = x[:, lay.x_gait(2)] > 0.5
+    moving = speed > 0.1  # cm/frame
+    if walk.sum() > 100:
+        walk_speed = float(np.median(speed[walk]))
+    elif moving.sum() > 100:
+        walk_speed = float(np.median(speed[moving]))
+    else:  # rows that hardly move (a standing clip): keep the rig's own speed
+        walk_speed = rig.walk_speed
+    jog_speed = float(np.median(speed[jog])) if jog.sum() > 100 else 3.0 * walk_speed
+    logs = y[:, lay.y_joint_rot : lay.y_joint_rot + 3 * J].reshape(-1, J, 3).mean(0)
+    q = np.asarray(quat.quat_exp(np.asarray(logs, np.float32)))
+    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    r = lambda v, d: round(float(v), d)
+    return rig.replace(
+        heel_stance=r(np.median(heel), 3) if heel.size else rig.heel_stance,
+        toe_stance=r(np.median(toe), 3) if toe.size else rig.toe_stance,
+        foot_length=r(np.median(foot), 3),
+        hip_height=r(np.median(pos[:, 0, 1]), 3),
+        walk_speed=r(walk_speed, 4),
+        jog_speed=r(max(jog_speed, walk_speed * 1.2), 4),
+        frames=tuple(tuple(r(v, 6) for v in qq) for qq in q),
+    )

@@ -1,0 +1,115 @@
+"""Baseline networks the PFNN paper and its successors compare against.
+
+* ``mlp``: the same 3-layer ELU network with one weight set and no phase (Holden's
+  "NN without phase");
+* ``mlp_phase``: the same with the phase given as two extra inputs (cos, sin) (Holden's
+  "NN with phase input"; the periodic encoding avoids a jump at 2 pi);
+* ``mann``: a mixture of experts in the style of MANN (Zhang, Starke et al. 2018): a
+  3-layer gating network (hidden 32, ELU, softmax over K experts) picks per-sample
+  blending weights ``omega`` of K expert weight sets. Blending the expert weights,
+  ``W = sum_i omega_i A_i``, is linear, so it is evaluated exactly like the PFNN's wide
+  GEMM with ``omega`` in place of the Catmull-Rom coefficients (no per-sample weights).
+  The gating input is the current trajectory sample's gait vector, the velocities of the
+  four foot joints and the phase as (cos, sin), a choice of ours for Holden's input
+  layout (MANN's own gating input was foot velocities, actions and speed).
+
+All share :func:`pfnn_jax.models.network.pfnn_forward`'s dropout semantics (keep probability
+before every layer) and parameter layout per expert (K, out, in).
+"""
+
+from __future__ import annotations
+
+import math
+
+import jax
+import jax.numpy as jnp
+
+from pfnn_jax.models import dropout, network
+
+KINDS = ("pfnn", "mlp", "mlp_phase", "mann")
+
+
+def gating_indices(rig):
+    """Input columns of the MANN gating input in ``rig``'s layout: the 6 gaits of the
+    current trajectory sample and the velocities of the rig's heel / toe joints."""
+    from pfnn_jax.body.layout import N_GAITS
+
+    lay = rig.layout
+    gaits = [lay.x_gait(g) for g in range(N_GAITS)]
+    vel = [lay.x_joint_vel + 3 * j + d for j in rig.contact_joints for d in range(3)]
+    return tuple(gaits + vel)
+
+
+def init(kind, key, layer_sizes, n_control=4, n_experts=4, gating_hidden=32, n_gating_in=None):
+    """Parameters of a network ``kind`` (see the module docstring). MANN needs
+    ``n_gating_in``, the number of its gating columns (``len(gating_indices(rig))``)."""
+    if kind == "pfnn":
+        return network.init_pfnn(key, layer_sizes, n_control)
+    if kind in ("mlp", "mlp_phase"):
+        sizes = list(layer_sizes)
+        if kind == "mlp_phase":
+            sizes[0] += 2
+        return network.init_pfnn(key, tuple(sizes), n_control=1)
+    if kind == "mann":
+        k1, k2 = jax.random.split(key)
+        params = network.init_pfnn(k1, layer_sizes, n_control=n_experts)
+        if n_gating_in is None:
+            raise ValueError("baselines.init: MANN needs n_gating_in (len(gating_indices(rig)))")
+        g_in = n_gating_in + 2
+        gsizes = (g_in, gating_hidden, gating_hidden, n_experts)
+        keys = jax.random.split(k2, 3)
+        for i, (a, b) in enumerate(zip(gsizes[:-1], gsizes[1:], strict=True)):
+            bound = math.sqrt(6.0 / (a + b))  # Glorot uniform, as MANN's gating
+            params[f"G{i}"] = jax.random.uniform(keys[i], (b, a), minval=-bound, maxval=bound)
+            params[f"g{i}"] = jnp.zeros((b,))
+        return params
+    raise ValueError(f"unknown network kind {kind!r}; expected one of {KINDS}")
+
+
+def _phase_features(phase):
+    return jnp.stack([jnp.cos(phase), jnp.sin(phase)], axis=-1)
+
+
+def gating(params, x, phase, *, idx, dropout_key=None, keep_prob=0.7, dropout_rng="threefry"):
+    """MANN gating weights (B, K), softmax over experts; ``idx``: the gating columns of x
+    (:func:`gating_indices` of the data's rig)."""
+    g = jnp.concatenate([x[:, jnp.asarray(idx)], _phase_features(phase)], -1)
+    keys = jax.random.split(dropout_key, 3) if dropout_key is not None else None
+    for i in range(3):
+        if keys is not None:
+            g = dropout.dropout(keys[i], g, keep_prob, dropout_rng)
+        g = g @ params[f"G{i}"].T + params[f"g{i}"]
+        if i < 2:
+            g = network.elu(g)
+    return jax.nn.softmax(g, axis=-1)
+
+
+def forward(kind, params, x, phase, *, dropout_key=None, keep_prob=0.7, interpolation="cubic",
+            formulation="wide", gating_idx=None, dropout_rng="threefry"):
+    """Forward pass of any ``kind``; x (B, n_in), phase (B,) radians -> (B, n_out).
+    ``gating_idx``: MANN's gating columns (:func:`gating_indices` of the data's rig;
+    required for MANN). ``dropout_rng``: see :mod:`pfnn_jax.models.dropout`."""
+    drop = {"dropout_key": dropout_key, "keep_prob": keep_prob, "dropout_rng": dropout_rng}
+    if kind == "pfnn":
+        return network.pfnn_forward(params, x, phase, interpolation=interpolation,
+                                    formulation=formulation, **drop)
+    zero = jnp.zeros(x.shape[:-1])
+    if kind == "mlp":
+        return network.pfnn_forward(params, x, zero, interpolation="constant", **drop)
+    if kind == "mlp_phase":
+        xp = jnp.concatenate([x, _phase_features(phase)], -1)
+        return network.pfnn_forward(params, xp, zero, interpolation="constant", **drop)
+    if kind == "mann":
+        if gating_idx is None:
+            raise ValueError("baselines.forward: MANN needs gating_idx (gating_indices(rig))")
+        kg, kn = jax.random.split(dropout_key) if dropout_key is not None else (None, None)
+        omega = gating(params, x, phase, dropout_key=kg, keep_prob=keep_prob, idx=gating_idx,
+                       dropout_rng=dropout_rng)
+        expert = {k: v for k, v in params.items() if k[0] in "Wb"}
+        return network.blend_forward(expert, x, omega, dropout_key=kn, keep_prob=keep_prob,
+                                     dropout_rng=dropout_rng)
+    raise ValueError(f"unknown network kind {kind!r}; expected one of {KINDS}")
+
+
+def count(params) -> int:
+    return int(sum(v.size for v in jax.tree_util.tree_leaves(params)))

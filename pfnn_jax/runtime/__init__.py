@@ -1,0 +1,1 @@
+"""Run-time plumbing: the persistent compile cache, memory readings, run records."""

@@ -1,0 +1,1 @@
+"""Solvers on poses: IK (two-bone, FABRIK), foot IK, pose blending, contact resolution."""

@@ -1,0 +1,59 @@
+"""The library's folders are its layers: a module imports only from its own folder and
+from the folders below it (README, "Map"). Checked on every import statement, lazy ones
+inside functions included."""
+
+import ast
+from pathlib import Path
+
+import pfnn_jax
+
+# lowest first; folders on one level may not import each other
+LAYERS = [("base",), ("geometry",), ("body",), ("runtime",), ("models",), ("solvers",),
+          ("io", "controller"), ("scene",)]
+LEVEL = {pkg: i for i, level in enumerate(LAYERS) for pkg in level}
+ROOT = Path(pfnn_jax.__file__).parent
+
+
+def imported_packages(path: Path):
+    """(line, top folder under pfnn_jax) of every pfnn_jax import in ``path``."""
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.ImportFrom) and node.module and node.module.startswith("pfnn_jax"):
+            parts = node.module.split(".")
+            if len(parts) > 1:
+                yield node.lineno, parts[1]
+            else:  # from pfnn_jax import <folder>
+                for a in node.names:
+                    yield node.lineno, a.name
+        elif isinstance(node, ast.Import):
+            for a in node.names:
+                parts = a.name.split(".")
+                if parts[0] == "pfnn_jax":
+                    yield node.lineno, parts[1] if len(parts) > 1 else None
+
+
+def test_every_module_of_the_library_lives_in_a_layer_folder():
+    loose = sorted(p.name for p in ROOT.glob("*.py") if p.name != "__init__.py")
+    assert loose == [], f"modules outside the layer folders: {loose}"
+    folders = sorted(p.name for p in ROOT.iterdir() if p.is_dir() and (p / "__init__.py").exists())
+    assert folders == sorted(LEVEL), folders
+
+
+def test_no_import_points_up_or_sideways():
+    wrong = []
+    for path in sorted(ROOT.rglob("*.py")):
+        rel = path.relative_to(ROOT)
+        if len(rel.parts) == 1:  # pfnn_jax/__init__.py: the package's front door
+            continue
+        own = rel.parts[0]
+        for line, pkg in imported_packages(path):
+            if pkg is None:  # `import pfnn_jax` (the version, the package's folder)
+                continue
+            if pkg != own and LEVEL[pkg] >= LEVEL[own]:
+                wrong.append(f"{rel}:{line} ({own}) imports {pkg}")
+    assert wrong == [], "\n".join(wrong)
+
+
+def test_the_check_sees_an_upward_import(tmp_path):
+    bad = tmp_path / "m.py"
+    bad.write_text("def f():\n    from pfnn_jax.scene import step\n")
+    assert list(imported_packages(bad)) == [(2, "scene")]
