@@ -24,7 +24,6 @@ import time
 from pathlib import Path
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 from experiments import play
@@ -33,14 +32,14 @@ from experiments.viewer import write_viewer
 from pfnn_jax import controller, scene
 from pfnn_jax.base import atomic, compile_options, host
 from pfnn_jax.base.errors import InputError, MissingInput, guard
-from pfnn_jax.body.rig import EFFECTORS
-from pfnn_jax.controller import metrics
-from pfnn_jax.geometry.terrain import HOLDEN_HSCALE, Heightmap, grid_xz, procedural, to_trimesh
+from pfnn_jax.geometry.terrain import HOLDEN_HSCALE, Heightmap, grid_xz, procedural
 from pfnn_jax.io import bvh, export, outputs
+from pfnn_jax.io.gltf import write_scene_glb
 from pfnn_jax.runtime import compile_cache, runinfo
 from pfnn_jax.runtime.memory import MemoryLog, one_malloc_arena, peak_rss_mb
+from pfnn_jax.scene.autopilot import walk_waypoints
 from pfnn_jax.scene.file import load_scene
-from pfnn_jax.solvers import contacts
+from pfnn_jax.scene.metrics import interaction_events, scene_metrics
 
 DEMO_SCENE = Path(__file__).resolve().parent / "scenes" / "demo.json"
 
@@ -62,125 +61,6 @@ def playground(terrain, rig):
     map to the rig's joints, the targets are named by role and their heights scale with
     the rig's hips height (Holden's character: 93 cm)."""
     return load_scene(DEMO_SCENE, terrain, rig)
-
-
-def follow(state: scene.SceneState, leg, wait, waypoints, arrive=25.0):
-    """Stick input towards the current waypoint; on arriving, stand for the waypoint's
-    wait (``wait`` < 0 while walking, else the seconds left; the interaction there
-    triggers by itself), then go on to the next. Pure (jit-friendly)."""
-    wp = jnp.asarray(np.asarray(waypoints, np.float32))
-    n = wp.shape[0]
-    i = jnp.minimum(leg, n - 1)
-    root = state.chars.traj_pos[:, controller.NOW]  # (C, 3)
-    d = (wp[i, jnp.array([0, 1])] - root[0, jnp.array([0, 2])])
-    dist = jnp.linalg.norm(d)
-    walking = wait < 0
-    arrive_now = walking & (dist < arrive) & (leg < n)
-    zero = wp[i, 2] <= 0
-    leg = jnp.where(arrive_now & zero, leg + 1, leg)  # a pass-through waypoint
-    wait = jnp.where(arrive_now & ~zero, wp[i, 2], wait)  # arrived: stand for its wait
-    wait = jnp.where(~walking, wait - scene.DT, wait)
-    finished = ~walking & (wait <= 0)
-    leg = jnp.where(finished, leg + 1, leg)
-    wait = jnp.where(finished, -1.0, wait)
-    speed = jnp.clip(dist / 60.0, 0.3, 1.0)
-    move = jnp.where((wait >= 0) | (leg >= n), 0.0, speed * d / jnp.maximum(dist, 1e-6))
-    ctrl = controller.Control.make(move=jnp.stack([move[0], move[1]]))
-    return jax.tree_util.tree_map(lambda a: a[None], ctrl), leg, wait
-
-
-def run_demo(spec, state, waypoints, frames):
-    def body(carry, _):
-        st, leg, wait = carry
-        ctrl, leg, wait = follow(st, leg, wait, waypoints)
-        st, out = scene.step(spec, st, ctrl)
-        return (st, leg, wait), out
-
-    (st, leg, _), outs = jax.lax.scan(body, (state, jnp.int32(0), jnp.float32(-1.0)), None, length=frames)
-    return st, leg, outs
-
-
-def scene_glb(path, terrain, spec, state, root_pos):
-    import trimesh
-
-    lo, hi = root_pos.min(0) - 300, root_pos.max(0) + 300
-    parts = [to_trimesh(terrain, step=2, region=(lo[0], hi[0], lo[2], hi[2]))]
-    half, box_yaw, box_pos = (np.asarray(a) for a in (spec.box_half, state.box_yaw, state.box_pos))
-    for b in range(spec.n_boxes):
-        m = trimesh.creation.box(extents=2 * half[b])
-        t = np.eye(4)
-        yaw = float(box_yaw[b])
-        t[:3, :3] = [[np.cos(yaw), 0, np.sin(yaw)], [0, 1, 0], [-np.sin(yaw), 0, np.cos(yaw)]]
-        t[:3, 3] = box_pos[b]
-        m.apply_transform(t)
-        parts.append(m)
-    sc = trimesh.Scene(parts)
-    tmp = Path(str(path) + ".tmp")
-    tmp.write_bytes(sc.export(file_type="glb"))
-    tmp.replace(path)
-
-
-def events_of(active, names, done, interactions):
-    ev = []
-    for i, it in enumerate(interactions):
-        on = np.nonzero(active == i)[0]
-        ev.append({"interaction": it.name, "object": it.obj,
-                   "start_frame": int(on[0]) if on.size else None,
-                   "end_frame": int(on[-1]) if on.size else None,
-                   "result": "completed" if bool(done[i]) else ("started" if on.size else "not reached")})
-    return ev
-
-
-_box_corners = jax.jit(contacts.box_corners)  # one program (eagerly: about ten)
-
-
-def demo_metrics(spec, outs, interactions, box0, box1, terrain):
-    g = np.asarray(outs["gpos"][:, 0])
-    finite = np.isfinite(g).all(axis=(1, 2))
-    m = {"frames": int(g.shape[0]), "non_finite_frames": int((~finite).sum()),
-         "deepest_character_object_penetration_cm": float(np.max(outs["penetration"]))}
-    # object-terrain: each movable box's bottom against the terrain under its corners
-    worst = 0.0
-    mass, half = np.asarray(spec.box_mass), np.asarray(spec.box_half)
-    for b in range(spec.n_boxes):
-        if float(mass[b]) <= 0:
-            continue
-        pos, yaw = np.asarray(outs["box_pos"][:, b]), np.asarray(outs["box_yaw"][:, b])
-        q = np.stack([np.cos(yaw / 2), np.zeros_like(yaw), np.sin(yaw / 2), np.zeros_like(yaw)], -1)
-        corners = np.asarray(_box_corners(pos.astype(np.float32), q.astype(np.float32), half[b]))
-        bottom = corners[..., 1].min(-1)
-        ground = np.asarray(terrain.sample(corners[..., 0], corners[..., 2])).max(-1)
-        worst = max(worst, float(np.max(ground - bottom)))
-    m["deepest_object_terrain_penetration_cm"] = max(worst, 0.0)
-    # IK target errors while a target's weight is (nearly) 1
-    tw = np.asarray(outs["ik_weights"][:, 0])
-    tg = np.asarray(outs["ik_targets"][:, 0])
-    rig = spec.ctrl.rig
-    chains = {**scene.limb_chains(rig), "hips": None}
-    joint = {name: (ch[-1] if ch is not None else 0) for name, ch in chains.items()}
-    errs = {}
-    for e, name in enumerate(EFFECTORS):
-        on = tw[:, e] > 0.99
-        if name not in joint:
-            continue
-        if not on.any():
-            continue
-        d = np.linalg.norm(g[on, joint[name]] - tg[on, e], axis=-1)
-        row = {"frames": int(on.sum()), "mean": float(d.mean()), "max": float(d.max())}
-        ch = chains[name]
-        if ch is not None:  # reachable: within the limb's length (less 1 cm) of its root joint
-            a, b, c = ch
-            reach = (np.linalg.norm(g[on, b] - g[on, a], axis=-1)
-                     + np.linalg.norm(g[on, c] - g[on, b], axis=-1))
-            ok = np.linalg.norm(tg[on, e] - g[on, a], axis=-1) <= reach - 1.0
-            row["reachable_frames"] = int(ok.sum())
-            row["max_reachable"] = float(d[ok].max()) if ok.any() else None
-        errs[name] = row
-    m["ik_target_error_cm"] = errs
-    c = np.asarray(outs["contacts"][:, 0])
-    m["foot_skating_cm_per_frame"] = metrics.foot_skating(g[finite], c[finite], rig.contact_joints)[1]
-    m["box_displacement_cm"] = float(np.linalg.norm((box1 - box0)[[0, 2]]))
-    return m
 
 
 def _main(argv=None):
@@ -223,7 +103,7 @@ def _main(argv=None):
     mem.mark("network, terrain and scene built")
     t0 = time.perf_counter()
     wps, frames = tuple(waypoints), args.frames
-    demo = compile_cache.jit_exported(lambda spec, state: run_demo(spec, state, wps, frames),
+    demo = compile_cache.jit_exported(lambda spec, state: walk_waypoints(spec, state, wps, frames),
                                       (spec, state), static=(wps, frames), compile_now=True,
                                       compiler_options=compile_options.RUNTIME,
                                       drop_caches_after_export=True)
@@ -263,11 +143,12 @@ def _write_outputs(out, args, weights, spec, state, final, legs, outs, interacti
     if n_ok:
         clip = bvh.clip_from_global(rig.names, rig.parents, g[:n_ok], r[:n_ok])
         bvh.write_bvh(out / "motion.bvh", clip)
-    scene_glb(out / "scene.glb", terrain, spec, state, outs["root_pos"][:, 0])
+    write_scene_glb(out / "scene.glb", terrain, spec.box_half, state.box_yaw, state.box_pos,
+                    outs["root_pos"][:, 0])
     done = np.asarray(final.done)[0]
-    events = events_of(np.asarray(outs["active"][:, 0]), spec.names, done, interactions)
+    events = interaction_events(np.asarray(outs["active"][:, 0]), done, interactions)
     atomic.write_text(out / "events.json", json.dumps(events, indent=2) + "\n")
-    m = demo_metrics(spec, outs, interactions, box0, np.asarray(final.box_pos)[box_i], terrain)
+    m = scene_metrics(spec, outs, box0, np.asarray(final.box_pos)[box_i], terrain)
     m["interactions_completed"] = int(done.sum())
     m["interactions_scripted"] = len(interactions)
     m["waypoints_reached"] = f"{legs}/{n_waypoints}"

@@ -5,7 +5,7 @@
    velocities, rotations), in the database's own normalisation, plus centimetres for the
    joint and future positions.
 2. Rollouts through Holden's controller on the network's Rig with the quality metrics
-   (:mod:`experiments.quality`): foot skating before IK, speed tracking error, cadence,
+   (:mod:`experiments.rollouts`): foot skating before IK, speed tracking error, cadence,
    time to stop, jitter, and how many rollouts diverge (a non-finite frame, or the root
    moving more than 90 degrees away from the target's direction for more than 2 s).
 
@@ -22,7 +22,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from experiments import quality, trainer
+from experiments import rollouts, trainer
 from pfnn_jax import controller
 from pfnn_jax.body.layout import N_FUT
 from pfnn_jax.io import export
@@ -94,7 +94,7 @@ def rollout_metrics(cfg, params, norm, rig, frames=3000, plan=PLAN, progress=Fal
     m = cfg["model"]
     spec = controller.make_spec(params, norm, rig=rig, kind=m["kind"], interpolation=m["interpolation"],
                                 gating_idx=baselines.gating_indices(rig) if m["kind"] == "mann" else None)
-    rows = quality.run_spec(spec, rig, frames, plan, progress)
+    rows = rollouts.run_spec(spec, rig, frames, plan, progress)
 
     def pick(control, terrain="flat"):
         return next(r for r in rows if r["control"] == control and r["terrain"] == terrain)

@@ -32,24 +32,16 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import time
 from pathlib import Path
 
-import jax
 import numpy as np
 
 from experiments.paths import REPO, shared_dir
-from pfnn_jax import controller
+from experiments.rollouts import CONTROLS, run_model
 from pfnn_jax.base.atomic import write_text
-from pfnn_jax.base.compile_options import runtime_jit
 from pfnn_jax.base.errors import MissingInput, guard
-from pfnn_jax.controller import metrics, stick
-from pfnn_jax.geometry.terrain import Heightmap, procedural
-from pfnn_jax.io import export, outputs
+from pfnn_jax.io import outputs
 from pfnn_jax.runtime import compile_cache, runinfo
-
-CONTROLS = ("walk_forward", "jog_forward", "circle", "zigzag", "stop_and_go", "strafe")
-ROUGH = ("walk_forward", "stop_and_go")
 
 
 def default_models():
@@ -119,110 +111,6 @@ def data_floor(name, weights: Path, rig):
                 **floor_from_rows(X, Y, rig),
             }, None
     return None, f"no training data found for {name} (no config.json with a database beside {weights})"
-
-
-# --- runs ------------------------------------------------------------------------------
-
-
-def time_to_start(root_pos, target_vel, fps=60):
-    """Seconds from each press of the stick (target speed rises above 0.1 cm/frame) until
-    the root moves at half the target speed along the target's direction; None where it
-    never does before a release."""
-    v = np.diff(np.asarray(root_pos)[:, [0, 2]], axis=0)
-    tv = np.asarray(target_vel)[1:, [0, 2]]
-    target = np.linalg.norm(tv, axis=-1)
-    speed = np.sum(v * tv, -1) / np.maximum(target, 1e-9)
-    moving = target > 0.1
-    out, t = [], 1
-    while t < len(moving):
-        if moving[t] and not moving[t - 1]:
-            end = t
-            while end < len(moving) and moving[end]:
-                end += 1
-            ok = np.nonzero(speed[t:end] >= 0.5 * target[t:end])[0]
-            out.append(float(ok[0]) / fps if ok.size else None)
-            t = end
-        t += 1
-    return out
-
-
-def diverged(root_pos, target_vel, fps=60, angle_deg=90.0, seconds=2.0):
-    """A rollout that diverges: the root's velocity (over 0.5 s) points more than
-    ``angle_deg`` away from the moving target's direction for more than ``seconds`` in a
-    row (or any frame is non-finite, checked by the caller)."""
-    lag = fps // 2
-    v = (root_pos[lag:] - root_pos[:-lag])[:, [0, 2]]
-    t = target_vel[lag:][:, [0, 2]]
-    moving = (np.linalg.norm(t, axis=-1) > 0.2) & (np.linalg.norm(v, axis=-1) > 1e-3)
-    cos = (v * t).sum(-1) / np.maximum(np.linalg.norm(v, axis=-1) * np.linalg.norm(t, axis=-1), 1e-9)
-    away = moving & (cos < np.cos(np.radians(angle_deg)))
-    run = best = 0
-    for a in away:
-        run = run + 1 if a else 0
-        best = max(best, run)
-    return bool(best > seconds * fps)
-
-
-def run_model(weights, frames, progress=True):
-    params, norm, info = export.load_network(weights)
-    rig = info["rig"]
-    spec = controller.make_spec(params, norm, rig=rig)
-    plan = [(c, "flat") for c in CONTROLS] + [(c, "noise") for c in ROUGH]
-    return rig, run_spec(spec, rig, frames, plan, progress)
-
-
-def run_spec(spec, rig, frames, plan, progress=True):
-    """One row of metrics per (control, terrain) of ``plan``, rolled out with ``spec``."""
-    roll = runtime_jit(controller.rollout)
-    rows = []
-    terrains = {"flat": Heightmap.flat(), "noise": procedural("noise", size=1024)}
-    for control, tname in plan:
-        terr = terrains[tname]
-        t0 = time.perf_counter()
-        _, poses = roll(spec, controller.initial_state(spec, terrain=terr), stick.get(control, frames), terr)
-        poses = jax.device_get(poses)
-        trace = {
-            "root_pos": poses["root_pos"],
-            "phase": poses["phase"],
-            "contacts": poses["contacts"],
-            "gpos": poses["gpos"],
-            "gpos_raw": poses["gpos_raw"],
-            "target_vel": poses["target_vel"],
-        }
-        m = metrics.summarize(trace, terr, rig)
-        st = m["speed_tracking"]
-        starts = time_to_start(poses["root_pos"], poses["target_vel"])
-        row = {
-            "control": control,
-            "terrain": tname,
-            "frames": frames,
-            "speed": st["along_target_cm_per_frame"],
-            "target": st["target_moving_cm_per_frame"],
-            "speed_ratio": st["along_target_cm_per_frame"] / max(st["target_moving_cm_per_frame"], 1e-9),
-            "speed_norm": st["achieved_cm_per_frame"],
-            "backwards_fraction": st["backwards_fraction"],
-            "cadence_hz": m["cadence_hz"],
-            "skating_before_ik": m["foot_skating_before_ik_cm_per_frame"],
-            "skating_after_ik": m["foot_skating_cm_per_frame"]["mean"],
-            "contact_height_p95_cm": m["contact_height_error_cm"]["p95"],
-            "bone_length_error_cm": m["bone_length_error_cm"]["mean"],
-            "jitter_cm_per_frame2": m["jitter_cm_per_frame2"],
-            "time_to_stop_s": m["time_to_stop_s"],
-            "time_to_start_s": starts,
-            "non_finite_frames": m["non_finite_frames"],
-            "diverged": bool(m["non_finite_frames"] > 0
-                             or diverged(poses["root_pos"], poses["target_vel"])),
-            "seconds": time.perf_counter() - t0,
-        }
-        rows.append(row)
-        if progress:
-            print(
-                f"  {control:13s} {tname:5s} speed {row['speed']:.2f}/{row['target']:.2f}  cadence "
-                f"{row['cadence_hz']:.2f} Hz  skating {row['skating_before_ik']:.3f} -> "
-                f"{row['skating_after_ik']:.3f}  non-finite {row['non_finite_frames']}",
-                flush=True,
-            )
-    return rows
 
 
 # --- report ----------------------------------------------------------------------------

@@ -206,12 +206,12 @@ def test_scene_targets_and_clips_resolve_on_the_rig(lafan_export):
 
 
 def test_quality_report_on_a_trained_rig(lafan_export, tmp_path):
-    from experiments import quality
+    from experiments import quality, rollouts
 
     results, md = quality.run({"lafan": lafan_export}, frames=240, out=tmp_path, progress=False)
     rows = results["lafan"]["rows"]
     assert [(r["control"], r["terrain"]) for r in rows] == (
-        [(c, "flat") for c in quality.CONTROLS] + [(c, "noise") for c in quality.ROUGH]
+        [(c, "flat") for c in rollouts.CONTROLS] + [(c, "noise") for c in rollouts.ROUGH]
     )
     floor = results["lafan"]["floor"]
     assert floor["rows"] > 1000 and 0 <= floor["skating_cm_per_frame"] < 0.2  # the contact threshold

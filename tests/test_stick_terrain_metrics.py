@@ -203,7 +203,7 @@ def test_bad_heightmaps_name_the_file_and_row(tmp_path, text, msg):
 def test_time_to_stop_and_start_on_a_known_trace():
     """A root that walks at 2 cm/frame, decelerates linearly over 30 frames after the
     release, stands, and reaches half speed 12 frames after the next press."""
-    from experiments.quality import time_to_start
+    from pfnn_jax.controller.metrics import time_to_start
 
     target = np.zeros((300, 3))
     target[:100, 2] = 2.0

@@ -115,6 +115,46 @@ def time_to_stop(root_pos, target_vel, rest=REST_SPEED, fps=FPS):
     return out
 
 
+def time_to_start(root_pos, target_vel, fps=FPS):
+    """Seconds from each press of the stick (target speed rises above 0.1 cm/frame) until
+    the root moves at half the target speed along the target's direction; None where it
+    never does before a release."""
+    v = np.diff(np.asarray(root_pos)[:, [0, 2]], axis=0)
+    tv = np.asarray(target_vel)[1:, [0, 2]]
+    target = np.linalg.norm(tv, axis=-1)
+    speed = np.sum(v * tv, -1) / np.maximum(target, 1e-9)
+    moving = target > 0.1
+    out, t = [], 1
+    while t < len(moving):
+        if moving[t] and not moving[t - 1]:
+            end = t
+            while end < len(moving) and moving[end]:
+                end += 1
+            ok = np.nonzero(speed[t:end] >= 0.5 * target[t:end])[0]
+            out.append(float(ok[0]) / fps if ok.size else None)
+            t = end
+        t += 1
+    return out
+
+
+def diverged(root_pos, target_vel, fps=FPS, angle_deg=90.0, seconds=2.0):
+    """A rollout that diverges: the root's velocity (over 0.5 s) points more than
+    ``angle_deg`` away from the moving target's direction for more than ``seconds`` in a
+    row (or any frame is non-finite, checked by the caller)."""
+    root_pos, target_vel = np.asarray(root_pos), np.asarray(target_vel)
+    lag = fps // 2
+    v = (root_pos[lag:] - root_pos[:-lag])[:, [0, 2]]
+    t = target_vel[lag:][:, [0, 2]]
+    moving = (np.linalg.norm(t, axis=-1) > 0.2) & (np.linalg.norm(v, axis=-1) > 1e-3)
+    cos = (v * t).sum(-1) / np.maximum(np.linalg.norm(v, axis=-1) * np.linalg.norm(t, axis=-1), 1e-9)
+    away = moving & (cos < np.cos(np.radians(angle_deg)))
+    run = best = 0
+    for a in away:
+        run = run + 1 if a else 0
+        best = max(best, run)
+    return bool(best > seconds * fps)
+
+
 def summarize(trace, terrain, rig: Rig):
     """All metrics of a trace (dict of floats, JSON-ready) for a character on ``rig``."""
     feet, stance = rig.contact_joints, rig.contact_stance
