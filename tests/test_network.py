@@ -6,7 +6,7 @@ from flax import nnx
 from jax.test_util import check_grads
 
 from pfnn_jax.controller import reference
-from pfnn_jax.io import holden_format
+from pfnn_jax.io import export, holden_format
 from pfnn_jax.models import network, phase
 from tests.conftest import NETWORK, require_shared
 
@@ -203,7 +203,7 @@ def test_nnx_module_matches_functional():
 def test_released_network_forward_matches_phase_file():
     """The forward of the recovered control points equals Holden's file 013 network."""
     folder = require_shared(NETWORK)
-    params, norm, info = holden_format.load_holden_network(folder)
+    params, norm, info = export.load_network(folder)
     assert info["residual"] < 1e-4 and norm["Xstd"].shape == (342,)
     f13 = holden_format.load_phase_files(folder, indices=[13])[13]
     x = (np.random.default_rng(0).normal(size=(3, 342)) * norm["Xstd"] + norm["Xmean"])

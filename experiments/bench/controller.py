@@ -18,28 +18,10 @@ from experiments.bench.common import (
     timeit,
 )
 from experiments.bench.kernels import bench_gemm
+from experiments.bench.workloads import batch_workload
 from pfnn_jax.base.compile_options import runtime_jit, wide_jit
 from pfnn_jax.body.rig import CMU31
 from pfnn_jax.controller import reference
-
-
-def batch_workload(spec, n, frames):
-    """The batched rows' workload: n characters from random starts (seeded by n), each
-    walking its own random direction for ``frames`` frames: (states, controls)."""
-    from pfnn_jax import controller
-
-    rng = np.random.default_rng(n)
-    starts = jnp.asarray(np.c_[rng.uniform(-500, 500, n), np.zeros(n), rng.uniform(-500, 500, n)],
-                         jnp.float32)
-    states = jax.vmap(lambda p: controller.initial_state(spec, p))(starts)
-    ang = jnp.asarray(rng.uniform(0, 2 * np.pi, n), jnp.float32)
-    moves = jnp.stack([jnp.sin(ang), jnp.cos(ang)], -1)
-
-    def script(m):
-        return jax.tree_util.tree_map(lambda a: jnp.broadcast_to(a, (frames, *a.shape)),
-                                      controller.Control.make(move=m))
-
-    return states, jax.vmap(script)(moves)
 
 
 def suite_controller(quick=False):
@@ -206,21 +188,19 @@ def _constant_entry_cost(params, norm, terr, ctrl, quick):
     stepper = controller.Stepper(spec, controller.initial_state(spec), terr)
     for _ in range(30):
         stepper(ctrl)
-    fn, call_spec, entries = stepper._fn, stepper._call_spec, stepper._entries  # the frame's parts
-    flat = [stepper._flat]
+    n = stepper.n_entries
     turn = [0]
 
     def frame(entry):
-        flat[0], pose = fn(call_spec, flat[0], ctrl, terr, entry)
-        np.asarray(pose)
+        stepper.step_with_entry(ctrl, entry)
 
     def next_index():
-        turn[0] = (turn[0] + 1) % len(entries)
+        turn[0] = (turn[0] + 1) % n
         return turn[0]
 
     min_time = 0.3 if quick else 1.5
-    t_same = timeit(lambda: frame(entries[0]), min_time=min_time)
-    t_turn = timeit(lambda: frame(entries[next_index()]), min_time=min_time)
+    t_same = timeit(lambda: frame(0), min_time=min_time)
+    t_turn = timeit(lambda: frame(next_index()), min_time=min_time)
     W = [np.ascontiguousarray(np.swapaxes(np.asarray(spec.table[f"W{i}"]), -1, -2)) for i in range(3)]
     x = np.ones((1, W[0].shape[1]), np.float32)
 

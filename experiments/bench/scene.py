@@ -3,41 +3,12 @@
 from __future__ import annotations
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 from experiments.bench import stages as bench_stages
 from experiments.bench.common import controller_network, run_command, startup_twice, timeit
+from experiments.bench.workloads import scene_workload
 from pfnn_jax.base.compile_options import wide_jit
-
-
-def setup(n, frames, network=None):
-    """The suite's workload: the demo playground (door, two chairs, a box, rough ground),
-    n characters walking forwards from a row of starts, as n vmapped one-character scenes
-    and as n vmapped controllers on the same terrain (states and ``frames`` controls).
-    ``network``: (params, norm, source) already loaded, else :func:`controller_network`."""
-    from experiments import demo_scene
-    from pfnn_jax import controller, scene
-    from pfnn_jax.body.rig import CMU31
-
-    params, norm, source = network or controller_network()
-    terrain = demo_scene.rugged_terrain()
-    objects, interactions, _ = demo_scene.playground(terrain, CMU31)  # controller_network's rig
-    cspec = controller.make_spec(params, norm, rig=CMU31)
-    spec, ost = scene.make_scene(cspec, terrain, objects, interactions)
-    walk = controller.Control.make(move=(0.0, 1.0))
-
-    def per_frame(*lead):
-        return jax.tree_util.tree_map(lambda a: jnp.broadcast_to(a, (*lead, *a.shape)), walk)
-
-    starts = jnp.asarray(np.c_[np.linspace(-40, 40, n), np.zeros(n), np.zeros(n)], jnp.float32)
-    return {
-        "network": source, "params": params, "norm": norm, "terrain": terrain, "spec": spec,
-        "cspec": cspec,
-        "scene_states": jax.vmap(lambda p: scene.initial_state(spec, ost, p[None]))(starts),
-        "ctrl_states": jax.vmap(lambda p: controller.initial_state(cspec, p, terrain))(starts),
-        "scene_controls": per_frame(n, frames, 1), "ctrl_controls": per_frame(n, frames),
-    }
 
 
 def run_stages(n, frames):
@@ -69,7 +40,7 @@ def suite_scene(quick=False):
     counts = (1, 16) if quick else (1, 256)
     params, norm, source = controller_network()
     for n in counts:
-        s = setup(n, frames, (params, norm, source))
+        s = scene_workload(n, frames, (params, norm, source))
         s_roll = wide_jit(jax.vmap(scene.rollout, in_axes=(None, 0, 0)))
         c_roll = wide_jit(jax.vmap(controller.rollout, in_axes=(None, 0, 0, None)))
 

@@ -105,11 +105,11 @@ def scene_stages(n: int, frames: int) -> dict:
     each stage of n vmapped scenes and the kernel time of n vmapped controllers alone."""
     import jax
 
-    from experiments.bench.scene import setup
+    from experiments.bench.workloads import scene_workload
     from pfnn_jax import controller, scene
     from pfnn_jax.base.compile_options import wide_jit
 
-    s = setup(n, frames)
+    s = scene_workload(n, frames)
     s_roll = wide_jit(jax.vmap(scene.rollout, in_axes=(None, 0, 0)))
     c_roll = wide_jit(jax.vmap(controller.rollout, in_axes=(None, 0, 0, None)))
     scene_ms = stage_times(s_roll, (s["spec"], s["scene_states"], s["scene_controls"]), frames=frames)
@@ -125,7 +125,7 @@ def controller_stages(n: int, frames: int) -> dict:
     import jax
 
     from experiments.bench.common import controller_network
-    from experiments.bench.controller import batch_workload
+    from experiments.bench.workloads import batch_workload
     from pfnn_jax import controller
     from pfnn_jax.base.compile_options import wide_jit
     from pfnn_jax.body.rig import CMU31  # controller_network's rig

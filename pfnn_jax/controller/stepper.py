@@ -83,3 +83,18 @@ class Stepper:
     @property
     def state(self) -> ControllerState:
         return self._unravel(self._flat)
+
+    @property
+    def n_entries(self) -> int:
+        """Phase-table entries the Stepper holds (constant mode), else 0."""
+        return 0 if self._entries is None else len(self._entries)
+
+    def step_with_entry(self, control: Control, entry: int) -> np.ndarray:
+        """One frame in constant mode through the table's entry ``entry`` whatever the phase
+        (the packed pose, unparsed): what reading one entry costs is measured with it
+        (``bench --suite controller``)."""
+        if self._entries is None:
+            raise ValueError("step_with_entry: the Stepper is not in constant mode")
+        self._flat, pose = self._fn(self._call_spec, self._flat, control, self.terrain,
+                                    self._entries[entry])
+        return np.asarray(pose)

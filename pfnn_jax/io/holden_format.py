@@ -124,18 +124,6 @@ def recover_control_points(phase_sets: dict[int, dict[str, np.ndarray]], n_contr
     return out, resid
 
 
-def load_holden_network(folder, n_control: int = 4):
-    """Control points and normalisation from a Holden-format folder (full or partial).
-
-    Returns (params, norm, info) where params is the PFNN dict of
-    :mod:`pfnn_jax.models.network`, norm the four normalisation vectors, and info
-    {"indices": phase files used, "residual": max misfit}.
-    """
-    sets = load_phase_files(folder)
-    params, resid = recover_control_points(sets, n_control)
-    return params, load_normalisation(folder), {"indices": sorted(sets), "residual": resid}
-
-
 def write_holden_network(folder, table: dict[str, np.ndarray], norm: dict[str, np.ndarray]):
     """Write a table {"W0": (n_table, out, in), ...} and normalisation in Holden's format.
 
