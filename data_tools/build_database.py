@@ -52,8 +52,8 @@ from tqdm import tqdm
 
 from data_tools import database
 from data_tools.profile import detect_profile, load_profile
+from data_tools.rig_measure import measure
 from pfnn_jax.base.errors import InputError, MissingInput, guard
-from pfnn_jax.body import rig as rig_lib
 from pfnn_jax.io import bvh, outputs
 from pfnn_jax.runtime import runinfo
 
@@ -310,7 +310,7 @@ def _build_locked(out, inputs, clips, jobs_in, profile, terrain, workers, skip_b
         rig = prof.to_rig(names, parents, source_fps=round(bvh.read_bvh(clips_manifest[0]["path"]).fps, 3))
         rig.check_dims(nx, ny, f"database {out}")
         norm = database.normalisation(X, Y, rig.joint_weights, rig.layout)
-        rig = rig_lib.measure(rig, X, Y)
+        rig = measure(rig, X, Y)
         rig.save(tmp / "rig.json")
         for k2, v in norm.items():
             v.astype("<f4").tofile(tmp / f"{k2}.bin")

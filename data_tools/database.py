@@ -214,74 +214,22 @@ def build_clip(path, profile: Profile | None = None, *, mirror: bool = False,
     or ``both`` (a cycle with extended rows appears once in each style).
     """
     path = Path(path)
-    if extend not in EXTEND_MODES:
-        raise ClipError(f"{path}: unknown extend mode {extend!r} ({', '.join(EXTEND_MODES)})")
-    if extend_style not in EXTEND_STYLES:
-        raise ClipError(f"{path}: unknown extend style {extend_style!r} ({', '.join(EXTEND_STYLES)})")
-    if terrain not in ("flat", "fit"):
-        raise ClipError(f"{path}: unknown terrain {terrain!r} (flat or fit)")
-    try:
-        clip, profile, stride, n_native = load_clip(path, profile, mirror)
-    except bvh.BvhError as e:
-        raise ClipError(str(e)) from None
-    try:
-        idx = profile.indices(clip.names)
-    except KeyError as e:
-        raise ClipError(f"{path}: {e.args[0]}") from None
-    _, gpos = features.global_pose(clip.lrot, clip.lpos, clip.parents)
-    hip_h = float(gpos[:, idx["hips"], 1].mean())
-    if not (HIP_HEIGHT_RANGE[0] <= hip_h <= HIP_HEIGHT_RANGE[1]):
-        raise ClipError(f"{path}: mean hips height {hip_h:.2f} cm with scale {profile.scale} and "
-                        f"up axis {profile.up_axis!r} is implausible; give a profile with the "
-                        "right 'scale'/'up_axis'")
-    start, stop, notes = find_valid_range(gpos, idx["hips"])
-    report = {"path": str(path), "mirror": mirror, "profile": profile.name, "scale": profile.scale,
-              "up_axis": profile.up_axis, "fps_in": round(clip.fps * stride, 4) if stride else None,
-              "frames_60fps": clip.num_frames, "valid_range": [start, stop], "notes": notes}
+    _check_modes(path, extend, extend_style, terrain)
+    clip, profile, stride, n_native, idx, sl, report = _valid_clip(path, profile, mirror)
     lp = labels.label_paths(path)
     have_holden = lp["phase"].exists() and lp["gait"].exists() and lp["footsteps"].exists()
     clip_type = labels.holden_clip_type(path.name)
-    sl = slice(start, stop)
     if have_holden:
-        if stride is None:
-            raise ClipError(f"{path}: label files need an integer ratio of the clip's "
-                            f"{clip.fps:.3f} fps to 60 fps")
-        phase = labels.read_phase(lp["phase"], n_native)[::stride]
-        gait = labels.merge_gait(labels.read_gait8(lp["gait"], n_native))[::stride]
-        steps = labels.read_footsteps(lp["footsteps"])
-        if mirror:  # swapped feet: half a cycle later, inside the labelled footstep range
-            lo, hi = (steps[0][0] - 1) // stride, (steps[-1][0] - 1) // stride
-            inside = (np.arange(len(phase)) >= lo) & (np.arange(len(phase)) <= hi)
-            phase = np.where(inside, np.mod(phase + 0.5, 1.0), phase)
-        cycles = [(a - start, b - start) for a, b in _cycles_from_footsteps(steps, stride, mirror)]
-        phase, gait = phase[sl].copy(), gait[sl].copy()
-        report["labels"] = {"source": "holden", **{k: str(v) for k, v in lp.items() if v.exists()}}
+        phase, gait, cycles, report["labels"] = _holden_labels(path, lp, clip.fps, stride, n_native,
+                                                               mirror, sl)
         report["holden_type"] = clip_type
     clip = clip.frames(sl)
     cf = features.clip_frames(clip.lrot, clip.lpos, clip.parents, idx, profile.contact_speed)
-    if have_holden and clip_type == "flat":  # Holden's crouch override from the head height
-        head_y = cf.gpos[:, idx["head"], 1]
-        gait[:-1, 3] = 1 - np.clip((head_y[:-1] - 80.0) / (130.0 - 80.0), 0, 1)
-        gait[-1, 3] = gait[-2, 3]
+    if have_holden and clip_type == "flat":
+        _crouch_from_head_height(gait, cf.gpos[:, idx["head"], 1])
     if not have_holden:
-        contacts = np.concatenate([cf.contacts, cf.contacts[-1:]])
-        steps = labels.auto_footsteps(contacts)
-        phase = labels.phase_from_footsteps(steps, clip.num_frames)
-        cycles = [(a, na) for (a, b), (na, _) in zip(steps[:-1], steps[1:], strict=True)
-                  if b is not None and a < b < na]
-        phase = np.nan_to_num(phase, nan=0.0)
-        if lp["gait_keys"].exists() and stride is not None:
-            keys = labels.read_gait_keys(lp["gait_keys"])
-            gait = labels.merge_gait(labels.gait_from_keys(keys, n_native))[::stride][sl]
-            src = "auto phase, gait keyframes"
-        else:
-            speed = np.linalg.norm(cf.root_vel[:, [0, 2]], axis=-1)
-            speed = np.concatenate([speed, speed[-1:]])
-            lowest = np.min(cf.gpos[:, idx["feet"], 1], axis=1)
-            head = cf.gpos[:, idx["head"], 1] - np.percentile(lowest, 5)
-            gait = labels.auto_gait(speed, head, lowest)
-            src = "auto"
-        report["labels"] = {"source": src, "footsteps": len(steps)}
+        phase, gait, cycles, report["labels"] = _automatic_labels(cf, clip.num_frames, lp, stride,
+                                                                  n_native, sl, idx)
     W = features.WINDOW
     T = clip.num_frames
     inside = [(a, b) for a, b in cycles if a - W >= 0 and b + W + 1 <= T - 1]
@@ -304,21 +252,10 @@ def build_clip(path, profile: Profile | None = None, *, mirror: bool = False,
         n = rows.stop - rows.start
         pc = phase[frames[rows]]
         pcycle = np.concatenate([[0.0], pc[1:-1], [1.0]])
-        holden_flat = have_holden and clip_type == "flat"
-        if terrain == "flat" or holden_flat:
-            # Holden fits no terrain to his flat clips: in fit mode they get the same 10
-            # copies (at the mean foot-down height) as every fitted cycle
-            h = flat_heights(cf, a - W, b + W + 2, idx["feet"])
-            variants = [np.full((n, 36), h)] * (1 if terrain == "flat" else 10)
-        else:
-            from data_tools import terrain_fit
-
-            patches = terrain_fit.patches_for(heightmaps, n_patches, patch_seed)
-            down, up = foot_points(cf, a - W, b + W + 2, idx["feet"])
-            probes = features.probe_points(cf, frames[rows], idx["hips"])  # (n, 3, 12, 2)
-            hs, _ = terrain_fit.fit_cycle(patches, down, up, probes.reshape(n, 36, 2),
-                                          jumpy=clip_type == "jumpy" and have_holden)
-            variants = list(hs)
+        variants = _cycle_heights(cf, frames[rows], a, b, idx, terrain=terrain,
+                                  holden_flat=have_holden and clip_type == "flat",
+                                  jumpy=have_holden and clip_type == "jumpy", heightmaps=heightmaps,
+                                  n_patches=n_patches, patch_seed=patch_seed)
         # a cycle whose windows fit is the same in every style: once; else once per style
         kinds = styles if ext[rows].any() else styles[:1]
         for st in kinds:
@@ -331,22 +268,119 @@ def build_clip(path, profile: Profile | None = None, *, mirror: bool = False,
                 ys.append(yh)
                 es_rows.append(np.full(n, bool(es[rows].any())))  # the whole cycle
                 n_ext += int(es[rows].sum())
-        used.append([int(a + start), int(b + start)])
+        used.append([int(a + sl.start), int(b + sl.start)])
     if not xs:
         raise ClipError(f"{path}: no complete locomotion cycle ({len(cycles)} found) lies inside "
                         f"frames [{f0}, {f1}] of the {T} valid frames (60 fps)"
                         + (": PFNN windows need 60 frames either side (extend is off)"
                            if not use_ext else ""))
-    report["extended_windows"] = bool(use_ext)
-    report["extend_style"] = extend_style
-    report["rows_extended"] = n_ext
-    report["cycles"] = len(used)
-    report["terrain"] = terrain
-    report["cycle_frames"] = used
-    report["rows"] = int(sum(len(p) for p in ps))
+    report.update(extended_windows=bool(use_ext), extend_style=extend_style, rows_extended=n_ext,
+                  cycles=len(used), terrain=terrain, cycle_frames=used,
+                  rows=int(sum(len(p) for p in ps)))
     return ClipResult(str(path), np.concatenate(xs).astype(np.float32),
                       np.concatenate(ys).astype(np.float32),
                       np.concatenate(ps).astype(np.float32), report, np.concatenate(es_rows))
+
+
+def _check_modes(path, extend, extend_style, terrain):
+    if extend not in EXTEND_MODES:
+        raise ClipError(f"{path}: unknown extend mode {extend!r} ({', '.join(EXTEND_MODES)})")
+    if extend_style not in EXTEND_STYLES:
+        raise ClipError(f"{path}: unknown extend style {extend_style!r} ({', '.join(EXTEND_STYLES)})")
+    if terrain not in ("flat", "fit"):
+        raise ClipError(f"{path}: unknown terrain {terrain!r} (flat or fit)")
+
+
+def _valid_clip(path, profile, mirror):
+    """The clip at 60 fps, its profile, the frame stride of the source (None for a
+    non-integer ratio), its native frame count, the profile's joint indices, the valid
+    frames (a slice) and the clip's report so far. Raises ClipError."""
+    try:
+        clip, profile, stride, n_native = load_clip(path, profile, mirror)
+    except bvh.BvhError as e:
+        raise ClipError(str(e)) from None
+    try:
+        idx = profile.indices(clip.names)
+    except KeyError as e:
+        raise ClipError(f"{path}: {e.args[0]}") from None
+    _, gpos = features.global_pose(clip.lrot, clip.lpos, clip.parents)
+    hip_h = float(gpos[:, idx["hips"], 1].mean())
+    if not (HIP_HEIGHT_RANGE[0] <= hip_h <= HIP_HEIGHT_RANGE[1]):
+        raise ClipError(f"{path}: mean hips height {hip_h:.2f} cm with scale {profile.scale} and "
+                        f"up axis {profile.up_axis!r} is implausible; give a profile with the "
+                        "right 'scale'/'up_axis'")
+    start, stop, notes = find_valid_range(gpos, idx["hips"])
+    report = {"path": str(path), "mirror": mirror, "profile": profile.name, "scale": profile.scale,
+              "up_axis": profile.up_axis, "fps_in": round(clip.fps * stride, 4) if stride else None,
+              "frames_60fps": clip.num_frames, "valid_range": [start, stop], "notes": notes}
+    return clip, profile, stride, n_native, idx, slice(start, stop), report
+
+
+def _holden_labels(path, lp, fps, stride, n_native, mirror, sl):
+    """Holden's phase, gait and footstep cycles of a clip with his label files, over the
+    valid frames ``sl`` (cycles in frames from ``sl.start``): (phase, gait, cycles, report)."""
+    if stride is None:
+        raise ClipError(f"{path}: label files need an integer ratio of the clip's "
+                        f"{fps:.3f} fps to 60 fps")
+    phase = labels.read_phase(lp["phase"], n_native)[::stride]
+    gait = labels.merge_gait(labels.read_gait8(lp["gait"], n_native))[::stride]
+    steps = labels.read_footsteps(lp["footsteps"])
+    if mirror:  # swapped feet: half a cycle later, inside the labelled footstep range
+        lo, hi = (steps[0][0] - 1) // stride, (steps[-1][0] - 1) // stride
+        inside = (np.arange(len(phase)) >= lo) & (np.arange(len(phase)) <= hi)
+        phase = np.where(inside, np.mod(phase + 0.5, 1.0), phase)
+    cycles = [(a - sl.start, b - sl.start) for a, b in _cycles_from_footsteps(steps, stride, mirror)]
+    report = {"source": "holden", **{k: str(v) for k, v in lp.items() if v.exists()}}
+    return phase[sl].copy(), gait[sl].copy(), cycles, report
+
+
+def _crouch_from_head_height(gait, head_y):
+    """Holden's crouch override of his flat clips, in place: crouch = 1 with the head at
+    80 cm, 0 at 130 cm and above."""
+    gait[:-1, 3] = 1 - np.clip((head_y[:-1] - 80.0) / (130.0 - 80.0), 0, 1)
+    gait[-1, 3] = gait[-2, 3]
+
+
+def _automatic_labels(cf: features.ClipFrames, n_frames, lp, stride, n_native, sl, idx):
+    """Phase and cycles from the detected footsteps; gait from a gait keyframe file when
+    there is one, else from speed and head height: (phase, gait, cycles, report)."""
+    contacts = np.concatenate([cf.contacts, cf.contacts[-1:]])
+    steps = labels.auto_footsteps(contacts)
+    phase = labels.phase_from_footsteps(steps, n_frames)
+    cycles = [(a, na) for (a, b), (na, _) in zip(steps[:-1], steps[1:], strict=True)
+              if b is not None and a < b < na]
+    phase = np.nan_to_num(phase, nan=0.0)
+    if lp["gait_keys"].exists() and stride is not None:
+        keys = labels.read_gait_keys(lp["gait_keys"])
+        gait = labels.merge_gait(labels.gait_from_keys(keys, n_native))[::stride][sl]
+        src = "auto phase, gait keyframes"
+    else:
+        speed = np.linalg.norm(cf.root_vel[:, [0, 2]], axis=-1)
+        speed = np.concatenate([speed, speed[-1:]])
+        lowest = np.min(cf.gpos[:, idx["feet"], 1], axis=1)
+        head = cf.gpos[:, idx["head"], 1] - np.percentile(lowest, 5)
+        gait = labels.auto_gait(speed, head, lowest)
+        src = "auto"
+    return phase, gait, cycles, {"source": src, "footsteps": len(steps)}
+
+
+def _cycle_heights(cf: features.ClipFrames, cycle_frames, a, b, idx, *, terrain, holden_flat, jumpy,
+                   heightmaps, n_patches, patch_seed):
+    """The terrain heights (n, 36) of each copy of the cycle [a, b]: one copy at the mean
+    foot-down height (``flat``), else 10 copies on the best-fitting patches (``fit``; Holden
+    fits no terrain to his flat clips, which get 10 flat copies)."""
+    W = features.WINDOW
+    n = len(cycle_frames)
+    if terrain == "flat" or holden_flat:
+        h = flat_heights(cf, a - W, b + W + 2, idx["feet"])
+        return [np.full((n, 36), h)] * (1 if terrain == "flat" else 10)
+    from data_tools import terrain_fit
+
+    patches = terrain_fit.patches_for(heightmaps, n_patches, patch_seed)
+    down, up = foot_points(cf, a - W, b + W + 2, idx["feet"])
+    probes = features.probe_points(cf, cycle_frames, idx["hips"])  # (n, 3, 12, 2)
+    hs, _ = terrain_fit.fit_cycle(patches, down, up, probes.reshape(n, 36, 2), jumpy=jumpy)
+    return list(hs)
 
 
 def normalisation(X, Y, joint_weights, layout: Layout):

@@ -10,8 +10,8 @@ import pytest
 
 from data_tools import build_database, database, synth
 from data_tools.profile import BANDAI
+from data_tools.rig_measure import measure
 from experiments import demo_scene, play
-from pfnn_jax.body.rig import measure
 from pfnn_jax.io import export
 from pfnn_jax.models import network
 from tests.conftest import SHARED, require_shared

@@ -12,8 +12,9 @@ import pytest
 
 from data_tools import database, features, synth
 from data_tools.profile import LAFAN1
+from data_tools.rig_measure import measure
 from pfnn_jax.body.layout import Layout
-from pfnn_jax.body.rig import CMU31, Rig, RigError, from_roles, measure
+from pfnn_jax.body.rig import CMU31, Rig, RigError, from_roles
 from pfnn_jax.body.skeleton import fk
 from pfnn_jax.geometry import quat
 from pfnn_jax.io import bvh
