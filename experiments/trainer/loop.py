@@ -78,13 +78,32 @@ def train_and_evaluate(cfg: Config, out, *, cache=None, progress=None):
     if tcfg.batch_size % n_dev:
         raise InputError(f"train.batch_size {tcfg.batch_size} must divide over {n_dev} devices")
 
+    data = TrainingData(db, X, Y, Pr, norm, norm_db, digest, train_idx, valid_idx, n_batches,
+                        total_steps)
     if not is_writer():  # several processes: process 0 writes the run folder, the others read it
-        return _train_locked(cfg, out, db, X, Y, Pr, norm, norm_db, ranges, digest, train_idx,
-                             valid_idx, n_batches, total_steps, t_start, progress)
+        return _train_locked(cfg, out, data, t_start, progress)
     outputs.claim(out, "train_pfnn", [db], recognise=lambda p: (p / "config.json").is_file())
     with outputs.FolderLock(out, "train_pfnn"):
-        return _train_locked(cfg, out, db, X, Y, Pr, norm, norm_db, ranges, digest, train_idx,
-                             valid_idx, n_batches, total_steps, t_start, progress)
+        return _train_locked(cfg, out, data, t_start, progress)
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainingData:
+    """What a run trains on: the database folder, its rows (X, Y, phase P, memory-mapped),
+    the normalisation trained with and the database's own, the data's digest, the
+    training and held-out rows, batches per epoch and the run's steps."""
+
+    db: Path
+    X: np.ndarray
+    Y: np.ndarray
+    P: np.ndarray
+    norm: dict
+    norm_db: dict
+    digest: str
+    train_idx: np.ndarray
+    valid_idx: np.ndarray
+    n_batches: int
+    total_steps: int
 
 
 class Diverged(InputError, FloatingPointError):
@@ -92,8 +111,10 @@ class Diverged(InputError, FloatingPointError):
     this data. One line naming the step and the last good checkpoint."""
 
 
-def _train_locked(cfg, out, db, X, Y, Pr, norm, norm_db, ranges, digest, train_idx, valid_idx,
-                  n_batches, total_steps, t_start, progress):
+def _train_locked(cfg, out, data: TrainingData, t_start, progress):
+    db, X, Y, Pr, norm, norm_db = data.db, data.X, data.Y, data.P, data.norm, data.norm_db
+    digest, train_idx, valid_idx = data.digest, data.train_idx, data.valid_idx
+    n_batches, total_steps = data.n_batches, data.total_steps
     tcfg = cfg.train
     devices = jax.devices()
     n_dev = len(devices)

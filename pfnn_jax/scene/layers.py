@@ -3,6 +3,8 @@ crossfaded on the locomotion pose, the anchor at the object, the IK targets and 
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -17,8 +19,26 @@ from pfnn_jax.scene.spec import CURVE_SAMPLES
 from pfnn_jax.solvers import blend
 
 
-def apply_layers(spec, state, gpos, grot, a, u, fadew, ik_w, running, facing, root):
+class LayerInput(NamedTuple):
+    """One character's pose and interaction stage entering the layers (a pytree): the
+    network's pose (``gpos`` (J, 3) cm, ``grot`` (J, 4)), the active interaction's row
+    ``a`` and its progress ``u`` in [0, 1], the clip's fade weight, the IK weight, whether
+    the interaction runs, the facing direction and the root position."""
+
+    gpos: jax.Array
+    grot: jax.Array
+    a: jax.Array
+    u: jax.Array
+    fadew: jax.Array
+    ik_w: jax.Array
+    running: jax.Array
+    facing: jax.Array
+    root: jax.Array
+
+
+def apply_layers(spec, state, x: LayerInput):
     """The active interaction's clip layer, anchor and IK rigs on one character's pose."""
+    gpos, grot, a, u, fadew, ik_w, running, facing, root = x
     tb = spec.table
     rig = spec.ctrl.rig
     # each stage a jax.named_scope (nested in step's "3_5_..."), so a profile splits them
@@ -94,16 +114,15 @@ def character_layers(spec, state, c, pose):
                       spec.settings.ik_rate, spec.settings.dt)
     fadew = blend.crossfade(t, 0.0, length, fade) * running
 
-    layer_args = (gpos, grot, a, u, fadew, ik_w, running, facing, root)
+    layer_args = LayerInput(gpos, grot, a, u, fadew, ik_w, running, facing, root)
     # skipped while no interaction runs and the IK weights are zero: most frames pay
     # nothing for the layer, and vmapped scenes skip it in frames where none of them
     # needs it (pfnn_jax.base.cond; a plain lax.cond would run both branches under vmap)
     def idle(spec, state, x):
-        return x[0], x[1], jnp.zeros((len(EFFECTORS), 3)), jnp.zeros(len(EFFECTORS))
+        return x.gpos, x.grot, jnp.zeros((len(EFFECTORS), 3)), jnp.zeros(len(EFFECTORS))
 
     if n_int:
-        gpos, grot, targets, w = cond(running | (ik_w > 0), lambda sp, st, x: apply_layers(sp, st, *x),
-                                      idle, spec, state, layer_args)
+        gpos, grot, targets, w = cond(running | (ik_w > 0), apply_layers, idle, spec, state, layer_args)
     else:  # no interactions declared: nothing to layer
         gpos, grot, targets, w = idle(spec, state, layer_args)
     active = jnp.where(finished, -1, active)
