@@ -15,7 +15,6 @@ with its own phase interpolation).
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import jax
@@ -35,7 +34,7 @@ TRACKED = ("walk_forward", "circle", "jog_forward")  # controls whose speed is j
 def load_run(run_dir: Path):
     """(config dict, params, normalisation, rig, database path) of a finished run."""
     run_dir = Path(run_dir)
-    cfg = json.loads((run_dir / "config.json").read_text())
+    cfg = trainer.read_config(run_dir)
     db = Path(cfg["resolved_data"])
     rig = trainer.rig_of_database(db)
     if cfg["model"]["kind"] == "pfnn":

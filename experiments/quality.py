@@ -38,6 +38,7 @@ import numpy as np
 
 from experiments.paths import REPO, shared_dir
 from experiments.rollouts import CONTROLS, run_model
+from experiments.trainer.runlog import database_of
 from pfnn_jax.base.atomic import write_text
 from pfnn_jax.base.errors import MissingInput, guard
 from pfnn_jax.io import outputs
@@ -89,9 +90,8 @@ def _shown(path: Path) -> str:
 
 def data_floor(name, weights: Path, rig):
     """The floor of a model's training data, or None with a reason."""
-    run = weights.parent
-    if (run / "config.json").exists():
-        db = Path(json.loads((run / "config.json").read_text()).get("resolved_data", ""))
+    db = database_of(weights.parent)
+    if db is not None:
         if (db / "X.npy").exists():
             X = np.load(db / "X.npy", mmap_mode="r")
             Y = np.load(db / "Y.npy", mmap_mode="r")

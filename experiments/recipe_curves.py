@@ -11,24 +11,18 @@ stretches' batch samples over their speed (evaluation and compile time left out)
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
+from experiments.trainer.runlog import read_config, read_metrics
 from pfnn_jax.base.errors import InputError, guard
 
 
 def curve(run: Path) -> tuple[list[float], list[float]]:
     """(training minutes, validation MSE) at each evaluation of ``run``."""
-    path = Path(run) / "metrics.jsonl"
-    if not path.is_file():
-        raise InputError(f"--run {run}: no metrics.jsonl (not a train_pfnn run folder)")
-    cfg = json.loads((Path(run) / "config.json").read_text())
-    batch = cfg["train"]["batch_size"]
+    rows = read_metrics(run)
+    batch = read_config(run)["train"]["batch_size"]
     t, last_step, mins, mse = 0.0, 0, [], []
-    for line in path.read_text().splitlines():
-        if not line.strip():
-            continue
-        m = json.loads(line)
+    for m in rows:
         if "samples_s" in m:
             t += (m["step"] - last_step) * batch / m["samples_s"]
             last_step = m["step"]

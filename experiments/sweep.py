@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from experiments import train_pfnn
+from experiments import train_pfnn, trainer
 from experiments.configs.sweeps import SWEEPS
 from pfnn_jax.base import atomic
 from pfnn_jax.base.atomic import write_text
@@ -109,7 +109,7 @@ def _train_and_judge(name, label, seed, run_dir, argv, command, held_out, rollou
 
     t0 = time.perf_counter()
     res = train_pfnn.main([*argv, "--out", str(run_dir)])
-    cfg = json.loads((run_dir / "config.json").read_text())
+    cfg = trainer.read_config(run_dir)
     n_in = res["params"]["W0"].shape[-1] - (2 if cfg["model"]["kind"] == "mlp_phase" else 0)
     row = {
         "sweep": name, "variant": label, "seed": seed,
@@ -161,9 +161,7 @@ def estimate_seconds(name, out, pending, done_rows, max_steps, held_out, rollout
         row = _train_and_judge(name, label, seed, pilot, [*argv, "--max-steps", str(steps),
                                                           "--train.log_every", "50"],
                                command, held_out, rollouts, frames)
-    run = json.loads((pilot / "run.json").read_text())
-    cfg = json.loads((pilot / "config.json").read_text())
-    metrics = [json.loads(x) for x in (pilot / "metrics.jsonl").read_text().splitlines() if x.strip()]
+    run, cfg, metrics = trainer.read_run_info(pilot), trainer.read_config(pilot), trainer.read_metrics(pilot)
     shutil.rmtree(pilot)
     full = int(cfg["train"]["epochs"] * (run["train_rows"] // cfg["train"]["batch_size"]))
     full = full if max_steps is None else min(full, max_steps)

@@ -36,11 +36,18 @@ from experiments.trainer.data import (
 from experiments.trainer.evaluation import evaluate, valid_mse_in
 from experiments.trainer.loop import replace, train_and_evaluate
 from experiments.trainer.optim import make_optimizer, optimizer_description
-from experiments.trainer.runlog import config_differences, plot_loss
+from experiments.trainer.runlog import (
+    config_differences,
+    database_of,
+    plot_loss,
+    read_config,
+    read_metrics,
+    read_run_info,
+)
 from experiments.trainer.steps import make_functions
 
-__all__ = ["DataError", "batch_rows", "config_differences", "database_rig", "default_database",
-           "rig_of_database",
-           "evaluate", "load_database", "make_functions", "make_optimizer", "optimizer_description",
-           "plot_loss", "pose_noise_scale", "replace", "scan_rows", "split_by_clip", "train_and_evaluate",
-           "training_subset", "valid_mse_in"]
+__all__ = ["DataError", "batch_rows", "config_differences", "database_of", "database_rig",
+           "default_database", "evaluate", "load_database", "make_functions", "make_optimizer",
+           "optimizer_description", "plot_loss", "pose_noise_scale", "read_config", "read_metrics",
+           "read_run_info", "replace", "rig_of_database", "scan_rows", "split_by_clip",
+           "train_and_evaluate", "training_subset", "valid_mse_in"]

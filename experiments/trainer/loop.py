@@ -27,7 +27,7 @@ from experiments.trainer.data import (
 )
 from experiments.trainer.evaluation import evaluate, valid_mse_in
 from experiments.trainer.optim import make_optimizer, optimizer_description
-from experiments.trainer.runlog import config_differences, plot_loss
+from experiments.trainer.runlog import config_differences, plot_loss, read_metrics
 from experiments.trainer.steps import make_functions
 from pfnn_jax.base import atomic
 from pfnn_jax.base.errors import InputError
@@ -151,10 +151,8 @@ def _train_locked(cfg, out, data: TrainingData, t_start, progress):
     if restored_step is not None:
         params, opt_state = state
         step = restored_step
-        mpath = out / "metrics.jsonl"
-        if mpath.exists():
-            metrics = [json.loads(x) for x in mpath.read_text().splitlines() if x.strip()]
-            metrics = [m for m in metrics if m["step"] <= step]
+        if (out / "metrics.jsonl").exists():
+            metrics = read_metrics(out, up_to_step=step)
         say(f"resuming from checkpoint at step {step}", flush=True)
     params = jax.device_put(params, rep)
     opt_state = jax.device_put(opt_state, rep)

@@ -1,8 +1,47 @@
-"""The run's record: the loss plot and the config fields that differ between runs."""
+"""The run's record: the run folder's files read back (``config.json``, ``run.json``,
+``metrics.jsonl``), the loss plot and the config fields that differ between runs."""
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+
 from pfnn_jax.base import atomic
+from pfnn_jax.base.errors import MissingInput
+
+
+def _read_json(run, name):
+    path = Path(run) / name
+    if not path.is_file():
+        raise MissingInput(f"{run}: no {name} (not a train_pfnn run folder)")
+    return json.loads(path.read_text())
+
+
+def read_config(run) -> dict:
+    """The run's ``config.json``: every config field, and ``resolved_data``, the database."""
+    return _read_json(run, "config.json")
+
+
+def read_run_info(run) -> dict:
+    """The run's ``run.json``: seed, data, rows, steps, devices, versions, git hash."""
+    return _read_json(run, "run.json")
+
+
+def read_metrics(run, up_to_step: int | None = None) -> list[dict]:
+    """The run's ``metrics.jsonl``, one dict per logged step (up to ``up_to_step``)."""
+    path = Path(run) / "metrics.jsonl"
+    if not path.is_file():
+        raise MissingInput(f"{run}: no metrics.jsonl (not a train_pfnn run folder)")
+    rows = [json.loads(x) for x in path.read_text().splitlines() if x.strip()]
+    return rows if up_to_step is None else [m for m in rows if m["step"] <= up_to_step]
+
+
+def database_of(run) -> Path | None:
+    """The database folder a run trained on, or None when the folder is not a run."""
+    path = Path(run) / "config.json"
+    if not path.is_file():
+        return None
+    return Path(json.loads(path.read_text()).get("resolved_data", ""))
 
 
 def plot_loss(metrics, path):
