@@ -15,11 +15,17 @@ Array convention (the one stated for the whole package):
   ``grot``/``gpos`` global; other positions and directions are in world space unless the
   name ends in ``_cs`` (character space: the root's frame, as the network sees them).
 
-Layers (each imports only from those above it):
+Layers: each folder imports only from the folders before it in this list, and
+``io`` and ``controller`` not from each other (``tests/test_layers.py``):
 
-1. math: :mod:`pfnn_jax.geometry.quat`, :mod:`pfnn_jax.body.skeleton`, :mod:`pfnn_jax.models.phase`;
-2. models and solvers: :mod:`pfnn_jax.models.network`, :mod:`pfnn_jax.solvers.ik`;
-3. I/O corner: :mod:`pfnn_jax.io` (Holden's weight format).
+1. ``base``: errors, atomic writes, host transfers, compile options, dispatch, ``cond``;
+2. ``geometry``: quaternions, vectors, component forms, the terrain's heightmap;
+3. ``body``: the skeleton, the Rig, the X / Y layout;
+4. ``runtime``: compile cache, memory readings, run records;
+5. ``models``: the PFNN and its phase function, the baselines, dropout, native Adam;
+6. ``solvers``: IK, foot IK, blending, contacts;
+7. ``io`` (file formats) and ``controller`` (Holden's runtime loop);
+8. ``scene``: the scene stepper, interactions, scene files.
 """
 
 from pfnn_jax.body import skeleton
