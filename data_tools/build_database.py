@@ -3,6 +3,7 @@
     python -m data_tools.build_database --bvh PATH [PATH ...] --out DIR
         [--profile FILE] [--mirror] [--terrain flat|fit] [--heightmaps DIR] [--patches N]
         [--workers N] [--skip-bad] [--extend off|short|all]
+        [--style-pattern REGEX | --style-labels FILE]
 
 PATH may be a BVH file or a folder (every ``*.bvh`` inside, sorted; Holden's shipped
 ``*_mirror.bvh`` files are clips like any other). Writes into DIR, atomically (a
@@ -22,6 +23,14 @@ previous DIR untouched):
 * ``manifest.json``: clips, frame ranges, fps, scale, profile, labels, rows per clip
   (and how many came from extended windows), trimmed frames, skipped clips, the rig,
   git hash.
+
+With ``--style-pattern REGEX`` (a group ``(?P<style>...)`` searched in each file name;
+``bandai`` stands for the Bandai dataset's ``dataset-N_content_STYLE_take.bvh``) or
+``--style-labels FILE`` (JSON ``{clip file name: style}``), each clip's style is a label
+(:mod:`data_tools.styles`): X gains a style block at its end (one-hot, S columns, the
+vocabulary sorted), ``S.npy`` (N,) int16 holds each row's style index, the manifest lists
+``styles`` and each clip's ``style``, and ``rig.json`` carries the vocabulary and each
+style's walk and jog speeds.
 
 ``--extend`` (default ``short``): ``off`` is Holden's rule (a cycle needs 60 frames of
 clip on both sides of it); ``short`` lets the trajectory windows of a clip that would
@@ -53,6 +62,7 @@ from tqdm import tqdm
 from data_tools import database
 from data_tools.profile import detect_profile, load_profile
 from data_tools.rig_measure import measure
+from data_tools.styles import BANDAI_PATTERN, StyleLabels, labels_file
 from pfnn_jax.base.errors import InputError, MissingInput, guard
 from pfnn_jax.io import bvh, outputs
 from pfnn_jax.runtime import runinfo
@@ -177,8 +187,9 @@ def _job(args):
 
 def build(bvh_paths, out, *, profile=None, mirror=False, terrain="flat", workers=1,
           skip_bad=False, progress=True, heightmaps=None, n_patches=400, extend="short",
-          extend_style="velocity"):
-    """Build the database into ``out``; returns the manifest dict. See the module docstring."""
+          extend_style="velocity", styles=None):
+    """Build the database into ``out``; returns the manifest dict. See the module docstring.
+    ``styles``: a :class:`data_tools.styles.StyleLabels` (None: no style labels)."""
     if terrain == "fit" and n_patches < 1:
         raise InputError(f"--patches {n_patches}: --terrain fit needs at least 1 patch")
     if not (1 <= workers <= MAX_WORKERS):
@@ -196,6 +207,7 @@ def build(bvh_paths, out, *, profile=None, mirror=False, terrain="flat", workers
                              f"the skeleton of {first[0]} does not have")
     if terrain == "fit" and heightmaps is not None and not sorted(Path(heightmaps).glob("*.txt")):
         raise MissingInput(f"--heightmaps {heightmaps}: no *.txt heightmaps")
+    clip_styles = {str(c): styles.style_of(c) for c in clips} if styles is not None else None
     jobs_in = [(str(c), False) for c in clips]
     if mirror:
         jobs_in += [(str(c), True) for c in clips]
@@ -206,7 +218,8 @@ def build(bvh_paths, out, *, profile=None, mirror=False, terrain="flat", workers
     with outputs.lock_beside(out, "build_database"):
         try:
             return _build_locked(out, inputs, clips, jobs_in, profile, terrain, workers, skip_bad,
-                                 progress, heightmaps, n_patches, extend, extend_style, mirror)
+                                 progress, heightmaps, n_patches, extend, extend_style, mirror,
+                                 clip_styles)
         except OSError as e:
             if isinstance(e, InputError) or not disk_full(e, out.parent):
                 raise
@@ -228,7 +241,7 @@ MAX_PATCHES = 20_000
 # what a database folder holds (to tell the user's own files in one written before the
 # marker listed them)
 DATABASE_FILES = ("manifest.json", "rig.json", "database.npz", "X.npy", "Y.npy", "P.npy", "E.npy",
-                  "Xmean.bin", "Xstd.bin", "Ymean.bin", "Ystd.bin")
+                  "S.npy", "Xmean.bin", "Xstd.bin", "Ymean.bin", "Ystd.bin")
 
 
 def is_database(folder: Path) -> bool:
@@ -241,7 +254,7 @@ def is_database(folder: Path) -> bool:
 
 
 def _build_locked(out, inputs, clips, jobs_in, profile, terrain, workers, skip_bad, progress,
-                  heightmaps, n_patches, extend, extend_style, mirror):
+                  heightmaps, n_patches, extend, extend_style, mirror, clip_styles=None):
     tmp = outputs.temporary_beside(out)  # also removes the leftovers of killed builds
     try:
         parts = tmp / "parts"
@@ -280,7 +293,11 @@ def _build_locked(out, inputs, clips, jobs_in, profile, terrain, workers, skip_b
         first = np.load(parts / f"part{good[0]:05d}_X.npy", mmap_mode="r")
         nx = first.shape[1]
         ny = np.load(parts / f"part{good[0]:05d}_Y.npy", mmap_mode="r").shape[1]
-        X = reserved_memmap(tmp / "X.npy", (n, nx))
+        # the style vocabulary: the styles of the clips built, sorted; X's last S columns
+        vocab = sorted({clip_styles[results[k][0]["path"]] for k in good}) if clip_styles else []
+        n_styles = len(vocab)
+        S = np.full(n, -1, np.int16)
+        X = reserved_memmap(tmp / "X.npy", (n, nx + n_styles))
         Y = reserved_memmap(tmp / "Y.npy", (n, ny))
         P = reserved_memmap(tmp / "P.npy", (n,))
         E = np.zeros(n, bool)
@@ -293,7 +310,12 @@ def _build_locked(out, inputs, clips, jobs_in, profile, terrain, workers, skip_b
                 raise database.ClipError(f"{rep['path']}: {px.shape[1]} input features, other clips "
                                          f"have {nx} (mixed skeletons in one database)")
             m = len(px)
-            X[row:row + m] = px
+            X[row:row + m, :nx] = px
+            if n_styles:
+                style = clip_styles[rep["path"]]
+                S[row:row + m] = vocab.index(style)
+                X[row:row + m, nx:] = np.eye(n_styles, dtype=np.float32)[vocab.index(style)]
+                rep = {**rep, "style": style}
             Y[row:row + m] = np.load(parts / f"part{k:05d}_Y.npy")
             P[row:row + m] = np.load(parts / f"part{k:05d}_P.npy")
             E[row:row + m] = np.load(parts / f"part{k:05d}_E.npy")
@@ -303,14 +325,18 @@ def _build_locked(out, inputs, clips, jobs_in, profile, terrain, workers, skip_b
         Y.flush()
         P.flush()
         np.save(tmp / "E.npy", E)
+        if n_styles:
+            np.save(tmp / "S.npy", S)
         shutil.rmtree(parts)
         first_clip, _, _, _ = database.load_clip(clips_manifest[0]["path"], profile)
         names, parents = first_clip.names, first_clip.parents
         prof = profile or detect_profile(names)
         rig = prof.to_rig(names, parents, source_fps=round(bvh.read_bvh(clips_manifest[0]["path"]).fps, 3))
+        rig = rig.replace(styles=tuple(vocab))
+        nx += n_styles
         rig.check_dims(nx, ny, f"database {out}")
         norm = database.normalisation(X, Y, rig.joint_weights, rig.layout)
-        rig = measure(rig, X, Y)
+        rig = measure(rig, X, Y, S=S if n_styles else None)
         rig.save(tmp / "rig.json")
         for k2, v in norm.items():
             v.astype("<f4").tofile(tmp / f"{k2}.bin")
@@ -326,6 +352,7 @@ def _build_locked(out, inputs, clips, jobs_in, profile, terrain, workers, skip_b
             "mirror": mirror, "fps": 60.0, "phase_units": "cycles [0, 1)",
             "extend": extend, "extend_style": extend_style, "rows_extended": int(n_ext),
             "clips_extended": sum(bool(c.get("extended_windows")) for c in clips_manifest),
+            "styles": vocab,
             "clips": clips_manifest,
             "skipped": [{"path": p, "mirror": m, "error": e} for (p, m), e in bad],
             "git": info["git"], "versions": info["versions"],
@@ -363,16 +390,31 @@ def _main(argv=None):
     ap.add_argument("--extend-style", default="velocity", choices=list(database.EXTEND_STYLES),
                     help="how an extended window goes on past the clip: velocity (at its end "
                          "velocity), rest (standing still: synthetic starts and stops) or both")
+    style = ap.add_mutually_exclusive_group()
+    style.add_argument("--style-pattern", metavar="REGEX",
+                       help="each clip's style from its file name: a regular expression with a "
+                            "group (?P<style>...); 'bandai' = the Bandai dataset's "
+                            "dataset-N_content_STYLE_take.bvh")
+    style.add_argument("--style-labels", metavar="FILE",
+                       help="each clip's style from a JSON file {clip file name: style}")
     args = ap.parse_args(argv)
     profile = load_profile(args.profile) if args.profile else None
+    labels = None
+    if args.style_pattern:
+        pattern = BANDAI_PATTERN if args.style_pattern == "bandai" else args.style_pattern
+        labels = StyleLabels(pattern=pattern)
+    elif args.style_labels:
+        labels = labels_file(args.style_labels)
     t0 = time.perf_counter()
     man = build(args.bvh, args.out, profile=profile, mirror=args.mirror,
                 terrain=args.terrain, workers=max(1, args.workers), skip_bad=args.skip_bad,
                 progress=sys.stderr.isatty(), heightmaps=args.heightmaps, n_patches=args.patches,
-                extend=args.extend, extend_style=args.extend_style)
+                extend=args.extend, extend_style=args.extend_style, styles=labels)
     dt = time.perf_counter() - t0
     print(f"{len(man['clips'])} clips -> {man['rows']:,} rows (X {man['x_dim']}, Y {man['y_dim']}; "
           f"{man['rows_extended']:,} from extended windows) in {dt:.1f} s; wrote {args.out}")
+    if man["styles"]:
+        print(f"  styles: {', '.join(man['styles'])}")
     for c in man["clips"]:
         notes = "; ".join(c["notes"])
         print(f"  {Path(c['path']).name}{' (mirror)' if c['mirror'] else ''}: {c['rows']} rows, "

@@ -387,7 +387,8 @@ def normalisation(X, Y, joint_weights, layout: Layout):
     """Holden's Xmean/Xstd/Ymean/Ystd (train_pfnn.py).
 
     Means are per dimension. Stds are per dimension, then replaced by block means; the X
-    joint position and velocity blocks are further divided by (joint weight * 0.1).
+    joint position and velocity blocks are further divided by (joint weight * 0.1). A
+    style block (not Holden's) is one block, like the gaits.
     Works on memory-mapped arrays in chunks (float64 accumulation).
     """
     xm, xs = mean_std(X)
@@ -395,7 +396,9 @@ def normalisation(X, Y, joint_weights, layout: Layout):
     xb, yb = layout.x_blocks(), layout.y_blocks()
     w = np.repeat(np.asarray(joint_weights, np.float64), 3)
     for name, (a, b) in xb.items():
-        if name in ("traj_pos_x", "traj_pos_z", "traj_dir_x", "traj_dir_z", "gaits", "terrain"):
+        if a == b:  # no styles
+            continue
+        if name in ("traj_pos_x", "traj_pos_z", "traj_dir_x", "traj_dir_z", "gaits", "terrain", "style"):
             xs[a:b] = xs[a:b].mean()
         else:
             xs[a:b] = xs[a:b].mean() / (w * 0.1)

@@ -29,7 +29,7 @@ import typing
 from experiments.configs import base
 from pfnn_jax.base.errors import InputError
 
-PRESETS = ("default", "smoke", "paper", "neuranimation", "bandai")
+PRESETS = ("default", "smoke", "paper", "neuranimation", "bandai", "bandai-style")
 MAX_HIDDEN = 8192  # bounds of what a typo may cost (see check_config)
 MAX_SYNTH_MINUTES = 600
 
@@ -37,7 +37,7 @@ MAX_SYNTH_MINUTES = 600
 def load_preset(name: str) -> base.Config:
     if name not in PRESETS:
         raise InputError(f"unknown preset {name!r}; available: {', '.join(PRESETS)}")
-    return importlib.import_module(f"experiments.configs.{name}").get_config()
+    return importlib.import_module(f"experiments.configs.{name.replace('-', '_')}").get_config()
 
 
 def _field_type(cls, f):

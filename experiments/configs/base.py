@@ -20,6 +20,7 @@ class DataConfig:
     source: str = ""  # bandai preset: folder or .tar.xz of the clips ("" = ../shared or $PFNN_BANDAI)
     extend: str = "all"  # database built from a source: extended windows (off, short, all)
     extend_style: str = "both"  # ... past the clip ends: velocity, rest (synthetic start/stop) or both
+    styles: str = ""  # bandai source: "" none, "dataset-2" (7 styles as an input) or "all" (19)
     split_seed: int = -1  # clips held out for validation: -1 = by the training seed; >= 0 fixed
     # training rows kept (the ``data`` sweep; validation is never changed by these):
     mirrored: bool = True  # the mirrored clips (manifest ``mirror: true``)

@@ -109,25 +109,40 @@ def clip_folders(cache: Path, source: str = "") -> tuple[list[Path], str]:
     return folders, digest
 
 
-def database(cache: Path, source: str = "", *, extend: str = "all", extend_style: str = "both",
-             workers: int = 2) -> Path:
-    """The Bandai database folder (built on first use, see the module docstring)."""
-    from data_tools import build_database
+STYLE_SETS = {"": None, "dataset-2": ("dataset-2_",), "all": ("dataset-1_", "dataset-2_")}
 
+
+def database(cache: Path, source: str = "", *, extend: str = "all", extend_style: str = "both",
+             workers: int = 2, styles: str = "") -> Path:
+    """The Bandai database folder (built on first use, see the module docstring).
+    ``styles``: ``""`` (no style labels, every clip), ``dataset-2`` (dataset 2's clips, its
+    7 styles from the file names as a network input) or ``all`` (both datasets' clips,
+    their 19 style names)."""
+    from data_tools import build_database
+    from data_tools.styles import BANDAI_PATTERN, StyleLabels
+
+    if styles not in STYLE_SETS:
+        raise MissingData(f"data.styles {styles!r}: one of {', '.join(repr(k) for k in STYLE_SETS)}")
     folders, digest = clip_folders(Path(cache), source)
     code = hashlib.sha256(b"".join(p.read_bytes() for p in sorted((REPO / "data_tools").glob("*.py"))))
-    key = hashlib.sha256(f"{digest}:mirror:extend={extend}:{extend_style}:{code.hexdigest()}".encode())
-    key = key.hexdigest()[:12]
+    tag = f"{digest}:mirror:extend={extend}:{extend_style}:{code.hexdigest()}"
+    if styles:
+        tag += f":styles={styles}"
+    key = hashlib.sha256(tag.encode()).hexdigest()[:12]
     db = Path(cache) / f"bandai-db-{key}"
     if (db / "manifest.json").exists():
         return db
+    inputs = [str(f) for f in folders]
+    if styles:
+        prefixes = STYLE_SETS[styles]
+        inputs = [str(c) for f in folders for c in sorted(f.rglob("*.bvh")) if c.name.startswith(prefixes)]
     print(
-        f"building the Bandai database into {db} (mirrored, extend={extend}, style {extend_style}; "
-        "about a minute on 2 cores) ...",
+        f"building the Bandai database into {db} (mirrored, extend={extend}, style {extend_style}"
+        + (f", style labels of {styles}" if styles else "") + "; about a minute on 2 cores) ...",
         flush=True,
     )
     man = build_database.build(
-        [str(f) for f in folders],
+        inputs,
         db,
         mirror=True,
         extend=extend,
@@ -135,6 +150,7 @@ def database(cache: Path, source: str = "", *, extend: str = "all", extend_style
         workers=workers,
         skip_bad=True,
         progress=sys.stderr.isatty(),
+        styles=StyleLabels(pattern=BANDAI_PATTERN) if styles else None,
     )
     print(
         f"  {len(man['clips'])} clips -> {man['rows']:,} rows ({man['rows_extended']:,} from "

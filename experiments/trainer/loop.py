@@ -43,11 +43,11 @@ def train_and_evaluate(cfg: Config, out, *, cache=None, progress=None):
     cache = Path(cache) if cache else REPO / ".cache"
     if cfg.data.path:
         db = Path(cfg.data.path)
-    elif cfg.preset == "bandai" or cfg.data.source:
+    elif cfg.preset.startswith("bandai") or cfg.data.source:
         from experiments.data import bandai
 
         db = bandai.database(cache, cfg.data.source, extend=cfg.data.extend,
-                             extend_style=cfg.data.extend_style)
+                             extend_style=cfg.data.extend_style, styles=cfg.data.styles)
     else:
         db = default_database(cache, cfg.data.synth_minutes, cfg.data.synth_seed)
     X, Y, Pr, norm, ranges, digest, groups = load_database(db)

@@ -6,10 +6,12 @@ metrics and the numpy references) takes its offsets from :class:`Layout`, usuall
 ``rig.layout`` (:class:`pfnn_jax.body.rig.Rig`). Holden's 342 / 311 is the layout of his
 31-joint CMU skeleton.
 
-X (120 + 6 J + 36):  trajectory positions x (12), z (12), directions x (12), z (12) at
+X (120 + 6 J + 36 + S):  trajectory positions x (12), z (12), directions x (12), z (12) at
   frames i-60, i-50, ..., i+50 in the root frame of i; 6 gaits x 12 (stand, walk, jog,
   crouch, jump, bump); joint positions (3 J) and velocities (3 J) of frame i-1 in the
-  root frame of i-1; terrain heights at the 3 probes (right, centre, left) x 12.
+  root frame of i-1; terrain heights at the 3 probes (right, centre, left) x 12; then,
+  for a network trained with S styles (the Rig's ``styles``), the style as S weights
+  (one-hot in the data, blended at run time). Holden's layout has S = 0.
 Y (32 + 9 J):  root velocity x, z and angular velocity (frame i -> i+1), phase change,
   4 foot contacts (left heel, left toe, right heel, right toe), future trajectory
   positions x (6), z (6), directions x (6), z (6) at i+1, i+11, ..., i+51 in the root
@@ -30,19 +32,24 @@ N_CONTACTS = 4
 
 @dataclasses.dataclass(frozen=True)
 class Layout:
-    """Offsets of every block of X and Y for ``n_joints`` joints (static, hashable)."""
+    """Offsets of every block of X and Y for ``n_joints`` joints and ``n_styles`` styles
+    (static, hashable)."""
 
     n_joints: int
+    n_styles: int = 0
 
     def __post_init__(self):
         if not (isinstance(self.n_joints, int) and self.n_joints >= 1):
             raise ValueError(f"layout: n_joints must be a positive integer, got {self.n_joints!r}")
+        if not (isinstance(self.n_styles, int) and self.n_styles >= 0):
+            raise ValueError(f"layout: n_styles must be a non-negative integer, got {self.n_styles!r}")
 
     # --- X: block starts and the width, from x_blocks ------------------------------------
     x_joint_pos = property(lambda self: self.x_blocks()["joint_pos"][0])
     x_joint_vel = property(lambda self: self.x_blocks()["joint_vel"][0])
     x_terrain = property(lambda self: self.x_blocks()["terrain"][0])
-    x_dim = property(lambda self: self.x_blocks()["terrain"][1])
+    x_style = property(lambda self: self.x_blocks()["style"][0])
+    x_dim = property(lambda self: self.x_blocks()["style"][1])
 
     def x_gait(self, g: int, sample: int = N_TRAJ // 2) -> int:
         """Column of gait ``g`` at trajectory sample ``sample`` (6 = the current frame)."""
@@ -64,7 +71,7 @@ class Layout:
         j3 = 3 * self.n_joints
         blocks = _contiguous([("traj_pos_x", N_TRAJ), ("traj_pos_z", N_TRAJ), ("traj_dir_x", N_TRAJ),
                               ("traj_dir_z", N_TRAJ), ("gaits", 6 * N_TRAJ), ("joint_pos", j3),
-                              ("joint_vel", j3), ("terrain", 3 * N_TRAJ)])
+                              ("joint_vel", j3), ("terrain", 3 * N_TRAJ), ("style", self.n_styles)])
         return blocks
 
     def y_blocks(self) -> dict[str, tuple[int, int]]:
@@ -76,15 +83,16 @@ class Layout:
         return blocks
 
     @staticmethod
-    def from_dims(x_dim: int, y_dim: int, where: str = "network") -> Layout:
-        """The layout whose X / Y widths are (x_dim, y_dim); an error naming both otherwise."""
-        j, r = divmod(x_dim - 156, 6)
-        if r or j < 1 or Layout(j).y_dim != y_dim:
+    def from_dims(x_dim: int, y_dim: int, where: str = "network", n_styles: int = 0) -> Layout:
+        """The layout whose X / Y widths are (x_dim, y_dim) with ``n_styles`` styles; an
+        error naming both otherwise."""
+        j, r = divmod(x_dim - 156 - n_styles, 6)
+        if r or j < 1 or Layout(j, n_styles).y_dim != y_dim:
             raise ValueError(
                 f"{where}: X width {x_dim} and Y width {y_dim} are not Holden's layout "
-                "for any joint count (X = 156 + 6 J, Y = 32 + 9 J)"
+                f"for any joint count (X = 156 + 6 J + {n_styles} styles, Y = 32 + 9 J)"
             )
-        return Layout(j)
+        return Layout(j, n_styles)
 
 
 def _contiguous(widths):

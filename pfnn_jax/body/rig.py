@@ -13,14 +13,20 @@ from the hips' child to the head: the FABRIK chain of a head target), ``chest`` 
 the arms hang), ``head``; the facing joints are the upper arms and up-legs; the contact
 order is (left heel, left toe, right heel, right toe).
 
-Proportions, measured from the clips by :func:`measure` (``data_tools.build_database``
-does it) or, for Holden's CMU rig, his runtime constants: the in-contact heel and toe
-heights (``heel_stance``/``toe_stance``, cm above the ground), the foot length, the hips
-height, the data's walk and jog speeds (cm per 60 fps frame; the stick's run button goes
-from one to the other, Holden's 2.5 + 5 run), the source clips' frame rate, and
-``frames``: per joint, the root-space rotation of the data's mean pose (additive clip
-layers written in the character frame are turned into each joint's own frame with it;
-identity for rigs whose rest frames are the character frame, like Holden's CMU).
+Proportions, measured from the clips by :func:`data_tools.rig_measure.measure`
+(``data_tools.build_database`` does it) or, for Holden's CMU rig, his runtime constants:
+the in-contact heel and toe heights (``heel_stance``/``toe_stance``, cm above the
+ground), the foot length, the hips height, the data's walk and jog speeds (cm per 60 fps
+frame; the stick's run button goes from one to the other, Holden's 2.5 + 5 run), the
+source clips' frame rate, and ``frames``: per joint, the root-space rotation of the
+data's mean pose (additive clip layers written in the character frame are turned into
+each joint's own frame with it; identity for rigs whose rest frames are the character
+frame, like Holden's CMU).
+
+Styles: a network trained with styles (``build_database --style-pattern``) carries their
+names in ``styles``, the order of the style weights at the end of X (the layout's style
+block), and in ``style_speeds`` each style's (walk, jog) speed measured from its rows:
+the stick's speeds while that style is asked for. A rig without styles is Holden's layout.
 
 Units: centimetres, per 60 fps frame; quaternions (w, x, y, z); Y up, facing +Z.
 """
@@ -84,6 +90,8 @@ class Rig:
     jog_speed: float = 7.5  # ... with the run button held
     source_fps: float = 60.0
     frames: tuple[tuple[float, float, float, float], ...] | None = None
+    styles: tuple[str, ...] = ()  # the style block of X, in order (none: Holden's layout)
+    style_speeds: tuple[tuple[float, float], ...] | None = None  # (walk, jog) per style
 
     def __post_init__(self):
         from pfnn_jax.body.skeleton import Skeleton
@@ -104,6 +112,15 @@ class Rig:
             v = getattr(self, f)
             if not (np.isfinite(v) and (v >= 0 if f.endswith("stance") else v > 0)):
                 raise RigError(f"rig {self.name!r}: {f} must be a finite positive number, got {v!r}")
+        named = all(isinstance(n, str) and n for n in self.styles)
+        if len(set(self.styles)) != len(self.styles) or not named:
+            raise RigError(f"rig {self.name!r}: styles must be distinct non-empty names, got {self.styles!r}")
+        if self.style_speeds is not None:
+            ok = len(self.style_speeds) == len(self.styles) and all(
+                len(v) == 2 and all(np.isfinite(x) and x > 0 for x in v) for v in self.style_speeds)
+            if not ok:
+                raise RigError(f"rig {self.name!r}: style_speeds must be one (walk, jog) pair of "
+                               f"positive speeds per style ({len(self.styles)}), got {self.style_speeds!r}")
 
     # --- roles -----------------------------------------------------------------------
     @property
@@ -112,7 +129,20 @@ class Rig:
 
     @property
     def layout(self) -> Layout:
-        return Layout(self.n_joints)
+        return Layout(self.n_joints, len(self.styles))
+
+    def style_index(self, name: str, where: str = "style") -> int:
+        """The column of style ``name`` in the style block; RigError listing the styles."""
+        if name not in self.styles:
+            have = ", ".join(self.styles) if self.styles else "none: it was trained without styles"
+            raise RigError(f"{where}: rig {self.name!r} has no style {name!r} (styles: {have})")
+        return self.styles.index(name)
+
+    def speeds_of_styles(self) -> np.ndarray:
+        """(S, 2) walk and jog speed of each style (the rig's own where not measured)."""
+        if self.style_speeds is not None:
+            return np.asarray(self.style_speeds, np.float32).reshape(len(self.styles), 2)
+        return np.tile(np.float32([self.walk_speed, self.jog_speed]), (len(self.styles), 1))
 
     @property
     def hips(self) -> int:
@@ -201,7 +231,8 @@ class Rig:
         lay = self.layout
         if (x_dim, y_dim) != (lay.x_dim, lay.y_dim):
             raise RigError(
-                f"{where}: rig {self.name!r} ({self.n_joints} joints) needs X {lay.x_dim} / "
+                f"{where}: rig {self.name!r} ({self.n_joints} joints, {len(self.styles)} styles) "
+                f"needs X {lay.x_dim} / "
                 f"Y {lay.y_dim}, but the network has X {x_dim} / Y {y_dim}"
             )
 
@@ -235,6 +266,12 @@ class Rig:
             kw["joint_weights"] = tuple(float(w) for w in kw["joint_weights"])
             if kw.get("frames") is not None:
                 kw["frames"] = tuple(tuple(float(x) for x in q) for q in kw["frames"])
+            if "styles" in kw:
+                if not isinstance(kw["styles"], list):
+                    raise RigError(f"{where}: 'styles' must be a list of names")
+                kw["styles"] = tuple(str(n) for n in kw["styles"])
+            if kw.get("style_speeds") is not None:
+                kw["style_speeds"] = tuple(tuple(float(x) for x in v) for v in kw["style_speeds"])
             for f in PROPORTIONS:
                 if f in kw:
                     kw[f] = float(kw[f])

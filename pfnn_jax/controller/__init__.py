@@ -22,8 +22,9 @@ from pfnn_jax.controller.spec import (
     ControllerState,
     initial_state,
     make_spec,
+    style_weights,
 )
 from pfnn_jax.controller.stepper import Stepper
 
 __all__ = ["LENGTH", "NOW", "Control", "ControllerSpec", "ControllerState", "Stepper", "initial_state",
-           "make_spec", "mix_directions", "mix_yaws", "rollout", "step"]
+           "make_spec", "mix_directions", "mix_yaws", "rollout", "step", "style_weights"]

@@ -59,6 +59,23 @@ def mix_directions(x, y, a):
     return jnp.stack([jnp.sin(yaw), jnp.zeros_like(yaw), jnp.cos(yaw)], -1)
 
 
+def _next_style(spec: ControllerSpec, style, want):
+    """The style weights moved towards ``want`` by at most ``spec.style_rate`` each (none
+    asked for, or no styles: unchanged)."""
+    if want is None or style.shape[-1] == 0:
+        return style
+    return style + jnp.clip(want - style, -spec.style_rate, spec.style_rate)
+
+
+def _speeds(rig, style):
+    """The stick's (walk, jog) speeds, cm/frame: the rig's, or its styles' blended by the
+    style weights."""
+    if not rig.styles:
+        return rig.walk_speed, rig.jog_speed
+    blended = style @ rig.speeds_of_styles()
+    return blended[0], blended[1]
+
+
 def network_output(spec: ControllerSpec, x, ph):
     """Y (denormalised) for X at phase ``ph``: any model kind evaluated exactly
     (:func:`pfnn_jax.models.baselines.forward`), or a PFNN through Holden's precomputed
@@ -89,7 +106,9 @@ def step(spec: ControllerSpec, state: ControllerState, control: Control, terrain
     with jax.named_scope("1_stick"):
         cam = control.camera_dir * jnp.array([1.0, 0.0, 1.0])
         cam = unit(cam)
-        speed = rig.walk_speed + (rig.jog_speed - rig.walk_speed) * control.run
+        style = _next_style(spec, state.style, control.style)
+        walk_speed, jog_speed = _speeds(rig, style)
+        speed = walk_speed + (jog_speed - walk_speed) * control.run
         vel_new = speed * rotate_yaw(yaw_of(cam), jnp.array([control.move[0], 0.0, control.move[1]]))
         target_vel = state.target_vel + spec.velocity_smooth * (vel_new - state.target_vel)
         strafe = state.strafe + spec.strafe_smooth * (control.strafe - state.strafe)
@@ -171,7 +190,7 @@ def step(spec: ControllerSpec, state: ControllerState, control: Control, terrain
         h_l = probe_h[n_fut + n_idx:] - root_h
         x = jnp.concatenate([traj_x_cs, traj_z_cs, dir_x_cs, dir_z_cs,
                              gait_in.reshape(-1), joint_pos_cs.reshape(-1), joint_vel_cs.reshape(-1),
-                             h_r, h_c, h_l])
+                             h_r, h_c, h_l, style])
     with jax.named_scope("6_network"):
         y_out = network_output(spec, x, state.phase)  # Y, denormalised
 
@@ -227,7 +246,7 @@ def step(spec: ControllerSpec, state: ControllerState, control: Control, terrain
     new_state = ControllerState(
         **traj, traj_gait_by_kind=gait, traj_height=heights,
         target_vel=target_vel, target_dir=target_dir, strafe=strafe, crouch=crouch,
-        phase=new_phase, joint_pos=joint_pos, joint_vel=vel, joint_rot=rot, foot=foot)
+        phase=new_phase, joint_pos=joint_pos, joint_vel=vel, joint_rot=rot, foot=foot, style=style)
     parents = np.maximum(np.asarray(rig.parents), 0)
     lrot = jnp.concatenate([out_rot[:1], quat.quat_inv_mul(out_rot[parents[1:]], out_rot[1:])])
     pose = {"gpos": out_pos, "grot": out_rot, "lrot": lrot, "gpos_raw": joint_pos, "grot_raw": rot,

@@ -46,6 +46,9 @@ class ControllerSpec:
     crouch_smooth: float = dataclasses.field(default=0.9, metadata={"static": True})
     gait_smooth: float = dataclasses.field(default=0.1, metadata={"static": True})
     joint_smooth: float = dataclasses.field(default=0.5, metadata={"static": True})
+    # a network with styles: the style weights move towards the stick's style by at most
+    # this much a frame, so a switch from one style to another takes 0.5 s at 60 fps
+    style_rate: float = dataclasses.field(default=1.0 / 30.0, metadata={"static": True})
     use_foot_ik: bool = dataclasses.field(default=True, metadata={"static": True})
     ik: foot_ik.FootIKConfig = dataclasses.field(default=foot_ik.FootIKConfig(),
                                                  metadata={"static": True})
@@ -115,7 +118,8 @@ class ControllerState:
     ``traj_pos_by_axis`` / ``traj_dir_by_axis`` (..., 3, 120) the stacked one.
     traj_height (120,), target_vel (3,), target_dir (3,),
     strafe (), crouch (), phase () radians, joint_pos (J, 3), joint_vel (J, 3) world,
-    joint_rot (J, 4) global rotations, foot: the foot-lock state (:class:`FootIKState`).
+    joint_rot (J, 4) global rotations, foot: the foot-lock state (:class:`FootIKState`),
+    style (S,) the style weights the network is given (S = 0 without styles).
     """
 
     traj_x: jax.Array
@@ -135,6 +139,7 @@ class ControllerState:
     joint_vel: jax.Array
     joint_rot: jax.Array
     foot: foot_ik.FootIKState
+    style: jax.Array
 
     @property
     def traj_pos_by_axis(self) -> jax.Array:
@@ -168,7 +173,9 @@ class Control:
     """Stick input: move (2,) in [-1, 1] (x right, y forward, camera frame), camera_dir
     (3,) horizontal, run in [0, 1] (Holden's right trigger: speed walk + (jog - walk) run
     cm/frame with the rig's speeds, 2.5 + 5 run for Holden's; jog gait when > 0), strafe
-    in [0, 1], crouch target 0/1, responsive 0/1."""
+    in [0, 1], crouch target 0/1, responsive 0/1; style (S,) the style weights asked for
+    (a one-hot row of the rig's ``styles``; None keeps the character's style), for a
+    network trained with styles."""
 
     move: jax.Array
     camera_dir: jax.Array
@@ -176,24 +183,33 @@ class Control:
     strafe: jax.Array
     crouch: jax.Array
     responsive: jax.Array
+    style: jax.Array | None = None
 
     @staticmethod
     def make(move=(0.0, 0.0), camera_dir=(0.0, 0.0, 1.0), run=0.0, strafe=0.0, crouch=0.0,
-             responsive=0.0):
+             responsive=0.0, style=None):
         f = host.to_device
-        return Control(f(move), f(camera_dir), f(run), f(strafe), f(crouch), f(responsive))
+        return Control(f(move), f(camera_dir), f(run), f(strafe), f(crouch), f(responsive),
+                       None if style is None else f(style))
+
+
+def style_weights(rig: Rig, name: str, where: str = "style") -> np.ndarray:
+    """(S,) the one-hot style weights of style ``name`` of ``rig`` (for ``Control.style``)."""
+    return np.eye(len(rig.styles), dtype=np.float32)[rig.style_index(name, where)]
 
 
 
-def initial_state(spec: ControllerSpec, position=(0.0, 0.0, 0.0), terrain: Heightmap | None = None):
+def initial_state(spec: ControllerSpec, position=(0.0, 0.0, 0.0), terrain: Heightmap | None = None,
+                  style: int = 0):
     """Holden's reset: every trajectory point at ``position`` facing +Z, standing, phase 0,
-    the pose of Ymean placed at the root. One jitted computation: run eagerly, its few
-    dozen operations would each compile and keep an executable resident."""
-    return _initial_state(spec, host.to_device(position), terrain)
+    the pose of Ymean placed at the root; a network with styles starts in its style number
+    ``style`` (of ``rig.styles``). One jitted computation: run eagerly, its few dozen
+    operations would each compile and keep an executable resident."""
+    return _initial_state(spec, host.to_device(position), terrain, jnp.int32(style))
 
 
 @jax.jit
-def _initial_state(spec, position, terrain):
+def _initial_state(spec, position, terrain, style):
     pos = position
     if terrain is not None:
         pos = pos.at[1].set(terrain.sample(pos[0], pos[2]))
@@ -208,6 +224,7 @@ def _initial_state(spec, position, terrain):
         target_dir=jnp.array([0.0, 0.0, 1.0]), strafe=jnp.float32(0.0),
         crouch=jnp.float32(0.0), phase=jnp.float32(0.0), joint_pos=jp,
         joint_vel=jnp.zeros((J, 3)), joint_rot=quat.identity((J,)),
-        foot=foot_ik.initial_state(spec.ik, jp))
+        foot=foot_ik.initial_state(spec.ik, jp),
+        style=jax.nn.one_hot(style, len(spec.rig.styles), dtype=jnp.float32))
 
 

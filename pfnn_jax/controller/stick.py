@@ -14,8 +14,11 @@ JSON format (``from_json``)::
               {"t": 4.0, "move": [0, 0]}]}
 
 Key fields: ``t`` seconds (increasing, the first at 0), ``move`` [x, y] in [-1, 1],
-``run``, ``strafe``, ``crouch``, ``responsive`` in [0, 1], ``camera`` [x, z]; a field a
-key leaves out keeps its previous value. Unknown fields are errors naming the key.
+``run``, ``strafe``, ``crouch``, ``responsive`` in [0, 1], ``camera`` [x, z], and for a
+network trained with styles ``style``, one of its rig's style names (held until the next
+key that names one; the frames before the first such key take that first style; the
+controller blends a switch over 0.5 s); a field a key leaves out keeps its previous
+value. Unknown fields are errors naming the key.
 """
 
 from __future__ import annotations
@@ -31,7 +34,7 @@ FPS = 60
 FIELDS = ("move", "run", "strafe", "crouch", "responsive", "camera")
 
 
-def _control(move, run=0.0, strafe=0.0, crouch=0.0, responsive=0.0, camera=None):
+def _control(move, run=0.0, strafe=0.0, crouch=0.0, responsive=0.0, camera=None, style=None):
     move = np.asarray(move, np.float32)
     t = move.shape[0]
     full = lambda v: np.broadcast_to(np.asarray(v, np.float32), (t,)).copy()
@@ -41,7 +44,19 @@ def _control(move, run=0.0, strafe=0.0, crouch=0.0, responsive=0.0, camera=None)
     else:
         camera = np.asarray(camera, np.float32)
         cam[:, 0], cam[:, 2] = camera[:, 0], camera[:, 1]
-    return Control.make(move, cam, full(run), full(strafe), full(crouch), full(responsive))
+    if style is not None:
+        style = np.broadcast_to(np.asarray(style, np.float32), (t, np.shape(style)[-1])).copy()
+    return Control.make(move, cam, full(run), full(strafe), full(crouch), full(responsive), style)
+
+
+def with_style(control: Control, style) -> Control:
+    """``control`` (leaves (T, ...)) asking for the style weights ``style``: (S,) for every
+    frame, or (T, S) frame by frame."""
+    import dataclasses
+
+    t = np.shape(control.move)[0]
+    style = np.broadcast_to(np.asarray(style, np.float32), (t, np.shape(style)[-1])).copy()
+    return dataclasses.replace(control, style=Control.make(style=style).style)
 
 
 def walk_forward(frames):
@@ -90,8 +105,9 @@ RANGES = {"move": (-1.0, 1.0), "run": (0.0, 1.0), "strafe": (0.0, 1.0), "crouch"
           "responsive": (0.0, 1.0), "camera": (-1e6, 1e6)}  # the stick's own ranges
 
 
-def from_json(path, frames):
-    """Timed stick values from a JSON file (format in the module docstring)."""
+def from_json(path, frames, styles: tuple[str, ...] = ()):
+    """Timed stick values from a JSON file (format in the module docstring); ``styles``:
+    the network's style names (its rig's ``styles``), which a key's ``style`` must be one of."""
     path = Path(path)
     spec = read_json(path, "the control file")
     if not isinstance(spec, dict) or not isinstance(spec.get("keys"), list) or not spec["keys"]:
@@ -109,22 +125,28 @@ def from_json(path, frames):
     dims = {"move": 2, "camera": 2}
     cur = {"move": [0.0, 0.0], "run": 0.0, "strafe": 0.0, "crouch": 0.0, "responsive": 0.0,
            "camera": [0.0, 1.0]}
-    times, rows = [], []
+    times, rows, style_keys = [], [], []
     for i, key in enumerate(spec["keys"]):
         where = f"{path}: keys[{i}]"
         if not isinstance(key, dict) or "t" not in key:
             raise InputError(f"{where}: each key is an object with a time 't'")
-        bad = set(key) - set(FIELDS) - {"t"}
+        bad = set(key) - set(FIELDS) - {"t", "style"}
         if bad:
-            raise InputError(f"{where}: unknown field(s) {sorted(bad)}; known: t, {', '.join(FIELDS)}")
+            raise InputError(f"{where}: unknown field(s) {sorted(bad)}; known: t, {', '.join(FIELDS)}, style")
         t = key["t"]
         if isinstance(t, bool) or not isinstance(t, (int, float)) or not np.isfinite(t):
             raise InputError(f"{where}: 't' must be a finite number of seconds, got {t!r}")
         t = float(t)
         if (i == 0 and t != 0.0) or (times and t <= times[-1]):
             raise InputError(f"{where}: times must start at 0 and increase (t={t})")
+        if "style" in key:
+            if key["style"] not in styles:
+                have = ", ".join(styles) if styles else "none: the network was trained without styles"
+                raise InputError(f"{where}: style {key['style']!r} is not one of the network's "
+                                 f"styles ({have})")
+            style_keys.append((t, styles.index(key["style"])))
         for name, value in key.items():
-            if name == "t":
+            if name in ("t", "style"):
                 continue
             lo, hi = RANGES[name]
             want = f"a list of {dims[name]} numbers" if name in dims else "a number"
@@ -151,13 +173,19 @@ def from_json(path, frames):
         vals = rows[np.clip(np.searchsorted(times, ft, side="right") - 1, 0, len(times) - 1)]
     move, run, strf, crouch, resp, cam = (vals[:, 0:2], vals[:, 2], vals[:, 3], vals[:, 4],
                                           vals[:, 5], vals[:, 6:8])
-    return _control(np.clip(move, -1, 1), run, strf, crouch, resp, cam)
+    style = None
+    if style_keys:
+        st, si = np.asarray([k[0] for k in style_keys]), np.asarray([k[1] for k in style_keys])
+        which = si[np.clip(np.searchsorted(st, ft, side="right") - 1, 0, len(si) - 1)]
+        style = np.eye(len(styles), dtype=np.float32)[which]
+    return _control(np.clip(move, -1, 1), run, strf, crouch, resp, cam, style)
 
 
-def get(name_or_path, frames):
-    """A named script (see ``SCRIPTS``) or a JSON file path."""
+def get(name_or_path, frames, styles: tuple[str, ...] = ()):
+    """A named script (see ``SCRIPTS``) or a JSON file path (``styles``: the network's
+    style names, for a file whose keys name styles)."""
     if name_or_path in SCRIPTS:
         return SCRIPTS[name_or_path](frames)
     if str(name_or_path).endswith(".json"):
-        return from_json(name_or_path, frames)
+        return from_json(name_or_path, frames, styles)
     raise InputError(f"unknown control {name_or_path!r}: one of {', '.join(SCRIPTS)} or a .json file")

@@ -1,0 +1,183 @@
+"""Styles as a network input: the labels (file-name pattern, labels file), the database's
+style block and ``S.npy``, the Rig's vocabulary and per-style speeds, the controller's
+style blending and speeds, and styled stick files."""
+
+import json
+
+import jax
+import numpy as np
+import pytest
+
+from data_tools import build_database, synth
+from data_tools.styles import BANDAI_PATTERN, StyleLabels, labels_file
+from pfnn_jax import controller
+from pfnn_jax.base.errors import InputError
+from pfnn_jax.body.layout import Layout
+from pfnn_jax.body.rig import CMU31, Rig, RigError
+from pfnn_jax.controller import stick
+from pfnn_jax.geometry.terrain import Heightmap
+from pfnn_jax.models import network
+
+
+@pytest.fixture(scope="module")
+def synth_clips(tmp_path_factory):
+    out = tmp_path_factory.mktemp("styles") / "synth"
+    synth.write_dataset(out, minutes=1.0, seed=3, clip_seconds=30)
+    return out
+
+
+def test_the_bandai_pattern_reads_the_style_of_each_file_name():
+    labels = StyleLabels(pattern=BANDAI_PATTERN)
+    assert labels.style_of("x/dataset-2_walk-turn-left_elderly_012.bvh") == "elderly"
+    assert labels.style_of("dataset-1_walk_not-confident_001.bvh") == "not-confident"
+    assert labels.style_of("dataset-2_raise-up-both-hands_normal_003.bvh") == "normal"
+    with pytest.raises(InputError, match="walk_01.bvh: the file name does not match"):
+        labels.style_of("walk_01.bvh")
+    with pytest.raises(InputError, match="named group"):
+        StyleLabels(pattern=r"dataset-\d")
+    with pytest.raises(InputError, match="not a regular expression"):
+        StyleLabels(pattern="(")
+
+
+def test_a_labels_file_maps_file_names_or_stems_and_names_its_mistakes(tmp_path):
+    f = tmp_path / "styles.json"
+    f.write_text(json.dumps({"a.bvh": "proud", "b": "sad"}))
+    labels = labels_file(f)
+    assert labels.style_of("clips/a.bvh") == "proud" and labels.style_of("b.bvh") == "sad"
+    with pytest.raises(InputError, match="c.bvh: not in the style labels file"):
+        labels.style_of("c.bvh")
+    f.write_text(json.dumps({"a.bvh": 3}))
+    with pytest.raises(InputError, match="clip 'a.bvh': the style must be a non-empty name"):
+        labels_file(f)
+    f.write_text("[1, 2]")
+    with pytest.raises(InputError, match="JSON object"):
+        labels_file(f)
+
+
+def test_the_layout_puts_the_style_block_last():
+    lay = Layout(31, 7)
+    assert lay.x_dim == 342 + 7 and lay.x_style == 342 and lay.y_dim == 311
+    assert lay.x_blocks()["style"] == (342, 349)
+    assert Layout.from_dims(349, 311, n_styles=7) == lay
+    assert Layout(31).x_blocks()["style"] == (342, 342)  # Holden's: an empty block
+
+
+def test_a_rig_carries_its_styles_and_their_speeds(tmp_path):
+    rig = CMU31.replace(styles=("a", "b"), style_speeds=((2.0, 6.0), (1.0, 3.0)))
+    back = Rig.load(rig.save(tmp_path / "rig.json"))
+    assert back == rig and back.layout == Layout(31, 2)
+    np.testing.assert_array_equal(back.speeds_of_styles(), [[2.0, 6.0], [1.0, 3.0]])
+    assert rig.style_index("b") == 1
+    with pytest.raises(RigError, match="has no style 'c' \\(styles: a, b\\)"):
+        rig.style_index("c")
+    with pytest.raises(RigError, match="no style 'a' \\(styles: none"):
+        CMU31.style_index("a")
+    with pytest.raises(RigError, match="distinct"):
+        CMU31.replace(styles=("a", "a"))
+    with pytest.raises(RigError, match="style_speeds"):
+        CMU31.replace(styles=("a", "b"), style_speeds=((2.0, 6.0),))
+    with pytest.raises(RigError, match="needs X 344"):
+        rig.check_dims(342, 311, "network")
+
+
+def test_build_database_with_style_labels(synth_clips, tmp_path):
+    clips = [str(synth_clips / "clip000.bvh"), str(synth_clips / "clip001.bvh")]
+    labels = tmp_path / "styles.json"
+    labels.write_text(json.dumps({"clip000": "slow", "clip001": "brisk"}))
+    out = tmp_path / "db"
+    rc = build_database.main(["--bvh", *clips, "--out", str(out), "--style-labels", str(labels)])
+    assert rc == 0
+    man = json.loads((out / "manifest.json").read_text())
+    rig = Rig.load(out / "rig.json")
+    X, S = np.load(out / "X.npy"), np.load(out / "S.npy")
+    assert man["styles"] == ["brisk", "slow"] and rig.styles == ("brisk", "slow")
+    assert X.shape[1] == man["x_dim"] == rig.layout.x_dim == Layout(31).x_dim + 2
+    assert len(rig.style_speeds) == 2 and all(w > 0 and j > w for w, j in rig.style_speeds)
+    for clip in man["clips"]:  # the style block is the clip's one-hot, and S its index
+        a, b = clip["row_range"]
+        k = man["styles"].index(clip["style"])
+        np.testing.assert_array_equal(S[a:b], k)
+        np.testing.assert_array_equal(X[a:b, -2:], np.eye(2)[k][None].repeat(b - a, 0))
+    assert set(S.tolist()) == {0, 1}
+    xstd = np.fromfile(out / "Xstd.bin", "<f4")
+    assert xstd.shape == (X.shape[1],) and np.all(np.isfinite(xstd)) and np.all(xstd > 0)
+    # the same clips without labels: Holden's layout, no S.npy
+    plain = tmp_path / "plain"
+    assert build_database.main(["--bvh", *clips, "--out", str(plain)]) == 0
+    assert not (plain / "S.npy").exists() and Rig.load(plain / "rig.json").styles == ()
+    np.testing.assert_array_equal(np.load(plain / "X.npy"), X[:, :-2])
+
+
+def test_a_clip_without_a_style_is_one_line_and_exit_2(synth_clips, tmp_path, capsys):
+    rc = build_database.main(["--bvh", str(synth_clips / "clip000.bvh"), "--out", str(tmp_path / "db"),
+                              "--style-pattern", "bandai"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "clip000.bvh: the file name does not match --style-pattern" in err
+    assert len(err.strip().splitlines()) == 1 and not (tmp_path / "db").exists()
+
+
+def _styled_spec(speeds=((2.0, 6.0), (1.0, 3.0), (3.0, 8.0))):
+    rig = CMU31.replace(styles=("a", "b", "c"), style_speeds=speeds)
+    lay = rig.layout
+    params = jax.tree_util.tree_map(
+        np.asarray, network.init_pfnn(jax.random.PRNGKey(0), (lay.x_dim, 32, 32, lay.y_dim)))
+    norm = {"Xmean": np.zeros(lay.x_dim, np.float32), "Xstd": np.ones(lay.x_dim, np.float32),
+            "Ymean": np.zeros(lay.y_dim, np.float32), "Ystd": np.ones(lay.y_dim, np.float32)}
+    return controller.make_spec(params, norm, rig=rig)
+
+
+def test_a_style_switch_blends_over_half_a_second_and_the_speed_follows():
+    spec = _styled_spec()
+    state = controller.initial_state(spec, style=1)
+    np.testing.assert_array_equal(state.style, [0, 1, 0])
+    ctl = stick.with_style(stick.walk_forward(90), controller.style_weights(spec.rig, "c"))
+    roll = jax.jit(controller.rollout)
+    final, poses = roll(spec, state, ctl, Heightmap.flat())
+    # the weights, frame by frame: state k is after k + 1 steps
+    styles = []
+    st = state
+    step = jax.jit(controller.step)
+    for t in range(40):
+        st, _ = step(spec, st, jax.tree_util.tree_map(lambda a, t=t: a[t], ctl), Heightmap.flat())
+        styles.append(np.asarray(st.style))
+    styles = np.array(styles)
+    np.testing.assert_allclose(styles.sum(1), 1.0, atol=1e-5)
+    assert np.all(np.diff(styles[:, 2]) >= -1e-7) and np.all(np.diff(styles[:, 1]) <= 1e-7)
+    np.testing.assert_allclose(styles[0], [0, 1 - 1 / 30, 1 / 30], atol=1e-6)
+    assert styles[28, 2] < 1.0 and styles[29, 2] == pytest.approx(1.0)  # 30 frames: 0.5 s
+    np.testing.assert_allclose(np.asarray(final.style), [0, 0, 1], atol=1e-6)
+    # the stick's walk speed is the style's: 3.0 cm/frame once the switch is done
+    assert np.linalg.norm(np.asarray(poses["target_vel"])[-1]) == pytest.approx(3.0, rel=1e-4)
+    # no style asked for: the character keeps its own
+    plain = stick.walk_forward(20)
+    kept, poses = roll(spec, state, plain, Heightmap.flat())
+    np.testing.assert_array_equal(np.asarray(kept.style), [0, 1, 0])
+    assert np.linalg.norm(np.asarray(poses["target_vel"])[-1]) == pytest.approx(1.0, rel=1e-4)
+
+
+def test_the_style_weights_reach_the_network_input():
+    """Two styles give different poses from the same start: the block is read."""
+    spec = _styled_spec()
+    roll = jax.jit(controller.rollout)
+    ctl = stick.walk_forward(10)
+    a = roll(spec, controller.initial_state(spec, style=0), ctl, Heightmap.flat())[1]["gpos"]
+    b = roll(spec, controller.initial_state(spec, style=2), ctl, Heightmap.flat())[1]["gpos"]
+    assert np.abs(np.asarray(a) - np.asarray(b)).max() > 1e-3
+
+
+def test_stick_files_name_styles(tmp_path):
+    f = tmp_path / "walk.json"
+    f.write_text(json.dumps({"keys": [{"t": 0, "move": [0, 1]}, {"t": 1, "style": "b"},
+                                      {"t": 2, "style": "a"}]}))
+    ctl = stick.from_json(f, 180, ("a", "b"))
+    style = np.asarray(ctl.style)
+    assert style.shape == (180, 2)
+    np.testing.assert_array_equal(style[:120], np.tile([0, 1], (120, 1)))  # before t=1: the first style
+    np.testing.assert_array_equal(style[120:], np.tile([1, 0], (60, 1)))
+    assert stick.from_json(tmp_path / "walk.json", 10, ("a", "b")).move.shape == (10, 2)
+    with pytest.raises(InputError, match="keys\\[1\\]: style 'b' is not one of the network's styles \\(a\\)"):
+        stick.from_json(f, 10, ("a",))
+    with pytest.raises(InputError, match="trained without styles"):
+        stick.from_json(f, 10)
+    assert stick.from_json(f.parent / "walk.json", 10, ("a", "b")).style is not None
+    assert stick.walk_forward(10).style is None
