@@ -1,7 +1,7 @@
 """The seed paper's playground: a PFNN character opens a door, sits on two chairs, pushes a
 box and walks over rough ground, with no retraining (IK rigs and keyframe clips).
 
-    python -m experiments.demo_scene --out runs/demo_scene [--weights DIR] [--frames N]
+    python -m experiments.demo_scene --out runs/demo_scene [--weights DIR] [--frames N] [--style NAME]
 
 ``--weights``: an export folder of ``experiments.train_pfnn`` (default ``runs/default/export``
 when present) or Holden's ``../shared/pfnn-release/network``. Writes into ``--out``:
@@ -72,6 +72,7 @@ def _main(argv=None):
     ap.add_argument("--out", default="runs/demo_scene")
     ap.add_argument("--weights", default=None, help="export folder or Holden-format folder")
     ap.add_argument("--frames", type=int, default=3600)
+    ap.add_argument("--style", default=None, help="the style of a network trained with styles")
     args = ap.parse_args(argv)
     weights = args.weights
     if weights is None:
@@ -97,7 +98,8 @@ def _main(argv=None):
     objects, interactions, waypoints = playground(terrain, rig)
     cspec = controller.make_spec(params, norm, rig=rig)
     spec, ost = scene.make_scene(cspec, terrain, objects, interactions)
-    state = scene.initial_state(spec, ost, [[45.0, 0.0, 0.0]])
+    style = 0 if args.style is None else rig.style_index(args.style, "--style")
+    state = scene.initial_state(spec, ost, [[45.0, 0.0, 0.0]], style=style)
     box_i = spec.names.index("box")
     box0 = np.asarray(state.box_pos)[box_i]
     mem.mark("network, terrain and scene built")

@@ -2,12 +2,15 @@
 
     python -m experiments.play --weights ../shared/pfnn-release/network --control circle \\
         --frames 1200 --out runs/play-circle [--terrain flat|slope|steps|noise|FILE.txt] \\
-        [--mode cubic|holden_cubic|linear|constant] [--no-ik]
+        [--mode cubic|holden_cubic|linear|constant] [--no-ik] [--style NAME]
 
 ``--weights`` is an export folder of ``experiments.train_pfnn`` (``<out>/export``) or a
 folder of Holden's binaries (``W0_000.bin``..., ``Xmean.bin``...). ``--control`` is one
 of walk_forward, jog_forward, circle, zigzag, stop_and_go, crouch_walk, strafe, or a
-JSON file of timed stick values (format: ``pfnn_jax/controller/stick.py``).
+JSON file of timed stick values (format: ``pfnn_jax/controller/stick.py``; for a network
+trained with styles its keys may name styles). ``--style NAME``: for a network trained
+with styles (``--preset bandai-style``), the style the character starts in and is asked
+for wherever the control does not name one.
 
 Writes into ``--out``:
 
@@ -16,7 +19,7 @@ Writes into ``--out``:
   Forward -Z, Up Y, the defaults);
 * ``trace.npz``: per frame ``root_pos`` (T, 3), ``facing`` (T, 3), ``phase`` (T,),
   ``contacts`` (T, 4), ``lock`` (T, 2), ``gpos`` (T, J, 3) after foot IK and
-  ``gpos_raw`` before it, ``target_vel`` (T, 3);
+  ``gpos_raw`` before it, ``target_vel`` (T, 3), ``style`` (T, S) the style weights;
 * ``viewer.html``: a self-contained page that plays the run (open it in a browser);
 * ``metrics.json``: foot skating, contact height error, penetration, speed tracking,
   bone-length error, non-finite frames, cadence, timing and peak memory (RSS), plus
@@ -62,6 +65,7 @@ def parse_args(argv=None):
     ap.add_argument("--mode", default="cubic", choices=("cubic", "holden_cubic", "linear", "constant"))
     ap.add_argument("--no-ik", action="store_true", help="show the network's pose without foot IK")
     ap.add_argument("--quiet", action="store_true", help="no progress bar")
+    ap.add_argument("--style", default=None, help="a style of a network trained with styles")
     args = ap.parse_args(argv)
     if args.frames < 2:
         ap.error(f"--frames must be at least 2, got {args.frames}")
@@ -103,11 +107,16 @@ def _main(argv=None):
     inputs = [p for p in (args.weights, args.control, args.terrain) if Path(p).exists()]
     outputs.claim(out, "play", inputs, recognise=_earlier_play, create=False)
     params, norm, info = export.load_network(args.weights)
-    controls = stick.get(args.control, args.frames)
-    terr = terrain_lib.load(args.terrain)
     rig = info["rig"]
+    controls = stick.get(args.control, args.frames, rig.styles)
+    start_style = 0
+    if args.style is not None:
+        start_style = rig.style_index(args.style, "--style")
+        if controls.style is None:
+            controls = stick.with_style(controls, controller.style_weights(rig, args.style))
+    terr = terrain_lib.load(args.terrain)
     spec = controller.make_spec(params, norm, mode=args.mode, rig=rig, use_foot_ik=not args.no_ik)
-    state = controller.initial_state(spec, terrain=terr)
+    state = controller.initial_state(spec, terrain=terr, style=start_style)
     mem.mark("network, controls and terrain loaded")
     t0 = time.perf_counter()
     first = {}
@@ -144,7 +153,7 @@ def _write_outputs(out, args, argv, poses, terr, rig, info, seconds, startup=Non
     trace = {"root_pos": poses["root_pos"], "facing": poses["root_dir"], "phase": poses["phase"],
              "contacts": poses["contacts"], "lock": poses["lock"], "gpos": poses["gpos"],
              "gpos_raw": poses["gpos_raw"], "target_vel": poses["target_vel"]}
-    np.savez_compressed(out / "trace.npz", **trace)
+    np.savez_compressed(out / "trace.npz", **trace, style=poses["style"])
     m = metrics.summarize(trace, terr, rig)
     finite = np.isfinite(poses["gpos"]).all(axis=(1, 2)) & np.isfinite(poses["grot"]).all(axis=(1, 2))
     first_bad = int(np.argmin(finite)) if not finite.all() else None
@@ -156,7 +165,8 @@ def _write_outputs(out, args, argv, poses, terr, rig, info, seconds, startup=Non
     write_viewer(out / "viewer.html", gpos=poses["gpos"][:max(n_ok, 1)],
                  rig=rig, root_pos=poses["root_pos"][:max(n_ok, 1)],
                  contacts=poses["contacts"], lock=poses["lock"], phase=poses["phase"], terrain=terr,
-                 title=f"{args.control} on {Path(args.terrain).name} ({args.mode})")
+                 title=f"{args.control} on {Path(args.terrain).name} ({args.mode})"
+                       + (f", {args.style}" if args.style else ""))
     m["timing"] = {"seconds_incl_compile": seconds, "frames_per_second": args.frames / seconds,
                    **(startup or {})}
     m["peak_rss_mb"] = peak_rss_mb()
@@ -167,7 +177,8 @@ def _write_outputs(out, args, argv, poses, terr, rig, info, seconds, startup=Non
                 "weights_source": {k: v for k, v in info.items() if k not in ("residual", "rig")},
                 "rig": rig.name, "joints": rig.n_joints,
                 "control": args.control, "frames": args.frames, "terrain": args.terrain,
-                "mode": args.mode, "foot_ik": not args.no_ik, **runinfo.collect()}
+                "mode": args.mode, "foot_ik": not args.no_ik, "style": args.style,
+                "styles": list(rig.styles), **runinfo.collect()}
     if first_bad is not None:
         m["first_non_finite_frame"] = first_bad
     atomic.write_text(out / "metrics.json", json.dumps(m, indent=2, default=float) + "\n")

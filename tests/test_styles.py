@@ -181,3 +181,24 @@ def test_stick_files_name_styles(tmp_path):
         stick.from_json(f, 10)
     assert stick.from_json(f.parent / "walk.json", 10, ("a", "b")).style is not None
     assert stick.walk_forward(10).style is None
+
+
+def test_the_playground_takes_a_style_index_and_the_crowd_walks_every_style():
+    from experiments.playground import protocol
+    from experiments.playground.world import World
+    from pfnn_jax.geometry.terrain import procedural
+
+    assert protocol.parse('{"type": "input", "style": 2}') == {"type": "input", "style": 2}
+    for bad in ('{"type": "input", "style": -1}', '{"type": "input", "style": 1.5}',
+                '{"type": "input", "style": true}', '{"type": "input", "style": 99}'):
+        with pytest.raises(protocol.ProtocolError, match="style must be an index"):
+            protocol.parse(bad)
+    spec = _styled_spec()
+    w = World(spec, procedural("flat", size=128), [], [], players=2, crowd=4)
+    w.sticks[0].update({"style": 2})
+    np.testing.assert_array_equal(w.styles_numpy(), np.eye(3)[[2, 0, 0, 1, 2, 0]])
+    for _ in range(31):
+        w.step()
+    chars = w.state.chars
+    np.testing.assert_allclose(np.asarray(chars.style)[0], [0, 0, 1], atol=1e-6)  # blended over 30 frames
+    np.testing.assert_allclose(np.asarray(chars.style)[1], [1, 0, 0], atol=1e-6)

@@ -7,8 +7,10 @@ A page sends JSON text messages, each one object with a ``type``:
   "crouch": c, "interact": bool}``: the stick of this page's character. ``move`` in
   [-1, 1] each (x right, y forward, in the camera's frame; its length is the speed, at
   most 1), ``camera`` the camera's horizontal forward direction (non-zero, any length),
-  ``run`` / ``strafe`` / ``crouch`` in [0, 1]. Every field but ``type`` may be left out
-  (it keeps its last value).
+  ``run`` / ``strafe`` / ``crouch`` in [0, 1]; ``style``, for a network trained with
+  styles, the index of one of the hello's ``styles`` (the character blends to it over
+  0.5 s; an index the network does not have is refused). Every field but ``type`` may be
+  left out (it keeps its last value).
 * ``{"type": "reset"}``: put this page's character back at its start.
 * ``{"type": "record"}``: write what this page's character did since it connected (or
   since its last ``record``, at most the last 10 minutes) into a new folder; the server
@@ -29,7 +31,7 @@ import json
 import math
 
 MAX_BYTES = 4096  # a valid message is under 200 bytes
-FIELDS = {"type", "move", "camera", "run", "strafe", "crouch", "interact"}
+FIELDS = {"type", "move", "camera", "run", "strafe", "crouch", "interact", "style"}
 
 
 class ProtocolError(ValueError):
@@ -106,4 +108,9 @@ def parse(text) -> dict:
         if not isinstance(msg["interact"], bool):
             raise ProtocolError("interact must be true or false")
         out["interact"] = msg["interact"]
+    if "style" in msg:
+        v = msg["style"]
+        if isinstance(v, bool) or not isinstance(v, int) or not 0 <= v < MAX_CHOICES:
+            raise ProtocolError(f"style must be an index in [0, {MAX_CHOICES}), got {v!r}"[:200])
+        out["style"] = v
     return out

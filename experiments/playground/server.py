@@ -240,6 +240,7 @@ class Playground:
                 "boxes": {"names": list(w.spec.names[:w.spec.n_boxes]),
                           "half": np.round(np.asarray(w.spec.box_half, np.float64), 1).tolist()},
                 "interactions": [it.name for it in w.spec.interactions], "crouch": w.can_crouch,
+                "styles": list(rig.styles),
                 "terrain": {"x": np.round(x[::k], 1).tolist(), "z": np.round(z[::k], 1).tolist(),
                             "h": np.round(h, 1).ravel().tolist()},
                 "model": self.model, "rig": self.rig_name, "fps": FPS,
@@ -296,6 +297,9 @@ class Playground:
                     await ws.send_str(json.dumps(self.save(slot)))
                 elif m["type"] == "switch":
                     self.switch(m, page)
+                elif m.get("style", 0) >= len(self.world.cspec.rig.styles) and "style" in m:
+                    n = len(self.world.cspec.rig.styles)
+                    self.refuse(f"style: index {m['style']} out of range ({n} styles)", page)
                 else:
                     self.world.sticks[slot].update(m)
             if ws.exception() is not None:

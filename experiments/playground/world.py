@@ -48,9 +48,10 @@ class Stick:
     strafe: float = 0.0
     crouch: float = 0.0
     interact: bool = False
+    style: int = 0
 
     def update(self, msg: dict) -> None:
-        for k in ("move", "camera", "run", "strafe", "crouch", "interact"):
+        for k in ("move", "camera", "run", "strafe", "crouch", "interact", "style"):
             if k in msg:
                 setattr(self, k, tuple(msg[k]) if isinstance(msg[k], list) else msg[k])
 
@@ -146,10 +147,20 @@ class World:
         return [(150.0 + 60.0 * (k % 4), 2 * math.pi * k / max(self.crowd, 1)) for k in range(self.crowd)]
 
     def _packed_controls(self) -> jax.Array:
-        """The controls as one (slots, 10) array: move 2, camera 3, run, strafe, crouch,
-        responsive (one transfer a frame instead of six)."""
+        """The controls as one (slots, 9 + S) array: move 2, camera 3, run, strafe, crouch,
+        responsive, and a network with S styles the style weights asked for (one transfer a
+        frame instead of seven)."""
         c = self.controls_numpy()
-        return host.to_device(np.concatenate([c[0], c[1], np.stack(c[2:], 1)], 1).astype(np.float32))
+        return host.to_device(np.concatenate([c[0], c[1], np.stack(c[2:6], 1), self.styles_numpy()],
+                                             1).astype(np.float32))
+
+    def styles_numpy(self) -> np.ndarray:
+        """(slots, S) the style each character is asked for: a page's choice, and for the
+        crowd every style in turn (S = 0 without styles)."""
+        n_styles = len(self.cspec.rig.styles)
+        which = [min(s.style, n_styles - 1) for s in self.sticks[:self.players]]
+        which += [k % max(n_styles, 1) for k in range(self.crowd)]
+        return np.eye(n_styles, dtype=np.float32)[which] if n_styles else np.zeros((self.n, 0), np.float32)
 
     def controls_numpy(self):
         """(move, camera, run, strafe, crouch, responsive) numpy arrays, one row a slot."""
@@ -232,7 +243,8 @@ class World:
 
 
 def _unpack_controls(c) -> controller.Control:
-    return controller.Control(c[:, 0:2], c[:, 2:5], c[:, 5], c[:, 6], c[:, 7], c[:, 8])
+    style = c[:, 9:] if c.shape[1] > 9 else None
+    return controller.Control(c[:, 0:2], c[:, 2:5], c[:, 5], c[:, 6], c[:, 7], c[:, 8], style)
 
 
 def _outputs(spec, state, controls, done):

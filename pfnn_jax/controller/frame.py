@@ -97,7 +97,8 @@ def step(spec: ControllerSpec, state: ControllerState, control: Control, terrain
     rotations on the rig's hierarchy, ``gpos_raw``/``grot_raw`` the
     network's pose before it, ``contacts`` (4,) Y[4:8] (l heel, l toe, r heel, r toe),
     ``lock`` (2,) foot locks, ``root_pos`` (3,), ``root_dir`` (3,), ``phase`` () the
-    phase the network was evaluated at, ``target_vel`` (3,). Each block of the frame is a
+    phase the network was evaluated at, ``target_vel`` (3,), ``style`` (S,) the style
+    weights the network was given. Each block of the frame is a
     ``jax.named_scope`` (``1_stick`` .. ``9_post_render``), so that a profile
     (:mod:`experiments.bench.stages`) splits the frame by them."""
     rig, lay = spec.rig, spec.rig.layout
@@ -252,7 +253,7 @@ def step(spec: ControllerSpec, state: ControllerState, control: Control, terrain
     pose = {"gpos": out_pos, "grot": out_rot, "lrot": lrot, "gpos_raw": joint_pos, "grot_raw": rot,
             "contacts": contacts, "lock": foot.lock, "root_pos": root_pos,
             "root_dir": jnp.stack([sdx[NOW], sdy[NOW], sdz[NOW]]), "phase": state.phase,
-            "target_vel": target_vel}
+            "target_vel": target_vel, "style": style}
     return new_state, pose
 
 

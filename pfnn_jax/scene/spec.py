@@ -224,15 +224,17 @@ def make_scene(ctrl_spec, terrain, objects, interactions=(), settings: SceneSett
     return spec, objects_state
 
 
-def initial_state(spec: SceneSpec, objects_state: dict, starts) -> SceneState:
-    """Characters at ``starts`` (C, 3) world positions (on the terrain), facing +Z. One
-    jitted computation (eagerly, each of its operations would compile and stay cached)."""
-    return _initial_state(spec, objects_state, host.to_device(np.reshape(starts, (-1, 3))))
+def initial_state(spec: SceneSpec, objects_state: dict, starts, style: int = 0) -> SceneState:
+    """Characters at ``starts`` (C, 3) world positions (on the terrain), facing +Z, in style
+    number ``style`` of a network with styles. One jitted computation (eagerly, each of its
+    operations would compile and stay cached)."""
+    return _initial_state(spec, objects_state, host.to_device(np.reshape(starts, (-1, 3))),
+                          jnp.int32(style))
 
 
 @jax.jit
-def _initial_state(spec, objects_state, starts):
-    chars = jax.vmap(lambda p: controller.initial_state(spec.ctrl, p, spec.terrain))(starts)
+def _initial_state(spec, objects_state, starts, style):
+    chars = jax.vmap(lambda p: controller.initial_state(spec.ctrl, p, spec.terrain, style))(starts)
     c, n_i = starts.shape[0], len(spec.interactions)
     st = SceneState(**objects_state, chars=chars, active=jnp.full((c,), -1, jnp.int32),
                     t=jnp.zeros(c), ik_w=jnp.zeros(c), done=jnp.zeros((c, n_i), bool),

@@ -1,6 +1,6 @@
 // The playground page: draws the server's frames with the shared stage (draw.js, three.js)
 // and sends the stick. One message a frame: {"type": "input", move, camera, run, strafe,
-// crouch, interact} (experiments/playground/protocol.py); the server steps the scene,
+// crouch, interact, style} (experiments/playground/protocol.py); the server steps the scene,
 // this page only draws.
 import { Stage } from "./draw.js";
 
@@ -34,6 +34,9 @@ ws.onmessage = (ev) => {
     state.you = m.you;
     keysEl.textContent = keysEl.dataset.keys ?? (keysEl.dataset.keys = keysEl.textContent);
     if (!m.crouch) keysEl.textContent = keysEl.textContent.replace("C crouch", "(no crouch: not in this network's data)");
+    state.style = Math.min(state.style ?? 0, Math.max((m.styles ?? []).length - 1, 0));
+    if ((m.styles ?? []).length > 1)
+      keysEl.textContent += `   1-${Math.min(m.styles.length, 9)} style`;
     stage.buildTerrain(m.terrain);
     stage.buildBoxes(m.boxes);
   } else if (m.type === "recorded") {
@@ -75,6 +78,7 @@ function showHud(m) {
     `step ${h.step_ms.toFixed(2)} ms   ${h.fps.toFixed(1)} fps   p99 ${h.p99_interval_ms} ms   late ${h.late}`,
     `peak memory ${h.peak_mb} MB   refused ${h.refused}   resets ${h.resets}`,
     you ? `phase ${you.phase.toFixed(2)}   gait ${m.gait}${m.active ? "   doing: " + m.active : ""}` : "",
+    (hl.styles ?? []).length ? `style ${hl.styles[state.style ?? 0]} (${(state.style ?? 0) + 1}/${hl.styles.length})` : "",
   ].filter((line) => line).join("\n");
   if (state.recorded && performance.now() < state.recordedUntil) {
     const r = state.recorded;
@@ -92,6 +96,9 @@ window.addEventListener("keydown", (e) => {
   keys.add(e.code);
   if (e.code === "KeyE") interactPressed = true;
   if (e.code === "KeyR" && ws.readyState === 1) ws.send(JSON.stringify({ type: "reset" }));
+  // 1..9: a network trained with styles walks in its style 1..9 (blended over 0.5 s)
+  const digit = /^Digit([1-9])$/.exec(e.code);
+  if (digit && state.hello && Number(digit[1]) <= (state.hello.styles ?? []).length) state.style = Number(digit[1]) - 1;
   if (e.code === "F9" && ws.readyState === 1) { ws.send(JSON.stringify({ type: "record" })); e.preventDefault(); }
   const hl = state.hello;  // M / T: the next model / terrain the server offers
   if (hl && ws.readyState === 1 && !e.repeat) {
@@ -143,8 +150,10 @@ function sendInput() {
   const fwd = stage.forward();
   // the controller's camera frame: +x is the camera direction turned by -90 degrees
   // about Y (with the camera looking along +Z that is world +X, to the screen's left)
-  ws.send(JSON.stringify({ type: "input", move: [-s.kx, s.ky], camera: fwd,
-    run: s.run, strafe: s.strafe, crouch: s.crouch, interact: s.interact }));
+  const msg = { type: "input", move: [-s.kx, s.ky], camera: fwd,
+    run: s.run, strafe: s.strafe, crouch: s.crouch, interact: s.interact };
+  if ((state.hello?.styles ?? []).length) msg.style = state.style ?? 0;
+  ws.send(JSON.stringify(msg));
   interactPressed = false;
 }
 
