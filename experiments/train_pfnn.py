@@ -37,7 +37,13 @@ MAX_SYNTH_MINUTES = 600
 def load_preset(name: str) -> base.Config:
     if name not in PRESETS:
         raise InputError(f"unknown preset {name!r}; available: {', '.join(PRESETS)}")
-    return importlib.import_module(f"experiments.configs.{name.replace('-', '_')}").get_config()
+    return preset_module(name).get_config()
+
+
+def preset_module(name: str):
+    """The module of preset ``name`` in ``experiments/configs`` (``bandai-style``:
+    ``bandai_style.py``)."""
+    return importlib.import_module(f"experiments.configs.{name.replace('-', '_')}")
 
 
 def _field_type(cls, f):

@@ -588,14 +588,17 @@ def test_the_page_draws_and_the_keyboard_drives_the_character(demo, browser, tmp
     frame = lambda: int(b.evaluate("window.playground.frame.frame"))
     wait_frames = lambda f: b.wait_for(f"window.playground.frame.frame >= {f}", 30.0)
     r0 = root()
+    # The page sends its stick once a frame; the frame message echoes the stick the server
+    # stepped with (``stick``), so the 2 s and the 1 s start when the server has the key.
+    held = "window.playground.frame.stick[1] < -0.5"
     b.key("KeyS", True)  # backwards, away from the door (the camera looks along +z)
-    f0 = frame()
     try:
-        wait_frames(f0 + 120)  # held for 2 s
+        b.wait_for(held, 30.0)
+        wait_frames(frame() + 120)  # held for 2 s
     finally:
         b.key("KeyS", False)
-    f1 = frame()
-    wait_frames(f1 + 60)  # 1 s after the release
+    b.wait_for(f"!({held})", 30.0)
+    wait_frames(frame() + 60)  # 1 s after the server had the release
     r1 = root()
     assert r0[2] - r1[2] > 100.0, (r0, r1)  # more than 1 m against the camera's direction
     wait_frames(frame() + 30)

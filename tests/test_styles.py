@@ -202,3 +202,55 @@ def test_the_playground_takes_a_style_index_and_the_crowd_walks_every_style():
     chars = w.state.chars
     np.testing.assert_allclose(np.asarray(chars.style)[0], [0, 0, 1], atol=1e-6)  # blended over 30 frames
     np.testing.assert_allclose(np.asarray(chars.style)[1], [1, 0, 0], atol=1e-6)
+
+
+def test_character_space_and_windows_of_the_style_measurement():
+    from experiments import styles as st
+    from pfnn_jax.geometry.vec import rotate_yaw
+
+    rng = np.random.default_rng(0)
+    T, J = 300, 4
+    local = rng.normal(size=(T, J, 3)) * 10
+    root = np.cumsum(np.tile([1.0, 0.0, 2.0], (T, 1)), 0)
+    yaw = np.linspace(0, 3, T)
+    facing = np.stack([np.sin(yaw), np.zeros(T), np.cos(yaw)], -1)
+    world = rotate_yaw(yaw[:, None], local) + root[:, None] * np.array([1, 0, 1])
+    pos, vel = st.char_space(world, root * np.array([1, 0, 1]), facing)
+    np.testing.assert_allclose(pos, local, atol=1e-9)  # back in the root's frame
+    np.testing.assert_allclose(rotate_yaw(yaw[1:, None], vel[1:]), np.diff(world, axis=0), atol=1e-9)
+    f = st.window_features(pos, vel)
+    assert f.shape == ((T - st.WINDOW) // st.STRIDE + 1, 4 * 3 * J)
+    want = pos[st.STRIDE:st.STRIDE + st.WINDOW].reshape(st.WINDOW, -1).mean(0)
+    np.testing.assert_allclose(f[1, :3 * J], want, rtol=1e-5)
+
+
+def test_the_style_classifier_separates_separable_styles():
+    from experiments.styles import Classifier
+
+    rng = np.random.default_rng(1)
+    centres = rng.normal(size=(3, 20)) * 3
+    labels = rng.integers(0, 3, 600)
+    feats = centres[labels] + rng.normal(size=(600, 20))
+    clf = Classifier(feats[:400], labels[:400], 3, steps=300)
+    assert np.mean(clf.predict(feats[400:]) == labels[400:]) > 0.95
+
+
+@pytest.mark.slow
+def test_the_styles_command_end_to_end(synth_clips, tmp_path):
+    """A styled database, a short run, then ``experiments.styles``: every file, every row."""
+    from experiments import styles, train_pfnn
+
+    labels = tmp_path / "styles.json"
+    labels.write_text(json.dumps({"clip000": "slow", "clip001": "brisk"}))
+    db, run = tmp_path / "db", tmp_path / "run"
+    assert build_database.main(["--bvh", str(synth_clips), "--out", str(db), "--style-labels", str(labels),
+                                "--extend", "all"]) == 0
+    train_pfnn.main(["--preset", "smoke", "--data", str(db), "--out", str(run), "--max-steps", "100"])
+    out = tmp_path / "styles"
+    assert styles.main(["--weights", str(run / "export"), "--frames", "480", "--out", str(out)]) == 0
+    res = json.loads((out / "styles.json").read_text())
+    assert res["styles"] == ["brisk", "slow"] and (out / "confusion.png").stat().st_size > 1000
+    assert set(res["rows"]) == {f"{s}/{c}" for s in ("brisk", "slow")
+                                for c in ("walk_forward", "jog_forward", "stop_and_go")}
+    assert len(res["transitions"]) == 2 * 2 and set(res["targets"]) >= {"recognisable", "transitions"}
+    assert "| brisk |" in (out / "styles.md").read_text()

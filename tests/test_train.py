@@ -1,6 +1,8 @@
+
 """Training: presets, export format, resume after kill -9, corrupted checkpoints, NaN stop,
 reproducibility and data-parallel equivalence (small sizes; speed is in the bench)."""
 
+import dataclasses
 import json
 import os
 import signal
@@ -195,8 +197,12 @@ def test_presets_match_their_recipes():
     assert (bandai.optim.learning_rate, bandai.optim.schedule, bandai.optim.warmup_steps,
             bandai.optim.lr_floor) == (5e-4, "cosine", 2000, 0.02)
     assert paper.optim.schedule == "constant"  # Holden's
+    styled = train_pfnn.load_preset("bandai-style")
+    assert styled.data.styles == "dataset-2" and styled.preset == "bandai-style"
+    plain = dataclasses.replace(styled, preset="bandai", data=dataclasses.replace(styled.data, styles=""))
+    assert plain == bandai  # the bandai recipe, with the style labels
     for name in train_pfnn.PRESETS:
-        doc = __import__(f"experiments.configs.{name}", fromlist=["x"]).__doc__
+        doc = train_pfnn.preset_module(name).__doc__
         assert "Reproduce:" in doc and "Expected:" in doc
 
 

@@ -132,6 +132,7 @@ class Playground:
                        traj={"pos": np.round(tr["pos"].astype(np.float64), 1).ravel().tolist(),
                              "dir": np.round(tr["dir"].astype(np.float64), 3).ravel().tolist()},
                        root=np.round(out["root_pos"][slot].astype(np.float64), 1).tolist(),
+                       stick=[round(float(v), 3) for v in w.sticks[slot].move],
                        gait=["stand", "walk", "jog", "crouch", "jump", "bump"][int(np.argmax(gait))])
         return json.dumps(msg, allow_nan=False)
 
