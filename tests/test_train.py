@@ -1,4 +1,3 @@
-
 """Training: presets, export format, resume after kill -9, corrupted checkpoints, NaN stop,
 reproducibility and data-parallel equivalence (small sizes; speed is in the bench)."""
 
