@@ -119,7 +119,7 @@ async def serve(pg, host: str, port: int, *, max_seconds=None, ready=None):
         await runner.cleanup()
         raise InputError(f"--port {port}: cannot listen on {host}:{port} ({e.strerror or e}); "
                          "choose another --port") from None
-    bound = site._server.sockets[0].getsockname()[1] if port == 0 else port
+    bound = runner.addresses[0][1] if port == 0 else port
     loop = asyncio.get_running_loop()
     for sig in (signal.SIGINT, signal.SIGTERM):
         try:
