@@ -214,7 +214,7 @@ def build(bvh_paths, out, *, profile=None, mirror=False, terrain="flat", workers
     out = Path(out)
     inputs = [*bvh_paths, *([heightmaps] if heightmaps else [])]
     outputs.claim(out, "build_database", inputs, recognise=is_database, create=False,
-                  expect=DATABASE_FILES)
+                  expect=DATABASE_FILES + (STYLE_FILES if styles is not None else ()))
     with outputs.lock_beside(out, "build_database"):
         try:
             return _build_locked(out, inputs, clips, jobs_in, profile, terrain, workers, skip_bad,
@@ -241,7 +241,8 @@ MAX_PATCHES = 20_000
 # what a database folder holds (to tell the user's own files in one written before the
 # marker listed them)
 DATABASE_FILES = ("manifest.json", "rig.json", "database.npz", "X.npy", "Y.npy", "P.npy", "E.npy",
-                  "S.npy", "Xmean.bin", "Xstd.bin", "Ymean.bin", "Ystd.bin")
+                  "Xmean.bin", "Xstd.bin", "Ymean.bin", "Ystd.bin")
+STYLE_FILES = ("S.npy",)  # written too by a build with style labels
 
 
 def is_database(folder: Path) -> bool:

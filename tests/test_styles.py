@@ -99,6 +99,9 @@ def test_build_database_with_style_labels(synth_clips, tmp_path):
         np.testing.assert_array_equal(S[a:b], k)
         np.testing.assert_array_equal(X[a:b, -2:], np.eye(2)[k][None].repeat(b - a, 0))
     assert set(S.tolist()) == {0, 1}
+    from pfnn_jax.io import outputs
+
+    assert set(outputs.files_below(out)) == set(build_database.DATABASE_FILES + build_database.STYLE_FILES)
     xstd = np.fromfile(out / "Xstd.bin", "<f4")
     assert xstd.shape == (X.shape[1],) and np.all(np.isfinite(xstd)) and np.all(xstd > 0)
     # the same clips without labels: Holden's layout, no S.npy

@@ -205,7 +205,7 @@ def initial_state(spec: ControllerSpec, position=(0.0, 0.0, 0.0), terrain: Heigh
     the pose of Ymean placed at the root; a network with styles starts in its style number
     ``style`` (of ``rig.styles``). One jitted computation: run eagerly, its few dozen
     operations would each compile and keep an executable resident."""
-    return _initial_state(spec, host.to_device(position), terrain, jnp.int32(style))
+    return _initial_state(spec, host.to_device(position), terrain, host.to_device(style, np.int32))
 
 
 @jax.jit

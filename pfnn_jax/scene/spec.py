@@ -229,7 +229,7 @@ def initial_state(spec: SceneSpec, objects_state: dict, starts, style: int = 0) 
     number ``style`` of a network with styles. One jitted computation (eagerly, each of its
     operations would compile and stay cached)."""
     return _initial_state(spec, objects_state, host.to_device(np.reshape(starts, (-1, 3))),
-                          jnp.int32(style))
+                          host.to_device(style, np.int32))
 
 
 @jax.jit
