@@ -3,6 +3,7 @@ and no worse elsewhere than the style-free character.
 
     python -m experiments.styles --weights runs/bandai-style/export \\
         [--baseline runs/bandai/export] [--frames 1800] [--out runs/styles] [--pictures]
+        [--pose displayed|raw]
 
 ``--weights``: the export of a network trained with styles (``train_pfnn --preset
 bandai-style``); its run folder names the database it trained on, whose rows and
@@ -12,8 +13,9 @@ held-out clips (the run's own split) the measurements use.
    windows of character-space joint positions and velocities: each coordinate's mean and
    standard deviation over the window, every 0.5 s) is trained on the windows of the
    training clips; its accuracy on the held-out clips is the yardstick. Then each style
-   is asked for in walk_forward and jog_forward rollouts (the controller with foot IK, the
-   displayed pose) and the classifier reads the rollout's windows (after the first 2 s).
+   is asked for in walk_forward and jog_forward rollouts (the controller with foot IK; the
+   displayed pose, or with ``--pose raw`` the network's own before foot IK) and the
+   classifier reads the rollout's windows (after the first 2 s).
    Target: per style and overall at least 80% of the held-out accuracy.
 2. **True to the style.** Per style, the rollout's speed along the target and its
    cadence against that style's rows in the data at the same gait (walk, jog): within 15%.
@@ -186,16 +188,20 @@ def row_metrics(poses, rig):
                              or metrics.diverged(poses["root_pos"], poses["target_vel"]))}
 
 
+POSE = {"displayed": "gpos", "raw": "gpos_raw"}  # which pose the classifier reads
+
+
 def pose_step(poses):
-    """(T,) the largest per-frame joint displacement in character space, cm."""
+    """(T,) the largest per-frame joint displacement in character space, cm (the
+    displayed pose)."""
     pos, _ = char_space(poses["gpos"], poses["root_pos"], poses["root_dir"])
     d = np.linalg.norm(np.diff(pos, axis=0), axis=-1).max(-1)
     return np.concatenate([[0.0], d])
 
 
-def sliding_predictions(clf, poses, every=6):
+def sliding_predictions(clf, poses, every=6, pose="displayed"):
     """(frame, predicted style) for the 2 s window ending at every ``every``-th frame."""
-    pos, vel = char_space(poses["gpos"], poses["root_pos"], poses["root_dir"])
+    pos, vel = char_space(poses[POSE[pose]], poses["root_pos"], poses["root_dir"])
     f = window_features(pos, vel, stride=every)
     ends = np.arange(WINDOW - 1, len(pos), every)[:len(f)]
     return ends, clf.predict(f)
@@ -221,7 +227,7 @@ def data_speeds(X, Y, S, rig, gait, n_styles):
     return out
 
 
-def measure(weights: Path, baseline: Path | None, frames: int, progress=True):
+def measure(weights: Path, baseline: Path | None, frames: int, progress=True, pose="displayed"):
     params, norm, info = export.load_network(weights)
     rig = info["rig"]
     if not rig.styles:
@@ -251,7 +257,7 @@ def measure(weights: Path, baseline: Path | None, frames: int, progress=True):
             poses = rollout(spec, control, frames, style=k)
             r = row_metrics(poses, rig)
             if control in GAITS:
-                pos, vel = char_space(poses["gpos"], poses["root_pos"], poses["root_dir"])
+                pos, vel = char_space(poses[POSE[pose]], poses["root_pos"], poses["root_dir"])
                 p = clf.predict(window_features(pos, vel, start=SETTLE))
                 r["accuracy"] = float(np.mean(p == k))
                 np.add.at(confusion_roll, (k, p), 1)
@@ -270,7 +276,7 @@ def measure(weights: Path, baseline: Path | None, frames: int, progress=True):
         schedule = [(i * every, s) for i, s in enumerate(order)]
         t_frames = every * len(order)
         poses = rollout(spec, control, t_frames, schedule=schedule)
-        ends, pred = sliding_predictions(clf, poses)
+        ends, pred = sliding_predictions(clf, poses, pose=pose)
         steps = pose_step(poses)
         for (_, was), (f, s) in zip(schedule[:-1], schedule[1:], strict=True):
             win = (ends >= f) & (ends <= f + READ_WITHIN_S * FPS)
@@ -293,7 +299,7 @@ def measure(weights: Path, baseline: Path | None, frames: int, progress=True):
     walk_data = data_speeds(X, Y, S, rig, 1, n)
     jog_data = data_speeds(X, Y, S, rig, 2, n)
     return {"weights": str(weights), "baseline": str(baseline) if baseline else None, "frames": frames,
-            "styles": list(rig.styles), "database": _shown(db),
+            "styles": list(rig.styles), "database": _shown(db), "pose": pose,
             "classifier": {"held_out_accuracy": held_acc, "held_out_per_style": per_style_held,
                            "windows_train": int((~held).sum()), "windows_held_out": int(held.sum()),
                            "confusion_held_out": confusion_data.tolist(),
@@ -330,7 +336,7 @@ def report(res) -> tuple[str, dict]:
     styles, clf = res["styles"], res["classifier"]
     held = clf["held_out_accuracy"]
     lines = [f"Network `{Path(res['weights']).parent.name}`, {len(styles)} styles, {res['frames']} frames "
-             f"a rollout; database `{res['database']}`.", "",
+             f"a rollout; database `{res['database']}`; the classifier reads the {res['pose']} pose.", "",
              f"**Classifier.** Held-out clips: accuracy **{held:.3f}** over {clf['windows_held_out']} "
              f"windows ({clf['windows_train']} training windows); chance {1 / len(styles):.3f}.", "",
              "| style | held-out clips | walk rollouts | jog rollouts | walk speed / data | walk cadence / "
@@ -471,13 +477,16 @@ def _main(argv=None):
     ap.add_argument("--frames", type=int, default=1800)
     ap.add_argument("--out", default="runs/styles")
     ap.add_argument("--pictures", action="store_true", help="also the four-styles picture (Chromium)")
+    ap.add_argument("--pose", default="displayed", choices=sorted(POSE),
+                    help="the pose the classifier reads: displayed (after foot IK) or raw")
     args = ap.parse_args(argv)
     if args.frames < SETTLE + WINDOW:
         raise InputError(f"must be at least {SETTLE + WINDOW}, got {args.frames}", where="--frames")
     for p in (args.weights, args.baseline):
         if p is not None and not Path(p).is_dir():
             raise MissingInput(f"{p}: no such export folder")
-    res = measure(Path(args.weights), Path(args.baseline) if args.baseline else None, args.frames)
+    res = measure(Path(args.weights), Path(args.baseline) if args.baseline else None, args.frames,
+                  pose=args.pose)
     md, met = report(res)
     res["targets"] = met
     out = Path(args.out)
