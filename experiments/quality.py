@@ -36,7 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
-from experiments.paths import REPO, shared_dir
+from experiments.paths import REPO, shared_dir, shown
 from experiments.rollouts import CONTROLS, run_model
 from experiments.trainer.runlog import database_of
 from pfnn_jax.base.atomic import write_text
@@ -79,15 +79,6 @@ def floor_from_rows(X, Y, rig, max_rows=300_000, seed=0):
     return out
 
 
-def _shown(path: Path) -> str:
-    """A path as a report shows it: relative to the repository when inside it (a report
-    names no machine's absolute folders)."""
-    try:
-        return str(Path(path).resolve().relative_to(REPO))
-    except ValueError:
-        return str(path)
-
-
 def data_floor(name, weights: Path, rig):
     """The floor of a model's training data, or None with a reason."""
     db = database_of(weights.parent)
@@ -95,7 +86,7 @@ def data_floor(name, weights: Path, rig):
         if (db / "X.npy").exists():
             X = np.load(db / "X.npy", mmap_mode="r")
             Y = np.load(db / "Y.npy", mmap_mode="r")
-            return {"source": _shown(db), **floor_from_rows(X, Y, rig)}, None
+            return {"source": shown(db), **floor_from_rows(X, Y, rig)}, None
     if rig.name == "cmu31":
         clips = sorted(
             p for p in (shared_dir() / "mocap" / "pfnn").glob("*.bvh") if p.with_suffix(".phase").exists()

@@ -46,6 +46,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from experiments import trainer
+from experiments.paths import shown
 from pfnn_jax import controller
 from pfnn_jax.base.atomic import write_text
 from pfnn_jax.base.compile_options import runtime_jit
@@ -299,7 +300,7 @@ def measure(weights: Path, baseline: Path | None, frames: int, progress=True, po
     walk_data = data_speeds(X, Y, S, rig, 1, n)
     jog_data = data_speeds(X, Y, S, rig, 2, n)
     return {"weights": str(weights), "baseline": str(baseline) if baseline else None, "frames": frames,
-            "styles": list(rig.styles), "database": _shown(db), "pose": pose,
+            "styles": list(rig.styles), "database": shown(db), "pose": pose,
             "classifier": {"held_out_accuracy": held_acc, "held_out_per_style": per_style_held,
                            "windows_train": int((~held).sum()), "windows_held_out": int(held.sum()),
                            "confusion_held_out": confusion_data.tolist(),
@@ -314,15 +315,6 @@ def _confusion(truth, pred, n):
     c = np.zeros((n, n), int)
     np.add.at(c, (truth, pred), 1)
     return c
-
-
-def _shown(path: Path) -> str:
-    from experiments.paths import REPO
-
-    try:
-        return str(Path(path).resolve().relative_to(REPO))
-    except ValueError:
-        return Path(path).name
 
 
 # --- the report -----------------------------------------------------------------------

@@ -23,6 +23,7 @@ value. Unknown fields are errors naming the key.
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -44,16 +45,13 @@ def _control(move, run=0.0, strafe=0.0, crouch=0.0, responsive=0.0, camera=None,
     else:
         camera = np.asarray(camera, np.float32)
         cam[:, 0], cam[:, 2] = camera[:, 0], camera[:, 1]
-    if style is not None:
-        style = np.broadcast_to(np.asarray(style, np.float32), (t, np.shape(style)[-1])).copy()
-    return Control.make(move, cam, full(run), full(strafe), full(crouch), full(responsive), style)
+    control = Control.make(move, cam, full(run), full(strafe), full(crouch), full(responsive))
+    return control if style is None else with_style(control, style)
 
 
 def with_style(control: Control, style) -> Control:
     """``control`` (leaves (T, ...)) asking for the style weights ``style``: (S,) for every
     frame, or (T, S) frame by frame."""
-    import dataclasses
-
     t = np.shape(control.move)[0]
     style = np.broadcast_to(np.asarray(style, np.float32), (t, np.shape(style)[-1])).copy()
     return dataclasses.replace(control, style=Control.make(style=style).style)
