@@ -38,6 +38,7 @@ def test_protocol_takes_the_documented_messages():
     assert protocol.parse('{"type": "switch", "model": 1}') == {"type": "switch", "model": 1}
     assert protocol.parse('{"type": "switch", "terrain": 2, "model": 0}') == {"type": "switch", "model": 0,
                                                                                "terrain": 2}
+    assert protocol.parse('{"type": "input", "fps": 10}') == {"type": "input", "fps": 10.0}
     long = protocol.parse('{"type": "input", "move": [1, 1]}')["move"]
     assert math.hypot(*long) == pytest.approx(1.0)  # a diagonal is not faster
 
@@ -53,6 +54,7 @@ def test_protocol_takes_the_documented_messages():
     ('{"type": "switch", "model": -1}', "index in [0, 64)"),
     ('{"type": "switch", "model": true}', "index"), ('{"type": "switch", "terrain": 1.5}', "index"),
     ('{"type": "switch", "model": 0, "rig": 1}', "a model and / or a terrain"),
+    ('{"type": "input", "fps": 0}', "[1, 60]"), ('{"type": "input", "fps": 61}', "[1, 60]"),
 ])
 def test_protocol_refuses_everything_else(text, why):
     with pytest.raises(protocol.ProtocolError, match=__import__("re").escape(why)):
@@ -252,6 +254,52 @@ def test_hello_then_frames_and_the_stick_moves_the_character(demo):
     run(go())
 
 
+def test_a_page_that_asks_for_10_fps_gets_every_sixth_frame_with_the_poses_in_mm(demo):
+    async def go():
+        session, ws, hello = await _client(demo.port)
+        try:
+            await ws.send_str(json.dumps({"type": "input", "fps": 10}))
+            first = (await _frame(ws))["frame"]
+            while (await _frame(ws))["frame"] < first + 12:  # those on their way before the ask
+                await ws.send_str(json.dumps({"type": "input"}))
+            await ws.send_str(json.dumps({"type": "input"}))
+            numbers = []
+            while len(numbers) < 4:
+                f = await _frame(ws)
+                numbers.append(f["frame"])
+                await ws.send_str(json.dumps({"type": "input"}))
+            assert np.all(np.diff(numbers) == 6) and all(n % 6 == 0 for n in numbers), numbers
+            # the poses: integer millimetres of the world's joint positions (cm)
+            w = demo.pg.last_world
+            me = next(c for c in f["chars"] if c["id"] == f["you"])
+            assert all(isinstance(v, int) for v in me["gpos_mm"])
+            assert len(me["gpos_mm"]) == 3 * len(hello["parents"])
+            hips = np.asarray(me["gpos_mm"][:3]) / 10.0  # cm
+            assert np.abs(hips - np.asarray(f["root"]))[[0, 2]].max() < 30.0  # above the root
+            assert 50.0 < hips[1] - f["root"][1] < 150.0
+            await ws.send_str(json.dumps({"type": "input", "fps": 60}))
+            await _frame(ws)
+            a, b = await _frame(ws), await _frame(ws)
+            assert b["frame"] - a["frame"] <= 2 and w is not None  # every frame again (one may be skipped
+            # while the answer was on its way)
+        finally:
+            await ws.close()
+            await session.close()
+
+    run(go())
+
+
+def test_chars_json_rounds_the_frames_poses_to_millimetres(demo):
+    out = dict(demo.pg.last)  # the newest frame (the server steps on meanwhile)
+    ids = [0, 3, 4]
+    chars = json.loads(server.chars_json(out, ids))
+    assert [c["id"] for c in chars] == ids
+    for c in chars:
+        mm = np.asarray(c["gpos_mm"]).reshape(-1, 3)
+        assert np.abs(mm / 10.0 - out["gpos"][c["id"]]).max() <= 0.05 + 1e-4
+        assert np.allclose(c["contacts"], out["contacts"][c["id"]], atol=0.005)
+
+
 def test_the_interact_key_in_reach_of_the_door_opens_it(demo):
     async def go():
         session, ws, hello = await _client(demo.port)
@@ -312,7 +360,7 @@ def test_a_player_walks_round_the_wall_sits_on_a_chair_and_pushes_the_box(demo):
             for _ in range(90):
                 f = await _drive(ws, 1 / 60, move=[0, 0], interact=False)
                 me = next(c for c in f["chars"] if c["id"] == f["you"])
-                low = min(low, me["gpos"][1])  # the hips' height
+                low = min(low, me["gpos_mm"][1] / 10)  # the hips' height (cm)
             assert low < 80.0, low  # the hips went down onto the seat
             for _ in range(60 * 8):  # the clip holds, then the character stands again
                 f = await _drive(ws, 1 / 60, move=[0, 0])

@@ -385,3 +385,39 @@ def test_spine_ik_carries_what_hangs_off_the_spine_and_the_head():
     assert part[names.index("HeadTop")] == len(spine) - 1
     assert spine[part[rig.arms[0][2]]] == rig.chest  # a wrist hangs off the chest
     assert float(jnp.linalg.norm(new_pos[-1] - gpos[-1])) > 1.0  # the head-top moved with the head
+
+
+def test_driven_hinges_take_the_last_driving_characters_angle(standing):
+    """The hinge drive (one program for any number of characters) against a loop over the
+    characters in order, each overriding the last: random running interactions, some on
+    the same door, some without a drive, some characters idle."""
+    from pfnn_jax.scene.spec import CURVE_SAMPLES
+    from pfnn_jax.scene.step import _drive_hinges
+
+    terr = procedural("flat", size=128)
+    boxes = [scene.Box(n, (120.0 * i, 20, 60), (20, 20, 20)) for i, n in enumerate(("a", "b", "c"))]
+    its = [sit_like("a", drive=((0, 0), (1, -1.2))), sit_like("b", drive=((0, 0.3), (0.5, 1.0), (1, 0))),
+           sit_like("c"), sit_like("a", drive=((0, 0), (1, 0.7)))]
+    its[3] = dataclasses.replace(its[3], name="knock_a")
+    spec, ost = scene.make_scene(standing, terr, boxes, its)
+    rng = np.random.default_rng(0)
+    tb = {k: np.asarray(v) for k, v in spec.table.items()}
+    for trial in range(20):
+        n = int(rng.integers(1, 9))
+        st = scene.initial_state(spec, ost, [[0.0, 0.0, 300.0 * c] for c in range(n)])
+        active = rng.integers(-1, len(its), n).astype(np.int32)
+        t = rng.uniform(0.0, 2.5, n).astype(np.float32)
+        st = dataclasses.replace(st, active=jnp.asarray(active), t=jnp.asarray(t),
+                                 box_yaw=jnp.asarray(rng.uniform(-1, 1, spec.n_boxes).astype(np.float32)),
+                                 door_vel=jnp.asarray(rng.uniform(-1, 1, spec.n_boxes).astype(np.float32)))
+        yaw, vel = np.array(st.box_yaw), np.array(st.door_vel)
+        for c in range(n):  # the reference: in character order, the later overrides
+            a = max(active[c], 0)
+            if active[c] < 0 or not tb["has_drive"][a]:
+                continue
+            u = np.clip(t[c] / tb["length"][a], 0.0, 1.0)
+            k = int(np.clip(np.round(u * (CURVE_SAMPLES - 1)), 0, CURVE_SAMPLES - 1))
+            yaw[tb["obj"][a]], vel[tb["obj"][a]] = tb["drive"][a, k], 0.0
+        got = _drive_hinges(spec, st)
+        np.testing.assert_array_equal(np.asarray(got.box_yaw), yaw, err_msg=f"trial {trial}")
+        np.testing.assert_array_equal(np.asarray(got.door_vel), vel, err_msg=f"trial {trial}")

@@ -12,6 +12,9 @@ network from ``../shared`` or the default run's export):
   waits for the frames to show the turn, releases; the median of ``presses``).
 * ``one``: a single driven character and no crowd: the server's CPU use (cores, from
   /proc) over the run.
+
+Each runs twice: with XLA's default of one compute thread a core, and with
+``--threads 1``; the targets are judged on the better crowd run (the fewer late frames).
 """
 
 from __future__ import annotations
@@ -48,10 +51,11 @@ def _cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
-def _start(crowd: int, seconds: float):
+def _start(crowd: int, seconds: float, threads: int = 0):
     port = _free_port()
     proc = subprocess.Popen([sys.executable, "-m", "experiments.playground", "--weights", str(_weights()),
-                             "--port", str(port), "--crowd", str(crowd), "--max-seconds", str(seconds)],
+                             "--port", str(port), "--crowd", str(crowd), "--max-seconds", str(seconds),
+                             "--threads", str(threads)],
                             cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     for line in proc.stdout:
         if "open http" in line:
@@ -108,10 +112,10 @@ async def _drive(port: int, seconds: float, presses: int):
     return latencies, last["hud"]
 
 
-def _run(crowd: int, seconds: float, presses: int, page: bool):
+def _run(crowd: int, seconds: float, presses: int, page: bool, threads: int = 0):
     from experiments.playground.browser import Browser, chromium_path
 
-    proc, port = _start(crowd, seconds + 30)
+    proc, port = _start(crowd, seconds + 30, threads)
     browser = Browser(width=800, height=450) if page and chromium_path() else None
     try:
         if browser is not None:
@@ -128,6 +132,7 @@ def _run(crowd: int, seconds: float, presses: int, page: bool):
     return {"characters": hud["characters"], "seconds": seconds, "frames": hud["frames"],
             "steps_per_s": round(hud["fps"], 1), "p99_interval_ms": hud["p99_interval_ms"],
             "late_pct": round(100.0 * hud["late"] / max(hud["frames"], 1), 2), "peak_rss_mb": hud["peak_mb"],
+            "rss_mb": hud.get("rss_mb"),
             "server_cores": round(cores, 3), "step_ms": hud["step_ms"],
             "press_to_turn_ms_median": round(1000 * float(np.nanmedian(lat)), 1) if lat else None,
             "press_to_turn_ms_max": round(1000 * float(np.nanmax(lat)), 1) if lat else None,
@@ -137,13 +142,18 @@ def _run(crowd: int, seconds: float, presses: int, page: bool):
 def suite_playground(quick: bool = False) -> dict:
     secs = 20.0 if quick else 300.0
     crowd = _run(63, secs, 5 if quick else 20, page=True)
+    crowd1 = _run(63, secs, 5 if quick else 20, page=True, threads=1)
     one = _run(0, 15.0 if quick else 60.0, 3, page=False)
+    one1 = _run(0, 15.0 if quick else 60.0, 3, page=False, threads=1)
     rows = [{"run": "1 driven + crowd 63, page in Chromium", **crowd},
-            {"run": "1 driven, no crowd, no page", **one}]
-    targets = {"60 steps/s": crowd["steps_per_s"] >= 59.0, "p99 <= 20 ms": crowd["p99_interval_ms"] <= 20.0,
-               "late < 0.5%": crowd["late_pct"] < 0.5,
-               "press to turn <= 100 ms": (crowd["press_to_turn_ms_median"] or 1e9) <= 100.0,
-               "RSS <= 600 MiB": crowd["peak_rss_mb"] <= 600,
-               "one driven <= 0.5 core": one["server_cores"] <= 0.5}
+            {"run": "the same, --threads 1", **crowd1},
+            {"run": "1 driven, no crowd, no page", **one},
+            {"run": "the same, --threads 1", **one1}]
+    best = min((crowd, crowd1), key=lambda r: r["late_pct"])
+    targets = {"60 steps/s": best["steps_per_s"] >= 59.0, "p99 <= 20 ms": best["p99_interval_ms"] <= 20.0,
+               "late < 0.5%": best["late_pct"] < 0.5,
+               "press to turn <= 100 ms": (best["press_to_turn_ms_median"] or 1e9) <= 100.0,
+               "RSS <= 600 MiB": best["peak_rss_mb"] <= 600,
+               "one driven <= 0.5 core": min(one["server_cores"], one1["server_cores"]) <= 0.5}
     return {"playground": rows, "summary": {"met": sum(targets.values()), "of": len(targets)},
             "targets": targets}

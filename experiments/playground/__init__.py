@@ -48,6 +48,9 @@ def parse_args(argv=None):
                                                         "machine only)")
     ap.add_argument("--crowd", type=int, default=0, help="autonomous characters (0-256)")
     ap.add_argument("--players", type=int, default=4, help="pages that may drive at once (1-16)")
+    ap.add_argument("--threads", type=int, default=0,
+                    help="XLA compute threads for the step (default 0: one a core; 1 spins no "
+                         "second core, for a machine the server shares with a browser)")
     ap.add_argument("--max-seconds", type=float, default=None, help="stop after this long")
     ap.add_argument("--record", default=None, metavar="DIR",
                     help="write every driven character's whole session into DIR/slot<k>/ "
@@ -59,6 +62,8 @@ def parse_args(argv=None):
         ap.error(f"--crowd must be in [0, 256], got {a.crowd}")
     if not (1 <= a.players <= 16):
         ap.error(f"--players must be in [1, 16], got {a.players}")
+    if a.threads < 0:
+        ap.error(f"--threads must be 0 (one a core) or more, got {a.threads}")
     if not (0 <= a.port <= 65535):
         ap.error(f"--port must be in [0, 65535], got {a.port}")
     return a
@@ -156,8 +161,12 @@ def _main(argv=None):
     if args.host not in ("127.0.0.1", "localhost", "::1"):
         print(f"playground: warning: listening on {args.host}: other machines can reach this server",
               file=sys.stderr)
-    from pfnn_jax.runtime import compile_cache
+    from pfnn_jax.runtime import compile_cache, memory
 
+    if args.threads:
+        from pfnn_jax.base import dispatch
+
+        dispatch.compute_threads(args.threads)
     compile_cache.enable()
     if args.record is not None:
         from pfnn_jax.io import outputs
@@ -166,6 +175,7 @@ def _main(argv=None):
     pg = build(args)
     print("playground: compiling the scene step (once per model; cached after)...", flush=True)
     pg.world.step()
+    memory.trim()  # what the compile took and freed, back to the system
 
     def ready(port):
         print(f"playground: {pg.model} on rig {pg.rig_name}, scene {args.scene}, "

@@ -9,8 +9,10 @@ A page sends JSON text messages, each one object with a ``type``:
   most 1), ``camera`` the camera's horizontal forward direction (non-zero, any length),
   ``run`` / ``strafe`` / ``crouch`` in [0, 1]; ``style``, for a network trained with
   styles, the index of one of the hello's ``styles`` (the character blends to it over
-  0.5 s; an index the network does not have is refused). Every field but ``type`` may be
-  left out (it keeps its last value).
+  0.5 s; an index the network does not have is refused); ``fps`` in [1, 60], the frames a
+  second the page wants (default 60: a page that draws fewer, on a software renderer,
+  asks for fewer and the server sends every ``round(60 / fps)``-th). Every field but
+  ``type`` may be left out (it keeps its last value).
 * ``{"type": "reset"}``: put this page's character back at its start.
 * ``{"type": "record"}``: write what this page's character did since it connected (or
   since its last ``record``, at most the last 10 minutes) into a new folder; the server
@@ -22,7 +24,11 @@ A page sends JSON text messages, each one object with a ``type``:
   characters to their starts; an index out of range is refused.
 
 The server sends ``{"type": "hello", ...}`` once (the character id, the scene's objects,
-the terrain, the rig's bones) and then ``{"type": "frame", ...}`` every frame.
+the terrain, the rig's bones) and then ``{"type": "frame", ...}`` every frame: ``chars``
+(``[{"id", "gpos_mm", "contacts", "phase"}]``, every character on screen, its joint
+positions a flat [x, y, z, ...] list of integer millimetres), ``boxes``, ``hud`` and,
+for the page's own character, ``root``, ``traj``, ``reach``, ``active``, ``gait`` and
+``stick`` (cm where not said otherwise).
 """
 
 from __future__ import annotations
@@ -31,7 +37,7 @@ import json
 import math
 
 MAX_BYTES = 4096  # a valid message is under 200 bytes
-FIELDS = {"type", "move", "camera", "run", "strafe", "crouch", "interact", "style"}
+FIELDS = {"type", "move", "camera", "run", "strafe", "crouch", "interact", "style", "fps"}
 
 
 class ProtocolError(ValueError):
@@ -104,6 +110,8 @@ def parse(text) -> dict:
     for k in ("run", "strafe", "crouch"):
         if k in msg:
             out[k] = _number(msg[k], k, 0.0, 1.0)
+    if "fps" in msg:
+        out["fps"] = _number(msg["fps"], "fps", 1.0, 60.0)
     if "interact" in msg:
         if not isinstance(msg["interact"], bool):
             raise ProtocolError("interact must be true or false")

@@ -26,7 +26,7 @@ from experiments.playground import protocol, record
 from experiments.playground.world import World
 from pfnn_jax.base.errors import InputError
 from pfnn_jax.geometry.terrain import grid_xz
-from pfnn_jax.runtime.memory import peak_rss_mb
+from pfnn_jax.runtime.memory import peak_rss_mb, rss_mb, trim
 
 WEB = Path(__file__).resolve().parent / "web"
 THREE = WEB / "node_modules" / "three"
@@ -41,6 +41,18 @@ def three_installed() -> bool:
     return (THREE / "build" / "three.module.js").is_file()
 
 
+def chars_json(out: dict, ids: list[int]) -> str:
+    """The characters ``ids`` of a frame's outputs as JSON: ``[{"id", "gpos_mm", "contacts",
+    "phase"}]``, the joint positions as integer millimetres (a flat [x, y, z, ...] list:
+    integers serialise about 4x faster than floats, and a tenth of a centimetre is what the
+    page draws)."""
+    g = np.rint(out["gpos"][ids].astype(np.float64) * 10.0).astype(np.int64).reshape(len(ids), -1).tolist()
+    c = np.round(np.nan_to_num(out["contacts"][ids].astype(np.float64)), 2).tolist()
+    ph = np.round(np.nan_to_num(out["phase"][ids].astype(np.float64)), 3).tolist()
+    return json.dumps([{"id": i, "gpos_mm": gi, "contacts": ci, "phase": pi}
+                       for i, gi, ci, pi in zip(ids, g, c, ph, strict=True)], allow_nan=False)
+
+
 class Playground:
     """The server's state: the world, the pages (WebSocket -> slot) and the counters."""
 
@@ -52,6 +64,7 @@ class Playground:
         self.segment = 0  # worlds switched to so far (--record writes one folder a world)
         self.pages: dict = {}
         self.unanswered: dict = {}  # page -> frames sent since its last input message
+        self.every: dict = {}  # page -> it gets every k-th frame (its input's fps)
         self.free = list(range(world.players))
         self.refused = collections.Counter()
         self.log = log or (lambda line: print(line, file=sys.stderr, flush=True))
@@ -59,6 +72,7 @@ class Playground:
         self.step_ms = 0.0
         self.intervals = collections.deque(maxlen=600)
         self.last = None  # the newest frame's outputs
+        self._chars, self._chars_frame = "[]", None  # chars_json's cache
         self.last_world = world  # and the world that stepped it
         self.generation = self.last_generation = 0  # worlds switched to: hello and frames carry it
         self.stop = asyncio.Event()
@@ -102,7 +116,7 @@ class Playground:
         iv = np.asarray(self.intervals) if self.intervals else np.asarray([1.0 / FPS])
         return {"step_ms": round(self.step_ms, 2), "fps": round(float(1.0 / np.mean(iv)), 1),
                 "p99_interval_ms": round(float(np.percentile(iv, 99) * 1000), 1), "late": self.late,
-                "frames": self.frames, "peak_mb": round(peak_rss_mb()), "refused": sum(self.refused.values()),
+                "frames": self.frames, "peak_mb": round(peak_rss_mb()), "rss_mb": round(rss_mb()), "refused": sum(self.refused.values()),
                 "resets": self.world.resets, "model": self.model, "rig": self.rig_name,
                 "characters": len(self.shown()), "switching": self.switching is not None}
 
@@ -111,14 +125,16 @@ class Playground:
         w = self.last_world if self.last is not None else self.world
         return sorted(self.pages.values()) + list(range(w.players, w.n))
 
+    def chars_json(self) -> str:
+        """:func:`chars_json` of the newest frame, built once a frame for every page."""
+        key = (self.frames, id(self.last), len(self.pages))
+        if self._chars_frame != key:
+            self._chars, self._chars_frame = chars_json(self.last, self.shown()), key
+        return self._chars
+
     def frame_message(self, slot: int | None) -> str:
         out, w = self.last, self.last_world
-        chars = [{"id": i, "gpos": np.round(out["gpos"][i].astype(np.float64), 1).ravel().tolist(),
-                  "contacts": np.round(out["contacts"][i].astype(np.float64), 2).tolist(),
-                  "phase": round(float(out["phase"][i]), 3)}
-                 for i in self.shown()]
         msg = {"type": "frame", "frame": self.frames, "world": self.last_generation, "you": slot,
-               "chars": chars,
                "boxes": {"pos": np.round(out["box_pos"].astype(np.float64), 1).ravel().tolist(),
                          "yaw": np.round(out["box_yaw"].astype(np.float64), 4).tolist()},
                "hud": self.hud()}
@@ -134,12 +150,15 @@ class Playground:
                        root=np.round(out["root_pos"][slot].astype(np.float64), 1).tolist(),
                        stick=[round(float(v), 3) for v in w.sticks[slot].move],
                        gait=["stand", "walk", "jog", "crouch", "jump", "bump"][int(np.argmax(gait))])
-        return json.dumps(msg, allow_nan=False)
+        head = json.dumps(msg, allow_nan=False)
+        return f'{head[:-1]}, "chars": {self.chars_json()}}}'
 
     async def broadcast(self):
         for ws, slot in list(self.pages.items()):
             if ws.closed:
                 continue
+            if self.frames % self.every.get(ws, 1):
+                continue  # the page asked for fewer frames a second
             if self.unanswered.get(ws, 0) >= MAX_UNANSWERED and self.frames % 30:
                 continue  # a page that draws slower than 60 fps gets the newest frames only
                 # (and one every half second whatever it answers, so a page never stalls)
@@ -204,6 +223,7 @@ class Playground:
             def build():
                 w = c.world(model, terrain)
                 w.step()  # compiled here, not in the step loop
+                trim()
                 return w
             world = await asyncio.to_thread(build)
         except (InputError, ValueError) as e:
@@ -302,12 +322,15 @@ class Playground:
                     n = len(self.world.cspec.rig.styles)
                     self.refuse(f"style: index {m['style']} out of range ({n} styles)", page)
                 else:
+                    if "fps" in m:
+                        self.every[ws] = max(1, round(FPS / m["fps"]))
                     self.world.sticks[slot].update(m)
             if ws.exception() is not None:
                 self.refuse(f"closed: {type(ws.exception()).__name__}: {ws.exception()}"[:200], page)
         finally:
             self.pages.pop(ws, None)
             self.unanswered.pop(ws, None)
+            self.every.pop(ws, None)
             self.world.reset(slot)
             self.free.append(slot)
             self.free.sort()

@@ -43,3 +43,35 @@ def inline_dispatch() -> None:
         raise RuntimeError("dispatch.inline_dispatch: JAX's CPU backend has already started with async "
                            "dispatch; call it before the first JAX computation")
     jax.config.update("jax_cpu_enable_async_dispatch", False)
+
+
+def compute_threads(n: int) -> int:
+    """Start JAX's CPU backend with ``n`` compute threads (at most the cores this process
+    may use); returns the number. XLA sizes its thread pool from the process's CPU
+    affinity when the backend starts and has no option for it, so the mask is narrowed to
+    ``n`` cores for the start and then put back for every thread of the process (the
+    threads the start made included: they may run on any core after).
+    One thread suits a small per-frame program that shares the machine (the playground
+    beside a browser): a second thread makes it little faster and spins the other core.
+    Call it before the first JAX computation; afterwards it raises ``RuntimeError``."""
+    import os
+
+    if _backend_started():
+        raise RuntimeError("dispatch.compute_threads: JAX's CPU backend has already started; call it "
+                           "before the first JAX computation")
+    if n < 1:
+        raise ValueError(f"compute_threads: n must be at least 1, got {n}")
+    if not hasattr(os, "sched_getaffinity"):  # not Linux: the backend sizes its pool itself
+        return len(jax.devices("cpu")) and (os.cpu_count() or 1)
+    cores = sorted(os.sched_getaffinity(0))
+    n = min(n, len(cores))
+    os.sched_setaffinity(0, cores[:n])
+    try:
+        jax.devices("cpu")  # starts the backend and its pool, sized n
+    finally:
+        for tid in os.listdir("/proc/self/task"):
+            try:
+                os.sched_setaffinity(int(tid), cores)
+            except OSError:  # a thread that ended meanwhile
+                pass
+    return n

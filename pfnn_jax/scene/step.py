@@ -24,18 +24,20 @@ def _release_held_sticks(spec, state, controls):
 
 def _drive_hinges(spec, state):
     """Hinged objects driven by a running interaction take the clip's angle (the last
-    character's, if several) and lose their own angular velocity."""
+    character's, if several) and lose their own angular velocity. One program whatever
+    the number of characters (no loop over them)."""
     tb = spec.table
     a = jnp.maximum(state.active, 0)
     u = jnp.clip(state.t / tb["length"][a], 0.0, 1.0)
     k = jnp.clip(jnp.round(u * (CURVE_SAMPLES - 1)).astype(jnp.int32), 0, CURVE_SAMPLES - 1)
-    yaw, dvel = state.box_yaw, state.door_vel
-    for c in range(state.active.shape[0]):
-        drives = (state.active[c] >= 0) & tb["has_drive"][a[c]]
-        b = tb["obj"][a[c]]
-        yaw = jnp.where(drives & (jnp.arange(spec.n_boxes) == b), tb["drive"][a[c], k[c]], yaw)
-        dvel = jnp.where(drives & (jnp.arange(spec.n_boxes) == b), 0.0, dvel)
-    return dataclasses.replace(state, box_yaw=yaw, door_vel=dvel)
+    drives = (state.active >= 0) & tb["has_drive"][a]  # (C,)
+    hit = drives[:, None] & (tb["obj"][a][:, None] == jnp.arange(spec.n_boxes))  # (C, B)
+    chars = jnp.arange(state.active.shape[0])
+    last = jnp.max(jnp.where(hit, chars[:, None], -1), axis=0)  # (B,) the last character driving each
+    driven = last >= 0
+    angle = tb["drive"][a, k][jnp.maximum(last, 0)]
+    return dataclasses.replace(state, box_yaw=jnp.where(driven, angle, state.box_yaw),
+                               door_vel=jnp.where(driven, 0.0, state.door_vel))
 
 
 def _interactions_and_ik(spec, state, poses):

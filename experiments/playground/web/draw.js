@@ -6,14 +6,32 @@
 import * as THREE from "three";
 
 const BOX_COLOURS = { door: 0x9b6b43, box: 0xc98a3c, wall_left: 0xb9b2a6, wall_right: 0xb9b2a6 };
-const unit = new THREE.CylinderGeometry(1, 1, 1, 10);
-const ball = new THREE.SphereGeometry(1, 12, 8);
+const SOFTWARE_DUTY = 0.25;  // on a software renderer the page draws at most this share of the time
+
+// whether WebGL runs on the CPU (SwiftShader, llvmpipe): then a frame costs the same cores
+// as the server's step, so the stage draws fewer triangles and fewer frames (see render)
+export function softwareRenderer() {
+  const gl = document.createElement("canvas").getContext("webgl2");
+  if (!gl) return false;
+  const info = gl.getExtension("WEBGL_debug_renderer_info");
+  const name = info ? gl.getParameter(info.UNMASKED_RENDERER_WEBGL) : gl.getParameter(gl.RENDERER);
+  gl.getExtension("WEBGL_lose_context")?.loseContext();
+  return /swiftshader|llvmpipe|softpipe|software/i.test(name);
+}
 const up = new THREE.Vector3(0, 1, 0), tmpA = new THREE.Vector3(), tmpB = new THREE.Vector3();
+const tmpC = new THREE.Vector3(), tmpQ = new THREE.Quaternion(), tmpM = new THREE.Matrix4();
+const IDENTITY = new THREE.Quaternion();
+const COLOUR = { bone: new THREE.Color(0xe8e2d8), you: new THREE.Color(0xf2b880), lock: new THREE.Color(0xe0403a) };
 
 export class Stage {
   constructor(canvas) {
     this.canvas = canvas;
-    const r = (this.renderer = new THREE.WebGLRenderer({ canvas, antialias: true, preserveDrawingBuffer: true }));
+    const soft = (this.software = softwareRenderer());
+    this.ball = new THREE.SphereGeometry(1, soft ? 6 : 12, soft ? 4 : 8);
+    this.unit = new THREE.CylinderGeometry(1, 1, 1, soft ? 6 : 10);
+    this.nextRenderAt = 0;  // software renderer: the earliest time of the next draw (ms)
+    this.draws = [];  // the times of recent draws (ms), for drawsPerSecond
+    const r = (this.renderer = new THREE.WebGLRenderer({ canvas, antialias: !soft, preserveDrawingBuffer: true }));
     r.setPixelRatio(Math.min(window.devicePixelRatio, 2));
     r.shadowMap.enabled = true;
     r.shadowMap.type = THREE.PCFShadowMap;
@@ -25,16 +43,17 @@ export class Stage {
     const sun = (this.sun = new THREE.DirectionalLight(0xffffff, 2.2));
     sun.position.set(300, 800, -200);
     sun.castShadow = true;
-    sun.shadow.mapSize.set(2048, 2048);
+    sun.shadow.mapSize.set(soft ? 1024 : 2048, soft ? 1024 : 2048);
     Object.assign(sun.shadow.camera, { left: -600, right: 600, top: 600, bottom: -600, near: 10, far: 2500 });
     scene.add(sun, sun.target);
     this.view = { yaw: Math.PI, pitch: 0.35, dist: 520, target: new THREE.Vector3(0, 90, 0) };
     this.ground = [];
     this.boxes = [];
+    this.characters = new Set();  // drawn as two instanced meshes (makeCharacter)
+    this.balls = this.sticks = null;
+    this.needsRender = true;  // something moved since the last render
     this.materials = {
-      bone: new THREE.MeshStandardMaterial({ color: 0xe8e2d8, roughness: 0.55 }),
-      you: new THREE.MeshStandardMaterial({ color: 0xf2b880, roughness: 0.5 }),
-      lock: new THREE.MeshStandardMaterial({ color: 0xe0403a, roughness: 0.4 }),
+      body: new THREE.MeshStandardMaterial({ color: 0xffffff, roughness: 0.55 }),  // x instance colour
       past: new THREE.MeshBasicMaterial({ color: 0x3060c0 }),
       future: new THREE.MeshBasicMaterial({ color: 0x20a050 }),
       target: new THREE.MeshBasicMaterial({ color: 0xff3030 }),
@@ -71,6 +90,7 @@ export class Stage {
     grid.position.y = Math.min(...t.h) - 0.5;
     this.scene.add(mesh, grid);
     this.ground = [mesh, grid];
+    this.needsRender = true;
   }
 
   // boxes: {names: [B], half: [[hx, hy, hz], ...]}; placed each frame by setBoxes
@@ -94,6 +114,7 @@ export class Stage {
       b.position.set(centres[3 * i], centres[3 * i + 1], centres[3 * i + 2]);
       b.rotation.set(0, yaw, 0);
     });
+    this.needsRender = true;
   }
 
   // everything a world built: the ground, the objects (characters are the caller's)
@@ -105,53 +126,85 @@ export class Stage {
     this.boxes = [];
   }
 
-  // a capsule character of a rig: parents [J], feet [heel, toe, heel, toe] joint indices
+  // a capsule character of a rig: parents [J], feet [heel, toe, heel, toe] joint indices.
+  // Every character's joints are instances of ONE sphere mesh and its bones of ONE
+  // cylinder mesh (instanced, coloured per instance), so a crowd of 64 costs a few draw
+  // calls rather than thousands; render() packs the posed characters into them.
   makeCharacter(parents, feet, mine) {
-    const group = new THREE.Group(), bones = [], joints = [];
-    const mat = mine ? this.materials.you : this.materials.bone;
-    for (let j = 0; j < parents.length; j++) {
-      const jm = new THREE.Mesh(ball, mat);
-      jm.scale.setScalar(3.2);
-      jm.castShadow = true;
-      group.add(jm);
-      joints.push(jm);
-      if (parents[j] >= 0) {
-        const bm = new THREE.Mesh(unit, mat);
-        bm.castShadow = true;
-        group.add(bm);
-        bones.push([j, parents[j], bm]);
-      }
-    }
-    this.scene.add(group);
-    return { group, bones, joints, feet, mat };
+    const c = { parents, feet, mine, joints: parents.map((_, j) => j),
+      bones: parents.map((p, j) => [j, p]).filter(([, p]) => p >= 0), gpos: null, contacts: null };
+    this.characters.add(c);
+    this.needsRender = true;
+    return c;
   }
 
-  removeCharacter(c) { this.scene.remove(c.group); }
+  removeCharacter(c) { this.characters.delete(c); this.needsRender = true; }
 
   // gpos: flat joint positions; contacts: [4] foot contact weights (locked > 0.5)
   poseCharacter(c, gpos, contacts) {
-    const p = (j, v) => v.set(gpos[3 * j], gpos[3 * j + 1], gpos[3 * j + 2]);
-    c.joints.forEach((m, j) => p(j, m.position));
-    for (const [j, k, m] of c.bones) {
-      p(j, tmpA); p(k, tmpB);
-      const len = tmpA.distanceTo(tmpB);
-      m.position.copy(tmpA).add(tmpB).multiplyScalar(0.5);
-      m.scale.set(2.6, Math.max(len, 0.01), 2.6);
-      m.quaternion.setFromUnitVectors(up, tmpA.sub(tmpB).normalize());
+    c.gpos = gpos;
+    c.contacts = contacts;
+    this.needsRender = true;
+  }
+
+  // the instanced meshes with room for `balls` joints and `sticks` bones (grown by doubling)
+  _instances(balls, sticks) {
+    const grow = (mesh, geo, n) => {
+      if (mesh && mesh.instanceMatrix.count >= n) return mesh;
+      if (mesh) { this.scene.remove(mesh); mesh.dispose(); }
+      const m = new THREE.InstancedMesh(geo, this.materials.body, Math.max(64, 2 * n));
+      m.castShadow = true;
+      m.frustumCulled = false;  // the instances move every frame: no stale bounding sphere
+      m.setColorAt(0, COLOUR.bone);
+      this.scene.add(m);
+      return m;
+    };
+    this.balls = grow(this.balls, this.ball, balls);
+    this.sticks = grow(this.sticks, this.unit, sticks);
+  }
+
+  _packCharacters() {
+    let nb = 0, ns = 0;
+    for (const c of this.characters) if (c.gpos) { nb += c.joints.length; ns += c.bones.length; }
+    this._instances(nb, ns);
+    const B = this.balls, S = this.sticks, one = new THREE.Vector3(1, 1, 1);
+    let ib = 0, is = 0;
+    for (const c of this.characters) {
+      if (!c.gpos) continue;
+      const g = c.gpos, p = (j, v) => v.set(g[3 * j], g[3 * j + 1], g[3 * j + 2]);
+      const colour = c.mine ? COLOUR.you : COLOUR.bone;
+      const locked = new Map(c.feet.map((j, i) => [j, c.contacts && c.contacts[i] > 0.5]));
+      for (const j of c.joints) {
+        const lock = locked.get(j);
+        tmpM.compose(p(j, tmpA), IDENTITY, one.setScalar(lock ? 5 : 3.2));
+        B.setMatrixAt(ib, tmpM);
+        B.setColorAt(ib++, lock ? COLOUR.lock : colour);
+      }
+      for (const [j, k] of c.bones) {
+        p(j, tmpA); p(k, tmpB);
+        const len = tmpA.distanceTo(tmpB);
+        tmpC.copy(tmpA).add(tmpB).multiplyScalar(0.5);
+        tmpQ.setFromUnitVectors(up, tmpA.sub(tmpB).normalize());
+        tmpM.compose(tmpC, tmpQ, one.set(2.6, Math.max(len, 0.01), 2.6));
+        S.setMatrixAt(is, tmpM);
+        S.setColorAt(is++, colour);
+      }
     }
-    c.feet.forEach((j, i) => {
-      const locked = contacts[i] > 0.5;
-      c.joints[j].material = locked ? this.materials.lock : c.mat;
-      c.joints[j].scale.setScalar(locked ? 5 : 3.2);
-    });
+    for (const m of [B, S]) {
+      m.instanceMatrix.needsUpdate = true;
+      if (m.instanceColor) m.instanceColor.needsUpdate = true;
+    }
+    B.count = ib;
+    S.count = is;
   }
 
   // a trajectory: {pos: flat [x, y, z] points, dir: flat facing vectors or null};
   // the first `past` points are drawn blue, the rest green
   drawTrajectory(tr, past = tr.pos.length / 6) {
+    this.needsRender = true;
     const n = tr.pos.length / 3;
     while (this.trajMarks.length < n) {
-      const m = new THREE.Mesh(ball, this.materials.past);
+      const m = new THREE.Mesh(this.ball, this.materials.past);
       m.scale.setScalar(3);
       const arrow = new THREE.ArrowHelper(new THREE.Vector3(0, 0, 1), new THREE.Vector3(), 18, 0x3060c0, 6, 4);
       this.trajGroup.add(m, arrow);
@@ -172,8 +225,9 @@ export class Stage {
 
   // IK targets: flat [x, y, z] per effector, weights [E]; shown while the weight is > 0
   drawTargets(pos, w) {
+    this.needsRender = true;
     while (this.targetMarks.length < w.length) {
-      const m = new THREE.Mesh(ball, this.materials.target);
+      const m = new THREE.Mesh(this.ball, this.materials.target);
       this.scene.add(m);
       this.targetMarks.push(m);
     }
@@ -210,7 +264,46 @@ export class Stage {
   // the camera's horizontal forward direction [x, z]
   forward() { return [-Math.sin(this.view.yaw), -Math.cos(this.view.yaw)]; }
 
+  // render only when a pose, an object or the camera changed since the last render (a
+  // page whose server sends 60 frames a second draws at most 60 a second). On a software
+  // renderer a draw takes the CPU the server steps on, so after a draw of d ms the next
+  // waits (1 / SOFTWARE_DUTY - 1) d: the page draws at most a quarter of the time.
+  renderIfChanged() {
+    const now = performance.now();
+    const v = this.view, key = [v.yaw, v.pitch, v.dist, v.target.x, v.target.y, v.target.z,
+      this.canvas.width, this.canvas.height].join(" ");
+    if (!this.needsRender && key === this._drawnView) return false;
+    if (now < this.nextRenderAt) return false;
+    this._drawnView = key;
+    this.render();
+    if (this.software) {  // the draw is done when a pixel can be read back
+      const gl = this.renderer.getContext();
+      gl.readPixels(0, 0, 1, 1, gl.RGBA, gl.UNSIGNED_BYTE, new Uint8Array(4));
+      const end = performance.now();
+      this.lastDrawMs = end - now;
+      this.nextRenderAt = end + this.lastDrawMs * (1 / SOFTWARE_DUTY - 1);
+    }
+    return true;
+  }
+
+  // the frames a second worth sending this page: 60, or on a software renderer about
+  // the rate it draws at (at least 10, so the HUD and the tests still follow the frames)
+  wantedFps() {
+    if (!this.software || !this.lastDrawMs) return 60;
+    return Math.round(Math.min(60, Math.max(10, 1000 * SOFTWARE_DUTY / this.lastDrawMs)));
+  }
+
+  // draws in the last second
+  drawsPerSecond() {
+    const now = performance.now();
+    while (this.draws.length && this.draws[0] < now - 1000) this.draws.shift();
+    return this.draws.length;
+  }
+
   render() {
+    this._packCharacters();
+    this.needsRender = false;
+    this.draws.push(performance.now());
     const v = this.view, t = v.target;
     this.camera.position.set(t.x + v.dist * Math.sin(v.yaw) * Math.cos(v.pitch),
       t.y + v.dist * Math.sin(v.pitch), t.z + v.dist * Math.cos(v.yaw) * Math.cos(v.pitch));

@@ -1,5 +1,5 @@
 // The playground page: draws the server's frames with the shared stage (draw.js, three.js)
-// and sends the stick. One message a frame: {"type": "input", move, camera, run, strafe,
+// and sends the stick. Sixty messages a second: {"type": "input", move, camera, run, strafe,
 // crouch, interact, style} (experiments/playground/protocol.py); the server steps the scene,
 // this page only draws.
 import { Stage } from "./draw.js";
@@ -55,7 +55,7 @@ ws.onmessage = (ev) => {
         ch = stage.makeCharacter(state.hello.parents, state.hello.feet, c.id === m.you);
         state.chars.set(c.id, ch);
       }
-      stage.poseCharacter(ch, c.gpos, c.contacts);
+      stage.poseCharacter(ch, Float32Array.from(c.gpos_mm, (v) => v * 0.1), c.contacts);
       seen.add(c.id);
     }
     for (const [id, ch] of state.chars) if (!seen.has(id)) { stage.removeCharacter(ch); state.chars.delete(id); }
@@ -63,7 +63,6 @@ ws.onmessage = (ev) => {
     if (m.traj) stage.drawTrajectory(m.traj);
     if (m.root) stage.follow(m.root);
     showHud(m);
-    sendInput();
   }
 };
 ws.onclose = () => { hudEl.textContent = "disconnected from the server"; };
@@ -76,7 +75,8 @@ function showHud(m) {
     hl.models.length > 1 || hl.terrains.length > 1
       ? `M model ${hl.choice.model + 1}/${hl.models.length}   T terrain: ${hl.terrains[hl.choice.terrain] ?? "-"} (${hl.choice.terrain + 1}/${hl.terrains.length})` : "",
     `step ${h.step_ms.toFixed(2)} ms   ${h.fps.toFixed(1)} fps   p99 ${h.p99_interval_ms} ms   late ${h.late}`,
-    `peak memory ${h.peak_mb} MB   refused ${h.refused}   resets ${h.resets}`,
+    `memory ${h.rss_mb} MB (peak ${h.peak_mb})   refused ${h.refused}   resets ${h.resets}`,
+    `page draws ${stage.drawsPerSecond()}/s${stage.software ? " (software WebGL: a quarter of the time at most)" : ""}`,
     you ? `phase ${you.phase.toFixed(2)}   gait ${m.gait}${m.active ? "   doing: " + m.active : ""}` : "",
     (hl.styles ?? []).length ? `style ${hl.styles[state.style ?? 0]} (${(state.style ?? 0) + 1}/${hl.styles.length})` : "",
   ].filter((line) => line).join("\n");
@@ -151,14 +151,18 @@ function sendInput() {
   // the controller's camera frame: +x is the camera direction turned by -90 degrees
   // about Y (with the camera looking along +Z that is world +X, to the screen's left)
   const msg = { type: "input", move: [-s.kx, s.ky], camera: fwd,
-    run: s.run, strafe: s.strafe, crouch: s.crouch, interact: s.interact };
+    run: s.run, strafe: s.strafe, crouch: s.crouch, interact: s.interact, fps: stage.wantedFps() };
   if ((state.hello?.styles ?? []).length) msg.style = state.style ?? 0;
   ws.send(JSON.stringify(msg));
   interactPressed = false;
 }
 
+// the stick goes out 60 times a second whatever the page draws (each input also tells the
+// server this page is keeping up, and the frame rate it wants)
+setInterval(sendInput, 1000 / 60);
+
 function render() {
-  stage.render();
+  if (stage.renderIfChanged()) state.rendered = (state.rendered ?? 0) + 1;
   requestAnimationFrame(render);
 }
 requestAnimationFrame(render);
