@@ -290,7 +290,7 @@ def test_a_page_that_asks_for_10_fps_gets_every_sixth_frame_with_the_poses_in_mm
 
 
 def test_chars_json_rounds_the_frames_poses_to_millimetres(demo):
-    out = dict(demo.pg.last)  # the newest frame (the server steps on meanwhile)
+    out = dict(demo.pg.world.last)  # the newest frame (the server steps on meanwhile)
     ids = [0, 3, 4]
     chars = json.loads(server.chars_json(out, ids))
     assert [c["id"] for c in chars] == ids
