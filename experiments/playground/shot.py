@@ -37,7 +37,7 @@ def _main(argv=None):
     ready.wait(120)
     try:
         with Browser() as b:
-            b.open(f"http://127.0.0.1:{port[0]}/")
+            b.open(f"http://127.0.0.1:{port[0]}/?quality=high")  # full geometry for the picture
             b.wait_for("window.playground && window.playground.frames > 10", 120)
             b.key("KeyW", True)
             time.sleep(a.seconds)

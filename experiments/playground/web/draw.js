@@ -24,9 +24,12 @@ const IDENTITY = new THREE.Quaternion();
 const COLOUR = { bone: new THREE.Color(0xe8e2d8), you: new THREE.Color(0xf2b880), lock: new THREE.Color(0xe0403a) };
 
 export class Stage {
-  constructor(canvas) {
+  // options.quality "high": full geometry, antialiasing and every frame even on a software
+  // renderer (the recorded viewer, screenshots); otherwise a software renderer gets the
+  // light profile
+  constructor(canvas, options = {}) {
     this.canvas = canvas;
-    const soft = (this.software = softwareRenderer());
+    const soft = (this.software = options.quality !== "high" && softwareRenderer());
     this.ball = new THREE.SphereGeometry(1, soft ? 6 : 12, soft ? 4 : 8);
     this.unit = new THREE.CylinderGeometry(1, 1, 1, soft ? 6 : 10);
     this.nextRenderAt = 0;  // software renderer: the earliest time of the next draw (ms)

@@ -8,7 +8,8 @@ const canvas = document.getElementById("view");
 const hudEl = document.getElementById("hud");
 const keysEl = document.getElementById("keys");
 const reachEl = document.getElementById("reach");
-const stage = new Stage(canvas);
+// ?quality=high draws in full even on a software renderer (screenshots)
+const stage = new Stage(canvas, { quality: new URLSearchParams(location.search).get("quality") });
 const view = stage.view;
 
 const state = { hello: null, you: null, chars: new Map(), frame: null, lastFrameAt: 0, frames: 0, stage };

@@ -7,7 +7,7 @@ import { Stage } from "./draw.js";
 
 const D = window.VIEWER_DATA;
 const T = D.frames, J = D.parents.length;
-const stage = new Stage(document.getElementById("view"));
+const stage = new Stage(document.getElementById("view"), { quality: "high" });  // no server shares the CPU
 stage.orbitWithMouse();
 stage.view.yaw = 0.6;
 stage.view.dist = 450;
