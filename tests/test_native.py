@@ -212,7 +212,7 @@ def test_the_training_chunk_updates_the_weights_in_place():
     fn, _ = trainer.make_functions(Config(), opt, unit_normalisation(lay))
     s, b = 2, 8
     init = network.init_pfnn(jax.random.PRNGKey(0))
-    text = fn.lower(init, opt.init(init), jnp.zeros((s, b, lay.x_dim)), jnp.zeros((s, b, lay.y_dim)),
+    text = fn.lower(init, opt.init(init), (), jnp.zeros((s, b, lay.x_dim)), jnp.zeros((s, b, lay.y_dim)),
                     jnp.zeros((s, b)), jnp.arange(s, dtype=jnp.uint32), jax.random.PRNGKey(1)
                     ).compile().as_text()
     assert text.count('custom_call_target="pfnn_adam"') == 6

@@ -4,6 +4,7 @@ reproducibility and data-parallel equivalence (small sizes; speed is in the benc
 import dataclasses
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -12,6 +13,7 @@ import warnings
 from pathlib import Path
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -338,6 +340,60 @@ def test_pose_noise_changes_training_and_zero_is_the_noiseless_run(cache, tmp_pa
     assert cfg["train"]["pose_noise"] == 1.0
 
 
+def test_ema_chunk_is_the_moving_average_of_each_steps_weights():
+    """train.ema d: after each step ``ema = d ema + (1 - d) params``; the weights trained are
+    those of a run without the average (checked against steps taken one call at a time)."""
+    import optax
+
+    from experiments import trainer
+    from experiments.bench.common import unit_normalisation
+    from experiments.configs.base import Config
+    from pfnn_jax.body.rig import CMU31
+
+    lay = CMU31.layout
+    rng = np.random.default_rng(0)
+    s, b, d = 3, 8, 0.75
+    xs = rng.standard_normal((s, b, lay.x_dim), dtype=np.float32)
+    ys = rng.standard_normal((s, b, lay.y_dim), dtype=np.float32)
+    ps = rng.uniform(0, 2 * np.pi, (s, b)).astype(np.float32)
+    steps = np.arange(s, dtype=np.uint32)
+    key = jax.random.PRNGKey(1)
+    init = network.init_pfnn(jax.random.PRNGKey(0), (lay.x_dim, 32, 32, lay.y_dim))
+    opt = optax.adam(1e-2)
+    plain, _ = trainer.make_functions(Config(), opt, unit_normalisation(lay))
+    cfg = trainer.replace(Config(), train={"ema": d})
+    avg_fn, _ = trainer.make_functions(cfg, opt, unit_normalisation(lay))
+    copy = lambda t: jax.tree_util.tree_map(jnp.copy, t)  # noqa: E731 (the chunk donates)
+    p, o, want = copy(init), opt.init(init), jax.tree_util.tree_map(np.asarray, init)
+    for k in range(s):  # one step a call, the average by hand
+        p, o, _, _, _ = plain(p, o, (), xs[k:k + 1], ys[k:k + 1], ps[k:k + 1], steps[k:k + 1], key)
+        want = jax.tree_util.tree_map(lambda e, q: d * e + (1 - d) * np.asarray(q), want, p)
+    p3, _, ema, _, _ = avg_fn(copy(init), opt.init(init), copy(init), xs, ys, ps, steps, key)
+    for name in init:
+        np.testing.assert_allclose(np.asarray(p3[name]), np.asarray(p[name]), rtol=1e-5, atol=1e-6)
+        np.testing.assert_allclose(np.asarray(ema[name]), want[name], rtol=1e-5, atol=1e-6)
+        assert not np.allclose(np.asarray(ema[name]), np.asarray(p3[name]))
+
+
+def test_ema_run_exports_the_average_and_resumes_to_the_same(cache, tmp_path):
+    run(cache, tmp_path / "plain", "--max-steps", "20", "--train.checkpoint_every", "10")
+    run(cache, tmp_path / "ema", "--max-steps", "20", "--train.ema", "0.9", "--train.checkpoint_every", "10")
+    last = np.load(tmp_path / "plain" / "export" / "control_points.npz")
+    avg = np.load(tmp_path / "ema" / "export" / "control_points.npz")
+    assert all(not np.allclose(last[k], avg[k]) for k in last.files)
+    assert json.loads((tmp_path / "ema" / "config.json").read_text())["train"]["ema"] == 0.9
+    # resumed from its step-10 checkpoint (the later one and the export removed), the run
+    # ends on the same average, bit for bit
+    cut = tmp_path / "cut"
+    shutil.copytree(tmp_path / "ema", cut)
+    shutil.rmtree(cut / "checkpoints" / "20")
+    shutil.rmtree(cut / "export")
+    run(cache, cut, "--max-steps", "20", "--train.ema", "0.9", "--train.checkpoint_every", "10")
+    again = np.load(cut / "export" / "control_points.npz")
+    for k in avg.files:
+        np.testing.assert_array_equal(again[k], avg[k])
+
+
 def test_train_chunk_options_drop_the_weight_copies_and_keep_the_numbers():
     """compile_options.TRAIN (region analysis in copy insertion) removes XLA's copy of the
     weight tensors at the top of each scanned step; the trained numbers stay bit for bit."""
@@ -361,14 +417,14 @@ def test_train_chunk_options_drop_the_weight_copies_and_keep_the_numbers():
             rng.uniform(0, 2 * np.pi, (s, b)).astype(np.float32), np.arange(s, dtype=np.uint32),
             jax.random.PRNGKey(1))
     init = network.init_pfnn(jax.random.PRNGKey(0))
-    lowered = fn.lower(init, opt.init(init), *args)
+    lowered = fn.lower(init, opt.init(init), (), *args)
     weight_copy = re.compile(r"f32\[4,\d+,\d+\]\{2,1,0\} copy\(")
     out = {}
     plain = {k: False for k in compile_options.TRAIN}  # XLA's defaults
     for name, options in (("plain", plain), ("train", {})):  # the jit's own options
         compiled = lowered.compile(compiler_options=options)
         out[name] = (len(weight_copy.findall(compiled.as_text())),
-                     compiled(*jax.tree_util.tree_map(jax.numpy.copy, (init, opt.init(init))), *args))
+                     compiled(*jax.tree_util.tree_map(jax.numpy.copy, (init, opt.init(init))), (), *args))
     assert out["plain"][0] > 0 and out["train"][0] == 0, out  # XLA copied them without the option
     for got, want in zip(jax.tree_util.tree_leaves(out["train"][1]),
                          jax.tree_util.tree_leaves(out["plain"][1]), strict=True):

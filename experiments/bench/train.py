@@ -36,14 +36,14 @@ def _ours(cfg, norm, batch, overrides, compiler_options=None, optim=None):
     opt = trainer.make_optimizer(cfg, 1)
     fn, _ = trainer.make_functions(cfg, opt, norm)
     params = network.init_pfnn(jax.random.PRNGKey(0))
-    state = [params, opt.init(params)]
+    state = [params, opt.init(params), ()]  # no moving average (train.ema 0)
     xb, yb, pb, steps = batch
     if compiler_options is not None:
         fn = fn.lower(*state, xb, yb, pb, steps, jax.random.PRNGKey(1)).compile(
             compiler_options=compiler_options)
 
     def call():
-        p, o, loss, _ = fn(state[0], state[1], xb, yb, pb, steps, jax.random.PRNGKey(1))
+        p, o, _, loss, _ = fn(state[0], state[1], (), xb, yb, pb, steps, jax.random.PRNGKey(1))
         loss.block_until_ready()
         state[0], state[1] = p, o
 

@@ -96,6 +96,10 @@ class TrainConfig:
     # Gaussian noise on the joint position / velocity inputs (the autoregressive ones), in
     # units of each feature's std over the training rows; 0 = Holden (no noise)
     pose_noise: float = 0.0
+    # > 0: the decay of an exponential moving average of the weights, updated every step
+    # and used for validation and the export (0.999 averages about the last 1,000 steps);
+    # 0 = Holden (the last step's weights)
+    ema: float = 0.0
 
 
 @dataclasses.dataclass(frozen=True)

@@ -144,18 +144,25 @@ def _train_locked(cfg, out, data: TrainingData, t_start, progress):
     params = baselines.init(cfg.model.kind, jax.random.PRNGKey(tcfg.seed), sizes,
                             cfg.model.n_control, cfg.model.n_experts, n_gating_in=len(gating_idx))
     optimizer = make_optimizer(cfg, n_batches)
+    if not 0.0 <= tcfg.ema < 1.0:
+        raise InputError(f"train.ema {tcfg.ema:g}: a decay in [0, 1) (0: no moving average)")
     opt_state = optimizer.init(params)
+    ema = jax.tree_util.tree_map(np.array, params) if tcfg.ema else ()  # the average starts at the init
     step = 0
     metrics = []
-    restored_step, state = checkpoint.restore_latest(ckdir, (params, opt_state))
+    restored_step, state = checkpoint.restore_latest(ckdir, (params, opt_state, ema) if tcfg.ema
+                                                     else (params, opt_state))
     if restored_step is not None:
-        params, opt_state = state
+        params, opt_state, *rest = state
+        ema = rest[0] if tcfg.ema else ()
         step = restored_step
         if (out / "metrics.jsonl").exists():
             metrics = read_metrics(out, up_to_step=step)
         say(f"resuming from checkpoint at step {step}", flush=True)
     params = jax.device_put(params, rep)
     opt_state = jax.device_put(opt_state, rep)
+    ema = jax.device_put(ema, rep)
+    shown = (lambda: ema) if tcfg.ema else (lambda: params)  # what validation and the export see
     layout = rig_of_database(db).layout
     noise_scale = pose_noise_scale(X, train_idx, norm, layout, tcfg.pose_noise)
     chunk_fn, eval_fn = make_functions(cfg, optimizer, norm, gating_idx, noise_scale)
@@ -176,7 +183,7 @@ def _train_locked(cfg, out, data: TrainingData, t_start, progress):
 
     if not metrics:
         metrics.append({"step": 0, "epoch": 0.0,
-                        "valid_mse": evaluate(eval_fn, local(params), X, Y, Pr, valid_idx,
+                        "valid_mse": evaluate(eval_fn, local(shown()), X, Y, Pr, valid_idx,
                                                       tcfg.eval_batch)})
         write_metrics()
     v_first = metrics[0]["valid_mse"]
@@ -195,7 +202,7 @@ def _train_locked(cfg, out, data: TrainingData, t_start, progress):
         steps = np.arange(step, step + n)
         rows = batch_rows(train_idx, tcfg.batch_size, tcfg.seed, steps)
         xb, yb, pb = (global_batch(A, rows, shard) for A in (X, Y, Pr))
-        params, opt_state, loss, mse = chunk_fn(params, opt_state, xb, yb, pb,
+        params, opt_state, ema, loss, mse = chunk_fn(params, opt_state, ema, xb, yb, pb,
                                                 jax.device_put(steps.astype(np.uint32), rep),
                                                 base_key)
         loss = np.asarray(loss)
@@ -219,7 +226,7 @@ def _train_locked(cfg, out, data: TrainingData, t_start, progress):
             rec = {"step": step, "epoch": step / n_batches, "train_loss": float(loss.mean()),
                    "train_mse": float(mse.mean()), "samples_s": sps}
             if eval_now:
-                rec["valid_mse"] = evaluate(eval_fn, local(params), X, Y, Pr, valid_idx,
+                rec["valid_mse"] = evaluate(eval_fn, local(shown()), X, Y, Pr, valid_idx,
                                             tcfg.eval_batch)
             metrics.append(rec)
             write_metrics()
@@ -229,13 +236,14 @@ def _train_locked(cfg, out, data: TrainingData, t_start, progress):
                       + (f"  valid {rec['valid_mse']:.4f}" if "valid_mse" in rec else "")
                       + f"  {sps:,.0f} samples/s  eta {eta:,.0f} s", flush=True)
         if step % tcfg.checkpoint_every < n or step == total_steps:
-            host_state = jax.device_get((params, opt_state))  # on every process: may be collective
+            host_state = jax.device_get((params, opt_state, ema) if tcfg.ema else (params, opt_state))
+            # (on every process: may be collective)
             if writer:
                 checkpoint.save(ckdir, step, host_state, keep=tcfg.keep_checkpoints)
             last_ckpt = step
     if bar is not None:
         bar.close()
-    params_np = {k: np.asarray(v) for k, v in jax.device_get(params).items()}
+    params_np = {k: np.asarray(v) for k, v in jax.device_get(shown()).items()}
     if writer and cfg.model.kind == "pfnn":
         export.export_network(out / "export", params_np, norm, interpolation=cfg.model.interpolation,
                               extra={"config": to_dict(cfg), "git": info["git"]["hash"], "step": step},
@@ -251,7 +259,7 @@ def _train_locked(cfg, out, data: TrainingData, t_start, progress):
           f"wrote {out}/ (config.json, run.json, metrics.jsonl, loss.png, checkpoints/, export/)",
           flush=True)
     samples_s = next((m["samples_s"] for m in reversed(metrics) if "samples_s" in m), None)
-    v_ref = valid_mse_in(norm_db, cfg, local(params), norm, X, Y, Pr, valid_idx, tcfg.eval_batch,
+    v_ref = valid_mse_in(norm_db, cfg, local(shown()), norm, X, Y, Pr, valid_idx, tcfg.eval_batch,
                          gating_idx=gating_idx)
     return {"valid_start": v_first, "valid_end": v_last, "steps": step, "seconds": total,
             "params": params_np, "n_params": baselines.count(params_np), "samples_s": samples_s,

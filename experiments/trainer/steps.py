@@ -15,7 +15,11 @@ from pfnn_jax.models import baselines, network
 
 def make_functions(cfg: Config, optimizer, norm, gating_idx=None, noise_scale=None):
     """The jitted training chunk and evaluation. ``noise_scale`` (x_dim,): std of the
-    Gaussian noise added to the normalised inputs in training (``pose_noise_scale``)."""
+    Gaussian noise added to the normalised inputs in training (``pose_noise_scale``).
+
+    ``chunk(params, opt_state, ema, xs, ys, ps, steps, key)`` carries ``ema``, the moving
+    average of the weights (``train.ema`` > 0: after each step ``ema = d ema + (1 - d)
+    params``; ``()`` and untouched when ``train.ema`` is 0)."""
     xm, xs, ym, ys = (jnp.asarray(norm[k]) for k in ("Xmean", "Xstd", "Ymean", "Ystd"))
     m = cfg.model
     noisy = noise_scale is not None and bool(np.any(np.asarray(noise_scale) > 0))
@@ -32,9 +36,16 @@ def make_functions(cfg: Config, optimizer, norm, gating_idx=None, noise_scale=No
         mse = mse_fn(params, x, ph, y, key)
         return mse + network.l1_regulariser(params, cfg.loss.l1_gamma), mse
 
-    def chunk(params, opt_state, xs_, ys_, ps_, steps, base_key):
+    decay = float(cfg.train.ema)
+
+    def average(ema, params):
+        if not decay:
+            return ema
+        return jax.tree_util.tree_map(lambda e, p: decay * e + (1.0 - decay) * p, ema, params)
+
+    def chunk(params, opt_state, ema, xs_, ys_, ps_, steps, base_key):
         def body(carry, inp):
-            params, opt_state = carry
+            params, opt_state, ema = carry
             x, y, ph, step = inp
             x = (x - xm) / xs
             y = (y - ym) / ys
@@ -49,16 +60,17 @@ def make_functions(cfg: Config, optimizer, norm, gating_idx=None, noise_scale=No
                 l1 = network.l1_gradients(params, cfg.loss.l1_gamma)  # all 0 without L1: skipped
                 params_, opt_state, sums = optimizer.apply(grads, opt_state, params, l1=l1, abs_sums=True)
                 loss = mse + network.l1_regulariser(params, cfg.loss.l1_gamma, abs_sums=sums)
-                return (params_, opt_state), (loss, mse)
+                return (params_, opt_state, average(ema, params_)), (loss, mse)
             (loss, mse), grads = jax.value_and_grad(loss_fn, has_aux=True)(params, x, ph, y, key)
             updates, opt_state = optimizer.update(grads, opt_state, params)
-            return (optax.apply_updates(params, updates), opt_state), (loss, mse)
+            params = optax.apply_updates(params, updates)
+            return (params, opt_state, average(ema, params)), (loss, mse)
 
-        (params, opt_state), (loss, mse) = jax.lax.scan(body, (params, opt_state),
-                                                        (xs_, ys_, ps_, steps))
-        return params, opt_state, loss, mse
+        (params, opt_state, ema), (loss, mse) = jax.lax.scan(body, (params, opt_state, ema),
+                                                             (xs_, ys_, ps_, steps))
+        return params, opt_state, ema, loss, mse
 
-    chunk_fn = jax.jit(chunk, donate_argnums=(0, 1), compiler_options=compile_options.TRAIN)
+    chunk_fn = jax.jit(chunk, donate_argnums=(0, 1, 2), compiler_options=compile_options.TRAIN)
 
     @jax.jit
     def eval_fn(params, x, ph, y):
