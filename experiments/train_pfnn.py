@@ -13,7 +13,7 @@ command again resumes from the newest valid checkpoint in ``--out``.
 Several hosts: start one process per host with ``--coordinator HOST:PORT
 --num-processes N --process-id I`` (``jax.distributed.initialize``); the batch is sharded
 over every device of every process (``NamedSharding(mesh, P("data"))``), parameters are
-replicated; process 0 alone writes ``--out`` (``tests/test_multihost.py`` runs two
+replicated; process 0 alone writes ``--out`` (``tests/experiments/test_multihost.py`` runs two
 processes). On one machine all local devices are used.
 """
 

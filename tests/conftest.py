@@ -104,3 +104,10 @@ def lafan_data(tmp_path_factory):
     tmp = built_once(tmp_path_factory, "lafan", build)
     return tmp / "clips", json.loads((tmp / "db" / "manifest.json").read_text())
 
+
+def assert_error_names_file(read, path, text, msg):
+    """``read(path)`` of a file holding ``text`` raises a ValueError naming the file and ``msg``."""
+    path.write_text(text)
+    with pytest.raises(ValueError) as e:
+        read(path)
+    assert msg in str(e.value) and path.name in str(e.value), str(e.value)

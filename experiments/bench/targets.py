@@ -1,7 +1,7 @@
 """Suite ``targets``: every target of the performance issue (issue 12), in one run.
 
 Runs the ``kernels``, ``train``, ``controller`` and ``scene`` suites one after the other
-in this process and ``tests/test_multihost.py``, and prints one scoreboard: each target
+in this process and ``tests/experiments/test_multihost.py``, and prints one scoreboard: each target
 with our figure, the peer's where one is timed in the same run, the target and whether
 it is met. Every suite's own tables are in the result too (prefixed with the suite's
 name), so the scoreboard's figures can be traced to the rows they come from. About 16
@@ -26,7 +26,7 @@ def _row(n, target, ours, peer, wanted, met):
 
 
 def multihost_check(quick=False):
-    """Target 7 is a test: ``tests/test_multihost.py`` (two ``train_pfnn`` processes on this
+    """Target 7 is a test: ``tests/experiments/test_multihost.py`` (two ``train_pfnn`` processes on this
     machine against one). Runs it with pytest; returns (passed, seconds, pytest's last
     line), or None without the tests folder or pytest (an installed package), and None in
     ``quick`` mode."""
@@ -37,7 +37,7 @@ def multihost_check(quick=False):
     from pathlib import Path
 
     repo = Path(__file__).resolve().parents[2]
-    test = repo / "tests" / "test_multihost.py"
+    test = repo / "tests" / "experiments" / "test_multihost.py"
     if quick or not test.exists() or importlib.util.find_spec("pytest") is None:
         return None
     t0 = time.perf_counter()
@@ -104,11 +104,11 @@ def scoreboard(r, devices, multihost):
     rows.append(_row(6, f"two-bone IK, {chains:,} chains", f"{ik_ / 1e6:.2f} M solves/s", "",
                      ">= 10 M", ik_ >= 10e6))
     if multihost is None:
-        rows.append(_row(7, "two processes reproduce one (tests/test_multihost.py)", "not run here",
+        rows.append(_row(7, "two processes reproduce one (tests/experiments/test_multihost.py)", "not run here",
                          "", "passes, <= 120 s", "not run"))
     else:
         ok, secs, last = multihost
-        rows.append(_row(7, "two processes reproduce one (tests/test_multihost.py)",
+        rows.append(_row(7, "two processes reproduce one (tests/experiments/test_multihost.py)",
                          f"passed in {secs:.0f} s" if ok else f"FAILED in {secs:.0f} s: {last}", "",
                          "passes, <= 120 s",
                          ok and secs <= 120))
@@ -134,7 +134,7 @@ def suite_targets(quick=False):
     for name, fn in SUITES.items():
         print(f"bench targets: suite {name} ...", flush=True)
         results[name] = fn(quick=quick)
-    print("bench targets: tests/test_multihost.py ...", flush=True)
+    print("bench targets: tests/experiments/test_multihost.py ...", flush=True)
     board = scoreboard(results, runinfo.collect()["devices"], multihost_check(quick))
     out = {"scoreboard": board}
     for name, res in results.items():

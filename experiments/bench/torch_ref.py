@@ -11,7 +11,7 @@ Two formulations, both written here from their descriptions:
   over the stacked control points, ELU, loss = MSE + Holden's L1 term
   (gamma * sum_l mean|W_l| / 6), Adam (lr 1e-4). :func:`recipe_forward` equals
   ``pfnn_jax.models.network.pfnn_forward`` on the same weights (checked by the suite and by
-  ``tests/test_bench_torch.py``).
+  ``tests/experiments/test_bench_torch.py``).
 * :func:`peer_step`: the formulation of the fastest public PyTorch port
   (tomcatmew/PFNN_pytorch), re-implemented from its structure: four ``nn.Linear`` per
   layer applied one by one and their outputs blended by the cubic weights, ReLU, one

@@ -7,7 +7,7 @@ instructions, the scene demo more) those emitters need several times the memory 
 XLA's classic LLVM emitters while compiling, and the classic ones compile the same
 programs a little faster and run them as fast, so :data:`RUNTIME` asks for the classic
 emitters. The MLIR emitters have also been seen to miscompile a quaternion slerp
-(``pfnn_jax.io.bvh.resample``, ``tests/test_bvh.py``), one more reason for the runtime's
+(``pfnn_jax.io.bvh.resample``, ``tests/io/test_bvh.py``), one more reason for the runtime's
 choice. The option is set per program, not process-wide, because wide elementwise
 kernels (IK over many chains) run several times faster with the MLIR emitters. It is one
 of XLA's compile options, so it is part of the persistent compilation cache's key, and
@@ -30,7 +30,7 @@ The training chunk (:data:`TRAIN`) keeps XLA's default emitters and turns on reg
 analysis in copy insertion: without it XLA copies the three weight tensors (9.5 MB) at the
 top of every scanned step, because Adam overwrites each in place while the step's products
 still read it; with it the copies go and the results stay bit for bit the same
-(``tests/test_train.py``), and a small step is faster (``bench --suite train``). The
+(``tests/experiments/test_train.py``), and a small step is faster (``bench --suite train``). The
 controller's programs keep the same number of copies with it, so :data:`RUNTIME` leaves
 it alone.
 """

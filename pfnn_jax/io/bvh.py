@@ -438,7 +438,7 @@ def resample(clip: BvhClip, fps: float = 60.0) -> BvhClip:
     # one compiled slerp per length bucket (each clip length compiling its own, eagerly
     # op by op, was most of a database build's time), with XLA's classic emitters: its
     # MLIR fusion emitters (jax 0.10.2's default) get the w component of this slerp wrong
-    # for near-equal pairs (0.13 off for a dot of 1 - 9.5e-7; tests/test_bvh.py)
+    # for near-equal pairs (0.13 off for a dot of 1 - 9.5e-7; tests/io/test_bvh.py)
     pad = bucket(n)
     a = np.zeros((pad, *clip.lrot.shape[1:]), np.float32)
     a[..., 0] = 1.0

@@ -16,7 +16,7 @@ keys, split per layer and folded in per step, stay threefry's). A dozen integer
 operations per element that fuse into the masking itself: about 1-5% of the same step.
 For a fixed key the index -> word map is a bijection; the element is kept when the word
 is below round(keep_prob * 2^32), so the keep rate is exact to 2^-32.
-``tests/test_dropout.py`` checks its statistics: keep rate, neighbours along both
+``tests/models/test_dropout.py`` checks its statistics: keep rate, neighbours along both
 axes, the three layers' masks and consecutive steps independent, and the words uniform;
 and the threefry masks against ``jax.random.bernoulli`` and threefry's published test
 vectors.

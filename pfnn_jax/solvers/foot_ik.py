@@ -21,7 +21,7 @@ A pure function of (config, lock state, pose, contacts, terrain), as in ``demo/p
    data on flat ground (8 and 4 cm, measured with his released weights), and no key
    goes below those heights (the demo's minimums are 5 and 4 cm). Without it, feet the
    network places above uneven ground stay there (up to ~12 cm on hmap_001_smooth);
-   with it they stay within 2 cm (tests/test_controller.py). The foot's pitch is then
+   with it they stay within 2 cm (tests/controller/test_holden_weights.py). The foot's pitch is then
    chosen so the toe lands at its key's height (up to ``pin_max_bend`` cm over a 15 cm
    foot, about 50 degrees, instead of the demo's 4 cm), so it follows a slope; and the
    whole body is lowered (``hip_drop``, smoothed like the heights) when a pinned heel

@@ -1,6 +1,6 @@
 """Bad input at the commands: one clear line naming the file, line or field, exit code 2,
 and the previous output left byte for byte (issue 14's cases that end before any heavy
-work; the parsers' own cases are in test_bvh, test_stick_terrain_metrics, test_train and
+work; the parsers' own cases are in test_bvh, test_stick, test_terrain, test_train and
 test_outputs)."""
 
 import json
@@ -11,7 +11,7 @@ import pytest
 from data_tools import build_database, mirror, synth
 from experiments import demo_scene, play, sweep, train_pfnn
 from tests.conftest import snapshot
-from tests.test_bvh import SIMPLE
+from tests.io.test_bvh import SIMPLE
 
 
 @pytest.fixture

@@ -16,7 +16,7 @@ from experiments import train_pfnn
 from pfnn_jax.io import checkpoint
 from pfnn_jax.runtime import compile_cache
 from tests.conftest import REPO, snapshot
-from tests.test_bvh import SIMPLE
+from tests.io.test_bvh import SIMPLE
 
 
 def one_line_exit_2(argv, needle, tmp_path):

@@ -90,7 +90,7 @@ def test_pchip_equals_scipy_and_keeps_monotone_data_monotone():
 
 
 def test_clip_files(tmp_path):
-    root = __import__("pathlib").Path(__file__).resolve().parents[1] / "experiments" / "clips"
+    root = __import__("pathlib").Path(__file__).resolve().parents[2] / "experiments" / "clips"
     for name in ("sit", "open_door", "push"):
         c = load_clip(root / f"{name}.json", rig=CMU31)
         assert c.rot.shape == (121, 31, 4) and np.all(np.isfinite(c.rot)) and c.duration > 0

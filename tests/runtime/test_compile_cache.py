@@ -8,7 +8,7 @@ from pathlib import Path
 
 from pfnn_jax.runtime import compile_cache
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 SCRIPT = """
 import logging, sys
 logging.basicConfig(level=logging.DEBUG, stream=sys.stdout)

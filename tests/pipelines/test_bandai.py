@@ -15,7 +15,7 @@ from experiments import demo_scene, play
 from pfnn_jax.io import export
 from pfnn_jax.models import network
 from tests.conftest import SHARED, require_shared
-from tests.test_controller_core import viewer_draws_in_chromium
+from tests.controller.test_step import viewer_draws_in_chromium
 
 # --- Bandai's rig from its real clip ----------------------------------------------------
 

@@ -1,7 +1,7 @@
 """The Rig (pfnn_jax.body.rig) and its layout: Holden's CMU rig reproduces his runtime's joint
 indices and sizes, rig.json round trips and refuses bad files, roles derive the rest,
 measuring recovers known proportions, rerooting folds a static root away. The rig end to
-end on other skeletons: tests/test_pipeline_lafan.py and tests/test_pipeline_bandai.py."""
+end on other skeletons: tests/pipelines/test_lafan.py and tests/pipelines/test_bandai.py."""
 
 import dataclasses
 import json

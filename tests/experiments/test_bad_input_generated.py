@@ -22,12 +22,12 @@ from pfnn_jax.controller import stick
 from pfnn_jax.geometry import terrain
 from pfnn_jax.io import bvh, export
 from pfnn_jax.scene import interactions
-from tests.test_bvh import SIMPLE
+from tests.io.test_bvh import SIMPLE
 
 ODD = ["nan", "inf", "-inf", "1e400", "-1", "0", "x", "{", "}", "[", "]", '"', ",", ":", "*", "",
        "99999999999999999999", "-0", "1e-400", "\x00", "é", "Zrotation", "JOINT", "End", "MOTION"]
 
-SMALL_BVH = SIMPLE  # a two-joint clip (tests/test_bvh.py)
+SMALL_BVH = SIMPLE  # a two-joint clip (tests/io/test_bvh.py)
 
 CONTROL = json.dumps({"fps": 60, "interpolate": "linear", "keys": [
     {"t": 0, "move": [0, 1], "run": 0}, {"t": 1.5, "move": [0.5, 0.5], "strafe": 1, "camera": [0, 1]},

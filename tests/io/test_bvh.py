@@ -289,3 +289,29 @@ def test_mirroring_a_numpy_pose_stays_numpy_and_matches_jax():
     assert isinstance(mirror_quats(q), np.ndarray) and isinstance(mirror_vectors(v), np.ndarray)
     np.testing.assert_array_equal(mirror_quats(q), np.asarray(mirror_quats(jnp.asarray(q))))
     np.testing.assert_array_equal(mirror_vectors(v, 2), np.asarray(mirror_vectors(jnp.asarray(v), 2)))
+
+
+def test_bvh_of_a_global_pose_sequence_round_trips(tmp_path):
+    import jax.numpy as jnp
+
+    from pfnn_jax.body import skeleton
+    from pfnn_jax.geometry import quat
+    from pfnn_jax.io import bvh
+
+    rng = np.random.default_rng(0)
+    parents = skeleton.CMU31_PARENTS
+    offsets = rng.normal(size=(31, 3)).astype(np.float32) * 10
+    t = 40
+    lrot = quat.quat_normalize(jnp.asarray(rng.normal(size=(t, 31, 4)).astype(np.float32) * [1, .3, .3, .3]
+                                           + [3, 0, 0, 0]))
+    lpos = jnp.broadcast_to(jnp.asarray(offsets), (t, 31, 3)).at[:, 0].set(
+        jnp.asarray(rng.normal(size=(t, 3)).astype(np.float32) * 50))
+    grot, gpos = skeleton.fk(lrot, lpos, parents)
+    clip = bvh.clip_from_global(skeleton.CMU31_NAMES, parents, gpos, grot)
+    bvh.write_bvh(tmp_path / "m.bvh", clip)
+    back = bvh.read_bvh(tmp_path / "m.bvh")
+    assert back.names == skeleton.CMU31_NAMES and back.fps == pytest.approx(60.0)
+    _, gp2 = skeleton.fk(jnp.asarray(back.lrot), jnp.asarray(back.lpos), back.parents)
+    np.testing.assert_allclose(np.asarray(gp2), np.asarray(gpos), atol=1e-3)
+    with pytest.raises(ValueError, match="non-finite"):
+        bvh.clip_from_global(skeleton.CMU31_NAMES, parents, np.asarray(gpos) * np.nan, grot)

@@ -84,7 +84,7 @@ def test_stage_times_split_a_program_by_its_named_scopes(traced):
     assert stage_of("jit(step)/1_controller/vmap(6_network)/dot_general") == "1_controller/6_network"
     env = {**os.environ, "XLA_FLAGS": TRACE_FLAG if traced else ""}
     out = subprocess.run([sys.executable, "-c", _STAGED], env=env, capture_output=True, text=True, check=True,
-                         cwd=Path(__file__).resolve().parents[1]).stdout.strip().splitlines()[-1]
+                         cwd=Path(__file__).resolve().parents[2]).stdout.strip().splitlines()[-1]
     if not traced:
         assert out.startswith("error:") and TRACE_FLAG in out
         return

@@ -236,7 +236,7 @@ def test_demo_scene_with_holdens_weights(tmp_path):
     # the viewer plays the scene (objects drawn) in headless Chromium
     import subprocess
 
-    from tests.test_controller_core import chromium_flags
+    from tests.controller.test_step import chromium_flags
 
     flags = chromium_flags(tmp_path) + ["--dump-dom", (out / "viewer.html").as_uri() + "#f=700"]
     dom = subprocess.run(flags, capture_output=True, text=True, timeout=120).stdout
