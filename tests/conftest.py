@@ -1,11 +1,15 @@
-"""Shared test fixtures: the path to ../shared and a skip marker for tests that need it."""
+"""Shared test fixtures and helpers: the path to ../shared and a skip marker for tests that
+need it, an input error naming its file, and the recorded viewer drawn in headless
+Chromium."""
 
 from __future__ import annotations
 
 import os
 import shutil
+import subprocess
 from pathlib import Path
 
+import numpy as np
 import pytest
 from hypothesis import settings
 
@@ -111,3 +115,57 @@ def assert_error_names_file(read, path, text, msg):
     with pytest.raises(ValueError) as e:
         read(path)
     assert msg in str(e.value) and path.name in str(e.value), str(e.value)
+
+
+def chromium():
+    exe = shutil.which("chromium") or shutil.which("chromium-browser")
+    if exe is None:
+        pytest.skip("needs Chromium for the viewer test (Debian: apt-get install chromium)")
+    return exe
+
+
+def chromium_flags(tmp_path):
+    """Headless Chromium on this closed network (no background connections), fresh profile."""
+    return [chromium(), "--headless", "--no-sandbox", "--disable-gpu", "--use-angle=swiftshader",
+            "--enable-unsafe-swiftshader", "--disable-quic", "--no-first-run",
+            "--disable-background-networking", "--disable-component-update", "--disable-sync",
+            f"--user-data-dir={tmp_path / 'profile'}", "--virtual-time-budget=1500"]
+
+
+def viewer_draws_in_chromium(page_path, tmp_path):
+    """Load the page in headless Chromium: its script draws (the page says how many
+    frames it drew) and the screenshot shows the scene (many colours, bright bones)."""
+    flags = chromium_flags(tmp_path)
+    page = page_path.as_uri()
+    dom = subprocess.run(flags + ["--dump-dom", page], capture_output=True, text=True, timeout=120).stdout
+    import re
+
+    drawn = re.search(r'data-frames-drawn="(\d+)"', dom)
+    assert drawn and int(drawn.group(1)) >= 1, dom[:300]
+    shot = tmp_path / "shot.png"
+    subprocess.run(flags + ["--window-size=800,600", f"--screenshot={shot}", page], capture_output=True,
+                   timeout=120)
+    from PIL import Image
+
+    img = np.asarray(Image.open(shot).convert("RGB")).astype(int)
+    assert len(np.unique(img.reshape(-1, 3), axis=0)) > 50
+    assert (img.sum(-1) > 600).sum() > 200
+
+
+@pytest.fixture(scope="module")
+def random_net():
+    """A freshly initialised PFNN on Holden's layout whose outputs walk forwards (~2
+    cm/frame, a cycle a second) in a plausible standing pose: (params, norm)."""
+    import jax
+
+    from pfnn_jax.models import network
+
+    params = jax.tree_util.tree_map(np.asarray, network.init_pfnn(jax.random.PRNGKey(3)))
+    norm = {"Xmean": np.zeros(342, np.float32), "Xstd": np.full(342, 20.0, np.float32),
+            "Ymean": np.zeros(311, np.float32), "Ystd": np.ones(311, np.float32)}
+    norm["Ymean"][1] = 2.0  # walks forwards ~2 cm/frame
+    norm["Ymean"][3] = 1.0 / 60  # one cycle per second
+    pose = np.zeros((31, 3), np.float32)
+    pose[:, 1] = np.linspace(95, 5, 31)
+    norm["Ymean"][32:32 + 93] = pose.ravel()
+    return params, norm

@@ -14,8 +14,7 @@ from data_tools.rig_measure import measure
 from experiments import demo_scene, play
 from pfnn_jax.io import export
 from pfnn_jax.models import network
-from tests.conftest import SHARED, require_shared
-from tests.controller.test_step import viewer_draws_in_chromium
+from tests.conftest import SHARED, require_shared, viewer_draws_in_chromium
 
 # --- Bandai's rig from its real clip ----------------------------------------------------
 

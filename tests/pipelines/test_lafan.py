@@ -18,8 +18,7 @@ from pfnn_jax.controller import metrics, reference, stick
 from pfnn_jax.geometry.terrain import Heightmap, procedural
 from pfnn_jax.io import bvh, export
 from pfnn_jax.scene.interactions import Interaction, Target, clip_from_keys, clip_joint, effector_slot
-from tests.conftest import built_once
-from tests.controller.test_step import viewer_draws_in_chromium
+from tests.conftest import built_once, viewer_draws_in_chromium
 
 # --- a LAFAN1-style character, end to end ---------------------------------------------
 
