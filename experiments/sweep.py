@@ -1,7 +1,8 @@
 """Reproducible ablation sweeps: ``python -m experiments.sweep --sweep NAME --out DIR
 [--seeds 3] [--preset smoke|default|paper|bandai] [--data DB] [--max-steps N] [--frames 3000]``.
 
-Sweeps are defined in ``experiments/configs/sweeps.py`` (phase_function, recipe,
+Sweeps are defined in ``experiments/configs/sweeps.py`` (phase_function, recipe, data,
+bandai_levers,
 normalisation, baselines). Every (variant, seed) is one ``experiments.train_pfnn`` run in
 ``DIR/runs/``, held out on ONE split of whole clips for every seed and variant (the
 preset's ``data.split_seed``, or 0), then judged two ways (:mod:`experiments.evaluate_run`):

@@ -23,6 +23,17 @@ SWEEPS = {
                                                   "optim.learning_rate": "1e-4",
                                                   "loss.l1_gamma": "0"}),
     ],
+    # the levers of the real-data recipe (issue 40), on top of ``--preset bandai`` (the
+    # cosine schedule and pose noise 0.5): each one field, the preset itself first.
+    # ``python -m experiments.sweep --sweep bandai_levers --preset bandai --seeds 3``:
+    # 15 runs of about 31 minutes on 2 cores; resumable
+    "bandai_levers": [
+        ("bandai preset (cosine, noise 0.5)", {}),
+        ("EMA of the weights, 0.999", {"train.ema": "0.999"}),
+        ("batch 64, rate x 1.41", {"train.batch_size": "64", "optim.learning_rate": "7.07e-4"}),
+        ("pose noise 0.25", {"train.pose_noise": "0.25"}),
+        ("8 control points", {"model.n_control": "8"}),
+    ],
     # input/output normalisation
     "normalisation": [
         ("Holden block-wise weighted std", {"data.normalisation": "holden"}),
