@@ -104,7 +104,8 @@ def scoreboard(r, devices, multihost):
     rows.append(_row(6, f"two-bone IK, {chains:,} chains", f"{ik_ / 1e6:.2f} M solves/s", "",
                      ">= 10 M", ik_ >= 10e6))
     if multihost is None:
-        rows.append(_row(7, "two processes reproduce one (tests/experiments/test_multihost.py)", "not run here",
+        rows.append(_row(7, "two processes reproduce one (tests/experiments/test_multihost.py)",
+                         "not run here",
                          "", "passes, <= 120 s", "not run"))
     else:
         ok, secs, last = multihost

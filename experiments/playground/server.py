@@ -116,7 +116,8 @@ class Playground:
         iv = np.asarray(self.intervals) if self.intervals else np.asarray([1.0 / FPS])
         return {"step_ms": round(self.step_ms, 2), "fps": round(float(1.0 / np.mean(iv)), 1),
                 "p99_interval_ms": round(float(np.percentile(iv, 99) * 1000), 1), "late": self.late,
-                "frames": self.frames, "peak_mb": round(peak_rss_mb()), "rss_mb": round(rss_mb()), "refused": sum(self.refused.values()),
+                "frames": self.frames, "peak_mb": round(peak_rss_mb()), "rss_mb": round(rss_mb()),
+                "refused": sum(self.refused.values()),
                 "resets": self.world.resets, "model": self.model, "rig": self.rig_name,
                 "characters": len(self.shown()), "switching": self.switching is not None}
 
