@@ -622,7 +622,10 @@ def test_the_page_draws_and_the_keyboard_drives_the_character(demo, browser, tmp
     b.wait_for("window.playground && window.playground.frame && window.playground.frame.root", 90)
     root = lambda: np.array(b.evaluate("window.playground.frame.root"))
     b.wait_for("window.playground.frames > 5", 30)
-    time.sleep(1.0)
+    # a draw of a frame after those (a page on a software renderer draws at most a quarter
+    # of the time, so on a loaded machine the draws are seconds apart)
+    seen = int(b.evaluate("window.playground.frame.frame"))
+    b.wait_for(f"window.playground.drawnFrame >= {seen}", 60)
     shot = b.screenshot(tmp_path / "page.png")
     img = np.asarray(Image.open(shot).convert("RGB"), np.float64)
     assert img.std() > 10  # not blank
@@ -676,6 +679,7 @@ def test_in_the_page_t_switches_the_terrain_and_the_page_rebuilds_its_world(swit
     assert abs(r1 - r0) > 30.0, (r0, r1)  # flat <-> the 10% slope: the ground mesh was rebuilt
     joints = b.evaluate("[...window.playground.chars.values()][0].joints.length")
     assert joints == len(b.evaluate("window.playground.hello.parents"))
-    time.sleep(0.5)
+    seen = int(b.evaluate("window.playground.frame.frame"))
+    b.wait_for(f"window.playground.drawnFrame >= {seen}", 60)  # drawn since the switch
     img = np.asarray(Image.open(b.screenshot(tmp_path / "switched.png")).convert("RGB"), np.float64)
     assert img.std() > 10

@@ -163,7 +163,10 @@ function sendInput() {
 setInterval(sendInput, 1000 / 60);
 
 function render() {
-  if (stage.renderIfChanged()) state.rendered = (state.rendered ?? 0) + 1;
+  if (stage.renderIfChanged()) {  // (the tests wait for a draw of a frame they know)
+    state.rendered = (state.rendered ?? 0) + 1;
+    state.drawnFrame = state.frame ? state.frame.frame : -1;
+  }
   requestAnimationFrame(render);
 }
 requestAnimationFrame(render);
