@@ -78,6 +78,7 @@ def test_loss_gradient_matches_finite_differences():
                                         pae.init_pae(jax.random.PRNGKey(2), 4, 2, 9, hidden=3))
         x = jnp.asarray(np.random.default_rng(3).normal(size=(3, 4, 9)))
         grads = jax.grad(pae.loss)(params, x, FPS)
+        value = jax.jit(pae.loss, static_argnums=2)  # one compile for the many evaluations
         rng = np.random.default_rng(4)
         for name in sorted(params):
             flat = np.asarray(params[name]).ravel()
@@ -85,7 +86,7 @@ def test_loss_gradient_matches_finite_differences():
                 def at(d, name=name, i=i, flat=flat):
                     p = dict(params)
                     p[name] = jnp.asarray(flat.copy()).at[i].add(d).reshape(params[name].shape)
-                    return float(pae.loss(p, x, FPS))
+                    return float(value(p, x, FPS))
                 fd = (at(1e-6) - at(-1e-6)) / 2e-6
                 got = float(np.asarray(grads[name]).ravel()[i])
                 assert got == pytest.approx(fd, rel=1e-4, abs=1e-8), name
