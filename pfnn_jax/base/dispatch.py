@@ -62,7 +62,8 @@ def compute_threads(n: int) -> int:
     if n < 1:
         raise ValueError(f"compute_threads: n must be at least 1, got {n}")
     if not hasattr(os, "sched_getaffinity"):  # not Linux: the backend sizes its pool itself
-        return len(jax.devices("cpu")) and (os.cpu_count() or 1)
+        jax.devices("cpu")
+        return os.cpu_count() or 1
     cores = sorted(os.sched_getaffinity(0))
     n = min(n, len(cores))
     os.sched_setaffinity(0, cores[:n])

@@ -30,11 +30,16 @@ print(json.dumps(out))
 """
 
 
-def _run(mode):
-    done = subprocess.run([sys.executable, "-c", _CASE, mode], capture_output=True, text=True, cwd=REPO,
+def _fresh(script, arg):
+    """``script`` run in a fresh process with ``arg``: the JSON object it prints last."""
+    done = subprocess.run([sys.executable, "-c", script, arg], capture_output=True, text=True, cwd=REPO,
                           timeout=120)
     assert done.returncode == 0, done.stderr
     return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+def _run(mode):
+    return _fresh(_CASE, mode)
 
 
 def test_inline_dispatch_before_the_backend_and_refused_after():
@@ -77,10 +82,7 @@ print(json.dumps(out))
 
 
 def _threads(n):
-    done = subprocess.run([sys.executable, "-c", _THREADS, n], capture_output=True, text=True, cwd=REPO,
-                          timeout=120)
-    assert done.returncode == 0, done.stderr
-    return json.loads(done.stdout.strip().splitlines()[-1])
+    return _fresh(_THREADS, n)
 
 
 def test_compute_threads_sizes_the_pool_and_gives_every_thread_all_cores_back():
