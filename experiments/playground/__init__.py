@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import gc
 import signal
 import sys
 from pathlib import Path
@@ -176,6 +177,7 @@ def _main(argv=None):
     print("playground: compiling the scene step (once per model; cached after)...", flush=True)
     pg.world.step()
     memory.trim()  # what the compile took and freed, back to the system
+    gc.freeze()  # the objects of start-up out of the collector's way: shorter pauses while stepping
 
     def ready(port):
         print(f"playground: {pg.model} on rig {pg.rig_name}, scene {args.scene}, "

@@ -25,10 +25,12 @@ A page sends JSON text messages, each one object with a ``type``:
 
 The server sends ``{"type": "hello", ...}`` once (the character id, the scene's objects,
 the terrain, the rig's bones) and then ``{"type": "frame", ...}`` every frame: ``chars``
-(``[{"id", "gpos_mm", "contacts", "phase"}]``, every character on screen, its joint
-positions a flat [x, y, z, ...] list of integer millimetres), ``boxes``, ``hud`` and,
-for the page's own character, ``root``, ``traj``, ``reach``, ``active``, ``gait`` and
-``stick`` (cm where not said otherwise).
+(``{"ids", "joints", "gpos_mm", "contacts", "phase"}``, every character on screen: its
+id, its joint positions as integer millimetres, (ids, joints, 3) little-endian int32 in
+base 64 (:func:`decode_chars`), its 4 foot contacts and its phase), ``boxes``, ``hud`` and,
+for the page's own character, ``root``, ``traj``, ``reach``, ``active``, ``gait``,
+``stick`` and ``input_ms`` (the milliseconds from the server's receipt of its last change
+of ``move`` or ``camera`` to the end of this frame's step; cm where not said otherwise).
 """
 
 from __future__ import annotations
@@ -38,6 +40,18 @@ import math
 
 MAX_BYTES = 4096  # a valid message is under 200 bytes
 FIELDS = {"type", "move", "camera", "run", "strafe", "crouch", "interact", "style", "fps"}
+
+
+def decode_chars(chars: dict) -> dict:
+    """A frame's ``chars`` as {id: {"gpos": (joints, 3) float cm, "contacts", "phase"}}."""
+    import base64
+
+    import numpy as np
+
+    n, joints = len(chars["ids"]), chars["joints"]
+    mm = np.frombuffer(base64.b64decode(chars["gpos_mm"]), "<i4").reshape(n, joints, 3)
+    return {i: {"gpos": mm[k] / 10.0, "contacts": chars["contacts"][k], "phase": chars["phase"][k]}
+            for k, i in enumerate(chars["ids"])}
 
 
 class ProtocolError(ValueError):

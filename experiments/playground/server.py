@@ -12,6 +12,7 @@ and never reaches the step. A page that disconnects frees its character.
 from __future__ import annotations
 
 import asyncio
+import base64
 import collections
 import json
 import math
@@ -42,15 +43,17 @@ def three_installed() -> bool:
 
 
 def chars_json(out: dict, ids: list[int]) -> str:
-    """The characters ``ids`` of a frame's outputs as JSON: ``[{"id", "gpos_mm", "contacts",
-    "phase"}]``, the joint positions as integer millimetres (a flat [x, y, z, ...] list:
-    integers serialise about 4x faster than floats, and a tenth of a centimetre is what the
-    page draws)."""
-    g = np.rint(out["gpos"][ids].astype(np.float64) * 10.0).astype(np.int64).reshape(len(ids), -1).tolist()
+    """The characters ``ids`` of a frame's outputs as JSON, one array per field:
+    ``{"ids", "joints", "gpos_mm", "contacts", "phase"}``. ``gpos_mm`` is every character's
+    joint positions, (ids, joints, 3) integer millimetres as little-endian int32, in base
+    64 (:func:`experiments.playground.protocol.decode_chars` reads it back): a tenth of
+    this to serialise, against the same numbers as a JSON list."""
+    g = np.rint(out["gpos"][ids].astype(np.float64) * 10.0).astype("<i4")
     c = np.round(np.nan_to_num(out["contacts"][ids].astype(np.float64)), 2).tolist()
     ph = np.round(np.nan_to_num(out["phase"][ids].astype(np.float64)), 3).tolist()
-    return json.dumps([{"id": i, "gpos_mm": gi, "contacts": ci, "phase": pi}
-                       for i, gi, ci, pi in zip(ids, g, c, ph, strict=True)], allow_nan=False)
+    return json.dumps({"ids": [int(i) for i in ids], "joints": int(g.shape[1]),
+                       "gpos_mm": base64.b64encode(g.tobytes()).decode("ascii"), "contacts": c,
+                       "phase": ph}, allow_nan=False)
 
 
 class Playground:
@@ -72,7 +75,8 @@ class Playground:
         self.step_ms = 0.0
         self.intervals = collections.deque(maxlen=600)
         self.last = None  # the newest frame's outputs
-        self._chars, self._chars_frame = "[]", None  # chars_json's cache
+        self._chars, self._chars_frame = "{}", None  # chars_json's cache
+        self._hud, self._hud_frame = {}, None  # hud's
         self.last_world = world  # and the world that stepped it
         self.generation = self.last_generation = 0  # worlds switched to: hello and frames carry it
         self.stop = asyncio.Event()
@@ -113,6 +117,12 @@ class Playground:
             await self.broadcast()
 
     def hud(self) -> dict:
+        """The HUD's figures, computed once a frame for every page."""
+        if self._hud_frame != self.frames:
+            self._hud, self._hud_frame = self._hud_now(), self.frames
+        return self._hud
+
+    def _hud_now(self) -> dict:
         iv = np.asarray(self.intervals) if self.intervals else np.asarray([1.0 / FPS])
         return {"step_ms": round(self.step_ms, 2), "fps": round(float(1.0 / np.mean(iv)), 1),
                 "p99_interval_ms": round(float(np.percentile(iv, 99) * 1000), 1), "late": self.late,
@@ -150,6 +160,7 @@ class Playground:
                              "dir": np.round(tr["dir"].astype(np.float64), 3).ravel().tolist()},
                        root=np.round(out["root_pos"][slot].astype(np.float64), 1).tolist(),
                        stick=[round(float(v), 3) for v in w.sticks[slot].move],
+                       input_ms=w.input_ms(slot),
                        gait=["stand", "walk", "jog", "crouch", "jump", "bump"][int(np.argmax(gait))])
         head = json.dumps(msg, allow_nan=False)
         return f'{head[:-1]}, "chars": {self.chars_json()}}}'
@@ -275,7 +286,9 @@ class Playground:
         self.log(f"playground: refused a message from {page}: {why}")
 
     async def socket(self, request):
-        ws = web.WebSocketResponse(max_msg_size=MAX_FRAME_BYTES, heartbeat=20.0)
+        # no permessage-deflate: deflating a crowd frame (about 40 KB) costs more than a
+        # millisecond a page, and the pages are local
+        ws = web.WebSocketResponse(max_msg_size=MAX_FRAME_BYTES, heartbeat=20.0, compress=False)
         await ws.prepare(request)
         page = request.remote or "?"
         if not self.free:

@@ -15,6 +15,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
+import time
 
 import jax
 import jax.numpy as jnp
@@ -49,11 +50,15 @@ class Stick:
     crouch: float = 0.0
     interact: bool = False
     style: int = 0
+    changed_at: float | None = None  # time.perf_counter() of the last change of move or camera
 
     def update(self, msg: dict) -> None:
+        before = (self.move, self.camera)
         for k in ("move", "camera", "run", "strafe", "crouch", "interact", "style"):
             if k in msg:
                 setattr(self, k, tuple(msg[k]) if isinstance(msg[k], list) else msg[k])
+        if (self.move, self.camera) != before:
+            self.changed_at = time.perf_counter()
 
 
 def build_scene(kind: str, cspec, terrain):
@@ -133,11 +138,18 @@ class World:
         self.time = 0.0
         self.resets = 0
         self.root = self.starts.copy()  # each slot's root (the trajectory's now point), cm
+        self.last = None  # the newest frame's outputs
+        self.stepped_at = 0.0  # time.perf_counter() when the newest frame's step ended
         self._reset = jax.jit(_reset_slots)
-        done0 = jnp.zeros((self.n, n_i), bool)
-        shapes = jax.eval_shape(_outputs, self.spec, self.state, self._packed_controls(), done0)[1]
+        paths = self._crowd_paths()
+        self._crowd_radius = np.array([r for r, _ in paths], np.float64).reshape(-1, 1)
+        self._done = np.ones((self.n, n_i), bool)
+        n_styles = len(cspec.rig.styles)
+        shapes = jax.eval_shape(functools.partial(_outputs, n_styles=n_styles), self.spec, self.state,
+                                self._packed_controls(self._done))[1]
         self._layout = [(k, v.shape, int(np.prod(v.shape))) for k, v in sorted(shapes.items())]
-        self._step = runtime_jit(functools.partial(_packed_step, layout=tuple(k for k, _, _ in self._layout)))
+        self._step = runtime_jit(functools.partial(_packed_step, layout=tuple(k for k, _, _ in self._layout),
+                                                   n_styles=n_styles))
 
         self._zones = _zones(self.spec)
         self.last_gpos = np.broadcast_to(self.starts[:, None, :], (self.n, cspec.rig.n_joints, 3)).copy()
@@ -146,13 +158,14 @@ class World:
         """(radius, start angle) of each crowd character's circle around the centre."""
         return [(150.0 + 60.0 * (k % 4), 2 * math.pi * k / max(self.crowd, 1)) for k in range(self.crowd)]
 
-    def _packed_controls(self) -> jax.Array:
-        """The controls as one (slots, 9 + S) array: move 2, camera 3, run, strafe, crouch,
-        responsive, and a network with S styles the style weights asked for (one transfer a
-        frame instead of seven)."""
+    def _packed_controls(self, done) -> jax.Array:
+        """The controls as one (slots, 9 + S + I) array: move 2, camera 3, run, strafe,
+        crouch, responsive, a network with S styles the style weights asked for, and 1
+        where each of the I interactions counts as done (one transfer a frame instead of
+        eight)."""
         c = self.controls_numpy()
-        return host.to_device(np.concatenate([c[0], c[1], np.stack(c[2:6], 1), self.styles_numpy()],
-                                             1).astype(np.float32))
+        return host.to_device(np.concatenate([c[0], c[1], np.stack(c[2:6], 1), self.styles_numpy(), done],
+                                             1, dtype=np.float32))
 
     def styles_numpy(self) -> np.ndarray:
         """(slots, S) the style each character is asked for: a page's choice, and for the
@@ -174,7 +187,7 @@ class World:
             root = self.root[self.players:]
             d = root[:, [0, 2]] - self.centre
             r = np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-3)
-            want = np.array([p[0] for p in self._crowd_paths()])[:, None]
+            want = self._crowd_radius
             tangent = np.stack([d[:, 1], -d[:, 0]], 1) / r
             heading = tangent + 0.01 * (want - r) * d / r  # along the circle, back onto it
             heading /= np.linalg.norm(heading, axis=1, keepdims=True)
@@ -186,7 +199,9 @@ class World:
         """(slots, interactions) whether each character stands in each interaction's zone."""
         if not len(self._zones["radius"]):
             return np.zeros((self.n, 0), bool)
-        box_pos, box_yaw = np.asarray(self.state.box_pos), np.asarray(self.state.box_yaw)
+        # the boxes of the newest frame (none yet: of the state)
+        src = self.last or {"box_pos": self.state.box_pos, "box_yaw": self.state.box_yaw}
+        box_pos, box_yaw = np.asarray(src["box_pos"]), np.asarray(src["box_yaw"])
         ob = self._zones["obj"]
         c, s = np.cos(box_yaw[ob]), np.sin(box_yaw[ob])
         zx, zz = self._zones["zone"][:, 0], self._zones["zone"][:, 1]
@@ -203,8 +218,10 @@ class World:
                 self.armed_until[i][reach[i]] = self.time + ARM_SECONDS
         armed = self.armed_until > self.time
         armed[self.players:] = False
-        new, flat = self._step(self.spec, self.state, self._packed_controls(), jnp.asarray(~armed))
+        np.logical_not(armed, out=self._done)
+        new, flat = self._step(self.spec, self.state, self._packed_controls(self._done))
         flat = np.asarray(flat)
+        self.stepped_at = time.perf_counter()
         out, o = {}, 0
         for k, shape, size in self._layout:
             out[k] = flat[o:o + size].reshape(shape)
@@ -237,19 +254,28 @@ class World:
         point, past and future."""
         return {"pos": self.last["traj_pos"][slot], "dir": self.last["traj_dir"][slot]}
 
+    def input_ms(self, slot: int) -> float | None:
+        """Milliseconds from the arrival of slot's last change of move or camera to the end
+        of the newest frame's step (negative: it arrived after that step; None: never)."""
+        t = self.sticks[slot].changed_at
+        return None if t is None else round(1000.0 * (self.stepped_at - t), 1)
+
     def gait(self, slot: int) -> np.ndarray:
         """Slot's gait weights now (stand, walk, jog, crouch, jump, bump)."""
         return self.last["gait_now"][slot]
 
 
-def _unpack_controls(c) -> controller.Control:
-    style = c[:, 9:] if c.shape[1] > 9 else None
-    return controller.Control(c[:, 0:2], c[:, 2:5], c[:, 5], c[:, 6], c[:, 7], c[:, 8], style)
+def _unpack_controls(c, n_styles: int):
+    """(the step's Control, the interactions done (slots, I) bool) of the packed array."""
+    style = c[:, 9:9 + n_styles] if n_styles else None
+    control = controller.Control(c[:, 0:2], c[:, 2:5], c[:, 5], c[:, 6], c[:, 7], c[:, 8], style)
+    return control, c[:, 9 + n_styles:] > 0.5
 
 
-def _outputs(spec, state, controls, done):
+def _outputs(spec, state, controls, *, n_styles: int):
     """One scene step and what the server shows of it: (new state, {name: array})."""
-    new, out = scene.step(spec, dataclasses.replace(state, done=done), _unpack_controls(controls))
+    control, done = _unpack_controls(controls, n_styles)
+    new, out = scene.step(spec, dataclasses.replace(state, done=done), control)
     chars = new.chars
     out = {**out, "traj_pos": chars.traj_pos[:, ::10], "traj_dir": chars.traj_dir[:, ::10],
            "gait_now": chars.traj_gait[:, controller.NOW], "root_now": chars.traj_pos[:, controller.NOW],
@@ -257,10 +283,10 @@ def _outputs(spec, state, controls, done):
     return new, out
 
 
-def _packed_step(spec, state, controls, done, *, layout):
+def _packed_step(spec, state, controls, *, layout, n_styles: int):
     """:func:`_outputs` with the outputs as ONE float32 array (in ``layout``'s order):
     every output array of a jitted call crosses to the host on its own."""
-    new, out = _outputs(spec, state, controls, done)
+    new, out = _outputs(spec, state, controls, n_styles=n_styles)
     return new, jnp.concatenate([jnp.ravel(out[k]).astype(jnp.float32) for k in layout])
 
 

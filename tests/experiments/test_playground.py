@@ -246,7 +246,7 @@ def test_hello_then_frames_and_the_stick_moves_the_character(demo):
             d = np.subtract(right["root"], later["root"])
             assert d[0] > 60.0 and abs(d[2]) < d[0], d
             assert walked["gait"] in ("walk", "jog")
-            assert {c["id"] for c in walked["chars"]} >= {hello["you"], 3, 4}  # the crowd's slots 3, 4
+            assert set(walked["chars"]["ids"]) >= {hello["you"], 3, 4}  # the crowd's slots 3, 4
         finally:
             await ws.close()
             await session.close()
@@ -271,10 +271,9 @@ def test_a_page_that_asks_for_10_fps_gets_every_sixth_frame_with_the_poses_in_mm
             assert np.all(np.diff(numbers) == 6) and all(n % 6 == 0 for n in numbers), numbers
             # the poses: integer millimetres of the world's joint positions (cm)
             w = demo.pg.last_world
-            me = next(c for c in f["chars"] if c["id"] == f["you"])
-            assert all(isinstance(v, int) for v in me["gpos_mm"])
-            assert len(me["gpos_mm"]) == 3 * len(hello["parents"])
-            hips = np.asarray(me["gpos_mm"][:3]) / 10.0  # cm
+            me = protocol.decode_chars(f["chars"])[f["you"]]
+            assert me["gpos"].shape == (len(hello["parents"]), 3)
+            hips = me["gpos"][0]  # cm
             assert np.abs(hips - np.asarray(f["root"]))[[0, 2]].max() < 30.0  # above the root
             assert 50.0 < hips[1] - f["root"][1] < 150.0
             await ws.send_str(json.dumps({"type": "input", "fps": 60}))
@@ -292,12 +291,15 @@ def test_a_page_that_asks_for_10_fps_gets_every_sixth_frame_with_the_poses_in_mm
 def test_chars_json_rounds_the_frames_poses_to_millimetres(demo):
     out = dict(demo.pg.world.last)  # the newest frame (the server steps on meanwhile)
     ids = [0, 3, 4]
-    chars = json.loads(server.chars_json(out, ids))
-    assert [c["id"] for c in chars] == ids
-    for c in chars:
-        mm = np.asarray(c["gpos_mm"]).reshape(-1, 3)
-        assert np.abs(mm / 10.0 - out["gpos"][c["id"]]).max() <= 0.05 + 1e-4
-        assert np.allclose(c["contacts"], out["contacts"][c["id"]], atol=0.005)
+    msg = json.loads(server.chars_json(out, ids))
+    assert msg["ids"] == ids
+    chars = protocol.decode_chars(msg)
+    assert list(chars) == ids
+    for i, c in chars.items():
+        assert c["gpos"].shape == out["gpos"][i].shape
+        assert np.abs(c["gpos"] - out["gpos"][i]).max() <= 0.05 + 1e-4
+        assert np.allclose(c["contacts"], out["contacts"][i], atol=0.005)
+        assert abs(c["phase"] - out["phase"][i]) <= 5e-4 + 1e-6
 
 
 def test_the_interact_key_in_reach_of_the_door_opens_it(demo):
@@ -359,8 +361,8 @@ def test_a_player_walks_round_the_wall_sits_on_a_chair_and_pushes_the_box(demo):
             low = 1e9
             for _ in range(90):
                 f = await _drive(ws, 1 / 60, move=[0, 0], interact=False)
-                me = next(c for c in f["chars"] if c["id"] == f["you"])
-                low = min(low, me["gpos_mm"][1] / 10)  # the hips' height (cm)
+                me = protocol.decode_chars(f["chars"])[f["you"]]
+                low = min(low, me["gpos"][0, 1])  # the hips' height (cm)
             assert low < 80.0, low  # the hips went down onto the seat
             for _ in range(60 * 8):  # the clip holds, then the character stands again
                 f = await _drive(ws, 1 / 60, move=[0, 0])

@@ -49,16 +49,16 @@ ws.onmessage = (ev) => {
     state.frame = m;
     state.frames += 1;
     state.lastFrameAt = performance.now();
-    const seen = new Set();
-    for (const c of m.chars) {
-      let ch = state.chars.get(c.id);
+    const seen = new Set(), c = m.chars, mm = int32s(c.gpos_mm), n = 3 * c.joints;
+    c.ids.forEach((id, k) => {
+      let ch = state.chars.get(id);
       if (!ch) {
-        ch = stage.makeCharacter(state.hello.parents, state.hello.feet, c.id === m.you);
-        state.chars.set(c.id, ch);
+        ch = stage.makeCharacter(state.hello.parents, state.hello.feet, id === m.you);
+        state.chars.set(id, ch);
       }
-      stage.poseCharacter(ch, Float32Array.from(c.gpos_mm, (v) => v * 0.1), c.contacts);
-      seen.add(c.id);
-    }
+      stage.poseCharacter(ch, Float32Array.from(mm.subarray(k * n, (k + 1) * n), (v) => v * 0.1), c.contacts[k]);
+      seen.add(id);
+    });
     for (const [id, ch] of state.chars) if (!seen.has(id)) { stage.removeCharacter(ch); state.chars.delete(id); }
     stage.setBoxes(m.boxes.pos, m.boxes.yaw);
     if (m.traj) stage.drawTrajectory(m.traj);
@@ -66,10 +66,17 @@ ws.onmessage = (ev) => {
     showHud(m);
   }
 };
+// base 64 of little-endian int32 (the frame's gpos_mm) -> Int32Array (every platform a
+// browser runs on is little-endian)
+function int32s(b64) {
+  const bin = atob(b64), bytes = new Uint8Array(bin.length);
+  for (let i = 0; i < bin.length; i++) bytes[i] = bin.charCodeAt(i);
+  return new Int32Array(bytes.buffer);
+}
 ws.onclose = () => { hudEl.textContent = "disconnected from the server"; };
 
 function showHud(m) {
-  const h = m.hud, you = m.chars.find((c) => c.id === m.you);
+  const h = m.hud, k = m.chars.ids.indexOf(m.you), you = k >= 0 ? { phase: m.chars.phase[k] } : null;
   const hl = state.hello;
   hudEl.textContent = [
     `${h.model} (rig ${h.rig})   characters ${h.characters}${h.switching ? "   switching..." : ""}`,
