@@ -18,6 +18,7 @@ def follow(state: SceneState, leg, wait, waypoints, arrive=25.0):
     wait (``wait`` < 0 while walking, else the seconds left; the interaction there
     triggers by itself), then go on to the next. Pure (jit-friendly)."""
     wp = jnp.asarray(np.asarray(waypoints, np.float32))
+    leg, wait = jnp.asarray(leg, jnp.int32), jnp.asarray(wait, jnp.float32)  # ~ of a Python bool is -2
     n = wp.shape[0]
     i = jnp.minimum(leg, n - 1)
     root = state.chars.traj_pos[:, NOW]  # (C, 3)

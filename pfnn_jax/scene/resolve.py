@@ -42,9 +42,10 @@ def largest_push(depth, nx, nz):
     # written on the x and z components (small reductions are slow on the CPU: components)
     s = jnp.maximum(nx * nx + nz * nz, 0.1)
 
-    def both_ways(v):  # the largest push each way over the spheres (axis -1), summed
-        return (components.reduce_small(jnp.maximum, v, -1)
-                + components.reduce_small(jnp.minimum, v, -1))
+    def both_ways(v):  # the largest push each way over the spheres (axis -1), summed; a
+        # way no sphere pushes adds nothing (all pushing +x: the largest, not largest + least)
+        return (jnp.maximum(components.reduce_small(jnp.maximum, v, -1), 0.0)
+                + jnp.minimum(components.reduce_small(jnp.minimum, v, -1), 0.0))
 
     return jnp.stack([both_ways(depth * nx / s), jnp.zeros(depth.shape[:-1], depth.dtype),
                       both_ways(depth * nz / s)], -1)
