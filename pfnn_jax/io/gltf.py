@@ -2,10 +2,9 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 
+from pfnn_jax.base import atomic
 from pfnn_jax.geometry.terrain import to_trimesh
 
 
@@ -13,7 +12,6 @@ def write_scene_glb(path, terrain, box_half, box_yaw, box_pos, root_pos, margin=
     """A binary glTF of the terrain around ``root_pos`` (T, 3) (``margin`` cm beyond it) and
     the boxes (half extents (B, 3), yaw (B,), centres (B, 3), cm), written atomically."""
     import trimesh
-
 
     lo, hi = np.min(root_pos, 0) - margin, np.max(root_pos, 0) + margin
     parts = [to_trimesh(terrain, step=2, region=(lo[0], hi[0], lo[2], hi[2]))]
@@ -26,7 +24,4 @@ def write_scene_glb(path, terrain, box_half, box_yaw, box_pos, root_pos, margin=
         t[:3, 3] = box_pos[b]
         m.apply_transform(t)
         parts.append(m)
-    sc = trimesh.Scene(parts)
-    tmp = Path(str(path) + ".tmp")
-    tmp.write_bytes(sc.export(file_type="glb"))
-    tmp.replace(path)
+    atomic.write_bytes(path, trimesh.Scene(parts).export(file_type="glb"))

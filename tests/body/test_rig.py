@@ -1,6 +1,7 @@
-"""The Rig (pfnn_jax.body.rig) and its layout: Holden's CMU rig reproduces his runtime's joint
-indices and sizes, rig.json round trips and refuses bad files, roles derive the rest,
-measuring recovers known proportions, rerooting folds a static root away. The rig end to
+"""The Rig (pfnn_jax.body.rig): Holden's CMU rig reproduces his runtime's joint
+indices and sizes (its layout: tests/body/test_layout.py), rig.json round trips and
+refuses bad files, roles derive the rest, measuring recovers known proportions, rerooting
+folds a static root away. The rig end to
 end on other skeletons: tests/pipelines/test_lafan.py and tests/pipelines/test_bandai.py."""
 
 import dataclasses
@@ -10,17 +11,16 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from data_tools import database, features, synth
+from data_tools import database, synth
 from data_tools.profile import LAFAN1
 from data_tools.rig_measure import measure
-from pfnn_jax.body.layout import Layout
 from pfnn_jax.body.rig import CMU31, Rig, RigError, from_roles
 from pfnn_jax.body.skeleton import fk
 from pfnn_jax.geometry import quat
 from pfnn_jax.io import bvh
 from pfnn_jax.solvers import foot_ik
 
-# --- Holden's rig and the layout -------------------------------------------------------
+# --- Holden's rig -----------------------------------------------------------------
 
 
 def test_cmu_rig_is_holdens_runtime():
@@ -40,18 +40,6 @@ def test_cmu_rig_is_holdens_runtime():
     assert [j for j, _ in r.body_spheres()] == [
         r.names.index(n) for n in ("Hips", "Spine1", "Head", "LeftLeg", "RightLeg")
     ]
-
-
-def test_layout_offsets_agree_with_the_numpy_reference_and_features():
-    """The layout's offsets against the same numbers written independently (Holden's
-    C++ arithmetic, as reference.py spells it out) for several joint counts."""
-    for j in (5, 21, 22, 31):
-        lay = Layout(j)
-        w = 12
-        assert lay.x_joint_pos == w * 10 and lay.x_joint_vel == w * 10 + 3 * j
-        assert lay.y_joint_pos == 8 + w // 2 * 4 and lay.y_joint_rot == 8 + w // 2 * 4 + 6 * j
-        assert [lay.x_gait(g) for g in range(6)] == [48 + 12 * g + 6 for g in range(6)]
-    assert features.WINDOW == 60 and features.STEP == 10
 
 
 def test_rig_json_round_trip_and_errors(tmp_path):

@@ -1,6 +1,7 @@
 """The controller step (pfnn_jax.controller.frame) against the independent numpy version of
 Holden's demo loop (controller.reference), with a freshly initialised network (no ../shared
-needed): the trajectory, the state, vmapped rollouts, baseline models."""
+needed): the trajectory, vmapped rollouts, baseline models. The spec and the state:
+tests/controller/test_spec.py."""
 
 
 import jax
@@ -50,24 +51,6 @@ def test_trajectory_constants_are_running_sums_and_holdens_interpolation():
         m, k = ((i - controller.NOW) / 10.0) % 1.0, i // 10 - controller.NOW // 10
         want.append((1 - m) * y[k] + m * y[k + 1])
     np.testing.assert_allclose(y @ frame.FUTURE_FROM_Y, want, atol=1e-6)
-
-
-def test_state_keeps_the_trajectory_by_axis_and_gives_it_conventionally(random_net):
-    spec = controller.make_spec(*random_net, rig=CMU31)
-    st = controller.initial_state(spec, (10.0, 2.0, -3.0))
-    for axis in (st.traj_x, st.traj_y, st.traj_z, st.traj_dx, st.traj_dy, st.traj_dz):
-        assert axis.shape == (controller.LENGTH,)
-    assert st.traj_pos_by_axis.shape == (3, controller.LENGTH)
-    assert st.traj_gait_by_kind.shape == (6, controller.LENGTH)
-    np.testing.assert_array_equal(np.asarray(st.traj_pos), np.tile([10.0, 2.0, -3.0], (controller.LENGTH, 1)))
-    np.testing.assert_array_equal(np.asarray(st.traj_dir)[:, 2], 1.0)
-    np.testing.assert_array_equal(np.asarray(st.traj_gait)[:, 0], 1.0)
-    many = jax.vmap(lambda p: controller.initial_state(spec, p))(jnp.zeros((4, 3)))
-    assert many.traj_pos.shape == (4, controller.LENGTH, 3)  # the properties keep batch axes
-
-
-
-
 
 
 @pytest.mark.parametrize("mode", ["cubic", "constant", "linear"])

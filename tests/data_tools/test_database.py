@@ -22,22 +22,6 @@ def holden_db(tmp_path_factory):
     return out, man
 
 
-def test_layout_sizes():
-    assert Layout(31).x_dim == 342 and Layout(31).y_dim == 311
-    assert Layout(22).x_dim == 120 + 6 * 22 + 36 and Layout(22).y_dim == 32 + 9 * 22
-    xb = Layout(31).x_blocks()
-    assert xb["joint_pos"] == (120, 213) and xb["terrain"] == (306, 342)
-    assert Layout(31).y_blocks()["joint_rot"] == (218, 311)
-    # the blocks tile X and Y exactly, in order, for any joint count
-    for j in (1, 21, 31, 65):
-        for blocks, dim in ((Layout(j).x_blocks(), Layout(j).x_dim), (Layout(j).y_blocks(), Layout(j).y_dim)):
-            edges = [b for ab in blocks.values() for b in ab]
-            assert edges[0] == 0 and edges[-1] == dim and edges[1:-1:2] == edges[2:-1:2]
-        assert Layout.from_dims(Layout(j).x_dim, Layout(j).y_dim) == Layout(j)
-    with pytest.raises(ValueError, match="X width 343 and Y width 311"):
-        Layout.from_dims(343, 311)
-
-
 def test_outputs_and_manifest(holden_db):
     out, man = holden_db
     X = np.load(out / "X.npy", mmap_mode="r")
