@@ -18,7 +18,7 @@
 // optax's divisions by the bias corrections into these products. XLA's own rounding of
 // the same lines moves with the program around them (LLVM contracts some of them into
 // fused multiply-adds, for some elements and not others), so the results are optax's to
-// float32 rounding, not always bit for bit: tests/test_native.py bounds the difference
+// float32 rounding, not always bit for bit: tests/models/native/test_adam.py bounds the difference
 // per step and checks a run against Adam in float64. Built with -ffp-contract=off
 // (pfnn_jax/models/native/__init__.py), so the compiler adds no fused multiply-adds either.
 #include <algorithm>
