@@ -4,7 +4,7 @@ would (one process per case), classified, and counted:
     python -m experiments.audit_bad_input [--code DIR] [--json FILE]
 
 ``--code`` is the checkout whose commands are run (default: this one), so the same cases
-can be run against an older commit (``git worktree add /tmp/old 267f2eb``) for a
+can be run against an older commit (``git worktree add ../old 267f2eb``) for a
 before / after table. The inputs are made once by this checkout's code.
 
 Each case is classified as one of
