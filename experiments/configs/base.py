@@ -100,6 +100,10 @@ class TrainConfig:
     # and used for validation and the export (0.999 averages about the last 1,000 steps);
     # 0 = Holden (the last step's weights)
     ema: float = 0.0
+    # sample every style of a styled database equally often (each row drawn with
+    # probability 1 / (rows of its style) / styles, with replacement, one epoch's worth a
+    # pass); False = Holden (every row once an epoch)
+    balance_styles: bool = False
 
 
 @dataclasses.dataclass(frozen=True)

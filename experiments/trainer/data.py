@@ -212,17 +212,45 @@ def training_subset(db, train_idx, ranges, groups, dcfg, seed):
     return train_idx[keep[train_idx]]
 
 
-def batch_rows(train_idx, batch_size, seed, steps):
-    """(len(steps), batch) row indices of the given global steps (pure in seed, step)."""
+def batch_rows(train_idx, batch_size, seed, steps, p=None):
+    """(len(steps), batch) row indices of the given global steps (pure in seed, step).
+    An epoch is a permutation of ``train_idx``; with ``p`` (a probability per row of
+    ``train_idx``) it is as many rows drawn with replacement by ``p`` instead."""
     n_batches = len(train_idx) // batch_size
     out = np.empty((len(steps), batch_size), np.int64)
     cache = {}
     for k, s in enumerate(steps):
         epoch, b = divmod(int(s), n_batches)
         if epoch not in cache:
-            cache = {epoch: np.random.default_rng([seed, epoch]).permutation(train_idx)}
+            rng = np.random.default_rng([seed, epoch])
+            rows = (rng.permutation(train_idx) if p is None
+                    else rng.choice(train_idx, size=len(train_idx), replace=True, p=p))
+            cache = {epoch: rows}
         out[k] = np.sort(cache[epoch][b * batch_size:(b + 1) * batch_size])
     return out
+
+
+def style_of_rows(X, rows, layout, chunk: int = 65_536) -> np.ndarray:
+    """(len(rows),) the style index of each row (the largest of its style inputs), -1
+    where the row has none (all zero); read in chunks from a memory-mapped X."""
+    lo, hi = layout.x_style, layout.x_dim
+    out = np.full(len(rows), -1, np.int64)
+    for a in range(0, len(rows), chunk):
+        s = np.asarray(X[np.asarray(rows[a:a + chunk]), lo:hi], np.float32)
+        out[a:a + chunk] = np.where(s.max(1) > 0, s.argmax(1), -1)
+    return out
+
+
+def style_balance(X, train_idx, layout) -> np.ndarray:
+    """The probability of each row of ``train_idx`` for ``train.balance_styles``: every
+    style (and the rows without one, as one more group) drawn equally often, the rows of
+    a style uniformly. A layout without styles is a :class:`DataError`."""
+    if not layout.n_styles:
+        raise DataError("train.balance_styles: the database has no styles (build it with data.styles)")
+    style = style_of_rows(X, train_idx, layout)
+    _, inverse, counts = np.unique(style, return_inverse=True, return_counts=True)
+    p = 1.0 / counts[inverse]
+    return p / p.sum()
 
 
 def pose_noise_scale(X, train_idx, norm, layout, sigma, max_rows=100_000, seed=0):

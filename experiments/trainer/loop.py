@@ -23,6 +23,7 @@ from experiments.trainer.data import (
     pose_noise_scale,
     rig_of_database,
     split_by_clip,
+    style_balance,
     training_subset,
 )
 from experiments.trainer.evaluation import evaluate, valid_mse_in
@@ -165,6 +166,7 @@ def _train_locked(cfg, out, data: TrainingData, t_start, progress):
     shown = (lambda: ema) if tcfg.ema else (lambda: params)  # what validation and the export see
     layout = rig_of_database(db).layout
     noise_scale = pose_noise_scale(X, train_idx, norm, layout, tcfg.pose_noise)
+    balance = style_balance(X, train_idx, layout) if tcfg.balance_styles else None
     chunk_fn, eval_fn = make_functions(cfg, optimizer, norm, gating_idx, noise_scale)
     base_key = jax.random.PRNGKey(tcfg.seed + 1)
     info = runinfo.collect()
@@ -200,7 +202,7 @@ def _train_locked(cfg, out, data: TrainingData, t_start, progress):
     while step < total_steps:
         n = min(S, total_steps - step)
         steps = np.arange(step, step + n)
-        rows = batch_rows(train_idx, tcfg.batch_size, tcfg.seed, steps)
+        rows = batch_rows(train_idx, tcfg.batch_size, tcfg.seed, steps, balance)
         xb, yb, pb = (global_batch(A, rows, shard) for A in (X, Y, Pr))
         params, opt_state, ema, loss, mse = chunk_fn(params, opt_state, ema, xb, yb, pb,
                                                 jax.device_put(steps.astype(np.uint32), rep),

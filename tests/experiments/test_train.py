@@ -329,6 +329,48 @@ def test_pose_noise_scale_covers_only_the_joint_inputs():
     np.testing.assert_allclose(s[lo:hi], 0.5 * X[:, lo:hi].std(0) / 2.0, rtol=1e-5)
 
 
+def test_style_balanced_batches_draw_every_style_equally_and_stay_pure_in_seed_and_step(tmp_path):
+    from experiments import trainer
+    from experiments.trainer.data import DataError, style_balance, style_of_rows
+    from pfnn_jax.body.layout import Layout
+
+    lay = Layout(5, n_styles=3)
+    X = np.zeros((1000, lay.x_dim), np.float32)
+    X[:700, lay.x_style + 0] = 1.0  # 700 rows of style 0, 200 of style 2, 100 without a style
+    X[700:900, lay.x_style + 2] = 1.0
+    np.save(tmp_path / "X.npy", X)
+    Xm = np.load(tmp_path / "X.npy", mmap_mode="r")
+    idx = np.arange(1000)
+    assert np.array_equal(style_of_rows(Xm, idx, lay, chunk=64), [0] * 700 + [2] * 200 + [-1] * 100)
+    p = style_balance(Xm, idx, lay)
+    assert np.isclose(p.sum(), 1.0)
+    assert np.allclose([p[:700].sum(), p[700:900].sum(), p[900:].sum()], 1 / 3)
+    steps = np.arange(60)
+    rows = trainer.batch_rows(idx, 50, 7, steps, p)
+    share = np.array([(rows < 700).mean(), ((rows >= 700) & (rows < 900)).mean(), (rows >= 900).mean()])
+    assert np.allclose(share, 1 / 3, atol=0.04), share
+    assert np.array_equal(rows, trainer.batch_rows(idx, 50, 7, steps, p))  # pure in (seed, step)
+    assert np.array_equal(rows[30:], trainer.batch_rows(idx, 50, 7, steps[30:], p))  # a resume
+    assert not np.array_equal(rows, trainer.batch_rows(idx, 50, 8, steps, p))
+    # without p an epoch is still one permutation of the rows (Holden's sampling)
+    plain = trainer.batch_rows(idx, 50, 7, np.arange(20))
+    assert np.array_equal(np.sort(plain.ravel()), idx)
+    want = np.random.default_rng([7, 0]).permutation(idx)[:50]
+    assert np.array_equal(plain[0], np.sort(want))
+    with pytest.raises(DataError, match="no styles"):
+        style_balance(Xm[:, :Layout(5).x_dim], idx, Layout(5))
+
+
+def test_balance_styles_without_styles_in_the_database_is_one_line_and_exit_2(cache, tmp_path, capsys):
+    out = tmp_path / "r"
+    argv = [*SMALL, "--cache", str(cache), "--out", str(out), "--train.balance_styles", "true",
+            "--max-steps", "5"]
+    assert train_pfnn.cli(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "train.balance_styles" in err[0] and "no styles" in err[0], err
+    assert not (out / "export").exists()
+
+
 def test_pose_noise_changes_training_and_zero_is_the_noiseless_run(cache, tmp_path):
     run(cache, tmp_path / "a", "--max-steps", "50")
     run(cache, tmp_path / "z", "--max-steps", "50", "--train.pose_noise", "0")
