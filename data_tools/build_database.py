@@ -14,7 +14,10 @@ previous DIR untouched):
   cycles [0, 1) (Holden's database convention; the library's API uses radians);
   ``E.npy`` (N,) bool: the row's cycle has trajectory windows that reach past its clip
   (extended windows, see ``--extend``): exactly the rows Holden's rule (``--extend off``)
-  leaves out, so a training run can leave them out of the same database;
+  leaves out, so a training run can leave them out of the same database; ``F.npy``
+  (N,) int32: the frame of its clip (at 60 fps, from the clip's first frame) each row was
+  made from (a cycle's rows are consecutive frames, once per terrain variant and style
+  of extended window; :mod:`experiments.train_phase` reads the clips' frames back by it);
 * ``database.npz`` with ``Xun``, ``Yun``, ``Pun`` as Holden's ``generate_database.py``;
 * ``Xmean.bin``, ``Xstd.bin``, ``Ymean.bin``, ``Ystd.bin``: Holden's block-wise
   normalisation with joint weighting (raw float32);
@@ -182,6 +185,7 @@ def _job(args):
     np.save(f"{stem}_Y.npy", r.Y)
     np.save(f"{stem}_P.npy", r.P)
     np.save(f"{stem}_E.npy", r.E)
+    np.save(f"{stem}_F.npy", r.F)
     return k, r.report, None
 
 
@@ -241,7 +245,7 @@ MAX_PATCHES = 20_000
 # what a database folder holds (to tell the user's own files in one written before the
 # marker listed them)
 DATABASE_FILES = ("manifest.json", "rig.json", "database.npz", "X.npy", "Y.npy", "P.npy", "E.npy",
-                  "Xmean.bin", "Xstd.bin", "Ymean.bin", "Ystd.bin")
+                  "F.npy", "Xmean.bin", "Xstd.bin", "Ymean.bin", "Ystd.bin")
 STYLE_FILES = ("S.npy",)  # written too by a build with style labels
 
 
@@ -302,6 +306,7 @@ def _build_locked(out, inputs, clips, jobs_in, profile, terrain, workers, skip_b
         Y = reserved_memmap(tmp / "Y.npy", (n, ny))
         P = reserved_memmap(tmp / "P.npy", (n,))
         E = np.zeros(n, bool)
+        F = np.zeros(n, np.int32)
         row = 0
         clips_manifest = []
         for k in good:
@@ -320,12 +325,14 @@ def _build_locked(out, inputs, clips, jobs_in, profile, terrain, workers, skip_b
             Y[row:row + m] = np.load(parts / f"part{k:05d}_Y.npy")
             P[row:row + m] = np.load(parts / f"part{k:05d}_P.npy")
             E[row:row + m] = np.load(parts / f"part{k:05d}_E.npy")
+            F[row:row + m] = np.load(parts / f"part{k:05d}_F.npy")
             clips_manifest.append({**rep, "row_range": [row, row + m]})
             row += m
         X.flush()
         Y.flush()
         P.flush()
         np.save(tmp / "E.npy", E)
+        np.save(tmp / "F.npy", F)
         if n_styles:
             np.save(tmp / "S.npy", S)
         shutil.rmtree(parts)

@@ -43,6 +43,7 @@ class ClipResult:
     P: np.ndarray
     report: dict
     E: np.ndarray | None = None  # (N,) bool: the row's cycle has windows reaching past the clip
+    F: np.ndarray | None = None  # (N,) int32: the row's frame of the clip at 60 fps
 
 
 def _up_axis_fix(clip: bvh.BvhClip, up_axis: str) -> bvh.BvhClip:
@@ -242,7 +243,7 @@ def build_clip(path, profile: Profile | None = None, *, mirror: bool = False,
         raise ClipError(f"{path}: {T} valid frames at 60 fps; a PFNN window needs "
                         f"at least {2 * W + 2}" + ("" if extend != "off" else " (extend is off)"))
     lay = Layout(len(clip.names))
-    xs, ys, ps, es_rows, used = [], [], [], [], []
+    xs, ys, ps, es_rows, fs, used = [], [], [], [], [], []
     n_ext = 0
     f0, f1 = int(frames[0]), int(frames[-1])
     for a, b in cycles:
@@ -267,6 +268,7 @@ def build_clip(path, profile: Profile | None = None, *, mirror: bool = False,
                 xs.append(xh)
                 ys.append(yh)
                 es_rows.append(np.full(n, bool(es[rows].any())))  # the whole cycle
+                fs.append(frames[rows] + sl.start)
                 n_ext += int(es[rows].sum())
         used.append([int(a + sl.start), int(b + sl.start)])
     if not xs:
@@ -279,7 +281,8 @@ def build_clip(path, profile: Profile | None = None, *, mirror: bool = False,
                   rows=int(sum(len(p) for p in ps)))
     return ClipResult(str(path), np.concatenate(xs).astype(np.float32),
                       np.concatenate(ys).astype(np.float32),
-                      np.concatenate(ps).astype(np.float32), report, np.concatenate(es_rows))
+                      np.concatenate(ps).astype(np.float32), report, np.concatenate(es_rows),
+                      np.concatenate(fs).astype(np.int32))
 
 
 def _check_modes(path, extend, extend_style, terrain):

@@ -54,6 +54,45 @@ def test_phase_runs_from_0_to_1_per_cycle(holden_db):
     assert np.all(ends - starts > 10) and np.all(np.diff(P)[P[:-1] < 1.0] > 0)
 
 
+def test_each_rows_frame_is_recorded_and_its_pose_is_that_frame_of_the_clip(holden_db):
+    """F.npy: a cycle's rows are consecutive frames, from the cycle's first to its last;
+    and the joint positions of each row's output (in the character's frame) have the
+    pairwise distances of the clip's own joints at that frame (60 fps, scaled), and its
+    input's at the frame before: the same poses, whatever the frame of reference."""
+    import jax.numpy as jnp
+
+    from pfnn_jax.body.skeleton import fk
+
+    out, man = holden_db
+    F, P, X = np.load(out / "F.npy"), np.load(out / "P.npy"), np.load(out / "X.npy", mmap_mode="r")
+    assert F.dtype == np.int32 and F.shape == P.shape
+    lay = Layout(31)
+    for c in man["clips"][:2]:  # a clip and its mirror
+        a, b = c["row_range"]
+        f, ph = F[a:b], P[a:b]
+        starts = np.nonzero(ph == 0.0)[0]
+        ends = np.nonzero(ph == 1.0)[0]
+        assert [[int(f[s]), int(f[e])] for s, e in zip(starts, ends, strict=True)] == c["cycle_frames"]
+        inside = ph[:-1] < 1.0
+        assert np.all(np.diff(f)[inside] == 1)  # consecutive frames within a cycle
+        clip, _, _, _ = database.load_clip(c["path"], CMU_HOLDEN, mirror=c["mirror"])
+        _, gpos = fk(jnp.asarray(clip.lrot), jnp.asarray(clip.lpos), clip.parents)
+        gpos = np.asarray(gpos)
+        rows = np.linspace(a, b - 1, 12).astype(int)
+
+        def distances(p):  # (rows, J, J) between every two joints
+            return np.linalg.norm(p[:, :, None] - p[:, None], axis=-1)
+
+        # Y holds the row's frame; X the frame before (Holden's input is the previous pose)
+        y_pose = np.load(out / "Y.npy", mmap_mode="r")[rows, lay.y_joint_pos:lay.y_joint_vel]
+        x_pose = np.asarray(X[rows, lay.x_joint_pos:lay.x_joint_vel])
+        for pose, frame in ((y_pose, F[rows]), (x_pose, F[rows] - 1)):
+            d_row = distances(np.asarray(pose).reshape(len(rows), 31, 3))
+            np.testing.assert_allclose(d_row, distances(gpos[frame]), atol=1e-2)
+            off = np.minimum(frame + 15, len(gpos) - 1)  # a quarter of a stride off: no match
+            assert np.abs(d_row - distances(gpos[off])).max() > 1.0
+
+
 def test_x_next_equals_y_where_same_quantity(holden_db):
     """X's joint positions/velocities of row r+1 (frame i) equal Y's of row r (frame i)."""
     out, _ = holden_db

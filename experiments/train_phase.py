@@ -1,0 +1,325 @@
+"""Learn the phase instead of labelling it: a Periodic Autoencoder (DeepPhase,
+:mod:`pfnn_jax.models.pae`) trained on a database's clips, and a copy of the database
+whose phase is the learned one.
+
+    python -m experiments.train_phase --data DB --out DIR [--phases 5] [--window 61]
+        [--steps 20000] [--batch 32] [--lr 1e-4] [--seed 0]
+
+The PAE's input is each frame's joint velocities in the character's frame (the rows'
+output joint velocities, 3 per joint, every channel standardised over the frames), a
+window of ``--window`` frames (1 s at 60 fps by default) centred on the frame; a clip's
+frames are read back through the database's ``F.npy`` (the frame each row was made
+from; a database built before it existed has to be built again). Windows past a clip's
+first or last frame repeat that frame. Training: AdamW (DeepPhase's 1e-4 rate and 1e-4
+weight decay), ``--steps`` batches (rounded up to a multiple of 100) of ``--batch``
+windows drawn from every clip.
+
+``DIR`` is the database again (every file of a ``build_database`` folder but
+``database.npz``; X.npy is a hard link where the file system allows), with:
+
+* ``P.npy``: the phase of the dominant learned channel (the one with the largest mean
+  amplitude over the frames), in cycles [0, 1), in place of the contact-labelled phase;
+* ``Y.npy``'s phase change (column ``dphase``): that phase's change to the row's next
+  frame, cycles per frame in (-0.5, 0.5] (the last frame of a clip keeps the change
+  before it), with ``Ymean.bin`` / ``Ystd.bin`` of that column recomputed;
+* ``phase.npz``: per row, every channel's phase (cycles), frequency (Hz) and amplitude,
+  and the phase manifold (``amp sin 2 pi phase``, ``amp cos 2 pi phase``: MANN-style
+  gating reads it, as in DeepPhase);
+* ``pae.npz`` (the trained parameters and the channels' mean and std), ``loss.png``,
+  and the manifest's ``phase_source`` (the command, the channel, the losses, versions).
+
+``python -m experiments.train_pfnn --data DIR`` then trains on the learned phase.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from pfnn_jax.base import atomic
+from pfnn_jax.base.errors import InputError, MissingInput, guard
+from pfnn_jax.io import outputs
+
+COMMAND = "train_phase"
+FPS = 60.0
+COPIED = ("E.npy", "F.npy", "S.npy", "rig.json", "Xmean.bin", "Xstd.bin")
+
+
+def parse_args(argv=None):
+    ap = argparse.ArgumentParser(prog="python -m experiments.train_phase",
+                                 description=__doc__.split("\n\n")[0],
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--data", required=True, help="a build_database folder (with F.npy)")
+    ap.add_argument("--out", required=True, help="the database with the learned phase")
+    ap.add_argument("--phases", type=int, default=5, help="latent channels (DeepPhase: 5 to 10)")
+    ap.add_argument("--window", type=int, default=61, help="frames a window, odd (61: 1 s at 60 fps)")
+    ap.add_argument("--steps", type=int, default=20_000)
+    ap.add_argument("--batch", type=int, default=32)
+    ap.add_argument("--lr", type=float, default=1e-4)
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args(argv)
+    if args.window < 3 or args.window % 2 == 0:
+        raise InputError(f"--window {args.window}: an odd number of frames, at least 3")
+    for name in ("phases", "steps", "batch"):
+        if getattr(args, name) < 1:
+            raise InputError(f"--{name} {getattr(args, name)}: at least 1")
+    if not args.lr > 0:
+        raise InputError(f"--lr {args.lr}: must be positive")
+    return args
+
+
+# --- the clips' frames, read back from the rows -----------------------------------------
+
+
+def clip_frames(F, ranges):
+    """Per clip: (its frames (n,) sorted, the first row of each frame (n,)) from the rows'
+    frames ``F`` and the clips' row ranges."""
+    out = []
+    for a, b in ranges:
+        frames, first = np.unique(np.asarray(F[a:b]), return_index=True)
+        out.append((frames, first + a))
+    return out
+
+
+def segments(frames):
+    """(start, stop) index ranges of runs of consecutive frames."""
+    cut = np.flatnonzero(np.diff(frames) != 1) + 1
+    edges = np.concatenate([[0], cut, [len(frames)]])
+    return list(zip(edges[:-1].tolist(), edges[1:].tolist(), strict=True))
+
+
+def padded_sequences(features, frames_of_clips, half: int):
+    """Every run of consecutive frames, its ends repeated ``half`` times, one after the
+    other: (the padded (N + pads, C) array, the index in it of each frame's centre (N,),
+    in the order of ``frames_of_clips``)."""
+    parts, centres, offset = [], [], 0
+    for frames, rows in frames_of_clips:
+        for s, e in segments(frames):
+            v = features(rows[s:e])
+            v = np.concatenate([np.repeat(v[:1], half, 0), v, np.repeat(v[-1:], half, 0)])
+            parts.append(v)
+            centres.append(offset + half + np.arange(e - s))
+            offset += len(v)
+    return np.concatenate(parts).astype(np.float32), np.concatenate(centres)
+
+
+# --- training ---------------------------------------------------------------------------
+
+
+def train(seq, centres, *, phases, window, steps, batch, lr, seed, progress=True):
+    """(params, losses per chunk (list), seconds) of a PAE trained on windows of ``seq``
+    (N, C) centred at ``centres``."""
+    import jax
+    import jax.numpy as jnp
+    import optax
+
+    from pfnn_jax.models import pae
+
+    half = window // 2
+    params = pae.init_pae(jax.random.PRNGKey(seed), seq.shape[1], phases, window)
+    opt = optax.adamw(lr, weight_decay=1e-4)
+    seq_d, centres_d = jnp.asarray(seq), jnp.asarray(centres, jnp.int32)
+
+    def windows(idx):  # (B, C, T)
+        w = jax.vmap(lambda c: jax.lax.dynamic_slice_in_dim(seq_d, c - half, window, 0))(idx)
+        return jnp.transpose(w, (0, 2, 1))
+
+    chunk = 100  # steps between progress updates (and loss records)
+
+    # one jitted step a call: XLA's CPU backend runs these convolutions several times
+    # slower inside a scanned loop than as a call of their own
+    @jax.jit
+    def one(p, s, k):
+        idx = centres_d[jax.random.randint(k, (batch,), 0, centres_d.shape[0])]
+        loss, g = jax.value_and_grad(pae.loss)(p, windows(idx), FPS)
+        upd, s = opt.update(g, s, p)
+        return optax.apply_updates(p, upd), s, loss
+
+    def run(params, state, key):
+        total = 0.0
+        for k in jax.random.split(key, chunk):
+            params, state, loss = one(params, state, k)
+            total = total + loss
+        return params, state, total / chunk
+
+    state = opt.init(params)
+    key = jax.random.PRNGKey(seed + 1)
+    losses, t0 = [], time.perf_counter()
+    bar = None
+    if progress and sys.stderr.isatty():
+        from tqdm import tqdm
+
+        bar = tqdm(total=steps, unit="step", file=sys.stderr)
+    done = 0
+    while done < steps:
+        key, k = jax.random.split(key)
+        params, state, loss = run(params, state, k)
+        done += chunk
+        losses.append(float(loss))
+        if not np.isfinite(losses[-1]):
+            raise InputError(f"train_phase: the loss is {losses[-1]} after {done} steps; try a smaller --lr")
+        if bar is not None:
+            bar.update(chunk)
+            bar.set_postfix(loss=f"{losses[-1]:.4f}")
+    if bar is not None:
+        bar.close()
+    return jax.tree_util.tree_map(np.asarray, params), losses, time.perf_counter() - t0
+
+
+def encode_all(params, seq, centres, window, block=2048) -> dict:
+    """{"phase" (cycles), "freq" (Hz), "amp"}: each (N, M), of every centre's window."""
+    import jax
+    import jax.numpy as jnp
+
+    from pfnn_jax.models import pae
+
+    half = window // 2
+    seq_d = jnp.asarray(seq)
+
+    @jax.jit
+    def enc(idx):
+        w = jax.vmap(lambda c: jax.lax.dynamic_slice_in_dim(seq_d, c - half, window, 0))(idx)
+        code = pae.encode(params, jnp.transpose(w, (0, 2, 1)), FPS)
+        return code["phase"], code["freq"], code["amp"]
+
+    parts = []
+    for a in range(0, len(centres), block):
+        idx = np.asarray(centres[a:a + block], np.int32)
+        n = len(idx)
+        idx = np.pad(idx, (0, block - n), mode="edge")  # one shape: one compile
+        parts.append([np.asarray(v)[:n] for v in enc(jnp.asarray(idx))])
+    return {k: np.concatenate([p[i] for p in parts]) for i, k in enumerate(("phase", "freq", "amp"))}
+
+
+def phase_change(phase, frames_of_clips):
+    """Per frame (in the order of ``frames_of_clips``): the dominant phase's change to
+    the next frame of its run, wrapped to (-0.5, 0.5]; a run's last frame keeps the
+    change before it (0 for a run of one frame)."""
+    out, k = np.zeros(len(phase)), 0
+    for frames, _ in frames_of_clips:
+        for s, e in segments(frames):
+            p = phase[k:k + e - s]
+            d = -np.mod(-(np.diff(p) + 0.5), 1.0) + 0.5  # (-0.5, 0.5]
+            out[k:k + e - s] = np.concatenate([d, d[-1:]]) if len(d) else 0.0
+            k += e - s
+    return out
+
+
+# --- the command ------------------------------------------------------------------------
+
+
+def _run(args):
+    from experiments.trainer.data import DataError, load_database, rig_of_database
+    from pfnn_jax.runtime import runinfo
+
+    db = Path(args.data)
+    X, Y, P, norm, ranges, _, _ = load_database(db)
+    if not db.is_dir():
+        raise DataError(f"--data {db}: a build_database folder (Holden's database.npz records no frames)")
+    if not (db / "F.npy").is_file():
+        raise MissingInput(f"--data {db}: no F.npy (the frame of each row): build the database again with "
+                           "this version of data_tools.build_database")
+    F = np.load(db / "F.npy", mmap_mode="r")
+    if F.shape != (len(X),):
+        raise DataError(f"{db / 'F.npy'}: {F.shape[0]} frames for {len(X)} rows")
+    man = json.loads((db / "manifest.json").read_text())
+    lay = rig_of_database(db).layout
+    vel = slice(lay.y_joint_vel, lay.y_joint_rot)
+    clips = clip_frames(F, ranges)
+    velocities = lambda rows: np.asarray(Y[rows, vel], np.float32)  # noqa: E731
+    raw, centres = padded_sequences(velocities, clips, args.window // 2)
+    mean, std = raw.mean(0), raw.std(0) + 1e-6
+    seq = (raw - mean) / std
+    n_frames = len(centres)
+    print(f"train_phase: {len(ranges)} clips, {n_frames:,} frames of {seq.shape[1]} joint-velocity channels, "
+          f"windows of {args.window}; {args.steps:,} steps of batch {args.batch}", flush=True)
+    params, losses, secs = train(seq, centres, phases=args.phases, window=args.window, steps=args.steps,
+                                 batch=args.batch, lr=args.lr, seed=args.seed)
+    code = encode_all(params, seq, centres, args.window)
+    channel = int(np.argmax(code["amp"].mean(0)))
+    frame_phase = np.mod(code["phase"][:, channel], 1.0)
+    frame_dphase = phase_change(frame_phase, clips)
+    # each row's frame -> its index among the frames (the frames of a clip are sorted)
+    row_frame = np.empty(len(X), np.int64)
+    k = 0
+    for (a, b), (frames, _) in zip(ranges, clips, strict=True):
+        row_frame[a:b] = k + np.searchsorted(frames, np.asarray(F[a:b]))
+        k += len(frames)
+    print(f"train_phase: loss {losses[0]:.4f} -> {losses[-1]:.4f} in {secs:.0f} s; "
+          f"dominant channel {channel} "
+          f"(mean frequency {code['freq'][:, channel].mean():.2f} Hz)", flush=True)
+
+    with outputs.staged(args.out, COMMAND, inputs=[db]) as tmp:
+        for name in COPIED:
+            if (db / name).is_file():
+                shutil.copy2(db / name, tmp / name)
+        try:
+            os.link(db / "X.npy", tmp / "X.npy")
+        except OSError:
+            shutil.copy2(db / "X.npy", tmp / "X.npy")
+        col = lay.y_blocks()["dphase"][0]
+        y_out = np.lib.format.open_memmap(tmp / "Y.npy", "w+", np.float32, Y.shape)
+        for a in range(0, len(Y), 65_536):
+            block = np.array(Y[a:a + 65_536], np.float32)
+            block[:, col] = frame_dphase[row_frame[a:a + 65_536]]
+            y_out[a:a + 65_536] = block
+        y_out.flush()
+        np.save(tmp / "P.npy", frame_phase[row_frame].astype(np.float32))
+        ymean, ystd = norm["Ymean"].copy(), norm["Ystd"].copy()
+        d = frame_dphase[row_frame]
+        ymean[col], ystd[col] = d.mean(), d.std() if d.std() > 1e-8 else 1.0
+        ymean.astype("<f4").tofile(tmp / "Ymean.bin")
+        ystd.astype("<f4").tofile(tmp / "Ystd.bin")
+        amp, ph = code["amp"][row_frame], code["phase"][row_frame]
+        np.savez(tmp / "phase.npz", phase=ph.astype(np.float32),
+                 freq=code["freq"][row_frame].astype(np.float32),
+                 amp=amp.astype(np.float32),
+                 manifold=np.concatenate([amp * np.sin(2 * np.pi * ph), amp * np.cos(2 * np.pi * ph)], 1)
+                 .astype(np.float32))
+        np.savez(tmp / "pae.npz", **params, channel_mean=mean, channel_std=std)
+        _plot(losses, tmp / "loss.png")
+        man["phase_source"] = {
+            "kind": "pae", "command": "python -m experiments.train_phase " + " ".join(sys.argv[1:]),
+            "source": str(db), "channel": channel, "phases": args.phases, "window": args.window,
+            "steps": args.steps, "batch": args.batch, "lr": args.lr, "seed": args.seed,
+            "loss_first": losses[0], "loss_last": losses[-1], "seconds": round(secs, 1),
+            "mean_frequency_hz": [float(f) for f in code["freq"].mean(0)],
+            "mean_amplitude": [float(a) for a in code["amp"].mean(0)], **runinfo.collect()}
+        atomic.write_json(tmp / "manifest.json", man)
+    print(f"train_phase: wrote {args.out}/ (the database with the learned phase; phase.npz, pae.npz, "
+          "loss.png)",
+          flush=True)
+    return 0
+
+
+def _plot(losses, path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    ax.plot(np.arange(1, len(losses) + 1) * 100, losses)
+    ax.set_xlabel("step")
+    ax.set_ylabel("reconstruction MSE (standardised)")
+    ax.set_yscale("log")
+    ax.set_title("Periodic Autoencoder")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def main(argv=None) -> int:
+    """The command: bad input is one line on stderr and exit code 2."""
+    return guard(COMMAND, lambda: _run(parse_args(argv)))
+
+
+if __name__ == "__main__":
+    sys.exit(main())
