@@ -129,11 +129,10 @@ def database_rig(db: Path):
     """The database's Rig: the folder's ``rig.json``, or for a ``database.npz`` the
     ``rig.json`` beside it (a build_database folder's file); None for Holden's own
     ``database.npz`` (the CMU rig), whose widths must then be the CMU layout's."""
-    from pfnn_jax.body.rig import Rig
+    from pfnn_jax.io.export import load_rig
 
     db = Path(db)
-    p = db / "rig.json" if db.is_dir() else db.with_name("rig.json")
-    return Rig.load(p) if p.is_file() else None
+    return load_rig(db if db.is_dir() else db.parent, default=None)
 
 
 def rig_of_database(db: Path):

@@ -110,12 +110,18 @@ def check_shapes(params: dict, where: str) -> None:
                              f"{params[f'W{layer - 1}'].shape[1]}")
 
 
-def load_rig(folder):
-    """The folder's ``rig.json``, or Holden's CMU rig for a folder without one."""
+_HOLDEN = object()  # load_rig's default: Holden's CMU rig
+
+
+def load_rig(folder, default=_HOLDEN):
+    """The folder's ``rig.json`` (the one reader of it), or for a folder without one
+    Holden's CMU rig (his released networks and databases carry none) or ``default``."""
     from pfnn_jax.body.rig import CMU31, Rig
 
     p = Path(folder) / "rig.json"
-    return Rig.load(p) if p.exists() else CMU31
+    if p.exists():
+        return Rig.load(p)
+    return CMU31 if default is _HOLDEN else default
 
 
 def load_network(folder):
