@@ -66,8 +66,9 @@ from data_tools import database
 from data_tools.profile import detect_profile, load_profile
 from data_tools.rig_measure import measure
 from data_tools.styles import BANDAI_PATTERN, StyleLabels, labels_file
+from pfnn_jax.base import outputs
 from pfnn_jax.base.errors import InputError, MissingInput, guard
-from pfnn_jax.io import bvh, outputs
+from pfnn_jax.io import bvh
 from pfnn_jax.runtime import runinfo
 
 

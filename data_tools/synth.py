@@ -37,13 +37,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from pfnn_jax.base import atomic
+from pfnn_jax.base import atomic, outputs
 from pfnn_jax.base.errors import InputError, guard
 from pfnn_jax.body.skeleton import CMU31_NAMES, CMU31_PARENTS, fk
 from pfnn_jax.geometry import quat
 from pfnn_jax.geometry.terrain import HOLDEN_HSCALE, bilinear
 from pfnn_jax.geometry.vec import rotate_yaw
-from pfnn_jax.io import bvh, outputs
+from pfnn_jax.io import bvh
 from pfnn_jax.solvers import ik
 
 CM_PER_UNIT = 5.6444  # Holden's to_meters: CMU units -> centimetres

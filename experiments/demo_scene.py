@@ -30,10 +30,10 @@ from experiments import play
 from experiments.paths import REPO, shared_dir
 from experiments.viewer import write_viewer
 from pfnn_jax import controller, scene
-from pfnn_jax.base import atomic, compile_options, host
+from pfnn_jax.base import atomic, compile_options, host, outputs
 from pfnn_jax.base.errors import InputError, MissingInput, guard
 from pfnn_jax.geometry.terrain import HOLDEN_HSCALE, Heightmap, grid_xz, procedural
-from pfnn_jax.io import bvh, export, outputs
+from pfnn_jax.io import bvh, export
 from pfnn_jax.io.gltf import write_scene_glb
 from pfnn_jax.runtime import compile_cache, runinfo
 from pfnn_jax.runtime.memory import MemoryLog, one_malloc_arena, peak_rss_mb

@@ -40,11 +40,11 @@ from tqdm import tqdm
 
 from experiments.viewer import write_viewer
 from pfnn_jax import controller
-from pfnn_jax.base import atomic, compile_options
+from pfnn_jax.base import atomic, compile_options, outputs
 from pfnn_jax.base.errors import guard
 from pfnn_jax.controller import metrics, stick
 from pfnn_jax.geometry import terrain as terrain_lib
-from pfnn_jax.io import bvh, export, outputs
+from pfnn_jax.io import bvh, export
 from pfnn_jax.runtime import compile_cache, runinfo
 from pfnn_jax.runtime.memory import MemoryLog, one_malloc_arena, peak_rss_mb
 

@@ -39,9 +39,9 @@ import numpy as np
 from experiments.paths import REPO, shared_dir, shown
 from experiments.rollouts import CONTROLS, run_model
 from experiments.trainer.runlog import database_of
+from pfnn_jax.base import outputs
 from pfnn_jax.base.atomic import write_text
 from pfnn_jax.base.errors import MissingInput, guard
-from pfnn_jax.io import outputs
 from pfnn_jax.runtime import compile_cache, runinfo
 
 

@@ -48,13 +48,14 @@ import numpy as np
 from experiments import trainer
 from experiments.paths import shown
 from pfnn_jax import controller
+from pfnn_jax.base import outputs
 from pfnn_jax.base.atomic import write_text
 from pfnn_jax.base.compile_options import runtime_jit
 from pfnn_jax.base.errors import InputError, MissingInput, guard
 from pfnn_jax.controller import metrics, stick
 from pfnn_jax.geometry.terrain import Heightmap
 from pfnn_jax.geometry.vec import rotate_yaw, yaw_of
-from pfnn_jax.io import export, outputs
+from pfnn_jax.io import export
 from pfnn_jax.runtime import compile_cache, runinfo
 
 FPS = 60

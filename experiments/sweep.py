@@ -33,10 +33,9 @@ import numpy as np
 
 from experiments import train_pfnn, trainer
 from experiments.configs.sweeps import SWEEPS
-from pfnn_jax.base import atomic
+from pfnn_jax.base import atomic, outputs
 from pfnn_jax.base.atomic import write_text
 from pfnn_jax.base.errors import InputError, guard
-from pfnn_jax.io import outputs
 
 
 def inference_ms(kind, params, n_in, interpolation="cubic", reps=200):

@@ -43,9 +43,8 @@ from pathlib import Path
 
 import numpy as np
 
-from pfnn_jax.base import atomic
+from pfnn_jax.base import atomic, outputs
 from pfnn_jax.base.errors import InputError, MissingInput, guard
-from pfnn_jax.io import outputs
 
 COMMAND = "train_phase"
 FPS = 60.0

@@ -170,7 +170,7 @@ def _main(argv=None):
         dispatch.compute_threads(args.threads)
     compile_cache.enable()
     if args.record is not None:
-        from pfnn_jax.io import outputs
+        from pfnn_jax.base import outputs
 
         outputs.claim(args.record, "playground", args.weights, create=False)  # refused before serving
     pg = build(args)

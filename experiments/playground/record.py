@@ -4,7 +4,7 @@
 same metrics as ``play``'s, :func:`pfnn_jax.controller.metrics.summarize`) and ``viewer.html`` (the
 recorded viewer of ``play``, drawn with the playground's stage, the objects moving as
 they did), into a folder that appears whole or not at all
-(:func:`pfnn_jax.io.outputs.staged`)."""
+(:func:`pfnn_jax.base.outputs.staged`)."""
 
 from __future__ import annotations
 
@@ -15,9 +15,9 @@ from pathlib import Path
 
 import numpy as np
 
-from pfnn_jax.base import atomic
+from pfnn_jax.base import atomic, outputs
 from pfnn_jax.controller import metrics
-from pfnn_jax.io import bvh, outputs
+from pfnn_jax.io import bvh
 from pfnn_jax.runtime import runinfo
 
 MAX_FRAMES = 36_000  # ten minutes at 60 fps a character (about 60 MB)

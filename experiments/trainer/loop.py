@@ -30,9 +30,9 @@ from experiments.trainer.evaluation import evaluate, valid_mse_in
 from experiments.trainer.optim import make_optimizer, optimizer_description
 from experiments.trainer.runlog import config_differences, plot_loss, read_metrics
 from experiments.trainer.steps import make_functions
-from pfnn_jax.base import atomic
+from pfnn_jax.base import atomic, outputs
 from pfnn_jax.base.errors import InputError
-from pfnn_jax.io import checkpoint, export, outputs
+from pfnn_jax.io import checkpoint, export
 from pfnn_jax.models import baselines
 from pfnn_jax.runtime import runinfo
 

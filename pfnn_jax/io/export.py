@@ -23,9 +23,9 @@ from pathlib import Path
 
 import numpy as np
 
-from pfnn_jax.base import atomic
+from pfnn_jax.base import atomic, outputs
 from pfnn_jax.base.errors import InputError, MissingInput
-from pfnn_jax.io import holden_format, outputs
+from pfnn_jax.io import holden_format
 from pfnn_jax.models import phase as phase_lib
 
 N_TABLE = 50

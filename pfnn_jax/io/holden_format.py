@@ -130,7 +130,7 @@ def write_holden_network(folder, table: dict[str, np.ndarray], norm: dict[str, n
     Written into a temporary sibling folder and renamed into place, so an interrupted
     export never leaves a half-written folder; an existing folder is replaced.
     """
-    from pfnn_jax.io import outputs
+    from pfnn_jax.base import outputs
 
     folder = Path(folder)
     outputs.claim(folder, EXPORT_COMMAND, recognise=is_export, create=False)

@@ -8,9 +8,9 @@ from data_tools.database import ClipError
 from experiments.data.bandai import MissingData
 from experiments.trainer import DataError
 from pfnn_jax.base.errors import InputError, MissingInput, guard
+from pfnn_jax.base.outputs import OutputError
 from pfnn_jax.body.rig import RigError
 from pfnn_jax.io.bvh import BvhError
-from pfnn_jax.io.outputs import OutputError
 
 
 @pytest.mark.parametrize("cls", [BvhError, ClipError, DataError, RigError, OutputError, MissingData])

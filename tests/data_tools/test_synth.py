@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 
 from data_tools import build_database, database, features, labels, synth
-from pfnn_jax.io import bvh, outputs
+from pfnn_jax.base import outputs
+from pfnn_jax.io import bvh
 
 
 @pytest.fixture(scope="module")

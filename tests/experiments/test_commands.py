@@ -7,7 +7,7 @@ import pytest
 
 from experiments import bench
 from experiments.bench import torch_ref
-from pfnn_jax.io import outputs
+from pfnn_jax.base import outputs
 
 
 def test_paced_calls_once_a_frame_and_times_only_the_call():

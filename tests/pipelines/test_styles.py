@@ -99,7 +99,7 @@ def test_build_database_with_style_labels(synth_clips, tmp_path):
         np.testing.assert_array_equal(S[a:b], k)
         np.testing.assert_array_equal(X[a:b, -2:], np.eye(2)[k][None].repeat(b - a, 0))
     assert set(S.tolist()) == {0, 1}
-    from pfnn_jax.io import outputs
+    from pfnn_jax.base import outputs
 
     assert set(outputs.files_below(out)) == set(build_database.DATABASE_FILES + build_database.STYLE_FILES)
     xstd = np.fromfile(out / "Xstd.bin", "<f4")

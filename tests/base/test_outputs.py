@@ -1,5 +1,5 @@
 """Output folders: nothing the user had is deleted or overwritten, a crash leaves the
-previous outputs whole, one writer per folder (pfnn_jax.io.outputs and the commands)."""
+previous outputs whole, one writer per folder (pfnn_jax.base.outputs and the commands)."""
 
 import json
 import os
@@ -9,7 +9,7 @@ import sys
 import pytest
 
 from experiments import demo_scene, play, train_pfnn
-from pfnn_jax.io import outputs
+from pfnn_jax.base import outputs
 from tests.conftest import REPO, snapshot
 
 
@@ -53,7 +53,7 @@ def test_claim_refuses_what_the_command_did_not_make(tmp_path):
 def test_lock_refuses_a_live_holder_and_takes_over_a_stale_one(tmp_path):
     with outputs.FolderLock(tmp_path, "train_pfnn"):
         other = subprocess.run(
-            [sys.executable, "-c", "import sys; from pfnn_jax.io import outputs\n"
+            [sys.executable, "-c", "import sys; from pfnn_jax.base import outputs\n"
              "try:\n outputs.FolderLock(sys.argv[1], 'train_pfnn').acquire()\n"
              "except outputs.OutputError as e:\n print(e); sys.exit(3)", str(tmp_path)],
             capture_output=True, text=True, cwd=REPO)
