@@ -112,6 +112,15 @@ def padded_sequences(features, frames_of_clips, half: int):
 # --- training ---------------------------------------------------------------------------
 
 
+def windows(seq, idx, window: int):
+    """(B, C, T) the windows of ``window`` frames of ``seq`` (N, C) centred at ``idx`` (B,)."""
+    import jax
+    import jax.numpy as jnp
+
+    w = jax.vmap(lambda c: jax.lax.dynamic_slice_in_dim(seq, c - window // 2, window, 0))(idx)
+    return jnp.transpose(w, (0, 2, 1))
+
+
 def train(seq, centres, *, phases, window, steps, batch, lr, seed, progress=True):
     """(params, losses per chunk (list), seconds) of a PAE trained on windows of ``seq``
     (N, C) centred at ``centres``."""
@@ -121,30 +130,25 @@ def train(seq, centres, *, phases, window, steps, batch, lr, seed, progress=True
 
     from pfnn_jax.models import pae
 
-    half = window // 2
     params = pae.init_pae(jax.random.PRNGKey(seed), seq.shape[1], phases, window)
     opt = optax.adamw(lr, weight_decay=1e-4)
     seq_d, centres_d = jnp.asarray(seq), jnp.asarray(centres, jnp.int32)
-
-    def windows(idx):  # (B, C, T)
-        w = jax.vmap(lambda c: jax.lax.dynamic_slice_in_dim(seq_d, c - half, window, 0))(idx)
-        return jnp.transpose(w, (0, 2, 1))
 
     chunk = 100  # steps between progress updates (and loss records)
 
     # one jitted step a call: XLA's CPU backend runs these convolutions several times
     # slower inside a scanned loop than as a call of their own
     @jax.jit
-    def one(p, s, k):
-        idx = centres_d[jax.random.randint(k, (batch,), 0, centres_d.shape[0])]
-        loss, g = jax.value_and_grad(pae.loss)(p, windows(idx), FPS)
+    def one(p, s, k, seq, centres):  # the arrays as arguments, not constants of the program
+        idx = centres[jax.random.randint(k, (batch,), 0, centres.shape[0])]
+        loss, g = jax.value_and_grad(pae.loss)(p, windows(seq, idx, window), FPS)
         upd, s = opt.update(g, s, p)
         return optax.apply_updates(p, upd), s, loss
 
     def run(params, state, key):
         total = 0.0
         for k in jax.random.split(key, chunk):
-            params, state, loss = one(params, state, k)
+            params, state, loss = one(params, state, k, seq_d, centres_d)
             total = total + loss
         return params, state, total / chunk
 
@@ -179,13 +183,11 @@ def encode_all(params, seq, centres, window, block=2048) -> dict:
 
     from pfnn_jax.models import pae
 
-    half = window // 2
     seq_d = jnp.asarray(seq)
 
     @jax.jit
-    def enc(idx):
-        w = jax.vmap(lambda c: jax.lax.dynamic_slice_in_dim(seq_d, c - half, window, 0))(idx)
-        code = pae.encode(params, jnp.transpose(w, (0, 2, 1)), FPS)
+    def enc(params, seq, idx):
+        code = pae.encode(params, windows(seq, idx, window), FPS)
         return code["phase"], code["freq"], code["amp"]
 
     parts = []
@@ -193,7 +195,7 @@ def encode_all(params, seq, centres, window, block=2048) -> dict:
         idx = np.asarray(centres[a:a + block], np.int32)
         n = len(idx)
         idx = np.pad(idx, (0, block - n), mode="edge")  # one shape: one compile
-        parts.append([np.asarray(v)[:n] for v in enc(jnp.asarray(idx))])
+        parts.append([np.asarray(v)[:n] for v in enc(params, seq_d, jnp.asarray(idx))])
     return {k: np.concatenate([p[i] for p in parts]) for i, k in enumerate(("phase", "freq", "amp"))}
 
 
