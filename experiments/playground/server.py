@@ -46,8 +46,8 @@ def chars_json(out: dict, ids: list[int]) -> str:
     """The characters ``ids`` of a frame's outputs as JSON, one array per field:
     ``{"ids", "joints", "gpos_mm", "contacts", "phase"}``. ``gpos_mm`` is every character's
     joint positions, (ids, joints, 3) integer millimetres as little-endian int32, in base
-    64 (:func:`experiments.playground.protocol.decode_chars` reads it back): a tenth of
-    this to serialise, against the same numbers as a JSON list."""
+    64 (:func:`experiments.playground.protocol.decode_chars` reads it back): faster to
+    serialise than the same numbers as a JSON list."""
     g = np.rint(out["gpos"][ids].astype(np.float64) * 10.0).astype("<i4")
     c = np.round(np.nan_to_num(out["contacts"][ids].astype(np.float64)), 2).tolist()
     ph = np.round(np.nan_to_num(out["phase"][ids].astype(np.float64)), 3).tolist()
