@@ -29,6 +29,7 @@ from pfnn_jax.models import baselines
 
 PLAN = [(c, t) for t in ("flat", "noise") for c in ("walk_forward", "circle", "stop_and_go", "jog_forward")]
 TRACKED = ("walk_forward", "circle", "jog_forward")  # controls whose speed is judged
+RESPONSE = ("zigzag", "flat")  # the stick turns 90 degrees every 2 s: the time to turn
 
 
 def load_run(run_dir: Path):
@@ -89,11 +90,17 @@ def rollout_metrics(cfg, params, norm, rig, frames=3000, plan=PLAN, progress=Fal
     IK, cm/frame), ``speed_error`` (mean |speed / target - 1| over the tracked controls),
     ``cadence_hz`` (walk_forward, flat), ``time_to_stop_s`` (stop_and_go, flat: the slowest
     release; ``never_stopped`` the releases after which it did not stop), ``jitter``
-    (mean), ``diverged`` (count of ``len(plan)``); ``rows`` every rollout."""
+    (mean), ``diverged`` (count of ``len(plan)``), ``skating_after_ik`` (mean); the
+    responsiveness, from one more rollout (``zigzag``, flat: the stick turns 90 degrees
+    every 2 s): ``time_to_turn_s`` the median time to turn 90% of the way, ``never_turned``
+    the turns not made within 2 s; ``rows`` every rollout, the zigzag last."""
     m = cfg["model"]
     spec = controller.make_spec(params, norm, rig=rig, kind=m["kind"], interpolation=m["interpolation"],
                                 gating_idx=baselines.gating_indices(rig) if m["kind"] == "mann" else None)
     rows = rollouts.run_spec(spec, rig, frames, plan, progress)
+    zig = rollouts.run_spec(spec, rig, frames, [RESPONSE], progress)[0]
+    turns = zig["time_to_turn_s"]
+    made = [x for x in turns if x is not None]
 
     def pick(control, terrain="flat"):
         return next(r for r in rows if r["control"] == control and r["terrain"] == terrain)
@@ -112,7 +119,10 @@ def rollout_metrics(cfg, params, norm, rig, frames=3000, plan=PLAN, progress=Fal
         "jitter": mean("jitter_cm_per_frame2", finite),
         "diverged": int(sum(r["diverged"] for r in rows)),
         "rollouts": len(rows),
-        "rows": rows,
+        "skating_after_ik": mean("skating_after_ik", finite),
+        "time_to_turn_s": float(np.median(made)) if made else float("nan"),
+        "never_turned": len(turns) - len(made),
+        "rows": rows + [zig],
     }
 
 

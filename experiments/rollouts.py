@@ -13,7 +13,7 @@ import jax
 from pfnn_jax import controller
 from pfnn_jax.base.compile_options import runtime_jit
 from pfnn_jax.controller import metrics, stick
-from pfnn_jax.controller.metrics import diverged, time_to_start
+from pfnn_jax.controller.metrics import diverged, time_to_start, time_to_turn
 from pfnn_jax.geometry.terrain import Heightmap, procedural
 from pfnn_jax.io import export
 
@@ -67,6 +67,7 @@ def run_spec(spec, rig, frames, plan, progress=True):
             "jitter_cm_per_frame2": m["jitter_cm_per_frame2"],
             "time_to_stop_s": m["time_to_stop_s"],
             "time_to_start_s": starts,
+            "time_to_turn_s": time_to_turn(poses["root_pos"], poses["target_vel"]),
             "non_finite_frames": m["non_finite_frames"],
             "diverged": bool(m["non_finite_frames"] > 0
                              or diverged(poses["root_pos"], poses["target_vel"])),

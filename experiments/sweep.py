@@ -2,7 +2,7 @@
 [--seeds 3] [--preset smoke|default|paper|bandai] [--data DB] [--max-steps N] [--frames 3000]``.
 
 Sweeps are defined in ``experiments/configs/sweeps.py`` (phase_function, recipe, data,
-bandai_levers,
+bandai_levers, phase_source,
 normalisation, baselines). Every (variant, seed) is one ``experiments.train_pfnn`` run in
 ``DIR/runs/``, held out on ONE split of whole clips for every seed and variant (the
 preset's ``data.split_seed``, or 0), then judged two ways (:mod:`experiments.evaluate_run`):
@@ -57,16 +57,48 @@ def inference_ms(kind, params, n_in, interpolation="cubic", reps=200):
 
 
 def run_sweep(name, out, seeds=3, preset="smoke", cache=None, extra=(), *, rollouts=True,
-              frames=3000, progress=None, estimate=True):
+              frames=3000, progress=None, estimate=True, phase_db=None):
     """Train and judge every (variant, seed) of sweep ``name`` into ``out``; returns the rows.
-    Finished runs (``runs/*/eval.json``) are not redone, so an interrupted sweep continues."""
+    Finished runs (``runs/*/eval.json``) are not redone, so an interrupted sweep continues.
+    ``phase_db``: the database with a learned phase that ``{phase_db}`` in a variant names."""
     if name not in SWEEPS:
         raise InputError(f"unknown sweep {name!r}; available: {', '.join(SWEEPS)}")
+    values = {"phase_db": None if phase_db is None else str(check_phase_db(phase_db))}
     out = Path(out)
     outputs.claim(out, "sweep", recognise=lambda p: (p / "runs").is_dir() or (p / "results.md").is_file())
     with outputs.FolderLock(out, "sweep"):
         return _run_locked(name, out, seeds, preset, cache, list(extra), rollouts, frames, progress,
-                           estimate)
+                           estimate, values)
+
+
+def check_phase_db(folder) -> Path:
+    """``folder`` as a database with a learned phase (``train_phase``'s output), or one
+    clear error naming it."""
+    folder = Path(folder)
+    man = folder / "manifest.json"
+    if not man.is_file():
+        raise InputError(f"--phase-db {folder}: no manifest.json there (the output of "
+                         "python -m experiments.train_phase --data DB --out DIR)")
+    try:
+        source = json.loads(man.read_text()).get("phase_source")
+    except (OSError, ValueError) as e:
+        raise InputError(f"--phase-db {man}: unreadable ({e})") from None
+    if not source:
+        raise InputError(f"--phase-db {folder}: its manifest has no phase_source, so its phase is "
+                         "the labelled one (write one with python -m experiments.train_phase)")
+    return folder
+
+
+def _fill(name, key, value, values):
+    """A variant's override value with ``{phase_db}`` replaced, or one clear error."""
+    value = str(value)
+    for k, v in values.items():
+        token = "{" + k + "}"
+        if token in value:
+            if v is None:
+                raise InputError(f"sweep {name}: its variants' {key} needs --{k.replace('_', '-')} DIR")
+            value = value.replace(token, v)
+    return value
 
 
 def _held_out(db, split_seed, valid_fraction=0.1):
@@ -77,8 +109,9 @@ def _held_out(db, split_seed, valid_fraction=0.1):
     return X, Y, Pr, norm, valid_idx
 
 
-def _plan(name, out, seeds, preset, cache, extra):
+def _plan(name, out, seeds, preset, cache, extra, values=None):
     """(label, seed, run folder, train_pfnn argv, the command that reproduces it) per run."""
+    values = values or {}
     plan = []
     for v, (label, overrides) in enumerate(SWEEPS[name]):
         for seed in range(seeds):
@@ -87,7 +120,7 @@ def _plan(name, out, seeds, preset, cache, extra):
             if not any(a.startswith("--data.split_seed") for a in extra) and preset != "bandai":
                 argv += ["--data.split_seed", "0"]  # one held-out set for every seed and variant
             for k, val in overrides.items():
-                argv += [f"--{k}", str(val)]
+                argv += [f"--{k}", _fill(name, k, val, values)]
             if cache:
                 argv += ["--cache", str(cache)]
             command = "python -m experiments.train_pfnn " + " ".join(shlex.quote(a) for a in argv)
@@ -171,10 +204,11 @@ def estimate_seconds(name, out, pending, done_rows, max_steps, held_out, rollout
                      f"scaled to {full:,} steps at {steps_s:,.0f} steps/s; variants differ")
 
 
-def _run_locked(name, out, seeds, preset, cache, extra, rollouts, frames, progress, estimate=True):
+def _run_locked(name, out, seeds, preset, cache, extra, rollouts, frames, progress, estimate=True,
+                values=None):
     from tqdm import tqdm
 
-    plan = _plan(name, out, seeds, preset, cache, extra)
+    plan = _plan(name, out, seeds, preset, cache, extra, values)
     finished = {k: _finished(p[2], p[4]) for k, p in enumerate(plan)}
     pending = [p for k, p in enumerate(plan) if finished[k] is None]
     held_out, t0 = {}, time.perf_counter()
@@ -213,11 +247,13 @@ ONE_STEP = [("mse", "valid MSE"), ("mse_root_vel", "root vel"), ("mse_root_angve
             ("mse_future_dir", "future dir"), ("mse_joint_pos", "joint pos"), ("mse_joint_vel", "joint vel"),
             ("mse_joint_rot", "joint rot"), ("joint_pos_cm", "joint pos (cm)"),
             ("future_pos_cm", "future pos (cm)")]
-ROLLOUT = [("skating", "skating before IK (cm/frame)"), ("speed_error", "speed error"),
+ROLLOUT = [("skating", "skating before IK (cm/frame)"), ("skating_after_ik", "after IK"),
+           ("speed_error", "speed error"),
            ("cadence_hz", "cadence (Hz)"), ("time_to_stop_s", "time to stop (s)"),
+           ("time_to_turn_s", "time to turn 90% (s)"),
            ("jitter", "jitter (cm/frame^2)"), ("diverged", "diverged rollouts")]
-LOWER_IS_BETTER = {"mse", "skating", "speed_error", "time_to_stop_s", "jitter", "diverged", "joint_pos_cm",
-                   "future_pos_cm"}
+LOWER_IS_BETTER = {"mse", "skating", "skating_after_ik", "speed_error", "time_to_stop_s", "time_to_turn_s",
+                   "jitter", "diverged", "joint_pos_cm", "future_pos_cm"}
 
 
 def _ms(rs, k):
@@ -325,6 +361,8 @@ def main(argv=None):
     ap.add_argument("--max-steps", type=int, default=None, help="cap every run's steps")
     ap.add_argument("--frames", type=int, default=3000, help="frames per rollout")
     ap.add_argument("--no-rollouts", action="store_true", help="one-step errors only")
+    ap.add_argument("--phase-db", default=None,
+                    help="a database with a learned phase (experiments.train_phase), for phase_source")
     a = ap.parse_args(argv)
     if a.seeds < 1:
         ap.error("--seeds must be >= 1")
@@ -336,7 +374,8 @@ def main(argv=None):
     if a.data:
         extra += ["--data", a.data]
     return guard("sweep", lambda: run_sweep(a.sweep, a.out, a.seeds, a.preset, a.cache, extra,
-                                            rollouts=not a.no_rollouts, frames=a.frames))
+                                            rollouts=not a.no_rollouts, frames=a.frames,
+                                            phase_db=a.phase_db))
 
 
 if __name__ == "__main__":

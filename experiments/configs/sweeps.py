@@ -1,7 +1,9 @@
 """Ablation sweeps for ``python -m experiments.sweep --sweep NAME``.
 
 Each sweep is a list of (label, overrides) where overrides are ``--section.field VALUE``
-pairs applied on top of the chosen preset (``--preset smoke|default|paper``).
+pairs applied on top of the chosen preset (``--preset smoke|default|paper``). A value
+``{phase_db}`` is the sweep's ``--phase-db DIR`` (a database with a learned phase, written
+by ``python -m experiments.train_phase``).
 """
 
 SWEEPS = {
@@ -33,6 +35,19 @@ SWEEPS = {
         ("batch 64, rate x 1.41", {"train.batch_size": "64", "optim.learning_rate": "7.07e-4"}),
         ("pose noise 0.25", {"train.pose_noise": "0.25"}),
         ("8 control points", {"model.n_control": "8"}),
+    ],
+    # where the phase comes from (issue 43): the contact-labelled phase of the database
+    # against the dominant channel of a Periodic Autoencoder (``experiments.train_phase``),
+    # for the PFNN and for MANN (whose gating reads the phase as cos / sin); the run-time
+    # phase is advanced by each network's own predicted phase change, as for the label.
+    # ``python -m experiments.sweep --sweep phase_source --preset bandai
+    #   --phase-db runs/phase/bandai-pae --max-steps 10000``
+    "phase_source": [
+        ("PFNN, labelled phase", {}),
+        ("PFNN, learned phase (PAE)", {"data.path": "{phase_db}"}),
+        ("MANN-4, labelled phase", {"model.kind": "mann", "model.n_experts": "4"}),
+        ("MANN-4, learned phase (PAE)", {"model.kind": "mann", "model.n_experts": "4",
+                                         "data.path": "{phase_db}"}),
     ],
     # input/output normalisation
     "normalisation": [

@@ -137,6 +137,38 @@ def time_to_start(root_pos, target_vel, fps=FPS):
     return out
 
 
+def time_to_turn(root_pos, target_vel, fps=FPS, fraction=0.9, min_turn_deg=30.0, max_s=2.0):
+    """Seconds from each turn of the stick (the target's direction, steady for the 0.5 s
+    before, changes by at least ``min_turn_deg`` within 0.25 s) until the root's velocity
+    has turned ``fraction`` of the way from the old direction to the new one; None where
+    it does not within ``max_s`` (or before the next turn)."""
+    v = np.diff(np.asarray(root_pos, np.float64)[:, [0, 2]], axis=0)
+    tv = np.asarray(target_vel, np.float64)[1:, [0, 2]]
+    yaw_t = np.arctan2(tv[:, 0], tv[:, 1])
+    yaw_v = np.arctan2(v[:, 0], v[:, 1])
+    moving = np.linalg.norm(tv, axis=-1) > 0.1
+    wrap = lambda a: (a + np.pi) % (2 * np.pi) - np.pi  # noqa: E731
+    calm, settle = int(0.5 * fps), int(0.25 * fps)
+    out, t = [], calm
+    while t < len(tv) - settle:
+        steady = np.all(np.abs(wrap(np.diff(yaw_t[t - calm:t]))) < np.radians(0.5)) and moving[t - calm:t].all()
+        turn = wrap(yaw_t[t + settle] - yaw_t[t - 1])
+        if not (steady and abs(wrap(yaw_t[t] - yaw_t[t - 1])) > np.radians(0.5)
+                and abs(turn) >= np.radians(min_turn_deg)):
+            t += 1
+            continue
+        old = yaw_t[t - 1]
+        end = min(len(v), t + int(max_s * fps))
+        done = wrap(yaw_v[t:end] - old) / turn >= fraction
+        # before the next turn of the stick: the target must still point the new way
+        same = np.abs(wrap(yaw_t[t + settle:end] - yaw_t[t + settle])) < np.radians(0.5)
+        stop = t + settle + (int(np.argmin(same)) if not same.all() else len(same))
+        hit = np.nonzero(done[:stop - t])[0]
+        out.append(float(hit[0]) / fps if hit.size else None)
+        t = max(stop, t + 1)
+    return out
+
+
 def diverged(root_pos, target_vel, fps=FPS, angle_deg=90.0, seconds=2.0):
     """A rollout that diverges: the root's velocity (over 0.5 s) points more than
     ``angle_deg`` away from the moving target's direction for more than ``seconds`` in a

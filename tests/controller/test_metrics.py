@@ -76,3 +76,31 @@ def test_time_to_stop_and_start_on_a_known_trace():
     never = root.copy()
     never[1:, 2] = np.cumsum(np.full(299, 2.0))  # never slows down
     assert metrics.time_to_stop(never, target) == [None] or np.isnan(metrics.time_to_stop(never, target)[0])
+
+
+def test_time_to_turn_on_a_known_trace():
+    """The stick turns 90 degrees at frame 120 (the target's direction changes over 5
+    frames); the root's heading follows linearly over 40 frames from frame 130, so it is
+    90% of the way round 36 displacements later; a second turn back is never followed."""
+    T = 480
+    yaw_target = np.zeros(T)
+    yaw_target[120:] = np.pi / 2
+    yaw_target[120:125] = np.linspace(0.3, 1.0, 5) * np.pi / 2
+    yaw_target[300:] = 0.0
+    target = np.stack([np.sin(yaw_target), np.zeros(T), np.cos(yaw_target)], -1) * 2.0
+    yaw_root = np.zeros(T - 1)
+    yaw_root[130:170] = np.linspace(0.0, np.pi / 2, 40)
+    yaw_root[170:] = np.pi / 2  # and stays there: the turn back at 300 is missed
+    steps = np.stack([np.sin(yaw_root), np.zeros(T - 1), np.cos(yaw_root)], -1) * 2.0
+    root = np.concatenate([np.zeros((1, 3)), np.cumsum(steps, 0)])
+    turns = metrics.time_to_turn(root, target)
+    # displacement k (root k -> k + 1) is yaw_root[k]; frame 120's displacement is index 119,
+    # the turn counts from there; 90% of 90 degrees is reached at index 130 + 35.1 -> 166
+    assert len(turns) == 2
+    assert turns[0] == pytest.approx((166 - 119) / 60, abs=1.5 / 60)
+    assert turns[1] is None
+    # a root that moves along the target itself: 90% of the way within the target's own
+    # 5-frame ramp; a straight walk: no turn of the stick, no entries
+    follow = np.concatenate([np.zeros((1, 3)), np.cumsum(target[1:], 0)])
+    assert metrics.time_to_turn(follow, target)[0] <= 5 / 60
+    assert metrics.time_to_turn(root[:100], target[:100]) == []

@@ -5,9 +5,10 @@ import json
 import numpy as np
 import pytest
 
-from experiments import bench
+from experiments import bench, trainer
 from experiments.bench import torch_ref
 from pfnn_jax.base import outputs
+from pfnn_jax.base.errors import InputError
 
 
 def test_paced_calls_once_a_frame_and_times_only_the_call():
@@ -189,6 +190,25 @@ def test_sweep_smoke_writes_tables(tmp_path, smoke_cache, capsys):
     assert "1 of 4 runs to do" in said and "the mean of 3 finished run(s)" in said
     assert [r["valid_mse"] for r in again] == [r["valid_mse"] for r in rows]
     assert again[0]["skating"] == rows[0]["skating"]
+    # the rollouts now also time the turns of a zigzag stick, and the after-IK skating
+    assert np.isfinite([rows[0]["skating_after_ik"]]).all() and "time to turn 90% (s)" in md
+
+
+def test_phase_source_sweep_needs_a_learned_phase_database(tmp_path, smoke_cache, capsys):
+    from experiments import sweep
+
+    db = trainer.default_database(smoke_cache, 3.0, 0)
+    with pytest.raises(InputError, match="needs --phase-db DIR"):
+        sweep._plan("phase_source", tmp_path, 1, "smoke", None, [], {"phase_db": None})
+    plan = sweep._plan("phase_source", tmp_path, 1, "smoke", None, [], {"phase_db": "learned-db"})
+    assert [p[0] for p in plan][:2] == ["PFNN, labelled phase", "PFNN, learned phase (PAE)"]
+    assert "--data.path" not in plan[0][4] and "--data.path learned-db" in plan[1][4]
+    assert "--model.kind mann" in plan[3][4] and "--data.path learned-db" in plan[3][4]
+    # a labelled database is refused as --phase-db, in one line
+    assert sweep.main(["--sweep", "phase_source", "--out", str(tmp_path / "sw"), "--phase-db", str(db)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "no phase_source" in err and str(db) in err
+    assert not (tmp_path / "sw").exists()
 
 
 def test_commands_find_shared_through_pfnn_shared(tmp_path, monkeypatch, capsys):
