@@ -14,8 +14,8 @@ gives k phases, so ``R`` is also reported for ``k P`` at k = 2 (the harmonic wit
 larger ``R`` says how many cycles the phase makes per stride).
 
 The contact-labelled phase is made from foot contacts too (phase 0 at the right foot's
-touch-down, 0.5 at the left's, by the labeller's own detection, not these columns'), so the toe-offs, which it does not use, are the fairer test
-of both phases.
+touch-down, 0.5 at the left's, by the labeller's own detection, not these columns'),
+so the toe-offs, which it does not use, are the fairer test of both phases.
 """
 
 from __future__ import annotations
@@ -84,8 +84,8 @@ def alignment(db) -> dict:
     for name, parts in by_kind.items():
         p = np.concatenate(parts) if parts else np.zeros(0)
         r = resultant(p)
-        out["events"][name] = {"count": int(p.size), "R": r,
-                               "circular_std_cycles": float(np.sqrt(-2 * np.log(max(r, 1e-12))) / (2 * np.pi)),
+        std = float(np.sqrt(-2 * np.log(max(r, 1e-12))) / (2 * np.pi))
+        out["events"][name] = {"count": int(p.size), "R": r, "circular_std_cycles": std,
                                "R_second_harmonic": resultant(p, 2)}
     return out
 

@@ -151,7 +151,8 @@ def time_to_turn(root_pos, target_vel, fps=FPS, fraction=0.9, min_turn_deg=30.0,
     calm, settle = int(0.5 * fps), int(0.25 * fps)
     out, t = [], calm
     while t < len(tv) - settle:
-        steady = np.all(np.abs(wrap(np.diff(yaw_t[t - calm:t]))) < np.radians(0.5)) and moving[t - calm:t].all()
+        steady = (np.all(np.abs(wrap(np.diff(yaw_t[t - calm:t]))) < np.radians(0.5))
+                  and moving[t - calm:t].all())
         turn = wrap(yaw_t[t + settle] - yaw_t[t - 1])
         if not (steady and abs(wrap(yaw_t[t] - yaw_t[t - 1])) > np.radians(0.5)
                 and abs(turn) >= np.radians(min_turn_deg)):
