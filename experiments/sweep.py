@@ -191,8 +191,10 @@ def estimate_seconds(name, out, pending, done_rows, max_steps, held_out, rollout
     shutil.rmtree(pilot, ignore_errors=True)  # a killed sweep's pilot: restart it cold
     steps = PILOT_STEPS if max_steps is None else min(PILOT_STEPS, max_steps)
     with contextlib.redirect_stdout(io.StringIO()):
+        # (no warm-up: a preset's warm-up may be longer than the pilot; speed is unchanged)
         row = _train_and_judge(name, label, seed, pilot, [*argv, "--max-steps", str(steps),
-                                                          "--train.log_every", "50"],
+                                                          "--train.log_every", "50",
+                                                          "--optim.warmup_steps", "0"],
                                command, held_out, rollouts, frames)
     run, cfg, metrics = trainer.read_run_info(pilot), trainer.read_config(pilot), trainer.read_metrics(pilot)
     shutil.rmtree(pilot)
