@@ -40,6 +40,10 @@ def load_run(run_dir: Path):
     rig = trainer.rig_of_database(db)
     if cfg["model"]["kind"] == "pfnn":
         params, norm, _ = export.load_network(run_dir / "export")
+    elif cfg["model"]["kind"] == "matching":
+        from experiments.trainer.matching_run import load_export
+
+        params, norm = load_export(run_dir)
     else:
         with np.load(run_dir / "export" / "params.npz", allow_pickle=False) as d:
             params = {k: d[k] for k in d.files if not k.startswith("norm_")}
@@ -49,18 +53,28 @@ def load_run(run_dir: Path):
 
 def one_step_errors(cfg, params, norm, rig, data, batch=4096):
     """Per-block mean squared error of the held-out rows in the database's normalisation
-    (``mse_<block>``, ``mse``), and the mean joint / future position errors in cm."""
+    (``mse_<block>``, ``mse``), and the mean joint / future position errors in cm. Motion
+    matching: the nearest row's Y, on every 8th held-out row."""
     X, Y, Pr, norm_db, valid_idx = data
     m = cfg["model"]
     gi = baselines.gating_indices(rig)
     xm, xs, ym, ys = (jnp.asarray(norm[k]) for k in ("Xmean", "Xstd", "Ymean", "Ystd"))
     rs = jnp.asarray(norm_db["Ystd"])
     p = jax.tree_util.tree_map(jnp.asarray, params)
+    if m["kind"] == "matching":  # the nearest row's Y, on every 8th held-out row
+        from experiments.trainer.matching_run import valid_rows
+        from pfnn_jax.models import matching
+
+        valid_idx = valid_rows(valid_idx)
+        batch = min(batch, 2048)
+        forward = lambda x, ph: matching.predict(p, x, rig)  # noqa: E731
+    else:
+        forward = lambda x, ph: baselines.forward(  # noqa: E731
+            m["kind"], p, (x - xm) / xs, ph, interpolation=m["interpolation"], gating_idx=gi) * ys + ym
 
     @jax.jit
     def f(x, ph, y):
-        pred = baselines.forward(m["kind"], p, (x - xm) / xs, ph, interpolation=m["interpolation"],
-                                 gating_idx=gi) * ys + ym
+        pred = forward(x, ph)
         return jnp.sum(((pred - y) / rs) ** 2, 0), pred - y
 
     lay = rig.layout

@@ -38,12 +38,17 @@ from pfnn_jax.base.atomic import write_text
 from pfnn_jax.base.errors import InputError, guard
 
 
-def inference_ms(kind, params, n_in, interpolation="cubic", reps=200):
-    """ms per frame of one character's forward pass (batch 1, jitted)."""
+def inference_ms(kind, params, n_in, interpolation="cubic", reps=200, rig=None):
+    """ms per frame of one character's forward pass (batch 1, jitted). Motion matching
+    (``rig`` needed): a search's time and a played frame's, averaged over the frames
+    between searches."""
     import jax
     import jax.numpy as jnp
 
     from pfnn_jax.models import baselines
+
+    if kind == "matching":
+        return matching_frame_ms(params, rig, n_in, reps)
 
     f = jax.jit(lambda p, x, ph: baselines.forward(kind, p, x, ph, interpolation=interpolation))
     p = jax.tree_util.tree_map(jnp.asarray, params)
@@ -54,6 +59,33 @@ def inference_ms(kind, params, n_in, interpolation="cubic", reps=200):
     for _ in range(reps):
         f(p, x, ph).block_until_ready()
     return (time.perf_counter() - t0) / reps * 1e3
+
+
+def matching_frame_ms(params, rig, n_in, reps=50):
+    """ms per frame of motion matching: (search + (N - 1) played frames) / N, each timed
+    as a jitted call of :func:`pfnn_jax.models.matching.output`."""
+    import jax
+    import jax.numpy as jnp
+
+    from pfnn_jax.models import matching
+
+    p = jax.tree_util.tree_map(jnp.asarray, params)
+    f = jax.jit(lambda s, x: matching.output(p, x, s, rig))
+    x = jnp.zeros((n_in,))
+    s0 = matching.initial_state(rig)
+
+    def timed(state):
+        jax.block_until_ready(f(state, x))
+        t0 = time.perf_counter()
+        for _ in range(reps):
+            jax.block_until_ready(f(state, x))
+        return (time.perf_counter() - t0) / reps * 1e3
+
+    searching = timed(s0)  # row -1: every call searches
+    _, s1 = f(s0, x)
+    playing = timed({**s1, "since": jnp.int32(0), "row": jnp.int32(int(np.argmax(params["next"] >= 0)))})
+    n = int(params["search_every"])
+    return (searching + (n - 1) * playing) / n
 
 
 def run_sweep(name, out, seeds=3, preset="smoke", cache=None, extra=(), *, rollouts=True,
@@ -143,15 +175,17 @@ def _train_and_judge(name, label, seed, run_dir, argv, command, held_out, rollou
     t0 = time.perf_counter()
     res = train_pfnn.main([*argv, "--out", str(run_dir)])
     cfg = trainer.read_config(run_dir)
-    n_in = res["params"]["W0"].shape[-1] - (2 if cfg["model"]["kind"] == "mlp_phase" else 0)
+    kind = cfg["model"]["kind"]
+    rig = trainer.rig_of_database(Path(cfg["resolved_data"]))
+    n_in = rig.layout.x_dim if kind == "matching" else (
+        res["params"]["W0"].shape[-1] - (2 if kind == "mlp_phase" else 0))
     row = {
         "sweep": name, "variant": label, "seed": seed,
         "valid_mse": res["valid_end"], "valid_mse_holden_norm": res["valid_mse_holden_norm"],
         "params": res["n_params"], "export_mb": res["export_bytes"] / 1e6,
         "train_samples_s": res["samples_s"], "train_seconds": res["seconds"],
         "train_steps": res["steps"], "batch_size": cfg["train"]["batch_size"],
-        "inference_ms": inference_ms(cfg["model"]["kind"], res["params"], n_in,
-                                     cfg["model"]["interpolation"]),
+        "inference_ms": inference_ms(kind, res["params"], n_in, cfg["model"]["interpolation"], rig=rig),
     }
     if rollouts:
         db = cfg["resolved_data"]

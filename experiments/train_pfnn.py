@@ -154,8 +154,12 @@ def validate(cfg: base.Config) -> list[str]:
 
     if m.formulation not in FORMULATIONS:
         p.append(f"model.formulation {m.formulation!r} must be one of {sorted(FORMULATIONS)}")
-    if m.kind not in ("pfnn", "mlp", "mlp_phase", "mann"):
-        p.append(f"model.kind {m.kind!r} must be pfnn, mlp, mlp_phase or mann")
+    if m.kind not in ("pfnn", "mlp", "mlp_phase", "mann", "matching"):
+        p.append(f"model.kind {m.kind!r} must be pfnn, mlp, mlp_phase, mann or matching")
+    if m.search_every < 1:
+        p.append(f"model.search_every {m.search_every} must be at least 1 (frames)")
+    if not m.halflife > 0:
+        p.append(f"model.halflife {m.halflife} must be positive (seconds)")
     if d.normalisation not in ("holden", "plain"):
         p.append(f"data.normalisation {d.normalisation!r} must be holden or plain")
     if not (1 <= m.hidden <= MAX_HIDDEN):

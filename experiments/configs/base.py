@@ -30,7 +30,9 @@ class DataConfig:
 
 @dataclasses.dataclass(frozen=True)
 class ModelConfig:
-    kind: str = "pfnn"  # pfnn, or the baselines mlp, mlp_phase, mann (pfnn_jax.models.baselines)
+    # pfnn, or the baselines mlp, mlp_phase, mann (pfnn_jax.models.baselines), or matching
+    # (motion matching, pfnn_jax.models.matching: the training rows searched, no training)
+    kind: str = "pfnn"
     n_experts: int = 4  # mann only
     hidden: int = 512
     n_control: int = 4
@@ -38,6 +40,8 @@ class ModelConfig:
     keep_prob: float = 0.7  # dropout KEEP probability before each layer
     dropout_rng: str = "threefry"  # the masks' random bits: threefry, or counter (pfnn_jax.models.dropout)
     formulation: str = "wide"  # forward formulation (pfnn_jax.models.network.FORMULATIONS); wide is fastest
+    search_every: int = 6  # matching only: frames between searches (Holden's 0.1 s)
+    halflife: float = 0.1  # matching only: the inertialization offset's half-life, seconds
 
 
 ONE_PASS = ("auto", "on", "off")  # OptimConfig.one_pass

@@ -61,6 +61,8 @@ SWEEPS = {
         ("MLP, phase as input", {"model.kind": "mlp_phase"}),
         ("MANN, 4 experts", {"model.kind": "mann", "model.n_experts": "4"}),
         ("MANN, 8 experts", {"model.kind": "mann", "model.n_experts": "8"}),
+        # Holden's motion matching over the same training rows (pfnn_jax.models.matching)
+        ("motion matching, search every 6 frames", {"model.kind": "matching"}),
     ],
     # the data: what mirroring, the extended windows and the amount of motion buy. Each
     # variant trains on a subset of the SAME database (the rows are identical, and so is the

@@ -17,12 +17,13 @@ from pfnn_jax.body.rig import CMU31
 
 
 def default_database(cache: Path, minutes: float, seed: int = 0) -> Path:
-    """The embedded default dataset's database, generated and built on first use."""
+    """The embedded default dataset's database, generated and built on first use (and
+    again when the cached one is from a build before ``F.npy``, the rows' clip frames)."""
     from data_tools import build_database, synth
 
     tag = f"synth-m{minutes:g}-s{seed}"
     db = cache / f"{tag}-db"
-    if (db / "manifest.json").exists():
+    if (db / "manifest.json").exists() and (db / "F.npy").exists():
         return db
     clips = cache / tag
     if not (clips / "synth.json").exists():

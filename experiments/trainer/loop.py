@@ -141,6 +141,10 @@ def _train_locked(cfg, out, data: TrainingData, t_start, progress):
     rig = database_rig(db)
     if rig is not None:
         rig.check_dims(X.shape[1], Y.shape[1], f"--data {db}")
+    if cfg.model.kind == "matching":
+        from experiments.trainer.matching_run import build_matching
+
+        return build_matching(cfg, out, data, t_start, say)
     gating_idx = baselines.gating_indices(rig_of_database(db))
     params = baselines.init(cfg.model.kind, jax.random.PRNGKey(tcfg.seed), sizes,
                             cfg.model.n_control, cfg.model.n_experts, n_gating_in=len(gating_idx))

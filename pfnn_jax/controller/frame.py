@@ -91,6 +91,17 @@ def network_output(spec: ControllerSpec, x, ph):
     return y * spec.ystd + spec.ymean
 
 
+def model_output(spec: ControllerSpec, x, state: ControllerState, target_jump):
+    """(Y denormalised, the model's new state): the network's output at the state's phase,
+    or motion matching's row (:mod:`pfnn_jax.models.matching`, which also searches when
+    ``target_jump``, the stick's target velocity having jumped this frame)."""
+    if spec.kind == "matching":
+        from pfnn_jax.models import matching
+
+        return matching.output(spec.params, x, state.model, spec.rig, force=target_jump)
+    return network_output(spec, x, state.phase), state.model
+
+
 def step(spec: ControllerSpec, state: ControllerState, control: Control, terrain: Heightmap):
     """One frame of Holden's demo loop. Returns (new state, pose dict): ``gpos`` (J, 3) and
     ``grot`` (J, 4) the displayed pose (after foot IK), ``lrot`` (J, 4) its local joint
@@ -193,7 +204,11 @@ def step(spec: ControllerSpec, state: ControllerState, control: Control, terrain
                              gait_in.reshape(-1), joint_pos_cs.reshape(-1), joint_vel_cs.reshape(-1),
                              h_r, h_c, h_l, style])
     with jax.named_scope("6_network"):
-        y_out = network_output(spec, x, state.phase)  # Y, denormalised
+        if spec.kind == "matching":
+            jump = jnp.linalg.norm(target_vel - state.target_vel) > spec.params["force_threshold"]
+        else:
+            jump = False
+        y_out, model_state = model_output(spec, x, state, jump)  # Y, denormalised
 
     # --- pose ---------------------------------------------------------------------------------
     with jax.named_scope("7_pose"):
@@ -247,7 +262,8 @@ def step(spec: ControllerSpec, state: ControllerState, control: Control, terrain
     new_state = ControllerState(
         **traj, traj_gait_by_kind=gait, traj_height=heights,
         target_vel=target_vel, target_dir=target_dir, strafe=strafe, crouch=crouch,
-        phase=new_phase, joint_pos=joint_pos, joint_vel=vel, joint_rot=rot, foot=foot, style=style)
+        phase=new_phase, joint_pos=joint_pos, joint_vel=vel, joint_rot=rot, foot=foot, style=style,
+        model=model_state)
     parents = np.maximum(np.asarray(rig.parents), 0)
     lrot = jnp.concatenate([out_rot[:1], quat.quat_inv_mul(out_rot[parents[1:]], out_rot[1:])])
     pose = {"gpos": out_pos, "grot": out_rot, "lrot": lrot, "gpos_raw": joint_pos, "grot_raw": rot,

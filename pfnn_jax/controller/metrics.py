@@ -141,7 +141,8 @@ def time_to_turn(root_pos, target_vel, fps=FPS, fraction=0.9, min_turn_deg=30.0,
     """Seconds from each turn of the stick (the target's direction, steady for the 0.5 s
     before, changes by at least ``min_turn_deg`` within 0.25 s) until the root's velocity
     has turned ``fraction`` of the way from the old direction to the new one; None where
-    it does not within ``max_s`` (or before the next turn)."""
+    it does not within ``max_s`` (or before the next turn). A turn the trace ends too soon
+    after to judge is left out."""
     v = np.diff(np.asarray(root_pos, np.float64)[:, [0, 2]], axis=0)
     tv = np.asarray(target_vel, np.float64)[1:, [0, 2]]
     yaw_t = np.arctan2(tv[:, 0], tv[:, 1])
@@ -165,7 +166,8 @@ def time_to_turn(root_pos, target_vel, fps=FPS, fraction=0.9, min_turn_deg=30.0,
         same = np.abs(wrap(yaw_t[t + settle:end] - yaw_t[t + settle])) < np.radians(0.5)
         stop = t + settle + (int(np.argmin(same)) if not same.all() else len(same))
         hit = np.nonzero(done[:stop - t])[0]
-        out.append(float(hit[0]) / fps if hit.size else None)
+        if hit.size or stop < len(v) or end == t + int(max_s * fps):  # (not cut off by the end)
+            out.append(float(hit[0]) / fps if hit.size else None)
         t = max(stop, t + 1)
     return out
 

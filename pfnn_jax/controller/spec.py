@@ -75,9 +75,15 @@ def make_spec(params, norm, mode="cubic", *, rig: Rig, use_foot_ik=True,
     :func:`pfnn_jax.solvers.foot_ik.config_for`). ``kind`` / ``interpolation``: a network
     trained as another model of :mod:`pfnn_jax.models.baselines` or with another phase
     interpolation (the ablations), evaluated exactly (``mode`` cubic); ``gating_idx``:
-    MANN's gating columns."""
-    n_in = np.shape(params["W0"])[-1] - (2 if kind == "mlp_phase" else 0)
-    rig.check_dims(n_in, np.shape(params["W2"])[-2], "controller")
+    MANN's gating columns. ``kind="matching"``: ``params`` is a motion-matching database
+    (:func:`pfnn_jax.models.matching.build`) searched in place of a network."""
+    if kind == "matching":  # motion matching (pfnn_jax.models.matching): a database, no weights
+        from pfnn_jax.models import matching
+
+        matching.check(params, rig, "controller")
+    else:
+        n_in = np.shape(params["W0"])[-1] - (2 if kind == "mlp_phase" else 0)
+        rig.check_dims(n_in, np.shape(params["W2"])[-2], "controller")
     exact_only = kind != "pfnn" or interpolation != "cubic"
     if exact_only and mode != "cubic":
         raise ValueError(f"controller: mode {mode!r} is for PFNNs trained with the cubic; "
@@ -85,7 +91,7 @@ def make_spec(params, norm, mode="cubic", *, rig: Rig, use_foot_ik=True,
     if np.shape(norm["Xmean"])[-1] != rig.layout.x_dim or np.shape(norm["Ymean"])[-1] != rig.layout.y_dim:
         raise ValueError(f"controller: normalisation sizes {np.shape(norm['Xmean'])} / "
                          f"{np.shape(norm['Ymean'])} do not fit rig {rig.name!r}")
-    p = {k: host.to_device(v) for k, v in params.items()}
+    p = {k: host.to_device(v, None if kind == "matching" else np.float32) for k, v in params.items()}
     if mode not in ("cubic", "linear", "constant", "holden_cubic"):
         raise ValueError(f"unknown phase mode {mode!r}: cubic, holden_cubic, linear or constant")
     table = None
@@ -119,7 +125,9 @@ class ControllerState:
     traj_height (120,), target_vel (3,), target_dir (3,),
     strafe (), crouch (), phase () radians, joint_pos (J, 3), joint_vel (J, 3) world,
     joint_rot (J, 4) global rotations, foot: the foot-lock state (:class:`FootIKState`),
-    style (S,) the style weights the network is given (S = 0 without styles).
+    style (S,) the style weights the network is given (S = 0 without styles), model: the
+    model's own state (``{}`` for a network; motion matching's row playing and its
+    transition offset, :func:`pfnn_jax.models.matching.initial_state`).
     """
 
     traj_x: jax.Array
@@ -140,6 +148,7 @@ class ControllerState:
     joint_rot: jax.Array
     foot: foot_ik.FootIKState
     style: jax.Array
+    model: dict = dataclasses.field(default_factory=dict)
 
     @property
     def traj_pos_by_axis(self) -> jax.Array:
@@ -225,6 +234,15 @@ def _initial_state(spec, position, terrain, style):
         crouch=jnp.float32(0.0), phase=jnp.float32(0.0), joint_pos=jp,
         joint_vel=jnp.zeros((J, 3)), joint_rot=quat.identity((J,)),
         foot=foot_ik.initial_state(spec.ik, jp),
-        style=jax.nn.one_hot(style, len(spec.rig.styles), dtype=jnp.float32))
+        style=jax.nn.one_hot(style, len(spec.rig.styles), dtype=jnp.float32),
+        model=_initial_model_state(spec))
+
+
+def _initial_model_state(spec):
+    if spec.kind == "matching":
+        from pfnn_jax.models import matching
+
+        return matching.initial_state(spec.rig)
+    return {}
 
 

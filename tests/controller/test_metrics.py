@@ -104,3 +104,5 @@ def test_time_to_turn_on_a_known_trace():
     follow = np.concatenate([np.zeros((1, 3)), np.cumsum(target[1:], 0)])
     assert metrics.time_to_turn(follow, target)[0] <= 5 / 60
     assert metrics.time_to_turn(root[:100], target[:100]) == []
+    # a trace that ends 20 frames after the turn back: too soon to judge, left out
+    assert len(metrics.time_to_turn(root[:321], target[:321])) == 1

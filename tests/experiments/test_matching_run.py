@@ -1,0 +1,40 @@
+"""``train_pfnn --model.kind matching``: the training rows become a motion-matching
+database (no training), exported, judged by ``evaluate_run`` like a network, and listed
+in the ``baselines`` sweep."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+
+from experiments import evaluate_run, train_pfnn, trainer
+from experiments.configs.sweeps import SWEEPS
+
+
+def test_a_matching_run_exports_the_training_rows_and_is_driven(smoke_cache, tmp_path):
+    out = tmp_path / "mm"
+    res = train_pfnn.main(["--preset", "smoke", "--model.kind", "matching", "--model.search_every", "4",
+                           "--cache", str(smoke_cache), "--out", str(out)])
+    run = json.loads((out / "run.json").read_text())
+    man = json.loads((out / "export" / "manifest.json").read_text())
+    assert man["rows"] == run["train_rows"] and man["search_every"] == 4 and res["steps"] == 0
+    assert man["memory_bytes"] > man["rows"] * 4 * (man["features"] + 200)
+    assert 0 < res["valid_end"] < 5 and res["valid_mse_holden_norm"] > 0
+    cfg, params, norm, rig, db = evaluate_run.load_run(out)
+    assert int(params["search_every"]) == 4 and params["Y"].shape == (run["train_rows"], rig.layout.y_dim)
+    # the database's rows are the training rows: every exported pose is one of the data's
+    X, Y, *_ = trainer.load_database(db)
+    some = np.random.default_rng(0).integers(0, len(params["Y"]), 20)
+    for i in some:
+        assert np.isclose(Y, params["Y"][i]).all(-1).any()
+    m = evaluate_run.rollout_metrics(cfg, params, norm, rig, frames=400,
+                                     plan=[("walk_forward", "flat"), ("stop_and_go", "flat")])
+    assert m["diverged"] == 0 and all(r["non_finite_frames"] == 0 for r in m["rows"])
+    walk = m["rows"][0]
+    assert walk["speed"] > 0.5  # it walks forwards, cm/frame
+    assert np.isfinite(m["time_to_turn_s"]) and m["never_turned"] == 0  # the zigzag's turns
+
+
+def test_motion_matching_is_a_baseline_of_the_sweep():
+    assert ("motion matching, search every 6 frames", {"model.kind": "matching"}) in SWEEPS["baselines"]
