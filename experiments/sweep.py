@@ -39,9 +39,9 @@ from pfnn_jax.base.errors import InputError, guard
 
 
 def inference_ms(kind, params, n_in, interpolation="cubic", reps=200, rig=None):
-    """ms per frame of one character's forward pass (batch 1, jitted). Motion matching
-    (``rig`` needed): a search's time and a played frame's, averaged over the frames
-    between searches."""
+    """ms per frame of one character's forward pass (batch 1, jitted). MANN and motion
+    matching need ``rig`` (MANN's gating columns; matching's features): matching's is a
+    search's time and a played frame's, averaged over the frames between searches."""
     import jax
     import jax.numpy as jnp
 
@@ -50,7 +50,9 @@ def inference_ms(kind, params, n_in, interpolation="cubic", reps=200, rig=None):
     if kind == "matching":
         return matching_frame_ms(params, rig, n_in, reps)
 
-    f = jax.jit(lambda p, x, ph: baselines.forward(kind, p, x, ph, interpolation=interpolation))
+    gi = baselines.gating_indices(rig) if kind == "mann" else None
+    f = jax.jit(lambda p, x, ph: baselines.forward(kind, p, x, ph, interpolation=interpolation,
+                                                   gating_idx=gi))
     p = jax.tree_util.tree_map(jnp.asarray, params)
     x = jnp.zeros((1, n_in))
     ph = jnp.zeros((1,))

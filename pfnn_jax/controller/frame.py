@@ -249,6 +249,13 @@ def step(spec: ControllerSpec, state: ControllerState, control: Control, terrain
         fx, fz = rotate_cs_xz(new_cos, new_sin, fut_x, fut_z)
         fdx, fdz = rotate_cs_xz(new_cos, new_sin, fut_dx, fut_dz)
         fdn = jnp.maximum(jnp.sqrt(fdx * fdx + fdz * fdz), 1e-8)
+        if spec.kind == "matching":
+            # motion matching's query is the trajectory the stick asks for (Holden's desired
+            # trajectory), not the played clip's own future: the future blended this frame,
+            # one frame on, from the new root (the last point goes on at the last step)
+            fx, fz, fdx, fdz = (jnp.concatenate([a[NOW + 2:], 2 * a[-1:] - a[-2:-1]]) for a in
+                                (pos_x - pos_x[NOW + 1], pos_z - pos_z[NOW + 1], dir_x, dir_z))
+            fdn = jnp.maximum(jnp.sqrt(fdx * fdx + fdz * fdz), 1e-8)
         zeros = jnp.zeros(LENGTH - NOW - 1, pos_x.dtype)
         traj = dict(traj_x=jnp.concatenate([pos_x[1:NOW + 1], now_x[None], fx + now_x]),
                     traj_y=jnp.concatenate([pos_y[1:NOW + 1], now_y[None], zeros + now_y]),

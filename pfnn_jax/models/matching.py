@@ -108,7 +108,8 @@ def next_rows(frames, ranges, rows):
 def build(X, Y, rows, frames, ranges, rig, **options) -> dict:
     """The model's parameters from the database rows ``rows`` (X, Y as stored: raw units):
     ``features`` (N, F) normalised and weighted, ``offset`` / ``scale`` (F,), ``Y`` (N,
-    y_dim), ``next`` (N,), and the options of :data:`DEFAULTS` as scalars."""
+    y_dim), ``next`` (N,), ``sqnorm`` (N,) the features' squared lengths, and the options
+    of :data:`DEFAULTS` as scalars."""
     rows = np.sort(np.asarray(rows))
     offset, scale = normalisation(X, rows, rig)
     cols = feature_index(rig)
@@ -124,7 +125,8 @@ def build(X, Y, rows, frames, ranges, rig, **options) -> dict:
         raise ValueError(f"matching.build: unknown options {sorted(unknown)}; known: {sorted(DEFAULTS)}")
     if int(opts["search_every"]) < 1 or not float(opts["halflife"]) > 0:
         raise ValueError(f"matching.build: search_every >= 1 and halflife > 0, got {opts}")
-    return {"features": feats, "offset": offset, "scale": scale, "Y": ys,
+    return {"features": feats, "sqnorm": np.sum(feats.astype(np.float64) ** 2, -1).astype(np.float32),
+            "offset": offset, "scale": scale, "Y": ys,
             "next": next_rows(frames, ranges, rows),
             "search_every": np.int32(opts["search_every"]), "halflife": np.float32(opts["halflife"]),
             "force_threshold": np.float32(opts["force_threshold"])}
@@ -132,7 +134,8 @@ def build(X, Y, rows, frames, ranges, rig, **options) -> dict:
 
 def check(params, rig, where: str) -> None:
     """The parameters fit ``rig``'s layout, or a ValueError naming ``where``."""
-    need = {"features", "offset", "scale", "Y", "next", "search_every", "halflife", "force_threshold"}
+    need = {"features", "sqnorm", "offset", "scale", "Y", "next", "search_every", "halflife",
+            "force_threshold"}
     missing = sorted(need - set(params))
     if missing:
         raise ValueError(f"{where}: motion matching parameters lack {missing}")
@@ -161,7 +164,7 @@ def search(params, q):
     """(row, cost) of the database row nearest to the query ``q`` (F,)."""
     f = params["features"]
     # |f - q|^2 = |f|^2 - 2 f.q + |q|^2: one matrix-vector product over the rows
-    cost = jnp.sum(f * f, -1) - 2.0 * (f @ q) + q @ q
+    cost = params["sqnorm"] - 2.0 * (f @ q) + q @ q
     row = jnp.argmin(cost)
     return row.astype(jnp.int32), cost[row]
 
@@ -169,8 +172,7 @@ def search(params, q):
 def nearest_rows(params, q, block: int = 64):
     """(B,) the nearest database row of each query ``q`` (B, F), searched ``block``
     queries at a time (a block's costs are rows x block floats)."""
-    f = params["features"]
-    ff = jnp.sum(f * f, -1)
+    f, ff = params["features"], params["sqnorm"]
     n = q.shape[0]
     pad = (-n) % block
     qb = jnp.pad(q, ((0, pad), (0, 0))).reshape(-1, block, q.shape[1])

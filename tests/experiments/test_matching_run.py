@@ -38,3 +38,25 @@ def test_a_matching_run_exports_the_training_rows_and_is_driven(smoke_cache, tmp
 
 def test_motion_matching_is_a_baseline_of_the_sweep():
     assert ("motion matching, search every 6 frames", {"model.kind": "matching"}) in SWEEPS["baselines"]
+
+
+def test_the_sweeps_per_frame_cost_times_every_kind(smoke_cache, tmp_path):
+    """``inference_ms`` for every model kind the sweeps train (MANN reads its gating
+    columns from the rig; matching times a search and a played frame)."""
+    import jax
+
+    from experiments import sweep
+    from pfnn_jax.models import baselines, matching
+
+    db = trainer.default_database(smoke_cache, 3.0, 0)
+    rig = trainer.rig_of_database(db)
+    X, Y, *_ = trainer.load_database(db)
+    sizes = (X.shape[1], 16, 16, Y.shape[1])
+    gi = baselines.gating_indices(rig)
+    for kind in baselines.KINDS:
+        p = baselines.init(kind, jax.random.PRNGKey(0), sizes, n_gating_in=len(gi))
+        n_in = X.shape[1]
+        assert sweep.inference_ms(kind, p, n_in, reps=3, rig=rig) > 0, kind
+    F = np.load(db / "F.npy")
+    mm = matching.build(X, Y, np.arange(2000), F, [(0, 2000)], rig)
+    assert sweep.inference_ms("matching", mm, X.shape[1], reps=3, rig=rig) > 0
