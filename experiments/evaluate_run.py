@@ -67,14 +67,14 @@ def one_step_errors(cfg, params, norm, rig, data, batch=4096):
 
         valid_idx = valid_rows(valid_idx)
         batch = min(batch, 2048)
-        forward = lambda x, ph: matching.predict(p, x, rig)  # noqa: E731
+        forward = lambda p, x, ph: matching.predict(p, x, rig)  # noqa: E731
     else:
-        forward = lambda x, ph: baselines.forward(  # noqa: E731
+        forward = lambda p, x, ph: baselines.forward(  # noqa: E731
             m["kind"], p, (x - xm) / xs, ph, interpolation=m["interpolation"], gating_idx=gi) * ys + ym
 
     @jax.jit
-    def f(x, ph, y):
-        pred = forward(x, ph)
+    def f(p, x, ph, y):  # the parameters an argument, not constants of the executable
+        pred = forward(p, x, ph)
         return jnp.sum(((pred - y) / rs) ** 2, 0), pred - y
 
     lay = rig.layout
@@ -83,7 +83,7 @@ def one_step_errors(cfg, params, norm, rig, data, batch=4096):
     a, b = lay.y_joint_pos, lay.y_joint_vel
     for i in range(0, len(valid_idx), batch):
         j = valid_idx[i:i + batch]
-        s, d = f(jnp.asarray(X[j]), jnp.asarray(Pr[j]), jnp.asarray(Y[j]))
+        s, d = f(p, jnp.asarray(X[j]), jnp.asarray(Pr[j]), jnp.asarray(Y[j]))
         sq += np.asarray(s, np.float64)
         d = np.asarray(d, np.float64)
         jp_cm += np.linalg.norm(d[:, a:b].reshape(len(j), -1, 3), axis=-1).mean(-1).sum()

@@ -72,19 +72,19 @@ def matching_frame_ms(params, rig, n_in, reps=50):
     from pfnn_jax.models import matching
 
     p = jax.tree_util.tree_map(jnp.asarray, params)
-    f = jax.jit(lambda s, x: matching.output(p, x, s, rig))
+    f = jax.jit(lambda p, s, x: matching.output(p, x, s, rig))  # p an argument, not a constant
     x = jnp.zeros((n_in,))
     s0 = matching.initial_state(rig)
 
     def timed(state):
-        jax.block_until_ready(f(state, x))
+        jax.block_until_ready(f(p, state, x))
         t0 = time.perf_counter()
         for _ in range(reps):
-            jax.block_until_ready(f(state, x))
+            jax.block_until_ready(f(p, state, x))
         return (time.perf_counter() - t0) / reps * 1e3
 
     searching = timed(s0)  # row -1: every call searches
-    _, s1 = f(s0, x)
+    _, s1 = f(p, s0, x)
     playing = timed({**s1, "since": jnp.int32(0), "row": jnp.int32(int(np.argmax(params["next"] >= 0)))})
     n = int(params["search_every"])
     return (searching + (n - 1) * playing) / n

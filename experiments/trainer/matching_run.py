@@ -33,11 +33,13 @@ def one_step_mse(params, rig, X, Y, rows, norms, batch: int = 2048):
     import jax.numpy as jnp
 
     p = jax.tree_util.tree_map(jnp.asarray, params)
-    pred = jax.jit(lambda x: matching.predict(p, x, rig))
+    # the database is an argument, not a constant compiled into the executable (a copy of
+    # its hundreds of MB per compile)
+    pred = jax.jit(lambda p, x: matching.predict(p, x, rig))
     sums = np.zeros(len(norms))
     for a in range(0, len(rows), batch):
         r = rows[a:a + batch]
-        y_hat = np.asarray(pred(jnp.asarray(X[r])), np.float64)
+        y_hat = np.asarray(pred(p, jnp.asarray(X[r])), np.float64)
         y = np.asarray(Y[r], np.float64)
         for k, n in enumerate(norms):
             sums[k] += np.sum(np.mean(((y_hat - y) / n["Ystd"]) ** 2, -1))

@@ -23,8 +23,10 @@ positions 1, trajectory directions 1.5).
 **Search** every ``search_every`` frames (Holden: 0.1 s = 6 frames at 60 fps), when
 the clip being played ends, and when the stick's target velocity jumps (more than
 ``force_threshold`` cm/frame in a frame, at most every other frame): the row of least
-squared distance over all rows. A row other than the one playing next starts a
-transition.
+squared distance, the clip's next frame kept unless another row is better. As in
+Holden's ``motion_matching_search``, rows within ``ignore_end`` frames of their clip's
+end and rows within ``ignore_surrounding`` frames of the one playing (in its clip) are
+not candidates (both 20). A row other than the one playing next starts a transition.
 
 **Inertialization**: at a transition the difference between the pose that would have
 played and the new row's pose (Y's joint positions, velocities and rotation logs, in the
@@ -49,7 +51,8 @@ FPS = 60.0
 AHEAD = (8, 10, 11)  # trajectory samples 20, 40, 50 frames ahead (sample 6 is the current frame)
 # (group, weight): Holden's feature weights
 GROUPS = (("foot_pos", 0.75), ("foot_vel", 1.0), ("hip_vel", 1.0), ("traj_pos", 1.0), ("traj_dir", 1.5))
-DEFAULTS = {"search_every": 6, "halflife": 0.1, "force_threshold": 0.05}
+DEFAULTS = {"search_every": 6, "halflife": 0.1, "force_threshold": 0.05, "ignore_end": 20,
+            "ignore_surrounding": 20}
 
 
 def feature_columns(rig) -> dict[str, np.ndarray]:
@@ -105,11 +108,25 @@ def next_rows(frames, ranges, rows):
     return nxt
 
 
+def runs_of(nxt):
+    """(segment id, frames to the run's last row) per row, from the next-row table
+    ``nxt``: a run is a chain of rows each the next frame of the one before."""
+    n = len(nxt)
+    starts = np.ones(n, bool)
+    starts[nxt[nxt >= 0]] = False
+    segment = np.cumsum(starts).astype(np.int32) - 1  # chains are runs of consecutive rows
+    idx = np.arange(n)
+    last = np.zeros(n, np.int64)
+    ends = np.flatnonzero(nxt < 0)
+    last[:] = ends[np.searchsorted(ends, idx)]
+    return segment, (last - idx).astype(np.int32)
+
+
 def build(X, Y, rows, frames, ranges, rig, **options) -> dict:
     """The model's parameters from the database rows ``rows`` (X, Y as stored: raw units):
     ``features`` (N, F) normalised and weighted, ``offset`` / ``scale`` (F,), ``Y`` (N,
-    y_dim), ``next`` (N,), ``sqnorm`` (N,) the features' squared lengths, and the options
-    of :data:`DEFAULTS` as scalars."""
+    y_dim), ``next`` (N,), ``sqnorm`` (N,) the features' squared lengths, ``segment`` /
+    ``to_end`` (N,) (:func:`runs_of`), and the options of :data:`DEFAULTS` as scalars."""
     rows = np.sort(np.asarray(rows))
     offset, scale = normalisation(X, rows, rig)
     cols = feature_index(rig)
@@ -125,17 +142,20 @@ def build(X, Y, rows, frames, ranges, rig, **options) -> dict:
         raise ValueError(f"matching.build: unknown options {sorted(unknown)}; known: {sorted(DEFAULTS)}")
     if int(opts["search_every"]) < 1 or not float(opts["halflife"]) > 0:
         raise ValueError(f"matching.build: search_every >= 1 and halflife > 0, got {opts}")
+    nxt = next_rows(frames, ranges, rows)
+    segment, to_end = runs_of(nxt)
     return {"features": feats, "sqnorm": np.sum(feats.astype(np.float64) ** 2, -1).astype(np.float32),
-            "offset": offset, "scale": scale, "Y": ys,
-            "next": next_rows(frames, ranges, rows),
+            "offset": offset, "scale": scale, "Y": ys, "next": nxt, "segment": segment, "to_end": to_end,
+            "ignore_end": np.int32(opts["ignore_end"]),
+            "ignore_surrounding": np.int32(opts["ignore_surrounding"]),
             "search_every": np.int32(opts["search_every"]), "halflife": np.float32(opts["halflife"]),
             "force_threshold": np.float32(opts["force_threshold"])}
 
 
 def check(params, rig, where: str) -> None:
     """The parameters fit ``rig``'s layout, or a ValueError naming ``where``."""
-    need = {"features", "sqnorm", "offset", "scale", "Y", "next", "search_every", "halflife",
-            "force_threshold"}
+    need = {"features", "sqnorm", "offset", "scale", "Y", "next", "segment", "to_end", "search_every",
+            "halflife", "force_threshold", "ignore_end", "ignore_surrounding"}
     missing = sorted(need - set(params))
     if missing:
         raise ValueError(f"{where}: motion matching parameters lack {missing}")
@@ -160,13 +180,23 @@ def query(params, x, rig):
     return (x[..., feature_index(rig)] - params["offset"]) / params["scale"]
 
 
-def search(params, q):
-    """(row, cost) of the database row nearest to the query ``q`` (F,)."""
+def search(params, q, current=-1):
+    """(row, cost) of the database row nearest to the query ``q`` (F,); ``current`` the
+    row that would play next (-1: none), kept unless a candidate is strictly better, and
+    whose neighbours in its clip are no candidates."""
     f = params["features"]
     # |f - q|^2 = |f|^2 - 2 f.q + |q|^2: one matrix-vector product over the rows
     cost = params["sqnorm"] - 2.0 * (f @ q) + q @ q
-    row = jnp.argmin(cost)
-    return row.astype(jnp.int32), cost[row]
+    rows = jnp.arange(cost.shape[0])
+    c = jnp.maximum(current, 0)
+    near = (current >= 0) & (params["segment"] == params["segment"][c]) \
+        & (jnp.abs(rows - c) <= params["ignore_surrounding"])
+    barred = near | (params["to_end"] < params["ignore_end"])
+    masked = jnp.where(barred, jnp.inf, cost)
+    row = jnp.argmin(masked)
+    keep = (current >= 0) & ~(masked[row] < cost[c])
+    row = jnp.where(keep, c, row)
+    return row.astype(jnp.int32), jnp.where(keep, cost[c], masked[row])
 
 
 def nearest_rows(params, q, block: int = 64):
@@ -205,7 +235,7 @@ def output(params, x, state, rig, force=False):
     candidate = jnp.where(playing, params["next"][jnp.maximum(row, 0)], -1)
     due = (state["since"] + 1 >= params["search_every"]) | (force & (state["since"] >= 1))
     do_search = (candidate < 0) | due
-    best, _ = jax.lax.cond(do_search, lambda: search(params, query(params, x, rig)),
+    best, _ = jax.lax.cond(do_search, lambda: search(params, query(params, x, rig), candidate),
                            lambda: (candidate.astype(jnp.int32), jnp.float32(0.0)))
     jump = playing & (best != candidate)
     pose = slice(lay.y_joint_pos, lay.y_dim)

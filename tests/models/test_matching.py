@@ -68,7 +68,7 @@ def test_next_rows_follow_a_clips_consecutive_frames_among_the_rows():
 def test_search_is_the_brute_force_nearest_row(rig):
     X, Y = _rows(rig, 400, seed=1)
     frames = np.arange(400)
-    params = matching.build(X, Y, np.arange(400), frames, [(0, 400)], rig)
+    params = matching.build(X, Y, np.arange(400), frames, [(0, 400)], rig, ignore_end=0)
     p = jax.tree_util.tree_map(jnp.asarray, params)
     # a database row's own X finds that row, at cost ~0
     row, cost = matching.search(p, matching.query(p, jnp.asarray(X[123]), rig))
@@ -103,7 +103,8 @@ def test_decay_is_the_critically_damped_closed_form():
 def test_output_plays_the_clip_searches_every_n_frames_and_inertializes(rig):
     X, Y = _rows(rig, 60, seed=3)
     frames = np.concatenate([np.arange(30), np.arange(30)])
-    params = matching.build(X, Y, np.arange(60), frames, [(0, 30), (30, 60)], rig, search_every=4)
+    params = matching.build(X, Y, np.arange(60), frames, [(0, 30), (30, 60)], rig, search_every=4,
+                            ignore_end=0, ignore_surrounding=0)
     p = jax.tree_util.tree_map(jnp.asarray, params)
     lay = rig.layout
     pose = slice(lay.y_joint_pos, lay.y_dim)
@@ -132,6 +133,33 @@ def test_output_plays_the_clip_searches_every_n_frames_and_inertializes(rig):
     s = {**s, "row": jnp.int32(29), "since": jnp.int32(0)}
     _, s = out(jnp.asarray(X[5]), s, False)
     assert int(s["row"]) == 5 and int(s["since"]) == 0
+
+
+def test_runs_and_holdens_barred_rows(rig):
+    nxt = np.array([1, 2, -1, 4, -1, 6, 7, 8, 9, -1])
+    seg, to_end = matching.runs_of(nxt)
+    assert seg.tolist() == [0, 0, 0, 1, 1, 2, 2, 2, 2, 2]
+    assert to_end.tolist() == [2, 1, 0, 1, 0, 4, 3, 2, 1, 0]
+    X, Y = _rows(rig, 100, seed=5)
+    frames = np.arange(100)
+    params = matching.build(X, Y, np.arange(100), frames, [(0, 50), (50, 100)], rig,
+                            ignore_end=5, ignore_surrounding=3)
+    p = jax.tree_util.tree_map(jnp.asarray, params)
+    q = matching.query(p, jnp.asarray(X[47]), rig)
+    row, _ = matching.search(p, q)  # 47 is 2 frames from its clip's end: barred
+    assert int(row) != 47 and not 45 <= int(row) <= 49
+    q = matching.query(p, jnp.asarray(X[21]), rig)
+    assert int(matching.search(p, q)[0]) == 21  # no row playing: the exact row
+    # playing row 19 next: 21 is its neighbour (no candidate), so 19 is kept unless another
+    # row beats it; a far row's own query finds that far row
+    row, cost = matching.search(p, q, jnp.int32(19))
+    f = params["features"]
+    costs = ((f - np.asarray(q)) ** 2).sum(-1)
+    allowed = [r for r in range(100) if not (16 <= r <= 22 and r != 19) and params["to_end"][r] >= 5]
+    best = min(allowed, key=lambda r: costs[r])
+    assert int(row) == (best if costs[best] < costs[19] else 19)
+    q = matching.query(p, jnp.asarray(X[70]), rig)
+    assert int(matching.search(p, q, jnp.int32(19))[0]) == 70
 
 
 def test_build_and_check_refuse_what_does_not_fit(rig):
