@@ -96,7 +96,7 @@ def _main(argv=None):
     rig = info["rig"]
     terrain = rugged_terrain()
     objects, interactions, waypoints = playground(terrain, rig)
-    cspec = controller.make_spec(params, norm, rig=rig)
+    cspec = controller.make_spec(params, norm, rig=rig, kind=info["kind"])
     spec, ost = scene.make_scene(cspec, terrain, objects, interactions)
     style = 0 if args.style is None else rig.style_index(args.style, "--style")
     state = scene.initial_state(spec, ost, [[45.0, 0.0, 0.0]], style=style)

@@ -115,7 +115,8 @@ def _main(argv=None):
         if controls.style is None:
             controls = stick.with_style(controls, controller.style_weights(rig, args.style))
     terr = terrain_lib.load(args.terrain)
-    spec = controller.make_spec(params, norm, mode=args.mode, rig=rig, use_foot_ik=not args.no_ik)
+    spec = controller.make_spec(params, norm, mode=args.mode, rig=rig, use_foot_ik=not args.no_ik,
+                                kind=info["kind"])
     state = controller.initial_state(spec, terrain=terr, style=start_style)
     mem.mark("network, controls and terrain loaded")
     t0 = time.perf_counter()

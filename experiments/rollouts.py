@@ -24,7 +24,7 @@ ROUGH = ("walk_forward", "stop_and_go")
 def run_model(weights, frames, progress=True):
     params, norm, info = export.load_network(weights)
     rig = info["rig"]
-    spec = controller.make_spec(params, norm, rig=rig)
+    spec = controller.make_spec(params, norm, rig=rig, kind=info["kind"])
     plan = [(c, "flat") for c in CONTROLS] + [(c, "noise") for c in ROUGH]
     return rig, run_spec(spec, rig, frames, plan, progress)
 

@@ -90,7 +90,8 @@ def build(args):
     models = []
     for folder in args.weights:
         params, norm, info = export.load_network(folder)
-        models.append((model_name(folder), controller.make_spec(params, norm, rig=info["rig"])))
+        models.append((model_name(folder), controller.make_spec(params, norm, rig=info["rig"],
+                                                                kind=info["kind"])))
     names = [n for n, _ in models]
     for i, n in enumerate(names):  # two folders of one name: the page tells them apart
         if names.count(n) > 1:

@@ -14,10 +14,11 @@ from experiments.configs.base import to_dict
 from experiments.trainer.data import load_database, rig_of_database
 from pfnn_jax.base import atomic
 from pfnn_jax.base.errors import MissingInput
+from pfnn_jax.io import export
 from pfnn_jax.models import matching
 from pfnn_jax.runtime import runinfo
 
-EXPORT = "matching.npz"
+EXPORT = export.MATCHING
 VALID_EVERY = 8  # the one-step error reads every 8th held-out row (a search is costly)
 
 
@@ -74,6 +75,7 @@ def build_matching(cfg, out, data, t_start, say=print):
     with atomic.replacing(out / "export" / EXPORT) as tmp:
         with open(tmp, "wb") as f:
             np.savez(f, **params, **{f"norm_{k}": v for k, v in data.norm.items()})
+    rig.save(out / "export" / "rig.json")
     atomic.write_json(out / "export" / "manifest.json", {
         "format": "pfnn-jax motion matching v1", "rows": int(len(params["Y"])),
         "features": int(params["features"].shape[1]), "feature_groups": [g for g, _ in matching.GROUPS],
@@ -90,7 +92,5 @@ def build_matching(cfg, out, data, t_start, say=print):
 
 def load_export(run_dir):
     """(params, normalisation) of a motion-matching run's export."""
-    with np.load(run_dir / "export" / EXPORT, allow_pickle=False) as d:
-        params = {k: d[k] for k in d.files if not k.startswith("norm_")}
-        norm = {k[5:]: d[k] for k in d.files if k.startswith("norm_")}
+    params, norm, _ = export.load_network(run_dir / "export")
     return params, norm

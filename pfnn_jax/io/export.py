@@ -124,13 +124,46 @@ def load_rig(folder, default=_HOLDEN):
     return CMU31 if default is _HOLDEN else default
 
 
+MATCHING = "matching.npz"  # a motion-matching export (train_pfnn --model.kind matching)
+
+
 def load_network(folder):
     """(params, norm, info) from an export folder or a Holden-format folder; ``info["rig"]``
-    is the folder's Rig (``rig.json``; Holden's CMU rig when absent). Sizes that do not fit
-    the rig are an error naming the file and both sizes."""
+    is the folder's Rig (``rig.json``; Holden's CMU rig when absent), ``info["kind"]`` the
+    model (``pfnn``, or ``matching`` for a motion-matching export: its database as the
+    params, :mod:`pfnn_jax.models.matching`). Sizes that do not fit the rig are an error
+    naming the file and both sizes."""
     folder = Path(folder)
     if not folder.is_dir():
         raise MissingInput(f"{folder}: no such network folder")
+    if (folder / MATCHING).is_file():
+        return _load_matching(folder)
+    params, norm, info = _load_pfnn(folder)
+    return params, norm, {**info, "kind": "pfnn"}
+
+
+def _load_matching(folder):
+    from pfnn_jax.models import matching
+
+    path = folder / MATCHING
+    rig = load_rig(folder)
+    try:
+        with np.load(path, allow_pickle=False) as d:
+            params = {k: d[k] for k in d.files if not k.startswith("norm_")}
+            norm = {k[5:]: d[k] for k in d.files if k.startswith("norm_")}
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as e:
+        raise InputError(f"{path}: unreadable motion-matching database ({type(e).__name__}: {e})") from None
+    try:
+        matching.check(params, rig, str(path))
+    except ValueError as e:
+        raise InputError(str(e)) from None
+    missing = sorted({"Xmean", "Xstd", "Ymean", "Ystd"} - set(norm))
+    if missing:
+        raise InputError(f"{path}: missing normalisation {missing}")
+    return params, norm, {"source": MATCHING, "rig": rig, "kind": "matching"}
+
+
+def _load_pfnn(folder):
     rig = load_rig(folder)
     lay = rig.layout
     why = (f" for rig {rig.name!r} ({rig.n_joints} joints, "

@@ -34,6 +34,16 @@ def test_a_matching_run_exports_the_training_rows_and_is_driven(smoke_cache, tmp
     walk = m["rows"][0]
     assert walk["speed"] > 0.5  # it walks forwards, cm/frame
     assert np.isfinite(m["time_to_turn_s"]) and m["never_turned"] == 0  # the zigzag's turns
+    # the export is a model any command loads: play drives it on the stick
+    from experiments import play
+    from pfnn_jax.io import export
+
+    p2, n2, info = export.load_network(out / "export")
+    assert info["kind"] == "matching" and info["rig"] == rig and p2["Y"].shape == params["Y"].shape
+    assert play.main(["--weights", str(out / "export"), "--control", "walk_forward", "--frames", "240",
+                      "--out", str(tmp_path / "play"), "--quiet"]) == 0
+    trace = np.load(tmp_path / "play" / "trace.npz")
+    assert np.isfinite(trace["gpos"]).all() and trace["root_pos"][-1, 2] - trace["root_pos"][0, 2] > 100
 
 
 def test_motion_matching_is_a_baseline_of_the_sweep():
