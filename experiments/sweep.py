@@ -63,6 +63,12 @@ def inference_ms(kind, params, n_in, interpolation="cubic", reps=200, rig=None):
     return (time.perf_counter() - t0) / reps * 1e3
 
 
+def _matching_bytes(params):
+    from pfnn_jax.models import matching
+
+    return matching.memory_bytes(params)
+
+
 def matching_frame_ms(params, rig, n_in, reps=50):
     """ms per frame of motion matching: (search + (N - 1) played frames) / N, each timed
     as a jitted call of :func:`pfnn_jax.models.matching.output`."""
@@ -188,6 +194,7 @@ def _train_and_judge(name, label, seed, run_dir, argv, command, held_out, rollou
         "train_samples_s": res["samples_s"], "train_seconds": res["seconds"],
         "train_steps": res["steps"], "batch_size": cfg["train"]["batch_size"],
         "inference_ms": inference_ms(kind, res["params"], n_in, cfg["model"]["interpolation"], rig=rig),
+        "model_mb": (_matching_bytes(res["params"]) if kind == "matching" else res["n_params"] * 4) / 1e6,
     }
     if rollouts:
         db = cfg["resolved_data"]
@@ -294,6 +301,12 @@ LOWER_IS_BETTER = {"mse", "skating", "skating_after_ik", "speed_error", "time_to
                    "jitter", "diverged", "joint_pos_cm", "future_pos_cm"}
 
 
+def model_mb(row) -> float:
+    """MB the model keeps at run time: its float32 parameters, or motion matching's
+    database (features, poses, tables)."""
+    return row["model_mb"] if "model_mb" in row else row["params"] * 4 / 1e6
+
+
 def _ms(rs, k):
     v = np.array([r[k] for r in rs if k in r and r[k] is not None], float)
     v = v[np.isfinite(v)]
@@ -333,13 +346,16 @@ def write_results(out, rows):
     one = [m for m in ONE_STEP if any(m[0] in r for r in rows)] or [("valid_mse", "valid MSE")]
     lines = [f"# Sweep `{rows[0]['sweep']}` ({n_seeds} seed(s); mean +- std over seeds)", ""]
     lines += ["One-step error on the held-out clips (database normalisation; positions also in cm):", "",
-              "| variant | " + " | ".join(lb for _, lb in one) + " | parameters | train samples/s | "
-              "inference ms/frame |", "|" + "---|" * (len(one) + 4)]
+              "| variant | " + " | ".join(lb for _, lb in one)
+              + " | parameters | model MB | train samples/s | inference ms/frame |",
+              "|" + "---|" * (len(one) + 5)]
     for v in variants:
         rs = [r for r in rows if r["variant"] == v]
         cells = [f"{m:.4f} +- {s:.4f}" for m, s in (_ms(rs, k) for k, _ in one)]
-        lines.append(f"| {v} | " + " | ".join(cells) + f" | {rs[0]['params']:,} | "
-                     f"{_ms(rs, 'train_samples_s')[0]:,.0f} | {_ms(rs, 'inference_ms')[0]:.3f} |")
+        sps = _ms(rs, "train_samples_s")[0]
+        lines.append(f"| {v} | " + " | ".join(cells) + f" | {rs[0]['params']:,} | {model_mb(rs[0]):,.1f} | "
+                     + ("none" if not np.isfinite(sps) else f"{sps:,.0f}")
+                     + f" | {_ms(rs, 'inference_ms')[0]:.3f} |")
     if have_roll:
         lines += ["", "Rollouts through the controller (walk_forward, circle, stop_and_go, jog_forward "
                   "on flat and noise terrain):", "",

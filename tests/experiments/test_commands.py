@@ -192,6 +192,7 @@ def test_sweep_smoke_writes_tables(tmp_path, smoke_cache, capsys):
     assert again[0]["skating"] == rows[0]["skating"]
     # the rollouts now also time the turns of a zigzag stick, and the after-IK skating
     assert np.isfinite([rows[0]["skating_after_ik"]]).all() and "time to turn 90% (s)" in md
+    assert "model MB" in md and rows[0]["model_mb"] == pytest.approx(rows[0]["params"] * 4 / 1e6)
 
 
 def test_phase_source_sweep_needs_a_learned_phase_database(tmp_path, smoke_cache, capsys):
