@@ -45,6 +45,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from pfnn_jax.base import cond
 from pfnn_jax.body.layout import N_TRAJ
 
 FPS = 60.0
@@ -235,8 +236,10 @@ def output(params, x, state, rig, force=False):
     candidate = jnp.where(playing, params["next"][jnp.maximum(row, 0)], -1)
     due = (state["since"] + 1 >= params["search_every"]) | (force & (state["since"] >= 1))
     do_search = (candidate < 0) | due
-    best, _ = jax.lax.cond(do_search, lambda: search(params, query(params, x, rig), candidate),
-                           lambda: (candidate.astype(jnp.int32), jnp.float32(0.0)))
+    # (a cond that still skips the search when vmapped: the characters of a scene search
+    # on their own frames, and a batch runs the search only where one of them does)
+    best, _ = cond.cond(do_search, lambda p, xx, c: search(p, query(p, xx, rig), c),
+                        lambda p, xx, c: (c.astype(jnp.int32), jnp.float32(0.0)), params, x, candidate)
     jump = playing & (best != candidate)
     pose = slice(lay.y_joint_pos, lay.y_dim)
     # the pose that would have played: the next row's, or at a clip's end the last row's

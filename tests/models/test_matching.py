@@ -174,3 +174,23 @@ def test_build_and_check_refuse_what_does_not_fit(rig):
     with pytest.raises(ValueError, match="lack"):
         matching.check({k: v for k, v in params.items() if k != "next"}, rig, "here")
     assert matching.memory_bytes(params) == sum(np.asarray(v).nbytes for v in params.values())
+
+
+def test_vmapped_characters_search_on_their_own_frames(rig):
+    """Characters stepped together (a scene's vmap) give what each gives alone: one
+    searching, the others playing on."""
+    X, Y = _rows(rig, 60, seed=4)
+    frames = np.concatenate([np.arange(30), np.arange(30)])
+    params = matching.build(X, Y, np.arange(60), frames, [(0, 30), (30, 60)], rig, ignore_end=0,
+                            ignore_surrounding=0)
+    p = jax.tree_util.tree_map(jnp.asarray, params)
+    s0 = matching.initial_state(rig)
+    states = [s0, {**s0, "row": jnp.int32(3), "since": jnp.int32(1)},
+              {**s0, "row": jnp.int32(40), "since": jnp.int32(2)}]
+    xs = jnp.asarray(X[[12, 50, 7]])
+    alone = [matching.output(p, xs[i], states[i], rig) for i in range(3)]
+    batch = jax.tree_util.tree_map(lambda *a: jnp.stack(a), *states)
+    y, s = jax.jit(jax.vmap(lambda x, st: matching.output(p, x, st, rig)))(xs, batch)
+    assert np.asarray(s["row"]).tolist() == [12, 4, 41]
+    for i in range(3):
+        np.testing.assert_allclose(y[i], alone[i][0], rtol=1e-6, atol=1e-6)
