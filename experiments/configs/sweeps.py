@@ -49,6 +49,15 @@ SWEEPS = {
         ("MANN-4, learned phase (PAE)", {"model.kind": "mann", "model.n_experts": "4",
                                          "data.path": "{phase_db}"}),
     ],
+    # motion matching (pfnn_jax.models.matching) against itself: how often it searches, and
+    # how its memory and quality grow with the data. It trains nothing and its seeds are one
+    # model (the same rows, no randomness): ``--seeds 1``
+    "matching": [
+        ("search every 6 frames, all clips", {"model.kind": "matching"}),
+        ("search every 20 frames, all clips", {"model.kind": "matching", "model.search_every": "20"}),
+        ("search every 6 frames, 50% of the clips", {"model.kind": "matching", "data.clip_fraction": "0.5"}),
+        ("search every 6 frames, 25% of the clips", {"model.kind": "matching", "data.clip_fraction": "0.25"}),
+    ],
     # input/output normalisation
     "normalisation": [
         ("Holden block-wise weighted std", {"data.normalisation": "holden"}),
