@@ -124,6 +124,8 @@ def validate(cfg: base.Config) -> list[str]:
         p.append("train.epochs or train.max_steps must be > 0")
     if t.max_steps < 0:
         p.append(f"train.max_steps {t.max_steps} must be >= 0 (0 = no cap)")
+    if not 1 <= t.unroll <= 64:
+        p.append(f"train.unroll {t.unroll} must be in [1, 64] frames (1: Holden's open-loop rows)")
     if not (math.isfinite(t.pose_noise) and t.pose_noise >= 0):
         p.append(f"train.pose_noise {t.pose_noise} must be a finite number >= 0")
     for sec, name in (("train", "epochs"), ("optim", "learning_rate"), ("optim", "b1"),

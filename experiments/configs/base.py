@@ -108,6 +108,12 @@ class TrainConfig:
     # probability 1 / (rows of its style) / styles, with replacement, one epoch's worth a
     # pass); False = Holden (every row once an epoch)
     balance_styles: bool = False
+    # closed-loop inputs: > 1 trains on windows of this many consecutive frames of a clip,
+    # each frame after the first given the network's own pose of the frame before (its
+    # predicted joint positions and velocities, which are exactly that input's in the
+    # data) in place of the data's, with the data's targets; the fed-back pose carries no
+    # gradient. A step then sees batch_size x unroll rows. 1 = Holden (every row alone)
+    unroll: int = 1
 
 
 @dataclasses.dataclass(frozen=True)

@@ -212,6 +212,32 @@ def training_subset(db, train_idx, ranges, groups, dcfg, seed):
     return train_idx[keep[train_idx]]
 
 
+def window_starts(db, train_idx, length: int) -> np.ndarray:
+    """The training rows that start ``length`` consecutive frames of one clip, all of them
+    training rows (row r + k is frame F[r] + k of the clip), for ``train.unroll``."""
+    from pfnn_jax.models.matching import next_rows
+
+    db = Path(db)
+    if not (db / "F.npy").is_file():
+        raise DataError(f"--data {db}: train.unroll needs the rows' clip frames (F.npy); build the "
+                        "database again with python -m data_tools.build_database")
+    man = json.loads((db / "manifest.json").read_text())
+    ranges = [tuple(int(v) for v in c["row_range"]) for c in man["clips"]]
+    rows = np.sort(np.asarray(train_idx))
+    nxt = next_rows(np.load(db / "F.npy", mmap_mode="r"), ranges, rows)
+    ok = np.ones(len(rows), bool)
+    run = np.arange(len(rows))
+    for _ in range(length - 1):  # follow the chain length - 1 times
+        ok &= run >= 0
+        run = np.where(run >= 0, nxt[np.maximum(run, 0)], -1)
+    ok &= run >= 0
+    starts = rows[ok]
+    if len(starts) == 0:
+        raise DataError(f"--data {db}: no {length} consecutive frames of a clip among the training rows "
+                        "(train.unroll too long for these clips)")
+    return starts
+
+
 def batch_rows(train_idx, batch_size, seed, steps, p=None):
     """(len(steps), batch) row indices of the given global steps (pure in seed, step).
     An epoch is a permutation of ``train_idx``; with ``p`` (a probability per row of

@@ -25,6 +25,7 @@ from experiments.trainer.data import (
     split_by_clip,
     style_balance,
     training_subset,
+    window_starts,
 )
 from experiments.trainer.evaluation import evaluate, valid_mse_in
 from experiments.trainer.optim import make_optimizer, optimizer_description
@@ -171,7 +172,12 @@ def _train_locked(cfg, out, data: TrainingData, t_start, progress):
     layout = rig_of_database(db).layout
     noise_scale = pose_noise_scale(X, train_idx, norm, layout, tcfg.pose_noise)
     balance = style_balance(X, train_idx, layout) if tcfg.balance_styles else None
-    chunk_fn, eval_fn = make_functions(cfg, optimizer, norm, gating_idx, noise_scale)
+    chunk_fn, eval_fn = make_functions(cfg, optimizer, norm, gating_idx, noise_scale, layout)
+    starts = train_idx
+    if tcfg.unroll > 1:  # windows of unroll consecutive frames: their first rows
+        starts = window_starts(db, train_idx, tcfg.unroll)
+        if balance is not None:
+            balance = style_balance(X, starts, layout)
     base_key = jax.random.PRNGKey(tcfg.seed + 1)
     info = runinfo.collect()
     base_key = jax.device_put(base_key, rep)
@@ -206,7 +212,9 @@ def _train_locked(cfg, out, data: TrainingData, t_start, progress):
     while step < total_steps:
         n = min(S, total_steps - step)
         steps = np.arange(step, step + n)
-        rows = batch_rows(train_idx, tcfg.batch_size, tcfg.seed, steps, balance)
+        rows = batch_rows(starts, tcfg.batch_size, tcfg.seed, steps, balance)
+        if tcfg.unroll > 1:
+            rows = rows[..., None] + np.arange(tcfg.unroll)
         xb, yb, pb = (global_batch(A, rows, shard) for A in (X, Y, Pr))
         params, opt_state, ema, loss, mse = chunk_fn(params, opt_state, ema, xb, yb, pb,
                                                 jax.device_put(steps.astype(np.uint32), rep),
@@ -228,7 +236,7 @@ def _train_locked(cfg, out, data: TrainingData, t_start, progress):
         log_now = step % tcfg.log_every < n or step == total_steps
         eval_now = step % tcfg.eval_every < n or step == total_steps
         if log_now or eval_now:
-            sps = steps_done * tcfg.batch_size / (time.perf_counter() - t_loop)
+            sps = steps_done * tcfg.batch_size * tcfg.unroll / (time.perf_counter() - t_loop)  # rows
             rec = {"step": step, "epoch": step / n_batches, "train_loss": float(loss.mean()),
                    "train_mse": float(mse.mean()), "samples_s": sps}
             if eval_now:
@@ -237,7 +245,7 @@ def _train_locked(cfg, out, data: TrainingData, t_start, progress):
             metrics.append(rec)
             write_metrics()
             if bar is None:
-                eta = (total_steps - step) * tcfg.batch_size / max(sps, 1e-9)
+                eta = (total_steps - step) * tcfg.batch_size * tcfg.unroll / max(sps, 1e-9)
                 say(f"step {step:8,d}  loss {rec['train_loss']:.4f}"
                       + (f"  valid {rec['valid_mse']:.4f}" if "valid_mse" in rec else "")
                       + f"  {sps:,.0f} samples/s  eta {eta:,.0f} s", flush=True)

@@ -13,9 +13,11 @@ from pfnn_jax.base import compile_options
 from pfnn_jax.models import baselines, network
 
 
-def make_functions(cfg: Config, optimizer, norm, gating_idx=None, noise_scale=None):
+def make_functions(cfg: Config, optimizer, norm, gating_idx=None, noise_scale=None, layout=None):
     """The jitted training chunk and evaluation. ``noise_scale`` (x_dim,): std of the
     Gaussian noise added to the normalised inputs in training (``pose_noise_scale``).
+    ``layout``: the data's X / Y layout, which ``train.unroll`` > 1 needs (the pose
+    columns fed back); its chunk's batches are then (steps, batch, unroll, ...) windows.
 
     ``chunk(params, opt_state, ema, xs, ys, ps, steps, key)`` carries ``ema``, the moving
     average of the weights (``train.ema`` > 0: after each step ``ema = d ema + (1 - d)
@@ -24,6 +26,11 @@ def make_functions(cfg: Config, optimizer, norm, gating_idx=None, noise_scale=No
     m = cfg.model
     noisy = noise_scale is not None and bool(np.any(np.asarray(noise_scale) > 0))
     nscale = jnp.asarray(noise_scale, jnp.float32) if noisy else None
+    pose_cols = None
+    if cfg.train.unroll > 1:
+        if layout is None:
+            raise ValueError("make_functions: train.unroll > 1 needs the layout")
+        pose_cols = (layout.x_joint_pos, layout.y_joint_pos, 6 * layout.n_joints)  # pos, then vel
 
     def mse_fn(params, x, ph, y, key):
         pred = baselines.forward(m.kind, params, x, ph, dropout_key=key, keep_prob=m.keep_prob,
@@ -31,6 +38,22 @@ def make_functions(cfg: Config, optimizer, norm, gating_idx=None, noise_scale=No
                                  interpolation=m.interpolation, formulation=m.formulation,
                                  gating_idx=gating_idx)
         return jnp.mean((pred - y) ** 2)
+
+    L = int(cfg.train.unroll)
+
+    def closed_loop(params, x, ph):
+        """(B, L, x_dim) normalised inputs: frame 0's the data's, each later frame's pose
+        block the network's own prediction for the frame before (no dropout, no gradient)."""
+        lay_x0, lay_y0, n = pose_cols
+        frames = [x[:, 0]]
+        for k in range(1, L):
+            pred = baselines.forward(m.kind, params, frames[-1], ph[:, k - 1],
+                                     interpolation=m.interpolation, formulation=m.formulation,
+                                     gating_idx=gating_idx)
+            pose = pred[:, lay_y0:lay_y0 + n] * ys[lay_y0:lay_y0 + n] + ym[lay_y0:lay_y0 + n]
+            pose = (jax.lax.stop_gradient(pose) - xm[lay_x0:lay_x0 + n]) / xs[lay_x0:lay_x0 + n]
+            frames.append(x[:, k].at[:, lay_x0:lay_x0 + n].set(pose))
+        return jnp.stack(frames, 1)
 
     def loss_fn(params, x, ph, y, key):  # Holden's loss: the MSE and his L1 term
         mse = mse_fn(params, x, ph, y, key)
@@ -53,6 +76,9 @@ def make_functions(cfg: Config, optimizer, norm, gating_idx=None, noise_scale=No
             if noisy:  # its own stream: the dropout keys stay those of a run without noise
                 nkey = jax.random.fold_in(jax.random.fold_in(base_key, 0x6E6F6973), step)
                 x = x + nscale * jax.random.normal(nkey, x.shape, x.dtype)
+            if L > 1:  # (B, L, ...) windows: the closed loop's inputs, then one batch of B L rows
+                x = closed_loop(params, x, ph)
+                x, y, ph = x.reshape(-1, x.shape[-1]), y.reshape(-1, y.shape[-1]), ph.reshape(-1)
             if hasattr(optimizer, "apply"):
                 # pfnn_jax.models.native.adam: the L1 term's gradient and value, the update and
                 # its application in one pass a weight array
