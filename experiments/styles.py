@@ -428,38 +428,9 @@ def plot_confusion(res, path):
 def four_styles_picture(weights, styles, path, frames=240):
     """The same walk in four styles side by side: ``play --style`` for each, its recorded
     viewer screenshotted in headless Chromium at the same frame."""
-    import tempfile
+    from experiments.side_by_side import side_by_side
 
-    from PIL import Image, ImageDraw, ImageFont
-
-    from experiments import play
-    from experiments.playground.browser import Browser
-
-    shots = []
-    with tempfile.TemporaryDirectory() as tmp, Browser(width=480, height=540) as b:
-        for s in styles:
-            out = Path(tmp) / s
-            play.main(["--weights", str(weights), "--control", "walk_forward", "--frames", str(frames),
-                       "--style", s, "--out", str(out), "--quiet"])
-            b.open(f"file://{out / 'viewer.html'}#f={frames - 30}")
-            b.wait_for("Number(document.body.dataset.framesDrawn || 0) >= 1", 60)
-            time.sleep(0.5)
-            shot = Image.open(b.screenshot(Path(tmp) / f"{s}.png")).convert("RGB")
-            img = Image.new("RGB", (shot.width, shot.height + 36), (32, 36, 44))
-            img.paste(shot, (0, 0))
-            try:
-                font = ImageFont.load_default(size=24)
-            except TypeError:  # Pillow < 10.1
-                font = ImageFont.load_default()
-            ImageDraw.Draw(img).text((12, shot.height + 4), s, fill=(255, 255, 255), font=font)
-            shots.append(img)
-    w, h = shots[0].size
-    canvas = Image.new("RGB", (w * len(shots), h))
-    for i, im in enumerate(shots):
-        canvas.paste(im, (i * w, 0))
-    tmp_png = Path(str(path) + ".tmp.png")
-    canvas.save(tmp_png)
-    tmp_png.replace(path)
+    side_by_side([(s, weights, ["--style", s]) for s in styles], path, frames)
 
 
 def _main(argv=None):

@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 
 import numpy as np
+import pytest
 
 from experiments import evaluate_run, train_pfnn, trainer
 from experiments.configs.sweeps import SWEEPS
@@ -70,3 +71,31 @@ def test_the_sweeps_per_frame_cost_times_every_kind(smoke_cache, tmp_path):
     F = np.load(db / "F.npy")
     mm = matching.build(X, Y, np.arange(2000), F, [(0, 2000)], rig)
     assert sweep.inference_ms("matching", mm, X.shape[1], reps=3, rig=rig) > 0
+
+
+def test_side_by_side_puts_each_models_viewer_in_one_picture(smoke_cache, tmp_path):
+    """``experiments.side_by_side``: a shot of each model's recorded viewer, labelled, in one
+    picture (here the motion-matching export twice)."""
+    from PIL import Image
+
+    from experiments import side_by_side
+    from experiments.playground import server
+    from experiments.playground.browser import chromium_path
+
+    if chromium_path() is None:
+        pytest.skip("needs Chromium for the viewer's screenshots (Debian: apt-get install chromium)")
+    if not server.three_installed():
+        pytest.skip("needs three.js in experiments/playground/web/node_modules (make setup, with npm)")
+    out = tmp_path / "mm"
+    train_pfnn.main(["--preset", "smoke", "--model.kind", "matching", "--cache", str(smoke_cache),
+                     "--out", str(out)])
+    pic = tmp_path / "two.png"
+    assert side_by_side.main(["--weights", str(out / "export"), "--weights", str(out / "export"),
+                              "--label", "a", "--label", "b", "--frames", "90", "--out", str(pic)]) == 0
+    img = np.asarray(Image.open(pic).convert("RGB")).astype(int)
+    w, h = img.shape[1] // 2, img.shape[0] - 36  # two shots side by side, a label strip under them
+    assert img.shape[1] == 2 * w and h > 100
+    for half in (img[:h, :w], img[:h, w:]):  # each shot drew something: not blank
+        assert len(np.unique(half.reshape(-1, 3), axis=0)) > 50
+    assert side_by_side.main(["--weights", str(out / "export"), "--label", "a", "--label", "b",
+                              "--out", str(pic)]) == 2
