@@ -99,3 +99,26 @@ def test_side_by_side_puts_each_models_viewer_in_one_picture(smoke_cache, tmp_pa
         assert len(np.unique(half.reshape(-1, 3), axis=0)) > 50
     assert side_by_side.main(["--weights", str(out / "export"), "--label", "a", "--label", "b",
                               "--out", str(pic)]) == 2
+
+
+def test_a_playground_world_steps_motion_matching_characters(smoke_cache, tmp_path):
+    """The playground's World (players and a crowd in one vmapped step) drives a
+    motion-matching export: the driven character walks where the stick says."""
+    from experiments.playground.world import World
+    from pfnn_jax import controller
+    from pfnn_jax.geometry.terrain import procedural
+    from pfnn_jax.io import export
+
+    out = tmp_path / "mm"
+    train_pfnn.main(["--preset", "smoke", "--model.kind", "matching", "--cache", str(smoke_cache),
+                     "--out", str(out)])
+    params, norm, info = export.load_network(out / "export")
+    spec = controller.make_spec(params, norm, rig=info["rig"], kind=info["kind"])
+    w = World(spec, procedural("flat", size=128), [], [], players=2, crowd=2)
+    start = w.root[0].copy()
+    w.sticks[0].move, w.sticks[0].camera = (0.0, 1.0), (1.0, 0.0)  # forwards along the camera: +x
+    for _ in range(180):
+        frame = w.step()
+    assert np.all(np.isfinite(frame["gpos"])) and w.resets == 0
+    moved = w.root[0] - start
+    assert moved[0] > 150 and abs(moved[2]) < 0.5 * moved[0], moved
