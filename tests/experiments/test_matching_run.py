@@ -13,10 +13,17 @@ from experiments import evaluate_run, train_pfnn, trainer
 from experiments.configs.sweeps import SWEEPS
 
 
-def test_a_matching_run_exports_the_training_rows_and_is_driven(smoke_cache, tmp_path):
-    out = tmp_path / "mm"
+@pytest.fixture(scope="module")
+def mm_run(smoke_cache, tmp_path_factory):
+    """A motion-matching run of the embedded dataset (search every 4 frames): (folder, summary)."""
+    out = tmp_path_factory.mktemp("mm") / "run"
     res = train_pfnn.main(["--preset", "smoke", "--model.kind", "matching", "--model.search_every", "4",
                            "--cache", str(smoke_cache), "--out", str(out)])
+    return out, res
+
+
+def test_a_matching_run_exports_the_training_rows_and_is_driven(mm_run, tmp_path):
+    out, res = mm_run
     run = json.loads((out / "run.json").read_text())
     man = json.loads((out / "export" / "manifest.json").read_text())
     assert man["rows"] == run["train_rows"] and man["search_every"] == 4 and res["steps"] == 0
@@ -73,7 +80,7 @@ def test_the_sweeps_per_frame_cost_times_every_kind(smoke_cache, tmp_path):
     assert sweep.inference_ms("matching", mm, X.shape[1], reps=3, rig=rig) > 0
 
 
-def test_side_by_side_puts_each_models_viewer_in_one_picture(smoke_cache, tmp_path):
+def test_side_by_side_puts_each_models_viewer_in_one_picture(mm_run, tmp_path):
     """``experiments.side_by_side``: a shot of each model's recorded viewer, labelled, in one
     picture (here the motion-matching export twice)."""
     from PIL import Image
@@ -86,9 +93,7 @@ def test_side_by_side_puts_each_models_viewer_in_one_picture(smoke_cache, tmp_pa
         pytest.skip("needs Chromium for the viewer's screenshots (Debian: apt-get install chromium)")
     if not server.three_installed():
         pytest.skip("needs three.js in experiments/playground/web/node_modules (make setup, with npm)")
-    out = tmp_path / "mm"
-    train_pfnn.main(["--preset", "smoke", "--model.kind", "matching", "--cache", str(smoke_cache),
-                     "--out", str(out)])
+    out = mm_run[0]
     pic = tmp_path / "two.png"
     assert side_by_side.main(["--weights", str(out / "export"), "--weights", str(out / "export"),
                               "--label", "a", "--label", "b", "--frames", "90", "--out", str(pic)]) == 0
@@ -101,7 +106,7 @@ def test_side_by_side_puts_each_models_viewer_in_one_picture(smoke_cache, tmp_pa
                               "--out", str(pic)]) == 2
 
 
-def test_a_playground_world_steps_motion_matching_characters(smoke_cache, tmp_path):
+def test_a_playground_world_steps_motion_matching_characters(mm_run):
     """The playground's World (players and a crowd in one vmapped step) drives a
     motion-matching export: the driven character walks where the stick says."""
     from experiments.playground.world import World
@@ -109,10 +114,7 @@ def test_a_playground_world_steps_motion_matching_characters(smoke_cache, tmp_pa
     from pfnn_jax.geometry.terrain import procedural
     from pfnn_jax.io import export
 
-    out = tmp_path / "mm"
-    train_pfnn.main(["--preset", "smoke", "--model.kind", "matching", "--cache", str(smoke_cache),
-                     "--out", str(out)])
-    params, norm, info = export.load_network(out / "export")
+    params, norm, info = export.load_network(mm_run[0] / "export")
     spec = controller.make_spec(params, norm, rig=info["rig"], kind=info["kind"])
     w = World(spec, procedural("flat", size=128), [], [], players=2, crowd=2)
     start = w.root[0].copy()
