@@ -85,6 +85,7 @@ def _threads(n):
     return _fresh(_THREADS, n)
 
 
+@pytest.mark.slow  # (make test-all runs it)
 def test_compute_threads_sizes_the_pool_and_gives_every_thread_all_cores_back():
     import os
 

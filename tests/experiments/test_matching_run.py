@@ -80,6 +80,7 @@ def test_the_sweeps_per_frame_cost_times_every_kind(smoke_cache, tmp_path):
     assert sweep.inference_ms("matching", mm, X.shape[1], reps=3, rig=rig) > 0
 
 
+@pytest.mark.slow  # (make test-all runs it)
 def test_side_by_side_puts_each_models_viewer_in_one_picture(mm_run, tmp_path):
     """``experiments.side_by_side``: a shot of each model's recorded viewer, labelled, in one
     picture (here the motion-matching export twice)."""

@@ -18,6 +18,7 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 
 from tests.conftest import REPO
 
@@ -73,6 +74,7 @@ def _curve(out):
     return [json.loads(x) for x in (out / "metrics.jsonl").read_text().splitlines() if x.strip()]
 
 
+@pytest.mark.slow  # (make test-all runs it)
 def test_two_processes_reproduce_the_one_process_loss_curve_and_resume(tmp_path, smoke_cache):
     ref = tmp_path / "one"
     _one_process(smoke_cache, ref, 150)

@@ -154,6 +154,7 @@ def test_lafan_play_and_viewer(lafan_export, tmp_path):
     viewer_draws_in_chromium(out / "viewer.html", tmp_path)
 
 
+@pytest.mark.slow  # (make test-all runs it)
 def test_lafan_demo_scene_runs(lafan_export, tmp_path):
     out = tmp_path / "scene"
     rc = demo_scene.main(["--weights", str(lafan_export), "--frames", "300", "--out", str(out)])

@@ -6,6 +6,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 from pfnn_jax.runtime import compile_cache
 
 REPO = Path(__file__).resolve().parents[2]
@@ -105,6 +107,7 @@ def _run_export(tmp, k=2, drop=False):
     return r.stdout + r.stderr
 
 
+@pytest.mark.slow  # (make test-all runs it)
 def test_saved_programs_skip_tracing_and_changed_code_misses(tmp_path):
     first = _run_export(tmp_path)
     assert "EXPORTS 1" in first

@@ -13,6 +13,7 @@ import json
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from pfnn_jax import scene
 from pfnn_jax.body.rig import CMU31
@@ -47,6 +48,7 @@ def test_vmapped_scenes_each_run_as_alone(standing):
     assert np.any(np.asarray(alone["in"]["active"]) == 0) and np.all(np.asarray(alone["out"]["active"]) == -1)
 
 
+@pytest.mark.slow  # (make test-all runs it)
 def test_many_characters_in_one_scene_take_the_vmapped_layers_with_the_same_frames(standing):
     """Past ``SceneSettings.unroll_characters`` the layers are vmapped over the
     characters; the frames are those of the unrolled layers (two characters in the seats'
