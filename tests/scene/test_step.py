@@ -23,6 +23,7 @@ from tests.conftest import NETWORK, require_shared
 from tests.scene.conftest import run, sit_like, still
 
 
+@pytest.mark.slow  # (make test-all runs it)
 def test_vmapped_scenes_each_run_as_alone(standing):
     """Scenes vmapped skip the clip layer and IK in the frames where none of them runs an
     interaction, and run it on a gathered half of the batch when at most half do
@@ -88,6 +89,7 @@ def test_a_new_interaction_is_one_declaration(standing):
     assert w.max() > 0.99 and err[w > 0.99].max() < 1.0
 
 
+@pytest.mark.slow  # (make test-all runs it)
 def test_demo_scene_with_holdens_weights(tmp_path):
     require_shared(NETWORK)
     from experiments import demo_scene
