@@ -38,12 +38,8 @@ def load_run(run_dir: Path):
     cfg = trainer.read_config(run_dir)
     db = Path(cfg["resolved_data"])
     rig = trainer.rig_of_database(db)
-    if cfg["model"]["kind"] == "pfnn":
+    if cfg["model"]["kind"] in ("pfnn", "matching"):  # an export load_network reads
         params, norm, _ = export.load_network(run_dir / "export")
-    elif cfg["model"]["kind"] == "matching":
-        from experiments.trainer.matching_run import load_export
-
-        params, norm = load_export(run_dir)
     else:
         with np.load(run_dir / "export" / "params.npz", allow_pickle=False) as d:
             params = {k: d[k] for k in d.files if not k.startswith("norm_")}

@@ -212,17 +212,16 @@ def training_subset(db, train_idx, ranges, groups, dcfg, seed):
     return train_idx[keep[train_idx]]
 
 
-def window_starts(db, train_idx, length: int) -> np.ndarray:
+def window_starts(db, train_idx, ranges, length: int) -> np.ndarray:
     """The training rows that start ``length`` consecutive frames of one clip, all of them
-    training rows (row r + k is frame F[r] + k of the clip), for ``train.unroll``."""
+    training rows (row r + k is frame F[r] + k of the clip), for ``train.unroll``;
+    ``ranges``: the clips' row ranges (:func:`load_database`)."""
     from pfnn_jax.models.matching import next_rows
 
     db = Path(db)
     if not (db / "F.npy").is_file():
         raise DataError(f"--data {db}: train.unroll needs the rows' clip frames (F.npy); build the "
                         "database again with python -m data_tools.build_database")
-    man = json.loads((db / "manifest.json").read_text())
-    ranges = [tuple(int(v) for v in c["row_range"]) for c in man["clips"]]
     rows = np.sort(np.asarray(train_idx))
     nxt = next_rows(np.load(db / "F.npy", mmap_mode="r"), ranges, rows)
     ok = np.ones(len(rows), bool)

@@ -81,7 +81,7 @@ def train_and_evaluate(cfg: Config, out, *, cache=None, progress=None):
         raise InputError(f"train.batch_size {tcfg.batch_size} must divide over {n_dev} devices")
 
     data = TrainingData(db, X, Y, Pr, norm, norm_db, digest, train_idx, valid_idx, n_batches,
-                        total_steps)
+                        total_steps, ranges)
     if not is_writer():  # several processes: process 0 writes the run folder, the others read it
         return _train_locked(cfg, out, data, t_start, progress)
     outputs.claim(out, "train_pfnn", [db], recognise=lambda p: (p / "config.json").is_file())
@@ -93,7 +93,8 @@ def train_and_evaluate(cfg: Config, out, *, cache=None, progress=None):
 class TrainingData:
     """What a run trains on: the database folder, its rows (X, Y, phase P, memory-mapped),
     the normalisation trained with and the database's own, the data's digest, the
-    training and held-out rows, batches per epoch and the run's steps."""
+    training and held-out rows, batches per epoch, the run's steps and the clips' row
+    ranges."""
 
     db: Path
     X: np.ndarray
@@ -106,6 +107,7 @@ class TrainingData:
     valid_idx: np.ndarray
     n_batches: int
     total_steps: int
+    ranges: list
 
 
 class Diverged(InputError, FloatingPointError):
@@ -175,7 +177,7 @@ def _train_locked(cfg, out, data: TrainingData, t_start, progress):
     chunk_fn, eval_fn = make_functions(cfg, optimizer, norm, gating_idx, noise_scale, layout)
     starts = train_idx
     if tcfg.unroll > 1:  # windows of unroll consecutive frames: their first rows
-        starts = window_starts(db, train_idx, tcfg.unroll)
+        starts = window_starts(db, train_idx, data.ranges, tcfg.unroll)
         if balance is not None:
             balance = style_balance(X, starts, layout)
     base_key = jax.random.PRNGKey(tcfg.seed + 1)

@@ -11,7 +11,7 @@ import time
 import numpy as np
 
 from experiments.configs.base import to_dict
-from experiments.trainer.data import load_database, rig_of_database
+from experiments.trainer.data import rig_of_database
 from pfnn_jax.base import atomic
 from pfnn_jax.base.errors import MissingInput
 from pfnn_jax.io import export
@@ -53,12 +53,11 @@ def build_matching(cfg, out, data, t_start, say=print):
     if not (db / "F.npy").is_file():
         raise MissingInput(f"--data {db}: motion matching needs the rows' clip frames (F.npy); "
                            "build the database again with python -m data_tools.build_database")
-    _, _, _, _, ranges, _, _ = load_database(db)
     rig = rig_of_database(db)
     F = np.load(db / "F.npy", mmap_mode="r")
     say(f"{cfg.preset}: motion matching over {len(data.train_idx):,} training rows "
         f"(search every {cfg.model.search_every} frames, half-life {cfg.model.halflife:g} s)", flush=True)
-    params = matching.build(data.X, data.Y, data.train_idx, F, ranges, rig,
+    params = matching.build(data.X, data.Y, data.train_idx, F, data.ranges, rig,
                             search_every=cfg.model.search_every, halflife=cfg.model.halflife)
     rows = valid_rows(data.valid_idx)
     mse, mse_db = one_step_mse(params, rig, data.X, data.Y, rows, [data.norm, data.norm_db])
@@ -89,8 +88,3 @@ def build_matching(cfg, out, data, t_start, say=print):
             "valid_mse_holden_norm": mse_db,
             "export_bytes": sum(f.stat().st_size for f in (out / "export").iterdir())}
 
-
-def load_export(run_dir):
-    """(params, normalisation) of a motion-matching run's export."""
-    params, norm, _ = export.load_network(run_dir / "export")
-    return params, norm

@@ -91,14 +91,15 @@ def network_output(spec: ControllerSpec, x, ph):
     return y * spec.ystd + spec.ymean
 
 
-def model_output(spec: ControllerSpec, x, state: ControllerState, target_jump):
+def model_output(spec: ControllerSpec, x, state: ControllerState, target_vel):
     """(Y denormalised, the model's new state): the network's output at the state's phase,
     or motion matching's row (:mod:`pfnn_jax.models.matching`, which also searches when
-    ``target_jump``, the stick's target velocity having jumped this frame)."""
+    the stick's target velocity ``target_vel`` jumped from the state's this frame)."""
     if spec.kind == "matching":
         from pfnn_jax.models import matching
 
-        return matching.output(spec.params, x, state.model, spec.rig, force=target_jump)
+        jump = jnp.linalg.norm(target_vel - state.target_vel) > spec.params["force_threshold"]
+        return matching.output(spec.params, x, state.model, spec.rig, force=jump)
     return network_output(spec, x, state.phase), state.model
 
 
@@ -204,11 +205,7 @@ def step(spec: ControllerSpec, state: ControllerState, control: Control, terrain
                              gait_in.reshape(-1), joint_pos_cs.reshape(-1), joint_vel_cs.reshape(-1),
                              h_r, h_c, h_l, style])
     with jax.named_scope("6_network"):
-        if spec.kind == "matching":
-            jump = jnp.linalg.norm(target_vel - state.target_vel) > spec.params["force_threshold"]
-        else:
-            jump = False
-        y_out, model_state = model_output(spec, x, state, jump)  # Y, denormalised
+        y_out, model_state = model_output(spec, x, state, target_vel)  # Y, denormalised
 
     # --- pose ---------------------------------------------------------------------------------
     with jax.named_scope("7_pose"):

@@ -28,7 +28,7 @@ def test_window_starts_begin_runs_of_consecutive_training_frames(smoke_cache):
     clip = np.zeros(len(F), int)
     for k, (a, b) in enumerate(ranges):
         clip[a:b] = k
-    starts = trainer.data.window_starts(db, train_idx, 5)
+    starts = trainer.data.window_starts(db, train_idx, ranges, 5)
     train = set(train_idx.tolist())
     for r in starts[:: max(1, len(starts) // 500)]:
         assert all(r + k in train and clip[r + k] == clip[r] and F[r + k] == F[r] + k for k in range(5))
@@ -39,7 +39,7 @@ def test_window_starts_begin_runs_of_consecutive_training_frames(smoke_cache):
     for seg in np.split(rows, brk):
         expected += max(0, len(seg) - 4)
     assert len(starts) == expected > 0
-    assert len(trainer.data.window_starts(db, train_idx, 1)) == len(train_idx)
+    assert len(trainer.data.window_starts(db, train_idx, ranges, 1)) == len(train_idx)
 
 
 def test_the_chunks_loss_is_the_hand_made_closed_loops(smoke_cache):
@@ -55,7 +55,7 @@ def test_the_chunks_loss_is_the_hand_made_closed_loops(smoke_cache):
     x0, y0, n = lay.x_joint_pos, lay.y_joint_pos, 6 * rig.n_joints
     # a network whose output leans on the pose input (a fresh one barely reads it)
     params = {**params, "W0": params["W0"].at[:, :, x0:x0 + n].multiply(30.0)}
-    starts = trainer.data.window_starts(db, np.arange(len(X)), 3)[:: 97][:4]
+    starts = trainer.data.window_starts(db, np.arange(len(X)), ranges, 3)[:: 97][:4]
     rows = starts[:, None] + np.arange(3)  # (B, L)
     xb, yb, pb = (np.asarray(A[rows])[None] for A in (X, Y, P))
     mine = jax.tree_util.tree_map(jnp.array, params)  # (the chunk donates its parameters)
