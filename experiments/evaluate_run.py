@@ -106,7 +106,7 @@ def rollout_metrics(cfg, params, norm, rig, frames=3000, plan=PLAN, progress=Fal
     the turns not made within 2 s; ``rows`` every rollout, the zigzag last."""
     m = cfg["model"]
     spec = controller.make_spec(params, norm, rig=rig, kind=m["kind"], interpolation=m["interpolation"],
-                                gating_idx=baselines.gating_indices(rig) if m["kind"] == "mann" else None)
+                                gating_idx=baselines.condition_indices(m["kind"], rig))
     rows = rollouts.run_spec(spec, rig, frames, plan, progress)
     zig = rollouts.run_spec(spec, rig, frames, [RESPONSE], progress)[0]
     turns = zig["time_to_turn_s"]

@@ -239,7 +239,7 @@ def measure(weights: Path, baseline: Path | None, frames: int, progress=True, po
         raise MissingInput(f"--weights {weights}: not inside a train_pfnn run folder whose database "
                            "still exists (the run's config.json names it)")
     cfg = trainer.read_config(Path(weights).parent)
-    spec = controller.make_spec(params, norm, rig=rig)
+    spec = controller.make_spec(params, norm, rig=rig, kind=info["kind"])
     n = len(rig.styles)
     say = print if progress else (lambda *a, **k: None)
     t0 = time.perf_counter()
@@ -294,7 +294,7 @@ def measure(weights: Path, baseline: Path | None, frames: int, progress=True, po
     base_rows = {}
     if baseline is not None:
         bp, bn, binfo = export.load_network(baseline)
-        bspec = controller.make_spec(bp, bn, rig=binfo["rig"])
+        bspec = controller.make_spec(bp, bn, rig=binfo["rig"], kind=binfo["kind"])
         for control in ("walk_forward", "jog_forward", "stop_and_go"):
             base_rows[control] = row_metrics(rollout(bspec, control, frames), binfo["rig"])
 

@@ -50,7 +50,7 @@ def inference_ms(kind, params, n_in, interpolation="cubic", reps=200, rig=None):
     if kind == "matching":
         return matching_frame_ms(params, rig, n_in, reps)
 
-    gi = baselines.gating_indices(rig) if kind == "mann" else None
+    gi = baselines.condition_indices(kind, rig)
     f = jax.jit(lambda p, x, ph: baselines.forward(kind, p, x, ph, interpolation=interpolation,
                                                    gating_idx=gi))
     p = jax.tree_util.tree_map(jnp.asarray, params)

@@ -80,6 +80,11 @@ def train_and_evaluate(cfg: Config, out, *, cache=None, progress=None):
     if tcfg.batch_size % n_dev:
         raise InputError(f"train.batch_size {tcfg.batch_size} must divide over {n_dev} devices")
 
+    if cfg.model.kind != "matching":
+        try:  # the columns the kind reads: a FiLM network needs a styled database
+            baselines.condition_indices(cfg.model.kind, rig_of_database(db))
+        except ValueError as e:
+            raise InputError(f"--model.kind {cfg.model.kind} on {db}: {e}") from None
     data = TrainingData(db, X, Y, Pr, norm, norm_db, digest, train_idx, valid_idx, n_batches,
                         total_steps, ranges)
     if not is_writer():  # several processes: process 0 writes the run folder, the others read it
@@ -148,7 +153,8 @@ def _train_locked(cfg, out, data: TrainingData, t_start, progress):
         from experiments.trainer.matching_run import build_matching
 
         return build_matching(cfg, out, data, t_start, say)
-    gating_idx = baselines.gating_indices(rig_of_database(db))
+    gating_idx = (baselines.condition_indices(cfg.model.kind, rig_of_database(db))
+                  or baselines.gating_indices(rig_of_database(db)))  # (the other kinds ignore it)
     params = baselines.init(cfg.model.kind, jax.random.PRNGKey(tcfg.seed), sizes,
                             cfg.model.n_control, cfg.model.n_experts, n_gating_in=len(gating_idx))
     optimizer = make_optimizer(cfg, n_batches)
@@ -260,7 +266,7 @@ def _train_locked(cfg, out, data: TrainingData, t_start, progress):
     if bar is not None:
         bar.close()
     params_np = {k: np.asarray(v) for k, v in jax.device_get(shown()).items()}
-    if writer and cfg.model.kind == "pfnn":
+    if writer and cfg.model.kind in ("pfnn", "pfnn_film"):
         export.export_network(out / "export", params_np, norm, interpolation=cfg.model.interpolation,
                               extra={"config": to_dict(cfg), "git": info["git"]["hash"], "step": step},
                               rig=rig)

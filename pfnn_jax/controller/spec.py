@@ -75,7 +75,8 @@ def make_spec(params, norm, mode="cubic", *, rig: Rig, use_foot_ik=True,
     :func:`pfnn_jax.solvers.foot_ik.config_for`). ``kind`` / ``interpolation``: a network
     trained as another model of :mod:`pfnn_jax.models.baselines` or with another phase
     interpolation (the ablations), evaluated exactly (``mode`` cubic); ``gating_idx``:
-    MANN's gating columns. ``kind="matching"``: ``params`` is a motion-matching database
+    MANN's gating columns or the FiLM variant's style columns (by default the rig's,
+    :func:`pfnn_jax.models.baselines.condition_indices`). ``kind="matching"``: ``params`` is a motion-matching database
     (:func:`pfnn_jax.models.matching.build`) searched in place of a network."""
     if kind == "matching":  # motion matching (pfnn_jax.models.matching): a database, no weights
         from pfnn_jax.models import matching
@@ -100,6 +101,10 @@ def make_spec(params, norm, mode="cubic", *, rig: Rig, use_foot_ik=True,
         k = jax.tree_util.tree_leaves(p)[0].shape[0]
         table["coefficients"] = phase_lib.table_coefficients(phase_lib.HOLDEN_TABLE_SIZE, k)
     f = lambda k: host.to_device(norm[k])
+    if gating_idx is None and kind in ("mann", "pfnn_film"):
+        from pfnn_jax.models import baselines
+
+        gating_idx = baselines.condition_indices(kind, rig)
     return ControllerSpec(p, f("Xmean"), f("Xstd"), f("Ymean"), f("Ystd"), table, mode,
                           use_foot_ik=use_foot_ik, ik=foot_ik.config_for(rig, ik), rig=rig,
                           kind=kind, interpolation=interpolation,

@@ -10,6 +10,11 @@
 * ``control_points.npz``: the trained control points (K, out, in) / (K, out);
 * ``manifest.json``: shapes, dtype, layout and phase convention.
 
+A FiLM network (``F_g{l}`` / ``F_b{l}`` beside the control points,
+:mod:`pfnn_jax.models.baselines`) has no Holden phase files: its style modulation has
+no place in them, so its export is ``control_points.npz``, the normalisation and the
+manifest (``"kind": "pfnn_film"``).
+
 ``load_network(folder)`` reads either such an export (exact control points) or a Holden
 folder of phase files (control points recovered by least squares from whatever phase
 files are present, see :mod:`pfnn_jax.io.holden_format`).
@@ -53,7 +58,11 @@ def export_network(folder, params, norm, *, n_table: int = N_TABLE, extra: dict 
     params = {k: np.asarray(v, np.float32) for k, v in params.items()}
     if rig is not None:
         rig.check_dims(params["W0"].shape[-1], params["W2"].shape[-2], f"export {folder}")
-    table = _table(params, n_table, interpolation)
+    film = is_film(params)
+    # a FiLM network's style modulation has no place in Holden's files: none are written
+    table = {} if film else _table(params, n_table, interpolation)
+    if film:
+        n_table = 0
     folder = Path(folder)
     command, recognise = holden_format.EXPORT_COMMAND, holden_format.is_export
     outputs.claim(folder, command, recognise=recognise, create=False)
@@ -76,6 +85,7 @@ def _write_export(folder, params, norm, table, n_table, interpolation, extra, ri
                   "b{l}_{i:03d}.bin (out,)",
         "phase_convention": "file i holds the network at phase i/50 cycles = 2 pi i/50 radians; "
                             "control point k sits at phase k/K cycles (cyclic Catmull-Rom)",
+        "kind": "pfnn_film" if is_film(params) else "pfnn",
         "n_table": n_table, "n_control": int(params["W0"].shape[0]), "dtype": "float32",
         "interpolation": interpolation,
         "shapes": {k: list(v.shape) for k, v in params.items()},
@@ -86,6 +96,28 @@ def _write_export(folder, params, norm, table, n_table, interpolation, extra, ri
         rig.save(folder / "rig.json")
         manifest["rig"] = rig.name
     atomic.write_json(folder / "manifest.json", manifest)
+
+
+def is_film(params) -> bool:
+    """Whether the tensors are the FiLM variant's (``F_g{l}`` / ``F_b{l}`` beside the
+    control points, :mod:`pfnn_jax.models.baselines`)."""
+    return any(k.startswith("F_") for k in params)
+
+
+def check_film(params: dict, rig, where: str) -> None:
+    """A FiLM network's modulation fits its layers and the rig's styles: ``F_g{l}`` and
+    ``F_b{l}`` (styles, hidden_l) for every hidden layer, finite."""
+    n = sum(1 for k in params if k.startswith("W"))
+    want = {f"F_{t}{i}": (rig.layout.n_styles, params[f"W{i}"].shape[1]) for i in range(n - 1) for t in "gb"}
+    extra = sorted(k for k in params if k.startswith("F_") and k not in want)
+    if extra:
+        raise InputError(f"{where}: unknown FiLM tensors {extra} (expected {sorted(want)})")
+    for k, shape in want.items():
+        if k not in params:
+            raise InputError(f"{where}: FiLM tensor {k} missing (expected {sorted(want)})")
+        if tuple(params[k].shape) != shape:
+            raise InputError(f"{where}: {k} is {tuple(params[k].shape)}, but {rig.layout.n_styles} styles "
+                             f"of rig {rig.name!r} and {shape[1]} hidden units need {shape}")
 
 
 def check_shapes(params: dict, where: str) -> None:
@@ -130,8 +162,8 @@ MATCHING = "matching.npz"  # a motion-matching export (train_pfnn --model.kind m
 def load_network(folder):
     """(params, norm, info) from an export folder or a Holden-format folder; ``info["rig"]``
     is the folder's Rig (``rig.json``; Holden's CMU rig when absent), ``info["kind"]`` the
-    model (``pfnn``, or ``matching`` for a motion-matching export: its database as the
-    params, :mod:`pfnn_jax.models.matching`). Sizes that do not fit the rig are an error
+    model (``pfnn``; ``pfnn_film`` for the FiLM style variant; or ``matching`` for a
+    motion-matching export: its database as the params, :mod:`pfnn_jax.models.matching`). Sizes that do not fit the rig are an error
     naming the file and both sizes."""
     folder = Path(folder)
     if not folder.is_dir():
@@ -139,7 +171,7 @@ def load_network(folder):
     if (folder / MATCHING).is_file():
         return _load_matching(folder)
     params, norm, info = _load_pfnn(folder)
-    return params, norm, {**info, "kind": "pfnn"}
+    return params, norm, {"kind": "pfnn", **info}
 
 
 def _load_matching(folder):
@@ -181,10 +213,13 @@ def _load_pfnn(folder):
             raise InputError(f"{cp}: missing tensors {missing}")
         check_shapes(params, str(cp))
         rig.check_dims(params["W0"].shape[-1], params["W2"].shape[-2], str(cp))
+        if is_film(params):
+            check_film(params, rig, str(cp))
         bad = sorted(k for k, v in params.items() if not np.all(np.isfinite(v)))
         if bad:
             raise InputError(f"{cp}: tensors {bad} contain NaN or inf")
-        return params, norm, {"source": "control_points.npz", "rig": rig}
+        return params, norm, {"source": "control_points.npz", "rig": rig,
+                              "kind": "pfnn_film" if is_film(params) else "pfnn"}
     b0 = folder / "b0_000.bin"
     hidden = b0.stat().st_size // 4 if b0.exists() else 512
     sets = holden_format.load_phase_files(folder, shapes=holden_format.network_shapes(

@@ -11,7 +11,18 @@
   GEMM with ``omega`` in place of the Catmull-Rom coefficients (no per-sample weights).
   The gating input is the current trajectory sample's gait vector, the velocities of the
   four foot joints and the phase as (cos, sin), a choice of ours for Holden's input
-  layout (MANN's own gating input was foot velocities, actions and speed).
+  layout (MANN's own gating input was foot velocities, actions and speed);
+* ``pfnn_film``: the PFNN with the style entering by feature-wise linear modulation
+  (FiLM, as in Mason, Starke and Komura 2022, "Real-Time Style Modelling of Human
+  Locomotion via Feature-Wise Transformations and Local Motion Phases") instead of as
+  input columns: each hidden layer's pre-activation ``z`` becomes
+  ``z * (1 + s F_g{l}) + s F_b{l}`` before the ELU, where ``s`` is the X's style block
+  (normalised style weights, so a blend of styles blends the modulation linearly) and
+  ``F_g{l}`` / ``F_b{l}`` (S, hidden) are learned per style; zero at initialisation, so
+  it starts as the plain PFNN. The style columns are zeroed on the network's input
+  path, so the style reaches it only through the modulation. Mason et al. generate
+  (gamma, beta) with a small network from a style code; with a one-hot code a linear
+  generator is the same as one learned (gamma, beta) per style, which is what this is.
 
 All share :func:`pfnn_jax.models.network.pfnn_forward`'s dropout semantics (keep probability
 before every layer) and parameter layout per expert (K, out, in).
@@ -25,8 +36,9 @@ import jax
 import jax.numpy as jnp
 
 from pfnn_jax.models import dropout, network
+from pfnn_jax.models import phase as phase_lib
 
-KINDS = ("pfnn", "mlp", "mlp_phase", "mann")
+KINDS = ("pfnn", "mlp", "mlp_phase", "mann", "pfnn_film")
 
 
 def gating_indices(rig):
@@ -40,11 +52,40 @@ def gating_indices(rig):
     return tuple(gaits + vel)
 
 
+def style_indices(rig):
+    """Input columns of the style block in ``rig``'s layout (empty without styles)."""
+    lay = rig.layout
+    return tuple(range(lay.x_style, lay.x_style + lay.n_styles))
+
+
+def condition_indices(kind, rig):
+    """The input columns a ``kind`` reads apart from its main input: MANN's gating
+    columns, the FiLM variant's style columns; None for the others."""
+    if kind == "mann":
+        return gating_indices(rig)
+    if kind == "pfnn_film":
+        idx = style_indices(rig)
+        if not idx:
+            raise ValueError(f"pfnn_film: rig {rig.name!r} has no styles (a styled database, "
+                             "data.styles, gives them)")
+        return idx
+    return None
+
+
 def init(kind, key, layer_sizes, n_control=4, n_experts=4, gating_hidden=32, n_gating_in=None):
     """Parameters of a network ``kind`` (see the module docstring). MANN needs
-    ``n_gating_in``, the number of its gating columns (``len(gating_indices(rig))``)."""
+    ``n_gating_in``, the number of its gating columns (``len(gating_indices(rig))``);
+    ``pfnn_film`` the number of styles there."""
     if kind == "pfnn":
         return network.init_pfnn(key, layer_sizes, n_control)
+    if kind == "pfnn_film":
+        if not n_gating_in:
+            raise ValueError("baselines.init: pfnn_film needs n_gating_in (the number of styles)")
+        params = network.init_pfnn(key, layer_sizes, n_control)
+        for i, width in enumerate(layer_sizes[1:-1]):
+            params[f"F_g{i}"] = jnp.zeros((n_gating_in, width))
+            params[f"F_b{i}"] = jnp.zeros((n_gating_in, width))
+        return params
     if kind in ("mlp", "mlp_phase"):
         sizes = list(layer_sizes)
         if kind == "mlp_phase":
@@ -84,15 +125,44 @@ def gating(params, x, phase, *, idx, dropout_key=None, keep_prob=0.7, dropout_rn
     return jax.nn.softmax(g, axis=-1)
 
 
+def film_forward(params, x, phase, *, style_idx, dropout_key=None, keep_prob=0.7,
+                 interpolation="cubic", formulation="wide", dropout_rng="threefry"):
+    """The ``pfnn_film`` network (module docstring); x (B, n_in) normalised, phase (B,)
+    radians, ``style_idx`` the style columns of x -> (B, n_out). Dropout as the PFNN's,
+    on the main path only (the style modulation is never dropped)."""
+    if formulation == "holden_theano":
+        raise ValueError("pfnn_film: the holden_theano formulation is the plain PFNN's only")
+    cols = jnp.asarray(style_idx)
+    s = x[:, cols]
+    h = x.at[:, cols].set(0.0)
+    n = network.num_layers(params)
+    c = phase_lib.phase_weights(phase, params["W0"].shape[0], interpolation).astype(h.dtype)
+    layer = network.FORMULATIONS[formulation]
+    keys = jax.random.split(dropout_key, n) if dropout_key is not None else None
+    for i in range(n):
+        if keys is not None:
+            h = dropout.dropout(keys[i], h, keep_prob, dropout_rng)
+        h = layer(params[f"W{i}"], params[f"b{i}"], h, c)
+        if i < n - 1:
+            h = network.elu(h * (1.0 + s @ params[f"F_g{i}"]) + s @ params[f"F_b{i}"])
+    return h
+
+
 def forward(kind, params, x, phase, *, dropout_key=None, keep_prob=0.7, interpolation="cubic",
             formulation="wide", gating_idx=None, dropout_rng="threefry"):
     """Forward pass of any ``kind``; x (B, n_in), phase (B,) radians -> (B, n_out).
-    ``gating_idx``: MANN's gating columns (:func:`gating_indices` of the data's rig;
-    required for MANN). ``dropout_rng``: see :mod:`pfnn_jax.models.dropout`."""
+    ``gating_idx``: the columns of :func:`condition_indices` (MANN's gating columns, the
+    FiLM variant's style columns; required for those two). ``dropout_rng``: see
+    :mod:`pfnn_jax.models.dropout`."""
     drop = {"dropout_key": dropout_key, "keep_prob": keep_prob, "dropout_rng": dropout_rng}
     if kind == "pfnn":
         return network.pfnn_forward(params, x, phase, interpolation=interpolation,
                                     formulation=formulation, **drop)
+    if kind == "pfnn_film":
+        if gating_idx is None:
+            raise ValueError("baselines.forward: pfnn_film needs gating_idx (style_indices(rig))")
+        return film_forward(params, x, phase, style_idx=gating_idx, interpolation=interpolation,
+                            formulation=formulation, **drop)
     zero = jnp.zeros(x.shape[:-1])
     if kind == "mlp":
         return network.pfnn_forward(params, x, zero, interpolation="constant", **drop)

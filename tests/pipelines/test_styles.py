@@ -111,6 +111,32 @@ def test_build_database_with_style_labels(synth_clips, tmp_path):
     np.testing.assert_array_equal(np.load(plain / "X.npy"), X[:, :-2])
 
 
+def test_train_the_film_variant_on_a_styled_database(synth_clips, tmp_path, capsys):
+    """``--model.kind pfnn_film`` trains on a styled database and exports a network that
+    loads as pfnn_film; on a database without styles it is one line and exit 2."""
+    from experiments import train_pfnn
+    from pfnn_jax.io import export
+
+    clips = [str(synth_clips / "clip000.bvh"), str(synth_clips / "clip001.bvh")]
+    labels = tmp_path / "styles.json"
+    labels.write_text(json.dumps({"clip000": "slow", "clip001": "brisk"}))
+    db, plain = tmp_path / "db", tmp_path / "plain"
+    assert build_database.main(["--bvh", *clips, "--out", str(db), "--style-labels", str(labels)]) == 0
+    run = tmp_path / "run"
+    train_pfnn.main(["--preset", "smoke", "--data", str(db), "--out", str(run), "--max-steps", "40",
+                     "--model.kind", "pfnn_film"])
+    params, _, info = export.load_network(run / "export")
+    assert info["kind"] == "pfnn_film" and params["F_g0"].shape[0] == 2
+    assert np.abs(params["F_g0"]).max() > 0  # trained: the modulation moved off the identity
+    assert build_database.main(["--bvh", *clips, "--out", str(plain)]) == 0
+    capsys.readouterr()
+    assert train_pfnn.cli(["--preset", "smoke", "--data", str(plain), "--out", str(tmp_path / "r2"),
+                           "--max-steps", "10", "--model.kind", "pfnn_film"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "pfnn_film" in err[0] and "no styles" in err[0], err
+    assert not (tmp_path / "r2").exists()  # refused before the run folder
+
+
 def test_a_clip_without_a_style_is_one_line_and_exit_2(synth_clips, tmp_path, capsys):
     rc = build_database.main(["--bvh", str(synth_clips / "clip000.bvh"), "--out", str(tmp_path / "db"),
                               "--style-pattern", "bandai"])
@@ -166,6 +192,43 @@ def test_the_style_weights_reach_the_network_input():
     a = roll(spec, controller.initial_state(spec, style=0), ctl, Heightmap.flat())[1]["gpos"]
     b = roll(spec, controller.initial_state(spec, style=2), ctl, Heightmap.flat())[1]["gpos"]
     assert np.abs(np.asarray(a) - np.asarray(b)).max() > 1e-3
+
+
+def test_a_film_network_exports_loads_and_its_style_steers_the_rollout(tmp_path):
+    """The FiLM variant (baselines ``pfnn_film``): exported without Holden's phase files,
+    loaded back as kind pfnn_film with the same tensors, and its style (through the
+    modulation alone) changes the pose; a modulation that does not fit the rig's styles
+    is one clear error naming the file."""
+    from pfnn_jax.io import export
+    from pfnn_jax.models import baselines
+
+    rig = CMU31.replace(styles=("a", "b", "c"), style_speeds=((2.0, 6.0), (1.0, 3.0), (3.0, 8.0)))
+    lay = rig.layout
+    params = baselines.init("pfnn_film", jax.random.PRNGKey(0), (lay.x_dim, 32, 32, lay.y_dim), n_gating_in=3)
+    params = {k: np.asarray(v) + (0.5 * np.random.default_rng(1).standard_normal(v.shape).astype(np.float32)
+                                  if k.startswith("F_") else 0) for k, v in params.items()}
+    norm = {"Xmean": np.zeros(lay.x_dim, np.float32), "Xstd": np.ones(lay.x_dim, np.float32),
+            "Ymean": np.zeros(lay.y_dim, np.float32), "Ystd": np.ones(lay.y_dim, np.float32)}
+    out = export.export_network(tmp_path / "export", params, norm, rig=rig)
+    assert not list(out.glob("W0_*.bin")) and (out / "Xmean.bin").exists()
+    assert json.loads((out / "manifest.json").read_text())["kind"] == "pfnn_film"
+    back, bnorm, info = export.load_network(out)
+    assert info["kind"] == "pfnn_film" and sorted(back) == sorted(params)
+    for k in params:
+        np.testing.assert_array_equal(back[k], params[k])
+    spec = controller.make_spec(back, bnorm, rig=info["rig"], kind=info["kind"])
+    assert spec.gating_idx == tuple(range(lay.x_style, lay.x_dim))
+    roll = jax.jit(controller.rollout)
+    ctl = stick.walk_forward(10)
+    a = roll(spec, controller.initial_state(spec, style=0), ctl, Heightmap.flat())[1]["gpos"]
+    b = roll(spec, controller.initial_state(spec, style=2), ctl, Heightmap.flat())[1]["gpos"]
+    assert np.abs(np.asarray(a) - np.asarray(b)).max() > 1e-3
+    with pytest.raises(ValueError, match="cubic"):  # no phase table for Holden's modes
+        controller.make_spec(back, bnorm, mode="constant", rig=rig, kind="pfnn_film")
+    bad = dict(params, F_g0=params["F_g0"][:2])
+    np.savez(out / "control_points.npz", **bad)
+    with pytest.raises(InputError, match=r"control_points.npz: F_g0 is \(2, 32\), but 3 styles"):
+        export.load_network(out)
 
 
 def test_stick_files_name_styles(tmp_path):
