@@ -76,8 +76,9 @@ def make_spec(params, norm, mode="cubic", *, rig: Rig, use_foot_ik=True,
     trained as another model of :mod:`pfnn_jax.models.baselines` or with another phase
     interpolation (the ablations), evaluated exactly (``mode`` cubic); ``gating_idx``:
     MANN's gating columns or the FiLM variant's style columns (by default the rig's,
-    :func:`pfnn_jax.models.baselines.condition_indices`). ``kind="matching"``: ``params`` is a motion-matching database
-    (:func:`pfnn_jax.models.matching.build`) searched in place of a network."""
+    :func:`pfnn_jax.models.baselines.condition_indices`). ``kind="matching"``: ``params``
+    is a motion-matching database (:func:`pfnn_jax.models.matching.build`) searched in
+    place of a network."""
     if kind == "matching":  # motion matching (pfnn_jax.models.matching): a database, no weights
         from pfnn_jax.models import matching
 

@@ -163,8 +163,8 @@ def load_network(folder):
     """(params, norm, info) from an export folder or a Holden-format folder; ``info["rig"]``
     is the folder's Rig (``rig.json``; Holden's CMU rig when absent), ``info["kind"]`` the
     model (``pfnn``; ``pfnn_film`` for the FiLM style variant; or ``matching`` for a
-    motion-matching export: its database as the params, :mod:`pfnn_jax.models.matching`). Sizes that do not fit the rig are an error
-    naming the file and both sizes."""
+    motion-matching export: its database as the params, :mod:`pfnn_jax.models.matching`).
+    Sizes that do not fit the rig are an error naming the file and both sizes."""
     folder = Path(folder)
     if not folder.is_dir():
         raise MissingInput(f"{folder}: no such network folder")
