@@ -3,7 +3,7 @@
     python -m data_tools.build_database --bvh PATH [PATH ...] --out DIR
         [--profile FILE] [--mirror] [--terrain flat|fit] [--heightmaps DIR] [--patches N]
         [--workers N] [--skip-bad] [--extend off|short|all]
-        [--style-pattern REGEX | --style-labels FILE]
+        [--style-pattern REGEX | --style-labels FILE] [--gait-pattern REGEX]
 
 PATH may be a BVH file or a folder (every ``*.bvh`` inside, sorted; Holden's shipped
 ``*_mirror.bvh`` files are clips like any other). Writes into DIR, atomically (a
@@ -35,6 +35,11 @@ vocabulary sorted), ``S.npy`` (N,) int16 holds each row's style index, the manif
 ``styles`` and each clip's ``style``, and ``rig.json`` carries the vocabulary and each
 style's walk and jog speeds.
 
+``--gait-pattern REGEX`` (a group ``(?P<gait>...)``; ``bandai`` for the Bandai names):
+for automatic labels, the gait of each clip's moving frames from the take's own name
+(walk; jog, run, dash, sprint) instead of the speed threshold that calls a slow run a
+walk (:mod:`data_tools.gait_names`); each clip's label source in the manifest says so.
+
 ``--extend`` (default ``short``): ``off`` is Holden's rule (a cycle needs 60 frames of
 clip on both sides of it); ``short`` lets the trajectory windows of a clip that would
 otherwise give no row reach past its ends (the root trajectory extended at the clip's
@@ -62,7 +67,8 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from data_tools import database
+from data_tools import database, gait_names
+from data_tools.gait_names import GaitNames
 from data_tools.profile import detect_profile, load_profile
 from data_tools.rig_measure import measure
 from data_tools.styles import BANDAI_PATTERN, StyleLabels, labels_file
@@ -172,12 +178,12 @@ def write_npz_streaming(path, arrays, chunk=65536):
 
 
 def _job(args):
-    path, mirror, profile, terrain, part_dir, k = args
+    path, mirror, profile, terrain, part_dir, k, moving_gait = args
     kind, heightmaps, n_patches, extend, extend_style = terrain
     try:
         r = database.build_clip(path, profile, mirror=mirror, terrain=kind,
                                 heightmaps=heightmaps, n_patches=n_patches, extend=extend,
-                                extend_style=extend_style)
+                                extend_style=extend_style, moving_gait=moving_gait)
         database.check_finite(r)
     except (database.ClipError, ValueError, OSError) as e:
         return k, None, str(e)
@@ -192,9 +198,10 @@ def _job(args):
 
 def build(bvh_paths, out, *, profile=None, mirror=False, terrain="flat", workers=1,
           skip_bad=False, progress=True, heightmaps=None, n_patches=400, extend="short",
-          extend_style="velocity", styles=None):
+          extend_style="velocity", styles=None, gaits=None):
     """Build the database into ``out``; returns the manifest dict. See the module docstring.
-    ``styles``: a :class:`data_tools.styles.StyleLabels` (None: no style labels)."""
+    ``styles``: a :class:`data_tools.styles.StyleLabels` (None: no style labels).
+    ``gaits``: a :class:`data_tools.gait_names.GaitNames` (None: the moving gait by speed)."""
     if terrain == "fit" and n_patches < 1:
         raise InputError(f"--patches {n_patches}: --terrain fit needs at least 1 patch")
     if not (1 <= workers <= MAX_WORKERS):
@@ -213,6 +220,7 @@ def build(bvh_paths, out, *, profile=None, mirror=False, terrain="flat", workers
     if terrain == "fit" and heightmaps is not None and not sorted(Path(heightmaps).glob("*.txt")):
         raise MissingInput(f"--heightmaps {heightmaps}: no *.txt heightmaps")
     clip_styles = {str(c): styles.style_of(c) for c in clips} if styles is not None else None
+    clip_gaits = {str(c): gaits.gait_of(c) for c in clips} if gaits is not None else {}
     jobs_in = [(str(c), False) for c in clips]
     if mirror:
         jobs_in += [(str(c), True) for c in clips]
@@ -224,7 +232,7 @@ def build(bvh_paths, out, *, profile=None, mirror=False, terrain="flat", workers
         try:
             return _build_locked(out, inputs, clips, jobs_in, profile, terrain, workers, skip_bad,
                                  progress, heightmaps, n_patches, extend, extend_style, mirror,
-                                 clip_styles)
+                                 clip_styles, clip_gaits)
         except OSError as e:
             if isinstance(e, InputError) or not disk_full(e, out.parent):
                 raise
@@ -260,7 +268,7 @@ def is_database(folder: Path) -> bool:
 
 
 def _build_locked(out, inputs, clips, jobs_in, profile, terrain, workers, skip_bad, progress,
-                  heightmaps, n_patches, extend, extend_style, mirror, clip_styles=None):
+                  heightmaps, n_patches, extend, extend_style, mirror, clip_styles=None, clip_gaits=None):
     tmp = outputs.temporary_beside(out)  # also removes the leftovers of killed builds
     try:
         parts = tmp / "parts"
@@ -270,7 +278,8 @@ def _build_locked(out, inputs, clips, jobs_in, profile, terrain, workers, skip_b
         if extend_style not in database.EXTEND_STYLES:
             raise InputError(f"--extend-style: one of {database.EXTEND_STYLES}, got {extend_style!r}")
         spec = (terrain, None if heightmaps is None else str(heightmaps), n_patches, extend, extend_style)
-        jobs = [(p, m, profile, spec, str(parts), k) for k, (p, m) in enumerate(jobs_in)]
+        jobs = [(p, m, profile, spec, str(parts), k, (clip_gaits or {}).get(p))
+                for k, (p, m) in enumerate(jobs_in)]
         results = {}
         bar = tqdm(total=len(jobs), desc="clips", unit="clip", disable=not progress,
                    file=sys.stderr)
@@ -406,6 +415,11 @@ def _main(argv=None):
                             "dataset-N_content_STYLE_take.bvh")
     style.add_argument("--style-labels", metavar="FILE",
                        help="each clip's style from a JSON file {clip file name: style}")
+    ap.add_argument("--gait-pattern", metavar="REGEX",
+                    help="automatic labels: the gait of each clip's moving frames from its file "
+                         "name, a regular expression with a group (?P<gait>...) whose word is walk, "
+                         "jog, run, dash or sprint (other words and names that do not match: by "
+                         "speed); 'bandai' = the Bandai dataset's dataset-N_CONTENT_style_take.bvh")
     args = ap.parse_args(argv)
     profile = load_profile(args.profile) if args.profile else None
     labels = None
@@ -414,11 +428,14 @@ def _main(argv=None):
         labels = StyleLabels(pattern=pattern)
     elif args.style_labels:
         labels = labels_file(args.style_labels)
+    gaits = None
+    if args.gait_pattern:
+        gaits = GaitNames(gait_names.BANDAI_PATTERN if args.gait_pattern == "bandai" else args.gait_pattern)
     t0 = time.perf_counter()
     man = build(args.bvh, args.out, profile=profile, mirror=args.mirror,
                 terrain=args.terrain, workers=max(1, args.workers), skip_bad=args.skip_bad,
                 progress=sys.stderr.isatty(), heightmaps=args.heightmaps, n_patches=args.patches,
-                extend=args.extend, extend_style=args.extend_style, styles=labels)
+                extend=args.extend, extend_style=args.extend_style, styles=labels, gaits=gaits)
     dt = time.perf_counter() - t0
     print(f"{len(man['clips'])} clips -> {man['rows']:,} rows (X {man['x_dim']}, Y {man['y_dim']}; "
           f"{man['rows_extended']:,} from extended windows) in {dt:.1f} s; wrote {args.out}")

@@ -198,7 +198,7 @@ def flat_heights(cf: features.ClipFrames, lo, hi, feet):
 def build_clip(path, profile: Profile | None = None, *, mirror: bool = False,
                terrain: str = "flat", heightmaps=None, n_patches: int = 400,
                patch_seed: int = 2, extend: str = "short",
-               extend_style: str = "velocity") -> ClipResult:
+               extend_style: str = "velocity", moving_gait: int | None = None) -> ClipResult:
     """Rows X, Y, P of one clip (see the module docstring). Raises ClipError.
 
     ``terrain``: ``flat`` (the ground under the feet: one copy of each cycle at the mean
@@ -213,6 +213,9 @@ def build_clip(path, profile: Profile | None = None, *, mirror: bool = False,
     ``extend_style``: how a window goes on past the clip (:func:`features.extended_trajectory`):
     ``velocity`` (at the end velocity), ``rest`` (standing still: a synthetic start / stop)
     or ``both`` (a cycle with extended rows appears once in each style).
+    ``moving_gait``: for automatic labels, the gait of every moving frame (a
+    :data:`labels.GAIT_NAMES6` index, from the file name: :mod:`data_tools.gait_names`);
+    None: by speed.
     """
     path = Path(path)
     _check_modes(path, extend, extend_style, terrain)
@@ -230,7 +233,7 @@ def build_clip(path, profile: Profile | None = None, *, mirror: bool = False,
         _crouch_from_head_height(gait, cf.gpos[:, idx["head"], 1])
     if not have_holden:
         phase, gait, cycles, report["labels"] = _automatic_labels(cf, clip.num_frames, lp, stride,
-                                                                  n_native, sl, idx)
+                                                                  n_native, sl, idx, moving_gait)
     W = features.WINDOW
     T = clip.num_frames
     inside = [(a, b) for a, b in cycles if a - W >= 0 and b + W + 1 <= T - 1]
@@ -344,9 +347,10 @@ def _crouch_from_head_height(gait, head_y):
     gait[-1, 3] = gait[-2, 3]
 
 
-def _automatic_labels(cf: features.ClipFrames, n_frames, lp, stride, n_native, sl, idx):
+def _automatic_labels(cf: features.ClipFrames, n_frames, lp, stride, n_native, sl, idx, moving_gait=None):
     """Phase and cycles from the detected footsteps; gait from a gait keyframe file when
-    there is one, else from speed and head height: (phase, gait, cycles, report)."""
+    there is one, else from speed and head height (the moving frames' gait ``moving_gait``
+    when given): (phase, gait, cycles, report)."""
     contacts = np.concatenate([cf.contacts, cf.contacts[-1:]])
     steps = labels.auto_footsteps(contacts)
     phase = labels.phase_from_footsteps(steps, n_frames)
@@ -362,8 +366,9 @@ def _automatic_labels(cf: features.ClipFrames, n_frames, lp, stride, n_native, s
         speed = np.concatenate([speed, speed[-1:]])
         lowest = np.min(cf.gpos[:, idx["feet"], 1], axis=1)
         head = cf.gpos[:, idx["head"], 1] - np.percentile(lowest, 5)
-        gait = labels.auto_gait(speed, head, lowest)
-        src = "auto"
+        gait = labels.auto_gait(speed, head, lowest, moving=moving_gait)
+        src = "auto" if moving_gait is None else (
+            f"auto, moving gait {labels.GAIT_NAMES6[moving_gait]} from the file name")
     return phase, gait, cycles, {"source": src, "footsteps": len(steps)}
 
 

@@ -263,11 +263,13 @@ def phase_from_footsteps(steps, n_frames):
     return phase
 
 
-def auto_gait(speed, head_height, foot_height, smooth=15):
+def auto_gait(speed, head_height, foot_height, smooth=15, moving=None):
     """Six soft gait weights (T, 6) from root speed (cm/frame), head height and lowest
     foot joint height above the ground (cm), with crossfades of ``smooth`` frames.
 
-    stand/walk/jog by speed thresholds (0.6 and 3.0 cm/frame), crouch from the head
+    stand/walk/jog by speed thresholds (0.6 and 3.0 cm/frame; with ``moving``, a gait
+    index, every frame at or above 0.6 gets that gait instead: the clip's own, from its
+    file name, :mod:`data_tools.gait_names`), crouch from the head
     height relative to the clip's standing head height (Holden's 80..130 cm ramp scaled
     to a 160 cm head height), jump where both feet stay more than 10 cm above their
     usual ground level for 12+ frames.
@@ -278,8 +280,11 @@ def auto_gait(speed, head_height, foot_height, smooth=15):
     s = uniform_filter1d(speed, 31, mode="nearest")
     g = np.zeros((t, 6))
     g[s < STAND_SPEED, 0] = 1.0
-    g[(s >= STAND_SPEED) & (s < JOG_SPEED), 1] = 1.0
-    g[s >= JOG_SPEED, 2] = 1.0
+    if moving is None:
+        g[(s >= STAND_SPEED) & (s < JOG_SPEED), 1] = 1.0
+        g[s >= JOG_SPEED, 2] = 1.0
+    else:
+        g[s >= STAND_SPEED, int(moving)] = 1.0
     standing_head = np.percentile(head_height, 95)
     ratio = head_height / max(standing_head, 1e-6)
     crouch = 1.0 - np.clip((ratio - 0.5) / (0.81 - 0.5), 0.0, 1.0)

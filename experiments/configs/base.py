@@ -21,6 +21,9 @@ class DataConfig:
     extend: str = "all"  # database built from a source: extended windows (off, short, all)
     extend_style: str = "both"  # ... past the clip ends: velocity, rest (synthetic start/stop) or both
     styles: str = ""  # bandai source: "" none, "dataset-2" (7 styles as an input) or "all" (19)
+    # bandai source: each take's moving gait from its file name (walk / run / dash) instead
+    # of the speed threshold that calls a slow run a walk (data_tools.gait_names)
+    gait_from_name: bool = False
     split_seed: int = -1  # clips held out for validation: -1 = by the training seed; >= 0 fixed
     # training rows kept (the ``data`` sweep; validation is never changed by these):
     mirrored: bool = True  # the mirrored clips (manifest ``mirror: true``)

@@ -113,12 +113,13 @@ STYLE_SETS = {"": None, "dataset-2": ("dataset-2_",), "all": ("dataset-1_", "dat
 
 
 def database(cache: Path, source: str = "", *, extend: str = "all", extend_style: str = "both",
-             workers: int = 2, styles: str = "") -> Path:
+             workers: int = 2, styles: str = "", gait_from_name: bool = False) -> Path:
     """The Bandai database folder (built on first use, see the module docstring).
     ``styles``: ``""`` (no style labels, every clip), ``dataset-2`` (dataset 2's clips, its
     7 styles from the file names as a network input) or ``all`` (both datasets' clips,
-    their 19 style names)."""
-    from data_tools import build_database
+    their 19 style names). ``gait_from_name``: each take's moving gait from its file name
+    (:mod:`data_tools.gait_names`) instead of by speed."""
+    from data_tools import build_database, gait_names
     from data_tools.styles import BANDAI_PATTERN, StyleLabels
 
     if styles not in STYLE_SETS:
@@ -128,6 +129,8 @@ def database(cache: Path, source: str = "", *, extend: str = "all", extend_style
     tag = f"{digest}:mirror:extend={extend}:{extend_style}:{code.hexdigest()}"
     if styles:
         tag += f":styles={styles}"
+    if gait_from_name:
+        tag += ":gait-from-name"
     key = hashlib.sha256(tag.encode()).hexdigest()[:12]
     db = Path(cache) / f"bandai-db-{key}"
     if (db / "manifest.json").exists():
@@ -138,7 +141,9 @@ def database(cache: Path, source: str = "", *, extend: str = "all", extend_style
         inputs = [str(c) for f in folders for c in sorted(f.rglob("*.bvh")) if c.name.startswith(prefixes)]
     print(
         f"building the Bandai database into {db} (mirrored, extend={extend}, style {extend_style}"
-        + (f", style labels of {styles}" if styles else "") + "; about a minute on 2 cores) ...",
+        + (f", style labels of {styles}" if styles else "")
+        + (", moving gaits from the file names" if gait_from_name else "")
+        + "; about a minute on 2 cores) ...",
         flush=True,
     )
     man = build_database.build(
@@ -151,6 +156,7 @@ def database(cache: Path, source: str = "", *, extend: str = "all", extend_style
         skip_bad=True,
         progress=sys.stderr.isatty(),
         styles=StyleLabels(pattern=BANDAI_PATTERN) if styles else None,
+        gaits=gait_names.GaitNames(gait_names.BANDAI_PATTERN) if gait_from_name else None,
     )
     print(
         f"  {len(man['clips'])} clips -> {man['rows']:,} rows ({man['rows_extended']:,} from "

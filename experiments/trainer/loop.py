@@ -49,7 +49,8 @@ def train_and_evaluate(cfg: Config, out, *, cache=None, progress=None):
         from experiments.data import bandai
 
         db = bandai.database(cache, cfg.data.source, extend=cfg.data.extend,
-                             extend_style=cfg.data.extend_style, styles=cfg.data.styles)
+                             extend_style=cfg.data.extend_style, styles=cfg.data.styles,
+                             gait_from_name=cfg.data.gait_from_name)
     else:
         db = default_database(cache, cfg.data.synth_minutes, cfg.data.synth_seed)
     X, Y, Pr, norm, ranges, digest, groups = load_database(db)
