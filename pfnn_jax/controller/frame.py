@@ -81,6 +81,9 @@ def network_output(spec: ControllerSpec, x, ph):
     (:func:`pfnn_jax.models.baselines.forward`), or a PFNN through Holden's precomputed
     phase table (modes ``holden_cubic``, ``linear``, ``constant``; :func:`make_spec` allows
     them for cubic PFNNs only)."""
+    lay = spec.rig.layout
+    if spec.style_blend == "outputs" and lay.n_styles > 1:
+        return _style_blended_output(spec, x, ph)
     xn = (x - spec.xmean) / spec.xstd
     if spec.mode == "cubic":
         y = baselines.forward(spec.kind, spec.params, xn[None], ph[None],
@@ -89,6 +92,23 @@ def network_output(spec: ControllerSpec, x, ph):
         mode = "cubic" if spec.mode == "holden_cubic" else spec.mode
         y = network.table_forward(spec.params, spec.table, xn, ph, mode)
     return y * spec.ystd + spec.ymean
+
+
+def _style_blended_output(spec: ControllerSpec, x, ph):
+    """Y for X blended over styles in the outputs: the network at the two largest style
+    weights' own one-hot codes (one batch of two), its outputs mixed by those weights
+    renormalised. A pure style gives the network's output at its code exactly."""
+    lay = spec.rig.layout
+    a = lay.x_style
+    w = x[a:a + lay.n_styles]
+    top = jnp.argsort(w)[-2:]
+    wt = w[top] / jnp.maximum(jnp.sum(w[top]), 1e-8)
+    codes = jax.nn.one_hot(top, lay.n_styles, dtype=x.dtype)
+    xs = jnp.broadcast_to(x, (2,) + x.shape).at[:, a:a + lay.n_styles].set(codes)
+    xn = (xs - spec.xmean) / spec.xstd
+    y = baselines.forward(spec.kind, spec.params, xn, jnp.broadcast_to(ph, (2,)),
+                          interpolation=spec.interpolation, gating_idx=spec.gating_idx)
+    return (wt @ y) * spec.ystd + spec.ymean
 
 
 def model_output(spec: ControllerSpec, x, state: ControllerState, target_vel):

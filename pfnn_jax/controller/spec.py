@@ -49,6 +49,13 @@ class ControllerSpec:
     # a network with styles: the style weights move towards the stick's style by at most
     # this much a frame, so a switch from one style to another takes 0.5 s at 60 fps
     style_rate: float = dataclasses.field(default=1.0 / 30.0, metadata={"static": True})
+    # how a blend of styles (during a switch) reaches the network: "inputs" (the blended
+    # weights are the input's style block) or "outputs" (the network is evaluated at the
+    # two largest styles' own one-hot codes and its outputs are blended by their
+    # weights; a pure style is evaluated exactly once, as with "inputs"). make_spec's
+    # default: outputs for the FiLM variant, whose modulation at blended codes is off
+    # what it was trained on, inputs otherwise
+    style_blend: str = dataclasses.field(default="inputs", metadata={"static": True})
     use_foot_ik: bool = dataclasses.field(default=True, metadata={"static": True})
     ik: foot_ik.FootIKConfig = dataclasses.field(default=foot_ik.FootIKConfig(),
                                                  metadata={"static": True})
@@ -62,7 +69,7 @@ class ControllerSpec:
 
 def make_spec(params, norm, mode="cubic", *, rig: Rig, use_foot_ik=True,
               ik: foot_ik.FootIKConfig | None = None, kind="pfnn", interpolation="cubic",
-              gating_idx=None):
+              gating_idx=None, style_blend=None):
     """A spec from control points and Holden's four normalisation vectors.
 
     ``mode``: ``cubic`` (exact Catmull-Rom over the 4 control points, the training
@@ -76,7 +83,9 @@ def make_spec(params, norm, mode="cubic", *, rig: Rig, use_foot_ik=True,
     trained as another model of :mod:`pfnn_jax.models.baselines` or with another phase
     interpolation (the ablations), evaluated exactly (``mode`` cubic); ``gating_idx``:
     MANN's gating columns or the FiLM variant's style columns (by default the rig's,
-    :func:`pfnn_jax.models.baselines.condition_indices`). ``kind="matching"``: ``params``
+    :func:`pfnn_jax.models.baselines.condition_indices`). ``style_blend``: ``inputs`` or
+    ``outputs`` (see :class:`ControllerSpec`; None: outputs for ``pfnn_film``, else
+    inputs). ``kind="matching"``: ``params``
     is a motion-matching database (:func:`pfnn_jax.models.matching.build`) searched in
     place of a network."""
     if kind == "matching":  # motion matching (pfnn_jax.models.matching): a database, no weights
@@ -102,13 +111,19 @@ def make_spec(params, norm, mode="cubic", *, rig: Rig, use_foot_ik=True,
         k = jax.tree_util.tree_leaves(p)[0].shape[0]
         table["coefficients"] = phase_lib.table_coefficients(phase_lib.HOLDEN_TABLE_SIZE, k)
     f = lambda k: host.to_device(norm[k])
+    style_blend = style_blend or ("outputs" if kind == "pfnn_film" else "inputs")
+    if style_blend not in ("inputs", "outputs"):
+        raise ValueError(f"controller: style_blend {style_blend!r}: inputs or outputs")
+    if style_blend == "outputs" and mode != "cubic":
+        raise ValueError(f"controller: style_blend outputs evaluates the network exactly (mode cubic), "
+                         f"not mode {mode!r}")
     if gating_idx is None and kind in ("mann", "pfnn_film"):
         from pfnn_jax.models import baselines
 
         gating_idx = baselines.condition_indices(kind, rig)
     return ControllerSpec(p, f("Xmean"), f("Xstd"), f("Ymean"), f("Ystd"), table, mode,
                           use_foot_ik=use_foot_ik, ik=foot_ik.config_for(rig, ik), rig=rig,
-                          kind=kind, interpolation=interpolation,
+                          kind=kind, interpolation=interpolation, style_blend=style_blend,
                           gating_idx=None if gating_idx is None else tuple(int(i) for i in gating_idx))
 
 

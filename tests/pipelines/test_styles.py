@@ -145,14 +145,45 @@ def test_a_clip_without_a_style_is_one_line_and_exit_2(synth_clips, tmp_path, ca
     assert len(err.strip().splitlines()) == 1 and not (tmp_path / "db").exists()
 
 
-def _styled_spec(speeds=((2.0, 6.0), (1.0, 3.0), (3.0, 8.0))):
+def _styled_spec(speeds=((2.0, 6.0), (1.0, 3.0), (3.0, 8.0)), gain=1.0, **kw):
     rig = CMU31.replace(styles=("a", "b", "c"), style_speeds=speeds)
     lay = rig.layout
-    params = jax.tree_util.tree_map(
-        np.asarray, network.init_pfnn(jax.random.PRNGKey(0), (lay.x_dim, 32, 32, lay.y_dim)))
+    init = network.init_pfnn(jax.random.PRNGKey(0), (lay.x_dim, 32, 32, lay.y_dim))
+    params = jax.tree_util.tree_map(lambda a: gain * np.asarray(a), init)
     norm = {"Xmean": np.zeros(lay.x_dim, np.float32), "Xstd": np.ones(lay.x_dim, np.float32),
             "Ymean": np.zeros(lay.y_dim, np.float32), "Ystd": np.ones(lay.y_dim, np.float32)}
-    return controller.make_spec(params, norm, rig=rig)
+    return controller.make_spec(params, norm, rig=rig, **kw)
+
+
+def test_blending_styles_in_the_outputs():
+    """``style_blend outputs``: a pure style gives the network at its code exactly (the
+    inputs path), a blend the outputs at the two largest styles' codes mixed by their
+    weights; Holden's table modes are refused."""
+    from pfnn_jax.controller import frame
+
+    by_in, by_out = _styled_spec(gain=30.0), _styled_spec(gain=30.0, style_blend="outputs")  # nonlinear
+    assert (by_in.style_blend, by_out.style_blend) == ("inputs", "outputs")
+    lay = by_in.rig.layout
+    x = np.random.default_rng(0).standard_normal(lay.x_dim).astype(np.float32)
+    ph = np.float32(1.3)
+
+    def x_of(w):
+        v = x.copy()
+        v[lay.x_style:] = w
+        return v
+
+    pure = x_of([0.0, 1.0, 0.0])
+    np.testing.assert_allclose(frame.network_output(by_out, pure, ph), frame.network_output(by_in, pure, ph),
+                               rtol=1e-4, atol=1e-4)  # a batch of two against one: float32 rounding
+    blend = x_of([0.25, 0.0, 0.75])
+    want = (0.25 * np.asarray(frame.network_output(by_in, x_of([1.0, 0.0, 0.0]), ph))
+            + 0.75 * np.asarray(frame.network_output(by_in, x_of([0.0, 0.0, 1.0]), ph)))
+    np.testing.assert_allclose(frame.network_output(by_out, blend, ph), want, rtol=1e-4, atol=1e-4)
+    assert np.abs(np.asarray(frame.network_output(by_in, blend, ph)) - want).max() > 1e-3  # not the same
+    with pytest.raises(ValueError, match="style_blend outputs"):
+        _styled_spec(style_blend="outputs", mode="constant")
+    with pytest.raises(ValueError, match="inputs or outputs"):
+        _styled_spec(style_blend="poses")
 
 
 def test_a_style_switch_blends_over_half_a_second_and_the_speed_follows():
