@@ -3,7 +3,7 @@ and no worse elsewhere than the style-free character.
 
     python -m experiments.styles --weights runs/bandai-style/export \\
         [--baseline runs/bandai/export] [--frames 1800] [--out runs/styles] [--pictures]
-        [--pose displayed|raw]
+        [--pose displayed|raw] [--style-blend inputs|outputs]
 
 ``--weights``: the export of a network trained with styles (``train_pfnn --preset
 bandai-style``); its run folder names the database it trained on, whose rows and
@@ -229,7 +229,8 @@ def data_speeds(X, Y, S, rig, gait, n_styles):
     return out
 
 
-def measure(weights: Path, baseline: Path | None, frames: int, progress=True, pose="displayed"):
+def measure(weights: Path, baseline: Path | None, frames: int, progress=True, pose="displayed",
+            style_blend=None):
     params, norm, info = export.load_network(weights)
     rig = info["rig"]
     if not rig.styles:
@@ -239,7 +240,7 @@ def measure(weights: Path, baseline: Path | None, frames: int, progress=True, po
         raise MissingInput(f"--weights {weights}: not inside a train_pfnn run folder whose database "
                            "still exists (the run's config.json names it)")
     cfg = trainer.read_config(Path(weights).parent)
-    spec = controller.make_spec(params, norm, rig=rig, kind=info["kind"])
+    spec = controller.make_spec(params, norm, rig=rig, kind=info["kind"], style_blend=style_blend)
     n = len(rig.styles)
     say = print if progress else (lambda *a, **k: None)
     t0 = time.perf_counter()
@@ -302,6 +303,7 @@ def measure(weights: Path, baseline: Path | None, frames: int, progress=True, po
     jog_data = data_speeds(X, Y, S, rig, 2, n)
     return {"weights": str(weights), "baseline": str(baseline) if baseline else None, "frames": frames,
             "styles": list(rig.styles), "database": shown(db), "pose": pose,
+            "kind": info["kind"], "style_blend": spec.style_blend,
             "classifier": {"held_out_accuracy": held_acc, "held_out_per_style": per_style_held,
                            "windows_train": int((~held).sum()), "windows_held_out": int(held.sum()),
                            "confusion_held_out": confusion_data.tolist(),
@@ -329,7 +331,9 @@ def report(res) -> tuple[str, dict]:
     styles, clf = res["styles"], res["classifier"]
     held = clf["held_out_accuracy"]
     lines = [f"Network `{Path(res['weights']).parent.name}`, {len(styles)} styles, {res['frames']} frames "
-             f"a rollout; database `{res['database']}`; the classifier reads the {res['pose']} pose.", "",
+             f"a rollout; database `{res['database']}`; the classifier reads the {res['pose']} pose; "
+             f"a {res.get('kind', 'pfnn')} network, style switches blended in its "
+             f"{res.get('style_blend', 'inputs')}.", "",
              f"**Classifier.** Held-out clips: accuracy **{held:.3f}** over {clf['windows_held_out']} "
              f"windows ({clf['windows_train']} training windows); chance {1 / len(styles):.3f}.", "",
              "| style | held-out clips | walk rollouts | jog rollouts | walk speed / data | walk cadence / "
@@ -443,6 +447,9 @@ def _main(argv=None):
     ap.add_argument("--pictures", action="store_true", help="also the four-styles picture (Chromium)")
     ap.add_argument("--pose", default="displayed", choices=sorted(POSE),
                     help="the pose the classifier reads: displayed (after foot IK) or raw")
+    ap.add_argument("--style-blend", default=None, choices=("inputs", "outputs"),
+                    help="how a switch blends the styles: in the network's inputs or its outputs "
+                         "(default: outputs for a FiLM network, else inputs)")
     args = ap.parse_args(argv)
     if args.frames < SETTLE + WINDOW:
         raise InputError(f"must be at least {SETTLE + WINDOW}, got {args.frames}", where="--frames")
@@ -450,7 +457,7 @@ def _main(argv=None):
         if p is not None and not Path(p).is_dir():
             raise MissingInput(f"{p}: no such export folder")
     res = measure(Path(args.weights), Path(args.baseline) if args.baseline else None, args.frames,
-                  pose=args.pose)
+                  pose=args.pose, style_blend=args.style_blend)
     md, met = report(res)
     res["targets"] = met
     out = Path(args.out)
