@@ -29,7 +29,7 @@ import typing
 from experiments.configs import base
 from pfnn_jax.base.errors import InputError
 
-PRESETS = ("default", "smoke", "paper", "neuranimation", "bandai", "bandai-style")
+PRESETS = ("default", "smoke", "paper", "neuranimation", "bandai", "bandai-style", "bandai-style-film")
 MAX_HIDDEN = 8192  # bounds of what a typo may cost (see check_config)
 MAX_SYNTH_MINUTES = 600
 

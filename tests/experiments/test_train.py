@@ -202,6 +202,9 @@ def test_presets_match_their_recipes():
     assert styled.data.styles == "dataset-2" and styled.preset == "bandai-style"
     plain = dataclasses.replace(styled, preset="bandai", data=dataclasses.replace(styled.data, styles=""))
     assert plain == bandai  # the bandai recipe, with the style labels
+    film = train_pfnn.load_preset("bandai-style-film")
+    assert film.model.kind == "pfnn_film" and film.preset == "bandai-style-film"
+    assert dataclasses.replace(film, preset="bandai-style", model=styled.model) == styled
     for name in train_pfnn.PRESETS:
         doc = train_pfnn.preset_module(name).__doc__
         assert "Reproduce:" in doc and "Expected:" in doc
