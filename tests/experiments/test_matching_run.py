@@ -72,9 +72,12 @@ def test_the_sweeps_per_frame_cost_times_every_kind(smoke_cache, tmp_path):
     sizes = (X.shape[1], 16, 16, Y.shape[1])
     gi = baselines.gating_indices(rig)
     for kind in baselines.KINDS:
-        p = baselines.init(kind, jax.random.PRNGKey(0), sizes, n_gating_in=len(gi))
-        n_in = X.shape[1]
-        assert sweep.inference_ms(kind, p, n_in, reps=3, rig=rig) > 0, kind
+        r, n_gating, kind_sizes = rig, len(gi), sizes
+        if kind == "pfnn_film":  # the FiLM variant needs styles: the same rig with two
+            r = rig.replace(styles=("a", "b"), style_speeds=((1.0, 3.0), (1.5, 4.0)))
+            n_gating, kind_sizes = 2, (r.layout.x_dim, *sizes[1:])
+        p = baselines.init(kind, jax.random.PRNGKey(0), kind_sizes, n_gating_in=n_gating)
+        assert sweep.inference_ms(kind, p, kind_sizes[0], reps=3, rig=r) > 0, kind
     F = np.load(db / "F.npy")
     mm = matching.build(X, Y, np.arange(2000), F, [(0, 2000)], rig)
     assert sweep.inference_ms("matching", mm, X.shape[1], reps=3, rig=rig) > 0
