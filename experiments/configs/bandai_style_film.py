@@ -11,8 +11,9 @@ Model:      the PFNN whose two hidden layers are scaled and shifted per style (F
 Recipe:     the ``bandai`` recipe unchanged (Adam 5e-4 cosine over 240,000 steps of batch
             32, pose noise 0.5).
 Use:        python -m experiments.play --weights runs/bandai-style-film/export --style elderly
-Expected:   docs/results/styles.md: the rollouts read as their own style 0.892 overall
-            (the input columns: 0.739), validation MSE 0.1017 (seed 0).
+Expected:   docs/results/styles.md: the rollouts read as their own style 0.892 / 0.747
+            overall for seeds 0 / 1 (the input columns: 0.739), validation MSE 0.1017 /
+            0.1018.
 """
 
 import dataclasses
