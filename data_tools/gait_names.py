@@ -20,7 +20,7 @@ import dataclasses
 import re
 from pathlib import Path
 
-from pfnn_jax.base.errors import InputError
+from data_tools.styles import check_name_pattern
 
 BANDAI_PATTERN = r"^dataset-\d+_(?P<gait>[a-z]+)"
 # a word of a file name -> the index of its gait in labels.GAIT_NAMES6 (stand, walk, jog, ...)
@@ -35,12 +35,7 @@ class GaitNames:
     where: str = "--gait-pattern"
 
     def __post_init__(self):
-        try:
-            rx = re.compile(self.pattern)
-        except re.error as e:
-            raise InputError(f"{self.where} {self.pattern!r}: not a regular expression ({e})") from None
-        if "gait" not in rx.groupindex:
-            raise InputError(f"{self.where} {self.pattern!r}: needs a named group (?P<gait>...)")
+        check_name_pattern(self.pattern, "gait", self.where)
 
     def gait_of(self, path) -> int | None:
         """The gait index of the clip's moving frames, or None (the automatic rules)."""

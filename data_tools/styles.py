@@ -19,6 +19,17 @@ from pfnn_jax.base.errors import InputError, read_json
 BANDAI_PATTERN = r"^dataset-\d+_[^_]+_(?P<style>[^_]+)_\d+"
 
 
+def check_name_pattern(pattern: str, group: str, where: str) -> None:
+    """A file-name pattern is a regular expression with the named ``group``; else one
+    InputError naming ``where`` (the option or file that gave it)."""
+    try:
+        rx = re.compile(pattern)
+    except re.error as e:
+        raise InputError(f"{where} {pattern!r}: not a regular expression ({e})") from None
+    if group not in rx.groupindex:
+        raise InputError(f"{where} {pattern!r}: needs a named group (?P<{group}>...)")
+
+
 @dataclasses.dataclass(frozen=True)
 class StyleLabels:
     """Where styles come from: ``pattern`` (a regular expression with a group ``style``,
@@ -32,12 +43,7 @@ class StyleLabels:
         if (self.pattern is None) == (self.table is None):
             raise InputError("styles: give a file-name pattern or a labels file, not both or neither")
         if self.pattern is not None:
-            try:
-                rx = re.compile(self.pattern)
-            except re.error as e:
-                raise InputError(f"{self.where} {self.pattern!r}: not a regular expression ({e})") from None
-            if "style" not in rx.groupindex:
-                raise InputError(f"{self.where} {self.pattern!r}: needs a named group (?P<style>...)")
+            check_name_pattern(self.pattern, "style", self.where)
 
     def style_of(self, path) -> str:
         """The style of the clip at ``path``; InputError naming the file when it has none."""
