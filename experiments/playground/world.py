@@ -120,9 +120,12 @@ class World:
         self.cspec, self.terrain = cspec, terrain
         self.can_crouch = crouches(cspec)  # else the crouch input is ignored
         # the layers vmapped whatever the number of slots: one copy compiles and steps
-        # faster than one a slot (docs/playground.md)
-        self.spec, ost = scene.make_scene(cspec, terrain, objects, interactions,
-                                          settings=scene.SceneSettings(unroll_characters=0))
+        # faster than one a slot; only the player slots take interactions (the crowd walks
+        # past), and the layers run over all of them when one needs them, so the program
+        # holds one copy of the layers and IK rigs instead of two, and loads in a third
+        # less memory (docs/playground.md)
+        settings = scene.SceneSettings(unroll_characters=0, interacting=players, layer_tiers=())
+        self.spec, ost = scene.make_scene(cspec, terrain, objects, interactions, settings=settings)
         self.players, self.crowd = players, crowd
         self.n = players + crowd
         self.centre = np.asarray(centre, np.float64)

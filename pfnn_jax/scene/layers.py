@@ -122,7 +122,8 @@ def character_layers(spec, state, c, pose):
         return x.gpos, x.grot, jnp.zeros((len(EFFECTORS), 3)), jnp.zeros(len(EFFECTORS))
 
     if n_int:
-        gpos, grot, targets, w = cond(running | (ik_w > 0), apply_layers, idle, spec, state, layer_args)
+        gpos, grot, targets, w = cond(running | (ik_w > 0), apply_layers, idle, spec, state, layer_args,
+                                      tiers=spec.settings.layer_tiers)
     else:  # no interactions declared: nothing to layer
         gpos, grot, targets, w = idle(spec, state, layer_args)
     active = jnp.where(finished, -1, active)

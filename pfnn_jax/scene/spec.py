@@ -31,6 +31,14 @@ class SceneSettings:
     # up to this many characters, each gets its own copy of the interaction layers; past
     # it they are vmapped over the characters (one copy: smaller and faster to compile)
     unroll_characters: int = 8
+    # how many characters, the first ones, can take interactions (None: all). The others
+    # walk past the objects: their triggers are not checked and the interaction layers
+    # and IK rigs are not compiled or run for them (a crowd beside a few players)
+    interacting: int | None = None
+    # the interaction layers' batching tiers (pfnn_jax.base.cond): each tier compiles
+    # the layers once more; () runs them over all the interacting characters whenever
+    # one needs them, with one copy of the program (for a few players)
+    layer_tiers: tuple[int, ...] = (2,)
 
 
 DEFAULTS = SceneSettings()

@@ -9,6 +9,7 @@ import jax
 import jax.numpy as jnp
 
 from pfnn_jax import controller
+from pfnn_jax.body.rig import EFFECTORS
 from pfnn_jax.scene.layers import character_layers
 from pfnn_jax.scene.objects import integrate_objects, settle_objects
 from pfnn_jax.scene.resolve import penetration, resolve, shift_character
@@ -45,13 +46,38 @@ def _interactions_and_ik(spec, state, poses):
     character's layers read the shared state and write only their own row, so past
     ``spec.settings.unroll_characters`` they are vmapped over the characters: one copy of
     the program instead of one a character (a crowd of 64 compiles in seconds, not
-    minutes)."""
+    minutes). Only the first ``spec.settings.interacting`` characters (all by default)
+    take interactions; the others keep their poses (:func:`_walking_past`)."""
     n = poses["gpos"].shape[0]
+    k = n if spec.settings.interacting is None else min(max(spec.settings.interacting, 0), n)
+    if k < n:
+        head = jax.tree_util.tree_map(lambda x: x[:k], poses)
+        rest = _walking_past(spec, state, jax.tree_util.tree_map(lambda x: x[k:], poses), k)
+        if k == 0:
+            return rest
+        both = zip(_interactions_and_ik(_all_interacting(spec), state, head), rest, strict=True)
+        return tuple(jnp.concatenate(ab) for ab in both)
     if n > spec.settings.unroll_characters:
         return jax.vmap(lambda c, pose: character_layers(spec, state, c, pose))(jnp.arange(n), poses)
     outs = [character_layers(spec, state, c, jax.tree_util.tree_map(lambda x, c=c: x[c], poses))
             for c in range(n)]
     return tuple(jnp.stack(z) for z in zip(*outs, strict=True))
+
+
+def _all_interacting(spec):
+    """``spec`` with every character it is given able to interact."""
+    return dataclasses.replace(spec, settings=dataclasses.replace(spec.settings, interacting=None))
+
+
+def _walking_past(spec, state, poses, first):
+    """What :func:`character_layers` gives characters ``first``.. that take no
+    interaction: their stage clocks run on, nothing is layered on their poses and their
+    IK targets weigh nothing."""
+    m = poses["gpos"].shape[0]
+    rows = slice(first, first + m)
+    n_e = len(EFFECTORS)
+    return (state.active[rows], state.t[rows] + spec.settings.dt, state.ik_w[rows], state.done[rows],
+            poses["gpos"], poses["grot"], jnp.zeros((m, n_e, 3)), jnp.zeros((m, n_e)))
 
 
 def _apply_pushes(spec, state, chars, gpos, pushes):

@@ -84,6 +84,7 @@ def test_true_branch_runs_on_the_tier_sizes_only():
     # none true; at most half (the default tier); more (both branches over all rows)
     assert _sin_sizes({}) == [[], [(16,)], [(32,)]]
     assert _sin_sizes({"tiers": (8, 4, 2)}) == [[], [(4,)], [(8,)], [(16,)], [(32,)]]
+    assert _sin_sizes({"tiers": ()}) == [[], [(32,)]]  # one copy: none true, or all rows
     assert _sin_sizes({}, n=1) == [[], [(1,)]]  # a batch of one has no tier
     x, y, s = _inputs(1)
     out = jax.vmap(lambda p, x, y: cond(p, expensive, cheap, x, y, s))(jnp.array([True]), x, y)

@@ -73,6 +73,34 @@ def test_many_characters_in_one_scene_take_the_vmapped_layers_with_the_same_fram
         np.testing.assert_allclose(vm[key], un[key], atol=1e-3, err_msg=key)
 
 
+def test_only_the_first_characters_interact(standing):
+    """``SceneSettings.interacting=1`` with ``layer_tiers=()`` (the playground's): the
+    first character takes its interaction with the frames it has when every character
+    may interact; the second, standing in the other seat's zone, walks past (never
+    active, its pose that of a scene without interactions, no IK targets)."""
+    terr = procedural("flat", size=128)
+    it = sit_like(targets=(Target("RightHand", (-25.0, 95.0, -30.0), ((0, 0), (0.2, 1), (0.8, 1), (1, 0))),))
+    boxes = [scene.Box("seat", (0, 20, 60), (20, 20, 20)), scene.Box("seat2", (300, 20, 60), (20, 20, 20))]
+    starts = [[0.0, 0.0, 0.0], [300.0, 0.0, 0.0], [-400.0, 0.0, 0.0]]
+    ctrl = jax.tree_util.tree_map(lambda a: jnp.broadcast_to(a, (90,) + a.shape), still(3))
+
+    def frames(interactions, **settings):
+        spec, ost = scene.make_scene(standing, terr, boxes, interactions,
+                                     settings=scene.SceneSettings(unroll_characters=0, layer_tiers=(), **settings))
+        return jax.device_get(jax.jit(scene.rollout)(spec, scene.initial_state(spec, ost, starts), ctrl)[1])
+
+    both = [it, sit_like("seat2")]
+    every, first, none = frames(both), frames(both, interacting=1), frames([])
+    assert set(np.unique(every["active"][:, 0])) >= {0} and set(np.unique(every["active"][:, 1])) >= {1}
+    np.testing.assert_array_equal(first["active"][:, 0], every["active"][:, 0])
+    for key in ("gpos", "ik_targets", "ik_weights", "root_pos"):
+        np.testing.assert_allclose(first[key][:, 0], every[key][:, 0], atol=1e-3, err_msg=key)
+    assert np.all(first["active"][:, 1:] == -1)
+    assert not np.any(first["ik_weights"][:, 1:]) and not np.any(first["ik_targets"][:, 1:])
+    np.testing.assert_allclose(first["gpos"][:, 1:], none["gpos"][:, 1:], atol=1e-3)
+    assert np.abs(every["gpos"][:, 1] - none["gpos"][:, 1]).max() > 5.0  # seat2's clip moved it
+
+
 def test_a_new_interaction_is_one_declaration(standing):
     """Leaning on a wall: a box, a hand target, no clip, no retraining; input still 342."""
     lean = Interaction("lean", "wall", zone=(0.0, -40.0), radius=30.0, duration=1.5, hold=True,
