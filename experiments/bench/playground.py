@@ -9,7 +9,8 @@ network from ``../shared`` or the default run's export):
   second, the p99 interval between steps, the share of late frames (over 1.5 frame
   periods after their due time), peak RSS; the latency from a stick press arriving at
   the server to the character's root velocity turning towards it (the client presses,
-  waits for the frames to show the turn, releases; the median of ``presses``).
+  waits for the frames to show the turn, releases; the median of ``presses``), and the
+  same with Holden's responsive mode held (the page's V key) for 10 more presses.
 * ``one``: a single driven character and no crowd: the server's CPU use (cores, from
   /proc) over the run.
 
@@ -63,10 +64,13 @@ def _start(crowd: int, seconds: float, threads: int = 0):
     raise RuntimeError(f"the playground did not start: {proc.wait()}")
 
 
-async def _drive(port: int, seconds: float, presses: int):
+async def _drive(port: int, seconds: float, presses: int, responsive_presses: int = 0):
+    """Presses (``presses``, then ``responsive_presses`` more holding Holden's responsive
+    mode), then steady walking until ``seconds``: (latencies [(respond, turn)],
+    responsive latencies, round trips, the last frame's HUD)."""
     import aiohttp
 
-    latencies, round_trips, last = [], [], None
+    latencies, fast, round_trips, last = [], [], [], None
     async with aiohttp.ClientSession() as s, s.ws_connect(f"http://127.0.0.1:{port}/ws",
                                                           max_msg_size=1 << 24) as ws:
         await ws.receive()  # hello
@@ -77,11 +81,16 @@ async def _drive(port: int, seconds: float, presses: int):
                 if d["type"] == "frame":
                     return d
 
+        mode = {"responsive": 0.0}
+
+        async def send(move, cam):
+            await ws.send_str(json.dumps({"type": "input", "move": move, "camera": cam, **mode}))
+
         async def hold(move, cam, frames):
             f = None
             for _ in range(frames):
                 f = await frame()
-                await ws.send_str(json.dumps({"type": "input", "move": move, "camera": cam}))
+                await send(move, cam)
             return f
 
         def angle(v, want):  # degrees between a root velocity and a direction
@@ -90,7 +99,9 @@ async def _drive(port: int, seconds: float, presses: int):
         t_end = time.perf_counter() + seconds
         k = 0
         while time.perf_counter() < t_end:
-            if k < presses:
+            if k < presses + responsive_presses:
+                mode["responsive"] = 1.0 if k >= presses else 0.0
+                out = fast if k >= presses else latencies
                 old = [float(np.cos(k - 1)), float(np.sin(k - 1))]
                 cam = [float(np.cos(k)), float(np.sin(k))]  # each press turns the stick 1 rad (57 deg)
                 await hold([0, 1], old, 89)  # walking steadily along the old direction
@@ -99,11 +110,11 @@ async def _drive(port: int, seconds: float, presses: int):
                 want = np.array([cam[0], cam[1]])
                 start = angle((prev - a)[[0, 2]], want)
                 t0 = time.perf_counter()
-                await ws.send_str(json.dumps({"type": "input", "move": [0, 1], "camera": cam}))
+                await send([0, 1], cam)
                 responded = float("nan")
                 while True:
                     f = await frame()
-                    await ws.send_str(json.dumps({"type": "input", "move": [0, 1], "camera": cam}))
+                    await send([0, 1], cam)
                     v = (np.asarray(f["root"]) - prev)[[0, 2]]
                     prev = np.asarray(f["root"])
                     age = (f["input_ms"] or 0.0) / 1000.0  # the server's own clock
@@ -113,17 +124,18 @@ async def _drive(port: int, seconds: float, presses: int):
                         responded = age  # the root velocity turns towards it (5 degrees)
                     if np.linalg.norm(v) > 0.3 and angle(v, want) < 25.0:
                         round_trips.append(time.perf_counter() - t0)
-                        latencies.append((responded, age))  # and points within 25 degrees of it
+                        out.append((responded, age))  # and points within 25 degrees of it
                         break
                     if time.perf_counter() - t0 > 3:
-                        latencies.append((responded, float("nan")))
+                        out.append((responded, float("nan")))
                         round_trips.append(float("nan"))
                         break
                 k += 1
             else:
+                mode["responsive"] = 0.0
                 last = await hold([0, 0.5], [0, 1], 30)
         last = last or await frame()
-    return latencies, round_trips, last["hud"]
+    return latencies, fast, round_trips, last["hud"]
 
 
 def _ms(stat, seconds) -> float | None:
@@ -132,7 +144,7 @@ def _ms(stat, seconds) -> float | None:
     return round(1000.0 * float(stat(finite)), 1) if finite else None
 
 
-def _run(crowd: int, seconds: float, presses: int, page: bool, threads: int = 0):
+def _run(crowd: int, seconds: float, presses: int, page: bool, threads: int = 0, responsive_presses: int = 0):
     from experiments.playground.browser import Browser, chromium_path
 
     proc, port = _start(crowd, seconds + 30, threads)
@@ -142,7 +154,7 @@ def _run(crowd: int, seconds: float, presses: int, page: bool, threads: int = 0)
             browser.open(f"http://127.0.0.1:{port}/")
             browser.wait_for("window.playground && window.playground.frame", 60)
         c0, t0 = _cpu_seconds(proc.pid), time.perf_counter()
-        lat, trips, hud = asyncio.run(_drive(port, seconds, presses))
+        lat, fast, trips, hud = asyncio.run(_drive(port, seconds, presses, responsive_presses))
         cores = (_cpu_seconds(proc.pid) - c0) / (time.perf_counter() - t0)
     finally:
         if browser is not None:
@@ -158,13 +170,17 @@ def _run(crowd: int, seconds: float, presses: int, page: bool, threads: int = 0)
             "press_to_turn_ms_median": _ms(np.nanmedian, [t for _, t in lat]),
             "press_to_turn_ms_max": _ms(np.nanmax, [t for _, t in lat]),
             "press_round_trip_ms_median": _ms(np.nanmedian, trips),
+            "responsive_press_to_respond_ms_median": _ms(np.nanmedian, [r for r, _ in fast]),
+            "responsive_press_to_turn_ms_median": _ms(np.nanmedian, [t for _, t in fast]),
+            "responsive_presses": len(fast),
             "presses": len(lat), "page": browser is not None}
 
 
 def suite_playground(quick: bool = False) -> dict:
     secs = 20.0 if quick else 300.0
-    crowd = _run(63, secs, 5 if quick else 20, page=True)
-    crowd1 = _run(63, secs, 5 if quick else 20, page=True, threads=1)
+    fast = 2 if quick else 10  # presses holding the responsive mode, after the plain ones
+    crowd = _run(63, secs, 5 if quick else 20, page=True, responsive_presses=fast)
+    crowd1 = _run(63, secs, 5 if quick else 20, page=True, threads=1, responsive_presses=fast)
     one = _run(0, 15.0 if quick else 60.0, 3 if quick else 12, page=False)
     one1 = _run(0, 15.0 if quick else 60.0, 3 if quick else 12, page=False, threads=1)
     rows = [{"run": "1 driven + crowd 63, page in Chromium", **crowd},

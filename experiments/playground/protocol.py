@@ -4,10 +4,11 @@ step. Anything else is refused (and counted by the server), never raised past it
 A page sends JSON text messages, each one object with a ``type``:
 
 * ``{"type": "input", "move": [x, y], "camera": [x, z], "run": r, "strafe": s,
-  "crouch": c, "interact": bool}``: the stick of this page's character. ``move`` in
+  "crouch": c, "responsive": r, "interact": bool}``: the stick of this page's character. ``move`` in
   [-1, 1] each (x right, y forward, in the camera's frame; its length is the speed, at
   most 1), ``camera`` the camera's horizontal forward direction (non-zero, any length),
-  ``run`` / ``strafe`` / ``crouch`` in [0, 1]; ``style``, for a network trained with
+  ``run`` / ``strafe`` / ``crouch`` / ``responsive`` in [0, 1] (``responsive`` above 0.5:
+  Holden's responsive mode, the future trajectory bent towards the stick faster); ``style``, for a network trained with
   styles, the index of one of the hello's ``styles`` (the character blends to it over
   0.5 s; an index the network does not have is refused); ``fps`` in [1, 60], the frames a
   second the page wants (default 60: a page that draws fewer, on a software renderer,
@@ -39,7 +40,7 @@ import json
 import math
 
 MAX_BYTES = 4096  # a valid message is under 200 bytes
-FIELDS = {"type", "move", "camera", "run", "strafe", "crouch", "interact", "style", "fps"}
+FIELDS = {"type", "move", "camera", "run", "strafe", "crouch", "responsive", "interact", "style", "fps"}
 
 
 def decode_chars(chars: dict) -> dict:
@@ -121,7 +122,7 @@ def parse(text) -> dict:
         if n < 1e-6:
             raise ProtocolError("camera must be a non-zero direction [x, z]")
         out["camera"] = [cam[0] / n, cam[1] / n]
-    for k in ("run", "strafe", "crouch"):
+    for k in ("run", "strafe", "crouch", "responsive"):
         if k in msg:
             out[k] = _number(msg[k], k, 0.0, 1.0)
     if "fps" in msg:

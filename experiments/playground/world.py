@@ -48,13 +48,14 @@ class Stick:
     run: float = 0.0
     strafe: float = 0.0
     crouch: float = 0.0
+    responsive: float = 0.0
     interact: bool = False
     style: int = 0
     changed_at: float | None = None  # time.perf_counter() of the last change of move or camera
 
     def update(self, msg: dict) -> None:
         before = (self.move, self.camera)
-        for k in ("move", "camera", "run", "strafe", "crouch", "interact", "style"):
+        for k in ("move", "camera", "run", "strafe", "crouch", "responsive", "interact", "style"):
             if k in msg:
                 setattr(self, k, tuple(msg[k]) if isinstance(msg[k], list) else msg[k])
         if (self.move, self.camera) != before:
@@ -182,10 +183,11 @@ class World:
         """(move, camera, run, strafe, crouch, responsive) numpy arrays, one row a slot."""
         move = np.zeros((self.n, 2), np.float32)
         cam = np.zeros((self.n, 3), np.float32)
-        run, strafe, crouch = (np.zeros(self.n, np.float32) for _ in range(3))
+        run, strafe, crouch, responsive = (np.zeros(self.n, np.float32) for _ in range(4))
         for i, s in enumerate(self.sticks[:self.players]):
             move[i], cam[i] = s.move, (s.camera[0], 0.0, s.camera[1])
             run[i], strafe[i], crouch[i] = s.run, s.strafe, s.crouch if self.can_crouch else 0.0
+            responsive[i] = s.responsive
         if self.crowd:
             root = self.root[self.players:]
             d = root[:, [0, 2]] - self.centre
@@ -196,7 +198,7 @@ class World:
             heading /= np.linalg.norm(heading, axis=1, keepdims=True)
             cam[self.players:] = np.stack([heading[:, 0], np.zeros(self.crowd), heading[:, 1]], 1)
             move[self.players:] = (0.0, 0.6)
-        return move, cam, run, strafe, crouch, np.zeros(self.n, np.float32)
+        return move, cam, run, strafe, crouch, responsive
 
     def in_reach(self, out_root) -> np.ndarray:
         """(slots, interactions) whether each character stands in each interaction's zone."""

@@ -30,9 +30,9 @@ from tests.conftest import NETWORK, require_shared
 
 def test_protocol_takes_the_documented_messages():
     m = protocol.parse(json.dumps({"type": "input", "move": [0.6, 0.8], "camera": [0, 2], "run": 1,
-                                   "strafe": 0.5, "crouch": 0, "interact": True}))
+                                   "strafe": 0.5, "crouch": 0, "responsive": 1, "interact": True}))
     assert m == {"type": "input", "move": [0.6, 0.8], "camera": [0.0, 1.0], "run": 1.0, "strafe": 0.5,
-                 "crouch": 0.0, "interact": True}
+                 "crouch": 0.0, "responsive": 1.0, "interact": True}
     assert protocol.parse('{"type": "input"}') == {"type": "input"}
     assert protocol.parse('{"type": "reset"}') == {"type": "reset"}
     assert protocol.parse('{"type": "switch", "model": 1}') == {"type": "switch", "model": 1}
@@ -54,7 +54,7 @@ def test_protocol_takes_the_documented_messages():
     ('{"type": "switch", "model": -1}', "index in [0, 64)"),
     ('{"type": "switch", "model": true}', "index"), ('{"type": "switch", "terrain": 1.5}', "index"),
     ('{"type": "switch", "model": 0, "rig": 1}', "a model and / or a terrain"),
-    ('{"type": "input", "fps": 0}', "[1, 60]"), ('{"type": "input", "fps": 61}', "[1, 60]"),
+    ('{"type": "input", "responsive": 2}', "[0, 1]"), ('{"type": "input", "fps": 0}', "[1, 60]"), ('{"type": "input", "fps": 61}', "[1, 60]"),
 ])
 def test_protocol_refuses_everything_else(text, why):
     with pytest.raises(protocol.ProtocolError, match=__import__("re").escape(why)):
@@ -110,6 +110,12 @@ def test_crouch_reaches_the_step_only_for_a_network_whose_data_crouched(holden, 
         w = World(spec, terr, [], [], players=1)
         w.sticks[0].crouch = 1.0
         assert w.controls_numpy()[4][0] == passed
+
+
+def test_the_responsive_key_reaches_its_slots_control(holden):
+    w = World(holden, procedural("flat", size=128), [], [], players=2, crowd=2)
+    w.sticks[0].update({"responsive": 1.0})
+    assert list(w.controls_numpy()[5]) == [1.0, 0.0, 0.0, 0.0]
 
 
 def _world_walk(w, x, z, *, near=15.0, frames=1500):

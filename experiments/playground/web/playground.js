@@ -129,7 +129,7 @@ function gamepad() {
 
 function stick() {
   // stick in the camera's frame: kx to the camera's right, ky forwards
-  let kx = 0, ky = 0, run = 0, strafe = 0, crouch = 0, interact = interactPressed;
+  let kx = 0, ky = 0, run = 0, strafe = 0, crouch = 0, responsive = 0, interact = interactPressed;
   if (keys.has("KeyW") || keys.has("ArrowUp")) ky += 1;
   if (keys.has("KeyS") || keys.has("ArrowDown")) ky -= 1;
   if (keys.has("KeyD") || keys.has("ArrowRight")) kx += 1;
@@ -137,6 +137,7 @@ function stick() {
   if (keys.has("ShiftLeft") || keys.has("ShiftRight")) run = 1;
   if (keys.has("KeyQ")) strafe = 1;
   if (keys.has("KeyC")) crouch = 1;
+  if (keys.has("KeyV")) responsive = 1;
   const p = gamepad();
   if (p) {
     const dz = (v) => (Math.abs(v) < 0.15 ? 0 : v);
@@ -146,10 +147,11 @@ function stick() {
     run = Math.max(run, p.buttons[7]?.value ?? 0);
     strafe = Math.max(strafe, p.buttons[6]?.value ?? 0);
     interact = interact || !!p.buttons[0]?.pressed;
+    if (p.buttons[8]?.pressed) responsive = 1;  // Back, as in Holden's demo
   }
   const n = Math.hypot(kx, ky);
   if (n > 1) { kx /= n; ky /= n; }
-  return { kx, ky, run, strafe, crouch, interact };
+  return { kx, ky, run, strafe, crouch, responsive, interact };
 }
 
 function sendInput() {
@@ -159,7 +161,8 @@ function sendInput() {
   // the controller's camera frame: +x is the camera direction turned by -90 degrees
   // about Y (with the camera looking along +Z that is world +X, to the screen's left)
   const msg = { type: "input", move: [-s.kx, s.ky], camera: fwd,
-    run: s.run, strafe: s.strafe, crouch: s.crouch, interact: s.interact, fps: stage.wantedFps() };
+    run: s.run, strafe: s.strafe, crouch: s.crouch, responsive: s.responsive, interact: s.interact,
+    fps: stage.wantedFps() };
   if ((state.hello?.styles ?? []).length) msg.style = state.style ?? 0;
   ws.send(JSON.stringify(msg));
   interactPressed = false;
