@@ -3,14 +3,14 @@ and no worse elsewhere than the style-free character.
 
     python -m experiments.styles --weights runs/bandai-style/export \\
         [--baseline runs/bandai/export] [--frames 1800] [--out runs/styles] [--pictures]
-        [--pose displayed|raw] [--style-blend inputs|outputs]
+        [--pose displayed|raw] [--style-blend inputs|outputs] [--window 2]
 
 ``--weights``: the export of a network trained with styles (``train_pfnn --preset
 bandai-style``); its run folder names the database it trained on, whose rows and
 held-out clips (the run's own split) the measurements use.
 
 1. **Recognisable.** A style classifier (multinomial logistic regression, L2, on 2 s
-   windows of character-space joint positions and velocities: each coordinate's mean and
+   windows (``--window`` seconds) of character-space joint positions and velocities: each coordinate's mean and
    standard deviation over the window, every 0.5 s) is trained on the windows of the
    training clips; its accuracy on the held-out clips is the yardstick. Then each style
    is asked for in walk_forward and jog_forward rollouts (the controller with foot IK; the
@@ -81,16 +81,16 @@ def char_space(gpos, root_pos, root_dir):
     return pos, vel
 
 
-def window_features(pos, vel, stride=STRIDE, start=0):
-    """(W, 12 J): each coordinate's mean and std over windows of WINDOW frames."""
+def window_features(pos, vel, stride=STRIDE, start=0, window=WINDOW):
+    """(W, 12 J): each coordinate's mean and std over windows of ``window`` frames."""
     feats = []
-    for a in range(start, len(pos) - WINDOW + 1, stride):
-        p, v = pos[a:a + WINDOW].reshape(WINDOW, -1), vel[a:a + WINDOW].reshape(WINDOW, -1)
+    for a in range(start, len(pos) - window + 1, stride):
+        p, v = pos[a:a + window].reshape(window, -1), vel[a:a + window].reshape(window, -1)
         feats.append(np.concatenate([p.mean(0), p.std(0), v.mean(0), v.std(0)]))
     return np.asarray(feats, np.float32).reshape(-1, 4 * pos.shape[1] * 3)
 
 
-def data_windows(db, rig, cfg):
+def data_windows(db, rig, cfg, window=WINDOW):
     """Windows of the database's clips: (features, style, held out) per window; the
     run's own split of clips (``data.valid_fraction``, ``data.split_seed``)."""
     X, Y, _, _, ranges, _, groups = trainer.load_database(db)
@@ -106,12 +106,12 @@ def data_windows(db, rig, cfg):
     lay, J = rig.layout, rig.n_joints
     feats, styles, out = [], [], []
     for a, b in ranges:
-        if b - a < WINDOW:
+        if b - a < window:
             continue
         y = np.asarray(Y[a:b], np.float64)
         pos = y[:, lay.y_joint_pos:lay.y_joint_pos + 3 * J].reshape(-1, J, 3)
         vel = y[:, lay.y_joint_vel:lay.y_joint_vel + 3 * J].reshape(-1, J, 3)
-        f = window_features(pos, vel)
+        f = window_features(pos, vel, window=window)
         feats.append(f)
         styles.append(np.full(len(f), int(S[a])))
         out.append(np.full(len(f), bool(held[a])))
@@ -201,11 +201,12 @@ def pose_step(poses):
     return np.concatenate([[0.0], d])
 
 
-def sliding_predictions(clf, poses, every=6, pose="displayed"):
-    """(frame, predicted style) for the 2 s window ending at every ``every``-th frame."""
+def sliding_predictions(clf, poses, every=6, pose="displayed", window=WINDOW):
+    """(frame, predicted style) for the window of ``window`` frames ending at every
+    ``every``-th frame."""
     pos, vel = char_space(poses[POSE[pose]], poses["root_pos"], poses["root_dir"])
-    f = window_features(pos, vel, stride=every)
-    ends = np.arange(WINDOW - 1, len(pos), every)[:len(f)]
+    f = window_features(pos, vel, stride=every, window=window)
+    ends = np.arange(window - 1, len(pos), every)[:len(f)]
     return ends, clf.predict(f)
 
 
@@ -230,7 +231,9 @@ def data_speeds(X, Y, S, rig, gait, n_styles):
 
 
 def measure(weights: Path, baseline: Path | None, frames: int, progress=True, pose="displayed",
-            style_blend=None):
+            style_blend=None, window=WINDOW):
+    """Every measurement of the module docstring; ``window``: the classifier's window in
+    frames."""
     params, norm, info = export.load_network(weights)
     rig = info["rig"]
     if not rig.styles:
@@ -244,7 +247,7 @@ def measure(weights: Path, baseline: Path | None, frames: int, progress=True, po
     n = len(rig.styles)
     say = print if progress else (lambda *a, **k: None)
     t0 = time.perf_counter()
-    feats, labels, held, (X, Y, S) = data_windows(db, rig, cfg)
+    feats, labels, held, (X, Y, S) = data_windows(db, rig, cfg, window)
     clf = Classifier(feats[~held], labels[~held], n)
     pred_held = clf.predict(feats[held])
     held_acc = float(np.mean(pred_held == labels[held]))
@@ -261,7 +264,7 @@ def measure(weights: Path, baseline: Path | None, frames: int, progress=True, po
             r = row_metrics(poses, rig)
             if control in GAITS:
                 pos, vel = char_space(poses[POSE[pose]], poses["root_pos"], poses["root_dir"])
-                p = clf.predict(window_features(pos, vel, start=SETTLE))
+                p = clf.predict(window_features(pos, vel, start=SETTLE, window=window))
                 r["accuracy"] = float(np.mean(p == k))
                 np.add.at(confusion_roll, (k, p), 1)
                 if control == "walk_forward":
@@ -279,7 +282,7 @@ def measure(weights: Path, baseline: Path | None, frames: int, progress=True, po
         schedule = [(i * every, s) for i, s in enumerate(order)]
         t_frames = every * len(order)
         poses = rollout(spec, control, t_frames, schedule=schedule)
-        ends, pred = sliding_predictions(clf, poses, pose=pose)
+        ends, pred = sliding_predictions(clf, poses, pose=pose, window=window)
         steps = pose_step(poses)
         for (_, was), (f, s) in zip(schedule[:-1], schedule[1:], strict=True):
             win = (ends >= f) & (ends <= f + READ_WITHIN_S * FPS)
@@ -303,7 +306,7 @@ def measure(weights: Path, baseline: Path | None, frames: int, progress=True, po
     jog_data = data_speeds(X, Y, S, rig, 2, n)
     return {"weights": str(weights), "baseline": str(baseline) if baseline else None, "frames": frames,
             "styles": list(rig.styles), "database": shown(db), "pose": pose,
-            "kind": info["kind"], "style_blend": spec.style_blend,
+            "kind": info["kind"], "style_blend": spec.style_blend, "window_s": window / FPS,
             "classifier": {"held_out_accuracy": held_acc, "held_out_per_style": per_style_held,
                            "windows_train": int((~held).sum()), "windows_held_out": int(held.sum()),
                            "confusion_held_out": confusion_data.tolist(),
@@ -333,7 +336,7 @@ def report(res) -> tuple[str, dict]:
     lines = [f"Network `{Path(res['weights']).parent.name}`, {len(styles)} styles, {res['frames']} frames "
              f"a rollout; database `{res['database']}`; the classifier reads the {res['pose']} pose; "
              f"a {res.get('kind', 'pfnn')} network, style switches blended in its "
-             f"{res.get('style_blend', 'inputs')}.", "",
+             f"{res.get('style_blend', 'inputs')}; classifier windows of {res.get('window_s', 2.0):g} s.", "",
              f"**Classifier.** Held-out clips: accuracy **{held:.3f}** over {clf['windows_held_out']} "
              f"windows ({clf['windows_train']} training windows); chance {1 / len(styles):.3f}.", "",
              "| style | held-out clips | walk rollouts | jog rollouts | walk speed / data | walk cadence / "
@@ -450,14 +453,19 @@ def _main(argv=None):
     ap.add_argument("--style-blend", default=None, choices=("inputs", "outputs"),
                     help="how a switch blends the styles: in the network's inputs or its outputs "
                          "(default: outputs for a FiLM network, else inputs)")
+    ap.add_argument("--window", type=float, default=WINDOW / FPS,
+                    help="the classifier's window, seconds (0.5 to 4; default 2)")
     args = ap.parse_args(argv)
-    if args.frames < SETTLE + WINDOW:
-        raise InputError(f"must be at least {SETTLE + WINDOW}, got {args.frames}", where="--frames")
+    if not 0.5 <= args.window <= 4.0:  # (a NaN fails too)
+        raise InputError(f"must be 0.5 to 4 seconds, got {args.window}", where="--window")
+    window = int(round(args.window * FPS))
+    if args.frames < SETTLE + window:
+        raise InputError(f"must be at least {SETTLE + window}, got {args.frames}", where="--frames")
     for p in (args.weights, args.baseline):
         if p is not None and not Path(p).is_dir():
             raise MissingInput(f"{p}: no such export folder")
     res = measure(Path(args.weights), Path(args.baseline) if args.baseline else None, args.frames,
-                  pose=args.pose, style_blend=args.style_blend)
+                  pose=args.pose, style_blend=args.style_blend, window=window)
     md, met = report(res)
     res["targets"] = met
     out = Path(args.out)

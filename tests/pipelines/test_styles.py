@@ -319,6 +319,21 @@ def test_character_space_and_windows_of_the_style_measurement():
     assert f.shape == ((T - st.WINDOW) // st.STRIDE + 1, 4 * 3 * J)
     want = pos[st.STRIDE:st.STRIDE + st.WINDOW].reshape(st.WINDOW, -1).mean(0)
     np.testing.assert_allclose(f[1, :3 * J], want, rtol=1e-5)
+    short = st.window_features(pos, vel, window=60)  # --window 1
+    assert short.shape == ((T - 60) // st.STRIDE + 1, 4 * 3 * J)
+    np.testing.assert_allclose(short[1, 3 * J:6 * J], pos[st.STRIDE:st.STRIDE + 60].reshape(60, -1).std(0),
+                               rtol=1e-5)
+
+
+@pytest.mark.parametrize("argv, why", [(["--window", "0.2"], "--window: must be 0.5 to 4 seconds"),
+                                       (["--window", "nan"], "--window: must be 0.5 to 4 seconds"),
+                                       (["--window", "3", "--frames", "250"], "--frames: must be at least 300")])
+def test_the_styles_command_refuses_a_bad_window_in_one_line(argv, why, tmp_path, capsys):
+    from experiments import styles
+
+    assert styles.main(["--weights", str(tmp_path), *argv]) == 2
+    err = capsys.readouterr().err.strip()
+    assert why in err and len(err.splitlines()) == 1
 
 
 def test_the_style_classifier_separates_separable_styles():
