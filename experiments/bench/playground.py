@@ -173,6 +173,7 @@ def _run(crowd: int, seconds: float, presses: int, page: bool, threads: int = 0,
             "responsive_press_to_respond_ms_median": _ms(np.nanmedian, [r for r, _ in fast]),
             "responsive_press_to_turn_ms_median": _ms(np.nanmedian, [t for _, t in fast]),
             "responsive_presses": len(fast),
+            "press_to_respond_ms": [None if not np.isfinite(r) else round(1000.0 * r, 1) for r, _ in lat],
             "presses": len(lat), "page": browser is not None}
 
 
