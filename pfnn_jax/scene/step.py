@@ -42,31 +42,32 @@ def _drive_hinges(spec, state):
 
 
 def _interactions_and_ik(spec, state, poses):
-    """Per character: trigger / stage, the clip layer and anchor, the IK rigs. Each
+    """Per character: trigger / stage, the clip layer and anchor, the IK rigs
+    (:func:`_layers`). Only the first ``spec.settings.interacting`` characters (all by
+    default) take interactions; the others keep their poses (:func:`_walking_past`)."""
+    n = poses["gpos"].shape[0]
+    k = n if spec.settings.interacting is None else min(max(spec.settings.interacting, 0), n)
+    if k == n:
+        return _layers(spec, state, poses)
+    rest = _walking_past(spec, state, jax.tree_util.tree_map(lambda x: x[k:], poses), k)
+    if k == 0:
+        return rest
+    head = _layers(spec, state, jax.tree_util.tree_map(lambda x: x[:k], poses))
+    return tuple(jnp.concatenate(ab) for ab in zip(head, rest, strict=True))
+
+
+def _layers(spec, state, poses):
+    """:func:`character_layers` of the first characters, one per row of ``poses``. Each
     character's layers read the shared state and write only their own row, so past
     ``spec.settings.unroll_characters`` they are vmapped over the characters: one copy of
     the program instead of one a character (a crowd of 64 compiles in seconds, not
-    minutes). Only the first ``spec.settings.interacting`` characters (all by default)
-    take interactions; the others keep their poses (:func:`_walking_past`)."""
+    minutes)."""
     n = poses["gpos"].shape[0]
-    k = n if spec.settings.interacting is None else min(max(spec.settings.interacting, 0), n)
-    if k < n:
-        head = jax.tree_util.tree_map(lambda x: x[:k], poses)
-        rest = _walking_past(spec, state, jax.tree_util.tree_map(lambda x: x[k:], poses), k)
-        if k == 0:
-            return rest
-        both = zip(_interactions_and_ik(_all_interacting(spec), state, head), rest, strict=True)
-        return tuple(jnp.concatenate(ab) for ab in both)
     if n > spec.settings.unroll_characters:
         return jax.vmap(lambda c, pose: character_layers(spec, state, c, pose))(jnp.arange(n), poses)
     outs = [character_layers(spec, state, c, jax.tree_util.tree_map(lambda x, c=c: x[c], poses))
             for c in range(n)]
     return tuple(jnp.stack(z) for z in zip(*outs, strict=True))
-
-
-def _all_interacting(spec):
-    """``spec`` with every character it is given able to interact."""
-    return dataclasses.replace(spec, settings=dataclasses.replace(spec.settings, interacting=None))
 
 
 def _walking_past(spec, state, poses, first):
