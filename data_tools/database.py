@@ -396,7 +396,8 @@ def normalisation(X, Y, joint_weights, layout: Layout):
 
     Means are per dimension. Stds are per dimension, then replaced by block means; the X
     joint position and velocity blocks are further divided by (joint weight * 0.1). A
-    style block (not Holden's) is one block, like the gaits.
+    style block and a phase-manifold block (not Holden's) are one block each, like the
+    gaits.
     Works on memory-mapped arrays in chunks (float64 accumulation).
     """
     xm, xs = mean_std(X)
@@ -406,12 +407,14 @@ def normalisation(X, Y, joint_weights, layout: Layout):
     for name, (a, b) in xb.items():
         if a == b:  # no styles
             continue
-        if name in ("traj_pos_x", "traj_pos_z", "traj_dir_x", "traj_dir_z", "gaits", "terrain", "style"):
+        if name in ("traj_pos_x", "traj_pos_z", "traj_dir_x", "traj_dir_z", "gaits", "terrain", "style",
+                    "phase_manifold"):
             xs[a:b] = xs[a:b].mean()
         else:
             xs[a:b] = xs[a:b].mean() / (w * 0.1)
     for _name, (a, b) in yb.items():
-        ys[a:b] = ys[a:b].mean()
+        if a < b:
+            ys[a:b] = ys[a:b].mean()
     # A block with no variation (e.g. terrain heights of flat-only data) would divide by
     # zero: such stds become 1, as AI4Animation does (Holden's data never has this case).
     xs[~(xs > 1e-8)] = 1.0

@@ -10,8 +10,8 @@ bandai-style``); its run folder names the database it trained on, whose rows and
 held-out clips (the run's own split) the measurements use.
 
 1. **Recognisable.** A style classifier (multinomial logistic regression, L2, on 2 s
-   windows (``--window`` seconds) of character-space joint positions and velocities: each coordinate's mean and
-   standard deviation over the window, every 0.5 s) is trained on the windows of the
+   windows (``--window`` seconds) of character-space joint positions and velocities: each
+   coordinate's mean and standard deviation over the window, every 0.5 s) is trained on the windows of the
    training clips; its accuracy on the held-out clips is the yardstick. Then each style
    is asked for in walk_forward and jog_forward rollouts (the controller with foot IK; the
    displayed pose, or with ``--pose raw`` the network's own before foot IK) and the

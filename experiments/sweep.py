@@ -97,13 +97,16 @@ def matching_frame_ms(params, rig, n_in, reps=50):
 
 
 def run_sweep(name, out, seeds=3, preset="smoke", cache=None, extra=(), *, rollouts=True,
-              frames=3000, progress=None, estimate=True, phase_db=None):
+              frames=3000, progress=None, estimate=True, phase_db=None, manifold_db=None):
     """Train and judge every (variant, seed) of sweep ``name`` into ``out``; returns the rows.
     Finished runs (``runs/*/eval.json``) are not redone, so an interrupted sweep continues.
-    ``phase_db``: the database with a learned phase that ``{phase_db}`` in a variant names."""
+    ``phase_db``: the database with a learned phase that ``{phase_db}`` in a variant names;
+    ``manifold_db``: the one that also carries its phase manifold (``train_phase
+    --manifold``), ``{manifold_db}``."""
     if name not in SWEEPS:
         raise InputError(f"unknown sweep {name!r}; available: {', '.join(SWEEPS)}")
-    values = {"phase_db": None if phase_db is None else str(check_phase_db(phase_db))}
+    values = {"phase_db": None if phase_db is None else str(check_phase_db(phase_db)),
+              "manifold_db": None if manifold_db is None else str(check_phase_db(manifold_db, manifold=True))}
     out = Path(out)
     outputs.claim(out, "sweep", recognise=lambda p: (p / "runs").is_dir() or (p / "results.md").is_file())
     with outputs.FolderLock(out, "sweep"):
@@ -111,21 +114,25 @@ def run_sweep(name, out, seeds=3, preset="smoke", cache=None, extra=(), *, rollo
                            estimate, values)
 
 
-def check_phase_db(folder) -> Path:
-    """``folder`` as a database with a learned phase (``train_phase``'s output), or one
-    clear error naming it."""
+def check_phase_db(folder, manifold=False) -> Path:
+    """``folder`` as a database with a learned phase (``train_phase``'s output; with
+    ``manifold``, written with ``--manifold``), or one clear error naming it."""
     folder = Path(folder)
+    flag = "--manifold-db" if manifold else "--phase-db"
     man = folder / "manifest.json"
     if not man.is_file():
-        raise InputError(f"--phase-db {folder}: no manifest.json there (the output of "
+        raise InputError(f"{flag} {folder}: no manifest.json there (the output of "
                          "python -m experiments.train_phase --data DB --out DIR)")
     try:
         source = json.loads(man.read_text()).get("phase_source")
     except (OSError, ValueError) as e:
-        raise InputError(f"--phase-db {man}: unreadable ({e})") from None
+        raise InputError(f"{flag} {man}: unreadable ({e})") from None
     if not source:
-        raise InputError(f"--phase-db {folder}: its manifest has no phase_source, so its phase is "
+        raise InputError(f"{flag} {folder}: its manifest has no phase_source, so its phase is "
                          "the labelled one (write one with python -m experiments.train_phase)")
+    if manifold and not source.get("manifold"):
+        raise InputError(f"{flag} {folder}: its X and Y carry no phase manifold (write it with "
+                         "python -m experiments.train_phase --manifold)")
     return folder
 
 
@@ -417,6 +424,9 @@ def main(argv=None):
     ap.add_argument("--no-rollouts", action="store_true", help="one-step errors only")
     ap.add_argument("--phase-db", default=None,
                     help="a database with a learned phase (experiments.train_phase), for phase_source")
+    ap.add_argument("--manifold-db", default=None,
+                    help="a database with a learned phase and its manifold (experiments.train_phase "
+                         "--manifold), for phase_source")
     a = ap.parse_args(argv)
     if a.seeds < 1:
         ap.error("--seeds must be >= 1")
@@ -429,7 +439,7 @@ def main(argv=None):
         extra += ["--data", a.data]
     return guard("sweep", lambda: run_sweep(a.sweep, a.out, a.seeds, a.preset, a.cache, extra,
                                             rollouts=not a.no_rollouts, frames=a.frames,
-                                            phase_db=a.phase_db))
+                                            phase_db=a.phase_db, manifold_db=a.manifold_db))
 
 
 if __name__ == "__main__":

@@ -156,8 +156,9 @@ def validate(cfg: base.Config) -> list[str]:
 
     if m.formulation not in FORMULATIONS:
         p.append(f"model.formulation {m.formulation!r} must be one of {sorted(FORMULATIONS)}")
-    if m.kind not in ("pfnn", "mlp", "mlp_phase", "mann", "pfnn_film", "matching"):
-        p.append(f"model.kind {m.kind!r} must be pfnn, mlp, mlp_phase, mann, pfnn_film or matching")
+    if m.kind not in ("pfnn", "mlp", "mlp_phase", "mann", "mann_manifold", "pfnn_film", "matching"):
+        p.append(f"model.kind {m.kind!r} must be pfnn, mlp, mlp_phase, mann, mann_manifold, pfnn_film "
+                 "or matching")
     if m.search_every < 1:
         p.append(f"model.search_every {m.search_every} must be at least 1 (frames)")
     if not m.halflife > 0:

@@ -3,7 +3,7 @@
 whose phase is the learned one.
 
     python -m experiments.train_phase --data DB --out DIR [--phases 5] [--window 61]
-        [--steps 20000] [--batch 32] [--lr 1e-4] [--seed 0]
+        [--steps 20000] [--batch 32] [--lr 1e-4] [--seed 0] [--manifold] [--pae FILE]
 
 The PAE's input is each frame's joint velocities in the character's frame (the rows'
 output joint velocities, 3 per joint, every channel standardised over the frames), a
@@ -27,6 +27,14 @@ windows drawn from every clip.
   gating reads it, as in DeepPhase);
 * ``pae.npz`` (the trained parameters and the channels' mean and std), ``loss.png``,
   and the manifest's ``phase_source`` (the command, the channel, the losses, versions).
+
+With ``--manifold``, X and Y also carry the phase manifold (the layout's manifold blocks,
+:mod:`pfnn_jax.body.layout`; ``rig.json``'s ``phase_channels`` is the channel count M):
+X gains each row's frame's manifold (2 M), Y the next frame's manifold (2 M) and each
+channel's phase change to it (M, cycles a frame, wrapped as the dominant one's), with
+their means and stds (Holden's rule: one std a block). ``train_pfnn --model.kind
+mann_manifold`` gates MANN by it, as DeepPhase does. ``--pae FILE`` encodes with the
+``pae.npz`` of an earlier run instead of training one (its window and channel count).
 
 ``python -m experiments.train_pfnn --data DIR`` then trains on the learned phase.
 """
@@ -63,6 +71,9 @@ def parse_args(argv=None):
     ap.add_argument("--batch", type=int, default=32)
     ap.add_argument("--lr", type=float, default=1e-4)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--manifold", action="store_true",
+                    help="also write the phase manifold into X and Y (for model.kind mann_manifold)")
+    ap.add_argument("--pae", default=None, help="a pae.npz of an earlier run: encode with it, train none")
     args = ap.parse_args(argv)
     if args.window < 3 or args.window % 2 == 0:
         raise InputError(f"--window {args.window}: an odd number of frames, at least 3")
@@ -213,6 +224,72 @@ def phase_change(phase, frames_of_clips):
     return out
 
 
+def next_frames(frames_of_clips):
+    """Per frame (in the order of ``frames_of_clips``): the index of the next frame of its
+    run of consecutive frames; a run's last frame is its own next."""
+    out, k = [], 0
+    for frames, _ in frames_of_clips:
+        for s, e in segments(frames):
+            n = e - s
+            out.append(k + np.minimum(np.arange(1, n + 1), n - 1))
+            k += n
+    return np.concatenate(out) if out else np.zeros(0, np.int64)
+
+
+def block_normalisation(A, widths):
+    """(mean per column, std per block) of the columns of ``A`` (N, sum(widths)), blocks
+    of the given widths (Holden's rule; a block with no variation gets std 1)."""
+    A = np.asarray(A, np.float64)
+    mean, std = A.mean(0), A.std(0)
+    a = 0
+    for w in widths:
+        std[a:a + w] = std[a:a + w].mean()
+        a += w
+    std[~(std > 1e-8)] = 1.0
+    return mean.astype(np.float32), std.astype(np.float32)
+
+
+def _write_rows(path, A, extra=None, edit=None, chunk=65_536):
+    """``A``'s rows (each block passed through ``edit(block, rows)``), with the columns
+    ``extra(rows)`` appended, as an .npy file of float32."""
+    width = A.shape[1] + (0 if extra is None else extra(np.arange(1)).shape[1])
+    out = np.lib.format.open_memmap(path, "w+", np.float32, (A.shape[0], width))
+    for a in range(0, len(A), chunk):
+        rows = np.arange(a, min(a + chunk, len(A)))
+        block = np.asarray(A[a:a + chunk], np.float32)
+        if edit is not None:
+            block = edit(block, rows)
+        out[a:a + len(rows), :A.shape[1]] = block
+        if extra is not None:
+            out[a:a + len(rows), A.shape[1]:] = extra(rows)
+    out.flush()
+    del out
+
+
+def load_pae(path, n_channels):
+    """(params, channel mean, channel std) of an earlier run's ``pae.npz``, or one clear
+    error naming it."""
+    import zipfile
+
+    path = Path(path)
+    if not path.is_file():
+        raise MissingInput(f"--pae {path}: no such file (a train_phase output folder's pae.npz)")
+    try:
+        with np.load(path, allow_pickle=False) as d:
+            arrays = {k: d[k] for k in d.files}
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as e:
+        raise InputError(f"--pae {path}: unreadable ({type(e).__name__}: {e})") from None
+    need = {"enc1_w", "enc1_b", "enc2_w", "enc2_b", "dec1_w", "dec1_b", "dec2_w", "dec2_b", "phase_w",
+            "phase_b", "channel_mean", "channel_std"}
+    if need - set(arrays):
+        raise InputError(f"--pae {path}: missing arrays {sorted(need - set(arrays))}")
+    mean, std = arrays.pop("channel_mean"), arrays.pop("channel_std")
+    if arrays["enc1_w"].shape[1] != n_channels or mean.shape != (n_channels,):
+        raise InputError(f"--pae {path}: made for {arrays['enc1_w'].shape[1]} channels, but this database's "
+                         f"joint velocities have {n_channels}")
+    return arrays, mean, std
+
+
 # --- the command ------------------------------------------------------------------------
 
 
@@ -231,18 +308,32 @@ def _run(args):
     if F.shape != (len(X),):
         raise DataError(f"{db / 'F.npy'}: {F.shape[0]} frames for {len(X)} rows")
     man = json.loads((db / "manifest.json").read_text())
-    lay = rig_of_database(db).layout
+    rig = rig_of_database(db)
+    lay = rig.layout
+    if lay.n_phases:
+        raise DataError(f"--data {db}: its rows already carry a phase manifold ({lay.n_phases} channels); "
+                        "give the database it was written from")
     vel = slice(lay.y_joint_vel, lay.y_joint_rot)
     clips = clip_frames(F, ranges)
     velocities = lambda rows: np.asarray(Y[rows, vel], np.float32)  # noqa: E731
+    reused = load_pae(args.pae, lay.y_joint_rot - lay.y_joint_vel) if args.pae else None
+    if reused is not None:
+        params, mean, std = reused
+        args.window, args.phases = int(params["enc1_w"].shape[-1]), int(params["enc2_w"].shape[0])
     raw, centres = padded_sequences(velocities, clips, args.window // 2)
-    mean, std = raw.mean(0), raw.std(0) + 1e-6
+    if reused is None:
+        mean, std = raw.mean(0), raw.std(0) + 1e-6
     seq = (raw - mean) / std
     n_frames = len(centres)
-    print(f"train_phase: {len(ranges)} clips, {n_frames:,} frames of {seq.shape[1]} joint-velocity channels, "
-          f"windows of {args.window}; {args.steps:,} steps of batch {args.batch}", flush=True)
-    params, losses, secs = train(seq, centres, phases=args.phases, window=args.window, steps=args.steps,
-                                 batch=args.batch, lr=args.lr, seed=args.seed)
+    if reused is None:
+        print(f"train_phase: {len(ranges)} clips, {n_frames:,} frames of {seq.shape[1]} joint-velocity "
+              f"channels, windows of {args.window}; {args.steps:,} steps of batch {args.batch}", flush=True)
+        params, losses, secs = train(seq, centres, phases=args.phases, window=args.window, steps=args.steps,
+                                     batch=args.batch, lr=args.lr, seed=args.seed)
+    else:
+        print(f"train_phase: {len(ranges)} clips, {n_frames:,} frames, encoded with {args.pae} "
+              f"({args.phases} channels, windows of {args.window}); no training", flush=True)
+        losses, secs = _earlier_losses(Path(args.pae).parent), 0.0
     code = encode_all(params, seq, centres, args.window)
     channel = int(np.argmax(code["amp"].mean(0)))
     frame_phase = np.mod(code["phase"][:, channel], 1.0)
@@ -253,29 +344,59 @@ def _run(args):
     for (a, b), (frames, _) in zip(ranges, clips, strict=True):
         row_frame[a:b] = k + np.searchsorted(frames, np.asarray(F[a:b]))
         k += len(frames)
-    print(f"train_phase: loss {losses[0]:.4f} -> {losses[-1]:.4f} in {secs:.0f} s; "
-          f"dominant channel {channel} "
+    if reused is None:
+        print(f"train_phase: loss {losses[0]:.4f} -> {losses[-1]:.4f} in {secs:.0f} s", flush=True)
+    print(f"train_phase: dominant channel {channel} "
           f"(mean frequency {code['freq'][:, channel].mean():.2f} Hz)", flush=True)
+    frame_manifold = np.concatenate([code["amp"] * np.sin(2 * np.pi * code["phase"]),
+                                     code["amp"] * np.cos(2 * np.pi * code["phase"])], 1).astype(np.float32)
 
+    if args.manifold:  # per frame: the next frame's manifold and each channel's change to it
+        nxt = next_frames(clips)
+        next_manifold = frame_manifold[nxt]
+        channel_change = np.stack([phase_change(np.mod(code["phase"][:, m], 1.0), clips)
+                                   for m in range(args.phases)], 1).astype(np.float32)
     with outputs.staged(args.out, COMMAND, inputs=[db]) as tmp:
         for name in COPIED:
-            if (db / name).is_file():
+            rewritten = args.manifold and name in ("rig.json", "Xmean.bin", "Xstd.bin")
+            if (db / name).is_file() and not rewritten:
                 shutil.copy2(db / name, tmp / name)
-        try:
-            os.link(db / "X.npy", tmp / "X.npy")
-        except OSError:
-            shutil.copy2(db / "X.npy", tmp / "X.npy")
         col = lay.y_blocks()["dphase"][0]
-        y_out = np.lib.format.open_memmap(tmp / "Y.npy", "w+", np.float32, Y.shape)
-        for a in range(0, len(Y), 65_536):
-            block = np.array(Y[a:a + 65_536], np.float32)
-            block[:, col] = frame_dphase[row_frame[a:a + 65_536]]
-            y_out[a:a + 65_536] = block
-        y_out.flush()
+        x_extra = y_extra = None
+        if args.manifold:
+            x_extra = lambda rows: frame_manifold[row_frame[rows]]  # noqa: E731
+            y_extra = lambda rows: np.concatenate([next_manifold[row_frame[rows]],  # noqa: E731
+                                                   channel_change[row_frame[rows]]], 1)
+            _write_rows(tmp / "X.npy", X, x_extra)
+        else:
+            try:
+                os.link(db / "X.npy", tmp / "X.npy")
+            except OSError:
+                shutil.copy2(db / "X.npy", tmp / "X.npy")
+
+        def y_rows(block, rows):
+            block = np.array(block, np.float32)
+            block[:, col] = frame_dphase[row_frame[rows]]
+            return block
+
+        _write_rows(tmp / "Y.npy", Y, y_extra, edit=y_rows)
         np.save(tmp / "P.npy", frame_phase[row_frame].astype(np.float32))
         ymean, ystd = norm["Ymean"].copy(), norm["Ystd"].copy()
         d = frame_dphase[row_frame]
         ymean[col], ystd[col] = d.mean(), d.std() if d.std() > 1e-8 else 1.0
+        xmean, xstd = norm["Xmean"], norm["Xstd"]
+        if args.manifold:  # Holden's rule for the new blocks: the mean per column, one std a block
+            xm, xs = block_normalisation(frame_manifold[row_frame], [2 * args.phases])
+            xmean, xstd = np.concatenate([xmean, xm]), np.concatenate([xstd, xs])
+            y_new = np.concatenate([next_manifold[row_frame], channel_change[row_frame]], 1)
+            ym, ys = block_normalisation(y_new, [2 * args.phases, args.phases])
+            ymean, ystd = np.concatenate([ymean, ym]), np.concatenate([ystd, ys])
+            xmean.astype("<f4").tofile(tmp / "Xmean.bin")
+            xstd.astype("<f4").tofile(tmp / "Xstd.bin")
+            man_rig = rig.replace(phase_channels=args.phases)
+            man_rig.save(tmp / "rig.json")
+            man["rig"] = man_rig.to_json()
+            man["x_dim"], man["y_dim"] = man_rig.layout.x_dim, man_rig.layout.y_dim
         ymean.astype("<f4").tofile(tmp / "Ymean.bin")
         ystd.astype("<f4").tofile(tmp / "Ystd.bin")
         amp, ph = code["amp"][row_frame], code["phase"][row_frame]
@@ -285,12 +406,16 @@ def _run(args):
                  manifold=np.concatenate([amp * np.sin(2 * np.pi * ph), amp * np.cos(2 * np.pi * ph)], 1)
                  .astype(np.float32))
         np.savez(tmp / "pae.npz", **params, channel_mean=mean, channel_std=std)
-        _plot(losses, tmp / "loss.png")
+        if reused is None:
+            _plot(losses, tmp / "loss.png")
+        elif (Path(args.pae).parent / "loss.png").is_file():  # the earlier run's curve
+            shutil.copy2(Path(args.pae).parent / "loss.png", tmp / "loss.png")
         man["phase_source"] = {
             "kind": "pae", "command": "python -m experiments.train_phase " + " ".join(sys.argv[1:]),
             "source": str(db), "channel": channel, "phases": args.phases, "window": args.window,
             "steps": args.steps, "batch": args.batch, "lr": args.lr, "seed": args.seed,
             "loss_first": losses[0], "loss_last": losses[-1], "seconds": round(secs, 1),
+            "manifold": bool(args.manifold), "pae": args.pae,
             "mean_frequency_hz": [float(f) for f in code["freq"].mean(0)],
             "mean_amplitude": [float(a) for a in code["amp"].mean(0)], **runinfo.collect()}
         atomic.write_json(tmp / "manifest.json", man)
@@ -298,6 +423,15 @@ def _run(args):
           "loss.png)",
           flush=True)
     return 0
+
+
+def _earlier_losses(folder):
+    """[first, last] loss of the train_phase run in ``folder`` (None where unrecorded)."""
+    try:
+        src = json.loads((folder / "manifest.json").read_text()).get("phase_source") or {}
+    except (OSError, ValueError):
+        src = {}
+    return [src.get("loss_first"), src.get("loss_last")]
 
 
 def _plot(losses, path):

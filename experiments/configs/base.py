@@ -33,10 +33,11 @@ class DataConfig:
 
 @dataclasses.dataclass(frozen=True)
 class ModelConfig:
-    # pfnn, or the baselines mlp, mlp_phase, mann (pfnn_jax.models.baselines), or matching
-    # (motion matching, pfnn_jax.models.matching: the training rows searched, no training)
+    # pfnn, or the baselines mlp, mlp_phase, mann, mann_manifold (gated by a learned phase
+    # manifold), pfnn_film (pfnn_jax.models.baselines), or matching (motion matching,
+    # pfnn_jax.models.matching: the training rows searched, no training)
     kind: str = "pfnn"
-    n_experts: int = 4  # mann only
+    n_experts: int = 4  # mann and mann_manifold only
     hidden: int = 512
     n_control: int = 4
     interpolation: str = "cubic"  # cubic (paper), linear or constant (ablations)

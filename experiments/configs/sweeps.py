@@ -3,7 +3,8 @@
 Each sweep is a list of (label, overrides) where overrides are ``--section.field VALUE``
 pairs applied on top of the chosen preset (``--preset smoke|default|paper``). A value
 ``{phase_db}`` is the sweep's ``--phase-db DIR`` (a database with a learned phase, written
-by ``python -m experiments.train_phase``).
+by ``python -m experiments.train_phase``), ``{manifold_db}`` its ``--manifold-db DIR`` (the
+same with the phase manifold in X and Y, ``train_phase --manifold``).
 """
 
 SWEEPS = {
@@ -42,15 +43,20 @@ SWEEPS = {
     # where the phase comes from (issue 43): the contact-labelled phase of the database
     # against the dominant channel of a Periodic Autoencoder (``experiments.train_phase``),
     # for the PFNN and for MANN (whose gating reads the phase as cos / sin); the run-time
-    # phase is advanced by each network's own predicted phase change, as for the label.
+    # phase is advanced by each network's own predicted phase change, as for the label;
+    # and MANN gated by the whole learned manifold, as DeepPhase gates it, the manifold
+    # advanced by the network's own prediction (pfnn_jax.models.pae.advance_manifold).
     # ``python -m experiments.sweep --sweep phase_source --preset bandai
-    #   --phase-db runs/phase/bandai-pae --max-steps 10000``
+    #   --phase-db runs/phase/bandai-pae --manifold-db runs/phase/bandai-pae-manifold
+    #   --max-steps 10000``
     "phase_source": [
         ("PFNN, labelled phase", {}),
         ("PFNN, learned phase (PAE)", {"data.path": "{phase_db}"}),
         ("MANN-4, labelled phase", {"model.kind": "mann", "model.n_experts": "4"}),
         ("MANN-4, learned phase (PAE)", {"model.kind": "mann", "model.n_experts": "4",
                                          "data.path": "{phase_db}"}),
+        ("MANN-4, learned manifold (PAE)", {"model.kind": "mann_manifold", "model.n_experts": "4",
+                                            "data.path": "{manifold_db}"}),
     ],
     # motion matching (pfnn_jax.models.matching) against itself: how often it searches, and
     # how its memory and quality grow with the data. It trains nothing and its seeds are one

@@ -8,9 +8,10 @@ A page sends JSON text messages, each one object with a ``type``:
   [-1, 1] each (x right, y forward, in the camera's frame; its length is the speed, at
   most 1), ``camera`` the camera's horizontal forward direction (non-zero, any length),
   ``run`` / ``strafe`` / ``crouch`` / ``responsive`` in [0, 1] (``responsive`` above 0.5:
-  Holden's responsive mode, the future trajectory bent towards the stick faster); ``style``, for a network trained with
-  styles, the index of one of the hello's ``styles`` (the character blends to it over
-  0.5 s; an index the network does not have is refused); ``fps`` in [1, 60], the frames a
+  Holden's responsive mode, the future trajectory bent towards the stick faster);
+  ``style``, for a network trained with styles, the index of one of the hello's
+  ``styles`` (the character blends to it over 0.5 s; an index the network does not have
+  is refused); ``fps`` in [1, 60], the frames a
   second the page wants (default 60: a page that draws fewer, on a software renderer,
   asks for fewer and the server sends every ``round(60 / fps)``-th). Every field but
   ``type`` may be left out (it keeps its last value).

@@ -28,6 +28,11 @@ names in ``styles``, the order of the style weights at the end of X (the layout'
 block), and in ``style_speeds`` each style's (walk, jog) speed measured from its rows:
 the stick's speeds while that style is asked for. A rig without styles is Holden's layout.
 
+Learned phase channels: a database whose X and Y carry the phase manifold of a Periodic
+Autoencoder's ``phase_channels`` channels (``experiments.train_phase --manifold``), and a
+network trained on it, have the layout's manifold blocks (:mod:`pfnn_jax.body.layout`);
+the controller carries the manifold from frame to frame. 0: none, Holden's layout.
+
 Units: centimetres, per 60 fps frame; quaternions (w, x, y, z); Y up, facing +Z.
 """
 
@@ -92,6 +97,7 @@ class Rig:
     frames: tuple[tuple[float, float, float, float], ...] | None = None
     styles: tuple[str, ...] = ()  # the style block of X, in order (none: Holden's layout)
     style_speeds: tuple[tuple[float, float], ...] | None = None  # (walk, jog) per style
+    phase_channels: int = 0  # learned phase channels in X / Y (the layout's manifold blocks)
 
     def __post_init__(self):
         from pfnn_jax.body.skeleton import Skeleton
@@ -115,6 +121,10 @@ class Rig:
         named = all(isinstance(n, str) and n for n in self.styles)
         if len(set(self.styles)) != len(self.styles) or not named:
             raise RigError(f"rig {self.name!r}: styles must be distinct non-empty names, got {self.styles!r}")
+        if isinstance(self.phase_channels, bool) or not isinstance(self.phase_channels, int) \
+                or self.phase_channels < 0:
+            raise RigError(f"rig {self.name!r}: phase_channels must be a non-negative integer, "
+                           f"got {self.phase_channels!r}")
         if self.style_speeds is not None:
             ok = len(self.style_speeds) == len(self.styles) and all(
                 len(v) == 2 and all(np.isfinite(x) and x > 0 for x in v) for v in self.style_speeds)
@@ -129,7 +139,7 @@ class Rig:
 
     @property
     def layout(self) -> Layout:
-        return Layout(self.n_joints, len(self.styles))
+        return Layout(self.n_joints, len(self.styles), self.phase_channels)
 
     def style_index(self, name: str, where: str = "style") -> int:
         """The column of style ``name`` in the style block; RigError listing the styles."""
@@ -231,7 +241,8 @@ class Rig:
         lay = self.layout
         if (x_dim, y_dim) != (lay.x_dim, lay.y_dim):
             raise RigError(
-                f"{where}: rig {self.name!r} ({self.n_joints} joints, {len(self.styles)} styles) "
+                f"{where}: rig {self.name!r} ({self.n_joints} joints, {len(self.styles)} styles"
+                + (f", {self.phase_channels} phase channels" if self.phase_channels else "") + ") "
                 f"needs X {lay.x_dim} / "
                 f"Y {lay.y_dim}, but the network has X {x_dim} / Y {y_dim}"
             )
@@ -270,6 +281,10 @@ class Rig:
                 if not isinstance(kw["styles"], list):
                     raise RigError(f"{where}: 'styles' must be a list of names")
                 kw["styles"] = tuple(str(n) for n in kw["styles"])
+            if "phase_channels" in kw:
+                v = kw["phase_channels"]
+                if isinstance(v, bool) or not isinstance(v, int):
+                    raise RigError(f"{where}: 'phase_channels' must be a whole number, got {v!r}")
             if kw.get("style_speeds") is not None:
                 kw["style_speeds"] = tuple(tuple(float(x) for x in v) for v in kw["style_speeds"])
             for f in PROPORTIONS:

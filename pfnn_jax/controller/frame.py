@@ -14,7 +14,7 @@ from pfnn_jax.controller.spec import LENGTH, NOW, Control, ControllerSpec, Contr
 from pfnn_jax.geometry import components, quat
 from pfnn_jax.geometry.terrain import Heightmap
 from pfnn_jax.geometry.vec import rotate_cs_xz, rotate_yaw, rotate_yaw_xz, unit, yaw_difference, yaw_of
-from pfnn_jax.models import baselines, network
+from pfnn_jax.models import baselines, network, pae
 from pfnn_jax.solvers import foot_ik
 
 WIDTH = 25.0  # side terrain probes, cm
@@ -76,6 +76,14 @@ def _speeds(rig, style):
     return blended[0], blended[1]
 
 
+def _manifold_in(spec: ControllerSpec, state: ControllerState):
+    """X's phase-manifold block: the state's manifold (empty without learned phase
+    channels, and for motion matching, whose query has none)."""
+    if not spec.rig.layout.n_phases or spec.kind == "matching":
+        return jnp.zeros((0,), jnp.float32)
+    return state.model["manifold"]
+
+
 def network_output(spec: ControllerSpec, x, ph):
     """Y (denormalised) for X at phase ``ph``: any model kind evaluated exactly
     (:func:`pfnn_jax.models.baselines.forward`), or a PFNN through Holden's precomputed
@@ -112,15 +120,24 @@ def _style_blended_output(spec: ControllerSpec, x, ph):
 
 
 def model_output(spec: ControllerSpec, x, state: ControllerState, target_vel):
-    """(Y denormalised, the model's new state): the network's output at the state's phase,
-    or motion matching's row (:mod:`pfnn_jax.models.matching`, which also searches when
-    the stick's target velocity ``target_vel`` jumped from the state's this frame)."""
+    """(Y denormalised, the model's new state): the network's output at the state's phase
+    (with learned phase channels, the state's manifold advanced by the network's
+    prediction, :func:`pfnn_jax.models.pae.advance_manifold`), or motion matching's row
+    (:mod:`pfnn_jax.models.matching`, which also searches when the stick's target
+    velocity ``target_vel`` jumped from the state's this frame)."""
     if spec.kind == "matching":
         from pfnn_jax.models import matching
 
         jump = jnp.linalg.norm(target_vel - state.target_vel) > spec.params["force_threshold"]
         return matching.output(spec.params, x, state.model, spec.rig, force=jump)
-    return network_output(spec, x, state.phase), state.model
+    y = network_output(spec, x, state.phase)
+    lay = spec.rig.layout
+    if not lay.n_phases:
+        return y, state.model
+    m = lay.n_phases  # the learned phase manifold, moved on by the network's prediction
+    nxt = pae.advance_manifold(state.model["manifold"], y[lay.y_manifold:lay.y_manifold + 2 * m],
+                               y[lay.y_phase_change:lay.y_phase_change + m])
+    return y, {**state.model, "manifold": nxt}
 
 
 def step(spec: ControllerSpec, state: ControllerState, control: Control, terrain: Heightmap):
@@ -223,7 +240,7 @@ def step(spec: ControllerSpec, state: ControllerState, control: Control, terrain
         h_l = probe_h[n_fut + n_idx:] - root_h
         x = jnp.concatenate([traj_x_cs, traj_z_cs, dir_x_cs, dir_z_cs,
                              gait_in.reshape(-1), joint_pos_cs.reshape(-1), joint_vel_cs.reshape(-1),
-                             h_r, h_c, h_l, style])
+                             h_r, h_c, h_l, style, _manifold_in(spec, state)])
     with jax.named_scope("6_network"):
         y_out, model_state = model_output(spec, x, state, target_vel)  # Y, denormalised
 
@@ -231,7 +248,7 @@ def step(spec: ControllerSpec, state: ControllerState, control: Control, terrain
     with jax.named_scope("7_pose"):
         ypos = y_out[lay.y_joint_pos:lay.y_joint_vel].reshape(J, 3)
         yvel = y_out[lay.y_joint_vel:lay.y_joint_rot].reshape(J, 3)
-        yrot = y_out[lay.y_joint_rot:lay.y_dim].reshape(J, 3)
+        yrot = y_out[lay.y_joint_rot:lay.y_joint_rot + 3 * J].reshape(J, 3)
         contacts = y_out[lay.y_contacts:lay.y_contacts + N_CONTACTS]
         pos = rotate_yaw(root_yaw, ypos) + root_pos
         vel = rotate_yaw(root_yaw, yvel)

@@ -117,7 +117,7 @@ def make_spec(params, norm, mode="cubic", *, rig: Rig, use_foot_ik=True,
     if style_blend == "outputs" and mode != "cubic":
         raise ValueError(f"controller: style_blend outputs evaluates the network exactly (mode cubic), "
                          f"not mode {mode!r}")
-    if gating_idx is None and kind in ("mann", "pfnn_film"):
+    if gating_idx is None and kind in ("mann", "mann_manifold", "pfnn_film"):
         from pfnn_jax.models import baselines
 
         gating_idx = baselines.condition_indices(kind, rig)
@@ -147,8 +147,10 @@ class ControllerState:
     strafe (), crouch (), phase () radians, joint_pos (J, 3), joint_vel (J, 3) world,
     joint_rot (J, 4) global rotations, foot: the foot-lock state (:class:`FootIKState`),
     style (S,) the style weights the network is given (S = 0 without styles), model: the
-    model's own state (``{}`` for a network; motion matching's row playing and its
-    transition offset, :func:`pfnn_jax.models.matching.initial_state`).
+    model's own state (``{}`` for a network; ``{"manifold": (2 M,)}`` for a network whose
+    layout has M learned phase channels, the phase manifold it is given, advanced each
+    frame by its own prediction; motion matching's row playing and its transition
+    offset, :func:`pfnn_jax.models.matching.initial_state`).
     """
 
     traj_x: jax.Array
@@ -264,6 +266,9 @@ def _initial_model_state(spec):
         from pfnn_jax.models import matching
 
         return matching.initial_state(spec.rig)
+    lay = spec.rig.layout
+    if lay.n_phases:  # the data's mean manifold (Xmean's block) until the network moves it
+        return {"manifold": spec.xmean[lay.x_manifold:lay.x_manifold + 2 * lay.n_phases]}
     return {}
 
 

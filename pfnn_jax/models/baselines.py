@@ -12,6 +12,13 @@
   The gating input is the current trajectory sample's gait vector, the velocities of the
   four foot joints and the phase as (cos, sin), a choice of ours for Holden's input
   layout (MANN's own gating input was foot velocities, actions and speed);
+* ``mann_manifold``: the same mixture of experts gated by the learned phase manifold
+  alone, as DeepPhase gates its network (Starke, Mason and Komura 2022): the gating
+  input is X's phase-manifold block (2 M values of a Periodic Autoencoder's M channels,
+  :mod:`pfnn_jax.body.layout`), no gaits, foot velocities or phase angle; the network
+  predicts the next frame's manifold, which the controller carries
+  (:func:`pfnn_jax.models.pae.advance_manifold`). It needs a database with the
+  manifold (``experiments.train_phase --manifold``);
 * ``pfnn_film``: the PFNN with the style entering by feature-wise linear modulation
   (FiLM, as in Mason, Starke and Komura 2022, "Real-Time Style Modelling of Human
   Locomotion via Feature-Wise Transformations and Local Motion Phases") instead of as
@@ -38,7 +45,7 @@ import jax.numpy as jnp
 from pfnn_jax.models import dropout, network
 from pfnn_jax.models import phase as phase_lib
 
-KINDS = ("pfnn", "mlp", "mlp_phase", "mann", "pfnn_film")
+KINDS = ("pfnn", "mlp", "mlp_phase", "mann", "mann_manifold", "pfnn_film")
 
 
 def gating_indices(rig):
@@ -52,6 +59,13 @@ def gating_indices(rig):
     return tuple(gaits + vel)
 
 
+def manifold_indices(rig):
+    """Input columns of the phase-manifold block in ``rig``'s layout (empty without
+    learned phase channels)."""
+    lay = rig.layout
+    return tuple(range(lay.x_manifold, lay.x_manifold + 2 * lay.n_phases))
+
+
 def style_indices(rig):
     """Input columns of the style block in ``rig``'s layout (empty without styles)."""
     lay = rig.layout
@@ -60,9 +74,16 @@ def style_indices(rig):
 
 def condition_indices(kind, rig):
     """The input columns a ``kind`` reads apart from its main input: MANN's gating
-    columns, the FiLM variant's style columns; None for the others."""
+    columns, the manifold-gated MANN's manifold columns, the FiLM variant's style
+    columns; None for the others."""
     if kind == "mann":
         return gating_indices(rig)
+    if kind == "mann_manifold":
+        idx = manifold_indices(rig)
+        if not idx:
+            raise ValueError(f"mann_manifold: rig {rig.name!r} has no learned phase channels (a database "
+                             "written by experiments.train_phase --manifold has them)")
+        return idx
     if kind == "pfnn_film":
         idx = style_indices(rig)
         if not idx:
@@ -74,8 +95,9 @@ def condition_indices(kind, rig):
 
 def init(kind, key, layer_sizes, n_control=4, n_experts=4, gating_hidden=32, n_gating_in=None):
     """Parameters of a network ``kind`` (see the module docstring). MANN needs
-    ``n_gating_in``, the number of its gating columns (``len(gating_indices(rig))``);
-    ``pfnn_film`` the number of styles there."""
+    ``n_gating_in``, the number of its gating columns (``len(gating_indices(rig))``;
+    ``mann_manifold``: ``len(manifold_indices(rig))``); ``pfnn_film`` the number of
+    styles there."""
     if kind == "pfnn":
         return network.init_pfnn(key, layer_sizes, n_control)
     if kind == "pfnn_film":
@@ -91,12 +113,12 @@ def init(kind, key, layer_sizes, n_control=4, n_experts=4, gating_hidden=32, n_g
         if kind == "mlp_phase":
             sizes[0] += 2
         return network.init_pfnn(key, tuple(sizes), n_control=1)
-    if kind == "mann":
+    if kind in ("mann", "mann_manifold"):
         k1, k2 = jax.random.split(key)
         params = network.init_pfnn(k1, layer_sizes, n_control=n_experts)
         if n_gating_in is None:
             raise ValueError("baselines.init: MANN needs n_gating_in (len(gating_indices(rig)))")
-        g_in = n_gating_in + 2
+        g_in = n_gating_in + (2 if kind == "mann" else 0)  # the phase's (cos, sin): labelled MANN only
         gsizes = (g_in, gating_hidden, gating_hidden, n_experts)
         keys = jax.random.split(k2, 3)
         for i, (a, b) in enumerate(zip(gsizes[:-1], gsizes[1:], strict=True)):
@@ -111,10 +133,14 @@ def _phase_features(phase):
     return jnp.stack([jnp.cos(phase), jnp.sin(phase)], axis=-1)
 
 
-def gating(params, x, phase, *, idx, dropout_key=None, keep_prob=0.7, dropout_rng="threefry"):
+def gating(params, x, phase, *, idx, dropout_key=None, keep_prob=0.7, dropout_rng="threefry",
+           phase_features=True):
     """MANN gating weights (B, K), softmax over experts; ``idx``: the gating columns of x
-    (:func:`gating_indices` of the data's rig)."""
-    g = jnp.concatenate([x[:, jnp.asarray(idx)], _phase_features(phase)], -1)
+    (:func:`gating_indices` of the data's rig); ``phase_features``: the phase's (cos, sin)
+    appended (off for ``mann_manifold``, whose columns are the manifold)."""
+    g = x[:, jnp.asarray(idx)]
+    if phase_features:
+        g = jnp.concatenate([g, _phase_features(phase)], -1)
     keys = jax.random.split(dropout_key, 3) if dropout_key is not None else None
     for i in range(3):
         if keys is not None:
@@ -169,12 +195,12 @@ def forward(kind, params, x, phase, *, dropout_key=None, keep_prob=0.7, interpol
     if kind == "mlp_phase":
         xp = jnp.concatenate([x, _phase_features(phase)], -1)
         return network.pfnn_forward(params, xp, zero, interpolation="constant", **drop)
-    if kind == "mann":
+    if kind in ("mann", "mann_manifold"):
         if gating_idx is None:
-            raise ValueError("baselines.forward: MANN needs gating_idx (gating_indices(rig))")
+            raise ValueError("baselines.forward: MANN needs gating_idx (condition_indices(kind, rig))")
         kg, kn = jax.random.split(dropout_key) if dropout_key is not None else (None, None)
         omega = gating(params, x, phase, dropout_key=kg, keep_prob=keep_prob, idx=gating_idx,
-                       dropout_rng=dropout_rng)
+                       dropout_rng=dropout_rng, phase_features=kind == "mann")
         expert = {k: v for k, v in params.items() if k[0] in "Wb"}
         return network.blend_forward(expert, x, omega, dropout_key=kn, keep_prob=keep_prob,
                                      dropout_rng=dropout_rng)

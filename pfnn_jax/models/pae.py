@@ -132,3 +132,31 @@ def manifold(phase, amp):
     """DeepPhase's phase manifold (..., 2M): ``amp sin(2 pi phase)`` then ``amp cos(2 pi
     phase)`` for each curve."""
     return jnp.concatenate([amp * jnp.sin(TWO_PI * phase), amp * jnp.cos(TWO_PI * phase)], axis=-1)
+
+
+def advance_manifold(current, predicted, change, mix: float = 0.5):
+    """The phase manifold (..., 2M) of the next frame at run time, from the ``current``
+    one (..., 2M), the network's ``predicted`` manifold of the next frame (..., 2M) and
+    its predicted phase ``change`` of each channel (..., M, cycles a frame).
+
+    DeepPhase's run-time update, as we read it: each channel's current vector turned on
+    by its predicted change, and the predicted vector, are mixed ``mix`` of the way
+    towards the prediction as unit directions, renormalised, and given the predicted
+    vector's length (the amplitude). Turning the current vector keeps the phase moving
+    on when the prediction is poor; the prediction keeps it from drifting off the data.
+    A channel with no current amplitude takes the predicted vector as it is.
+    Layout: each channel's ``amp sin 2 pi phase``, then each one's ``amp cos 2 pi
+    phase`` (:func:`manifold`)."""
+    m = change.shape[-1]
+    s, c = current[..., :m], current[..., m:]
+    d = TWO_PI * change
+    cd, sd = jnp.cos(d), jnp.sin(d)
+    s1, c1 = s * cd + c * sd, c * cd - s * sd  # sin / cos of (phase + change), times amp
+    n1 = jnp.sqrt(s1 * s1 + c1 * c1)
+    ps, pc = predicted[..., :m], predicted[..., m:]
+    amp = jnp.sqrt(ps * ps + pc * pc)
+    u = 1.0 - mix
+    ms = u * s1 / jnp.maximum(n1, _EPS) + mix * ps / jnp.maximum(amp, _EPS)
+    mc = u * c1 / jnp.maximum(n1, _EPS) + mix * pc / jnp.maximum(amp, _EPS)
+    n = jnp.maximum(jnp.sqrt(ms * ms + mc * mc), _EPS)
+    return jnp.concatenate([amp * ms / n, amp * mc / n], axis=-1)

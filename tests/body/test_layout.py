@@ -23,6 +23,26 @@ def test_layout_sizes():
         Layout.from_dims(343, 311)
 
 
+def test_the_phase_manifold_blocks_close_x_and_y():
+    """M learned phase channels: 2 M manifold columns after the style block in X; in Y the
+    next frame's 2 M manifold then M phase changes after the rotations; the rest unchanged."""
+    plain, lay = Layout(21, 7), Layout(21, 7, 5)
+    assert lay.x_dim == plain.x_dim + 10 and lay.y_dim == plain.y_dim + 15
+    assert lay.x_blocks()["phase_manifold"] == (plain.x_dim, plain.x_dim + 10)
+    assert lay.x_manifold == plain.x_dim
+    assert lay.y_manifold == plain.y_dim and lay.y_phase_change == plain.y_dim + 10
+    assert {k: v for k, v in lay.x_blocks().items() if k != "phase_manifold"} == {
+        k: v for k, v in plain.x_blocks().items() if k != "phase_manifold"}
+    for blocks, dim in ((lay.x_blocks(), lay.x_dim), (lay.y_blocks(), lay.y_dim)):
+        edges = [b for ab in blocks.values() for b in ab]
+        assert edges[0] == 0 and edges[-1] == dim and edges[1:-1:2] == edges[2:-1:2]
+    assert Layout.from_dims(lay.x_dim, lay.y_dim, n_styles=7, n_phases=5) == lay
+    with pytest.raises(ValueError, match="2 x 5 phase channels"):
+        Layout.from_dims(plain.x_dim, plain.y_dim, n_styles=7, n_phases=5)
+    with pytest.raises(ValueError, match="n_phases must be a non-negative integer"):
+        Layout(21, 0, -1)
+
+
 def test_layout_offsets_agree_with_the_numpy_reference_and_features():
     """The layout's offsets against the same numbers written independently (Holden's
     C++ arithmetic, as reference.py spells it out) for several joint counts."""

@@ -59,6 +59,18 @@ def test_rig_json_round_trip_and_errors(tmp_path):
         Rig.load(tmp_path / "broken.json")
     with pytest.raises(RigError, match="walk_speed must be a finite positive"):
         r.replace(walk_speed=float("nan"))
+    # learned phase channels: saved, read back, in the layout; a rig.json written before the
+    # field existed reads as none
+    q = r.replace(phase_channels=5)
+    assert Rig.load(q.save(tmp_path / "q.json")) == q and q.layout.n_phases == 5
+    old = {k: v for k, v in d.items() if k != "phase_channels"}
+    assert Rig.from_json(old, "old.json").phase_channels == 0
+    with pytest.raises(RigError, match="phase_channels must be a non-negative integer"):
+        r.replace(phase_channels=-1)
+    with pytest.raises(RigError, match="x.json: 'phase_channels' must be a whole number"):
+        Rig.from_json({**d, "phase_channels": 2.5}, "x.json")
+    with pytest.raises(RigError, match="5 phase channels.*needs X"):
+        q.check_dims(r.layout.x_dim, r.layout.y_dim, "net")
 
 
 def measure_free_lafan_rig():

@@ -54,7 +54,8 @@ def test_protocol_takes_the_documented_messages():
     ('{"type": "switch", "model": -1}', "index in [0, 64)"),
     ('{"type": "switch", "model": true}', "index"), ('{"type": "switch", "terrain": 1.5}', "index"),
     ('{"type": "switch", "model": 0, "rig": 1}', "a model and / or a terrain"),
-    ('{"type": "input", "responsive": 2}', "[0, 1]"), ('{"type": "input", "fps": 0}', "[1, 60]"), ('{"type": "input", "fps": 61}', "[1, 60]"),
+    ('{"type": "input", "responsive": 2}', "[0, 1]"), ('{"type": "input", "fps": 0}', "[1, 60]"),
+    ('{"type": "input", "fps": 61}', "[1, 60]"),
 ])
 def test_protocol_refuses_everything_else(text, why):
     with pytest.raises(protocol.ProtocolError, match=__import__("re").escape(why)):

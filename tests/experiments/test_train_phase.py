@@ -93,3 +93,98 @@ def test_errors_are_one_line_and_exit_2(learned, tmp_path, capsys):
     assert not (tmp_path / "o").exists()
     lay = Layout(31)
     assert lay.y_blocks()["dphase"] == (3, 4)  # the column the command rewrites, in Holden's layout
+
+
+@pytest.fixture(scope="module")
+def with_manifold(learned, tmp_path_factory):
+    """The same database written again with the phase manifold in X and Y, encoded with
+    the first run's trained PAE (``--pae``: no second training)."""
+    db, out = learned
+    out2 = tmp_path_factory.mktemp("manifold") / "db"
+    assert train_phase.main(["--data", str(db), "--out", str(out2), "--manifold",
+                             "--pae", str(out / "pae.npz")]) == 0
+    return db, out, out2
+
+
+def test_the_manifold_database_appends_this_frame_and_the_next_frames_manifold(with_manifold):
+    db, out, mdb = with_manifold
+    X0, Y0, _, norm0, ranges, _, _ = trainer.load_database(out)
+    X, Y, P, norm, ranges2, _, _ = trainer.load_database(mdb)
+    rig = trainer.rig_of_database(mdb)
+    lay, m = rig.layout, 3
+    assert rig.phase_channels == m and ranges2 == ranges
+    assert X.shape == (len(X0), X0.shape[1] + 2 * m) and Y.shape == (len(Y0), Y0.shape[1] + 3 * m)
+    # the rows are the learned-phase database's, then the new blocks
+    assert np.array_equal(X[:, :X0.shape[1]], X0) and np.array_equal(Y[:, :Y0.shape[1]], Y0)
+    np.testing.assert_array_equal(np.load(mdb / "P.npy"), np.load(out / "P.npy"))
+    ph = np.load(out / "phase.npz")
+    np.testing.assert_allclose(X[:, lay.x_manifold:], ph["manifold"], atol=1e-6)
+    # Y: the next frame's manifold and each channel's wrapped phase change to it
+    F = np.load(mdb / "F.npy")
+    a, b = ranges[0]
+    r = np.flatnonzero(np.diff(F[a:b]) == 1) + a  # rows whose next row is the next frame
+    np.testing.assert_allclose(Y[r, lay.y_manifold:lay.y_phase_change], X[r + 1, lay.x_manifold:], atol=1e-6)
+    want = np.mod(ph["phase"][r + 1] - ph["phase"][r] + 0.5, 1.0) - 0.5
+    np.testing.assert_allclose(Y[r, lay.y_phase_change:], want, atol=1e-5)
+    # normalisation: the old columns as they were; the new blocks by Holden's rule
+    np.testing.assert_array_equal(norm["Xmean"][:X0.shape[1]], norm0["Xmean"])
+    np.testing.assert_array_equal(norm["Ystd"][:Y0.shape[1]], norm0["Ystd"])
+    xs = norm["Xstd"][lay.x_manifold:]
+    assert np.ptp(xs) == 0 and xs[0] == pytest.approx(float(X[:, lay.x_manifold:].std(0).mean()), rel=1e-4)
+    np.testing.assert_allclose(norm["Xmean"][lay.x_manifold:], X[:, lay.x_manifold:].mean(0), atol=1e-5)
+    assert np.ptp(norm["Ystd"][lay.y_manifold:lay.y_phase_change]) == 0
+    assert np.ptp(norm["Ystd"][lay.y_phase_change:]) == 0
+    man = json.loads((mdb / "manifest.json").read_text())
+    assert man["phase_source"]["manifold"] and man["x_dim"] == X.shape[1] and man["y_dim"] == Y.shape[1]
+    assert man["phase_source"]["pae"].endswith("pae.npz")
+    # a database that already carries a manifold is not given a second one
+    assert train_phase.main(["--data", str(mdb), "--out", str(mdb.parent / "twice"), "--manifold",
+                             "--pae", str(out / "pae.npz")]) == 2
+    assert not (mdb.parent / "twice").exists()
+
+
+def test_mann_gated_by_the_manifold_trains_and_carries_it_at_run_time(with_manifold, tmp_path, capsys):
+    import jax
+    import jax.numpy as jnp
+
+    from pfnn_jax import controller
+    from pfnn_jax.geometry.terrain import Heightmap
+    from pfnn_jax.models import baselines
+
+    db, _, mdb = with_manifold
+    run = tmp_path / "run"
+    res = train_pfnn.main([*SMALL, "--data", str(mdb), "--out", str(run), "--max-steps", "50",
+                           "--model.kind", "mann_manifold"])
+    assert res["steps"] == 50 and res["valid_end"] < res["valid_start"]
+    params = res["params"]
+    assert params["G0"].shape[1] == 6  # the gating reads the 2 x 3 manifold values, nothing else
+    rig = trainer.rig_of_database(mdb)
+    norm = trainer.load_database(mdb)[3]
+    spec = controller.make_spec(params, norm, rig=rig, kind="mann_manifold")
+    assert spec.gating_idx == baselines.manifold_indices(rig)
+    terrain = Heightmap.flat()
+    st = controller.initial_state(spec, terrain=terrain)
+    lay = rig.layout
+    np.testing.assert_array_equal(st.model["manifold"], norm["Xmean"][lay.x_manifold:])
+    ctrl = controller.Control.make(move=(0.0, 1.0))
+    controls = jax.tree_util.tree_map(lambda v: jnp.broadcast_to(v, (240, *jnp.shape(v))), ctrl)
+    end, poses = jax.jit(controller.rollout)(spec, st, controls, terrain)
+    assert np.all(np.isfinite(poses["gpos"])) and np.all(np.isfinite(end.model["manifold"]))
+    assert not np.allclose(end.model["manifold"], st.model["manifold"])  # the network moved it on
+    # the network reads the carried manifold: another one gives another pose
+    other = dataclasses_replace(st, model={"manifold": -st.model["manifold"] + 1.0})
+    p1 = controller.step(spec, st, ctrl, terrain)[1]["gpos"]
+    p2 = controller.step(spec, other, ctrl, terrain)[1]["gpos"]
+    assert not np.allclose(p1, p2)
+    # the kind on a database without the manifold: one line naming the command, exit 2
+    capsys.readouterr()
+    assert train_pfnn.cli([*SMALL, "--data", str(db), "--out", str(tmp_path / "r2"), "--max-steps", "50",
+                           "--model.kind", "mann_manifold"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "train_phase --manifold" in err[0], err
+
+
+def dataclasses_replace(obj, **kw):
+    import dataclasses
+
+    return dataclasses.replace(obj, **kw)

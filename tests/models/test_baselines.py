@@ -8,7 +8,8 @@ from pfnn_jax.models import baselines, network
 
 GATING = baselines.gating_indices(CMU31)  # Holden's layout, 342 inputs
 STYLE_COLS = (339, 340, 341)  # three columns standing in for a style block (FiLM tests)
-CONDITION = {"mann": GATING, "pfnn_film": STYLE_COLS}
+MANIFOLD_COLS = tuple(range(332, 342))  # ten columns standing in for a 5-channel manifold
+CONDITION = {"mann": GATING, "pfnn_film": STYLE_COLS, "mann_manifold": MANIFOLD_COLS}
 
 
 def test_mann_equals_explicit_blended_expert_weights():
@@ -63,6 +64,31 @@ def test_gating_indices_point_at_gaits_and_foot_velocities():
     idx = baselines.gating_indices(CMU31)
     assert idx[:6] == (54, 66, 78, 90, 102, 114)  # gait g of trajectory sample 6 (now)
     assert idx[6] == 120 + 93 + 3 * 4  # LeftFoot velocity x
+
+
+def test_manifold_gated_mann_reads_the_manifold_and_not_the_phase():
+    p = baselines.init("mann_manifold", jax.random.PRNGKey(8), (342, 8, 8, 5), n_experts=4,
+                       n_gating_in=len(MANIFOLD_COLS))
+    assert p["G0"].shape == (32, 10)  # the manifold alone: no (cos, sin) of the phase
+    x = jax.random.normal(jax.random.PRNGKey(9), (3, 342))
+    f = lambda x, ph: baselines.forward("mann_manifold", p, x, ph, gating_idx=MANIFOLD_COLS)  # noqa: E731
+    np.testing.assert_array_equal(f(x, jnp.zeros(3)), f(x, jnp.array([1.0, 2.0, 3.0])))
+    omega = baselines.gating(p, x, None, idx=MANIFOLD_COLS, phase_features=False)
+    other = x.at[:, 332:].set(-x[:, 332:])
+    assert not np.allclose(omega, baselines.gating(p, other, None, idx=MANIFOLD_COLS, phase_features=False))
+    # a change outside the manifold changes the experts' input, never the gating weights
+    np.testing.assert_allclose(omega, baselines.gating(p, x.at[:, :300].set(0.0), None, idx=MANIFOLD_COLS,
+                                                       phase_features=False))
+
+
+def test_manifold_columns_come_from_the_rig():
+    rig = CMU31.replace(phase_channels=5)
+    idx = baselines.manifold_indices(rig)
+    assert idx == tuple(range(342, 352)) and rig.layout.x_dim == 352
+    assert baselines.condition_indices("mann_manifold", rig) == idx
+    assert baselines.manifold_indices(CMU31) == ()
+    with pytest.raises(ValueError, match="no learned phase channels.*train_phase --manifold"):
+        baselines.condition_indices("mann_manifold", CMU31)
 
 
 def test_mann_without_its_gating_columns_is_refused():

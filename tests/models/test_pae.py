@@ -127,3 +127,42 @@ def test_a_trained_pae_recovers_the_frequency_and_the_phase_advance_of_sinusoids
     code = pae.encode(params, jnp.asarray(np.stack([seq[:, k:k + frames] for k in range(0, 300, 5)])), FPS)
     advance = np.diff(np.unwrap(2 * np.pi * np.asarray(code["phase"][:, 0]))) / (2 * np.pi)
     assert np.abs(advance - 1.5 * 5 / FPS).max() < 0.01, advance
+
+
+def _advance_reference(current, predicted, change, mix=0.5):
+    """advance_manifold written out channel by channel in float64 with angles."""
+    m = len(change)
+    out = np.zeros(2 * m)
+    for k in range(m):
+        a0 = np.hypot(current[k], current[m + k])
+        th = np.arctan2(current[k], current[m + k]) + 2 * np.pi * change[k]  # (sin, cos) order
+        amp = np.hypot(predicted[k], predicted[m + k])
+        u = np.array([np.sin(th), np.cos(th)]) if a0 > 0 else np.zeros(2)
+        v = np.array([predicted[k], predicted[m + k]]) / amp
+        w = (1 - mix) * u + mix * v
+        w = w / np.linalg.norm(w)
+        out[k], out[m + k] = amp * w
+    return out
+
+
+def test_advance_manifold_against_angles_and_its_limits():
+    rng = np.random.default_rng(0)
+    cur, pred = rng.normal(size=(4, 6)), rng.normal(size=(4, 6))
+    change = rng.uniform(-0.2, 0.2, size=(4, 3))
+    got = np.asarray(jax.jit(pae.advance_manifold)(cur, pred, change))
+    for i in range(4):
+        np.testing.assert_allclose(got[i], _advance_reference(cur[i], pred[i], change[i]), atol=1e-5)
+    # a prediction that agrees with the turned vector is kept exactly (amplitude included)
+    ph, amp = rng.uniform(0, 1, 3), rng.uniform(0.5, 2, 3)
+    d = np.array([0.02, -0.01, 0.05])
+    now, nxt = pae.manifold(ph, amp), pae.manifold(ph + d, 1.3 * amp)
+    np.testing.assert_allclose(pae.advance_manifold(now, nxt, d), nxt, atol=1e-5)
+    # mix 0 follows the turned vector at the predicted amplitude, mix 1 the prediction
+    np.testing.assert_allclose(pae.advance_manifold(now, pae.manifold(ph + 0.3, amp), d, mix=0.0),
+                               pae.manifold(ph + d, amp), atol=1e-5)
+    np.testing.assert_allclose(pae.advance_manifold(now, pae.manifold(ph + 0.3, amp), d, mix=1.0),
+                               pae.manifold(ph + 0.3, amp), atol=1e-5)
+    # no current amplitude: the prediction as it is; no predicted amplitude: zero, never NaN
+    z = np.zeros(6)
+    np.testing.assert_allclose(pae.advance_manifold(z, pred[0], change[0]), pred[0], atol=1e-5)
+    np.testing.assert_array_equal(pae.advance_manifold(cur[0], z, change[0]), z)

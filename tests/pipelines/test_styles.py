@@ -327,7 +327,8 @@ def test_character_space_and_windows_of_the_style_measurement():
 
 @pytest.mark.parametrize("argv, why", [(["--window", "0.2"], "--window: must be 0.5 to 4 seconds"),
                                        (["--window", "nan"], "--window: must be 0.5 to 4 seconds"),
-                                       (["--window", "3", "--frames", "250"], "--frames: must be at least 300")])
+                                       (["--window", "3", "--frames", "250"],
+                                        "--frames: must be at least 300")])
 def test_the_styles_command_refuses_a_bad_window_in_one_line(argv, why, tmp_path, capsys):
     from experiments import styles
 

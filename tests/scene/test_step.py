@@ -86,7 +86,8 @@ def test_only_the_first_characters_interact(standing):
 
     def frames(interactions, **settings):
         spec, ost = scene.make_scene(standing, terr, boxes, interactions,
-                                     settings=scene.SceneSettings(unroll_characters=0, layer_tiers=(), **settings))
+                                     settings=scene.SceneSettings(unroll_characters=0, layer_tiers=(),
+                                                                  **settings))
         return jax.device_get(jax.jit(scene.rollout)(spec, scene.initial_state(spec, ost, starts), ctrl)[1])
 
     both = [it, sit_like("seat2")]
