@@ -53,7 +53,7 @@ def one_step_errors(cfg, params, norm, rig, data, batch=4096):
     matching: the nearest row's Y, on every 8th held-out row."""
     X, Y, Pr, norm_db, valid_idx = data
     m = cfg["model"]
-    gi = baselines.gating_indices(rig)
+    gi = None if m["kind"] == "matching" else baselines.condition_indices(m["kind"], rig)
     xm, xs, ym, ys = (jnp.asarray(norm[k]) for k in ("Xmean", "Xstd", "Ymean", "Ystd"))
     rs = jnp.asarray(norm_db["Ystd"])
     p = jax.tree_util.tree_map(jnp.asarray, params)

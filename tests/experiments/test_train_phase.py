@@ -158,6 +158,14 @@ def test_mann_gated_by_the_manifold_trains_and_carries_it_at_run_time(with_manif
     assert res["steps"] == 50 and res["valid_end"] < res["valid_start"]
     params = res["params"]
     assert params["G0"].shape[1] == 6  # the gating reads the 2 x 3 manifold values, nothing else
+    # the sweeps' judge gives the trainer's own held-out error (the gating read alike)
+    from experiments import evaluate_run, sweep
+
+    cfg, p_run, norm_run, rig_run, _ = evaluate_run.load_run(run)
+    split = cfg["data"]["split_seed"] if cfg["data"]["split_seed"] >= 0 else cfg["train"]["seed"]
+    held = sweep._held_out(mdb, split, cfg["data"]["valid_fraction"])
+    one = evaluate_run.one_step_errors(cfg, p_run, norm_run, rig_run, held)
+    assert one["mse"] == pytest.approx(res["valid_end"], rel=1e-4)
     rig = trainer.rig_of_database(mdb)
     norm = trainer.load_database(mdb)[3]
     spec = controller.make_spec(params, norm, rig=rig, kind="mann_manifold")
