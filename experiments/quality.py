@@ -21,7 +21,10 @@ The data's own floor: the same skating and cadence figures computed on the train
 themselves (the database beside the run for a trained model; for Holden's network, his
 labelled clips in ``../shared/mocap/pfnn`` built with his labels): skating = mean
 horizontal speed of each heel / toe joint over the frames its contact label is on,
-cadence = mean phase change of the walk (or jog) rows in cycles per second.
+cadence = mean phase change of the walk (or jog) rows in cycles per second; and the
+data's sidesteps, what ``strafe`` asks for: the share of the moving rows (root faster
+than 0.3 cm/frame) whose root velocity points sideways (its sideways component more than
+twice its forward one), and their speeds' median and 90th percentile.
 
 Writes ``quality.md`` (the table and the targets of the real-data issue, met or not),
 ``quality.json`` and ``quality.png`` into ``--out``.
@@ -69,7 +72,7 @@ def floor_from_rows(X, Y, rig, max_rows=300_000, seed=0):
         on = c[:, k]
         per.append(float(np.linalg.norm(vel[on, j][:, [0, 2]], axis=-1).mean()) if on.any() else np.nan)
     dphase = y[:, lay.y_dphase]
-    out = {"rows": int(n), "skating_cm_per_frame": float(np.nanmean(per))}
+    out = {"rows": int(n), "skating_cm_per_frame": float(np.nanmean(per)), **sidesteps(y[:, 0:2])}
     for g, name in ((1, "walk"), (2, "jog")):
         sel = x[:, lay.x_gait(g)] > 0.5
         out[f"cadence_{name}_hz"] = float(dphase[sel].mean() * 60) if sel.sum() > 50 else None
@@ -77,6 +80,21 @@ def floor_from_rows(X, Y, rig, max_rows=300_000, seed=0):
             float(np.linalg.norm(y[sel, 0:2], axis=-1).mean()) if sel.sum() > 50 else None
         )
     return out
+
+
+def sidesteps(root_vel, moving=0.3):
+    """The rows' sidesteps: ``sidestep_share`` of the moving rows (speed > ``moving``
+    cm/frame) whose root velocity (x sideways, z forward, the root's frame) has
+    |x| > 2 |z|, and those rows' speed median / 90th percentile (cm/frame; None without
+    sidesteps)."""
+    v = np.asarray(root_vel, np.float64)
+    speed = np.hypot(v[:, 0], v[:, 1])
+    on = speed > moving
+    side = on & (np.abs(v[:, 0]) > 2.0 * np.abs(v[:, 1]))
+    p50, p90 = np.percentile(speed[side], [50, 90]) if side.any() else (None, None)
+    return {"sidestep_share": float(side.sum() / max(on.sum(), 1)),
+            "sidestep_speed_p50": None if p50 is None else float(p50),
+            "sidestep_speed_p90": None if p90 is None else float(p90)}
 
 
 def data_floor(name, weights: Path, rig):
@@ -222,19 +240,22 @@ def markdown(results, frames):
         "The data's own floor (the same metrics on the training rows):",
         "",
         "| model | data | rows | skating (cm/frame) | walk cadence (Hz) | jog cadence (Hz) "
-        "| walk speed | jog speed | rig: stick walk / jog speed |",
-        "|" + "---|" * 9,
+        "| walk speed | jog speed | sidesteps: share of moving rows, speed p50 / p90 "
+        "| rig: stick walk / jog speed |",
+        "|" + "---|" * 10,
     ]
     for name, res in results.items():
         f = res.get("floor")
         rig = res["rig"]
         if f is None:
-            lines.append(f"| {name} | {res.get('floor_missing')} | | | | | | | |")
+            lines.append(f"| {name} | {res.get('floor_missing')} | | | | | | | | |")
             continue
         lines.append(
             f"| {name} | {f['source']} | {f['rows']:,} | {f['skating_cm_per_frame']:.3f} "
             f"| {_f(f['cadence_walk_hz'])} | {_f(f['cadence_jog_hz'])} | {_f(f['speed_walk_cm_per_frame'])} "
-            f"| {_f(f['speed_jog_cm_per_frame'])} | {rig['walk_speed']:.2f} / {rig['jog_speed']:.2f} |"
+            f"| {_f(f['speed_jog_cm_per_frame'])} | {100 * f['sidestep_share']:.2f}%, "
+            f"{_f(f['sidestep_speed_p50'])} / {_f(f['sidestep_speed_p90'])} "
+            f"| {rig['walk_speed']:.2f} / {rig['jog_speed']:.2f} |"
         )
     t = targets(results)
     if t:

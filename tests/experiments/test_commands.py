@@ -241,3 +241,18 @@ def test_commands_find_shared_through_pfnn_shared(tmp_path, monkeypatch, capsys)
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and str(tmp_path / "nowhere" / "pfnn-release" / "network") in err
     assert not (tmp_path / "demo").exists()
+
+
+def test_the_data_floor_counts_sidesteps_by_the_root_velocity():
+    """quality's sidestep figures against rows whose root velocities are written out:
+    forward, sideways both ways, diagonal (not a sidestep), and standing (not moving)."""
+    from experiments import quality
+
+    v = np.array([[0.0, 2.0]] * 4 + [[1.0, 0.2], [-1.5, 0.1], [2.0, -0.5], [1.0, 0.8], [0.1, 0.1]])
+    s = quality.sidesteps(v)
+    assert s["sidestep_share"] == pytest.approx(3 / 8)  # 8 rows move, 3 of them sideways
+    side_speeds = np.hypot(v[4:7, 0], v[4:7, 1])
+    assert s["sidestep_speed_p50"] == pytest.approx(np.median(side_speeds))
+    assert s["sidestep_speed_p90"] == pytest.approx(np.percentile(side_speeds, 90))
+    none = quality.sidesteps(v[:4])
+    assert none["sidestep_share"] == 0.0 and none["sidestep_speed_p50"] is None
