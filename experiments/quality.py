@@ -4,7 +4,8 @@
     python -m experiments.bench --suite quality          (the same, default models)
 
 Speed is the root velocity along the target direction over the frames the stick is held
-(signed: walking backwards when asked forwards is negative).
+(signed: walking backwards when asked forwards is negative); the table also gives its
+magnitude, whatever its direction (what turning and reversing lose is the difference).
 
 Default models: ``holden`` (his released weights, ``../shared/pfnn-release/network``, CMU
 rig) and ``bandai`` (``runs/bandai/export`` of ``train_pfnn --preset bandai``); a missing
@@ -220,7 +221,7 @@ def markdown(results, frames):
         "`stop_and_go` until the root moves < 0.2 cm/frame; time to start: slowest press until half the "
         "target speed.",
         "",
-        "| model | control | terrain | speed / target | cadence (Hz) | skating before -> after IK "
+        "| model | control | terrain | speed / target (its magnitude) | cadence (Hz) | skating before -> after IK "
         "| contact height p95 (cm) | bone length (cm) | jitter (cm/frame^2) | time to stop | time to start "
         "| non-finite |",
         "|" + "---|" * 12,
@@ -229,6 +230,7 @@ def markdown(results, frames):
         for r in res["rows"]:
             lines.append(
                 f"| {name} | {r['control']} | {r['terrain']} | {r['speed']:.2f} / {r['target']:.2f} "
+                f"({r['speed_norm']:.2f}) "
                 f"| {_f(r['cadence_hz'])} | {_f(r['skating_before_ik'], 3)} -> "
                 f"{_f(r['skating_after_ik'], 3)} "
                 f"| {_f(r['contact_height_p95_cm'], 1)} | {_f(r['bone_length_error_cm'], 2)} "
