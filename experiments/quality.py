@@ -14,7 +14,8 @@ one is skipped with the reason. Each runs ``walk_forward``, ``jog_forward``, ``c
 ground, and ``walk_forward`` and ``stop_and_go`` on the ``noise`` terrain, through the
 controller with foot IK (cubic phase function), and is measured with
 :mod:`pfnn_jax.controller.metrics`: speed achieved / target (after 1 s), cadence, foot skating
-before and after IK, contact height error, bone-length error, jitter, time to stop (root
+before and after IK (after IK also split into the contact frames whose foot is locked and
+the others), contact height error, bone-length error, jitter, time to stop (root
 < 0.2 cm/frame after each release of the stick) and to start again (root at half the
 target speed after each press), non-finite frames.
 
@@ -130,6 +131,13 @@ def _f(v, d=2):
     return "n/a" if v is None or (isinstance(v, float) and not np.isfinite(v)) else f"{v:.{d}f}"
 
 
+def _lock(row):
+    b = row.get("skating_by_lock")
+    if not b:
+        return "n/a"
+    return f"{100 * b['locked_share']:.0f}%, {_f(b['locked'], 3)} / {_f(b['unlocked'], 3)}"
+
+
 def _stops(row):
     st = row["time_to_stop_s"]
     if not st["releases"]:
@@ -222,9 +230,10 @@ def markdown(results, frames):
         "target speed.",
         "",
         "| model | control | terrain | speed / target (its magnitude) | cadence (Hz) | skating before -> after IK "
+        "| after IK: share of the contact frames locked, skating locked / not "
         "| contact height p95 (cm) | bone length (cm) | jitter (cm/frame^2) | time to stop | time to start "
         "| non-finite |",
-        "|" + "---|" * 12,
+        "|" + "---|" * 13,
     ]
     for name, res in results.items():
         for r in res["rows"]:
@@ -232,7 +241,7 @@ def markdown(results, frames):
                 f"| {name} | {r['control']} | {r['terrain']} | {r['speed']:.2f} / {r['target']:.2f} "
                 f"({r['speed_norm']:.2f}) "
                 f"| {_f(r['cadence_hz'])} | {_f(r['skating_before_ik'], 3)} -> "
-                f"{_f(r['skating_after_ik'], 3)} "
+                f"{_f(r['skating_after_ik'], 3)} | {_lock(r)} "
                 f"| {_f(r['contact_height_p95_cm'], 1)} | {_f(r['bone_length_error_cm'], 2)} "
                 f"| {_f(r['jitter_cm_per_frame2'], 3)} | {_stops(r)} | {_starts(r)} "
                 f"| {r['non_finite_frames']} |"

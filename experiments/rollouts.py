@@ -46,6 +46,7 @@ def run_spec(spec, rig, frames, plan, progress=True):
             "gpos": poses["gpos"],
             "gpos_raw": poses["gpos_raw"],
             "target_vel": poses["target_vel"],
+            "lock": poses["lock"],
         }
         m = metrics.summarize(trace, terr, rig)
         st = m["speed_tracking"]
@@ -62,6 +63,7 @@ def run_spec(spec, rig, frames, plan, progress=True):
             "cadence_hz": m["cadence_hz"],
             "skating_before_ik": m["foot_skating_before_ik_cm_per_frame"],
             "skating_after_ik": m["foot_skating_cm_per_frame"]["mean"],
+            "skating_by_lock": m["foot_skating_by_lock"],
             "contact_height_p95_cm": m["contact_height_error_cm"]["p95"],
             "bone_length_error_cm": m["bone_length_error_cm"]["mean"],
             "jitter_cm_per_frame2": m["jitter_cm_per_frame2"],

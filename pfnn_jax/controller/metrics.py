@@ -6,7 +6,8 @@ cm, ``contacts`` (T, 4) the network's (l heel, l toe, r heel, r toe), ``root_pos
 :class:`pfnn_jax.body.rig.Rig` (its contact joints, stance heights and bones).
 
 * foot skating (the MANN metric's base): mean horizontal speed (cm/frame) of each heel
-  and toe joint over the frames where its own contact is >= 0.5;
+  and toe joint over the frames where its own contact is >= 0.5; split, after foot IK,
+  into the frames whose foot is locked and the others (:func:`skating_by_lock`);
 * contact height error: |joint height above the terrain - its stance height| (the rig's;
   8 cm heel, 4 cm toe for Holden's data on flat ground) while in contact;
 * penetration: how far a heel/toe's sole (joint height - stance height) is below the
@@ -39,6 +40,19 @@ def foot_skating(gpos, contacts, feet, threshold=0.5):
     on = contacts[1:] >= threshold
     per = np.array([d[on[:, k], k].mean() if on[:, k].any() else np.nan for k in range(len(feet))])
     return per, float(np.nanmean(per)) if np.isfinite(per).any() else float("nan")
+
+
+def skating_by_lock(gpos, contacts, lock, feet, threshold=0.5):
+    """Where the skating after foot IK comes from: of the heel / toe joint-frames in
+    contact (as :func:`foot_skating` counts them), the share whose foot is fully locked
+    (``lock`` (T, 2) per foot, left then right, >= 0.999 in the frame moved to) and the
+    mean horizontal speed (cm/frame) of those and of the others (NaN where none)."""
+    d = np.linalg.norm(np.diff(gpos[:, feet][..., [0, 2]], axis=0), axis=-1)  # (T-1, 4)
+    on = contacts[1:] >= threshold
+    full = np.repeat(np.asarray(lock)[1:] >= 0.999, 2, axis=1) & on  # (l heel, l toe, r heel, r toe)
+    free = on & ~full
+    mean = lambda m: float(d[m].mean()) if m.any() else float("nan")  # noqa: E731
+    return {"locked_share": float(full.sum() / max(on.sum(), 1)), "locked": mean(full), "unlocked": mean(free)}
 
 
 def contact_heights(gpos, contacts, terrain, feet, stance, threshold=0.5):
@@ -206,6 +220,8 @@ def summarize(trace, terrain, rig: Rig):
                                         "r_heel": per[2], "r_toe": per[3]}
     if "gpos_raw" in trace:
         out["foot_skating_before_ik_cm_per_frame"] = foot_skating(np.asarray(trace["gpos_raw"]), c, feet)[1]
+    if "lock" in trace:
+        out["foot_skating_by_lock"] = skating_by_lock(g, c, trace["lock"], feet)
     e = contact_heights(g, c, terrain, feet, stance)
     out["contact_height_error_cm"] = {
         "mean": float(e.mean()) if e.size else float("nan"),

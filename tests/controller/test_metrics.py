@@ -106,3 +106,26 @@ def test_time_to_turn_on_a_known_trace():
     assert metrics.time_to_turn(root[:100], target[:100]) == []
     # a trace that ends 20 frames after the turn back: too soon to judge, left out
     assert len(metrics.time_to_turn(root[:321], target[:321])) == 1
+
+
+def test_skating_by_lock_splits_the_contact_frames_by_the_foot_lock():
+    """Two feet of two joints each over 5 frames: the left foot locked from frame 2, the
+    right never; motion written out so each share and mean is known."""
+    from pfnn_jax.controller.metrics import skating_by_lock
+
+    T = 5
+    gpos = np.zeros((T, 4, 3))
+    gpos[:, 0, 0] = np.arange(T) * 1.0  # l heel moves 1 cm a frame
+    gpos[:, 1, 2] = np.arange(T) * 0.5  # l toe 0.5
+    gpos[:, 2, 0] = np.arange(T) * 2.0  # r heel 2
+    contacts = np.ones((T, 4))
+    contacts[:, 3] = 0.0  # the right toe never in contact
+    lock = np.zeros((T, 2))
+    lock[2:, 0] = 1.0
+    out = skating_by_lock(gpos, contacts, lock, [0, 1, 2, 3])
+    # moves into frames 1..4: the left foot's 2 joints locked in frames 2, 3, 4 (6 of 12 on)
+    assert out["locked_share"] == pytest.approx(6 / 12)
+    assert out["locked"] == pytest.approx((3 * 1.0 + 3 * 0.5) / 6)
+    assert out["unlocked"] == pytest.approx((1.0 + 0.5 + 4 * 2.0) / 6)
+    none = skating_by_lock(gpos, np.zeros((T, 4)), lock, [0, 1, 2, 3])
+    assert none["locked_share"] == 0.0 and np.isnan(none["locked"]) and np.isnan(none["unlocked"])
