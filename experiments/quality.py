@@ -229,7 +229,8 @@ def markdown(results, frames):
         "`stop_and_go` until the root moves < 0.2 cm/frame; time to start: slowest press until half the "
         "target speed.",
         "",
-        "| model | control | terrain | speed / target (its magnitude) | cadence (Hz) | skating before -> after IK "
+        "| model | control | terrain | speed / target (its magnitude) | cadence (Hz) "
+        "| skating before -> after IK "
         "| after IK: share of the contact frames locked, skating locked / not "
         "| contact height p95 (cm) | bone length (cm) | jitter (cm/frame^2) | time to stop | time to start "
         "| non-finite |",

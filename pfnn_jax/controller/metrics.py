@@ -52,7 +52,8 @@ def skating_by_lock(gpos, contacts, lock, feet, threshold=0.5):
     full = np.repeat(np.asarray(lock)[1:] >= 0.999, 2, axis=1) & on  # (l heel, l toe, r heel, r toe)
     free = on & ~full
     mean = lambda m: float(d[m].mean()) if m.any() else float("nan")  # noqa: E731
-    return {"locked_share": float(full.sum() / max(on.sum(), 1)), "locked": mean(full), "unlocked": mean(free)}
+    return {"locked_share": float(full.sum() / max(on.sum(), 1)), "locked": mean(full),
+            "unlocked": mean(free)}
 
 
 def contact_heights(gpos, contacts, terrain, feet, stance, threshold=0.5):
