@@ -181,8 +181,8 @@ def test_mann_gated_by_the_manifold_trains_and_carries_it_at_run_time(with_manif
     assert not np.allclose(end.model["manifold"], st.model["manifold"])  # the network moved it on
     # the network reads the carried manifold: another one gives another pose
     other = dataclasses_replace(st, model={"manifold": -st.model["manifold"] + 1.0})
-    p1 = controller.step(spec, st, ctrl, terrain)[1]["gpos"]
-    p2 = controller.step(spec, other, ctrl, terrain)[1]["gpos"]
+    one = jax.jit(controller.step)
+    p1, p2 = (one(spec, s, ctrl, terrain)[1]["gpos"] for s in (st, other))
     assert not np.allclose(p1, p2)
     # the kind on a database without the manifold: one line naming the command, exit 2
     capsys.readouterr()
