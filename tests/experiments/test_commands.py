@@ -200,11 +200,24 @@ def test_phase_source_sweep_needs_a_learned_phase_database(tmp_path, smoke_cache
 
     db = trainer.default_database(smoke_cache, 3.0, 0)
     with pytest.raises(InputError, match="needs --phase-db DIR"):
-        sweep._plan("phase_source", tmp_path, 1, "smoke", None, [], {"phase_db": None})
-    plan = sweep._plan("phase_source", tmp_path, 1, "smoke", None, [], {"phase_db": "learned-db"})
+        sweep._plan("phase_source", tmp_path, 1, "smoke", None, [], {"phase_db": None, "manifold_db": "m"})
+    with pytest.raises(InputError, match="needs --manifold-db DIR"):
+        sweep._plan("phase_source", tmp_path, 1, "smoke", None, [],
+                    {"phase_db": "learned-db", "manifold_db": None})
+    plan = sweep._plan("phase_source", tmp_path, 1, "smoke", None, [],
+                       {"phase_db": "learned-db", "manifold_db": "manifold-db"})
     assert [p[0] for p in plan][:2] == ["PFNN, labelled phase", "PFNN, learned phase (PAE)"]
     assert "--data.path" not in plan[0][4] and "--data.path learned-db" in plan[1][4]
     assert "--model.kind mann" in plan[3][4] and "--data.path learned-db" in plan[3][4]
+    assert plan[4][0] == "MANN-4, learned manifold (PAE)"
+    assert "--model.kind mann_manifold" in plan[4][4] and "--data.path manifold-db" in plan[4][4]
+    # a learned-phase database without the manifold is refused as --manifold-db, in one line
+    fake = tmp_path / "learned-only"
+    fake.mkdir()
+    (fake / "manifest.json").write_text(json.dumps({"phase_source": {"kind": "pae", "manifold": False}}))
+    with pytest.raises(InputError, match="--manifold-db .*learned-only: its X and Y carry no phase manifold"):
+        sweep.check_phase_db(fake, manifold=True)
+    assert sweep.check_phase_db(fake) == fake
     # a labelled database is refused as --phase-db, in one line
     assert sweep.main(["--sweep", "phase_source", "--out", str(tmp_path / "sw"), "--phase-db", str(db)]) == 2
     err = capsys.readouterr().err.strip()
