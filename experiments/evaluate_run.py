@@ -89,7 +89,8 @@ def one_step_errors(cfg, params, norm, rig, data, batch=4096):
     n = max(len(valid_idx), 1)
     out = {"mse": float(sq.sum() / n / Y.shape[1])}
     for name, (lo, hi) in lay.y_blocks().items():
-        out[f"mse_{name}"] = float(sq[lo:hi].sum() / n / (hi - lo))
+        if hi > lo:  # (the layout's optional blocks may be empty)
+            out[f"mse_{name}"] = float(sq[lo:hi].sum() / n / (hi - lo))
     out["joint_pos_cm"] = float(jp_cm / n)
     out["future_pos_cm"] = float(fut_cm / n)
     return out

@@ -120,6 +120,8 @@ def test_statistics_match_holden_release(holden_db, capsys):
             "|---|---|---|---|---|---|"]
     ratios = {}
     for name, (a, b) in Layout(31).y_blocks().items():
+        if a == b:  # a block Holden's layout does not have (the phase manifold's)
+            continue
         ratios[name] = ys[a] / hs[a]
         rows.append(f"| {name} | {ym[a:b].mean():.4f} | {hm[a:b].mean():.4f} | {ys[a]:.4f} | "
                     f"{hs[a]:.4f} | {ratios[name]:.2f} |")

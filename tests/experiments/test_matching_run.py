@@ -76,6 +76,9 @@ def test_the_sweeps_per_frame_cost_times_every_kind(smoke_cache, tmp_path):
         if kind == "pfnn_film":  # the FiLM variant needs styles: the same rig with two
             r = rig.replace(styles=("a", "b"), style_speeds=((1.0, 3.0), (1.5, 4.0)))
             n_gating, kind_sizes = 2, (r.layout.x_dim, *sizes[1:])
+        if kind == "mann_manifold":  # gated by a learned manifold: the same rig with 2 channels
+            r = rig.replace(phase_channels=2)
+            n_gating, kind_sizes = 4, (r.layout.x_dim, *sizes[1:3], r.layout.y_dim)
         p = baselines.init(kind, jax.random.PRNGKey(0), kind_sizes, n_gating_in=n_gating)
         assert sweep.inference_ms(kind, p, kind_sizes[0], reps=3, rig=r) > 0, kind
     F = np.load(db / "F.npy")
