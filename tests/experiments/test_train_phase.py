@@ -91,6 +91,16 @@ def test_errors_are_one_line_and_exit_2(learned, tmp_path, capsys):
     assert "--window 30" in capsys.readouterr().err
     assert train_phase.main(["--data", str(tmp_path / "nowhere"), "--out", str(tmp_path / "o")]) == 2
     assert not (tmp_path / "o").exists()
+    capsys.readouterr()
+    out = str(tmp_path / "o")
+    assert train_phase.main(["--data", str(db), "--out", out, "--pae", str(tmp_path / "no.npz")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--pae" in err[0] and "no.npz" in err[0], err
+    (tmp_path / "bad.npz").write_bytes(b"not a zip")
+    assert train_phase.main(["--data", str(db), "--out", out, "--pae", str(tmp_path / "bad.npz")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "bad.npz: unreadable" in err[0], err
+    assert not (tmp_path / "o").exists()
     lay = Layout(31)
     assert lay.y_blocks()["dphase"] == (3, 4)  # the column the command rewrites, in Holden's layout
 
