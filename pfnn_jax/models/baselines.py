@@ -78,19 +78,21 @@ def condition_indices(kind, rig):
     columns; None for the others."""
     if kind == "mann":
         return gating_indices(rig)
-    if kind == "mann_manifold":
-        idx = manifold_indices(rig)
-        if not idx:
-            raise ValueError(f"mann_manifold: rig {rig.name!r} has no learned phase channels (a database "
-                             "written by experiments.train_phase --manifold has them)")
-        return idx
-    if kind == "pfnn_film":
-        idx = style_indices(rig)
-        if not idx:
-            raise ValueError(f"pfnn_film: rig {rig.name!r} has no styles (a styled database, "
-                             "data.styles, gives them)")
-        return idx
-    return None
+    if kind not in _NEEDED_COLUMNS:
+        return None
+    columns, missing = _NEEDED_COLUMNS[kind]
+    idx = columns(rig)
+    if not idx:
+        raise ValueError(f"{kind}: rig {rig.name!r} has no {missing}")
+    return idx
+
+
+# the kinds that need columns a plain rig lacks: (their columns, what gives them)
+_NEEDED_COLUMNS = {
+    "mann_manifold": (manifold_indices, "learned phase channels (a database written by "
+                                        "experiments.train_phase --manifold has them)"),
+    "pfnn_film": (style_indices, "styles (a styled database, data.styles, gives them)"),
+}
 
 
 def init(kind, key, layer_sizes, n_control=4, n_experts=4, gating_hidden=32, n_gating_in=None):

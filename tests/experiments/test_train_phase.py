@@ -4,6 +4,7 @@ it; the errors. The PAE itself: tests/models/test_pae.py."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import shutil
 
@@ -190,7 +191,7 @@ def test_mann_gated_by_the_manifold_trains_and_carries_it_at_run_time(with_manif
     assert np.all(np.isfinite(poses["gpos"])) and np.all(np.isfinite(end.model["manifold"]))
     assert not np.allclose(end.model["manifold"], st.model["manifold"])  # the network moved it on
     # the network reads the carried manifold: another one gives another pose
-    other = dataclasses_replace(st, model={"manifold": -st.model["manifold"] + 1.0})
+    other = dataclasses.replace(st, model={"manifold": -st.model["manifold"] + 1.0})
     one = jax.jit(controller.step)
     p1, p2 = (one(spec, s, ctrl, terrain)[1]["gpos"] for s in (st, other))
     assert not np.allclose(p1, p2)
@@ -200,9 +201,3 @@ def test_mann_gated_by_the_manifold_trains_and_carries_it_at_run_time(with_manif
                            "--model.kind", "mann_manifold"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "train_phase --manifold" in err[0], err
-
-
-def dataclasses_replace(obj, **kw):
-    import dataclasses
-
-    return dataclasses.replace(obj, **kw)
