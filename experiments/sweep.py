@@ -97,21 +97,31 @@ def matching_frame_ms(params, rig, n_in, reps=50):
 
 
 def run_sweep(name, out, seeds=3, preset="smoke", cache=None, extra=(), *, rollouts=True,
-              frames=3000, progress=None, estimate=True, phase_db=None, manifold_db=None):
+              frames=3000, progress=None, estimate=True, phase_db=None, manifold_db=None,
+              variants=None):
     """Train and judge every (variant, seed) of sweep ``name`` into ``out``; returns the rows.
     Finished runs (``runs/*/eval.json``) are not redone, so an interrupted sweep continues.
+    ``variants``: indices into the sweep's variant list to run (None: all); a run keeps its
+    folder ``runs/v{index}-s{seed}``, so a later call with more variants reuses it.
     ``phase_db``: the database with a learned phase that ``{phase_db}`` in a variant names;
     ``manifold_db``: the one that also carries its phase manifold (``train_phase
     --manifold``), ``{manifold_db}``."""
     if name not in SWEEPS:
         raise InputError(f"unknown sweep {name!r}; available: {', '.join(SWEEPS)}")
+    n_var = len(SWEEPS[name])
+    if variants is not None:
+        bad = [v for v in variants if not 0 <= v < n_var]
+        if bad or not variants:
+            listed = "; ".join(f"{i} {lab}" for i, (lab, _) in enumerate(SWEEPS[name]))
+            raise InputError(f"--variants {','.join(map(str, variants))}: sweep {name} has variants "
+                             f"0-{n_var - 1}: {listed}")
     values = {"phase_db": None if phase_db is None else str(check_phase_db(phase_db)),
               "manifold_db": None if manifold_db is None else str(check_phase_db(manifold_db, manifold=True))}
     out = Path(out)
     outputs.claim(out, "sweep", recognise=lambda p: (p / "runs").is_dir() or (p / "results.md").is_file())
     with outputs.FolderLock(out, "sweep"):
         return _run_locked(name, out, seeds, preset, cache, list(extra), rollouts, frames, progress,
-                           estimate, values)
+                           estimate, values, variants)
 
 
 def check_phase_db(folder, manifold=False) -> Path:
@@ -156,11 +166,14 @@ def _held_out(db, split_seed, valid_fraction=0.1):
     return X, Y, Pr, norm, valid_idx
 
 
-def _plan(name, out, seeds, preset, cache, extra, values=None):
-    """(label, seed, run folder, train_pfnn argv, the command that reproduces it) per run."""
+def _plan(name, out, seeds, preset, cache, extra, values=None, variants=None):
+    """(label, seed, run folder, train_pfnn argv, the command that reproduces it) per run
+    (of the ``variants`` indices only, when given)."""
     values = values or {}
     plan = []
     for v, (label, overrides) in enumerate(SWEEPS[name]):
+        if variants is not None and v not in variants:
+            continue
         for seed in range(seeds):
             run_dir = out / "runs" / f"v{v}-s{seed}"
             argv = ["--preset", preset, "--seed", str(seed), *extra]
@@ -229,6 +242,14 @@ def _steady_steps_per_s(metrics, batch):
     return (s1 - s0) / (t1 - t0)
 
 
+def planned_steps(argv, train_rows) -> int:
+    """The steps a run of ``train_pfnn argv`` on ``train_rows`` rows takes, as the trainer
+    resolves them: its epochs, capped by its train.max_steps (the preset's or --max-steps')."""
+    cfg, _ = train_pfnn.parse(argv)
+    full = int(cfg.train.epochs * (train_rows // cfg.train.batch_size))
+    return min(full, cfg.train.max_steps) if cfg.train.max_steps > 0 else full
+
+
 def estimate_seconds(name, out, pending, done_rows, max_steps, held_out, rollouts, frames):
     """Seconds per run and how it was measured: the mean wall time of this sweep's finished
     runs, or else a pilot run (the first pending variant, ``PILOT_STEPS`` steps, judged in
@@ -246,10 +267,9 @@ def estimate_seconds(name, out, pending, done_rows, max_steps, held_out, rollout
                                                           "--train.log_every", "50",
                                                           "--optim.warmup_steps", "0"],
                                command, held_out, rollouts, frames)
-    run, cfg, metrics = trainer.read_run_info(pilot), trainer.read_config(pilot), trainer.read_metrics(pilot)
+    run, metrics = trainer.read_run_info(pilot), trainer.read_metrics(pilot)
     shutil.rmtree(pilot)
-    full = int(cfg["train"]["epochs"] * (run["train_rows"] // cfg["train"]["batch_size"]))
-    full = full if max_steps is None else min(full, max_steps)
+    full = planned_steps(argv, run["train_rows"])  # (the pilot's config has the pilot's cap)
     steps_s = _steady_steps_per_s(metrics, row["batch_size"]) or row["train_samples_s"] / row["batch_size"]
     per_run = row["wall_seconds"] + max(0, full - row["train_steps"]) / steps_s
     return per_run, (f"a {row['train_steps']}-step pilot of {label!r} ({row['wall_seconds']:.0f} s) "
@@ -257,10 +277,10 @@ def estimate_seconds(name, out, pending, done_rows, max_steps, held_out, rollout
 
 
 def _run_locked(name, out, seeds, preset, cache, extra, rollouts, frames, progress, estimate=True,
-                values=None):
+                values=None, variants=None):
     from tqdm import tqdm
 
-    plan = _plan(name, out, seeds, preset, cache, extra, values)
+    plan = _plan(name, out, seeds, preset, cache, extra, values, variants)
     finished = {k: _finished(p[2], p[4]) for k, p in enumerate(plan)}
     pending = [p for k, p in enumerate(plan) if finished[k] is None]
     held_out, t0 = {}, time.perf_counter()
@@ -427,6 +447,8 @@ def main(argv=None):
     ap.add_argument("--manifold-db", default=None,
                     help="a database with a learned phase and its manifold (experiments.train_phase "
                          "--manifold), for phase_source")
+    ap.add_argument("--variants", default=None, metavar="I,J",
+                    help="run only these variants (indices into the sweep's list, from 0)")
     a = ap.parse_args(argv)
     if a.seeds < 1:
         ap.error("--seeds must be >= 1")
@@ -434,12 +456,17 @@ def main(argv=None):
         ap.error(f"--max-steps must be >= 1, got {a.max_steps}")
     if a.frames < 200:
         ap.error(f"--frames must be at least 200, got {a.frames}")
+    try:
+        variants = None if a.variants is None else [int(v) for v in a.variants.split(",")]
+    except ValueError:
+        ap.error(f"--variants takes comma-separated indices such as 0,3; got {a.variants!r}")
     extra = ["--max-steps", str(a.max_steps)] if a.max_steps else []
     if a.data:
         extra += ["--data", a.data]
     return guard("sweep", lambda: run_sweep(a.sweep, a.out, a.seeds, a.preset, a.cache, extra,
                                             rollouts=not a.no_rollouts, frames=a.frames,
-                                            phase_db=a.phase_db, manifold_db=a.manifold_db))
+                                            phase_db=a.phase_db, manifold_db=a.manifold_db,
+                                            variants=variants))
 
 
 if __name__ == "__main__":

@@ -166,6 +166,7 @@ def test_sweep_smoke_writes_tables(tmp_path, smoke_cache, capsys):
     # the cost is measured and printed before the first run: a pilot, then removed
     said = capsys.readouterr().out
     assert "4 of 4 runs to do: about" in said and "-step pilot of 'Holden" in said, said[:2000]
+    assert "scaled to 50 steps" in said, said[:2000]
     assert said.index("runs to do") < said.index("[normalisation] Holden")
     assert not (tmp_path / "sw" / ".pilot").exists()
     with outputs.FolderLock(tmp_path / "sw", "sweep"):  # a second sweep into a busy folder
@@ -222,6 +223,34 @@ def test_phase_source_sweep_needs_a_learned_phase_database(tmp_path, smoke_cache
     assert sweep.main(["--sweep", "phase_source", "--out", str(tmp_path / "sw"), "--phase-db", str(db)]) == 2
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and "no phase_source" in err and str(db) in err
+    assert not (tmp_path / "sw").exists()
+
+
+def test_sweep_runs_only_the_variants_asked_in_their_own_folders(tmp_path, capsys):
+    from experiments import sweep
+
+    every = sweep._plan("data", tmp_path, 2, "smoke", None, [])
+    some = sweep._plan("data", tmp_path, 2, "smoke", None, [], variants=[0, 3])
+    # the chosen variants' runs, identical to the full sweep's (folder and command), so a
+    # later run of more variants reuses them
+    preset, half = "all clips, mirrored, extended windows (preset)", "50% of the clips"
+    assert [p[0] for p in some] == [preset, preset, half, half]
+    chosen = [p for p in every if p[2].name.startswith(("v0-", "v3-"))]
+    assert [(p[2], p[4]) for p in some] == [(p[2], p[4]) for p in chosen]
+    assert "--data.clip_fraction 0.5" in some[2][4] and some[3][2].name == "v3-s1"
+    # the pilot's estimate scales to the run's own length: the preset's cap, or --max-steps
+    assert sweep.planned_steps(some[0][3], 100_000) == 600  # smoke: max_steps 600 < 1000 epochs
+    assert sweep.planned_steps([*some[0][3], "--max-steps", "50"], 100_000) == 50
+    assert sweep.planned_steps([*some[0][3], "--max-steps", "0"], 3200) == 1000 * 100
+    # an index past the list: one line naming the sweep's variants, exit 2, nothing written
+    for bad in ("5", "1,-1"):
+        assert sweep.main(["--sweep", "data", "--out", str(tmp_path / "sw"), "--variants", bad]) == 2
+        err = capsys.readouterr().err.strip()
+        assert err.count("\n") == 0 and f"--variants {bad}: sweep data has variants 0-4" in err, err
+        assert "3 50% of the clips" in err
+    with pytest.raises(SystemExit) as e:  # not an index at all: argparse's usage line
+        sweep.main(["--sweep", "data", "--out", str(tmp_path / "sw"), "--variants", "x"])
+    assert e.value.code == 2 and "comma-separated indices" in capsys.readouterr().err
     assert not (tmp_path / "sw").exists()
 
 
