@@ -1,9 +1,10 @@
 """Reproducible ablation sweeps: ``python -m experiments.sweep --sweep NAME --out DIR
-[--seeds 3] [--preset smoke|default|paper|bandai] [--data DB] [--max-steps N] [--frames 3000]``.
+[--seeds 3] [--preset smoke|default|paper|bandai] [--data DB] [--max-steps N] [--frames 3000]
+[--variants I,J]``.
 
 Sweeps are defined in ``experiments/configs/sweeps.py`` (phase_function, recipe, data,
-bandai_levers, phase_source,
-normalisation, baselines). Every (variant, seed) is one ``experiments.train_pfnn`` run in
+bandai_levers, phase_source, matching, normalisation, baselines); ``--variants`` runs only
+the variants at those places in the list (from 0). Every (variant, seed) is one ``experiments.train_pfnn`` run in
 ``DIR/runs/``, held out on ONE split of whole clips for every seed and variant (the
 preset's ``data.split_seed``, or 0), then judged two ways (:mod:`experiments.evaluate_run`):
 the one-step error per output block on the held-out clips (database normalisation, and
