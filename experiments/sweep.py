@@ -4,17 +4,17 @@
 
 Sweeps are defined in ``experiments/configs/sweeps.py`` (phase_function, recipe, data,
 bandai_levers, phase_source, matching, normalisation, baselines); ``--variants`` runs only
-the variants at those places in the list (from 0). Every (variant, seed) is one ``experiments.train_pfnn`` run in
-``DIR/runs/``, held out on ONE split of whole clips for every seed and variant (the
-preset's ``data.split_seed``, or 0), then judged two ways (:mod:`experiments.evaluate_run`):
-the one-step error per output block on the held-out clips (database normalisation, and
-cm for positions), and rollouts through the controller on the network's Rig (skating
-before IK, speed error, cadence, time to stop, jitter, diverged rollouts). A finished run
-(``runs/*/eval.json`` with the same command) is not redone, so an interrupted sweep
-continues where it stopped. The sweep writes ``results.csv`` (every run), ``results.md``
-(mean +- std over seeds, an automatic reading that calls a lead smaller than the spread
-over seeds a tie, and the command that reproduces each row) and ``results.png`` (bars with
-error bars).
+the variants at those places in the list (from 0). Every (variant, seed) is one
+``experiments.train_pfnn`` run in ``DIR/runs/``, held out on ONE split of whole clips for
+every seed and variant (the preset's ``data.split_seed``, or 0), then judged two ways
+(:mod:`experiments.evaluate_run`): the one-step error per output block on the held-out
+clips (database normalisation, and cm for positions), and rollouts through the controller
+on the network's Rig (skating before IK, speed error, cadence, time to stop, jitter,
+diverged rollouts). A finished run (``runs/*/eval.json`` with the same command) is not
+redone, so an interrupted sweep continues where it stopped. The sweep writes
+``results.csv`` (every run), ``results.md`` (mean +- std over seeds, an automatic reading
+that calls a lead smaller than the spread over seeds a tie, and the command that
+reproduces each row) and ``results.png`` (bars with error bars).
 """
 
 from __future__ import annotations
