@@ -247,8 +247,7 @@ def planned_steps(argv, train_rows) -> int:
     """The steps a run of ``train_pfnn argv`` on ``train_rows`` rows takes, as the trainer
     resolves them: its epochs, capped by its train.max_steps (the preset's or --max-steps')."""
     cfg, _ = train_pfnn.parse(argv)
-    full = int(cfg.train.epochs * (train_rows // cfg.train.batch_size))
-    return min(full, cfg.train.max_steps) if cfg.train.max_steps > 0 else full
+    return trainer.run_steps(cfg.train, train_rows // cfg.train.batch_size)
 
 
 def estimate_seconds(name, out, pending, done_rows, max_steps, held_out, rollouts, frames):

@@ -34,7 +34,7 @@ from experiments.trainer.data import (
                                       training_subset,
 )
 from experiments.trainer.evaluation import evaluate, valid_mse_in
-from experiments.trainer.loop import replace, train_and_evaluate
+from experiments.trainer.loop import replace, run_steps, train_and_evaluate
 from experiments.trainer.optim import make_optimizer, optimizer_description
 from experiments.trainer.runlog import (
     config_differences,
@@ -49,5 +49,5 @@ from experiments.trainer.steps import make_functions
 __all__ = ["DataError", "batch_rows", "config_differences", "database_of", "database_rig",
            "default_database", "evaluate", "load_database", "make_functions", "make_optimizer",
            "optimizer_description", "plot_loss", "pose_noise_scale", "read_config", "read_metrics",
-           "read_run_info", "replace", "rig_of_database", "scan_rows", "split_by_clip",
+           "read_run_info", "replace", "rig_of_database", "run_steps", "scan_rows", "split_by_clip",
            "train_and_evaluate", "training_subset", "valid_mse_in"]

@@ -38,6 +38,13 @@ from pfnn_jax.models import baselines
 from pfnn_jax.runtime import runinfo
 
 
+def run_steps(train_cfg, n_batches: int) -> int:
+    """The steps a run trains: its epochs of ``n_batches`` batches, capped by
+    ``train.max_steps`` when that is set."""
+    full = int(train_cfg.epochs * n_batches)
+    return min(full, train_cfg.max_steps) if train_cfg.max_steps > 0 else full
+
+
 def train_and_evaluate(cfg: Config, out, *, cache=None, progress=None):
     """Train (or resume) into ``out``; returns a summary dict."""
     out = Path(out)
@@ -73,9 +80,7 @@ def train_and_evaluate(cfg: Config, out, *, cache=None, progress=None):
     n_batches = len(train_idx) // tcfg.batch_size
     if n_batches == 0:
         raise InputError(f"{len(train_idx)} training rows: fewer than one batch of {tcfg.batch_size}")
-    total_steps = int(tcfg.epochs * n_batches)
-    if tcfg.max_steps > 0:
-        total_steps = min(total_steps, tcfg.max_steps)
+    total_steps = run_steps(tcfg, n_batches)
     devices = jax.devices()
     n_dev = len(devices)
     if tcfg.batch_size % n_dev:
