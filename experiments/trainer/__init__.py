@@ -34,8 +34,8 @@ from experiments.trainer.data import (
                                       training_subset,
 )
 from experiments.trainer.evaluation import evaluate, valid_mse_in
-from experiments.trainer.loop import replace, run_steps, train_and_evaluate
-from experiments.trainer.optim import make_optimizer, optimizer_description
+from experiments.trainer.loop import replace, train_and_evaluate
+from experiments.trainer.optim import make_optimizer, optimizer_description, run_steps
 from experiments.trainer.runlog import (
     config_differences,
     database_of,

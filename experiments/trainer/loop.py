@@ -28,7 +28,7 @@ from experiments.trainer.data import (
     window_starts,
 )
 from experiments.trainer.evaluation import evaluate, valid_mse_in
-from experiments.trainer.optim import make_optimizer, optimizer_description
+from experiments.trainer.optim import make_optimizer, optimizer_description, run_steps
 from experiments.trainer.runlog import config_differences, plot_loss, read_metrics
 from experiments.trainer.steps import make_functions
 from pfnn_jax.base import atomic, outputs
@@ -36,13 +36,6 @@ from pfnn_jax.base.errors import InputError
 from pfnn_jax.io import checkpoint, export
 from pfnn_jax.models import baselines
 from pfnn_jax.runtime import runinfo
-
-
-def run_steps(train_cfg, n_batches: int) -> int:
-    """The steps a run trains: its epochs of ``n_batches`` batches, capped by
-    ``train.max_steps`` when that is set."""
-    full = int(train_cfg.epochs * n_batches)
-    return min(full, train_cfg.max_steps) if train_cfg.max_steps > 0 else full
 
 
 def train_and_evaluate(cfg: Config, out, *, cache=None, progress=None):

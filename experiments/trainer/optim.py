@@ -21,10 +21,17 @@ from pfnn_jax.models.native.adam import one_pass_adam
 SCHEDULES = ("constant", "cosine")
 
 
+def run_steps(train_cfg, n_batches: int) -> int:
+    """The steps a run trains: its epochs of ``n_batches`` batches, capped by
+    ``train.max_steps`` when that is set. The training loop stops there, and the cosine
+    schedule reaches its floor there."""
+    full = int(train_cfg.epochs * n_batches)
+    return min(full, train_cfg.max_steps) if train_cfg.max_steps > 0 else full
+
+
 def total_steps(cfg: Config, steps_per_epoch: int) -> int:
-    """The run's number of steps: ``train.max_steps``, else its epochs' steps."""
-    t = cfg.train
-    return int(t.max_steps) if t.max_steps > 0 else max(1, int(math.ceil(t.epochs * steps_per_epoch)))
+    """The run's number of steps (:func:`run_steps`), at least 1."""
+    return max(1, run_steps(cfg.train, steps_per_epoch))
 
 
 def learning_rate_schedule(cfg: Config, steps_per_epoch: int):

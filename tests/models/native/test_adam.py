@@ -112,6 +112,11 @@ def test_the_trainers_schedule_is_holdens_constant_rate_or_a_warm_cosine_to_a_fl
                      ({"schedule": "cosine", "warmup_steps": 500}, "fewer than the run's 110 steps")):
         with pytest.raises(InputError, match=re.escape(msg)):
             learning_rate_schedule(trainer.replace(cos, optim=bad), 100)
+    # a cap above the epochs' steps: the loop stops at the epochs' end, and so does the cosine
+    long_cap = trainer.replace(cos, train={"max_steps": 5_000, "epochs": 1.1})
+    assert trainer.run_steps(long_cap.train, 100) == 110
+    f = learning_rate_schedule(long_cap, 100)
+    assert float(f(110)) == pytest.approx(1e-4) and float(f(60)) == pytest.approx(1e-4 + 0.5 * 9e-4, rel=1e-5)
 
 
 def test_l1_gradients_are_the_gradient_of_holdens_l1_term():
