@@ -87,6 +87,11 @@ class OptimConfig:
 @dataclasses.dataclass(frozen=True)
 class LossConfig:
     l1_gamma: float = 0.01  # Holden: 0.01 * sum_l mean|W_l| / 6
+    # > 0: the weight of a foot-contact term (the foot-contact loss of Tevet et al.'s MDM,
+    # 2023, on the network's own velocity output): each contact joint's predicted velocity
+    # squared, in (cm/frame)^2, times the data's contact label of that joint, summed over the
+    # 4 contacts and averaged over the batch, added to the MSE; 0 = Holden (the MSE alone)
+    foot_contact: float = 0.0
 
 
 @dataclasses.dataclass(frozen=True)

@@ -176,10 +176,12 @@ def _train_locked(cfg, out, data: TrainingData, t_start, progress):
     opt_state = jax.device_put(opt_state, rep)
     ema = jax.device_put(ema, rep)
     shown = (lambda: ema) if tcfg.ema else (lambda: params)  # what validation and the export see
-    layout = rig_of_database(db).layout
+    data_rig = rig_of_database(db)
+    layout = data_rig.layout
     noise_scale = pose_noise_scale(X, train_idx, norm, layout, tcfg.pose_noise)
     balance = style_balance(X, train_idx, layout) if tcfg.balance_styles else None
-    chunk_fn, eval_fn = make_functions(cfg, optimizer, norm, gating_idx, noise_scale, layout)
+    chunk_fn, eval_fn = make_functions(cfg, optimizer, norm, gating_idx, noise_scale, layout,
+                                       data_rig.contact_joints)
     starts = train_idx
     if tcfg.unroll > 1:  # windows of unroll consecutive frames: their first rows
         starts = window_starts(db, train_idx, data.ranges, tcfg.unroll)

@@ -13,11 +13,15 @@ from pfnn_jax.base import compile_options
 from pfnn_jax.models import baselines, network
 
 
-def make_functions(cfg: Config, optimizer, norm, gating_idx=None, noise_scale=None, layout=None):
+def make_functions(cfg: Config, optimizer, norm, gating_idx=None, noise_scale=None, layout=None,
+                   contact_joints=None):
     """The jitted training chunk and evaluation. ``noise_scale`` (x_dim,): std of the
     Gaussian noise added to the normalised inputs in training (``pose_noise_scale``).
     ``layout``: the data's X / Y layout, which ``train.unroll`` > 1 needs (the pose
     columns fed back); its chunk's batches are then (steps, batch, unroll, ...) windows.
+    ``contact_joints``: the rig's 4 contact joints in Y's contact order
+    (``Rig.contact_joints``), which ``loss.foot_contact`` > 0 needs with the layout
+    (:func:`foot_contact_term`).
 
     ``chunk(params, opt_state, ema, xs, ys, ps, steps, key)`` carries ``ema``, the moving
     average of the weights (``train.ema`` > 0: after each step ``ema = d ema + (1 - d)
@@ -32,12 +36,21 @@ def make_functions(cfg: Config, optimizer, norm, gating_idx=None, noise_scale=No
             raise ValueError("make_functions: train.unroll > 1 needs the layout")
         pose_cols = (layout.x_joint_pos, layout.y_joint_pos, 6 * layout.n_joints)  # pos, then vel
 
+    foot_w = float(cfg.loss.foot_contact)
+    if foot_w and (layout is None or contact_joints is None):
+        raise ValueError("make_functions: loss.foot_contact > 0 needs the layout and the contact joints")
+    foot_cols = foot_columns(layout, contact_joints) if foot_w else None
+
     def mse_fn(params, x, ph, y, key):
         pred = baselines.forward(m.kind, params, x, ph, dropout_key=key, keep_prob=m.keep_prob,
                                  dropout_rng=m.dropout_rng,
                                  interpolation=m.interpolation, formulation=m.formulation,
                                  gating_idx=gating_idx)
-        return jnp.mean((pred - y) ** 2)
+        mse = jnp.mean((pred - y) ** 2)
+        if not foot_w:  # Holden's objective, traced exactly as before the term existed
+            return mse, mse
+        foot = foot_contact_term(pred * ys + ym, y * ys + ym, *foot_cols)
+        return mse + foot_w * foot, mse
 
     L = int(cfg.train.unroll)
 
@@ -56,8 +69,8 @@ def make_functions(cfg: Config, optimizer, norm, gating_idx=None, noise_scale=No
         return jnp.stack(frames, 1)
 
     def loss_fn(params, x, ph, y, key):  # Holden's loss: the MSE and his L1 term
-        mse = mse_fn(params, x, ph, y, key)
-        return mse + network.l1_regulariser(params, cfg.loss.l1_gamma), mse
+        data_loss, mse = mse_fn(params, x, ph, y, key)
+        return data_loss + network.l1_regulariser(params, cfg.loss.l1_gamma), mse
 
     decay = float(cfg.train.ema)
 
@@ -82,10 +95,10 @@ def make_functions(cfg: Config, optimizer, norm, gating_idx=None, noise_scale=No
             if hasattr(optimizer, "apply"):
                 # pfnn_jax.models.native.adam: the L1 term's gradient and value, the update and
                 # its application in one pass a weight array
-                mse, grads = jax.value_and_grad(mse_fn)(params, x, ph, y, key)
+                (data_loss, mse), grads = jax.value_and_grad(mse_fn, has_aux=True)(params, x, ph, y, key)
                 l1 = network.l1_gradients(params, cfg.loss.l1_gamma)  # all 0 without L1: skipped
                 params_, opt_state, sums = optimizer.apply(grads, opt_state, params, l1=l1, abs_sums=True)
-                loss = mse + network.l1_regulariser(params, cfg.loss.l1_gamma, abs_sums=sums)
+                loss = data_loss + network.l1_regulariser(params, cfg.loss.l1_gamma, abs_sums=sums)
                 return (params_, opt_state, average(ema, params_)), (loss, mse)
             (loss, mse), grads = jax.value_and_grad(loss_fn, has_aux=True)(params, x, ph, y, key)
             updates, opt_state = optimizer.update(grads, opt_state, params)
@@ -105,3 +118,25 @@ def make_functions(cfg: Config, optimizer, norm, gating_idx=None, noise_scale=No
         return jnp.sum(jnp.mean(((pred - (y - ym) / ys)) ** 2, axis=-1))
 
     return chunk_fn, eval_fn
+
+
+def foot_columns(layout, contact_joints):
+    """Y's columns for :func:`foot_contact_term`: the 4 contact labels (4,) and each
+    contact joint's velocity (4, 3)."""
+    joints = np.asarray(contact_joints, int)
+    if joints.shape != (layout.y_contacts,):
+        raise ValueError(f"contact_joints: {layout.y_contacts} joints (left heel, left toe, right heel, "
+                         f"right toe), got {tuple(contact_joints)}")
+    contacts = layout.y_blocks()["contacts"][0] + np.arange(layout.y_contacts)
+    vel = layout.y_joint_vel + 3 * joints[:, None] + np.arange(3)
+    return contacts, vel
+
+
+def foot_contact_term(pred_y, data_y, contact_cols, vel_cols):
+    """The foot-contact term of ``loss.foot_contact``, from un-normalised (B, y_dim) rows:
+    mean over the batch of sum_f c_f |v_f|^2, with c_f the data's contact label of contact
+    joint f (clipped to [0, 1]) and v_f the predicted velocity of that joint (cm/frame, the
+    world displacement to the next frame in the root frame)."""
+    c = jnp.clip(data_y[:, contact_cols], 0.0, 1.0)
+    v = pred_y[:, vel_cols]
+    return jnp.mean(jnp.sum(c * jnp.sum(v * v, axis=-1), axis=-1))

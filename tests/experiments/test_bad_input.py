@@ -89,6 +89,8 @@ ARGPARSE = {  # argparse's own exit 2 with the field named
     "train: n_control 0": (train_pfnn.main, ["--model.n_control", "0"], "model.n_control 0"),
     "train: b1 5": (train_pfnn.main, ["--optim.b1", "5"], "optim.b1 5"),
     "train: pose_noise -1": (train_pfnn.main, ["--train.pose_noise", "-1"], "train.pose_noise -1"),
+    "train: foot_contact -1": (train_pfnn.main, ["--loss.foot_contact", "-1"], "loss.foot_contact -1"),
+    "train: foot_contact nan": (train_pfnn.main, ["--loss.foot_contact", "nan"], "loss.foot_contact nan"),
     "sweep: max-steps -1": (sweep.main, ["--sweep", "phase_function", "--out", "{w}/s", "--max-steps", "-1"],
                             "--max-steps must be >= 1"),
     "synth: minutes nan": (synth.main, ["--out", "{w}/syn", "--minutes", "nan"], "--minutes"),
