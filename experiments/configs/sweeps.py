@@ -29,7 +29,7 @@ SWEEPS = {
     # the levers of the real-data recipe (issue 40), on top of ``--preset bandai`` (the
     # cosine schedule and pose noise 0.5): each one field, the preset itself first.
     # ``python -m experiments.sweep --sweep bandai_levers --preset bandai --seeds 3``:
-    # 18 runs of about 31 minutes on 2 cores; resumable
+    # 21 runs of about 31 minutes on 2 cores; resumable
     "bandai_levers": [
         ("bandai preset (cosine, noise 0.5)", {}),
         ("EMA of the weights, 0.999", {"train.ema": "0.999"}),
@@ -39,6 +39,7 @@ SWEEPS = {
         # closed-loop inputs over 4 frames; 85,000 steps of 4 x 32 rows take the preset's
         # 240,000 steps' training time on a 2-core EPYC (equal wall time, not equal steps)
         ("closed-loop inputs, 4 frames", {"train.unroll": "4", "train.max_steps": "85000"}),
+        ("foot-contact term, weight 0.005", {"loss.foot_contact": "0.005"}),
     ],
     # where the phase comes from (issue 43): the contact-labelled phase of the database
     # against the dominant channel of a Periodic Autoencoder (``experiments.train_phase``),
