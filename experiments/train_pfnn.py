@@ -128,9 +128,10 @@ def validate(cfg: base.Config) -> list[str]:
         p.append(f"train.unroll {t.unroll} must be in [1, 64] frames (1: Holden's open-loop rows)")
     if not (math.isfinite(t.pose_noise) and t.pose_noise >= 0):
         p.append(f"train.pose_noise {t.pose_noise} must be a finite number >= 0")
-    w = cfg.loss.foot_contact
-    if not (math.isfinite(w) and w >= 0):
-        p.append(f"loss.foot_contact {w} must be a finite number >= 0 (0: Holden's MSE alone)")
+    for name in ("foot_contact", "foot_position"):
+        w = getattr(cfg.loss, name)
+        if not (math.isfinite(w) and w >= 0):
+            p.append(f"loss.{name} {w} must be a finite number >= 0 (0: Holden's MSE alone)")
     for sec, name in (("train", "epochs"), ("optim", "learning_rate"), ("optim", "b1"),
                       ("optim", "b2"), ("optim", "eps"), ("model", "keep_prob"),
                       ("loss", "l1_gamma"), ("data", "valid_fraction"), ("data", "synth_minutes"),

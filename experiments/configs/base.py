@@ -92,6 +92,12 @@ class LossConfig:
     # squared, in (cm/frame)^2, times the data's contact label of that joint, summed over the
     # 4 contacts and averaged over the batch, added to the MSE; 0 = Holden (the MSE alone)
     foot_contact: float = 0.0
+    # > 0: the weight of a stance-foot position term: each contact joint's horizontal
+    # position error (predicted against the data's, cm, in the root frame) squared, times
+    # the data's contact label of that joint, summed over the 4 contacts and averaged over
+    # the batch, added to the MSE (``experiments.trainer.steps.foot_position_term``); 0 =
+    # Holden (the MSE alone)
+    foot_position: float = 0.0
 
 
 @dataclasses.dataclass(frozen=True)

@@ -40,6 +40,8 @@ SWEEPS = {
         # 240,000 steps' training time on a 2-core EPYC (equal wall time, not equal steps)
         ("closed-loop inputs, 4 frames", {"train.unroll": "4", "train.max_steps": "85000"}),
         ("foot-contact term, weight 0.005", {"loss.foot_contact": "0.005"}),
+        # 20x the MSE's pull (1.25e-4 per cm^2 of a foot position column) on a stance foot
+        ("stance-foot position term, weight 0.0025", {"loss.foot_position": "0.0025"}),
     ],
     # where the phase comes from (issue 43): the contact-labelled phase of the database
     # against the dominant channel of a Periodic Autoencoder (``experiments.train_phase``),

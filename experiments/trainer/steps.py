@@ -20,8 +20,8 @@ def make_functions(cfg: Config, optimizer, norm, gating_idx=None, noise_scale=No
     ``layout``: the data's X / Y layout, which ``train.unroll`` > 1 needs (the pose
     columns fed back); its chunk's batches are then (steps, batch, unroll, ...) windows.
     ``contact_joints``: the rig's 4 contact joints in Y's contact order
-    (``Rig.contact_joints``), which ``loss.foot_contact`` > 0 needs with the layout
-    (:func:`foot_contact_term`).
+    (``Rig.contact_joints``), which ``loss.foot_contact`` > 0 or ``loss.foot_position`` > 0
+    needs with the layout (:func:`foot_contact_term`, :func:`foot_position_term`).
 
     ``chunk(params, opt_state, ema, xs, ys, ps, steps, key)`` carries ``ema``, the moving
     average of the weights (``train.ema`` > 0: after each step ``ema = d ema + (1 - d)
@@ -36,10 +36,12 @@ def make_functions(cfg: Config, optimizer, norm, gating_idx=None, noise_scale=No
             raise ValueError("make_functions: train.unroll > 1 needs the layout")
         pose_cols = (layout.x_joint_pos, layout.y_joint_pos, 6 * layout.n_joints)  # pos, then vel
 
-    foot_w = float(cfg.loss.foot_contact)
-    if foot_w and (layout is None or contact_joints is None):
-        raise ValueError("make_functions: loss.foot_contact > 0 needs the layout and the contact joints")
+    foot_w, foot_pos_w = float(cfg.loss.foot_contact), float(cfg.loss.foot_position)
+    if (foot_w or foot_pos_w) and (layout is None or contact_joints is None):
+        raise ValueError("make_functions: loss.foot_contact or loss.foot_position > 0 needs the layout "
+                         "and the contact joints")
     foot_cols = foot_columns(layout, contact_joints) if foot_w else None
+    foot_pos_cols = foot_position_columns(layout, contact_joints) if foot_pos_w else None
 
     def mse_fn(params, x, ph, y, key):
         pred = baselines.forward(m.kind, params, x, ph, dropout_key=key, keep_prob=m.keep_prob,
@@ -47,10 +49,14 @@ def make_functions(cfg: Config, optimizer, norm, gating_idx=None, noise_scale=No
                                  interpolation=m.interpolation, formulation=m.formulation,
                                  gating_idx=gating_idx)
         mse = jnp.mean((pred - y) ** 2)
-        if not foot_w:  # Holden's objective, traced exactly as before the term existed
+        if not (foot_w or foot_pos_w):  # Holden's objective, traced exactly as before the terms existed
             return mse, mse
-        foot = foot_contact_term(pred * ys + ym, y * ys + ym, *foot_cols)
-        return mse + foot_w * foot, mse
+        pred_cm, y_cm, loss = pred * ys + ym, y * ys + ym, mse
+        if foot_w:
+            loss = loss + foot_w * foot_contact_term(pred_cm, y_cm, *foot_cols)
+        if foot_pos_w:
+            loss = loss + foot_pos_w * foot_position_term(pred_cm, y_cm, *foot_pos_cols)
+        return loss, mse
 
     L = int(cfg.train.unroll)
 
@@ -140,3 +146,28 @@ def foot_contact_term(pred_y, data_y, contact_cols, vel_cols):
     c = jnp.clip(data_y[:, contact_cols], 0.0, 1.0)
     v = pred_y[:, vel_cols]
     return jnp.mean(jnp.sum(c * jnp.sum(v * v, axis=-1), axis=-1))
+
+
+def foot_position_columns(layout, contact_joints):
+    """Y's columns for :func:`foot_position_term`: the 4 contact labels (4,) and each
+    contact joint's horizontal position, x and z (4, 2)."""
+    contacts, _ = foot_columns(layout, contact_joints)
+    joints = np.asarray(contact_joints, int)
+    pos = layout.y_joint_pos + 3 * joints[:, None] + np.array([0, 2])
+    return contacts, pos
+
+
+def foot_position_term(pred_y, data_y, contact_cols, pos_cols):
+    """The stance-foot position term of ``loss.foot_position``, from un-normalised (B,
+    y_dim) rows: mean over the batch of sum_f c_f |p_f - q_f|^2, with c_f the data's
+    contact label of contact joint f (clipped to [0, 1]) and p_f, q_f the predicted and
+    the data's horizontal position of that joint in the root frame (cm).
+
+    Why this error: the controller places a joint halfway (``joint_smooth``) between its
+    last position moved by the predicted velocity and the predicted position in the new
+    root frame. For a foot on the ground the second half moves it by the data's own
+    displacement plus this error, turned by the root's yaw change, so the error's length
+    is what that half slides beyond the data."""
+    c = jnp.clip(data_y[:, contact_cols], 0.0, 1.0)
+    d = pred_y[:, pos_cols] - data_y[:, pos_cols]
+    return jnp.mean(jnp.sum(c * jnp.sum(d * d, axis=-1), axis=-1))

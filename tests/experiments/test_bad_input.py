@@ -91,6 +91,8 @@ ARGPARSE = {  # argparse's own exit 2 with the field named
     "train: pose_noise -1": (train_pfnn.main, ["--train.pose_noise", "-1"], "train.pose_noise -1"),
     "train: foot_contact -1": (train_pfnn.main, ["--loss.foot_contact", "-1"], "loss.foot_contact -1"),
     "train: foot_contact nan": (train_pfnn.main, ["--loss.foot_contact", "nan"], "loss.foot_contact nan"),
+    "train: foot_position -2": (train_pfnn.main, ["--loss.foot_position", "-2"], "loss.foot_position -2"),
+    "train: foot_position inf": (train_pfnn.main, ["--loss.foot_position", "inf"], "loss.foot_position inf"),
     "sweep: max-steps -1": (sweep.main, ["--sweep", "phase_function", "--out", "{w}/s", "--max-steps", "-1"],
                             "--max-steps must be >= 1"),
     "synth: minutes nan": (synth.main, ["--out", "{w}/syn", "--minutes", "nan"], "--minutes"),
