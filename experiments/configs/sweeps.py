@@ -29,7 +29,7 @@ SWEEPS = {
     # the levers of the real-data recipe (issue 40), on top of ``--preset bandai`` (the
     # cosine schedule and pose noise 0.5): each one field, the preset itself first.
     # ``python -m experiments.sweep --sweep bandai_levers --preset bandai --seeds 3``:
-    # 21 runs of about 31 minutes on 2 cores; resumable
+    # 24 runs of about 31 minutes on 2 cores; resumable
     "bandai_levers": [
         ("bandai preset (cosine, noise 0.5)", {}),
         ("EMA of the weights, 0.999", {"train.ema": "0.999"}),

@@ -143,9 +143,7 @@ def foot_contact_term(pred_y, data_y, contact_cols, vel_cols):
     mean over the batch of sum_f c_f |v_f|^2, with c_f the data's contact label of contact
     joint f (clipped to [0, 1]) and v_f the predicted velocity of that joint (cm/frame, the
     world displacement to the next frame in the root frame)."""
-    c = jnp.clip(data_y[:, contact_cols], 0.0, 1.0)
-    v = pred_y[:, vel_cols]
-    return jnp.mean(jnp.sum(c * jnp.sum(v * v, axis=-1), axis=-1))
+    return _contact_weighted(data_y, contact_cols, pred_y[:, vel_cols])
 
 
 def foot_position_columns(layout, contact_joints):
@@ -168,6 +166,11 @@ def foot_position_term(pred_y, data_y, contact_cols, pos_cols):
     root frame. For a foot on the ground the second half moves it by the data's own
     displacement plus this error, turned by the root's yaw change, so the error's length
     is what that half slides beyond the data."""
+    return _contact_weighted(data_y, contact_cols, pred_y[:, pos_cols] - data_y[:, pos_cols])
+
+
+def _contact_weighted(data_y, contact_cols, vectors):
+    """mean over the batch of sum_f c_f |vectors_f|^2, c_f the data's contact label of
+    contact f clipped to [0, 1]; ``vectors`` (B, 4, k)."""
     c = jnp.clip(data_y[:, contact_cols], 0.0, 1.0)
-    d = pred_y[:, pos_cols] - data_y[:, pos_cols]
-    return jnp.mean(jnp.sum(c * jnp.sum(d * d, axis=-1), axis=-1))
+    return jnp.mean(jnp.sum(c * jnp.sum(vectors * vectors, axis=-1), axis=-1))
