@@ -29,11 +29,18 @@ SWEEPS = {
     # the levers of the real-data recipe (issue 40), on top of ``--preset bandai`` (the
     # cosine schedule and pose noise 0.5): each one field, the preset itself first.
     # ``python -m experiments.sweep --sweep bandai_levers --preset bandai --seeds 3``:
-    # 24 runs of about 31 minutes on 2 cores; resumable
+    # 27 runs of about 31 minutes on 2 cores; resumable
     "bandai_levers": [
         ("bandai preset (cosine, noise 0.5)", {}),
         ("EMA of the weights, 0.999", {"train.ema": "0.999"}),
-        ("batch 64, rate x 1.41", {"train.batch_size": "64", "optim.learning_rate": "7.07e-4"}),
+        # larger batches at the preset's wall time (not its steps): on a 2-core EPYC batch 32 /
+        # 64 / 128 train at about 4,300 / 7,100 / 9,100 samples/s, so 210,000 steps of 64 and
+        # 120,000 of 128 take about the preset's 240,000 steps of 32; the rate scales with the
+        # square root of the batch, and both warm up over 128,000 samples (the preset: 64,000)
+        ("batch 64, rate x 1.41", {"train.batch_size": "64", "optim.learning_rate": "7.07e-4",
+                                   "train.max_steps": "210000"}),
+        ("batch 128, rate x 2", {"train.batch_size": "128", "optim.learning_rate": "1e-3",
+                                 "optim.warmup_steps": "1000", "train.max_steps": "120000"}),
         ("pose noise 0.25", {"train.pose_noise": "0.25"}),
         ("8 control points", {"model.n_control": "8"}),
         # closed-loop inputs over 4 frames; 85,000 steps of 4 x 32 rows take the preset's
