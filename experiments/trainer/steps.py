@@ -171,6 +171,6 @@ def foot_position_term(pred_y, data_y, contact_cols, pos_cols):
 
 def _contact_weighted(data_y, contact_cols, vectors):
     """mean over the batch of sum_f c_f |vectors_f|^2, c_f the data's contact label of
-    contact f clipped to [0, 1]; ``vectors`` (B, 4, k)."""
+    contact f clipped to [0, 1]; ``vectors`` (B, F, k) over the F contact joints."""
     c = jnp.clip(data_y[:, contact_cols], 0.0, 1.0)
     return jnp.mean(jnp.sum(c * jnp.sum(vectors * vectors, axis=-1), axis=-1))
