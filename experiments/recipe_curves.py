@@ -4,8 +4,8 @@
         --out docs/images/recipe-curves.png
 
 Each run's ``metrics.jsonl`` gives the validation MSE at its evaluation steps and the
-samples a second of each logged stretch; the training time at a step is the sum of the
-stretches' batch samples over their speed (evaluation and compile time left out).
+training loop's wall time there (``train_s``; for older runs, from the mean samples a
+second since the start, :func:`experiments.trainer.runlog.training_minutes`).
 """
 
 from __future__ import annotations
@@ -13,23 +13,16 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from experiments.trainer.runlog import read_config, read_metrics
+from experiments.trainer.runlog import read_metrics, training_minutes
 from pfnn_jax.base.errors import InputError, guard
 
 
 def curve(run: Path) -> tuple[list[float], list[float]]:
-    """(training minutes, validation MSE) at each evaluation of ``run``."""
-    rows = read_metrics(run)
-    batch = read_config(run)["train"]["batch_size"]
-    t, last_step, mins, mse = 0.0, 0, [], []
-    for m in rows:
-        if "samples_s" in m:
-            t += (m["step"] - last_step) * batch / m["samples_s"]
-            last_step = m["step"]
-        if "valid_mse" in m:
-            mins.append(t / 60.0)
-            mse.append(m["valid_mse"])
-    return mins, mse
+    """(training minutes, validation MSE) at each evaluation of ``run``
+    (:func:`experiments.trainer.runlog.training_minutes`)."""
+    minutes = training_minutes(run)
+    rows = [m for m in read_metrics(run) if "valid_mse" in m and m["step"] in minutes]
+    return [minutes[m["step"]] for m in rows], [m["valid_mse"] for m in rows]
 
 
 def _main(argv=None):

@@ -217,6 +217,7 @@ def _train_locked(cfg, out, data: TrainingData, t_start, progress):
     say(f"{cfg.preset}: {len(train_idx):,} train / {len(valid_idx):,} valid rows, "
           f"{total_steps:,} steps of batch {tcfg.batch_size} on {n_dev} device(s)", flush=True)
     t_loop, steps_done, last_ckpt = time.perf_counter(), 0, restored_step
+    t_before = next((m["train_s"] for m in reversed(metrics) if "train_s" in m), 0.0)  # resumed
     S = tcfg.steps_per_call
     while step < total_steps:
         n = min(S, total_steps - step)
@@ -245,9 +246,11 @@ def _train_locked(cfg, out, data: TrainingData, t_start, progress):
         log_now = step % tcfg.log_every < n or step == total_steps
         eval_now = step % tcfg.eval_every < n or step == total_steps
         if log_now or eval_now:
-            sps = steps_done * tcfg.batch_size * tcfg.unroll / (time.perf_counter() - t_loop)  # rows
+            elapsed = time.perf_counter() - t_loop
+            sps = steps_done * tcfg.batch_size * tcfg.unroll / elapsed  # rows, since this process began
             rec = {"step": step, "epoch": step / n_batches, "train_loss": float(loss.mean()),
-                   "train_mse": float(mse.mean()), "samples_s": sps}
+                   "train_mse": float(mse.mean()), "samples_s": sps,
+                   "train_s": t_before + elapsed}  # the loop's wall time over every process of the run
             if eval_now:
                 rec["valid_mse"] = evaluate(eval_fn, local(shown()), X, Y, Pr, valid_idx,
                                             tcfg.eval_batch)

@@ -36,6 +36,29 @@ def read_metrics(run, up_to_step: int | None = None) -> list[dict]:
     return rows if up_to_step is None else [m for m in rows if m["step"] <= up_to_step]
 
 
+def training_minutes(run) -> dict[int, float]:
+    """Minutes of the training loop's wall time (evaluations and checkpoints included,
+    start-up and compilation before the loop left out) at each logged step of ``run``.
+
+    From each row's ``train_s`` (the loop's seconds over every process of the run, resumes
+    included); for rows logged before that field existed, from ``samples_s``, the rows a
+    second since the process began: the steps since step 0 times the batch's rows
+    (``train.batch_size`` x ``train.unroll``) over that speed, exact for a run that was
+    never resumed. Step 0 is at 0."""
+    metrics = read_metrics(run)
+    t = read_config(run).get("train", {})
+    rows_a_step = t.get("batch_size", 32) * t.get("unroll", 1)
+    out = {}
+    for m in metrics:
+        if m["step"] == 0:
+            out[0] = 0.0
+        elif "train_s" in m:
+            out[m["step"]] = m["train_s"] / 60.0
+        elif m.get("samples_s"):
+            out[m["step"]] = m["step"] * rows_a_step / m["samples_s"] / 60.0
+    return out
+
+
 def database_of(run) -> Path | None:
     """The database folder a run trained on, or None when the folder is not a run."""
     path = Path(run) / "config.json"

@@ -160,3 +160,23 @@ def restore_latest(directory, template):
     finally:
         mgr.close()
     return None, None
+
+
+def restore_step(directory, step: int):
+    """The tree saved at ``step`` (numpy leaves, in the saved structure: lists for tuples),
+    without a template, once its hash file matches its files; a missing, partial or
+    changed checkpoint is a ``ValueError`` naming it."""
+    import orbax.checkpoint as ocp
+
+    d = Path(directory)
+    side = d / f"sha256_{step}.json"
+    if step not in list_steps(d) or not side.exists():
+        raise ValueError(f"{d / str(step)}: no finished checkpoint at step {step}")
+    if json.loads(side.read_text()).get("sha256") != _digest(d / str(step)):
+        raise ValueError(f"{d / str(step)}: files changed since they were written (corrupted or partial)")
+    mgr = _manager(d, 0)
+    try:
+        tree = mgr.restore(step, args=ocp.args.StandardRestore())
+    finally:
+        mgr.close()
+    return jax.tree_util.tree_map(np.asarray, tree)

@@ -37,7 +37,7 @@ def run(cache, out, *extra):
 
 def metrics_without_timing(out):
     rows = [json.loads(x) for x in (Path(out) / "metrics.jsonl").read_text().splitlines()]
-    return [{k: v for k, v in r.items() if k != "samples_s"} for r in rows]
+    return [{k: v for k, v in r.items() if k not in ("samples_s", "train_s")} for r in rows]
 
 
 def test_smoke_outputs(cache, tmp_path):
@@ -83,6 +83,9 @@ def test_resume_after_kill_is_bitwise_identical(cache, tmp_path):
     for k in a.files:
         np.testing.assert_array_equal(a[k], b[k])
     assert metrics_without_timing(full) == metrics_without_timing(out)
+    # the loop's seconds go on from where the killed process left them
+    secs = [json.loads(x).get("train_s") for x in (out / "metrics.jsonl").read_text().splitlines()][1:]
+    assert all(s is not None and s > 0 for s in secs) and secs == sorted(secs), secs
 
 
 def test_corrupted_checkpoint_falls_back_with_warning(cache, tmp_path):

@@ -35,3 +35,18 @@ def test_restore_newest_and_skip_a_corrupted_one(tmp_path):
 def test_no_checkpoint_folder():
     assert checkpoint.restore_latest("/nonexistent/ck", _tree(0)) == (None, None)
     assert checkpoint.list_steps("/nonexistent/ck") == []
+
+
+def test_restore_one_step_without_a_template(tmp_path):
+    d = tmp_path / "ck"
+    for step in (10, 20):
+        checkpoint.save(d, step, (_tree(step), {"m": np.arange(3.0) + step}), keep=0)
+    params, extra = checkpoint.restore_step(d, 10)
+    np.testing.assert_array_equal(params["w"], _tree(10)["w"])
+    np.testing.assert_array_equal(extra["m"], np.arange(3.0) + 10)
+    with pytest.raises(ValueError, match="no finished checkpoint at step 15"):
+        checkpoint.restore_step(d, 15)
+    victim = max((p for p in (d / "20").rglob("*") if p.is_file()), key=lambda p: p.stat().st_size)
+    victim.write_bytes(victim.read_bytes()[:-1] + b"\x01")
+    with pytest.raises(ValueError, match="files changed"):
+        checkpoint.restore_step(d, 20)
