@@ -165,6 +165,8 @@ def markdown(result, budget):
 
 
 def plot(result, path, budget):
+    """One panel per control (skating before and after foot IK against training time,
+    the reference's as dashed lines), one of the speeds, one of stop_and_go's times."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -173,28 +175,41 @@ def plot(result, path, budget):
     steps = sorted(result["steps"])
     mins = [result["steps"][s]["minutes"] for s in steps]
     ref = _flat(result["reference"]["rows"]) if result["reference"] else {}
-    fig, axes = plt.subplots(1, 3, figsize=(16, 4.4))
-    for k, c in enumerate(CONTROLS):
-        rows = [_flat(result["steps"][s]["rows"])[c] for s in steps]
-        for ax, key in ((axes[0], "skating_before_ik"), (axes[1], "skating_after_ik")):
-            ax.plot(mins, [r[key] for r in rows], marker="o", ms=3, color=f"C{k}", label=c)
+    name = result["reference"]["name"] if result["reference"] else "reference"
+    fig, axes = plt.subplots(2, 4, figsize=(18, 7.5))
+    flat = [_flat(result["steps"][s]["rows"]) for s in steps]
+    for ax, c in zip(axes.flat[:len(CONTROLS)], CONTROLS, strict=True):
+        for key, colour, when in (("skating_before_ik", "C0", "before IK"),
+                                  ("skating_after_ik", "C3", "after IK")):
+            ax.plot(mins, [f[c][key] for f in flat], marker="o", ms=3, color=colour, label=when)
             if c in ref:
-                ax.axhline(ref[c][key], ls="--", lw=0.9, color=f"C{k}")
-        if c in SPEED_TOLERANCE:
-            axes[2].plot(mins, [r["speed_ratio"] - 1 for r in rows], marker="o", ms=3, color=f"C{k}", label=c)
-    axes[2].axhspan(-0.1, 0.1, color="g", alpha=0.1)
-    name = result["reference"]["name"] if result["reference"] else "the reference"
-    axes[0].set_title(f"skating before foot IK (cm/frame; dashed: {name})")
-    axes[1].set_title(f"skating after foot IK (cm/frame; dashed: {name})")
-    axes[2].set_title("speed along the stick / target - 1 (green: within 10%)")
-    for ax in axes:
+                ax.axhline(ref[c][key], ls="--", lw=1, color=colour, label=f"{name}, {when}")
+        ax.set_title(f"{c}: foot skating (cm/frame)", fontsize=10)
+        ax.set_ylim(bottom=0)
+    axes.flat[0].legend(fontsize=8)
+    sp = axes.flat[len(CONTROLS)]
+    for k, c in enumerate(SPEED_TOLERANCE):
+        sp.plot(mins, [f[c]["speed_ratio"] - 1 for f in flat], marker="o", ms=3, color=f"C{k}", label=c)
+    sp.axhspan(-0.1, 0.1, color="g", alpha=0.1)
+    sp.set_title("speed along the stick / target - 1 (green: 10%)", fontsize=10)
+    sp.legend(fontsize=7)
+    tt = axes.flat[len(CONTROLS) + 1]
+    rest = [_slowest(f["stop_and_go"]["time_to_stop_s"]["each"]) for f in flat]
+    start = [_slowest(f["stop_and_go"]["time_to_start_s"]) for f in flat]
+    tt.plot(mins, rest, marker="o", ms=3, color="C0", label="slowest to rest")
+    tt.plot(mins, start, marker="o", ms=3, color="C1", label="slowest to move again")
+    tt.axhline(AT_REST_S, ls=":", color="C0", lw=1)
+    tt.axhline(MOVING_S, ls=":", color="C1", lw=1)
+    tt.set_title("stop_and_go (s; dotted: the targets)", fontsize=10)
+    tt.set_ylim(bottom=0)
+    tt.legend(fontsize=8)
+    for ax in axes.flat:
         ax.axvline(budget, color="k", lw=0.8, ls=":")
-        ax.set_xlabel("training time (minutes; dotted: the budget)")
+        ax.set_xlabel("training time (min; dotted: the budget)", fontsize=9)
         ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=8)
     fig.tight_layout()
     tmp = path.with_name(".curve.tmp.png")
-    fig.savefig(tmp, dpi=90)
+    fig.savefig(tmp, dpi=80)
     plt.close(fig)
     tmp.replace(path)
 
