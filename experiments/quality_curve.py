@@ -58,28 +58,27 @@ def _slowest(values):
 
 
 def figures(rows, ref_rows):
-    """[(name, value, reference value, met)] of issue 40's targets for one set of rows."""
+    """[(figure, target, value, reference value, met)] of issue 40's targets for one set
+    of rows."""
     b, h = _flat(rows), _flat(ref_rows)
     out = []
     for c in CONTROLS:
         for key, when in (("skating_before_ik", "before IK"), ("skating_after_ik", "after IK")):
             v, r = b[c][key], h[c][key] if c in h else float("nan")
-            out.append((f"{c}: skating {when} (cm/frame), at or under the reference", v, r,
-                        bool(np.isfinite(v) and v <= r)))
+            out.append((f"{c}: skating {when}", "<= reference", v, r, bool(np.isfinite(v) and v <= r)))
     for c, tol in SPEED_TOLERANCE.items():
         v = b[c]["speed_ratio"] - 1.0
-        out.append((f"{c}: speed along the stick against its target, within {100 * tol:.0f}%", v,
-                    h[c]["speed_ratio"] - 1.0 if c in h else float("nan"),
-                    bool(abs(v) <= tol)))
+        out.append((f"{c}: speed error", f"within {100 * tol:.0f}%", v,
+                    h[c]["speed_ratio"] - 1.0 if c in h else float("nan"), bool(abs(v) <= tol)))
     sg, hs = b["stop_and_go"], h.get("stop_and_go")
     rest = _slowest(sg["time_to_stop_s"]["each"]) if sg["time_to_stop_s"]["releases"] else float("inf")
-    out.append((f"stop_and_go: slowest to rest (s), at most {AT_REST_S}", rest,
+    out.append(("stop_and_go: slowest to rest (s)", f"<= {AT_REST_S}", rest,
                 _slowest(hs["time_to_stop_s"]["each"]) if hs else float("nan"), rest <= AT_REST_S))
     start = _slowest(sg["time_to_start_s"]) if sg["time_to_start_s"] else float("inf")
-    out.append((f"stop_and_go: slowest to move again (s), at most {MOVING_S}", start,
+    out.append(("stop_and_go: slowest to move again (s)", f"<= {MOVING_S}", start,
                 _slowest(hs["time_to_start_s"]) if hs else float("nan"), start <= MOVING_S))
     bad = sum(int(r["diverged"]) for r in rows)
-    out.append(("rollouts diverged or non-finite, 0", float(bad), float("nan"), bad == 0))
+    out.append(("rollouts diverged or non-finite", "0", float(bad), float("nan"), bad == 0))
     return out
 
 
@@ -141,6 +140,10 @@ def _fmt(v):
     return f"{v:.3f}" if abs(v) < 10 else f"{v:.0f}"
 
 
+def _label(step, minutes):
+    return (f"{step // 1000:,}k" if step % 1000 == 0 else f"{step:,}") + f" ({minutes:.0f} min)"
+
+
 def markdown(result, budget):
     steps = sorted(result["steps"])
     ref = result["reference"]
@@ -148,20 +151,22 @@ def markdown(result, budget):
     mins = [result["steps"][s]["minutes"] for s in steps]
     table = [figures(result["steps"][s]["rows"], ref_rows) for s in steps]
     within = [i for i, m in enumerate(mins) if m is not None and m <= budget]
-    head = ["figure", ref["name"] if ref else "reference"] + [f"{m:.0f} min" for m in mins] + [
-        f"last within {budget:g} min", "target holds from"]
+    head = (["figure", "target", ref["name"] if ref else "reference"]
+            + [_label(s, m) for s, m in zip(steps, mins, strict=True)]
+            + [f"last within {budget:g} min", "holds from"])
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-    for k, (name, _, r, _) in enumerate(table[0]):
-        vals = [t[k][1] for t in table]
-        met = [t[k][3] for t in table]
+    for k, (name, target, _, r, _) in enumerate(table[0]):
+        vals = [t[k][2] for t in table]
+        met = [t[k][4] for t in table]
         cells = [f"**{_fmt(v)}**" if ok else _fmt(v) for v, ok in zip(vals, met, strict=True)]
         last = f"{_fmt(vals[within[-1]])} ({'met' if met[within[-1]] else 'missed'})" if within else "n/a"
-        held = first_held(mins, met)
-        lines.append("| " + " | ".join([name, _fmt(r), *cells, last,
-                                         f"{held:.0f} min" if held is not None else
-                                         f"not by {mins[-1]:.0f} min"]) + " |")
-    return ("Bold: the target holds at that checkpoint. Skating in cm per frame; speed as the "
-            "signed relative error along the stick.\n\n" + "\n".join(lines) + "\n")
+        held = first_held(list(range(len(steps))), met)
+        lines.append("| " + " | ".join([name, target, _fmt(r), *cells, last,
+                                         _label(steps[held], mins[held]) if held is not None else
+                                         f"not by {_label(steps[-1], mins[-1])}"]) + " |")
+    return ("Steps (training minutes). Bold: the target holds at that checkpoint. Skating in cm "
+            "per frame; speed error: the speed along the stick over its target, minus 1.\n\n"
+            + "\n".join(lines) + "\n")
 
 
 def plot(result, path, budget):
@@ -268,8 +273,9 @@ def _main(argv=None):
             {"run": str(run), "frames": a.frames, "budget_minutes": a.budget,
              "reference": result["reference"],
              "steps": {str(s): v for s, v in result["steps"].items()},
-             "figures": {str(s): [{"figure": n, "value": _num(v), "reference": _num(r), "met": ok}
-                                  for n, v, r, ok in figures(result["steps"][s]["rows"],
+             "figures": {str(s): [{"figure": n, "target": t, "value": _num(v), "reference": _num(r),
+                                   "met": ok}
+                                  for n, t, v, r, ok in figures(result["steps"][s]["rows"],
                                                              result["reference"]["rows"]
                                                              if result["reference"] else [])]
                          for s in result["steps"]},
