@@ -82,11 +82,12 @@ def figures(rows, ref_rows):
     return out
 
 
-def first_held(minutes, met):
-    """The first training time from which the target holds at every later checkpoint."""
+def first_held(at, met):
+    """The entry of ``at`` (checkpoints in order) from which the target holds at every later
+    checkpoint (``met`` per checkpoint); None when it does not hold at the last."""
     for i in range(len(met)):
         if all(met[i:]):
-            return minutes[i]
+            return at[i]
     return None
 
 
