@@ -119,6 +119,15 @@ def _no_space(e: BaseException, folder: Path) -> bool:
         return False
 
 
+def _check_hash(d: Path, step: int) -> None:
+    """``ValueError`` unless the step's hash file exists and matches its files."""
+    side = d / f"sha256_{step}.json"
+    if not side.exists():
+        raise ValueError("no hash file (the save did not finish)")
+    if json.loads(side.read_text()).get("sha256") != _digest(d / str(step)):
+        raise ValueError("files changed since they were written (corrupted or partial)")
+
+
 def list_steps(directory):
     d = Path(directory)
     if not d.exists():
@@ -140,11 +149,7 @@ def restore_latest(directory, template):
     try:
         for step in reversed(steps):
             try:
-                side = d / f"sha256_{step}.json"
-                if not side.exists():
-                    raise ValueError("no hash file (the save did not finish)")
-                if json.loads(side.read_text()).get("sha256") != _digest(d / str(step)):
-                    raise ValueError("files changed since they were written (corrupted or partial)")
+                _check_hash(d, step)
                 tree = mgr.restore(step, args=ocp.args.StandardRestore(template))
                 got = [np.shape(x) for x in jax.tree_util.tree_leaves(tree)]
                 want = [np.shape(x) for x in jax.tree_util.tree_leaves(template)]
@@ -169,11 +174,12 @@ def restore_step(directory, step: int):
     import orbax.checkpoint as ocp
 
     d = Path(directory)
-    side = d / f"sha256_{step}.json"
-    if step not in list_steps(d) or not side.exists():
+    if step not in list_steps(d) or not (d / f"sha256_{step}.json").exists():
         raise ValueError(f"{d / str(step)}: no finished checkpoint at step {step}")
-    if json.loads(side.read_text()).get("sha256") != _digest(d / str(step)):
-        raise ValueError(f"{d / str(step)}: files changed since they were written (corrupted or partial)")
+    try:
+        _check_hash(d, step)
+    except ValueError as e:
+        raise ValueError(f"{d / str(step)}: {e}") from None
     mgr = _manager(d, 0)
     try:
         tree = mgr.restore(step, args=ocp.args.StandardRestore())
