@@ -105,7 +105,8 @@ def measure(run, out_tmp, steps, reference, frames, progress=True):
     if kind not in ("pfnn", "pfnn_film"):
         raise InputError(f"{run}: model.kind {kind!r} has no phase-function export to roll out")
     _, norm, info = export.load_network(run / "export")
-    minutes = training_minutes(run)
+    logged = sorted(training_minutes(run).items())  # a checkpoint's step need not be a logged one
+    minutes = {s: float(np.interp(s, [k for k, _ in logged], [m for _, m in logged])) for s in steps}
     ema = bool(cfg.get("train", {}).get("ema", 0.0))
     result = {"reference": None, "steps": {}}
     if reference is not None:
@@ -124,9 +125,9 @@ def measure(run, out_tmp, steps, reference, frames, progress=True):
                               interpolation=cfg.get("model", {}).get("interpolation", "cubic"),
                               extra={"config": cfg, "step": step, "from": str(run)})
         if progress:
-            print(f"step {step:,} ({minutes.get(step, float('nan')):.1f} min): {folder.name}", flush=True)
+            print(f"step {step:,} ({minutes[step]:.1f} min): {folder.name}", flush=True)
         _, rows = run_model(folder, frames, progress)
-        result["steps"][step] = {"minutes": minutes.get(step), "rows": rows}
+        result["steps"][step] = {"minutes": minutes[step], "rows": rows}
     return result
 
 
@@ -145,13 +146,18 @@ def _label(step, minutes):
     return (f"{step // 1000:,}k" if step % 1000 == 0 else f"{step:,}") + f" ({minutes:.0f} min)"
 
 
-def markdown(result, budget):
+def figures_by_step(result):
+    """{step: :func:`figures` of that checkpoint against the reference}."""
+    ref_rows = result["reference"]["rows"] if result["reference"] else []
+    return {s: figures(v["rows"], ref_rows) for s, v in result["steps"].items()}
+
+
+def markdown(result, by_step, budget):
     steps = sorted(result["steps"])
     ref = result["reference"]
-    ref_rows = ref["rows"] if ref else []
     mins = [result["steps"][s]["minutes"] for s in steps]
-    table = [figures(result["steps"][s]["rows"], ref_rows) for s in steps]
-    within = [i for i, m in enumerate(mins) if m is not None and m <= budget]
+    table = [by_step[s] for s in steps]
+    within = [i for i, m in enumerate(mins) if m <= budget]
     head = (["figure", "target", ref["name"] if ref else "reference"]
             + [_label(s, m) for s, m in zip(steps, mins, strict=True)]
             + [f"last within {budget:g} min", "holds from"])
@@ -268,18 +274,16 @@ def _main(argv=None):
     recognise = lambda p: (p / "curve.md").is_file()  # noqa: E731
     with outputs.staged(a.out, COMMAND, [run], recognise=recognise) as tmp:
         result = measure(run, tmp, steps, reference, a.frames)
-        md = markdown(result, a.budget)
+        by_step = figures_by_step(result)
+        md = markdown(result, by_step, a.budget)
         write_text(tmp / "curve.md", md)
         write_text(tmp / "curve.json", json.dumps(
             {"run": str(run), "frames": a.frames, "budget_minutes": a.budget,
              "reference": result["reference"],
              "steps": {str(s): v for s, v in result["steps"].items()},
              "figures": {str(s): [{"figure": n, "target": t, "value": _num(v), "reference": _num(r),
-                                   "met": ok}
-                                  for n, t, v, r, ok in figures(result["steps"][s]["rows"],
-                                                             result["reference"]["rows"]
-                                                             if result["reference"] else [])]
-                         for s in result["steps"]},
+                                   "met": ok} for n, t, v, r, ok in f]
+                         for s, f in by_step.items()},
              "runinfo": runinfo.collect()}, indent=1, default=float))
         plot(result, tmp / "curve.png", a.budget)
     print(md)

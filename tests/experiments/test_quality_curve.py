@@ -10,8 +10,9 @@ import pytest
 from experiments import quality_curve, train_pfnn
 from pfnn_jax.io import export
 
+# checkpoints at 50 and 100, rows logged at 75 and 100: step 50's minutes are interpolated
 SMALL = ["--preset", "smoke", "--model.hidden", "32", "--train.steps_per_call", "25",
-         "--train.checkpoint_every", "50", "--train.eval_every", "50", "--train.log_every", "50",
+         "--train.checkpoint_every", "50", "--train.eval_every", "60", "--train.log_every", "60",
          "--train.keep_checkpoints", "0"]
 
 
@@ -29,6 +30,8 @@ def test_each_checkpoint_is_exported_and_measured_beside_the_reference(small_run
     assert rc == 0, capsys.readouterr().err
     got = json.loads((out / "curve.json").read_text())
     assert sorted(got["steps"], key=int) == ["50", "100"]
+    logged = {json.loads(x)["step"] for x in (small_run / "metrics.jsonl").read_text().splitlines()}
+    assert 50 not in logged and {75, 100} <= logged
     assert 0 < got["steps"]["50"]["minutes"] < got["steps"]["100"]["minutes"]
     # the last checkpoint is what the run exported: same tensors, same rollouts
     a, _, _ = export.load_network(small_run / "export")
