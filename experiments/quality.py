@@ -1,6 +1,7 @@
 """How the character moves: trained networks side by side on the same scripted controls.
 
     python -m experiments.quality [--model NAME=DIR ...] [--frames 3000] [--out runs/quality]
+                                  [--ik FIELD=VALUE ...]
     python -m experiments.bench --suite quality          (the same, default models)
 
 Speed is the root velocity along the target direction over the frames the stick is held
@@ -12,7 +13,9 @@ rig) and ``bandai`` (``runs/bandai/export`` of ``train_pfnn --preset bandai``); 
 one is skipped with the reason. Each runs ``walk_forward``, ``jog_forward``, ``circle``,
 ``zigzag``, ``stop_and_go`` and ``strafe`` for ``--frames`` frames (60 fps) on flat
 ground, and ``walk_forward`` and ``stop_and_go`` on the ``noise`` terrain, through the
-controller with foot IK (cubic phase function), and is measured with
+controller with foot IK (cubic phase function; ``--ik FIELD=VALUE`` sets the IK's constants:
+``--ik toe_pivot=0 --ik drop_at_once=0`` for the IK of the figures before 2026-12-25),
+and is measured with
 :mod:`pfnn_jax.controller.metrics`: speed achieved / target (after 1 s), cadence, foot skating
 before and after IK (after IK also split into the contact frames whose foot is locked and
 the others), contact height error, bone-length error, jitter, time to stop (root
@@ -35,7 +38,9 @@ Writes ``quality.md`` (the table and the targets of the real-data issue, met or 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
+import math
 import sys
 from pathlib import Path
 
@@ -48,6 +53,7 @@ from pfnn_jax.base import outputs
 from pfnn_jax.base.atomic import write_text
 from pfnn_jax.base.errors import MissingInput, guard
 from pfnn_jax.runtime import compile_cache, runinfo
+from pfnn_jax.solvers.foot_ik import FootIKConfig
 
 
 def default_models():
@@ -313,8 +319,12 @@ def plot(results, path):
     tmp.replace(path)
 
 
-def run(models: dict, frames=3000, out=Path("runs/quality"), progress=True):
+def run(models: dict, frames=3000, out=Path("runs/quality"), progress=True, ik=None):
+    """Every model of ``models`` (name -> export folder) on the plan; ``ik``: the foot IK's
+    constants that differ from :class:`~pfnn_jax.solvers.foot_ik.FootIKConfig`'s defaults
+    ({field: value}, :func:`ik_overrides`)."""
     out = Path(out)
+    ik = dict(ik or {})
     outputs.claim(out, "quality", list(models.values()), recognise=lambda p: (p / "quality.md").is_file(),
                   create=False)
     results = {}
@@ -333,7 +343,7 @@ def run(models: dict, frames=3000, out=Path("runs/quality"), progress=True):
             continue
         if progress:
             print(f"{name}: {weights}", flush=True)
-        rig, rows = run_model(weights, frames, progress)
+        rig, rows = run_model(weights, frames, progress, ik=FootIKConfig(**ik))
         floor, why = data_floor(name, weights, rig)
         results[name] = {
             "weights": str(weights),
@@ -351,17 +361,18 @@ def run(models: dict, frames=3000, out=Path("runs/quality"), progress=True):
         raise MissingInput("quality: none of the models exists: " + ", ".join(map(str, models.values())))
     md = markdown(results, frames)
     with outputs.staged(out, "quality", recognise=lambda p: (p / "quality.md").is_file()) as tmp:
-        _write(tmp, results, frames, md)
+        _write(tmp, results, frames, md, ik)
     return results, md
 
 
-def _write(out, results, frames, md):
+def _write(out, results, frames, md, ik):
     write_text(out / "quality.md", md)
     write_text(
         out / "quality.json",
         json.dumps(
             {
                 "frames": frames,
+                "foot_ik": ik,  # the constants that differ from FootIKConfig's defaults
                 "results": results,
                 "targets": [{"target": t, "met": ok} for t, ok in targets(results)],
                 "run": runinfo.collect(),
@@ -371,6 +382,33 @@ def _write(out, results, frames, md):
         ),
     )
     plot(results, out / "quality.png")
+
+
+def ik_overrides(items) -> dict:
+    """``["toe_pivot=0", "fade=0.1"]`` -> {field: value} of
+    :class:`~pfnn_jax.solvers.foot_ik.FootIKConfig`'s switches and constants (not the rig's
+    joints, stance heights and foot length, which come from the rig); ValueError naming
+    the item otherwise."""
+    rigs_own = ("heel_stance", "toe_stance", "foot_length")  # config_for sets them from the rig
+    fields = {f.name: f for f in dataclasses.fields(FootIKConfig)
+              if f.type in ("bool", "float", bool, float) and f.name not in rigs_own}
+    out = {}
+    for item in items:
+        name, eq, value = item.partition("=")
+        if not eq or name not in fields:
+            raise ValueError(f"--ik {item!r}: expected FIELD=VALUE with FIELD one of {', '.join(fields)}")
+        if fields[name].type in ("bool", bool):
+            if value not in ("0", "1", "true", "false"):
+                raise ValueError(f"--ik {item!r}: {name} is 0 or 1")
+            out[name] = value in ("1", "true")
+        else:
+            try:
+                out[name] = float(value)
+            except ValueError:
+                raise ValueError(f"--ik {item!r}: {name} is a number") from None
+            if not math.isfinite(out[name]):
+                raise ValueError(f"--ik {item!r}: {name} must be finite")
+    return out
 
 
 def _main(argv=None):
@@ -385,7 +423,15 @@ def _main(argv=None):
     )
     ap.add_argument("--frames", type=int, default=3000)
     ap.add_argument("--out", default="runs/quality")
+    ap.add_argument("--ik", action="append", default=[], metavar="FIELD=VALUE",
+                    help="a foot IK constant (FootIKConfig), repeatable: toe_pivot=0 "
+                         "drop_at_once=0 gives the IK of the figures before 2026-12-25, "
+                         "pin_to_ground=0 too the demo's")
     args = ap.parse_args(argv)
+    try:
+        ik = ik_overrides(args.ik)
+    except ValueError as e:
+        ap.error(str(e))
     if args.frames < 200:
         ap.error(f"--frames must be at least 200, got {args.frames}")
     models = {}
@@ -394,7 +440,7 @@ def _main(argv=None):
             ap.error(f"--model {m!r}: expected NAME=DIR")
         k, v = m.split("=", 1)
         models[k] = v
-    _, md = run(models or default_models(), args.frames, Path(args.out))
+    _, md = run(models or default_models(), args.frames, Path(args.out), ik=ik)
     print(md)
     print(f"wrote {args.out}/quality.md, quality.json, quality.png")
     return 0

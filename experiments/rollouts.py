@@ -21,10 +21,13 @@ CONTROLS = ("walk_forward", "jog_forward", "circle", "zigzag", "stop_and_go", "s
 ROUGH = ("walk_forward", "stop_and_go")
 
 
-def run_model(weights, frames, progress=True):
+def run_model(weights, frames, progress=True, ik=None):
+    """Every (control, terrain) of the plan for the network in ``weights``; ``ik``: the
+    foot IK's constants (a :class:`~pfnn_jax.solvers.foot_ik.FootIKConfig`, its defaults
+    when None)."""
     params, norm, info = export.load_network(weights)
     rig = info["rig"]
-    spec = controller.make_spec(params, norm, rig=rig, kind=info["kind"])
+    spec = controller.make_spec(params, norm, rig=rig, kind=info["kind"], ik=ik)
     plan = [(c, "flat") for c in CONTROLS] + [(c, "noise") for c in ROUGH]
     return rig, run_spec(spec, rig, frames, plan, progress)
 

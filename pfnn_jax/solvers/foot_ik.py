@@ -24,13 +24,31 @@ A pure function of (config, lock state, pose, contacts, terrain), as in ``demo/p
    with it they stay within 2 cm (tests/controller/test_holden_weights.py). The foot's pitch is then
    chosen so the toe lands at its key's height (up to ``pin_max_bend`` cm over a 15 cm
    foot, about 50 degrees, instead of the demo's 4 cm), so it follows a slope; and the
-   whole body is lowered (``hip_drop``, smoothed like the heights) when a pinned heel
-   would be out of the leg's reach (``reach_margin`` cm short of straight), as game
-   pelvis IK does: over a dip the network's hips, at the mean trajectory height, can be
-   too high to reach.
+   whole body is lowered (``hip_drop``) when a pinned heel would be out of the leg's
+   reach (``reach_margin`` cm short of straight), as game pelvis IK does: over a dip the
+   network's hips, at the mean trajectory height, can be too high to reach, and at the
+   end of a stance a locked heel lies further behind the hips than the network's. It goes
+   down at once by what the reach needs and comes back up smoothed like the heights
+   (``drop_at_once``; False smooths the way down too, as before 2026-12-25, and leaves
+   the heel short of its key by half the need's growth every frame).
 4. Locks: a foot locks (amount 1, current heel/toe position kept) when its toe contact
    reaches ``threshold`` (0.8) from an unlocked state, and fades by ``fade`` (0.075) per
    frame while the contact is below it.
+
+5. Option ``toe_pivot`` (on by default; an addition, off gives the behaviour above): a
+   locked toe is the foot's pivot, as a real foot rolls over its toes at the end of
+   stance. The heel's key takes the network's heel height (lifted and pinned as in
+   step 1) instead of the height it was locked at, and is put at the lock-time
+   heel-to-toe distance from the toe's key, along the lock-time foot direction, by
+   weight lock amount x ``clamp(toe contact * 2.5, 0, 1)`` (the network's heel
+   otherwise: the heel is not held once the toe leaves the ground); the toe is drawn at
+   that distance from the heel, and the foot's pitch is not limited, by the same weight.
+   Without it a lock holds the heel's whole
+   position, so a heel the network lifts is held down until the leg is stretched
+   straight and slides with the body, and the toe lands at the network's foot length
+   from the heel, which changes from frame to frame; on a foot that stands steeply
+   (Bandai's: toe 1 cm, heel 8.3 cm above the ground, 9 cm apart) each change moves
+   the toe 1.3x as far (docs/results/bandai.md).
 
 Differences from the demo (documented, small): locks are stored per foot (the demo keeps
 equal heel and toe locks); the toe joint's own bend (the demo's toe_max_bend 0/10) is
@@ -77,6 +95,8 @@ class FootIKConfig:
     reach_margin: float = 1.0
     toe_stance: float = 4.0
     foot_length: float = 15.0
+    toe_pivot: bool = True  # a locked toe is the foot's pivot (an addition: step 5 above)
+    drop_at_once: bool = True  # pin_to_ground's body drop goes down at once (False: smoothed)
     # the legs' joints (left, right): the rig's, filled in by config_for (no default rig)
     hips: tuple[int, int] | None = None  # up-legs
     knees: tuple[int, int] | None = None
@@ -173,6 +193,15 @@ def solve(cfg: FootIKConfig, st: FootIKState, gpos, grot, contacts, terrain: Hei
     key_h = with_y(key_h, kh)
     key_t = with_y(key_t, kt)
     blend = jnp.clip(toe_c * cfg.blend_scale, 0.0, 1.0)
+    if cfg.toe_pivot:  # the heel key: on the lock-time foot length around the toe key
+        pivot = st.lock * wt
+        lock_len = jnp.linalg.norm(st.toe_pos - st.heel_pos, axis=-1)
+        lock_dir = unit(with_y(st.toe_pos - st.heel_pos, 0.0))
+        kh = jnp.maximum(E[:, 1], heel_h + min_heel)  # the network's heel height, not the lock's
+        if cfg.pin_to_ground:
+            kh = kh + wh * (ground[0] + cfg.heel_stance - kh)
+        across = jnp.sqrt(jnp.maximum(lock_len ** 2 - (kh - kt) ** 2, 0.0))
+        key_h = with_y(E + pivot[:, None] * (key_t - across[:, None] * lock_dir - E), kh)
 
     hip_drop = st.hip_drop
     if cfg.pin_to_ground:  # lower the body when a pinned heel is out of reach
@@ -181,7 +210,9 @@ def solve(cfg: FootIKConfig, st: FootIKState, gpos, grot, contacts, terrain: Hei
         d = key_h - H
         need = -jnp.sqrt(jnp.maximum(reach ** 2 - d[:, 0] ** 2 - d[:, 2] ** 2, 0.0)) - d[:, 1]
         need = jnp.where(jnp.sum(d * d, -1) > reach ** 2, jnp.maximum(need, 0.0), 0.0)
-        hip_drop = st.hip_drop + cfg.smoothness * (jnp.max(need * wh) - st.hip_drop)
+        want = jnp.max(need * wh)
+        rate = jnp.where(want > st.hip_drop, 1.0, cfg.smoothness) if cfg.drop_at_once else cfg.smoothness
+        hip_drop = st.hip_drop + rate * (want - st.hip_drop)
         gpos = gpos - hip_drop * UP
         H, K, E, T = H - hip_drop * UP, K - hip_drop * UP, E - hip_drop * UP, T - hip_drop * UP
 
@@ -197,10 +228,15 @@ def solve(cfg: FootIKConfig, st: FootIKState, gpos, grot, contacts, terrain: Hei
     # 3. foot orientation: point at the toe key, side axis along the terrain
     fwd = T2 - E2
     side = unit(jnp.cross(jnp.broadcast_to(UP, fwd.shape), fwd))
+    length = jnp.linalg.norm(fwd, axis=-1)
+    if cfg.toe_pivot:  # the toe at the lock-time foot length from the heel
+        length = length + pivot * (lock_len - length)
+        fwd = fwd * (length / jnp.maximum(jnp.linalg.norm(fwd, axis=-1), 1e-8))[:, None]
     if cfg.pin_to_ground:  # pitch so the toe lands at its key's height (foot length kept)
-        length = jnp.linalg.norm(fwd, axis=-1)
         hdir = unit(with_y(key_t - E2, 0.0))
         lim = cfg.pin_max_bend / cfg.foot_length
+        if cfg.toe_pivot:  # a pivoting foot's keys are a foot length apart: no bend limit
+            lim = lim + pivot * (1.0 - lim)
         ty = key_t[:, 1]
         for _ in range(3):  # fixed point: the height target where the toe lands
             floor = _pitch_to(E2, length, hdir, ty, -lim, lim)

@@ -298,3 +298,18 @@ def test_the_data_floor_counts_sidesteps_by_the_root_velocity():
     assert s["sidestep_speed_p90"] == pytest.approx(np.percentile(side_speeds, 90))
     none = quality.sidesteps(v[:4])
     assert none["sidestep_share"] == 0.0 and none["sidestep_speed_p50"] is None
+
+
+def test_quality_ik_overrides_parse_the_foot_ik_fields_and_refuse_the_rest():
+    """``quality --ik FIELD=VALUE``: switches and constants of FootIKConfig, typed; the
+    rig's own fields, unknown names and bad values are refused naming the item."""
+    from experiments import quality
+
+    assert quality.ik_overrides(["toe_pivot=0", "drop_at_once=false", "fade=0.1"]) == {
+        "toe_pivot": False, "drop_at_once": False, "fade": 0.1}
+    for item, needle in (("nope=1", "FIELD=VALUE"), ("toe_pivot", "FIELD=VALUE"),
+                         ("heel_stance=3", "FIELD=VALUE"), ("toe_pivot=2", "0 or 1"),
+                         ("fade=x", "a number"), ("fade=inf", "finite")):
+        with pytest.raises(ValueError, match=needle) as e:
+            quality.ik_overrides([item])
+        assert repr(item) in str(e.value)

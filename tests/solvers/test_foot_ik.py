@@ -83,6 +83,62 @@ def test_lock_holds_then_fades_at_holdens_rate():
     np.testing.assert_allclose(locks, 1.0 - 0.075 * np.arange(1, 7), atol=1e-5)
 
 
+def _horizontal(v):
+    return np.asarray(v)[..., [0, 2]]
+
+
+@pytest.mark.parametrize("pivot", [True, False])
+def test_toe_pivot_holds_a_locked_toe_while_the_foot_length_changes(pivot):
+    """The network's foot grows and shrinks by up to 1 cm from frame to frame while both
+    feet are locked: with ``toe_pivot`` the toe stays on its locked spot; without it the
+    toe lands at the network's length from the held heel, so it moves."""
+    cfg = dataclasses.replace(CFG, toe_pivot=pivot)
+    g, r = leg_pose()
+    terr = procedural("flat", size=64)
+    st, g1, _ = solve(cfg, foot_ik.initial_state(cfg, g), g, r, jnp.ones(4), terr, FACING)
+    toe = CFG.toes[0]
+    locked = _horizontal(np.asarray(g1)[toe])
+    moved = []
+    for k, grow in enumerate((1.0, -1.0, 0.5, -0.5, 1.0)):
+        gk = g.at[toe, 2].add(grow).at[:, 2].add(0.5 * (k + 1))  # the body drifts on too
+        st, gk2, _ = solve(cfg, st, gk, r, jnp.ones(4), terr, FACING)
+        moved.append(np.linalg.norm(_horizontal(np.asarray(gk2)[toe]) - locked))
+        assert float(np.asarray(gk2)[toe, 1]) == pytest.approx(CFG.toe_stance, abs=0.05)
+    if pivot:
+        assert max(moved) < 1e-3
+    else:
+        assert max(moved) > 0.3  # about 1.3x the length change on this steep foot
+
+
+def test_toe_pivot_lets_the_heel_rise_about_the_locked_toe():
+    """Heel-off: the network lifts its heel (heel contacts 0, toes still 1) after both
+    feet locked. The pivot keeps the toe on its spot and the heel at the lock-time foot
+    length from it, at the network's height and so nearer the toe; without the pivot
+    the lock holds the heel down near the height it locked at."""
+    terr = procedural("flat", size=64)
+    on_toes = jnp.array([0.0, 1.0, 0.0, 1.0])
+    heel, toe = CFG.heels[0], CFG.toes[0]
+    for pivot in (True, False):
+        cfg = dataclasses.replace(CFG, toe_pivot=pivot)
+        g, r = leg_pose()
+        st, g1, _ = solve(cfg, foot_ik.initial_state(cfg, g), g, r, jnp.ones(4), terr, FACING)
+        g1 = np.asarray(g1)
+        foot = np.linalg.norm(g1[toe] - g1[heel])
+        for heel_y in (14.0, 16.0, 18.0):
+            gk, rk = leg_pose(heel_y=heel_y)
+            gk = gk.at[toe].set(g[toe])  # the network's toe stays where it was
+            st, gk2, _ = solve(cfg, st, gk, rk, on_toes, terr, FACING)
+        gk2 = np.asarray(gk2)
+        if pivot:
+            np.testing.assert_allclose(_horizontal(gk2[toe]), _horizontal(g1[toe]), atol=1e-3)
+            assert gk2[heel, 1] == pytest.approx(18.0, abs=1e-2)
+            assert np.linalg.norm(gk2[toe] - gk2[heel]) == pytest.approx(foot, abs=1e-2)
+            assert (np.linalg.norm(_horizontal(gk2[toe] - gk2[heel]))
+                    < np.linalg.norm(_horizontal(g1[toe] - g1[heel])) - 1.0)
+        else:  # held down (here until the leg is straight, 0.6 cm short of it)
+            assert gk2[heel, 1] < g1[heel, 1] + 1.0 < 18.0 - 8.0
+
+
 def test_demo_mode_only_lifts_feet_and_never_below_ground():
     cfg = dataclasses.replace(CFG, pin_to_ground=False)
     g, r = leg_pose(heel_y=2.0)  # heel below the 5 cm minimum
@@ -115,10 +171,20 @@ def test_unreachable_and_degenerate_legs_stay_finite():
     st = foot_ik.initial_state(CFG, g)
     st2, g2, r2 = solve(CFG, st, g, r, jnp.ones(4), Heightmap.flat(), FACING)
     assert np.all(np.isfinite(np.asarray(g2))) and np.all(np.isfinite(np.asarray(r2)))
-    assert 40.0 < float(st2.hip_drop) < 50.0  # half the ~95 cm needed (smoothing 0.5)
-    for _ in range(15):
-        st2, g2, _ = solve(CFG, st2, g, r, jnp.ones(4), Heightmap.flat(), FACING)
+    assert 90.0 < float(st2.hip_drop) < 100.0  # the ~95 cm needed, at once
     assert float(np.asarray(g2)[CFG.heels[0], 1]) == pytest.approx(CFG.heel_stance, abs=0.5)
+    slow = dataclasses.replace(CFG, drop_at_once=False)  # smoothed on the way down too
+    st3, g3, _ = solve(slow, st, g, r, jnp.ones(4), Heightmap.flat(), FACING)
+    assert 40.0 < float(st3.hip_drop) < 50.0  # half the ~95 cm needed (smoothing 0.5)
+    for _ in range(15):
+        st3, g3, _ = solve(slow, st3, g, r, jnp.ones(4), Heightmap.flat(), FACING)
+    assert float(np.asarray(g3)[CFG.heels[0], 1]) == pytest.approx(CFG.heel_stance, abs=0.5)
+    # the need gone (the heel contacts off), the body comes back up smoothed either way
+    drops = []
+    for _ in range(3):
+        st2, _, _ = solve(CFG, st2, g, r, jnp.array([0.0, 1.0, 0.0, 1.0]), Heightmap.flat(), FACING)
+        drops.append(float(st2.hip_drop))
+    np.testing.assert_allclose(np.diff(np.log(drops)), np.log(0.5), atol=1e-4)
     g, r = leg_pose(knee_fwd=0.0)  # exactly straight legs
     g = g.at[CFG.knees[0]].set(g[CFG.hips[0]])  # and a zero-length thigh
     _, g3, r3 = solve(CFG, foot_ik.initial_state(CFG, g), g, r, jnp.ones(4), Heightmap.flat(), FACING)
