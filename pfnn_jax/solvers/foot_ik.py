@@ -43,12 +43,11 @@ A pure function of (config, lock state, pose, contacts, terrain), as in ``demo/p
    weight lock amount x ``clamp(toe contact * 2.5, 0, 1)`` (the network's heel
    otherwise: the heel is not held once the toe leaves the ground); the toe is drawn at
    that distance from the heel, and the foot's pitch is not limited, by the same weight.
-   Without it a lock holds the heel's whole
-   position, so a heel the network lifts is held down until the leg is stretched
-   straight and slides with the body, and the toe lands at the network's foot length
-   from the heel, which changes from frame to frame; on a foot that stands steeply
-   (Bandai's: toe 1 cm, heel 8.3 cm above the ground, 9 cm apart) each change moves
-   the toe 1.3x as far (docs/results/bandai.md).
+   Without it a lock holds the heel's whole position, so a heel the network lifts is
+   held down until the leg is out of reach and slides with the body, and the toe lands
+   at the network's foot length from the heel, which changes from frame to frame; on a
+   foot that stands steeply (Bandai's: toe 1 cm, heel 8.3 cm above the ground, 9 cm
+   apart) each change moves the toe 1.3x as far (docs/results/bandai.md).
 
 Differences from the demo (documented, small): locks are stored per foot (the demo keeps
 equal heel and toe locks); the toe joint's own bend (the demo's toe_max_bend 0/10) is
