@@ -406,8 +406,9 @@ def ik_overrides(items) -> dict:
                 out[name] = float(value)
             except ValueError:
                 raise ValueError(f"--ik {item!r}: {name} is a number") from None
-            if not math.isfinite(out[name]):
-                raise ValueError(f"--ik {item!r}: {name} must be finite")
+            top = 1.0 if name in ("fade", "threshold", "smoothness") else math.inf
+            if not (math.isfinite(out[name]) and 0.0 <= out[name] <= top):  # none is negative
+                raise ValueError(f"--ik {item!r}: {name} must be finite, in [0, {top:g}]")
     return out
 
 

@@ -309,7 +309,9 @@ def test_quality_ik_overrides_parse_the_foot_ik_fields_and_refuse_the_rest():
         "toe_pivot": False, "drop_at_once": False, "fade": 0.1}
     for item, needle in (("nope=1", "FIELD=VALUE"), ("toe_pivot", "FIELD=VALUE"),
                          ("heel_stance=3", "FIELD=VALUE"), ("toe_pivot=2", "0 or 1"),
-                         ("fade=x", "a number"), ("fade=inf", "finite")):
+                         ("fade=x", "a number"), ("fade=nan", r"in \[0, 1\]"),
+                         ("fade=1.5", r"in \[0, 1\]"), ("heel_height=-2", r"in \[0, inf\]"),
+                         ("reach_margin=inf", "finite")):
         with pytest.raises(ValueError, match=needle) as e:
             quality.ik_overrides([item])
         assert repr(item) in str(e.value)
