@@ -229,8 +229,9 @@ def solve(cfg: FootIKConfig, st: FootIKState, gpos, grot, contacts, terrain: Hei
     side = unit(jnp.cross(jnp.broadcast_to(UP, fwd.shape), fwd))
     length = jnp.linalg.norm(fwd, axis=-1)
     if cfg.toe_pivot:  # the toe at the lock-time foot length from the heel
-        length = length + pivot * (lock_len - length)
-        fwd = fwd * (length / jnp.maximum(jnp.linalg.norm(fwd, axis=-1), 1e-8))[:, None]
+        drawn = length + pivot * (lock_len - length)
+        fwd = fwd * (drawn / jnp.maximum(length, 1e-8))[:, None]
+        length = drawn
     if cfg.pin_to_ground:  # pitch so the toe lands at its key's height (foot length kept)
         hdir = unit(with_y(key_t - E2, 0.0))
         lim = cfg.pin_max_bend / cfg.foot_length
