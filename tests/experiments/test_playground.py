@@ -102,6 +102,94 @@ def test_a_non_finite_character_is_reset_counted_and_never_shown(random_spec):
     assert np.linalg.norm(out["root_pos"][1][[0, 2]] - w.starts[1][[0, 2]]) < 5.0
 
 
+def test_the_crowd_stepped_ahead_in_its_thread_gives_the_frames_of_one_vmapped_step(holden):
+    """Players and crowd in two programs, the crowd in a thread up to ``lag`` frames ahead:
+    on ground without objects (nothing couples them) every frame is that of all the
+    slots in one vmapped step, fed the same controls; the thread runs ahead by at most
+    lag + 1 frames and stops when the world is closed."""
+    from experiments.playground import crowd as crowd_lib
+    from experiments.playground.program import Program, pack_controls
+    from pfnn_jax import scene
+
+    terr = procedural("flat", size=128)
+    w = World(holden, terr, [], [], players=2, crowd=3, crowd_lag=2)
+    one = Program(holden, terr, [], [], w.starts, scene.SceneSettings(unroll_characters=0, layer_tiers=()))
+    w.sticks[0].move, w.sticks[0].camera = (0.0, 1.0), (1.0, 0.0)
+    root, last = w.starts.copy(), np.zeros_like(w.last_gpos)
+    for f in range(24):
+        move, cam, run, strafe, crouch, resp = (np.array(a) for a in w.controls_numpy())
+        c = crowd_lib.controls(root[2:], w.centre, w.crowd_part.radius, 0)
+        move[2:], cam[2:] = c[0], c[1]
+        want, bad = one.advance(pack_controls(move, cam, run, strafe, crouch, resp, np.zeros((5, 0)),
+                                              np.ones((5, 0))), last)
+        last, root = want["gpos"], np.where(bad[:, None], w.starts, want["root_now"])
+        got = w.step()
+        np.testing.assert_allclose(got["gpos"], want["gpos"], atol=0.1, err_msg=f"frame {f}")  # 1 mm
+        np.testing.assert_array_equal(got["reset"], bad)
+        if f == 12:  # let the thread run ahead: it stops lag + 1 frames ahead
+            deadline = time.monotonic() + 60
+            while w.crowd_part.ahead() < 3 and time.monotonic() < deadline:
+                time.sleep(0.01)
+            time.sleep(0.2)
+            assert w.crowd_part.ahead() == 3
+    assert np.linalg.norm((w.root - w.starts)[2:, [0, 2]], axis=1).min() > 2.0  # the crowd walks off
+    w.close()
+    assert not w.crowd_part._thread.is_alive()
+
+
+def test_the_crowd_sees_the_objects_lag_plus_one_frames_late_whatever_the_thread_does(random_spec,
+                                                                                      monkeypatch):
+    """The crowd's frame k is stepped with the objects the players left after their
+    frame k - 1 - lag (the scene's first objects before that), so its frames do not
+    depend on how the thread is scheduled; the players' objects are the frame's."""
+    from experiments.playground import crowd as crowd_lib
+    from experiments.playground.program import Program
+
+    terr = procedural("flat", size=128)
+    objects, interactions = build_scene("demo", random_spec, terr)
+    lag = 3
+    c = crowd_lib.Crowd(random_spec, terr, objects, 2, (-650.0, 600.0), lag=lag)
+    seen = []
+    real = Program.set_objects
+
+    def spy(self, objs):
+        seen.append(float(np.asarray(objs["box_pos"])[0, 0]))
+        real(self, objs)
+
+    monkeypatch.setattr(Program, "set_objects", spy)
+    first = float(np.asarray(c.program.fresh.box_pos)[0, 0])
+    players = c.program.fresh
+    import dataclasses
+
+    for p in range(10):
+        moved = dataclasses.replace(players, box_pos=players.box_pos.at[0, 0].set(1000.0 + p))
+        c.players_done(p, moved)
+        if p % 3 == 0:
+            time.sleep(0.05)  # the thread gets ahead at some frames and not at others
+        c.take(p)
+    c.close()
+    assert seen[:10] == [first] * (lag + 1) + [1000.0 + k - 1 - lag for k in range(lag + 1, 10)]
+
+
+def test_a_crowd_step_that_fails_is_raised_by_the_world_not_lost_in_the_thread(random_spec, monkeypatch):
+    from experiments.playground.program import Program
+
+    w = World(random_spec, procedural("flat", size=128), [], [], players=1, crowd=2)
+    w.step()
+    real = Program.advance
+
+    def broken(self, controls, last_gpos):
+        if self is w.crowd_part.program:
+            raise FloatingPointError("boom")
+        return real(self, controls, last_gpos)
+
+    monkeypatch.setattr(Program, "advance", broken)
+    with pytest.raises(RuntimeError, match="the crowd's step failed: boom"):
+        for _ in range(20):  # the frames already computed ahead come first
+            w.step()
+    w.close()
+
+
 def test_crouch_reaches_the_step_only_for_a_network_whose_data_crouched(holden, random_spec):
     from experiments.playground.world import crouches
 
