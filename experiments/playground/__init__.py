@@ -147,7 +147,6 @@ async def serve(pg, host: str, port: int, *, max_seconds=None, ready=None):
     finally:
         pg.stop.set()
         await stepping
-        pg.world.close()
         for ws in list(pg.pages):
             await ws.close()
         await runner.cleanup()

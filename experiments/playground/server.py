@@ -129,13 +129,7 @@ class Playground:
                 "frames": self.frames, "peak_mb": round(peak_rss_mb()), "rss_mb": round(rss_mb()),
                 "refused": sum(self.refused.values()),
                 "resets": self.world.resets, "model": self.model, "rig": self.rig_name,
-                **self._crowd_hud(),
                 "characters": len(self.shown()), "switching": self.switching is not None}
-
-    def _crowd_hud(self) -> dict:
-        """The crowd's thread: frames it is computed ahead, and frames the loop waited for it."""
-        c = self.world.crowd_part
-        return {} if c is None else {"crowd_ahead": c.ahead(), "crowd_waits": c.waits}
 
     def shown(self) -> list[int]:
         """The slots on screen: the driven ones and the crowd."""
@@ -253,14 +247,13 @@ class Playground:
             self.sessions.clear()
             self.segment += 1
         c.model, c.terrain = model, terrain
-        old, self.world = self.world, world
+        self.world = world
         self.generation += 1
         self.model, self.rig_name = c.models[model][0], world.cspec.rig.name
         for slot in self.pages.values():
             world.reset(slot)
             self.recordings[slot] = record.Recording()
         self.switching = None
-        old.close()  # the frame being sent may still be the old world's: its arrays stay
         self.log(f"playground: now {self.model} (rig {self.rig_name}) on {c.terrains[terrain][0]}")
         for ws, slot in list(self.pages.items()):
             try:

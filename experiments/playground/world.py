@@ -1,9 +1,7 @@
 """The playground's world: one scene (the demo's door, chairs and box, or flat ground)
 with a slot for every driven character and every crowd character, stepped one 60 fps
-frame at a time by the same :func:`pfnn_jax.scene.step` as the scripted runs: one
-vmapped step for the driven characters, and one for the crowd, computed a few frames
-ahead in a thread of its own (:mod:`experiments.playground.crowd`), so that the frame
-the pages wait for costs only the driven characters' step.
+frame at a time by the same :func:`pfnn_jax.scene.step` as the scripted runs (one
+vmapped step for all of them).
 
 The host side only turns inputs into the step's :class:`~pfnn_jax.controller.Control`
 and keeps three things the step does not know: which slot a page drives, the
@@ -15,19 +13,22 @@ reset for a character whose state stops being finite (counted, never shown).
 from __future__ import annotations
 
 import dataclasses
+import functools
+import math
 import time
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 
-from experiments.playground import crowd as crowd_lib
-from experiments.playground.program import Program, pack_controls
-from pfnn_jax import scene
+from pfnn_jax import controller, scene
+from pfnn_jax.base import host
+from pfnn_jax.base.compile_options import runtime_jit
 from pfnn_jax.base.errors import InputError
 
 ARM_SECONDS = 1.0  # an interact press keeps the interactions in reach armed this long
 CROUCH_GAIT = 3  # the layout's gaits: stand, walk, jog, crouch, jump, bump
 CROUCH_SHARE = 0.005  # a network whose data crouched in fewer frames than this cannot crouch
-OBJECT_OUTPUTS = ("box_pos", "box_yaw", "sph_pos")  # a frame's outputs that are the objects'
 
 
 def crouches(cspec) -> bool:
@@ -109,89 +110,100 @@ class Choices:
 
 class World:
     """``World(cspec, terrain, objects, interactions, players=4, crowd=0)``; ``step()``
-    advances one frame and returns the frame's arrays (numpy), one row a slot: the
-    players' slots first, then the crowd's. The players are one vmapped step
-    (:class:`~experiments.playground.program.Program`); the crowd walks circles of 1.5
-    to 3.3 m around ``centre`` (cm), beside the demo's objects (it leaves the box and
-    the doors to the players), stepped ahead in a thread of its own
-    (:class:`~experiments.playground.crowd.Crowd`). :meth:`close` stops that thread."""
+    advances one frame and returns the frame's arrays (numpy). The crowd walks circles of
+    1.5 to 3.3 m around ``centre`` (cm), beside the demo's objects (it leaves the box
+    and the doors to the players)."""
 
     def __init__(self, cspec, terrain, objects, interactions, *, players: int = 4, crowd: int = 0,
-                 centre=(-650.0, 600.0), crowd_lag: int = crowd_lib.LAG):
+                 centre=(-650.0, 600.0)):
         if players < 1 or crowd < 0 or players + crowd > 1024:
             raise InputError(f"--crowd {crowd}: 0 to {1024 - players}")
         self.cspec, self.terrain = cspec, terrain
         self.can_crouch = crouches(cspec)  # else the crouch input is ignored
         # the layers vmapped whatever the number of slots: one copy compiles and steps
-        # faster than one a slot; the layers run over all the players when one needs
-        # them, so the program holds one copy of the layers and IK rigs (docs/playground.md)
-        settings = scene.SceneSettings(unroll_characters=0, layer_tiers=())
-        player_starts = np.array([[45.0 + 120.0 * i, 0.0, 0.0] for i in range(players)], np.float32)
-        self.program = Program(cspec, terrain, objects, interactions, player_starts, settings)
-        self.spec = self.program.spec
+        # faster than one a slot; only the player slots take interactions (the crowd walks
+        # past), and the layers run over all of them when one needs them, so the program
+        # holds one copy of the layers and IK rigs instead of two, and loads in a third
+        # less memory (docs/playground.md)
+        settings = scene.SceneSettings(unroll_characters=0, interacting=players, layer_tiers=())
+        self.spec, ost = scene.make_scene(cspec, terrain, objects, interactions, settings=settings)
         self.players, self.crowd = players, crowd
         self.n = players + crowd
         self.centre = np.asarray(centre, np.float64)
-        self.crowd_part = (crowd_lib.Crowd(cspec, terrain, objects, crowd, self.centre, lag=crowd_lag)
-                           if crowd else None)
-        self.starts = player_starts if not crowd else np.concatenate([player_starts, self.crowd_part.starts])
+        ring = [(self.centre[0] + r * math.sin(a), self.centre[1] + r * math.cos(a))
+                for r, a in self._crowd_paths()]
+        self.starts = np.array([[45.0 + 120.0 * i, 0.0, 0.0] for i in range(players)]
+                               + [[x, 0.0, z] for x, z in ring], np.float32).reshape(-1, 3)
+        self.state = scene.initial_state(self.spec, ost, self.starts)
+        self._fresh = self.state
         self.sticks = [Stick() for _ in range(self.n)]
         n_i = len(self.spec.interactions)
-        self.armed_until = np.zeros((players, n_i))
+        self.armed_until = np.zeros((self.n, n_i))
         self.time = 0.0
-        self.frame = 0  # frames stepped
-        self._resets = 0
+        self.resets = 0
         self.root = self.starts.copy()  # each slot's root (the trajectory's now point), cm
         self.last = None  # the newest frame's outputs
         self.stepped_at = 0.0  # time.perf_counter() when the newest frame's step ended
-        self._done = np.ones((players, n_i), bool)
+        self._reset = jax.jit(_reset_slots)
+        paths = self._crowd_paths()
+        self._crowd_radius = np.array([r for r, _ in paths], np.float64).reshape(-1, 1)
+        self._done = np.ones((self.n, n_i), bool)
+        n_styles = len(cspec.rig.styles)
+        shapes = jax.eval_shape(functools.partial(_outputs, n_styles=n_styles), self.spec, self.state,
+                                self._packed_controls(self._done))[1]
+        self._layout = [(k, v.shape, int(np.prod(v.shape))) for k, v in sorted(shapes.items())]
+        self._step = runtime_jit(functools.partial(_packed_step, layout=tuple(k for k, _, _ in self._layout),
+                                                   n_styles=n_styles))
+
         self._zones = _zones(self.spec)
         self.last_gpos = np.broadcast_to(self.starts[:, None, :], (self.n, cspec.rig.n_joints, 3)).copy()
 
-    @property
-    def state(self):
-        """The players' scene state (the crowd's is its own, in ``crowd_part``)."""
-        return self.program.state
+    def _crowd_paths(self):
+        """(radius, start angle) of each crowd character's circle around the centre."""
+        return [(150.0 + 60.0 * (k % 4), 2 * math.pi * k / max(self.crowd, 1)) for k in range(self.crowd)]
 
-    @state.setter
-    def state(self, value):
-        self.program.state = value
-
-    @property
-    def resets(self) -> int:
-        """Characters reset so far because their state stopped being finite."""
-        return self._resets + (self.crowd_part.resets if self.crowd_part else 0)
+    def _packed_controls(self, done) -> jax.Array:
+        """The controls as one (slots, 9 + S + I) array: move 2, camera 3, run, strafe,
+        crouch, responsive, a network with S styles the style weights asked for, and 1
+        where each of the I interactions counts as done (one transfer a frame instead of
+        eight)."""
+        c = self.controls_numpy()
+        return host.to_device(np.concatenate([c[0], c[1], np.stack(c[2:6], 1), self.styles_numpy(), done],
+                                             1, dtype=np.float32))
 
     def styles_numpy(self) -> np.ndarray:
         """(slots, S) the style each character is asked for: a page's choice, and for the
         crowd every style in turn (S = 0 without styles)."""
         n_styles = len(self.cspec.rig.styles)
         which = [min(s.style, n_styles - 1) for s in self.sticks[:self.players]]
-        mine = crowd_lib.one_hot(which, n_styles)
-        return np.concatenate([mine, crowd_lib.styles(self.crowd, n_styles)])
+        which += [k % max(n_styles, 1) for k in range(self.crowd)]
+        return np.eye(n_styles, dtype=np.float32)[which] if n_styles else np.zeros((self.n, 0), np.float32)
 
     def controls_numpy(self):
-        """(move, camera, run, strafe, crouch, responsive) numpy arrays, one row a slot
-        (the crowd's rows as its thread computes them, here from the crowd's roots of the
-        newest frame)."""
-        move = np.zeros((self.players, 2), np.float32)
-        cam = np.zeros((self.players, 3), np.float32)
-        run, strafe, crouch, responsive = (np.zeros(self.players, np.float32) for _ in range(4))
+        """(move, camera, run, strafe, crouch, responsive) numpy arrays, one row a slot."""
+        move = np.zeros((self.n, 2), np.float32)
+        cam = np.zeros((self.n, 3), np.float32)
+        run, strafe, crouch, responsive = (np.zeros(self.n, np.float32) for _ in range(4))
         for i, s in enumerate(self.sticks[:self.players]):
             move[i], cam[i] = s.move, (s.camera[0], 0.0, s.camera[1])
             run[i], strafe[i], crouch[i] = s.run, s.strafe, s.crouch if self.can_crouch else 0.0
             responsive[i] = s.responsive
-        mine = (move, cam, run, strafe, crouch, responsive)
-        if not self.crowd:
-            return mine
-        theirs = crowd_lib.controls(self.root[self.players:], self.centre, self.crowd_part.radius, 0)[:6]
-        return tuple(np.concatenate([a, b]) for a, b in zip(mine, theirs, strict=True))
+        if self.crowd:
+            root = self.root[self.players:]
+            d = root[:, [0, 2]] - self.centre
+            r = np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-3)
+            want = self._crowd_radius
+            tangent = np.stack([d[:, 1], -d[:, 0]], 1) / r
+            heading = tangent + 0.01 * (want - r) * d / r  # along the circle, back onto it
+            heading /= np.linalg.norm(heading, axis=1, keepdims=True)
+            cam[self.players:] = np.stack([heading[:, 0], np.zeros(self.crowd), heading[:, 1]], 1)
+            move[self.players:] = (0.0, 0.6)
+        return move, cam, run, strafe, crouch, responsive
 
     def in_reach(self, out_root) -> np.ndarray:
-        """(characters, interactions) whether each character (``out_root`` (n, 3) cm)
-        stands in each interaction's zone."""
+        """(slots, interactions) whether each character stands in each interaction's zone."""
         if not len(self._zones["radius"]):
-            return np.zeros((len(out_root), 0), bool)
+            return np.zeros((self.n, 0), bool)
         # the boxes of the newest frame (none yet: of the state)
         src = self.last or {"box_pos": self.state.box_pos, "box_yaw": self.state.box_yaw}
         box_pos, box_yaw = np.asarray(src["box_pos"]), np.asarray(src["box_yaw"])
@@ -204,47 +216,43 @@ class World:
 
     def step(self) -> dict:
         """One frame for every slot; returns the frame's outputs as numpy arrays, with
-        ``reach`` (slots, interactions; the crowd is never in reach) and ``reset``
-        (slots,) the characters reset."""
-        P = self.players
-        reach = self.in_reach(self.root[:P])
-        for i, s in enumerate(self.sticks[:P]):
+        ``reach`` (slots, interactions) and ``reset`` (slots,) the characters reset."""
+        reach = self.in_reach(self.root)
+        for i, s in enumerate(self.sticks[:self.players]):
             if s.interact:
                 self.armed_until[i][reach[i]] = self.time + ARM_SECONDS
-        np.logical_not(self.armed_until > self.time, out=self._done)
-        mine = (a[:P] for a in self.controls_numpy())
-        out, bad = self.program.advance(pack_controls(*mine, self.styles_numpy()[:P], self._done),
-                                        self.last_gpos[:P])
+        armed = self.armed_until > self.time
+        armed[self.players:] = False
+        np.logical_not(armed, out=self._done)
+        new, flat = self._step(self.spec, self.state, self._packed_controls(self._done))
+        flat = np.asarray(flat)
         self.stepped_at = time.perf_counter()
-        self.armed_until[out["active"] >= 0] = 0.0  # started (or running): armed no longer
-        self._resets += int(bad.sum())
-        if self.crowd:
-            self.crowd_part.players_done(self.frame, self.program.state)
-            theirs, their_bad = self.crowd_part.take(self.frame)
-            out = _join(out, theirs, P)
-            bad = np.concatenate([bad, their_bad])
-            reach = np.concatenate([reach, np.zeros((self.crowd, reach.shape[1]), bool)])
+        out, o = {}, 0
+        for k, shape, size in self._layout:
+            out[k] = flat[o:o + size].reshape(shape)
+            o += size
+        out["active"] = out["active"].astype(np.int32)
+        active = np.asarray(out["active"])
+        self.armed_until[active >= 0] = 0.0  # started (or running): armed no longer
+        bad = ~np.all(np.isfinite(out["gpos"].reshape(self.n, -1)), axis=1)
+        if bad.any():  # never shown: the frame keeps the slot's last finite pose
+            self.resets += int(bad.sum())
+            new = self._reset(new, self._fresh, jnp.asarray(bad))
+            out["gpos"] = np.array(out["gpos"])
+            out["gpos"][bad] = self.last_gpos[bad]
         self.last_gpos = np.array(out["gpos"])
         self.root = np.where(bad[:, None], self.starts, out["root_now"])
         self.last = out
+        self.state = new
         self.time += scene.DT
-        self.frame += 1
         out["reach"], out["reset"] = reach, bad
         return out
 
     def reset(self, slot: int) -> None:
-        """Put a player's slot back to its start, with a fresh stick."""
-        if not 0 <= slot < self.players:
-            raise IndexError(f"slot {slot}: the players' slots are 0 to {self.players - 1}")
-        mask = np.zeros(self.players, bool)
+        mask = np.zeros(self.n, bool)
         mask[slot] = True
-        self.program.reset(mask)
+        self.state = self._reset(self.state, self._fresh, jnp.asarray(mask))
         self.sticks[slot] = Stick()
-
-    def close(self) -> None:
-        """Stop the crowd's thread (a world that is no longer stepped)."""
-        if self.crowd_part is not None:
-            self.crowd_part.close()
 
     def trajectory(self, slot: int) -> dict:
         """Slot's trajectory as the network sees it (after the last step): every 10th
@@ -262,19 +270,40 @@ class World:
         return self.last["gait_now"][slot]
 
 
-def _join(players: dict, crowd: dict, n_players: int) -> dict:
-    """One frame's outputs of the players and of the crowd, one row a slot (players
-    first). The objects are the players' (the crowd does not move them); the deepest
-    penetration is the deeper of the two."""
-    out = {}
-    for k, a in players.items():
-        if k == "penetration":
-            out[k] = np.maximum(a, crowd[k])
-        elif k in OBJECT_OUTPUTS:
-            out[k] = a
-        else:
-            out[k] = np.concatenate([a, crowd[k]])
-    return out
+def _unpack_controls(c, n_styles: int):
+    """(the step's Control, the interactions done (slots, I) bool) of the packed array."""
+    style = c[:, 9:9 + n_styles] if n_styles else None
+    control = controller.Control(c[:, 0:2], c[:, 2:5], c[:, 5], c[:, 6], c[:, 7], c[:, 8], style)
+    return control, c[:, 9 + n_styles:] > 0.5
+
+
+def _outputs(spec, state, controls, *, n_styles: int):
+    """One scene step and what the server shows of it: (new state, {name: array})."""
+    control, done = _unpack_controls(controls, n_styles)
+    new, out = scene.step(spec, dataclasses.replace(state, done=done), control)
+    chars = new.chars
+    out = {**out, "traj_pos": chars.traj_pos[:, ::10], "traj_dir": chars.traj_dir[:, ::10],
+           "gait_now": chars.traj_gait[:, controller.NOW], "root_now": chars.traj_pos[:, controller.NOW],
+           "facing": chars.traj_dir[:, controller.NOW], "target_vel": chars.target_vel}
+    return new, out
+
+
+def _packed_step(spec, state, controls, *, layout, n_styles: int):
+    """:func:`_outputs` with the outputs as ONE float32 array (in ``layout``'s order):
+    every output array of a jitted call crosses to the host on its own."""
+    new, out = _outputs(spec, state, controls, n_styles=n_styles)
+    return new, jnp.concatenate([jnp.ravel(out[k]).astype(jnp.float32) for k in layout])
+
+
+def _reset_slots(state, fresh, mask):
+    """``state`` with the characters under ``mask`` (C,) put back to ``fresh``'s."""
+    def pick(a, b):
+        m = mask.reshape((-1,) + (1,) * (a.ndim - 1))
+        return jnp.where(m, b, a)
+
+    chars = jax.tree_util.tree_map(pick, state.chars, fresh.chars)
+    return dataclasses.replace(state, chars=chars, active=jnp.where(mask, -1, state.active),
+                               t=jnp.where(mask, 0.0, state.t), ik_w=jnp.where(mask, 0.0, state.ik_w))
 
 
 def _zones(spec) -> dict:
