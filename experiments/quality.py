@@ -14,7 +14,8 @@ one is skipped with the reason. Each runs ``walk_forward``, ``jog_forward``, ``c
 ``zigzag``, ``stop_and_go`` and ``strafe`` for ``--frames`` frames (60 fps) on flat
 ground, and ``walk_forward`` and ``stop_and_go`` on the ``noise`` terrain, through the
 controller with foot IK (cubic phase function; ``--ik FIELD=VALUE`` sets the IK's constants:
-``--ik toe_pivot=0 --ik drop_at_once=0`` for the IK of the figures before 2026-12-25),
+``--ik lock_now=0`` for the IK of the figures of 2026-12-25's afternoon, and with
+``--ik toe_pivot=0 --ik drop_at_once=0`` too for those before 2026-12-25),
 and is measured with
 :mod:`pfnn_jax.controller.metrics`: speed achieved / target (after 1 s), cadence, foot skating
 before and after IK (after IK also split into the contact frames whose foot is locked and
@@ -425,9 +426,9 @@ def _main(argv=None):
     ap.add_argument("--frames", type=int, default=3000)
     ap.add_argument("--out", default="runs/quality")
     ap.add_argument("--ik", action="append", default=[], metavar="FIELD=VALUE",
-                    help="a foot IK constant (FootIKConfig), repeatable: toe_pivot=0 "
-                         "drop_at_once=0 gives the IK of the figures before 2026-12-25, "
-                         "pin_to_ground=0 too the demo's")
+                    help="a foot IK constant (FootIKConfig), repeatable: lock_now=0 "
+                         "toe_pivot=0 drop_at_once=0 gives the IK of the figures before "
+                         "2026-12-25, pin_to_ground=0 too the demo's")
     args = ap.parse_args(argv)
     try:
         ik = ik_overrides(args.ik)

@@ -48,6 +48,13 @@ A pure function of (config, lock state, pose, contacts, terrain), as in ``demo/p
    at the network's foot length from the heel, which changes from frame to frame; on a
    foot that stands steeply (Bandai's: toe 1 cm, heel 8.3 cm above the ground, 9 cm
    apart) each change moves the toe 1.3x as far (docs/results/bandai.md).
+6. Option ``lock_now`` (on by default; an addition, off gives the demo's timing): a
+   lock holds from the frame whose contact starts it, at the heel and toe positions
+   drawn in the frame before (while a foot is unlocked its lock positions follow the
+   drawn foot). The demo computes its locks after its IK, so a lock holds from the next
+   frame, at the position drawn in the starting frame, and the foot moves on for one
+   frame after its contact is reached: at a jog 0.5-0.8 cm, half or more of the skating
+   left after IK.
 
 Differences from the demo (documented, small): locks are stored per foot (the demo keeps
 equal heel and toe locks); the toe joint's own bend (the demo's toe_max_bend 0/10) is
@@ -96,6 +103,7 @@ class FootIKConfig:
     foot_length: float = 15.0
     toe_pivot: bool = True  # a locked toe is the foot's pivot (an addition: step 5 above)
     drop_at_once: bool = True  # pin_to_ground's body drop goes down at once (False: smoothed)
+    lock_now: bool = True  # a lock holds from the frame it starts, where the foot was drawn (step 6)
     # the legs' joints (left, right): the rig's, filled in by config_for (no default rig)
     hips: tuple[int, int] | None = None  # up-legs
     knees: tuple[int, int] | None = None
@@ -174,7 +182,9 @@ def solve(cfg: FootIKConfig, st: FootIKState, gpos, grot, contacts, terrain: Hei
     H, K, E, T = gpos[hips], gpos[knees], gpos[heels], gpos[toes]  # (2, 3) each
 
     # 1. keys: locked blend, smoothed terrain heights, minimum heights (and pinning)
-    lk = st.lock[:, None]
+    start = (st.lock == 0.0) & (toe_c >= cfg.threshold)
+    lock_in = jnp.where(start, 1.0, st.lock) if cfg.lock_now else st.lock  # this frame's lock
+    lk = lock_in[:, None]
     key_h = E + lk * (st.heel_pos - E)
     key_t = T + lk * (st.toe_pos - T)
     ground = terrain.sample(jnp.stack([key_h[:, 0], key_t[:, 0]]), jnp.stack([key_h[:, 2], key_t[:, 2]]))
@@ -193,7 +203,7 @@ def solve(cfg: FootIKConfig, st: FootIKState, gpos, grot, contacts, terrain: Hei
     key_t = with_y(key_t, kt)
     blend = jnp.clip(toe_c * cfg.blend_scale, 0.0, 1.0)
     if cfg.toe_pivot:  # the heel key: on the lock-time foot length around the toe key
-        pivot = st.lock * wt
+        pivot = lock_in * wt
         lock_len = jnp.linalg.norm(st.toe_pos - st.heel_pos, axis=-1)
         lock_dir = unit(with_y(st.toe_pos - st.heel_pos, 0.0))
         kh = jnp.maximum(E[:, 1], heel_h + min_heel)  # the network's heel height, not the lock's
@@ -270,9 +280,13 @@ def solve(cfg: FootIKConfig, st: FootIKState, gpos, grot, contacts, terrain: Hei
     grot = _replace_rows(grot, rows_r)
 
     # 4. locks (from the solved pose, as the demo does after its IK)
-    start = (st.lock == 0.0) & (toe_c >= cfg.threshold)
-    fading = (st.lock > 0.0) & (toe_c < cfg.threshold)
-    lock = jnp.where(start, 1.0, jnp.where(fading, jnp.clip(st.lock - cfg.fade, 0.0, 1.0), st.lock))
-    heel_pos = jnp.where(start[:, None], E2, st.heel_pos)
-    toe_pos = jnp.where(start[:, None], T4, st.toe_pos)
+    fading = (lock_in > 0.0) & (toe_c < cfg.threshold)
+    lock = jnp.where(start, 1.0, jnp.where(fading, jnp.clip(lock_in - cfg.fade, 0.0, 1.0), lock_in))
+    if cfg.lock_now:  # 6. while unlocked, the positions follow the drawn foot
+        kept = (lock > 0.0)[:, None]
+        heel_pos = jnp.where(kept, st.heel_pos, E2)
+        toe_pos = jnp.where(kept, st.toe_pos, T4)
+    else:
+        heel_pos = jnp.where(start[:, None], E2, st.heel_pos)
+        toe_pos = jnp.where(start[:, None], T4, st.toe_pos)
     return FootIKState(lock, heel_pos, toe_pos, heel_h, toe_h, hip_drop), gpos, grot

@@ -12,6 +12,7 @@ from pfnn_jax.body.rig import CMU31
 from pfnn_jax.controller.reference import two_bone_ik_numpy
 from pfnn_jax.geometry import quat
 from pfnn_jax.geometry.terrain import Heightmap, procedural
+from pfnn_jax.geometry.vec import with_y
 from pfnn_jax.solvers import foot_ik, ik
 
 CFG = foot_ik.config_for(CMU31)  # the demo's constants on Holden's legs
@@ -63,22 +64,26 @@ def test_pinned_feet_reach_the_ground_and_keep_bone_lengths():
         np.testing.assert_allclose(now, g2[knee] - g2[hip], atol=1e-3)
 
 
-def test_lock_holds_then_fades_at_holdens_rate():
+@pytest.mark.parametrize("now", [True, False])
+def test_lock_holds_then_fades_at_holdens_rate(now):
+    cfg = dataclasses.replace(CFG, lock_now=now)
     g, r = leg_pose()
-    st = foot_ik.initial_state(CFG, g)
+    st = foot_ik.initial_state(cfg, g)
     terr = procedural("flat", size=64)
-    st, g1, _ = solve(CFG, st, g, r, jnp.ones(4), terr, FACING)
-    locked = np.asarray(g1)[CFG.heels[0]]
+    st, g1, _ = solve(cfg, st, g, r, jnp.ones(4), terr, FACING)
+    # the demo's timing holds the heel drawn in the lock's first frame; lock_now the spot
+    # it had before (the initial state's: the network's pose)
+    locked = np.asarray(g1)[CFG.heels[0]] if not now else with_y(g[CFG.heels[0]], g1[CFG.heels[0], 1])
     # the network's foot slides forwards 3 cm per frame while in contact: the lock holds it
     for k in range(1, 6):
         gk, rk = leg_pose(dz=3.0 * k)
-        st, gk2, _ = solve(CFG, st, gk, rk, jnp.ones(4), terr, FACING)
+        st, gk2, _ = solve(cfg, st, gk, rk, jnp.ones(4), terr, FACING)
         np.testing.assert_allclose(np.asarray(gk2)[CFG.heels[0]], locked, atol=1e-3)
     # contact drops below the threshold: the lock fades by 0.075 per frame
     locks = []
     for k in range(6, 12):
         gk, rk = leg_pose(dz=3.0 * k)
-        st, _, _ = solve(CFG, st, gk, rk, jnp.full(4, 0.3), terr, FACING)
+        st, _, _ = solve(cfg, st, gk, rk, jnp.full(4, 0.3), terr, FACING)
         locks.append(float(st.lock[0]))
     np.testing.assert_allclose(locks, 1.0 - 0.075 * np.arange(1, 7), atol=1e-5)
 
@@ -87,12 +92,38 @@ def _horizontal(v):
     return np.asarray(v)[..., [0, 2]]
 
 
+@pytest.mark.parametrize("now", [True, False])
+def test_a_lock_holds_from_its_first_frame_where_the_foot_was_drawn(now):
+    """The network's feet slide forwards 3 cm a frame, unlocked (contact 0.3), then the
+    contact reaches the threshold. With ``lock_now`` the toe (the pivot: the heel keeps
+    the lock-time foot length from it at the pinned heights) stays where it was drawn
+    the frame before from that frame on; with the demo's timing it moves on with the
+    network for that frame and is held from the next one, there."""
+    cfg = dataclasses.replace(CFG, lock_now=now)
+    terr = procedural("flat", size=64)
+    g, r = leg_pose()
+    st = foot_ik.initial_state(cfg, g)
+    toe, drawn = CFG.toes[0], []
+    for k in range(8):
+        gk, rk = leg_pose(dz=3.0 * k)
+        st, gk2, _ = solve(cfg, st, gk, rk, jnp.full(4, 0.3 if k < 4 else 1.0), terr, FACING)
+        drawn.append(_horizontal(np.asarray(gk2)[toe]))
+    step = np.linalg.norm(np.diff(drawn, axis=0), axis=-1)
+    np.testing.assert_allclose(step[:3], 3.0, atol=0.05)  # unlocked: the network's foot
+    if now:
+        np.testing.assert_allclose(step[3:], 0.0, atol=1e-3)  # held from frame 4, at frame 3's spot
+    else:
+        assert step[3] > 2.5  # frame 4 still moves with the network (and the toe pins down)
+        np.testing.assert_allclose(step[4:], 0.0, atol=1e-3)  # held from frame 5
+
+
 @pytest.mark.parametrize("pivot", [True, False])
 def test_toe_pivot_holds_a_locked_toe_while_the_foot_length_changes(pivot):
     """The network's foot grows and shrinks by up to 1 cm from frame to frame while both
     feet are locked: with ``toe_pivot`` the toe stays on its locked spot; without it the
     toe lands at the network's length from the held heel, so it moves."""
-    cfg = dataclasses.replace(CFG, toe_pivot=pivot)
+    # the demo's lock timing: the lock holds the pose drawn in its first frame, g1
+    cfg = dataclasses.replace(CFG, toe_pivot=pivot, lock_now=False)
     g, r = leg_pose()
     terr = procedural("flat", size=64)
     st, g1, _ = solve(cfg, foot_ik.initial_state(cfg, g), g, r, jnp.ones(4), terr, FACING)
@@ -118,8 +149,8 @@ def test_toe_pivot_lets_the_heel_rise_about_the_locked_toe():
     terr = procedural("flat", size=64)
     on_toes = jnp.array([0.0, 1.0, 0.0, 1.0])
     heel, toe = CFG.heels[0], CFG.toes[0]
-    for pivot in (True, False):
-        cfg = dataclasses.replace(CFG, toe_pivot=pivot)
+    for pivot in (True, False):  # the demo's lock timing: the lock holds g1, its first frame
+        cfg = dataclasses.replace(CFG, toe_pivot=pivot, lock_now=False)
         g, r = leg_pose()
         st, g1, _ = solve(cfg, foot_ik.initial_state(cfg, g), g, r, jnp.ones(4), terr, FACING)
         g1 = np.asarray(g1)
