@@ -84,7 +84,7 @@ function showHud(m) {
       ? `M model ${hl.choice.model + 1}/${hl.models.length}   T terrain: ${hl.terrains[hl.choice.terrain] ?? "-"} (${hl.choice.terrain + 1}/${hl.terrains.length})` : "",
     `step ${h.step_ms.toFixed(2)} ms   ${h.fps.toFixed(1)} fps   p99 ${h.p99_interval_ms} ms   late ${h.late}`,
     `memory ${h.rss_mb} MB (peak ${h.peak_mb})   refused ${h.refused}   resets ${h.resets}`,
-    `page draws ${stage.drawsPerSecond()}/s${stage.software ? " (software WebGL: a quarter of the time at most)" : ""}`,
+    `page draws ${stage.drawsPerSecond()}/s${stage.software ? ` (software WebGL, ${Math.round(stage.lastDrawMs ?? 0)} ms a draw: a quarter of the time at most)` : ""}`,
     you ? `phase ${you.phase.toFixed(2)}   gait ${m.gait}${m.active ? "   doing: " + m.active : ""}` : "",
     (hl.styles ?? []).length ? `style ${hl.styles[state.style ?? 0]} (${(state.style ?? 0) + 1}/${hl.styles.length})` : "",
   ].filter((line) => line).join("\n");
@@ -176,6 +176,7 @@ function render() {
   if (stage.renderIfChanged()) {  // (the tests wait for a draw of a frame they know)
     state.rendered = (state.rendered ?? 0) + 1;
     state.drawnFrame = state.frame ? state.frame.frame : -1;
+    state.drawMs = stage.lastDrawMs;  // a software renderer's last draw (ms)
   }
   requestAnimationFrame(render);
 }
