@@ -279,14 +279,11 @@ def solve(cfg: FootIKConfig, st: FootIKState, gpos, grot, contacts, terrain: Hei
     gpos = _replace_rows(gpos, rows_p)
     grot = _replace_rows(grot, rows_r)
 
-    # 4. locks (from the solved pose, as the demo does after its IK)
+    # 4. locks, and their positions from the solved pose: the demo takes them when a lock
+    # starts (after its IK); lock_now (6.) follows the drawn foot while it is unlocked
     fading = (lock_in > 0.0) & (toe_c < cfg.threshold)
     lock = jnp.where(start, 1.0, jnp.where(fading, jnp.clip(lock_in - cfg.fade, 0.0, 1.0), lock_in))
-    if cfg.lock_now:  # 6. while unlocked, the positions follow the drawn foot
-        kept = (lock > 0.0)[:, None]
-        heel_pos = jnp.where(kept, st.heel_pos, E2)
-        toe_pos = jnp.where(kept, st.toe_pos, T4)
-    else:
-        heel_pos = jnp.where(start[:, None], E2, st.heel_pos)
-        toe_pos = jnp.where(start[:, None], T4, st.toe_pos)
+    take = ((lock == 0.0) if cfg.lock_now else start)[:, None]
+    heel_pos = jnp.where(take, E2, st.heel_pos)
+    toe_pos = jnp.where(take, T4, st.toe_pos)
     return FootIKState(lock, heel_pos, toe_pos, heel_h, toe_h, hip_drop), gpos, grot

@@ -176,7 +176,6 @@ function render() {
   if (stage.renderIfChanged()) {  // (the tests wait for a draw of a frame they know)
     state.rendered = (state.rendered ?? 0) + 1;
     state.drawnFrame = state.frame ? state.frame.frame : -1;
-    state.drawMs = stage.lastDrawMs;  // a software renderer's last draw (ms)
   }
   requestAnimationFrame(render);
 }
